@@ -1,0 +1,20 @@
+"""torchmanifold: learn skill manifolds from example robot motions and plan on them.
+
+Public API (DESIGN §3)::
+
+    import torchmanifold as tm
+    robot = tm.load_robot("arm3")
+    skill = tm.load_skill("arm3_min_norm")
+    data = skill.dataset(n=100, seed=0)
+    model = tm.fit_manifold(data, d=2, num_kernels=10)
+"""
+from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
+                       neighbourhood_graph, select_dimension)
+from .robots import Robot, available_robots, load_robot
+from .skills import OracleSettings, Skill, SkillData, available_skills, load_skill
+
+__version__ = "0.1.0"
+
+__all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
+           "neighbourhood_graph", "select_dimension", "Robot", "available_robots", "load_robot",
+           "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill"]

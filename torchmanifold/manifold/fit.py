@@ -1,0 +1,280 @@
+"""Fitting the tangent-space model: ``tm.fit_manifold`` (§III-C).
+
+Two solvers minimise the same objective (``objective.py``):
+
+- ``"als"``: the paper's alternating closed-form least squares (E-step, Θ-step), all restarts
+  solved together as one batch; the default, and fast for anything that fits in memory.
+- ``"autograd"``: the same alternation in minibatches — a closed-form E-step on the batch, then an
+  Adam step on Θ — inside a Lightning loop, for data too large for one solve, and able to run
+  under Lightning's multi-device strategies (DDP).
+
+Both run R random restarts (3, as in the paper) and keep the one with the smallest objective.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import torch
+
+from .._checks import check_matrix
+from .graph import NeighbourGraph, neighbourhood_graph
+from .model import TangentSpaceModel
+from .objective import (TangentProblem, build_problem, e_step, random_theta, rebalance,
+                        regulariser, theta_step)
+from .rbf import bandwidth, kmeans_centres
+
+SOLVERS = ("als", "autograd")
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Settings of :func:`fit_manifold`.
+
+    Attributes:
+        d: manifold dimension.
+        num_kernels: K.
+        lam: λ of Eq. 2 (the paper's 1e-3).
+        restarts: random restarts, the best kept.
+        max_iter: ALS iterations (or autograd epochs) at most.
+        tol: converged when the objective's relative decrease over one iteration (epoch) is below it.
+        solver: ``"als"`` or ``"autograd"``.
+        seed: seed for k-means and the random initial Θ.
+        batch_size: edges per minibatch (autograd).
+        lr: Adam learning rate (autograd).
+    """
+
+    d: int
+    num_kernels: int
+    lam: float = 1e-3
+    restarts: int = 3
+    max_iter: int = 200
+    tol: float = 1e-6
+    solver: str = "als"
+    seed: int = 0
+    batch_size: int = 512
+    lr: float = 0.02
+
+
+@dataclass
+class FitHistory:
+    """What fitting did, per restart.
+
+    Attributes:
+        objective: (R, iterations) objective after each iteration (epoch).
+        best: index of the restart kept.
+        iterations: iterations (epochs) run.
+        converged: whether the tolerance was met before max_iter.
+        error: the kept model's normalised data error Σ||Hε − Δ||² / Σ||Δ||².
+        seconds: wall time.
+    """
+
+    objective: list[list[float]] = field(default_factory=list)
+    best: int = 0
+    iterations: int = 0
+    converged: bool = False
+    error: float = float("nan")
+    seconds: float = 0.0
+
+
+def _states_of(data) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """(states, task points or None, trajectory ids or None) of a SkillData or a tensor."""
+    if hasattr(data, "q"):
+        q = check_matrix("data.q", data.q, min_rows=1)
+        x = getattr(data, "x", None)
+        traj = getattr(data, "traj", None)
+        return q, (None if x is None else check_matrix("data.x", x, min_rows=q.shape[0])), traj
+    return check_matrix("data", data, min_rows=1), None, None
+
+
+def prepare_graph(data, *, neighbours: int = 6, space: str = "auto", radius: float | None = None,
+                  max_k: int = 50) -> tuple[torch.Tensor, NeighbourGraph]:
+    """The states of ``data`` and their connected neighbourhood graph.
+
+    Args:
+        data: SkillData (``.q``, ``.x``, ``.traj``) or an (N, D) tensor of states.
+        neighbours: initial k of the knn graph.
+        space: ``"task"`` (neighbours by task point, the paper's choice), ``"state"``, or
+            ``"auto"`` (task space when the data has task points).
+        radius: use a radius graph from this radius instead of knn.
+
+    Returns:
+        ((N, D) states, graph).
+    """
+    q, x, traj = _states_of(data)
+    if space not in ("auto", "task", "state"):
+        raise ValueError(f"space: expected 'auto', 'task' or 'state', got {space!r}")
+    if space == "task" and x is None:
+        raise ValueError("space: 'task' needs data with task points (data.x)")
+    points = x if (space == "task" or (space == "auto" and x is not None)) else q
+    graph = neighbourhood_graph(points, states=q, k=neighbours, radius=radius, traj=traj,
+                                max_k=max_k)
+    return q, graph
+
+
+def check_sizes(num_points: int, dim: int, d: int, num_kernels: int) -> None:
+    """Reject d outside 1..D−1 and kernel counts the data cannot support."""
+    if not isinstance(d, int) or not 1 <= d < dim:
+        raise ValueError(f"d: expected an integer with 1 <= d < D = {dim}, got {d!r}")
+    if not isinstance(num_kernels, int) or num_kernels < 2:
+        raise ValueError(f"num_kernels: expected an integer >= 2, got {num_kernels!r}")
+    if num_kernels > num_points:
+        raise ValueError(f"num_kernels: {num_kernels} kernels need at least as many points, "
+                         f"got {num_points}")
+
+
+def init_features(states: torch.Tensor, num_kernels: int, seed: int):
+    """k-means centres and bandwidth for the states. Returns ((K, D) centres, () σ)."""
+    centres = kmeans_centres(states, num_kernels, seed=seed)
+    return centres, bandwidth(centres)
+
+
+@dataclass
+class ALSState:
+    """The state of the alternation for R restarts.
+
+    Attributes:
+        theta: (R, D, d, K) Θ.
+        eps: (R, E, d) the E-step's ε for this Θ.
+        total: (R,) objective.
+        data: (R,) data term Σ||Hε − Δ||².
+        beta: (R,) current extrapolation factor of the line search.
+    """
+
+    theta: torch.Tensor
+    eps: torch.Tensor
+    total: torch.Tensor
+    data: torch.Tensor
+    beta: torch.Tensor
+
+
+def als_start(theta0: torch.Tensor, problem: TangentProblem, lam: float) -> ALSState:
+    """The alternation's state at Θ0 (runs the first E-step)."""
+    theta, eps, total, data = _balanced(theta0, problem, lam)
+    return ALSState(theta, eps, total, data, torch.full_like(total, 2.0))
+
+
+def _balanced(theta: torch.Tensor, problem: TangentProblem, lam: float):
+    """E-step, gauge step and objective at Θ: (Θ, ε, total (R,), data (R,))."""
+    eps, data = e_step(theta, problem.features, problem.deltas, lam)
+    theta, eps = rebalance(theta, eps, problem.smooth)
+    return theta, eps, data + regulariser(theta, eps, problem.smooth, lam), data
+
+
+def als_iteration(state: ALSState, problem: TangentProblem, lam: float) -> ALSState:
+    """One alternation: the Θ-step for the current ε, the E-step for the new Θ, and the closed-form
+    gauge step (:func:`rebalance`) — each an exact minimisation of the objective over some of its
+    variables. Then an extrapolation along the step (the line search that is standard for slow
+    ALS tails): Θ + β(Θ_new − Θ) is kept when its objective is lower, so the objective never
+    increases.
+    """
+    theta_new = theta_step(problem, state.eps, lam)
+    both = torch.cat([theta_new, state.theta + state.beta[:, None, None, None]
+                      * (theta_new - state.theta)])          # evaluate both in one batch
+    theta, eps, total, data = _balanced(both, problem, lam)
+    r = theta_new.shape[0]
+    take = total[r:] < total[:r]
+    pick = lambda a: torch.where(take.view(-1, *([1] * (a.dim() - 1))), a[r:], a[:r])  # noqa: E731
+    beta = torch.where(take, state.beta * 1.5, (state.beta * 0.5).clamp_min(1.0))
+    return ALSState(pick(theta), pick(eps), pick(total), pick(data), beta)
+
+
+def fit_als(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings,
+            callback=None) -> tuple[torch.Tensor, FitHistory]:
+    """Alternating least squares from Θ0 for all restarts at once.
+
+    Args:
+        problem: the fitting data.
+        theta0: (R, D, d, K) initial Θ.
+        settings: tolerance, iterations, λ.
+        callback: optional ``callback(iteration, objective (R,))`` (logging).
+
+    Returns:
+        ((R, D, d, K) final Θ, history).
+    """
+    history = FitHistory(objective=[[] for _ in range(theta0.shape[0])])
+    state = als_start(theta0, problem, settings.lam)
+    for it in range(1, settings.max_iter + 1):
+        prev = state.total
+        state = als_iteration(state, problem, settings.lam)
+        for r, v in enumerate(state.total.tolist()):
+            history.objective[r].append(v)
+        if callback is not None:
+            callback(it, state.total)
+        history.iterations = it
+        if bool(((prev - state.total) <= settings.tol * prev.abs()).all()):
+            history.converged = True
+            break
+    history.best = int(torch.argmin(state.total))
+    history.error = float(state.data[history.best]) / problem.scale
+    return state.theta, history
+
+
+def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float = 1e-3,
+                 restarts: int = 3, solver: str = "als", neighbours: int = 6,
+                 space: str = "auto", radius: float | None = None, max_iter: int = 200,
+                 tol: float = 1e-6, batch_size: int = 512, lr: float = 0.02,
+                 trainer_kwargs: dict | None = None, meta: dict | None = None) -> TangentSpaceModel:
+    """Learn the tangent-space model of the manifold the data lies on.
+
+    Args:
+        data: SkillData (states ``.q`` (N, D), task points ``.x``, trajectory ids ``.traj``) or an
+            (N, D) tensor of states.
+        d: manifold dimension 1 <= d < D, or ``"auto"`` to choose it by cross-validation (§III-D).
+        num_kernels: K RBF kernels, 2 <= K <= N.
+        seed: seed of k-means and of the random restarts.
+        lam: λ of Eq. 2.
+        restarts: random restarts (the best is kept).
+        solver: ``"als"`` (closed-form alternation) or ``"autograd"`` (minibatch alternation with
+            Adam in a Lightning loop).
+        neighbours: initial k of the neighbourhood graph (grown until connected).
+        space: where neighbours are sought: ``"auto"``, ``"task"`` or ``"state"``.
+        radius: use a radius graph instead of knn.
+        max_iter: ALS iterations / autograd epochs at most.
+        tol: relative objective decrease for convergence.
+        batch_size, lr: autograd minibatch size and Adam learning rate.
+        trainer_kwargs: extra ``lightning.Trainer`` arguments for the autograd solver (for
+            example ``{"devices": 2, "strategy": "ddp"}``).
+        meta: metadata stored in the model (robot, skill, ...).
+
+    Returns:
+        The fitted :class:`TangentSpaceModel`; ``model.meta["fit"]`` holds the history and
+        ``model.meta["dimension"]`` the cross-validation table when d was ``"auto"``.
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+    if not isinstance(restarts, int) or restarts < 1:
+        raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
+    if not lam > 0:
+        raise ValueError(f"lam: expected a positive number, got {lam!r}")
+    started = time.perf_counter()
+    states, graph = prepare_graph(data, neighbours=neighbours, space=space, radius=radius)
+    meta = dict(meta or {})
+    if d == "auto":
+        from .dimension import select_dimension
+
+        choice = select_dimension(states, graph, num_kernels=num_kernels, lam=lam, seed=seed,
+                                  restarts=restarts, max_iter=max_iter, tol=tol)
+        d = choice.d
+        meta["dimension"] = choice.as_dict()
+    check_sizes(states.shape[0], states.shape[1], d, num_kernels)
+    settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
+                           max_iter=max_iter, tol=tol, solver=solver, seed=seed,
+                           batch_size=batch_size, lr=lr)
+    centres, sigma = init_features(states, num_kernels, seed)
+    problem = build_problem(states, graph.edges, centres, sigma)
+    gen = torch.Generator().manual_seed(seed)
+    theta0 = random_theta(restarts, states.shape[1], d, num_kernels, dtype=states.dtype,
+                          device=states.device, generator=gen)
+    if solver == "als":
+        theta, history = fit_als(problem, theta0, settings)
+    else:
+        from .lightning import fit_autograd
+
+        theta, history = fit_autograd(problem, theta0, settings, trainer_kwargs or {})
+    history.seconds = time.perf_counter() - started
+    meta.update(graph={"mode": graph.mode, "size": graph.size, "edges": int(graph.edges.shape[0]),
+                       "space": space},
+                settings=asdict(settings), fit=asdict(history))
+    return TangentSpaceModel(centres, sigma, d, states, theta=theta[history.best],
+                             mean_edge_length=graph.mean_length, meta=meta)

@@ -1,0 +1,152 @@
+"""Neighbourhood graph of the training data (§V-A2, §VIII-C).
+
+The tangent-space model learns from differences between *neighbouring* points, so the graph decides
+what "neighbouring" means. As in the paper, the neighbourhood (k nearest neighbours, or a radius) is
+grown until the graph is one connected component; points of one demonstrated trajectory are always
+linked to their successor, since consecutive samples of a motion are neighbours by construction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.spatial import cKDTree
+from scipy.sparse.csgraph import connected_components
+
+from .._checks import check_matrix
+
+
+class GraphNotConnectedError(ValueError):
+    """The neighbourhood could not be grown into one connected component within its limits."""
+
+
+@dataclass(frozen=True)
+class NeighbourGraph:
+    """Undirected neighbourhood graph.
+
+    Attributes:
+        edges: (E, 2) int64 index pairs (i < j), each undirected edge once.
+        num_points: N, the number of vertices.
+        mode: ``"knn"`` or ``"radius"``.
+        size: the final k (knn) or radius (radius) after growing.
+        mean_length: ℓ, the mean length of the edges measured in state space (the paper's average
+            neighbour distance, used as the geodesic step).
+    """
+
+    edges: torch.Tensor
+    num_points: int
+    mode: str
+    size: float
+    mean_length: float
+
+
+def _components(n: int, pairs: np.ndarray) -> int:
+    if len(pairs) == 0:
+        return n
+    adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(adj, directed=False)[0]
+
+
+def _unique_pairs(pairs: np.ndarray) -> np.ndarray:
+    pairs = np.sort(pairs, axis=1)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    return np.unique(pairs, axis=0) if len(pairs) else pairs.reshape(0, 2)
+
+
+def _trajectory_pairs(traj: np.ndarray | None) -> np.ndarray:
+    """Pairs (t, t+1) of consecutive samples that share a trajectory id."""
+    if traj is None:
+        return np.zeros((0, 2), dtype=np.int64)
+    idx = np.arange(len(traj) - 1)
+    same = traj[1:] == traj[:-1]
+    return np.stack([idx[same], idx[same] + 1], axis=1).astype(np.int64)
+
+
+def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None = None,
+                        traj=None, max_k: int = 50, growth: float = 1.25,
+                        max_radius: float | None = None) -> NeighbourGraph:
+    """Build the neighbourhood graph, growing it until it is one connected component.
+
+    Args:
+        points: (N, n) coordinates in which neighbours are sought: task space (the paper's choice
+            for the arm and the KUKA) or state space.
+        states: (N, D) states used for the mean edge length ℓ; defaults to ``points``.
+        k: initial number of nearest neighbours (knn mode).
+        radius: if given, use a radius graph starting at this radius instead of knn.
+        traj: (N,) integer trajectory ids; consecutive points with the same id are always linked.
+        max_k: largest k tried before giving up (knn mode).
+        growth: factor by which the radius grows per round (radius mode).
+        max_radius: largest radius tried (radius mode); defaults to the data's diameter.
+
+    Returns:
+        The connected graph.
+
+    Raises:
+        GraphNotConnectedError: when the limits are reached and the graph still has several
+            components.
+        ValueError: on bad input (shapes, NaN, fewer than 2 points, k < 1).
+    """
+    x = check_matrix("points", points, min_rows=2, dtype=torch.float64).cpu().numpy()
+    n = len(x)
+    s = x if states is None else check_matrix("states", states, min_rows=n,
+                                              dtype=torch.float64).cpu().numpy()
+    if len(s) != n:
+        raise ValueError(f"states: expected {n} rows like points, got {len(s)}")
+    t = None
+    if traj is not None:
+        t = torch.as_tensor(traj).cpu().numpy()
+        if t.shape != (n,):
+            raise ValueError(f"traj: expected shape ({n},), got {tuple(t.shape)}")
+    if radius is None and (not isinstance(k, (int, np.integer)) or k < 1):
+        raise ValueError(f"k: expected a positive integer, got {k!r}")
+    if radius is not None and not radius > 0:
+        raise ValueError(f"radius: expected a positive number, got {radius!r}")
+    if growth <= 1:
+        raise ValueError(f"growth: expected a factor > 1, got {growth}")
+
+    temporal = _trajectory_pairs(t)
+    tree = cKDTree(x)
+
+    if radius is None:
+        size = int(min(k, n - 1))
+        limit = int(min(max_k, n - 1))
+        while True:
+            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+            pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
+            pairs = _unique_pairs(np.concatenate([pairs, temporal]))
+            comps = _components(n, pairs)
+            if comps == 1:
+                break
+            if size >= limit:
+                raise GraphNotConnectedError(
+                    f"neighbourhood graph: still {comps} connected components with k={size} "
+                    f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
+                    f"or learn one manifold per cluster")
+            size += 1
+        mode = "knn"
+    else:
+        size = float(radius)
+        diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
+        limit = float(max_radius) if max_radius is not None else diameter * 1.0001
+        while True:
+            found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
+            pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
+            comps = _components(n, pairs)
+            if comps == 1:
+                break
+            if size >= limit:
+                raise GraphNotConnectedError(
+                    f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
+                    f"(max_radius={limit:.4g}); raise max_radius or use knn")
+            size = min(size * growth, limit)
+        mode = "radius"
+
+    lengths = np.linalg.norm(s[pairs[:, 1]] - s[pairs[:, 0]], axis=1)
+    keep = lengths > 0  # duplicate points carry no tangent information
+    if not keep.any():
+        raise ValueError("points: all neighbouring states coincide; no tangent can be learnt")
+    pairs = pairs[keep]
+    return NeighbourGraph(edges=torch.as_tensor(pairs, dtype=torch.int64), num_points=n,
+                          mode=mode, size=size, mean_length=float(lengths[keep].mean()))

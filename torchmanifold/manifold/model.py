@@ -1,0 +1,194 @@
+"""The learnt tangent-space model H_θ of a skill manifold (§III-A/C)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .._checks import FLOAT_DTYPES, check_finite, check_matrix
+from .rbf import rbf_features
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read or is not a compatible TangentSpaceModel."""
+
+
+class TangentSpaceModel(nn.Module):
+    """H_θ(x) = [Θ¹f(x) … Θᴰf(x)]ᵀ ∈ R^{D×d}: a linear model on K RBF features.
+
+    Row k of H_θ(x) is Θ^k f(x) with Θ^k a (d, K) matrix; the columns of H_θ(x) span the tangent
+    space at x. Only Θ is a parameter; the RBF centres, the bandwidth and the training states are
+    buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ and to the input.
+
+    Args:
+        centres: (K, D) RBF centres μ.
+        sigma: RBF bandwidth σ (scalar).
+        d: manifold dimension, 1 <= d < D.
+        anchors: (N, D) training states (projection and planning start from them).
+        theta: optional (D, d, K) initial parameters; zeros otherwise.
+        mean_edge_length: ℓ, the mean neighbour distance of the training data in state space.
+        meta: plain metadata saved with the model (robot, skill, fitting settings...).
+    """
+
+    def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,
+                 theta: torch.Tensor | None = None, mean_edge_length: float = float("nan"),
+                 meta: dict | None = None):
+        super().__init__()
+        centres = check_matrix("centres", centres)
+        num_kernels, dim = centres.shape
+        if not isinstance(d, int) or not 1 <= d < dim:
+            raise ValueError(f"d: expected an integer with 1 <= d < D = {dim}, got {d!r}")
+        anchors = check_matrix("anchors", anchors, cols=dim).to(centres.dtype)
+        sigma = torch.as_tensor(sigma, dtype=centres.dtype)
+        if sigma.dim() != 0 or not bool(sigma > 0):
+            raise ValueError(f"sigma: expected a positive scalar, got {sigma}")
+        if theta is None:
+            theta = torch.zeros(dim, d, num_kernels, dtype=centres.dtype)
+        if tuple(theta.shape) != (dim, d, num_kernels):
+            raise ValueError(f"theta: expected shape (D, d, K) = {(dim, d, num_kernels)}, "
+                             f"got {tuple(theta.shape)}")
+        self.theta = nn.Parameter(theta.detach().clone().to(centres.dtype))
+        self.register_buffer("centres", centres.detach().clone())
+        self.register_buffer("sigma", sigma.detach().clone())
+        self.register_buffer("anchors", anchors.detach().clone())
+        self.d = d
+        self.mean_edge_length = float(mean_edge_length)
+        self.meta = dict(meta or {})
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def dim(self) -> int:
+        """D, the state dimension."""
+        return self.centres.shape[1]
+
+    @property
+    def num_kernels(self) -> int:
+        """K, the number of RBF kernels."""
+        return self.centres.shape[0]
+
+    # ------------------------------------------------------------------ maths
+    def _check_input(self, x) -> torch.Tensor:
+        if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
+            raise ValueError("x: expected a float32 or float64 tensor of shape (B, D)")
+        if x.dim() != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"x: expected shape (B, {self.dim}) for a model of a D={self.dim} "
+                             f"state space, got {tuple(x.shape)}")
+        return check_finite("x", x)
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """RBF features. x: (B, D) -> (B, K); unchecked, for solvers."""
+        return rbf_features(x, self.centres.to(x), self.sigma.to(x))
+
+    def tangent(self, x: torch.Tensor) -> torch.Tensor:
+        """H_θ(x) without input checks (solvers call this in their inner loops).
+
+        Args:
+            x: (B, D) states.
+
+        Returns:
+            (B, D, d) tangent basis, in x's dtype.
+        """
+        return torch.einsum("kaj,bj->bka", self.theta.to(x), self.features(x))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Tangent basis H_θ(x).
+
+        Args:
+            x: (B, D) states (float32 or float64; the model follows x's dtype).
+
+        Returns:
+            (B, D, d) tangent basis; its columns span the tangent space at x (not orthonormal).
+        """
+        return self.tangent(self._check_input(x))
+
+    def orthonormal_basis(self, x: torch.Tensor) -> torch.Tensor:
+        """An orthonormal basis of span H_θ(x). x: (B, D) -> (B, D, d)."""
+        q, _ = torch.linalg.qr(self.forward(x))
+        return q
+
+    def projector(self, x: torch.Tensor) -> torch.Tensor:
+        """Orthogonal projector onto the tangent space.
+
+        Args:
+            x: (B, D) states.
+
+        Returns:
+            (B, D, D) P(x) = Q Qᵀ with Q an orthonormal basis of span H_θ(x).
+        """
+        q = self.orthonormal_basis(x)
+        return q @ q.transpose(-1, -2)
+
+    # ------------------------------------------------------------------ files
+    def checkpoint(self) -> dict:
+        """Everything needed to rebuild the model, as plain tensors and numbers."""
+        return {
+            "format": "torchmanifold.TangentSpaceModel",
+            "format_version": FORMAT_VERSION,
+            "d": self.d,
+            "dim": self.dim,
+            "num_kernels": self.num_kernels,
+            "mean_edge_length": self.mean_edge_length,
+            "meta": self.meta,
+            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
+        }
+
+    def save(self, path) -> Path:
+        """Write the model to ``path`` atomically (a temporary file renamed into place)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                torch.save(self.checkpoint(), fh)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: dict) -> "TangentSpaceModel":
+        """Rebuild a model from :meth:`checkpoint`'s dict, validating it."""
+        if not isinstance(ckpt, dict) or ckpt.get("format") != "torchmanifold.TangentSpaceModel":
+            raise CheckpointError("checkpoint: not a torchmanifold TangentSpaceModel checkpoint")
+        version = ckpt.get("format_version")
+        if version != FORMAT_VERSION:
+            raise CheckpointError(f"checkpoint: format version {version!r} is not supported "
+                                  f"(this torchmanifold reads version {FORMAT_VERSION})")
+        try:
+            sd = ckpt["state_dict"]
+            model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
+                        theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
+                        meta=ckpt.get("meta"))
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint: missing or malformed entry ({exc})") from None
+        except ValueError as exc:
+            raise CheckpointError(f"checkpoint: inconsistent contents ({exc})") from None
+        return model
+
+    @classmethod
+    def load(cls, path, map_location="cpu") -> "TangentSpaceModel":
+        """Read a model written by :meth:`save`.
+
+        Raises:
+            CheckpointError: the file is missing, unreadable, not a model checkpoint, or of an
+                unsupported format version.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"path: no checkpoint file at {path}")
+        try:
+            ckpt = torch.load(path, map_location=map_location, weights_only=True)
+        except Exception as exc:  # torch raises many types for corrupt files
+            raise CheckpointError(f"path: cannot read checkpoint {path} ({type(exc).__name__}: {exc})") from None
+        return cls.from_checkpoint(ckpt).to(map_location)
+
+    def extra_repr(self) -> str:
+        return (f"D={self.dim}, d={self.d}, K={self.num_kernels}, sigma={float(self.sigma):.4g}, "
+                f"anchors={self.anchors.shape[0]}")

@@ -1,0 +1,220 @@
+"""The learning objective of §III-B and its two alternating closed-form steps (§III-C).
+
+For each neighbour pair (i, j) with midpoint x̄ = (xⁱ + xʲ)/2 and difference Δ = xʲ − xⁱ:
+
+    err(Θ) = min_ε Σ_e ||H_Θ(x̄_e) ε_e − Δ_e||²                         (Eq. 1)
+           + λ Σ_e ||ε_e||² + λ Σ_{e,e' share a point} ||H_Θ(x̄_e) − H_Θ(x̄_e')||²_F  (Eq. 2)
+
+H_Θ(x̄) ε = Θ_mat (ε ⊗ f(x̄)) with Θ_mat ∈ R^{D × dK}, so for fixed ε the Θ-step is one linear
+least-squares problem whose (dK × dK) normal matrix GᵀG (G = rows ε_e ⊗ f_e) is shared by all D
+rows of Θ — the Kronecker rows of Eq. 8–9 are never formed. The paper compresses each point's
+neighbourhood by an SVD (Eq. 3); we keep the per-pair form of Eq. 1, which is exact and as cheap.
+
+All functions are batched over R independent restarts: Θ has shape (R, D, d, K).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .rbf import rbf_features
+
+
+@dataclass(frozen=True)
+class TangentProblem:
+    """The data of the fitting problem, built once per data set.
+
+    Attributes:
+        deltas: (E, D) neighbour differences Δ_e.
+        features: (E, K) RBF features at the pair midpoints f(x̄_e).
+        smooth: (K, K) PSD matrix S with Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F = Σ_rows θᵀ S θ.
+        scale: Σ_e ||Δ_e||², for the normalised error.
+    """
+
+    deltas: torch.Tensor
+    features: torch.Tensor
+    smooth: torch.Tensor
+    scale: float
+
+    @property
+    def num_edges(self) -> int:
+        return self.deltas.shape[0]
+
+
+def smoothness_matrix(features: torch.Tensor, edges: torch.Tensor, num_points: int) -> torch.Tensor:
+    """S = Σ over pairs of edges that share a point of (f_e − f_e')(f_e − f_e')ᵀ.
+
+    For the n_i edges at point i, Σ_{e<e'} (f_e − f_e')(f_e − f_e')ᵀ = n_i Σ_e f_e f_eᵀ − s_i s_iᵀ
+    with s_i = Σ_e f_e, which avoids enumerating the Σ n_i² pairs.
+
+    Args:
+        features: (E, K) edge features.
+        edges: (E, 2) point indices of each edge.
+        num_points: N.
+
+    Returns:
+        (K, K) symmetric PSD matrix.
+    """
+    e = edges.to(features.device)
+    degree = torch.bincount(e.reshape(-1), minlength=num_points).to(features.dtype)
+    weight = degree[e[:, 0]] + degree[e[:, 1]]                     # (E,)
+    sums = torch.zeros(num_points, features.shape[1], dtype=features.dtype, device=features.device)
+    sums.index_add_(0, e[:, 0], features)
+    sums.index_add_(0, e[:, 1], features)
+    smooth = (features * weight[:, None]).T @ features - sums.T @ sums
+    return 0.5 * (smooth + smooth.T)
+
+
+def build_problem(states: torch.Tensor, edges: torch.Tensor, centres: torch.Tensor,
+                  sigma: torch.Tensor) -> TangentProblem:
+    """Assemble the fitting problem from states and a neighbourhood graph.
+
+    Args:
+        states: (N, D) training states.
+        edges: (E, 2) neighbour pairs.
+        centres: (K, D) RBF centres.
+        sigma: () RBF bandwidth.
+    """
+    e = edges.to(states.device)
+    xi, xj = states[e[:, 0]], states[e[:, 1]]
+    deltas = xj - xi
+    features = rbf_features(0.5 * (xi + xj), centres, sigma)  # at midpoints: a centred estimate
+    return TangentProblem(deltas=deltas, features=features,
+                          smooth=smoothness_matrix(features, e, states.shape[0]),
+                          scale=float(deltas.pow(2).sum()))
+
+
+def tangents(theta: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+    """H for each restart and edge. theta: (R, D, d, K), features: (E, K) -> (R, E, D, d)."""
+    return torch.einsum("rkaj,ej->reka", theta, features)
+
+
+def gram_terms(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor):
+    """HᵀH and HᵀΔ at every edge.
+
+    The per-edge matrices are tiny (D × d), so the products are written as broadcast
+    multiply-and-sum, which is far faster than E small batched matmuls.
+
+    Args:
+        theta: (R, D, d, K).
+        features: (E, K).
+        deltas: (E, D).
+
+    Returns:
+        ((R, E, d, d) HᵀH, (R, E, d) HᵀΔ).
+    """
+    h = tangents(theta, features)                                   # (R, E, D, d)
+    hth = (h[..., :, None] * h[..., None, :]).sum(-3)
+    htd = (h * deltas[None, :, :, None]).sum(-2)
+    return hth, htd
+
+
+def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, lam: float):
+    """Alignment factors ε_e = (HᵀH + λI)⁻¹ HᵀΔ_e (Eq. 4–6 with the ε regulariser).
+
+    Args:
+        theta: (R, D, d, K).
+        features: (E, K) features at the pair midpoints.
+        deltas: (E, D).
+        lam: λ.
+
+    Returns:
+        ((R, E, d) ε, (R,) data term Σ_e ||H_e ε_e − Δ_e||²).
+    """
+    hth, htd = gram_terms(theta, features, deltas)
+    d = hth.shape[-1]
+    eye = torch.eye(d, dtype=hth.dtype, device=hth.device)
+    eps = torch.linalg.solve_ex(hth + lam * eye, htd[..., None])[0].squeeze(-1)
+    # ||Hε − Δ||² = εᵀHᵀHε − 2εᵀHᵀΔ + ||Δ||², reusing the Gram terms
+    quad = (eps[..., :, None] * hth * eps[..., None, :]).sum((-1, -2))
+    data = (quad - 2.0 * (eps * htd).sum(-1)).sum(-1) + deltas.pow(2).sum()
+    return eps, data.clamp_min(0.0)
+
+
+def theta_step(problem: TangentProblem, eps: torch.Tensor, lam: float) -> torch.Tensor:
+    """Closed-form Θ for fixed ε (Eq. 7–9 with the smoothness regulariser).
+
+    Args:
+        problem: the fitting data.
+        eps: (R, E, d) alignment factors.
+        lam: λ.
+
+    Returns:
+        (R, D, d, K) Θ.
+    """
+    r, e, d = eps.shape
+    f = problem.features
+    k = f.shape[1]
+    g = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, d * k)   # rows ε ⊗ f
+    eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
+    normal = g.transpose(1, 2) @ g + lam * torch.kron(eye_d, problem.smooth)
+    # a tiny ridge keeps the solve defined when some kernel sees no data
+    jitter = 1e-12 * normal.diagonal(dim1=1, dim2=2).sum(-1).clamp_min(1.0)
+    normal = normal + jitter[:, None, None] * torch.eye(d * k, dtype=f.dtype, device=f.device)
+    rhs = g.transpose(1, 2) @ problem.deltas                              # (R, dK, D)
+    sol = torch.linalg.solve(normal, rhs)
+    return sol.reshape(r, d, k, -1).permute(0, 3, 1, 2).contiguous()
+
+
+def _sym_pow(m: torch.Tensor, power: float) -> torch.Tensor:
+    """m^power for a batch of symmetric PSD matrices (eigenvalues floored for stability)."""
+    w, v = torch.linalg.eigh(m)
+    w = w.clamp_min(w.amax(-1, keepdim=True) * 1e-12 + torch.finfo(m.dtype).tiny)
+    return (v * w.pow(power)[..., None, :]) @ v.transpose(-1, -2)
+
+
+def rebalance(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor):
+    """The exact minimiser of the objective over the gauge H → HA, ε → A⁻¹ε.
+
+    The data term Σ||Hε − Δ||² does not change under any invertible (d × d) A, while Eq. 2 becomes
+    λ[tr(W⁻¹C_ε) + tr(W C_θ)] with W = AAᵀ, C_ε = Σ εεᵀ and C_θ = Σ_k Θ^k S Θ^kᵀ. Its minimiser is
+    the matrix geometric mean W = C_θ^{-1/2}(C_θ^{1/2} C_ε C_θ^{1/2})^{1/2} C_θ^{-1/2}. Plain
+    alternation moves along this flat direction only very slowly; solving it in closed form
+    each iteration is what makes ALS converge in tens rather than thousands of iterations.
+
+    Args:
+        theta: (R, D, d, K).
+        eps: (R, E, d).
+        smooth: (K, K).
+
+    Returns:
+        (theta A (R, D, d, K), A⁻¹ ε (R, E, d)).
+    """
+    c_eps = eps.transpose(1, 2) @ eps                                    # (R, d, d)
+    c_theta = torch.einsum("rkaj,jl,rkbl->rab", theta, smooth, theta)
+    ridge = 1e-12 * c_theta.diagonal(dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
+    c_theta = c_theta + ridge[:, None, None] * torch.eye(c_theta.shape[-1], dtype=theta.dtype,
+                                                          device=theta.device)
+    root = _sym_pow(c_theta, 0.5)
+    inv_root = _sym_pow(c_theta, -0.5)
+    w = inv_root @ _sym_pow(root @ c_eps @ root, 0.5) @ inv_root
+    a = _sym_pow(0.5 * (w + w.transpose(-1, -2)), 0.5)
+    a_inv = _sym_pow(0.5 * (w + w.transpose(-1, -2)), -0.5)
+    theta = torch.einsum("rkaj,rab->rkbj", theta, a)
+    eps = (a_inv @ eps.transpose(1, 2)).transpose(1, 2)
+    return theta, eps
+
+
+def regulariser(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor, lam: float,
+                smooth_weight: float = 1.0) -> torch.Tensor:
+    """Eq. 2: λ Σ||ε||² + λ Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F.
+
+    Args:
+        theta: (R, D, d, K).
+        eps: (R, E, d).
+        smooth: (K, K) smoothness matrix.
+        smooth_weight: scale of the smoothness term (E'/E for a minibatch of E' edges).
+
+    Returns:
+        (R,) regulariser.
+    """
+    smooth_term = torch.einsum("rkaj,jl,rkal->r", theta, smooth, theta)
+    return lam * eps.pow(2).sum((1, 2)) + lam * smooth_weight * smooth_term
+
+
+def random_theta(restarts: int, dim: int, d: int, num_kernels: int, *, dtype, device,
+                 generator: torch.Generator) -> torch.Tensor:
+    """Random initial Θ for each restart: (R, D, d, K) standard normal."""
+    return torch.randn(restarts, dim, d, num_kernels, generator=generator,
+                       dtype=dtype).to(device)

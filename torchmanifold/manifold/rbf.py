@@ -1,0 +1,58 @@
+"""Radial basis function features of the tangent-space model (§III-C).
+
+f^k(x) = exp(-||x - μ_k||² / (2σ²)), with centres μ from k-means on the data and one bandwidth σ
+set to twice the mean distance from each centre to its nearest other centre, which keeps the space
+between kernels covered.
+"""
+from __future__ import annotations
+
+import torch
+from sklearn.cluster import KMeans
+
+
+def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Tensor:
+    """K-means centres of the data.
+
+    Args:
+        x: (N, D) data, N >= num_kernels.
+        num_kernels: K.
+        seed: k-means initialisation seed.
+
+    Returns:
+        (K, D) centres, same dtype and device as ``x``.
+    """
+    km = KMeans(n_clusters=num_kernels, n_init=10, random_state=seed)
+    km.fit(x.detach().cpu().double().numpy())
+    return torch.as_tensor(km.cluster_centers_, dtype=x.dtype, device=x.device)
+
+
+def bandwidth(centres: torch.Tensor) -> torch.Tensor:
+    """σ = 2 × the mean distance from each centre to its nearest other centre.
+
+    Args:
+        centres: (K, D), K >= 2.
+
+    Returns:
+        () scalar tensor.
+    """
+    dist = torch.cdist(centres, centres)
+    dist.fill_diagonal_(float("inf"))
+    return 2.0 * dist.min(dim=1).values.mean()
+
+
+def rbf_features(x: torch.Tensor, centres: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
+    """Gaussian RBF features.
+
+    Args:
+        x: (B, D) states.
+        centres: (K, D) centres μ.
+        sigma: () bandwidth σ.
+
+    Returns:
+        (B, K) features f(x).
+    """
+    sq = (x.unsqueeze(-2) - centres).pow(2).sum(-1)  # (B, K); differentiable, unlike cdist at 0
+    return torch.exp(-sq / (2.0 * sigma * sigma))
+
+
+__all__ = ["kmeans_centres", "bandwidth", "rbf_features"]

@@ -1,0 +1,7 @@
+"""Skills: robot + task cost + target sampler + the oracle that resolves redundancy."""
+from .oracle import OracleSettings, OracleSolution, solve_batch
+from .registry import available_skills, load_skill
+from .skill import Skill, SkillData
+
+__all__ = ["OracleSettings", "OracleSolution", "solve_batch", "available_skills", "load_skill",
+           "Skill", "SkillData"]

@@ -1,0 +1,313 @@
+"""The oracle: batched numerical redundancy resolution, min J(q) s.t. f(q) = x, l <= q <= u.
+
+This is the expensive optimisation whose solutions the paper learns from (§V-A1, §VI-A). It is a
+sequential quadratic programme solved for every target and every start at once:
+
+- the exact Hessian of the Lagrangian J + λᵀc from autograd, with c(q) = f(q) − x;
+- a null-space step: a Gauss–Newton step onto the constraint, plus a Newton step for the cost in
+  the constraint's null space, whose reduced Hessian is eigen-clamped positive so that every step
+  descends;
+- joint limits by an active set: a joint that reaches a bound is held there, and released when its
+  multiplier says the cost wants it back inside;
+- an ℓ1 merit function J + ρ||c||₁ with a batched backtracking line search (all trial steps in one
+  evaluation).
+
+Several starts per target guard against local optima; the best feasible, converged start wins,
+and when the two best *distinct* local optima are nearly equal in cost the target is flagged as a
+tie: its solution set splits into sheets there and the data is not one smooth manifold.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+Func = "callable (B, D) -> (B,) or (B, m)"
+
+
+@dataclass(frozen=True)
+class OracleSettings:
+    """Settings of :func:`solve_batch`.
+
+    Attributes:
+        starts: random starts per target (besides the given initial guesses).
+        max_iter: SQP iterations at most.
+        residual_tol: a start is feasible when ||f(q) − x|| <= residual_tol (the paper's 1e-6).
+        stationarity_tol: converged when the reduced gradient's norm is below it (relative to
+            1 + |∇J|).
+        tie_tol: two distinct optima tie when their costs differ by less than
+            tie_tol · (1 + |J|).
+        distinct_tol: optima closer than this (joint-space norm) are the same optimum.
+        line_search_steps: trial step sizes 1, 1/2, ..., 2^-(n-1).
+    """
+
+    starts: int = 16
+    max_iter: int = 100
+    residual_tol: float = 1e-6
+    stationarity_tol: float = 1e-8
+    tie_tol: float = 1e-4
+    distinct_tol: float = 1e-3
+    line_search_steps: int = 12
+
+
+@dataclass
+class OracleSolution:
+    """Batched oracle result for B targets.
+
+    Attributes:
+        q: (B, D) the best solution (NaN where no start succeeded).
+        ok: (B,) bool, feasible (residual <= tol) and converged.
+        cost: (B,) J(q).
+        residual: (B,) ||f(q) − x||.
+        iterations: (B,) SQP iterations of the winning start.
+        tie: (B,) bool, the two best distinct local optima are nearly equal in cost.
+        cost_gap: (B,) cost of the second best distinct optimum minus the best (inf if none).
+        starts_ok: (B,) number of successful starts.
+    """
+
+    q: torch.Tensor
+    ok: torch.Tensor
+    cost: torch.Tensor
+    residual: torch.Tensor
+    iterations: torch.Tensor
+    tie: torch.Tensor
+    cost_gap: torch.Tensor
+    starts_ok: torch.Tensor
+
+
+def _derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor):
+    """Cost, constraint, their first derivatives and the Lagrangian Hessian, by autograd.
+
+    Args:
+        q: (P, D) points; target: (P, m); lam: (P, m) multiplier estimates.
+
+    Returns:
+        J (P,), c (P, m), ∇J (P, D), A = ∂c/∂q (P, m, D), W = ∇²(J + λᵀc) (P, D, D).
+    """
+    with torch.enable_grad():
+        q = q.detach().requires_grad_(True)
+        j = cost(q)
+        c = task(q) - target
+        m, dim = c.shape[1], q.shape[1]
+        grad_j = torch.autograd.grad(j.sum(), q, create_graph=True)[0]
+        rows = [torch.autograd.grad(c[:, i].sum(), q, create_graph=True)[0] for i in range(m)]
+        a = torch.stack(rows, dim=1)
+        grad_l = grad_j + (a * lam[:, :, None]).sum(1)
+        hess = [torch.autograd.grad(grad_l[:, i].sum(), q, retain_graph=True,
+                                    allow_unused=True)[0] for i in range(dim)]
+    hess = torch.stack([h if h is not None else torch.zeros_like(q) for h in hess], dim=1)
+    hess = 0.5 * (hess + hess.transpose(1, 2))
+    return j.detach(), c.detach(), grad_j.detach(), a.detach(), hess.detach()
+
+
+def _merit(q, cost, task, target, rho):
+    with torch.no_grad():
+        return cost(q) + rho * (task(q) - target).abs().sum(-1)
+
+
+@dataclass
+class _SQPState:
+    """Per-row state of the SQP: (P, ...) tensors."""
+
+    q: torch.Tensor
+    lam: torch.Tensor
+    rho: torch.Tensor
+    at_lower: torch.Tensor
+    at_upper: torch.Tensor
+    stalls: torch.Tensor
+    best_resid: torch.Tensor
+
+
+def _sqp_step(st: _SQPState, target, cost, task, lower, upper, alphas, settings: OracleSettings):
+    """One SQP iteration for the rows of ``st``.
+
+    Returns:
+        (new state, converged (P,) bool, broken (P,) bool).
+    """
+    q = st.q
+    p, dim = q.shape
+    m = target.shape[1]
+    eye = torch.eye(dim, dtype=q.dtype, device=q.device)
+    j, c, g, a, w = _derivatives(q, cost, task, target, st.lam)
+    # a start whose derivatives blew up (a degenerate pose) is abandoned, not propagated
+    broken = ~(torch.isfinite(w).flatten(1).all(1) & torch.isfinite(g).all(1)
+               & torch.isfinite(a).flatten(1).all(1) & torch.isfinite(c).all(1))
+    w = torch.where(broken[:, None, None], eye.expand_as(w), w)
+    g = torch.where(broken[:, None], torch.zeros_like(g), g)
+    a = torch.where(broken[:, None, None], torch.zeros_like(a), a)
+    c = torch.where(broken[:, None], torch.zeros_like(c), c)
+    at_lower, at_upper = st.at_lower, st.at_upper
+    fixed = at_lower | at_upper                                          # (P, D)
+    # constraint rows plus one row per held joint; their null space is where the cost moves
+    a_hat = torch.cat([a, torch.diag_embed(fixed.to(q.dtype))], dim=1)   # (P, m + D, D)
+    u, s, vh = torch.linalg.svd(a_hat, full_matrices=False)
+    rank_tol = 1e-10 * s[:, :1].clamp_min(1.0)
+    inv_s = torch.where(s > rank_tol, 1.0 / s, torch.zeros_like(s))
+    rhs = torch.cat([c, torch.zeros_like(q)], dim=1)
+    dq_range = -((vh.transpose(1, 2) * inv_s[:, None, :])
+                 @ (u.transpose(1, 2) @ rhs[..., None])).squeeze(-1)  # Gauss–Newton onto f = x
+    null = (s <= rank_tol).to(q.dtype)                                   # (P, D)
+    z = vh.transpose(1, 2) * null[:, None, :]                            # null basis, zero cols
+    red_h = z.transpose(1, 2) @ w @ z + torch.diag_embed(1.0 - null)
+    ev, evec = torch.linalg.eigh(red_h)
+    floor = 1e-8 * ev.abs().amax(-1, keepdim=True).clamp_min(1.0)
+    ev = ev.abs().clamp_min(floor)               # flip negative curvature: always a descent step
+    red_g = z.transpose(1, 2) @ (g + (w @ dq_range[..., None]).squeeze(-1))[..., None]
+    step_null = -(evec @ ((evec.transpose(1, 2) @ red_g) / ev[..., None]))
+    dq = dq_range + (z @ step_null).squeeze(-1)
+    dq = torch.where(fixed, torch.zeros_like(dq), dq)
+    # multipliers by (ridged) least squares on the free joints: ∇J + Aᵀλ ⟂ free directions;
+    # the ridge bounds λ where the free joints barely move the task point
+    free = (~fixed).to(q.dtype)
+    af = a * free[:, None, :]
+    ridge = 1e-8 * a.flatten(1).pow(2).sum(-1).clamp_min(1e-24)
+    gram = af @ af.transpose(1, 2) + ridge[:, None, None] * torch.eye(m, dtype=q.dtype,
+                                                                     device=q.device)
+    lam = -torch.linalg.solve(gram, af @ (g * free)[..., None]).squeeze(-1)
+    rho = torch.maximum(st.rho, 2.0 * lam.abs().amax(-1) + 1e-3)
+    # converged: feasible, stationary in the free null space, and no held joint wants release
+    gnorm = 1 + g.norm(dim=-1, keepdim=True)
+    grad_l = g + (a * lam[:, :, None]).sum(1)
+    release_lo = at_lower & (grad_l < -settings.stationarity_tol * gnorm)
+    release_up = at_upper & (grad_l > settings.stationarity_tol * gnorm)
+    settled = ~(release_lo | release_up).any(-1)
+    feasible = c.norm(dim=-1) <= 1e-3 * settings.residual_tol
+    # while infeasible, a held joint is also released when the unconstrained Gauss–Newton step
+    # towards f = x would move it inside: a bound must not block the way to feasibility
+    dq_all = -(torch.linalg.pinv(a, atol=1e-10) @ c[..., None]).squeeze(-1)
+    release_lo = release_lo | (at_lower & ~feasible[:, None] & (dq_all > 0))
+    release_up = release_up | (at_upper & ~feasible[:, None] & (dq_all < 0))
+    stationary = (z.transpose(1, 2) @ g[..., None]).squeeze(-1).norm(dim=-1) \
+        <= settings.stationarity_tol * gnorm.squeeze(-1)
+    tiny_step = dq.norm(dim=-1) <= 1e-13 * (1 + q.norm(dim=-1))
+    converged = feasible & settled & (stationary | tiny_step) & ~broken
+    at_lower, at_upper = at_lower & ~release_lo, at_upper & ~release_up
+    # the largest step that keeps the free joints within their limits, then backtracking on the
+    # ℓ1 merit J + ρ||c||₁ with every trial step evaluated in one batch
+    room = torch.where(dq > 0, (upper - q) / dq.clamp_min(1e-300),
+                       torch.where(dq < 0, (lower - q) / dq.clamp_max(-1e-300),
+                                   torch.full_like(q, math.inf)))
+    alpha_max = room.amin(-1).clamp(0.0, 1.0)                            # (P,)
+    trial = torch.minimum(alphas[:, None], alpha_max[None, :])          # (S, P)
+    cand = torch.minimum(torch.maximum(q[None] + trial[..., None] * dq[None], lower), upper)
+    n_trial = len(alphas)
+    phi = _merit(cand.reshape(-1, dim), cost, task, target.repeat(n_trial, 1),
+                 rho.repeat(n_trial)).reshape(n_trial, p)
+    phi0 = j + rho * c.abs().sum(-1)
+    slope = ((g * dq).sum(-1) - rho * c.abs().sum(-1)).clamp_max(0.0)
+    armijo = phi <= phi0[None] + 1e-4 * trial * slope[None]
+    first = torch.where(armijo.any(0), armijo.float().argmax(0),
+                        torch.full_like(alpha_max, n_trial - 1, dtype=torch.long))
+    alpha = trial.gather(0, first[None]).squeeze(0)
+    alpha = torch.where(converged | broken, torch.zeros_like(alpha), alpha)
+    q_new = torch.minimum(torch.maximum(q + alpha[:, None] * dq, lower), upper)
+    # joints that reached a bound are held there
+    hit = (alpha >= alpha_max - 1e-15)[:, None] & (room <= alpha_max[:, None] + 1e-15) & ~fixed
+    at_lower = at_lower | (hit & (dq < 0))
+    at_upper = at_upper | (hit & (dq > 0))
+    q_new = torch.where(at_lower, lower.expand_as(q_new), q_new)
+    q_new = torch.where(at_upper, upper.expand_as(q_new), q_new)
+    # infeasible and the residual no longer improving: a local minimum of infeasibility (usually
+    # pinned at the limits) that this start will not leave; abandon it to save the iterations
+    resid = c.norm(dim=-1)
+    improved = resid < 0.99 * st.best_resid
+    stalls = torch.where(improved | feasible, torch.zeros_like(st.stalls), st.stalls + 1)
+    broken = broken | (stalls >= 8)
+    best = torch.minimum(st.best_resid, resid)
+    return _SQPState(q_new, lam, rho, at_lower, at_upper, stalls, best), converged, broken
+
+
+def _sqp(q: torch.Tensor, target: torch.Tensor, cost, task, lower, upper,
+         settings: OracleSettings):
+    """Run the SQP from every row of q; each iteration works only on the rows still running.
+
+    Args:
+        q: (P, D) starts; target: (P, m).
+
+    Returns:
+        (q (P, D), J (P,), residual (P,), converged (P,) bool, iterations (P,)).
+    """
+    p, dim = q.shape
+    m = target.shape[1]
+    st = _SQPState(torch.minimum(torch.maximum(q, lower), upper),
+                   torch.zeros(p, m, dtype=q.dtype, device=q.device),
+                   torch.ones(p, dtype=q.dtype, device=q.device), q <= lower, q >= upper,
+                   torch.zeros(p, dtype=torch.long, device=q.device),
+                   torch.full((p,), math.inf, dtype=q.dtype, device=q.device))
+    done = torch.zeros(p, dtype=torch.bool, device=q.device)
+    dead = torch.zeros(p, dtype=torch.bool, device=q.device)
+    iters = torch.zeros(p, dtype=torch.long, device=q.device)
+    alphas = 0.5 ** torch.arange(settings.line_search_steps, dtype=q.dtype, device=q.device)
+    for _ in range(settings.max_iter):
+        idx = (~done & ~dead).nonzero().squeeze(-1)
+        if idx.numel() == 0:
+            break
+        sub = _SQPState(*(getattr(st, f)[idx] for f in _SQPState.__dataclass_fields__))
+        sub, conv, broken = _sqp_step(sub, target[idx], cost, task, lower, upper, alphas, settings)
+        for name in _SQPState.__dataclass_fields__:
+            getattr(st, name)[idx] = getattr(sub, name)
+        done[idx] = conv
+        dead[idx] = broken
+        iters[idx] += (~conv & ~broken).long()
+    with torch.no_grad():
+        j = cost(st.q)
+        resid = (task(st.q) - target).norm(dim=-1)
+    return st.q, j, resid, done, iters
+
+
+def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: torch.Tensor,
+                settings: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
+                generator: torch.Generator | None = None) -> OracleSolution:
+    """Solve min J(q) s.t. f(q) = x, l <= q <= u for every target, from several starts.
+
+    Args:
+        target: (B, m) task-space targets x.
+        cost: J, (P, D) -> (P,), differentiable twice.
+        task: f, (P, D) -> (P, m), differentiable twice.
+        lower, upper: (D,) finite joint limits.
+        settings: solver settings.
+        initial: optional (S0, D) starts tried for every target in addition to the random ones.
+        generator: random starts, uniform within the limits.
+
+    Returns:
+        The best solution per target and its flags.
+    """
+    b, m = target.shape
+    dim = lower.shape[0]
+    dtype, device = target.dtype, target.device
+    lower, upper = lower.to(dtype=dtype, device=device), upper.to(dtype=dtype, device=device)
+    u = torch.rand(b, settings.starts, dim, generator=generator, dtype=dtype).to(device)
+    starts = lower + u * (upper - lower)
+    if initial is not None:
+        init = initial.to(dtype=dtype, device=device)[None].expand(b, -1, -1)
+        starts = torch.cat([init, starts], dim=1)
+    s = starts.shape[1]
+    tgt = target[:, None, :].expand(b, s, m).reshape(b * s, m)
+    q, j, resid, done, iters = _sqp(starts.reshape(b * s, dim), tgt, cost, task, lower, upper,
+                                    settings)
+    q, j, resid = q.reshape(b, s, dim), j.reshape(b, s), resid.reshape(b, s)
+    good = done.reshape(b, s) & (resid <= settings.residual_tol) & torch.isfinite(j)
+    j_masked = torch.where(good, j, torch.full_like(j, math.inf))
+    order = torch.argsort(j_masked, dim=1)
+    best = order[:, 0]
+    rows = torch.arange(b, device=device)
+    q_best = q[rows, best]
+    j_best = j_masked[rows, best]
+    # the second best *distinct* optimum: the cheapest good start far from the best one
+    far = (q - q_best[:, None, :]).norm(dim=-1) > settings.distinct_tol
+    j_other = torch.where(good & far, j, torch.full_like(j, math.inf)).amin(1)
+    gap = j_other - j_best
+    ok = good.any(1)
+    tie = ok & (gap <= settings.tie_tol * (1 + j_best.abs()))
+    nan = torch.full_like(q_best, math.nan)
+    return OracleSolution(
+        q=torch.where(ok[:, None], q_best, nan),
+        ok=ok,
+        cost=torch.where(ok, j_best, torch.full_like(j_best, math.nan)),
+        residual=resid[rows, best],
+        iterations=iters.reshape(b, s)[rows, best],
+        tie=tie,
+        cost_gap=torch.where(ok, gap, torch.full_like(gap, math.inf)),
+        starts_ok=good.sum(1),
+    )

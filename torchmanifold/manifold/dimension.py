@@ -3,12 +3,11 @@
 Models of d = 1 … D−1 are fitted on part of the neighbour pairs and scored on the held-out pairs
 by the fraction of their differences that the learnt tangent space does not explain,
 e(d) = Σ ||(I − P(x̄)) Δ||² / Σ ||Δ||². e falls steeply while d is below the intrinsic dimension
-and flattens after it; the elbow — the dimension that lowers e by the largest factor — is the
-choice.
+and flattens after it; the elbow — the first d after which one more dimension explains less
+than 1 % of the held-out differences — is the choice.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -63,18 +62,21 @@ def heldout_error(model: TangentSpaceModel, states: torch.Tensor, edges: torch.T
     return float((delta - along.squeeze(-1)).pow(2).sum() / delta.pow(2).sum())
 
 
-def elbow(errors: list[float]) -> int:
-    """Index (into ``errors``, for d = 1 … D−1) of the elbow: the d whose added dimension lowers
-    the held-out error by the largest factor, log e(d−1) − log e(d) with e(0) = 1. Beyond it
-    extra dimensions only shave a little off an already small error."""
-    e = [1.0] + [max(float(v), 1e-12) for v in errors]
-    gains = [math.log(e[i - 1]) - math.log(e[i]) for i in range(1, len(e))]
-    return max(range(len(gains)), key=lambda i: gains[i])
+def elbow(errors: list[float], tol: float = 0.01) -> int:
+    """Index (into ``errors``, for d = 1 … D−1) of the elbow: the first d after which one more
+    dimension explains less than ``tol`` of the held-out differences, e(d) − e(d+1) < tol, with
+    e(D) = 0 (a D-dimensional tangent space explains everything)."""
+    e = [float(v) for v in errors] + [0.0]
+    for i in range(len(errors)):
+        if e[i] - e[i + 1] < tol:
+            return i
+    return len(errors) - 1
 
 
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
-                     tol: float = 1e-4, folds: int = 3, dims=None) -> DimensionChoice:
+                     tol: float = 1e-4, folds: int = 3, dims=None,
+                     elbow_tol: float = 0.01) -> DimensionChoice:
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
@@ -83,6 +85,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         num_kernels: K for every model.
         folds: number of folds over the edges.
         dims: dimensions to try (default 1 … D−1).
+        elbow_tol: the share of held-out difference energy one more dimension must explain.
 
     Returns:
         The choice and its table.
@@ -117,5 +120,5 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
             fit_err.append(history.error)
         errors.append(sum(held) / len(held))
         train_errors.append(sum(fit_err) / len(fit_err))
-    choice = dims[elbow(errors)]
+    choice = dims[elbow(errors, elbow_tol)]
     return DimensionChoice(d=choice, dims=dims, errors=errors, train_errors=train_errors)

@@ -48,8 +48,8 @@ class FitSettings:
     num_kernels: int
     lam: float = 1e-3
     restarts: int = 3
-    max_iter: int = 200
-    tol: float = 1e-6
+    max_iter: int = 300
+    tol: float = 1e-4
     solver: str = "als"
     seed: int = 0
     batch_size: int = 512
@@ -212,8 +212,8 @@ def fit_als(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings
 
 def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float = 1e-3,
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
-                 space: str = "auto", radius: float | None = None, max_iter: int = 200,
-                 tol: float = 1e-6, batch_size: int = 512, lr: float = 0.02,
+                 space: str = "auto", radius: float | None = None, max_iter: int = 300,
+                 tol: float = 1e-4, batch_size: int = 512, lr: float = 0.02,
                  trainer_kwargs: dict | None = None, meta: dict | None = None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 

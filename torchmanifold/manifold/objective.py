@@ -26,9 +26,10 @@ class TangentProblem:
     """The data of the fitting problem, built once per data set.
 
     Attributes:
-        deltas: (E, D) neighbour differences Δ_e.
+        deltas: (E, D) neighbour differences Δ_e, in units of their RMS length.
         features: (E, K) RBF features at the pair midpoints f(x̄_e).
-        smooth: (K, K) PSD matrix S with Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F = Σ_rows θᵀ S θ.
+        smooth: (K, K) PSD matrix S with Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F = Σ_rows θᵀ S θ,
+            scaled by E / (number of edge pairs).
         scale: Σ_e ||Δ_e||², for the normalised error.
     """
 
@@ -70,6 +71,11 @@ def build_problem(states: torch.Tensor, edges: torch.Tensor, centres: torch.Tens
                   sigma: torch.Tensor) -> TangentProblem:
     """Assemble the fitting problem from states and a neighbourhood graph.
 
+    So that λ means the same for any data scale and graph density, the differences are measured
+    in units of their RMS length and the smoothness term is averaged per pair of edges that share
+    a point (relative to the number of edges). With raw units λ = 1e-3 would regularise data in
+    radians far harder than data in degrees; the tangent spaces do not depend on the unit.
+
     Args:
         states: (N, D) training states.
         edges: (E, 2) neighbour pairs.
@@ -79,9 +85,12 @@ def build_problem(states: torch.Tensor, edges: torch.Tensor, centres: torch.Tens
     e = edges.to(states.device)
     xi, xj = states[e[:, 0]], states[e[:, 1]]
     deltas = xj - xi
+    deltas = deltas / deltas.pow(2).sum(-1).mean().sqrt()
     features = rbf_features(0.5 * (xi + xj), centres, sigma)  # at midpoints: a centred estimate
-    return TangentProblem(deltas=deltas, features=features,
-                          smooth=smoothness_matrix(features, e, states.shape[0]),
+    degree = torch.bincount(e.reshape(-1), minlength=states.shape[0]).to(states.dtype)
+    pairs = float((degree * (degree - 1) / 2).sum().clamp_min(1.0))
+    smooth = smoothness_matrix(features, e, states.shape[0]) * (e.shape[0] / pairs)
+    return TangentProblem(deltas=deltas, features=features, smooth=smooth,
                           scale=float(deltas.pow(2).sum()))
 
 

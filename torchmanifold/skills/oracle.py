@@ -311,3 +311,29 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
         cost_gap=torch.where(ok, gap, torch.full_like(gap, math.inf)),
         starts_ok=good.sum(1),
     )
+
+
+def solution_tangent(q: torch.Tensor, target: torch.Tensor, cost, task) -> torch.Tensor:
+    """Tangent of the solution manifold x ↦ q*(x) at interior optima, by the implicit function
+    theorem on the KKT system [W Aᵀ; A 0] [dq; dλ] = [0; dx].
+
+    Args:
+        q: (B, D) optimal states (no joint at a limit); target: (B, m) their task points.
+
+    Returns:
+        (B, D, m) dq*/dx, whose columns span the true tangent space of the skill manifold.
+    """
+    with torch.no_grad():
+        zero = torch.zeros_like(target)
+        _, _, g, a, _ = _derivatives(q, cost, task, target, zero)
+        lam = -torch.linalg.lstsq(a.transpose(1, 2), g[..., None]).solution.squeeze(-1)
+    _, _, _, a, w = _derivatives(q, cost, task, target, lam)
+    b, dim = q.shape
+    m = target.shape[1]
+    kkt = torch.zeros(b, dim + m, dim + m, dtype=q.dtype, device=q.device)
+    kkt[:, :dim, :dim] = w
+    kkt[:, :dim, dim:] = a.transpose(1, 2)
+    kkt[:, dim:, :dim] = a
+    rhs = torch.zeros(b, dim + m, m, dtype=q.dtype, device=q.device)
+    rhs[:, dim:, :] = torch.eye(m, dtype=q.dtype, device=q.device)
+    return torch.linalg.solve(kkt, rhs)[:, :dim, :]

@@ -1,0 +1,3 @@
+progress:
+  _target_: torchmanifold.pipeline.callbacks.ObjectiveProgress
+  every: 20            # print the objective every this many epochs

@@ -1,0 +1,1 @@
+# no experiment logger (logger=none); the checkpoint and the figure are still written

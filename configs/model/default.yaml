@@ -1,0 +1,19 @@
+# Tangent-space model and its fitting (§III). Names follow tm.fit_manifold.
+d: 2                   # manifold dimension, or "auto" (cross-validated elbow, §III-D)
+num_kernels: 10        # K RBF kernels
+lambda: 1.0e-3         # λ of Eq. 2
+restarts: 3            # random restarts, the best is kept
+neighbours: 6          # initial k of the neighbourhood graph (grown until connected)
+space: auto            # neighbours in "task" space, "state" space, or "auto"
+solver: als            # "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)
+max_iter: 200          # epochs at most
+tol: 1.0e-4            # stop when no restart's objective fell by more than tol (relative)
+batch_size: 512        # autograd: edges per minibatch
+lr: 0.02               # autograd: Adam learning rate
+
+# the LightningModule; it receives the problem, Θ0 and the settings (built by the pipeline)
+module:
+  _target_: torchmanifold.manifold.lightning.ManifoldFitModule
+  _partial_: true
+  gauge_step: true     # autograd: closed-form gauge step after each epoch
+  min_epochs: 5        # autograd: epochs before the tolerance is checked

@@ -1,0 +1,50 @@
+# Train the tangent-space model of a skill manifold (DESIGN §7, lightning-hydra-template style).
+#
+#   python train.py                                   # arm3 / arm3_min_norm, d=2, K=10
+#   python train.py robot=kuka model.d=4 model.num_kernels=20
+#   python train.py robot=arm3 skill=arm3_weighted model.d=auto
+#   python train.py experiment=kuka
+#
+# The robot config chooses its default skill (robot/<name>.yaml puts `skill` in the defaults
+# list); `skill=<name>` overrides it, and a skill of another robot is rejected.
+defaults:
+  - robot: arm3
+  - model: default
+  - trainer: default
+  - logger: tensorboard
+  - callbacks: default
+  - _self_
+  - experiment: null
+
+task_name: train
+
+# seed of k-means, of the random restarts and of the held-out edge split
+seed: 0
+
+data:
+  n: 100                 # training points (oracle solutions)
+  seed: 0                # seed of the targets (or of the pool subsample) and the oracle's starts
+  cache_dir: ${oc.env:TORCHMANIFOLD_DATA,data}
+  progress: true         # the oracle's progress bar
+
+eval:
+  # held-out tangent error: "pool" = the skill's pool points not used for training
+  # (arm3_min_norm's grid), "edges" = a random share of the neighbour pairs kept out of training,
+  # "auto" = pool when the skill has one, edges otherwise; "none" = skip.
+  heldout: auto
+  heldout_fraction: 0.1  # share of the edges held out ("edges")
+  figure: true           # tangent-field figure (PNG beside the checkpoint and in TensorBoard)
+  figure_points: 400     # at most this many states get arrows
+
+paths:
+  output_dir: ${hydra:runtime.output_dir}
+  checkpoint: ${paths.output_dir}/checkpoints/model.pt
+
+hydra:
+  job:
+    chdir: false         # keep the working directory, so ./data is the repository's data/
+  run:
+    dir: outputs/${task_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${task_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,19 @@
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def arm3_data():
+    """arm3_min_norm: the 651-point grid solved by the oracle and the 100-point training subset."""
+    import torchmanifold as tm
+
+    skill = tm.load_skill("arm3_min_norm")
+    return skill, skill.pool_dataset(progress=False), skill.dataset(100, seed=0, progress=False)

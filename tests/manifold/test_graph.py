@@ -1,0 +1,96 @@
+import pytest
+import torch
+
+from torchmanifold.manifold.graph import GraphNotConnectedError, neighbourhood_graph
+from torchmanifold.manifold.objective import smoothness_matrix
+
+
+def _components(n, edges):
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+    for i, j in edges.tolist():
+        parent[find(i)] = find(j)
+    return len({find(i) for i in range(n)})
+
+
+def test_knn_graph_grows_until_connected():
+    g = torch.Generator().manual_seed(0)
+    a = torch.randn(30, 2, generator=g, dtype=torch.float64)
+    b = torch.randn(30, 2, generator=g, dtype=torch.float64) + torch.tensor([6.0, 0.0], dtype=torch.float64)
+    graph = neighbourhood_graph(torch.cat([a, b]), k=3)
+    assert _components(60, graph.edges) == 1
+    assert graph.size > 3                       # k had to grow to bridge the clusters
+    assert bool((graph.edges[:, 0] < graph.edges[:, 1]).all())
+    assert len(torch.unique(graph.edges, dim=0)) == len(graph.edges)
+
+
+def test_mean_length_is_measured_in_state_space():
+    x = torch.linspace(0, 1, 11, dtype=torch.float64)[:, None]
+    states = torch.cat([x, 3 * x], dim=1)
+    graph = neighbourhood_graph(x, states=states, k=1)
+    i, j = graph.edges.T
+    task_len = (x[j] - x[i]).norm(dim=1)
+    assert graph.mean_length == pytest.approx(float(task_len.mean()) * 10 ** 0.5, rel=1e-9)
+
+
+def test_temporal_links_always_present():
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(40, 3, generator=g, dtype=torch.float64)
+    traj = torch.arange(40) // 10
+    graph = neighbourhood_graph(x, k=2, traj=traj)
+    edges = {tuple(e) for e in graph.edges.tolist()}
+    for t in range(40 - 1):
+        if traj[t] == traj[t + 1]:
+            assert (t, t + 1) in edges
+
+
+def test_radius_graph_connected():
+    x = torch.cat([torch.linspace(0, 1, 20), torch.linspace(3, 4, 20)]).double()[:, None]
+    graph = neighbourhood_graph(x, radius=0.06)
+    assert graph.mode == "radius" and graph.size >= 2.0
+    assert _components(40, graph.edges) == 1
+
+
+def test_cannot_connect_is_a_clear_error():
+    x = torch.cat([torch.zeros(5, 2), torch.ones(5, 2) * 100]).double() + \
+        torch.randn(10, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64) * 0.01
+    with pytest.raises(GraphNotConnectedError, match="connected components"):
+        neighbourhood_graph(x, k=2, max_k=3)
+    with pytest.raises(GraphNotConnectedError):
+        neighbourhood_graph(x, radius=0.1, max_radius=1.0)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (torch.zeros(1, 2, dtype=torch.float64), "at least 2 rows"),
+    (torch.zeros(5, dtype=torch.float64), "shape"),
+    (torch.tensor([[0.0, float("nan")], [1.0, 1.0]], dtype=torch.float64), "NaN"),
+    (torch.zeros(0, 3, dtype=torch.float64), "at least 2 rows"),
+])
+def test_bad_points(bad, match):
+    with pytest.raises(ValueError, match=match):
+        neighbourhood_graph(bad)
+
+
+def test_bad_k():
+    with pytest.raises(ValueError, match="k"):
+        neighbourhood_graph(torch.rand(5, 2, dtype=torch.float64), k=0)
+
+
+def test_smoothness_matrix_matches_pair_enumeration():
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(25, 2, generator=g, dtype=torch.float64)
+    graph = neighbourhood_graph(x, k=3)
+    f = torch.rand(len(graph.edges), 4, generator=g, dtype=torch.float64)
+    brute = torch.zeros(4, 4, dtype=torch.float64)
+    for i in range(25):
+        star = [e for e, (a, b) in enumerate(graph.edges.tolist()) if i in (a, b)]
+        for u in range(len(star)):
+            for v in range(u + 1, len(star)):
+                diff = f[star[u]] - f[star[v]]
+                brute += torch.outer(diff, diff)
+    assert torch.allclose(smoothness_matrix(f, graph.edges, 25), brute, atol=1e-12)

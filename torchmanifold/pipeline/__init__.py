@@ -1,0 +1,16 @@
+"""The training pipeline behind ``train.py``: config -> data -> graph -> Lightning fit ->
+checkpoint, TensorBoard logs and a figure of the learnt tangent field.
+
+``run(cfg)`` is the whole of ``python train.py``; the other modules are its parts:
+
+- :mod:`.config`: choosing and checking the robot/skill pair and the model settings;
+- :mod:`.heldout`: the held-out set the tangent error is measured on;
+- :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure);
+- :mod:`.viz`: :func:`tangent_figure`;
+- :mod:`.callbacks`: a progress printer for the Lightning loop.
+"""
+from .config import PipelineConfigError, resolve_skill
+from .train import format_summary, run
+from .viz import tangent_figure
+
+__all__ = ["PipelineConfigError", "resolve_skill", "run", "format_summary", "tangent_figure"]

@@ -1,0 +1,117 @@
+"""Reading the training config: the robot/skill pair and the model settings."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from omegaconf import DictConfig
+
+from ..manifold.fit import SOLVERS
+from ..skills import Skill, available_skills, load_skill
+
+
+class PipelineConfigError(ValueError):
+    """A training config that names an impossible combination (a skill of another robot, a robot
+    without skills, a bad model setting)."""
+
+
+def _skills_by_robot() -> dict[str, list[str]]:
+    """Registered skill names grouped by their robot's name (loads the skills' robots)."""
+    out: dict[str, list[str]] = {}
+    for name in available_skills():
+        out.setdefault(load_skill(name).robot.name, []).append(name)
+    return out
+
+
+def _known_pairs() -> str:
+    return "; ".join(f"robot={r}: {', '.join(s)}" for r, s in sorted(_skills_by_robot().items()))
+
+
+def resolve_skill(cfg: DictConfig) -> Skill:
+    """The skill ``cfg`` asks for, checked against its robot.
+
+    ``cfg.robot.name`` is the robot; ``cfg.skill`` (``name``, ``robot``) the skill config, chosen
+    by the robot's config unless ``skill=<name>`` overrides it.
+
+    Raises:
+        PipelineConfigError: no skill for the robot (NAO, for now), or a skill of another robot.
+        ValueError: a skill name the registry does not know (from :func:`tm.load_skill`).
+    """
+    robot = cfg.robot.name
+    skill_cfg = cfg.get("skill")
+    if skill_cfg is None or skill_cfg.get("name") is None:
+        planned = list(cfg.robot.get("planned_skills") or [])
+        later = (f" (its skills {', '.join(planned)} come in a later issue)" if planned else "")
+        raise PipelineConfigError(
+            f"robot={robot}: this robot has no skill to train on yet{later}. "
+            f"Choose one of the available robot/skill pairs: {_known_pairs()}")
+    name = skill_cfg.name
+    declared = skill_cfg.get("robot")
+    if declared is not None and declared != robot:
+        raise PipelineConfigError(
+            f"skill={name} is a skill of robot {declared!r}, but robot={robot} was chosen; "
+            f"use robot={declared}, or pick a skill of {robot}. Available pairs: {_known_pairs()}")
+    skill = load_skill(name)          # ValueError listing the known names for an unknown one
+    if skill.robot.name != robot:
+        raise PipelineConfigError(
+            f"skill={name} runs on robot {skill.robot.name!r} but robot={robot} was chosen "
+            f"(configs/skill/{name}.yaml says robot: {declared!r}). Available pairs: "
+            f"{_known_pairs()}")
+    return skill
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The checked ``cfg.model`` (see configs/model/default.yaml).
+
+    Attributes:
+        d: manifold dimension, or ``"auto"``.
+        num_kernels, lam, restarts, neighbours, space, solver, max_iter, tol, batch_size, lr: as
+            in :func:`tm.fit_manifold`.
+    """
+
+    d: int | str
+    num_kernels: int
+    lam: float
+    restarts: int
+    neighbours: int
+    space: str
+    solver: str
+    max_iter: int
+    tol: float
+    batch_size: int
+    lr: float
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise PipelineConfigError(f"{name}: expected a positive integer, got {value!r}")
+    return value
+
+
+def _positive_float(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise PipelineConfigError(f"{name}: expected a positive number, got {value!r}")
+    return float(value)
+
+
+def model_config(model: DictConfig) -> ModelConfig:
+    """Check ``cfg.model`` and return it as a :class:`ModelConfig`."""
+    d = model.d
+    if not (d == "auto" or (isinstance(d, int) and not isinstance(d, bool) and d >= 1)):
+        raise PipelineConfigError(f"model.d: expected a positive integer or 'auto', got {d!r}")
+    if model.solver not in SOLVERS:
+        raise PipelineConfigError(f"model.solver: expected one of {SOLVERS}, got {model.solver!r}")
+    if model.space not in ("auto", "task", "state"):
+        raise PipelineConfigError(f"model.space: expected 'auto', 'task' or 'state', "
+                                  f"got {model.space!r}")
+    tol = model.tol
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or tol < 0:
+        raise PipelineConfigError(f"model.tol: expected a number >= 0, got {tol!r}")
+    return ModelConfig(d=d, num_kernels=_positive_int("model.num_kernels", model.num_kernels),
+                       lam=_positive_float("model.lambda", model["lambda"]),
+                       restarts=_positive_int("model.restarts", model.restarts),
+                       neighbours=_positive_int("model.neighbours", model.neighbours),
+                       space=model.space, solver=model.solver,
+                       max_iter=_positive_int("model.max_iter", model.max_iter), tol=float(tol),
+                       batch_size=_positive_int("model.batch_size", model.batch_size),
+                       lr=_positive_float("model.lr", model.lr))

@@ -43,6 +43,14 @@ paths:
 hydra:
   job:
     chdir: false         # keep the working directory, so ./data is the repository's data/
+  job_logging:
+    # Lightning gives its loggers their own console handlers (train.py imports it first, so
+    # that configuring the loggers here removes them); their records then go once through
+    # Hydra's console and train.log handlers.
+    loggers:
+      lightning: {propagate: true}
+      lightning.pytorch: {propagate: true}
+      lightning.fabric: {propagate: true}
   run:
     dir: outputs/${task_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -16,4 +16,5 @@ module:
   _target_: torchmanifold.manifold.lightning.ManifoldFitModule
   _partial_: true
   gauge_step: true     # autograd: closed-form gauge step after each epoch
-  min_epochs: 5        # autograd: epochs before the tolerance is checked
+  precondition: true   # autograd: Adam on Θ in whitened feature coordinates
+  patience: 5          # autograd: epochs over which the tolerance is averaged

@@ -82,50 +82,76 @@ class EdgeDataModule(L.LightningDataModule):
 class ManifoldFitModule(L.LightningModule):
     """Θ of R restarts fitted to a :class:`TangentProblem` by Lightning.
 
-    The module receives the problem and the initial Θ; it does not build them. Θ is the only
-    parameter; the problem's tensors are buffers (they move with the module), and so is the
-    history of the objective, so that it survives a ``ddp_spawn`` round trip.
+    The module receives the problem and the initial Θ; it does not build them. The problem's
+    tensors are buffers (they move with the module), and so is the history of the objective, so
+    that it survives a ``ddp_spawn`` round trip.
+
+    The only parameter is ``phi`` (R, D, d, K): Θ in whitened feature coordinates, Θ = Φ W with
+    W = (FᵀF/E + δI)^{-1/2} the inverse square root of the features' second moment. The objective
+    is unchanged (H_Θ(x̄) = Φ W f(x̄)), but its curvature in Φ is far better conditioned: RBF
+    features overlap, FᵀF has a condition number near 1e7 on typical data, and Adam on raw Θ
+    crawls along its small-eigenvalue directions. With ``precondition=False`` W = I and Φ = Θ.
+    The gauge step acts on the d axis (Θ → ΘA), which commutes with W, so it is applied to Φ
+    directly with the whitened smoothness matrix.
 
     Args:
         problem: the fitting data (E edges, D dims, K kernels).
         theta0: (R, D, d, K) initial Θ.
-        settings: λ, tolerance, max_iter (epochs), lr, and solver: ``"autograd"`` (minibatch
+        settings: λ, tol, max_iter (epochs), lr, and solver: ``"autograd"`` (minibatch
             E-step + Adam on Θ) or ``"als"`` (one closed-form alternation per epoch).
-        gauge_step: apply the closed-form gauge step to Θ at the end of each autograd epoch.
-        min_epochs: autograd epochs run before the tolerance is checked.
+        gauge_step: apply the closed-form gauge step at the end of each autograd epoch.
+        precondition: optimise Θ in whitened feature coordinates (autograd).
+        patience: autograd stops once, over the last ``patience`` epochs, the best objective so
+            far of every restart fell by less than ``tol`` (relative) per epoch on average.
     """
 
     def __init__(self, problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings, *,
-                 gauge_step: bool = True, min_epochs: int = 5):
+                 gauge_step: bool = True, precondition: bool = True, patience: int = 5):
         super().__init__()
         if settings.solver not in MODES:
             raise ValueError(f"settings.solver: expected one of {MODES}, got {settings.solver!r}")
         dim, k = problem.deltas.shape[1], problem.features.shape[1]
-        if (theta0.dim() != 4 or theta0.shape[1] != dim or theta0.shape[3] != k
-                or theta0.shape[2] != settings.d):
+        if (not isinstance(theta0, torch.Tensor) or theta0.dim() != 4 or theta0.shape[1] != dim
+                or theta0.shape[2] != settings.d or theta0.shape[3] != k):
             raise ValueError(f"theta0: expected shape (R, D, d, K) = (R, {dim}, {settings.d}, {k}), "
-                             f"got {tuple(theta0.shape)}")
+                             f"got {tuple(getattr(theta0, 'shape', ()))}")
+        if not isinstance(patience, int) or patience < 1:
+            raise ValueError(f"patience: expected a positive integer, got {patience!r}")
         self.settings = settings
         self.mode = settings.solver
         self.gauge_step = gauge_step
-        self.min_epochs = min_epochs
+        self.patience = patience
         self.automatic_optimization = self.mode == "autograd"
         self.scale = float(problem.scale)
-        self.theta = nn.Parameter(theta0.detach().clone())
+        dtype = problem.features.dtype
         self.register_buffer("features", problem.features.detach().clone())
         self.register_buffer("deltas", problem.deltas.detach().clone())
         self.register_buffer("smooth", problem.smooth.detach().clone())
+        if precondition and self.mode == "autograd":
+            w, w_inv = whitening(problem.features)
+        else:
+            w = w_inv = torch.eye(k, dtype=dtype, device=problem.features.device)
+        self.register_buffer("whiten", w)
+        self.register_buffer("features_white", problem.features @ w)
+        self.register_buffer("smooth_white", w @ problem.smooth @ w)
+        self.phi = nn.Parameter((theta0.detach().to(dtype) @ w_inv).contiguous())
         r = theta0.shape[0]
-        nan = torch.full((r, max(settings.max_iter, 1)), float("nan"), dtype=theta0.dtype)
+        nan = torch.full((r, max(settings.max_iter, 1)), float("nan"), dtype=dtype)
         self.register_buffer("objective_history", nan)
-        self.register_buffer("final_data", torch.full((r,), float("nan"), dtype=theta0.dtype))
+        self.register_buffer("final_data", torch.full((r,), float("nan"), dtype=dtype))
         self.register_buffer("epochs_run", torch.zeros((), dtype=torch.long))
         self.register_buffer("converged", torch.zeros((), dtype=torch.bool))
         self._als: ALSState | None = None
         self.save_hyperparameters({"settings": dataclasses.asdict(settings),
-                                   "gauge_step": gauge_step, "min_epochs": min_epochs})
+                                   "gauge_step": gauge_step, "precondition": precondition,
+                                   "patience": patience})
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def theta(self) -> torch.Tensor:
+        """(R, D, d, K) Θ = Φ W (differentiable in Φ)."""
+        return self.phi @ self.whiten
+
     @property
     def problem(self) -> TangentProblem:
         """The fitting problem on the module's device."""
@@ -135,22 +161,25 @@ class ManifoldFitModule(L.LightningModule):
     def num_edges(self) -> int:
         return self.deltas.shape[0]
 
-    def full_objective(self, theta: torch.Tensor | None = None):
-        """Full E-step at Θ, the gauge step, and the objective there.
+    def full_objective(self):
+        """Full E-step on all edges, the gauge step, and the objective there.
 
         Returns:
-            ((R, D, d, K) gauge-balanced Θ, (R,) objective, (R,) data term).
+            ((R, D, d, K) gauge-balanced Φ, (R,) objective, (R,) data term Σ||Hε − Δ||²).
         """
-        theta = self.theta.detach() if theta is None else theta
+        lam = self.settings.lam
         with torch.no_grad():
-            eps, data = e_step(theta, self.features, self.deltas, self.settings.lam)
-            theta, eps = rebalance(theta, eps, self.smooth)
-            total = data + regulariser(theta, eps, self.smooth, self.settings.lam)
-        return theta, total, data
+            phi = self.phi.detach()
+            eps, data = e_step(phi, self.features_white, self.deltas, lam)
+            if self.gauge_step:
+                phi, eps = rebalance(phi, eps, self.smooth_white)
+            total = data + regulariser(phi, eps, self.smooth_white, lam)
+        return phi, total, data
 
     def batch_loss(self, idx: torch.Tensor) -> torch.Tensor:
-        """The batch's share of the objective, differentiable in Θ with ε from a closed-form
-        E-step held fixed.
+        """The batch's share of the objective, differentiable in Θ, with ε from a closed-form
+        E-step on the batch held fixed:
+        Σ_batch ||H(x̄)ε − Δ||² + λΣ_batch||ε||² + λ(|batch|/E)·smoothness.
 
         Args:
             idx: (B,) edge indices.
@@ -159,82 +188,117 @@ class ManifoldFitModule(L.LightningModule):
             (R,) loss of each restart.
         """
         lam = self.settings.lam
-        f, delta = self.features[idx], self.deltas[idx]
+        f, delta = self.features_white[idx], self.deltas[idx]
         with torch.no_grad():
-            eps, _ = e_step(self.theta.detach(), f, delta, lam)        # (R, B, d)
-        h = tangents(self.theta, f)                                     # (R, B, D, d)
+            eps, _ = e_step(self.phi.detach(), f, delta, lam)            # (R, B, d)
+        h = tangents(self.phi, f)                                       # (R, B, D, d)
         resid = (h * eps[:, :, None, :]).sum(-1) - delta                # (R, B, D)
-        data = resid.pow(2).sum((1, 2))
-        return data + regulariser(self.theta, eps, self.smooth, lam, idx.shape[0] / self.num_edges)
+        weight = idx.shape[0] / self.num_edges
+        return resid.pow(2).sum((1, 2)) + regulariser(self.phi, eps, self.smooth_white, lam,
+                                                     weight)
 
     # ------------------------------------------------------------------ Lightning hooks
     def configure_optimizers(self):
         if self.mode == "als":
             return None
-        return torch.optim.Adam([self.theta], lr=self.settings.lr)
+        return torch.optim.Adam([self.phi], lr=self.settings.lr)
 
     def on_fit_start(self) -> None:
         if self.mode == "als":
             self._als = als_start(self.theta.detach(), self.problem, self.settings.lam)
             with torch.no_grad():
-                self.theta.copy_(self._als.theta)
+                self.phi.copy_(self._als.theta)
 
     def training_step(self, batch, batch_idx):
         if self.mode == "als":
             with torch.no_grad():
                 self._als = als_iteration(self._als, self.problem, self.settings.lam)
-                self.theta.copy_(self._als.theta)
+                self.phi.copy_(self._als.theta)
             return None
         (idx,) = batch
-        loss = self.batch_loss(idx).sum()       # restarts are independent: their sum
-        return loss
+        return self.batch_loss(idx).sum()      # restarts are independent: minimise their sum
 
     def on_train_epoch_end(self) -> None:
+        distributed = self.trainer.world_size > 1
         if self.mode == "als":
             total, data = self._als.total, self._als.data
         else:
-            theta, total, data = self.full_objective()
-            if self.gauge_step:
-                with torch.no_grad():
-                    self.theta.copy_(theta)
-                    if self.trainer.world_size > 1:   # keep every device bit-identical
-                        self.theta.copy_(self.trainer.strategy.broadcast(self.theta.detach(), 0))
-                if getattr(self, "_reset", False):
-                    opt = self.optimizers().optimizer if hasattr(self.optimizers(), "optimizer") else self.optimizers()
-                    opt.state.clear()
+            phi, total, data = self.full_objective()
+            with torch.no_grad():
+                self.phi.copy_(phi)
+                if distributed:            # the same on every device, to the last bit
+                    self.phi.copy_(self.trainer.strategy.broadcast(self.phi.detach(), 0))
         epoch = int(self.epochs_run)
-        prev = self.objective_history[:, epoch - 1] if epoch > 0 else None
         if epoch < self.objective_history.shape[1]:
             self.objective_history[:, epoch] = total
         self.final_data.copy_(data)
         self.epochs_run += 1
         best = int(torch.argmin(total))
-        sync = self.trainer.world_size > 1
         for r, v in enumerate(total):
-            self.log(f"train/objective_restart{r}", v, sync_dist=sync)
-        self.log("train/objective_best", total[best], sync_dist=sync)
-        self.log("train/error", data[best] / self.scale, sync_dist=sync)
-        if prev is not None and (self.mode == "als" or epoch + 1 >= self.min_epochs):
-            done = bool(((prev - total) <= self.settings.tol * prev.abs()).all())
-            if sync:
-                done = self.trainer.strategy.reduce_boolean_decision(done, all=True)
-            if done:
-                self.converged.fill_(True)
-                self.trainer.should_stop = True
+            self.log(f"train/objective_restart{r}", v, sync_dist=distributed)
+        self.log("train/objective_best", total[best], sync_dist=distributed)
+        self.log("train/error", data[best] / self.scale, sync_dist=distributed)
+        done = self._converged(epoch + 1)
+        if distributed:
+            done = self.trainer.strategy.reduce_boolean_decision(done, all=True)
+        if done:
+            self.converged.fill_(True)
+            self.trainer.should_stop = True
+
+    def _converged(self, n: int) -> bool:
+        """The stopping rule after n recorded epochs."""
+        hist = self.objective_history[:, :n]
+        tol = self.settings.tol
+        if self.mode == "als":          # monotone: the rule of fit_als
+            if n < 2:
+                return False
+            prev, cur = hist[:, -2], hist[:, -1]
+            return bool(((prev - cur) <= tol * prev.abs()).all())
+        p = self.patience
+        if n <= p:
+            return False
+        best = torch.cummin(hist, dim=1).values
+        before, now = best[:, -1 - p], best[:, -1]
+        return bool(((before - now) <= tol * p * before.abs()).all())
 
     # ------------------------------------------------------------------ results
+    def fitted_theta(self) -> torch.Tensor:
+        """(R, D, d, K) Θ of every restart, detached."""
+        return self.theta.detach().clone()
+
     def best_theta(self) -> torch.Tensor:
         """(D, d, K) Θ of the restart with the smallest final objective."""
-        return self.theta.detach()[self.history().best].clone()
+        return self.fitted_theta()[self.history().best]
 
     def history(self) -> FitHistory:
-        """What fitting did, as a :class:`FitHistory` (seconds left 0)."""
+        """What fitting did, as a :class:`FitHistory` (``seconds`` left 0)."""
         n = min(int(self.epochs_run), self.objective_history.shape[1])
         obj = self.objective_history[:, :n].cpu()
         best = int(torch.argmin(obj[:, -1])) if n > 0 else 0
         err = float(self.final_data[best]) / self.scale if n > 0 else float("nan")
         return FitHistory(objective=obj.tolist(), best=best, iterations=n,
                           converged=bool(self.converged), error=err)
+
+
+def whitening(features: torch.Tensor, ridge: float = 1e-6):
+    """W = (FᵀF/E + δI)^{-1/2} and W⁻¹, with δ = ridge · tr(FᵀF/E)/K, computed in float64.
+
+    Args:
+        features: (E, K).
+
+    Returns:
+        ((K, K) W, (K, K) W⁻¹), symmetric, in the features' dtype.
+    """
+    f = features.detach().double()
+    g = f.T @ f / f.shape[0]
+    k = g.shape[0]
+    g = g + ridge * g.trace() / k * torch.eye(k, dtype=g.dtype, device=g.device)
+    w, v = torch.linalg.eigh(g)
+    w = w.clamp_min(torch.finfo(g.dtype).tiny)
+    white = (v * w.rsqrt()) @ v.T
+    white_inv = (v * w.sqrt()) @ v.T
+    sym = lambda m: (0.5 * (m + m.T)).to(features.dtype)  # noqa: E731
+    return sym(white), sym(white_inv)
 
 
 @contextlib.contextmanager
@@ -286,7 +350,7 @@ def fit_lightning(problem: TangentProblem, theta0: torch.Tensor, settings: FitSe
             trainer.fit(module, datamodule=data)
     finally:
         torch.use_deterministic_algorithms(was_deterministic, warn_only=was_warn_only)
-    theta = module.theta.detach().to(theta0.device).clone()
+    theta = module.fitted_theta().to(theta0.device)
     return theta, module.history()
 
 

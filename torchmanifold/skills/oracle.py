@@ -12,7 +12,8 @@ sequential quadratic programme solved for every target and every start at once:
 - an ℓ1 merit function J + ρ||c||₁ with a batched backtracking line search (all trial steps in one
   evaluation).
 
-Several starts per target guard against local optima; the best feasible, converged start wins,
+Starts spread over the joint box, then the optima of neighbouring targets (continuation), guard
+against local optima; the best feasible, converged start wins,
 and when the two best *distinct* local optima are nearly equal in cost the target is flagged as a
 tie: its solution set splits into sheets there and the data is not one smooth manifold.
 """
@@ -40,6 +41,7 @@ class OracleSettings:
             tie_tol · (1 + |J|).
         distinct_tol: optima closer than this (joint-space norm) are the same optimum.
         line_search_steps: trial step sizes 1, 1/2, ..., 2^-(n-1).
+        neighbour_starts: second-pass starts per target from its nearest solved targets' optima.
     """
 
     starts: int = 16
@@ -49,6 +51,7 @@ class OracleSettings:
     tie_tol: float = 1e-4
     distinct_tol: float = 1e-3
     line_search_steps: int = 12
+    neighbour_starts: int = 4
 
 
 @dataclass
@@ -256,10 +259,39 @@ def _sqp(q: torch.Tensor, target: torch.Tensor, cost, task, lower, upper,
     return st.q, j, resid, done, iters
 
 
+def _multistart(target, starts, cost, task, lower, upper, settings):
+    """SQP from each of S starts per target. target: (B, m), starts: (B, S, D).
+
+    Returns:
+        q (B, S, D), J (B, S), residual (B, S), good (B, S) bool, iterations (B, S).
+    """
+    b, s, dim = starts.shape
+    tgt = target[:, None, :].expand(b, s, target.shape[1]).reshape(b * s, -1)
+    q, j, resid, done, iters = _sqp(starts.reshape(b * s, dim), tgt, cost, task, lower, upper,
+                                    settings)
+    q, j, resid = q.reshape(b, s, dim), j.reshape(b, s), resid.reshape(b, s)
+    good = done.reshape(b, s) & (resid <= settings.residual_tol) & torch.isfinite(j)
+    return q, j, resid, good, iters.reshape(b, s)
+
+
+def spread_starts(b: int, s: int, lower, upper, generator=None) -> torch.Tensor:
+    """S starts per target spread over the joint box by a scrambled Sobol sequence, whose
+    consecutive blocks cover the box far more evenly than independent uniform draws: (B, S, D)."""
+    seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=generator))
+    engine = torch.quasirandom.SobolEngine(lower.shape[0], scramble=True, seed=seed)
+    u = engine.draw(b * s, dtype=lower.dtype).to(lower.device).reshape(b, s, -1)
+    return lower + u * (upper - lower)
+
+
 def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: torch.Tensor,
                 settings: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
                 generator: torch.Generator | None = None) -> OracleSolution:
     """Solve min J(q) s.t. f(q) = x, l <= q <= u for every target, from several starts.
+
+    Two passes: first from the given initial guesses and starts spread over the joint box; then,
+    since the optimum moves smoothly with the target, from the first-pass optima of each target's
+    nearest neighbours in the batch (continuation), which recovers global optima whose basin the
+    spread starts missed. The best feasible, converged start wins.
 
     Args:
         target: (B, m) task-space targets x.
@@ -267,8 +299,8 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
         task: f, (P, D) -> (P, m), differentiable twice.
         lower, upper: (D,) finite joint limits.
         settings: solver settings.
-        initial: optional (S0, D) starts tried for every target in addition to the random ones.
-        generator: random starts, uniform within the limits.
+        initial: optional (S0, D) starts tried for every target in addition to the spread ones.
+        generator: seeds the spread of the starts.
 
     Returns:
         The best solution per target and its flags.
@@ -277,20 +309,28 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
     dim = lower.shape[0]
     dtype, device = target.dtype, target.device
     lower, upper = lower.to(dtype=dtype, device=device), upper.to(dtype=dtype, device=device)
-    u = torch.rand(b, settings.starts, dim, generator=generator, dtype=dtype).to(device)
-    starts = lower + u * (upper - lower)
+    starts = spread_starts(b, settings.starts, lower, upper, generator)
     if initial is not None:
         init = initial.to(dtype=dtype, device=device)[None].expand(b, -1, -1)
         starts = torch.cat([init, starts], dim=1)
-    s = starts.shape[1]
-    tgt = target[:, None, :].expand(b, s, m).reshape(b * s, m)
-    q, j, resid, done, iters = _sqp(starts.reshape(b * s, dim), tgt, cost, task, lower, upper,
-                                    settings)
-    q, j, resid = q.reshape(b, s, dim), j.reshape(b, s), resid.reshape(b, s)
-    good = done.reshape(b, s) & (resid <= settings.residual_tol) & torch.isfinite(j)
+    q, j, resid, good, iters = _multistart(target, starts, cost, task, lower, upper, settings)
+    k = min(settings.neighbour_starts, b - 1)
+    if k > 0:
+        j_first = torch.where(good, j, torch.full_like(j, math.inf))
+        best_first = q[torch.arange(b, device=device), j_first.argmin(1)]
+        found = good.any(1)
+        dist = torch.cdist(target, target)
+        dist = dist + torch.where(found, 0.0, math.inf)[None, :]   # only solved neighbours
+        dist.fill_diagonal_(math.inf)
+        near = dist.topk(k, largest=False).indices                  # (B, k)
+        usable = torch.isfinite(dist.gather(1, near))
+        fallback = starts[:, torch.arange(k, device=device) % starts.shape[1]]
+        warm = torch.where(usable[..., None], best_first[near], fallback)
+        q2, j2, r2, g2, it2 = _multistart(target, warm, cost, task, lower, upper, settings)
+        q, j, resid = torch.cat([q, q2], 1), torch.cat([j, j2], 1), torch.cat([resid, r2], 1)
+        good, iters = torch.cat([good, g2], 1), torch.cat([iters, it2], 1)
     j_masked = torch.where(good, j, torch.full_like(j, math.inf))
-    order = torch.argsort(j_masked, dim=1)
-    best = order[:, 0]
+    best = j_masked.argmin(1)
     rows = torch.arange(b, device=device)
     q_best = q[rows, best]
     j_best = j_masked[rows, best]
@@ -306,7 +346,7 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
         ok=ok,
         cost=torch.where(ok, j_best, torch.full_like(j_best, math.nan)),
         residual=resid[rows, best],
-        iterations=iters.reshape(b, s)[rows, best],
+        iterations=iters[rows, best],
         tie=tie,
         cost_gap=torch.where(ok, gap, torch.full_like(gap, math.inf)),
         starts_ok=good.sum(1),

@@ -1,0 +1,85 @@
+"""TensorBoard extras of the training pipeline, on top of what the fitting module logs itself
+(``train/objective_restart{r}``, ``train/objective_best``, ``train/error`` per epoch):
+
+- ``dimension/heldout_error``, ``dimension/train_error`` per d (step = d) and the table as text,
+  when d was chosen by cross-validation;
+- ``eval/heldout_error``, ``eval/final_error``;
+- the run's config as hyperparameters (HPARAMS tab, with the final errors as its metrics);
+- the tangent-field figure and a summary as text.
+
+Every function takes Lightning loggers and writes to the TensorBoard ones only, so a run with
+``logger=none`` or another logger needs no special case.
+"""
+from __future__ import annotations
+
+from lightning.pytorch.loggers import Logger, TensorBoardLogger
+from omegaconf import DictConfig, OmegaConf
+
+
+def tensorboard_loggers(loggers: list[Logger]) -> list[TensorBoardLogger]:
+    """The TensorBoard loggers among ``loggers``."""
+    return [lg for lg in loggers if isinstance(lg, TensorBoardLogger)]
+
+
+def _writers(loggers):
+    # ``experiment`` is a no-op stand-in on non-zero ranks
+    return [lg.experiment for lg in tensorboard_loggers(loggers)]
+
+
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    """A Markdown table (TensorBoard renders text summaries as Markdown)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def log_dimension_choice(loggers, choice) -> None:
+    """The d-selection table (:class:`DimensionChoice`) as scalars per d and as text."""
+    rows = [[d, f"{e:.3e}", f"{t:.3e}", "chosen" if d == choice.d else ""]
+            for d, e, t in zip(choice.dims, choice.errors, choice.train_errors)]
+    text = markdown_table(["d", "held-out error", "train error", ""], rows)
+    for w in _writers(loggers):
+        for d, e, t in zip(choice.dims, choice.errors, choice.train_errors):
+            w.add_scalar("dimension/heldout_error", e, global_step=d)
+            w.add_scalar("dimension/train_error", t, global_step=d)
+        w.add_scalar("dimension/chosen_d", choice.d, global_step=0)
+        w.add_text("dimension/table", text, global_step=0)
+
+
+def log_eval(loggers, metrics: dict[str, float], step: int = 0) -> None:
+    """Scalars under ``eval/`` (held-out error, final error...)."""
+    for lg in tensorboard_loggers(loggers):
+        lg.log_metrics({f"eval/{k}": v for k, v in metrics.items()}, step=step)
+
+
+def config_params(cfg: DictConfig) -> dict:
+    """The run's config as a plain nested dict (resolved; the Hydra node left out)."""
+    params = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    params.pop("hydra", None)
+    return params
+
+
+def log_hyperparams(loggers, params: dict, metrics: dict[str, float] | None = None) -> None:
+    """Record the config; with ``metrics`` also the HPARAMS-tab entry relating them."""
+    for lg in loggers:
+        if metrics is not None and isinstance(lg, TensorBoardLogger):
+            lg.log_hyperparams(params, metrics={f"hp/{k}": v for k, v in metrics.items()})
+        else:
+            lg.log_hyperparams(params)
+
+
+def log_figure(loggers, tag: str, figure, step: int = 0) -> None:
+    """A matplotlib figure as an image."""
+    for w in _writers(loggers):
+        w.add_figure(tag, figure, global_step=step, close=False)
+
+
+def log_text(loggers, tag: str, text: str, step: int = 0) -> None:
+    for w in _writers(loggers):
+        w.add_text(tag, text, global_step=step)
+
+
+def finalize(loggers, status: str = "success") -> None:
+    """Flush and close the loggers (again: what the pipeline writes after ``trainer.fit``)."""
+    for lg in loggers:
+        lg.finalize(status)

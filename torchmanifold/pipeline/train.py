@@ -1,0 +1,247 @@
+"""``run(cfg)``: everything ``python train.py`` does, callable from tests and notebooks.
+
+1. choose the skill (the robot's default, or ``skill=``) and generate or load its data (the
+   oracle, with a progress bar; cached under ``data.cache_dir``);
+2. build the connected neighbourhood graph and split off the held-out set (:mod:`.heldout`);
+3. choose d by cross-validation when ``model.d=auto`` (§III-D) and log its table;
+4. build the fitting problem exactly as :func:`tm.fit_manifold` does (its helpers: k-means
+   centres, bandwidth, problem, random Θ0 of every restart), hand it to the LightningModule from
+   the config, and ``trainer.fit`` it;
+5. keep the best restart as a :class:`TangentSpaceModel`, measure its held-out tangent error, and
+   save it atomically to ``paths.checkpoint`` with a figure of its tangent field beside it.
+"""
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import asdict
+from pathlib import Path
+
+import hydra
+import torch
+from lightning.pytorch.utilities import rank_zero_only
+from omegaconf import DictConfig
+
+from ..manifold.dimension import select_dimension
+from ..manifold.fit import FitSettings, check_sizes, init_features, prepare_graph
+from ..manifold.lightning import EdgeDataModule
+from ..manifold.model import TangentSpaceModel
+from ..manifold.objective import build_problem, random_theta
+from . import logging as tblog
+from .config import PipelineConfigError, model_config, resolve_skill
+from .heldout import make_heldout
+from .viz import tangent_figure
+
+log = logging.getLogger(__name__)
+
+FIGURE_NAME = "tangent_field.png"
+
+# Lightning's hints that do not apply to a one-batch, optimiser-free (ALS) loop on CPU
+_IGNORED_WARNINGS = (".*does not have many workers.*", ".*configure_optimizers` returned `None`.*",
+                     ".*LeafSpec.*is deprecated.*")
+
+
+def _instantiate_dict(node, what: str) -> list:
+    """Instantiate each ``_target_`` entry of a config dict (loggers, callbacks)."""
+    if not node:
+        return []
+    if not isinstance(node, DictConfig):
+        raise PipelineConfigError(f"{what}: expected a mapping of name -> {{_target_: ...}}")
+    return [hydra.utils.instantiate(v) for v in node.values()
+            if isinstance(v, DictConfig) and "_target_" in v]
+
+
+def _info(msg: str, *args) -> None:
+    if rank_zero_only.rank == 0:
+        log.info(msg, *args)
+
+
+def run(cfg: DictConfig) -> dict:
+    """Train a tangent-space model from a composed ``configs/train.yaml``.
+
+    Args:
+        cfg: the composed config (see ``configs/``); ``paths.output_dir`` must resolve (it is
+            Hydra's run dir under ``python train.py``; tests set it).
+
+    Returns:
+        A summary dict: robot, skill, points (N), D, d, K, graph (mode, size, edges),
+        train_edges, final_error, heldout_error, heldout (its kind and size), iterations,
+        converged, best_restart, objective, fit_seconds, seconds, checkpoint, figure, log_dir,
+        dimension (the d-selection table, or None).
+
+    Raises:
+        PipelineConfigError: an impossible robot/skill pair or model setting.
+        ValueError: bad sizes (d >= D, more kernels than points, ...), from the library.
+    """
+    started = time.perf_counter()
+    skill = resolve_skill(cfg)
+    mcfg = model_config(cfg.model)
+    seed = int(cfg.seed)
+    out_dir = Path(cfg.paths.output_dir)
+    ckpt_path = Path(cfg.paths.checkpoint)
+    _info("skill %s on robot %s (D=%d); output in %s", skill.name, skill.robot.name, skill.dim,
+          out_dir)
+
+    # ---------------------------------------------------------------- data and graph
+    t0 = time.perf_counter()
+    data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed), cache_dir=cfg.data.cache_dir,
+                         progress=bool(cfg.data.progress))
+    data_seconds = time.perf_counter() - t0
+    states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
+    train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,
+                                        fraction=float(cfg.eval.heldout_fraction), seed=seed,
+                                        neighbours=mcfg.neighbours, space=mcfg.space,
+                                        cache_dir=cfg.data.cache_dir,
+                                        progress=bool(cfg.data.progress))
+    n, dim = states.shape
+    _info("data: %d points (%.1f s); graph: %s size %s, %d edges (%d for training); held out: %s",
+          n, data_seconds, graph.mode, graph.size, graph.edges.shape[0],
+          train_graph.edges.shape[0], heldout.description)
+
+    # ---------------------------------------------------------------- Lightning objects
+    loggers = _instantiate_dict(cfg.get("logger"), "logger")
+    callbacks = _instantiate_dict(cfg.get("callbacks"), "callbacks")
+    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
+    params = tblog.config_params(cfg)
+    tblog.log_hyperparams(loggers, params)
+
+    # ---------------------------------------------------------------- dimension
+    meta: dict = {}
+    choice = None
+    d = mcfg.d
+    if d == "auto":
+        t0 = time.perf_counter()
+        choice = select_dimension(states, train_graph, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
+                                  seed=seed, restarts=mcfg.restarts, max_iter=mcfg.max_iter,
+                                  tol=mcfg.tol)
+        d = choice.d
+        meta["dimension"] = choice.as_dict()
+        _info("dimension by cross-validation (%.1f s):\n%s", time.perf_counter() - t0,
+              choice.table())
+        tblog.log_dimension_choice(loggers, choice)
+    check_sizes(n, dim, d, mcfg.num_kernels)
+
+    # ---------------------------------------------------------------- problem and fit
+    settings = FitSettings(d=d, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
+                           restarts=mcfg.restarts, max_iter=mcfg.max_iter, tol=mcfg.tol,
+                           solver=mcfg.solver, seed=seed, batch_size=mcfg.batch_size, lr=mcfg.lr)
+    if int(cfg.trainer.get("max_epochs", settings.max_iter)) != settings.max_iter:
+        warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
+                      stacklevel=2)
+    fit_started = time.perf_counter()
+    centres, sigma = init_features(states, mcfg.num_kernels, seed)
+    problem = build_problem(states, train_graph.edges, centres, sigma)
+    theta0 = random_theta(mcfg.restarts, dim, d, mcfg.num_kernels, dtype=states.dtype,
+                          device=states.device, generator=torch.Generator().manual_seed(seed))
+    module = hydra.utils.instantiate(cfg.model.module)(problem, theta0, settings)
+    datamodule = EdgeDataModule.for_settings(problem, settings)
+    _info("fitting: %s solver, d=%d, K=%d, %d restarts, at most %d epochs", settings.solver, d,
+          mcfg.num_kernels, mcfg.restarts, settings.max_iter)
+    with warnings.catch_warnings():
+        for pattern in _IGNORED_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern)
+        trainer.fit(module, datamodule=datamodule)
+    history = module.history()
+    history.seconds = time.perf_counter() - fit_started
+    if history.iterations == 0:
+        raise RuntimeError("trainer.fit ran no epoch; check trainer.max_epochs / limits")
+
+    # ---------------------------------------------------------------- the model
+    meta.update(robot=skill.robot.name, skill=skill.name,
+                data={"n": n, "seed": int(cfg.data.seed), **{k: v for k, v in data.meta.items()
+                                                             if isinstance(v, (int, float, str))}},
+                graph={"mode": graph.mode, "size": graph.size, "edges": int(graph.edges.shape[0]),
+                       "train_edges": int(train_graph.edges.shape[0]), "space": mcfg.space},
+                settings=asdict(settings), fit=asdict(history))
+    model = TangentSpaceModel(centres, sigma, d, states,
+                              theta=module.best_theta().to(states.device, states.dtype),
+                              mean_edge_length=graph.mean_length, meta=meta)
+    heldout_err = heldout.error(model)
+    model.meta["heldout"] = {"kind": heldout.kind, "pairs": heldout.num_pairs,
+                             "error": heldout_err, "description": heldout.description}
+    model.meta["config"] = params
+
+    summary = {
+        "robot": skill.robot.name, "skill": skill.name, "points": n, "D": dim, "d": d,
+        "K": mcfg.num_kernels, "graph": dict(meta["graph"]),
+        "train_edges": int(train_graph.edges.shape[0]),
+        "final_error": history.error, "heldout_error": heldout_err,
+        "heldout": {"kind": heldout.kind, "pairs": heldout.num_pairs,
+                    "description": heldout.description},
+        "iterations": history.iterations, "converged": history.converged,
+        "best_restart": history.best,
+        "objective": history.objective[history.best][-1] if history.objective else float("nan"),
+        "fit_seconds": history.seconds, "data_seconds": data_seconds,
+        "checkpoint": str(ckpt_path), "figure": None,
+        "log_dir": next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None),
+        "dimension": meta.get("dimension"),
+    }
+
+    # ---------------------------------------------------------------- outputs (rank 0)
+    if trainer.is_global_zero:
+        model.save(ckpt_path)
+        metrics = {"final_error": history.error, "heldout_error": heldout_err}
+        tblog.log_eval(loggers, {"heldout_error": heldout_err, "final_error": history.error},
+                       step=history.iterations)
+        if cfg.eval.figure:
+            context = heldout.states if heldout.kind == "pool" else None
+            names = list(getattr(skill.robot, "joint_names", []) or [])
+            fig = tangent_figure(model, states, context=context,
+                                 max_points=int(cfg.eval.figure_points),
+                                 labels=names if len(names) == dim else None,
+                                 title=f"{skill.name}: learnt tangent field (N={n}, D={dim}, "
+                                       f"d={d}, K={mcfg.num_kernels})")
+            fig_path = ckpt_path.with_name(FIGURE_NAME)
+            _save_figure(fig, fig_path)
+            summary["figure"] = str(fig_path)
+            tblog.log_figure(loggers, "tangent_field", fig)
+        summary["seconds"] = time.perf_counter() - started
+        tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
+        tblog.log_hyperparams(loggers, params, metrics)
+        tblog.finalize(loggers)
+        log.info("\n%s", format_summary(summary))
+    summary["seconds"] = time.perf_counter() - started
+    return summary
+
+
+def _save_figure(fig, path: Path) -> None:
+    """Write a PNG atomically (a temporary file renamed into place)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.savefig(tmp, format="png")
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def format_summary(summary: dict, markdown: bool = False) -> str:
+    """A short, human-readable summary of :func:`run`'s result."""
+    g = summary["graph"]
+    held = summary["heldout"]
+    rows = [
+        ("skill", f"{summary['skill']} (robot {summary['robot']})"),
+        ("points", f"{summary['points']}  (D={summary['D']}, d={summary['d']}, K={summary['K']})"),
+        ("graph", f"{g['mode']} {g['size']}, {g['edges']} edges ({summary['train_edges']} "
+                  f"for training)"),
+        ("fit", f"{summary['iterations']} epochs, converged={summary['converged']}, best restart "
+                f"{summary['best_restart']}, objective {summary['objective']:.4e}"),
+        ("final error", f"{summary['final_error']:.3e}  (training pairs off the tangent spaces)"),
+        ("held-out error", f"{summary['heldout_error']:.3e}  ({held['description']})"),
+        ("time", f"{summary.get('seconds', float('nan')):.1f} s  (data "
+                 f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s)"),
+        ("checkpoint", summary["checkpoint"]),
+    ]
+    if summary.get("figure"):
+        rows.append(("figure", summary["figure"]))
+    if summary.get("log_dir"):
+        rows.append(("tensorboard", summary["log_dir"]))
+    if markdown:
+        return tblog.markdown_table(["", ""], [[k, v] for k, v in rows])
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+__all__ = ["run", "format_summary", "FIGURE_NAME"]

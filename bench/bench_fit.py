@@ -1,0 +1,97 @@
+"""Fitting time of the tangent-space model.
+
+1. The real case of the issue: kuka_tray, 500 points, K = 20, d = 4, D = 7 (ALS, 3 restarts).
+2. Growth with N (100, 1 000, 10 000 points) and K (10, 20, 40) on a planted 3-manifold in R^7
+   (a smooth map of a cube; the oracle would need hours for 10 000 KUKA targets).
+3. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
+   Kronecker rows of Eq. 8–9 solved as one least-squares problem per row of Θ, same inputs.
+
+Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+
+import torch
+from common import table, timed, write
+
+import torchmanifold as tm
+from torchmanifold.manifold import objective as obj
+from torchmanifold.manifold.fit import init_features, prepare_graph
+
+
+def planted(n: int, seed: int = 0) -> torch.Tensor:
+    """n points of a smooth 3-manifold in R^7: (n, 7)."""
+    g = torch.Generator().manual_seed(seed)
+    y = torch.rand(n, 3, generator=g, dtype=torch.float64)
+    a = torch.randn(3, 7, generator=torch.Generator().manual_seed(123), dtype=torch.float64)
+    return torch.sin(1.5 * y @ a)
+
+
+def theta_step_kronecker(problem, eps, lam):
+    """Eq. 8–9 literally: rows E^{iT} ⊗ f^{iT}, one least-squares solve per row k of Θ."""
+    r, e, d = eps.shape
+    f = problem.features
+    k = f.shape[1]
+    reg = torch.linalg.cholesky(lam * torch.kron(torch.eye(d, dtype=f.dtype), problem.smooth)
+                                + 1e-12 * torch.eye(d * k, dtype=f.dtype))
+    out = []
+    for ri in range(r):
+        rows = torch.stack([torch.kron(eps[ri, i], f[i]) for i in range(e)])   # (E, dK)
+        a = torch.cat([rows, reg.T])
+        sols = []
+        for kk in range(problem.deltas.shape[1]):
+            b = torch.cat([problem.deltas[:, kk], torch.zeros(d * k, dtype=f.dtype)])
+            sols.append(torch.linalg.lstsq(a, b[:, None]).solution[:, 0])
+        out.append(torch.stack(sols).reshape(-1, d, k))
+    return torch.stack(out)
+
+
+def main(quick: bool = False):
+    rows_real = []
+    skill = tm.load_skill("kuka_tray")
+    data = skill.dataset(500 if not quick else 100, seed=0)
+    for solver_d, k in [(4, 20)]:
+        model, t = timed(lambda: tm.fit_manifold(data, d=solver_d, num_kernels=k, seed=0), repeat=3)
+        rows_real.append({"data": "kuka_tray", "N": len(data), "D": 7, "d": solver_d, "K": k,
+                          "fit_s": t, "iterations": model.meta["fit"]["iterations"],
+                          "error": model.meta["fit"]["error"]})
+    print(table(rows_real, list(rows_real[0])))
+
+    rows_n = []
+    sizes = [100, 1000, 10000] if not quick else [100, 1000]
+    for n in sizes:
+        x = planted(n)
+        for k in ([10, 20, 40] if not quick else [10, 20]):
+            model, t = timed(lambda: tm.fit_manifold(x, d=3, num_kernels=k, seed=0, max_iter=50,
+                                                     tol=0.0))
+            rows_n.append({"N": n, "K": k, "edges": model.meta["graph"]["edges"], "fit_s": t,
+                           "s_per_iteration": t / 50, "error": model.meta["fit"]["error"]})
+    print(table(rows_n, list(rows_n[0])))
+    base = {r["K"]: r["s_per_iteration"] for r in rows_n if r["N"] == sizes[0]}
+    for r in rows_n:
+        r["time_ratio_vs_smallest_N"] = r["s_per_iteration"] / base[r["K"]]
+    print("per-iteration time relative to N =", sizes[0], "(linear growth: 10x per 10x N):",
+          {(r["N"], r["K"]): round(r["time_ratio_vs_smallest_N"], 2) for r in rows_n})
+
+    rows_step = []
+    x = planted(300)
+    states, graph = prepare_graph(x)
+    centres, sigma = init_features(states, 10, 0)
+    problem = obj.build_problem(states, graph.edges, centres, sigma)
+    theta = obj.random_theta(3, 7, 3, 10, dtype=torch.float64, device="cpu",
+                             generator=torch.Generator().manual_seed(0))
+    eps, _ = obj.e_step(theta, problem.features, problem.deltas, 1e-3)
+    ours, t_ours = timed(lambda: obj.theta_step(problem, eps, 1e-3), repeat=5)
+    kron, t_kron = timed(lambda: theta_step_kronecker(problem, eps, 1e-3))
+    rows_step.append({"edges": problem.num_edges, "dK": 30, "shared_normal_s": t_ours,
+                      "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
+                      "max_abs_diff": float((ours - kron).abs().max())})
+    print(table(rows_step, list(rows_step[0])))
+    print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "theta_step": rows_step}))
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser()
+    p.add_argument("--quick", action="store_true")
+    main(p.parse_args().quick)

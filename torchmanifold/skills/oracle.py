@@ -3,7 +3,8 @@
 This is the expensive optimisation whose solutions the paper learns from (§V-A1, §VI-A). It is a
 sequential quadratic programme solved for every target and every start at once:
 
-- the exact Hessian of the Lagrangian J + λᵀc from autograd, with c(q) = f(q) − x;
+- the Hessian of the Lagrangian J + λᵀc by central differences of exact autograd gradients,
+  all evaluated in one batched backward pass, with c(q) = f(q) − x;
 - a null-space step: a Gauss–Newton step onto the constraint, plus a Newton step for the cost in
   the constraint's null space, whose reduced Hessian is eigen-clamped positive so that every step
   descends;
@@ -79,29 +80,44 @@ class OracleSolution:
     starts_ok: torch.Tensor
 
 
-def _derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor):
-    """Cost, constraint, their first derivatives and the Lagrangian Hessian, by autograd.
+def _derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor,
+                 step: float = 1e-7):
+    """Cost, constraint, their first derivatives and the Lagrangian Hessian in one backward pass.
+
+    The rows of the batch are independent, so one backward pass through a stacked batch gives
+    every gradient at once: m copies of q pick out the rows of A = ∂c/∂q, one copy gives ∇J, and
+    the D points q + h·e_i give ∇(J + λᵀc), whose differences from ∇(J + λᵀc)(q) are the columns
+    of the Hessian W (relative error ≈ 1e-7, which leaves Newton's convergence intact; the
+    gradients that decide optimality are exact). That is one forward and one backward pass
+    through the kinematics instead of 1 + m + D sequential (and double) backward passes.
 
     Args:
         q: (P, D) points; target: (P, m); lam: (P, m) multiplier estimates.
 
     Returns:
-        J (P,), c (P, m), ∇J (P, D), A = ∂c/∂q (P, m, D), W = ∇²(J + λᵀc) (P, D, D).
+        J (P,), c (P, m), ∇J (P, D), A (P, m, D), W = ∇²(J + λᵀc) (P, D, D).
     """
+    p, dim = q.shape
+    m = target.shape[1]
+    shifts = torch.eye(dim, dtype=q.dtype, device=q.device) * step            # (D, D)
+    stacked = torch.cat([q.detach().repeat(m + 1, 1),                          # (m + 1) P rows
+                         (q.detach()[None] + shifts[:, None, :]).reshape(-1, dim)])
     with torch.enable_grad():
-        q = q.detach().requires_grad_(True)
-        j = cost(q)
-        c = task(q) - target
-        m, dim = c.shape[1], q.shape[1]
-        grad_j = torch.autograd.grad(j.sum(), q, create_graph=True)[0]
-        rows = [torch.autograd.grad(c[:, i].sum(), q, create_graph=True)[0] for i in range(m)]
-        a = torch.stack(rows, dim=1)
-        grad_l = grad_j + (a * lam[:, :, None]).sum(1)
-        hess = [torch.autograd.grad(grad_l[:, i].sum(), q, retain_graph=True,
-                                    allow_unused=True)[0] for i in range(dim)]
-    hess = torch.stack([h if h is not None else torch.zeros_like(q) for h in hess], dim=1)
+        stacked.requires_grad_(True)
+        j_all = cost(stacked)
+        c_all = task(stacked) - target.repeat(m + 1 + dim, 1)
+        pick = torch.eye(m, dtype=q.dtype, device=q.device).repeat_interleave(p, dim=0)
+        total = ((c_all[:m * p] * pick).sum() + j_all[m * p:(m + 1) * p].sum()
+                 + (j_all[(m + 1) * p:] + (c_all[(m + 1) * p:] * lam.repeat(dim, 1)).sum(-1)).sum())
+        (grads,) = torch.autograd.grad(total, stacked)
+    a = grads[:m * p].reshape(m, p, dim).transpose(0, 1)
+    grad_j = grads[m * p:(m + 1) * p]
+    grad_l = grad_j + (a * lam[:, :, None]).sum(1)
+    g_shift = grads[(m + 1) * p:].reshape(dim, p, dim)
+    hess = ((g_shift - grad_l[None]) / step).permute(1, 2, 0)                # column i: ∂∇L/∂q_i
     hess = 0.5 * (hess + hess.transpose(1, 2))
-    return j.detach(), c.detach(), grad_j.detach(), a.detach(), hess.detach()
+    return (j_all[m * p:(m + 1) * p].detach(), c_all[m * p:(m + 1) * p].detach(), grad_j,
+            a, hess)
 
 
 def _merit(q, cost, task, target, rho):
@@ -192,17 +208,28 @@ def _sqp_step(st: _SQPState, target, cost, task, lower, upper, alphas, settings:
                        torch.where(dq < 0, (lower - q) / dq.clamp_max(-1e-300),
                                    torch.full_like(q, math.inf)))
     alpha_max = room.amin(-1).clamp(0.0, 1.0)                            # (P,)
-    trial = torch.minimum(alphas[:, None], alpha_max[None, :])          # (S, P)
-    cand = torch.minimum(torch.maximum(q[None] + trial[..., None] * dq[None], lower), upper)
-    n_trial = len(alphas)
-    phi = _merit(cand.reshape(-1, dim), cost, task, target.repeat(n_trial, 1),
-                 rho.repeat(n_trial)).reshape(n_trial, p)
     phi0 = j + rho * c.abs().sum(-1)
     slope = ((g * dq).sum(-1) - rho * c.abs().sum(-1)).clamp_max(0.0)
-    armijo = phi <= phi0[None] + 1e-4 * trial * slope[None]
-    first = torch.where(armijo.any(0), armijo.float().argmax(0),
-                        torch.full_like(alpha_max, n_trial - 1, dtype=torch.long))
-    alpha = trial.gather(0, first[None]).squeeze(0)
+
+    def armijo_step(scales: torch.Tensor, rows: torch.Tensor):
+        """First of the trial steps that satisfies Armijo, for the given rows: (alpha, found)."""
+        n_trial, n = len(scales), rows.numel()
+        trial = torch.minimum(scales[:, None], alpha_max[rows][None, :])     # (S, n)
+        cand = q[rows][None] + trial[..., None] * dq[rows][None]
+        cand = torch.minimum(torch.maximum(cand, lower), upper).reshape(-1, dim)
+        phi = _merit(cand, cost, task, target[rows].repeat(n_trial, 1),
+                     rho[rows].repeat(n_trial)).reshape(n_trial, n)
+        ok = phi <= phi0[rows][None] + 1e-4 * trial * slope[rows][None]
+        first = torch.where(ok.any(0), ok.float().argmax(0),
+                            torch.full((n,), n_trial - 1, dtype=torch.long, device=q.device))
+        return trial.gather(0, first[None]).squeeze(0), ok.any(0)
+
+    # the full step first, then the shorter ones only where it failed
+    everyone = torch.arange(p, device=q.device)
+    alpha, found = armijo_step(alphas[:1], everyone)
+    retry = (~found).nonzero().squeeze(-1)
+    if retry.numel() and len(alphas) > 1:
+        alpha[retry] = armijo_step(alphas[1:], retry)[0]
     alpha = torch.where(converged | broken, torch.zeros_like(alpha), alpha)
     q_new = torch.minimum(torch.maximum(q + alpha[:, None] * dq, lower), upper)
     # joints that reached a bound are held there

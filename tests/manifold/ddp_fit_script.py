@@ -2,8 +2,9 @@
 the result as JSON to the path given on the command line.
 
 Usage: ``python ddp_fit_script.py OUT.json [strategy]`` (strategy ``ddp`` by default, or
-``ddp_spawn``). Run by ``test_autograd_solver.py``; Lightning's ``ddp`` strategy re-launches this
-script for rank 1, hence the ``__main__`` guard.
+``ddp_spawn``). With ``ddp`` the second process writes its Θ to ``OUT.json.rank1``. Run by
+``test_autograd_solver.py``; Lightning's ``ddp`` strategy re-launches this script for rank 1,
+hence the ``__main__`` guard.
 """
 from __future__ import annotations
 
@@ -32,20 +33,25 @@ def main(out: str, strategy: str = "ddp") -> None:
 
     from torchmanifold.manifold import fit_manifold
 
-    x, normal = planted_plane(120)
-    model = fit_manifold(x, d=2, num_kernels=6, solver="autograd", max_iter=150, seed=0,
+    x, normal = planted_plane(100)
+    model = fit_manifold(x, d=2, num_kernels=6, solver="autograd", max_iter=80, seed=0,
                          batch_size=128,
                          trainer_kwargs={"accelerator": "cpu", "devices": 2,
                                          "strategy": strategy})
+    theta = model.theta.detach()
     if rank_zero_only.rank != 0:
-        return
-    sines = (normal @ model.orthonormal_basis(x)).norm(dim=-1)
-    fit = model.meta["fit"]
-    result = {"median_sine": float(sines.median()), "max_sine": float(sines.max()),
-              "theta_norm": float(model.theta.detach().norm()), "epochs": fit["iterations"],
-              "best": fit["best"], "error": fit["error"],
-              "final_objective": [row[-1] for row in fit["objective"]],
-              "world_size": int(os.environ.get("WORLD_SIZE", "0")), "strategy": strategy}
+        # the other rank only reports its Θ, to check that every rank holds the same one
+        out = f"{out}.rank{rank_zero_only.rank}"
+        result = {"theta_norm": float(theta.norm()), "theta": theta.flatten().tolist()}
+    else:
+        with torch.no_grad():
+            sines = (normal @ model.orthonormal_basis(x)).norm(dim=-1)
+        fit = model.meta["fit"]
+        result = {"median_sine": float(sines.median()), "max_sine": float(sines.max()),
+                  "theta_norm": float(theta.norm()), "theta": theta.flatten().tolist(),
+                  "epochs": fit["iterations"], "best": fit["best"], "error": fit["error"],
+                  "final_objective": [row[-1] for row in fit["objective"]],
+                  "strategy": strategy}
     tmp = out + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(result, fh)

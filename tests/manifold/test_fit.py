@@ -34,7 +34,8 @@ def sphere_cap(n, seed=0):
 
 
 def normal_sine(model, x, normal):
-    q = model.orthonormal_basis(x)
+    with torch.no_grad():
+        q = model.orthonormal_basis(x)
     return (normal[:, None, :] @ q).norm(dim=-1).squeeze(-1)
 
 
@@ -44,7 +45,7 @@ def test_planted_tangent_spaces(surface, bound):
     xt, nt = surface(200, seed=1)
     model = tm.fit_manifold(x, d=2, num_kernels=10, seed=0)
     sine = normal_sine(model, xt, nt)
-    assert float(sine.detach().median()) < bound
+    assert float(sine.median()) < bound
     assert model.meta["fit"]["error"] < 1e-2
 
 
@@ -107,7 +108,8 @@ def test_arm3_tangents_beat_local_pca(arm3_data):
     q, x = grid.q[held], grid.x[held]
     truth = solution_tangent(q, x, skill._cost, skill._task)
     model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
-    ours = float(subspace_sine(model(q), truth).median())
+    with torch.no_grad():
+        ours = float(subspace_sine(model(q), truth).median())
     pca = float(subspace_sine(local_pca_basis(data.q, q, d=2, k=6), truth).median())
     assert ours <= pca
     assert ours < 0.01

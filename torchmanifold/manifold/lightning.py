@@ -8,14 +8,20 @@ The objective is the one of ``objective.py``. Two modes of :class:`ManifoldFitMo
   differentiated in Θ and Adam takes one step. At the end of each epoch the closed-form gauge
   step (:func:`objective.rebalance`, an exact minimiser over a flat direction of the objective)
   is applied to Θ, and the full objective is evaluated. Under DDP each device sees its share of
-  the edges, the gradients are all-reduced, and the epoch-end work (full E-step, gauge step) is
-  done identically on every device.
+  the edges, the gradients are all-reduced, and the epoch-end work (full E-step on all edges,
+  gauge step) is done on every device, with rank 0's result broadcast so that Θ, the history and
+  the stopping decision are bit-identical everywhere.
 - ``"als"``: manual optimisation; each epoch is one closed-form alternation
   (:func:`fit.als_iteration`) on the full problem, so that a training pipeline can drive the
   paper's ALS with Lightning's loop, logging and callbacks.
 
-Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch and
-stop once no restart's objective decreased by more than ``tol`` (relative) over an epoch.
+Adam runs on Θ in whitened feature coordinates (see :class:`ManifoldFitModule`): RBF features
+overlap so much that plain Adam on Θ makes little progress, while whitened it matches ALS.
+
+Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch.
+ALS stops once no restart's objective decreased by more than ``tol`` (relative) over an
+iteration, exactly as :func:`fit.fit_als`; autograd, whose objective is noisy, once over the
+last few epochs no restart's best objective so far decreased by more than ``tol`` per epoch.
 :func:`fit_autograd` is the entry point ``fit_manifold(..., solver="autograd")`` calls.
 """
 from __future__ import annotations
@@ -28,12 +34,32 @@ import warnings
 import lightning as L
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, TensorDataset
+from torch.utils.data import DataLoader, TensorDataset, default_collate
 
 from .fit import ALSState, FitHistory, FitSettings, als_iteration, als_start
 from .objective import TangentProblem, e_step, rebalance, regulariser, tangents
 
 MODES = ("autograd", "als")
+
+
+class EdgeIndices(TensorDataset):
+    """The ``TensorDataset`` of ``arange(E)``, fetching a whole batch with one indexing operation
+    (the per-item fetch and collate of a plain ``TensorDataset`` costs more than a training step
+    on small problems)."""
+
+    def __init__(self, num_edges: int):
+        super().__init__(torch.arange(num_edges))
+
+    def __getitems__(self, indices) -> list[torch.Tensor]:
+        return [self.tensors[0][torch.as_tensor(indices, dtype=torch.long)]]
+
+
+def _edge_batch(data: list) -> tuple[torch.Tensor]:
+    """Collate a batch of edge indices into ``((B,) indices,)``: what
+    :meth:`EdgeIndices.__getitems__` fetched, or single ``(index,)`` items."""
+    if len(data) == 1 and isinstance(data[0], torch.Tensor):
+        return (data[0],)
+    return tuple(default_collate(data))
 
 
 class EdgeDataModule(L.LightningDataModule):
@@ -69,8 +95,9 @@ class EdgeDataModule(L.LightningDataModule):
             # one index per epoch; under DDP the sampler pads so every device gets one batch
             return DataLoader(TensorDataset(torch.zeros(1, dtype=torch.long)), batch_size=1)
         generator = torch.Generator().manual_seed(self.seed)
-        return DataLoader(TensorDataset(torch.arange(self.num_edges)), batch_size=self.batch_size,
-                          shuffle=self.shuffle, generator=generator if self.shuffle else None)
+        return DataLoader(EdgeIndices(self.num_edges), batch_size=self.batch_size,
+                          shuffle=self.shuffle, generator=generator if self.shuffle else None,
+                          collate_fn=_edge_batch)
 
     @classmethod
     def for_settings(cls, problem: TangentProblem, settings: FitSettings) -> "EdgeDataModule":
@@ -86,7 +113,8 @@ class ManifoldFitModule(L.LightningModule):
     tensors are buffers (they move with the module), and so is the history of the objective, so
     that it survives a ``ddp_spawn`` round trip.
 
-    The only parameter is ``phi`` (R, D, d, K): Θ in whitened feature coordinates, Θ = Φ W with
+    The only parameter is ``phi`` (R, D, d, K): Θ in whitened feature coordinates; the property
+    ``theta`` (R, D, d, K) is Θ itself, differentiable in Φ. Θ = Φ W with
     W = (FᵀF/E + δI)^{-1/2} the inverse square root of the features' second moment. The objective
     is unchanged (H_Θ(x̄) = Φ W f(x̄)), but its curvature in Φ is far better conditioned: RBF
     features overlap, FᵀF has a condition number near 1e7 on typical data, and Adam on raw Θ
@@ -113,8 +141,8 @@ class ManifoldFitModule(L.LightningModule):
         dim, k = problem.deltas.shape[1], problem.features.shape[1]
         if (not isinstance(theta0, torch.Tensor) or theta0.dim() != 4 or theta0.shape[1] != dim
                 or theta0.shape[2] != settings.d or theta0.shape[3] != k):
-            raise ValueError(f"theta0: expected shape (R, D, d, K) = (R, {dim}, {settings.d}, {k}), "
-                             f"got {tuple(getattr(theta0, 'shape', ()))}")
+            raise ValueError(f"theta0: expected shape (R, D, d, K) = (R, {dim}, {settings.d}, "
+                             f"{k}), got {tuple(getattr(theta0, 'shape', ()))}")
         if not isinstance(patience, int) or patience < 1:
             raise ValueError(f"patience: expected a positive integer, got {patience!r}")
         self.settings = settings
@@ -128,12 +156,13 @@ class ManifoldFitModule(L.LightningModule):
         self.register_buffer("deltas", problem.deltas.detach().clone())
         self.register_buffer("smooth", problem.smooth.detach().clone())
         if precondition and self.mode == "autograd":
-            w, w_inv = whitening(problem.features)
+            w, w_inv, f_white, s_white = whitening(problem.features, problem.smooth)
         else:
             w = w_inv = torch.eye(k, dtype=dtype, device=problem.features.device)
+            f_white, s_white = problem.features, problem.smooth
         self.register_buffer("whiten", w)
-        self.register_buffer("features_white", problem.features @ w)
-        self.register_buffer("smooth_white", w @ problem.smooth @ w)
+        self.register_buffer("features_white", f_white.detach().clone())
+        self.register_buffer("smooth_white", s_white.detach().clone())
         self.phi = nn.Parameter((theta0.detach().to(dtype) @ w_inv).contiguous())
         r = theta0.shape[0]
         nan = torch.full((r, max(settings.max_iter, 1)), float("nan"), dtype=dtype)
@@ -142,6 +171,7 @@ class ManifoldFitModule(L.LightningModule):
         self.register_buffer("epochs_run", torch.zeros((), dtype=torch.long))
         self.register_buffer("converged", torch.zeros((), dtype=torch.bool))
         self._als: ALSState | None = None
+        self._als_prev: torch.Tensor | None = None
         self.save_hyperparameters({"settings": dataclasses.asdict(settings),
                                    "gauge_step": gauge_step, "precondition": precondition,
                                    "patience": patience})
@@ -212,6 +242,7 @@ class ManifoldFitModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         if self.mode == "als":
             with torch.no_grad():
+                self._als_prev = self._als.total
                 self._als = als_iteration(self._als, self.problem, self.settings.lam)
                 self.phi.copy_(self._als.theta)
             return None
@@ -219,47 +250,68 @@ class ManifoldFitModule(L.LightningModule):
         return self.batch_loss(idx).sum()      # restarts are independent: minimise their sum
 
     def on_train_epoch_end(self) -> None:
-        distributed = self.trainer.world_size > 1
         if self.mode == "als":
             total, data = self._als.total, self._als.data
         else:
             phi, total, data = self.full_objective()
+            if self.trainer.world_size > 1:
+                # every device computed the same; rank 0's result makes it the same to the last
+                # bit, so that the history, the logs and the stopping decision agree everywhere
+                phi, total, data = self._from_rank_zero(phi, total, data)
             with torch.no_grad():
                 self.phi.copy_(phi)
-                if distributed:            # the same on every device, to the last bit
-                    self.phi.copy_(self.trainer.strategy.broadcast(self.phi.detach(), 0))
         epoch = int(self.epochs_run)
-        if epoch < self.objective_history.shape[1]:
-            self.objective_history[:, epoch] = total
+        if epoch >= self.objective_history.shape[1]:      # more epochs than settings.max_iter
+            grown = torch.full_like(self.objective_history, float("nan"))
+            self.objective_history = torch.cat([self.objective_history, grown], dim=1)
+        self.objective_history[:, epoch] = total
         self.final_data.copy_(data)
         self.epochs_run += 1
-        best = int(torch.argmin(total))
-        for r, v in enumerate(total):
-            self.log(f"train/objective_restart{r}", v, sync_dist=distributed)
-        self.log("train/objective_best", total[best], sync_dist=distributed)
-        self.log("train/error", data[best] / self.scale, sync_dist=distributed)
-        done = self._converged(epoch + 1)
-        if distributed:
-            done = self.trainer.strategy.reduce_boolean_decision(done, all=True)
-        if done:
+        best = _argmin(total)
+        values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
+        values["train/objective_best"] = float(total[best])
+        values["train/error"] = float(data[best]) / self.scale
+        # identical on every device; the sync (a mean of equal numbers, exact) keeps Lightning's
+        # epoch-level metrics valid for callbacks on every rank without its warning
+        self.log_dict(values, sync_dist=self.trainer.world_size > 1)
+        if self._converged(epoch + 1):
             self.converged.fill_(True)
             self.trainer.should_stop = True
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # the history may have grown in another process (ddp_spawn): take the incoming size
+        key = prefix + "objective_history"
+        incoming = state_dict.get(key)
+        if incoming is not None and incoming.shape != self.objective_history.shape:
+            device = self.objective_history.device
+            self.objective_history = torch.empty_like(incoming, device=device)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def _from_rank_zero(self, phi: torch.Tensor, total: torch.Tensor, data: torch.Tensor):
+        """(Φ, total, data) of rank 0, with one broadcast."""
+        packed = torch.cat([phi.reshape(-1), total, data])
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.broadcast(packed, src=0)
+        else:                                    # other strategies: their own broadcast
+            packed = self.trainer.strategy.broadcast(packed, 0).to(phi.device)
+        r = total.shape[0]
+        return packed[:phi.numel()].view_as(phi), packed[-2 * r:-r], packed[-r:]
 
     def _converged(self, n: int) -> bool:
         """The stopping rule after n recorded epochs."""
         hist = self.objective_history[:, :n]
         tol = self.settings.tol
         if self.mode == "als":          # monotone: the rule of fit_als
-            if n < 2:
+            before, now, allowed = self._als_prev, hist[:, -1], tol
+        else:
+            p = self.patience
+            if n <= p:
                 return False
-            prev, cur = hist[:, -2], hist[:, -1]
-            return bool(((prev - cur) <= tol * prev.abs()).all())
-        p = self.patience
-        if n <= p:
-            return False
-        best = torch.cummin(hist, dim=1).values
-        before, now = best[:, -1 - p], best[:, -1]
-        return bool(((before - now) <= tol * p * before.abs()).all())
+            best = torch.cummin(hist.nan_to_num(nan=float("inf")), dim=1).values
+            before, now, allowed = best[:, -1 - p], best[:, -1], tol * p
+        # a restart that has diverged (non-finite) has nothing left to converge
+        done = ((before - now) <= allowed * before.abs()) | ~torch.isfinite(now)
+        return bool(done.all())
 
     # ------------------------------------------------------------------ results
     def fitted_theta(self) -> torch.Tensor:
@@ -272,33 +324,49 @@ class ManifoldFitModule(L.LightningModule):
 
     def history(self) -> FitHistory:
         """What fitting did, as a :class:`FitHistory` (``seconds`` left 0)."""
-        n = min(int(self.epochs_run), self.objective_history.shape[1])
+        n = int(self.epochs_run)
         obj = self.objective_history[:, :n].cpu()
-        best = int(torch.argmin(obj[:, -1])) if n > 0 else 0
+        best = _argmin(obj[:, -1]) if n > 0 else 0
         err = float(self.final_data[best]) / self.scale if n > 0 else float("nan")
         return FitHistory(objective=obj.tolist(), best=best, iterations=n,
                           converged=bool(self.converged), error=err)
 
 
-def whitening(features: torch.Tensor, ridge: float = 1e-6):
-    """W = (FᵀF/E + δI)^{-1/2} and W⁻¹, with δ = ridge · tr(FᵀF/E)/K, computed in float64.
+def whitening(features: torch.Tensor, smooth: torch.Tensor, ridge: float = 1e-6):
+    """The whitened coordinates of the features, computed in float64.
+
+    W = (FᵀF/E + δI)^{-1/2} with δ = ridge · tr(FᵀF/E)/K, so that the whitened features F W have
+    (nearly) the identity as second moment, and the smoothness matrix in those coordinates,
+    W S W, projected onto the PSD cone (in float32 the rounding of S and of the product can leave
+    small negative eigenvalues, which the optimiser would then exploit).
 
     Args:
-        features: (E, K).
+        features: (E, K) F.
+        smooth: (K, K) S.
+        ridge: relative ridge δ.
 
     Returns:
-        ((K, K) W, (K, K) W⁻¹), symmetric, in the features' dtype.
+        ((K, K) W, (K, K) W⁻¹, (E, K) F W, (K, K) W S W), in the features' dtype.
     """
+    dtype = features.dtype
     f = features.detach().double()
     g = f.T @ f / f.shape[0]
     k = g.shape[0]
     g = g + ridge * g.trace() / k * torch.eye(k, dtype=g.dtype, device=g.device)
-    w, v = torch.linalg.eigh(g)
-    w = w.clamp_min(torch.finfo(g.dtype).tiny)
-    white = (v * w.rsqrt()) @ v.T
-    white_inv = (v * w.sqrt()) @ v.T
-    sym = lambda m: (0.5 * (m + m.T)).to(features.dtype)  # noqa: E731
-    return sym(white), sym(white_inv)
+    lam, vec = torch.linalg.eigh(0.5 * (g + g.T))
+    lam = lam.clamp_min(torch.finfo(g.dtype).tiny)
+    white = (vec * lam.rsqrt()) @ vec.T
+    white_inv = (vec * lam.sqrt()) @ vec.T
+    s = white @ smooth.detach().double() @ white
+    lam_s, vec_s = torch.linalg.eigh(0.5 * (s + s.T))
+    s = (vec_s * lam_s.clamp_min(0.0)) @ vec_s.T
+    sym = lambda m: (0.5 * (m + m.T)).to(dtype)  # noqa: E731
+    return sym(white), sym(white_inv), (f @ white).to(dtype), sym(s)
+
+
+def _argmin(values: torch.Tensor) -> int:
+    """Index of the smallest value, NaN counted as +inf."""
+    return int(torch.argmin(values.nan_to_num(nan=float("inf"))))
 
 
 @contextlib.contextmanager
@@ -313,7 +381,9 @@ def _quiet():
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*does not have many workers.*")
-            warnings.filterwarnings("ignore", message=".*`configure_optimizers` returned `None`.*")
+            warnings.filterwarnings("ignore", message=".*configure_optimizers` returned `None`.*")
+            # Lightning 2.6 against torch 2.13's pytree (not ours to fix)
+            warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
             yield
     finally:
         for lg, lvl in zip(loggers, levels):
@@ -336,12 +406,15 @@ def fit_lightning(problem: TangentProblem, theta0: torch.Tensor, settings: FitSe
     Returns:
         ((R, D, d, K) final Θ of all restarts, on theta0's device, history).
     """
+    trainer_kwargs = dict(trainer_kwargs or {})
+    if trainer_kwargs.get("max_epochs") is not None and trainer_kwargs["max_epochs"] > 0:
+        settings = dataclasses.replace(settings, max_iter=int(trainer_kwargs["max_epochs"]))
     module = ManifoldFitModule(problem, theta0, settings, **module_kwargs)
     data = EdgeDataModule.for_settings(problem, settings)
     kwargs = dict(max_epochs=settings.max_iter, accelerator="cpu", devices=1, logger=False,
                   enable_checkpointing=False, enable_progress_bar=False,
                   enable_model_summary=False, deterministic="warn")
-    kwargs.update(trainer_kwargs or {})
+    kwargs.update(trainer_kwargs)
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
     try:

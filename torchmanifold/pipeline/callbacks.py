@@ -29,7 +29,8 @@ class ObjectiveProgress(L.Callback):
         if "train/objective_best" not in m:
             return None
         err = float(m["train/error"]) if "train/error" in m else float("nan")
-        return f"epoch {epoch:4d}: objective {float(m['train/objective_best']):.6e}  error {err:.3e}"
+        best = float(m["train/objective_best"])
+        return f"epoch {epoch:4d}: objective {best:.6e}  error {err:.3e}"
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
         done = trainer.current_epoch            # epochs finished so far

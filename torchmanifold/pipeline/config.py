@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig
 
-from ..manifold.fit import SOLVERS
+from ..manifold.fit import SOLVERS, check_sizes
 from ..skills import Skill, available_skills, load_skill
 
 
@@ -47,10 +47,16 @@ def resolve_skill(cfg: DictConfig) -> Skill:
     name = skill_cfg.name
     declared = skill_cfg.get("robot")
     if declared is not None and declared != robot:
+        own = _skills_by_robot().get(robot)
+        other = (f"pick a skill of {robot} ({', '.join(own)})" if own
+                 else f"robot {robot} has no skill yet")
         raise PipelineConfigError(
             f"skill={name} is a skill of robot {declared!r}, but robot={robot} was chosen; "
-            f"use robot={declared}, or pick a skill of {robot}. Available pairs: {_known_pairs()}")
-    skill = load_skill(name)          # ValueError listing the known names for an unknown one
+            f"use robot={declared}, or {other}. Available pairs: {_known_pairs()}")
+    try:
+        skill = load_skill(name)
+    except ValueError as exc:         # an unknown name: the registry lists the known ones
+        raise PipelineConfigError(f"skill.name={name}: {exc}") from None
     if skill.robot.name != robot:
         raise PipelineConfigError(
             f"skill={name} runs on robot {skill.robot.name!r} but robot={robot} was chosen "
@@ -92,6 +98,15 @@ def _positive_float(name: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise PipelineConfigError(f"{name}: expected a positive number, got {value!r}")
     return float(value)
+
+
+def check_model_sizes(num_points: int, dim: int, d: int, num_kernels: int, where: str) -> None:
+    """:func:`fit.check_sizes` with the config's names and the data's context in the message."""
+    try:
+        check_sizes(num_points, dim, d, num_kernels)
+    except ValueError as exc:
+        raise PipelineConfigError(f"model.{exc} ({where}: D={dim}, N={num_points} points)"
+                                  ) from None
 
 
 def model_config(model: DictConfig) -> ModelConfig:

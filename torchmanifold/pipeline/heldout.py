@@ -2,7 +2,7 @@
 
 The error is :func:`torchmanifold.manifold.dimension.heldout_error`: the fraction of held-out
 neighbour differences Δ = xʲ − xⁱ that the model's tangent space at the pair midpoint does not
-explain, Σ ||(I − P(x̄)) Δ||² / Σ ||Δ||² (0 is perfect; 1 is a tangent space orthogonal to the data).
+explain, Σ ||(I − P(x̄)) Δ||² / Σ ||Δ||² (0 is perfect; 1: tangent spaces orthogonal to the data).
 
 Two kinds of held-out pairs:
 
@@ -44,6 +44,11 @@ class HeldOut:
     def num_pairs(self) -> int:
         return 0 if self.edges is None else int(self.edges.shape[0])
 
+    @property
+    def num_points(self) -> int:
+        """Distinct states the held-out pairs touch."""
+        return 0 if self.edges is None else int(torch.unique(self.edges).numel())
+
     def error(self, model) -> float:
         """Fraction of the held-out differences off the model's tangent spaces (NaN for "none")."""
         if self.edges is None or self.num_pairs == 0:
@@ -77,8 +82,9 @@ def split_edges(graph: NeighbourGraph, fraction: float, seed: int
 
 def _unused_pool_points(pool, data) -> torch.Tensor:
     """Indices of the pool's points whose task point is not one of the training data's."""
-    dist = torch.cdist(pool.x, data.x.to(pool.x))
-    return torch.nonzero(dist.min(dim=1).values > 1e-9).squeeze(1)
+    # exact differences: cdist's matrix-product mode leaves ~1e-8 for identical points
+    dist = torch.cdist(pool.x, data.x.to(pool.x), compute_mode="donot_use_mm_for_euclid_dist")
+    return torch.nonzero(dist.min(dim=1).values > 1e-12).squeeze(1)
 
 
 def make_heldout(kind: str, skill, data, states: torch.Tensor, graph: NeighbourGraph, *,

@@ -24,12 +24,12 @@ from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
 
 from ..manifold.dimension import select_dimension
-from ..manifold.fit import FitSettings, check_sizes, init_features, prepare_graph
+from ..manifold.fit import FitSettings, init_features, prepare_graph
 from ..manifold.lightning import EdgeDataModule
 from ..manifold.model import TangentSpaceModel
 from ..manifold.objective import build_problem, random_theta
 from . import logging as tblog
-from .config import PipelineConfigError, model_config, resolve_skill
+from .config import PipelineConfigError, check_model_sizes, model_config, resolve_skill
 from .heldout import make_heldout
 from .viz import tangent_figure
 
@@ -77,6 +77,9 @@ def run(cfg: DictConfig) -> dict:
     started = time.perf_counter()
     skill = resolve_skill(cfg)
     mcfg = model_config(cfg.model)
+    # sizes first: a bad d or K should not wait for the oracle
+    check_model_sizes(int(cfg.data.n), skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
+                      mcfg.num_kernels, f"skill {skill.name}")
     seed = int(cfg.seed)
     out_dir = Path(cfg.paths.output_dir)
     ckpt_path = Path(cfg.paths.checkpoint)
@@ -108,7 +111,6 @@ def run(cfg: DictConfig) -> dict:
 
     # ---------------------------------------------------------------- dimension
     meta: dict = {}
-    choice = None
     d = mcfg.d
     if d == "auto":
         t0 = time.perf_counter()
@@ -120,7 +122,7 @@ def run(cfg: DictConfig) -> dict:
         _info("dimension by cross-validation (%.1f s):\n%s", time.perf_counter() - t0,
               choice.table())
         tblog.log_dimension_choice(loggers, choice)
-    check_sizes(n, dim, d, mcfg.num_kernels)
+    check_model_sizes(n, dim, d, mcfg.num_kernels, f"skill {skill.name}")
 
     # ---------------------------------------------------------------- problem and fit
     settings = FitSettings(d=d, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
@@ -159,6 +161,7 @@ def run(cfg: DictConfig) -> dict:
                               mean_edge_length=graph.mean_length, meta=meta)
     heldout_err = heldout.error(model)
     model.meta["heldout"] = {"kind": heldout.kind, "pairs": heldout.num_pairs,
+                             "points": heldout.num_points,
                              "error": heldout_err, "description": heldout.description}
     model.meta["config"] = params
 
@@ -168,6 +171,7 @@ def run(cfg: DictConfig) -> dict:
         "train_edges": int(train_graph.edges.shape[0]),
         "final_error": history.error, "heldout_error": heldout_err,
         "heldout": {"kind": heldout.kind, "pairs": heldout.num_pairs,
+                    "points": heldout.num_points,
                     "description": heldout.description},
         "iterations": history.iterations, "converged": history.converged,
         "best_restart": history.best,

@@ -27,12 +27,27 @@ def tray_costs(robot, weights=JOINT_WEIGHTS):
     return j1, j2
 
 
+SHOULDER = (0.0, 0.0, 0.3105)
+MIN_REACH = 0.5
+
+
 def workspace_sampler(n: int, generator: torch.Generator | None = None) -> torch.Tensor:
     """Uniform flange positions in a box in front of the robot (x ∈ [0.25, 0.6],
-    y ∈ [−0.35, 0.35], z ∈ [0.5, 0.95] m): (n, 3). Unreachable ones are discarded by the oracle."""
+    y ∈ [−0.35, 0.35], z ∈ [0.5, 0.95] m) at least 0.5 m from the shoulder: (n, 3).
+
+    Closer targets make the optimal arm fold back onto a second branch of solutions (the elbow
+    at its −120° limit, twice the cost), so the optima jump there and the data would not be one
+    smooth manifold. Unreachable targets are discarded by the oracle."""
     lo = torch.tensor([w[0] for w in WORKSPACE], dtype=torch.float64)
     hi = torch.tensor([w[1] for w in WORKSPACE], dtype=torch.float64)
-    return lo + torch.rand(n, 3, generator=generator, dtype=torch.float64) * (hi - lo)
+    shoulder = torch.tensor(SHOULDER, dtype=torch.float64)
+    out, count = [], 0
+    while count < n:
+        x = lo + torch.rand(2 * n + 8, 3, generator=generator, dtype=torch.float64) * (hi - lo)
+        x = x[(x - shoulder).norm(dim=1) >= MIN_REACH]
+        out.append(x)
+        count += len(x)
+    return torch.cat(out)[:n]
 
 
 def kuka_tray() -> Skill:
@@ -40,5 +55,5 @@ def kuka_tray() -> Skill:
     robot = load_robot("kuka")
     j1, j2 = tray_costs(robot)
     return Skill(robot, cost=lambda q: j1(q) + j2(q), sampler=workspace_sampler,
-                 name="kuka_tray", version="1", oracle=OracleSettings(starts=16),
+                 name="kuka_tray", version="2", oracle=OracleSettings(starts=16),
                  initial=torch.zeros(1, robot.dof, dtype=torch.float64))

@@ -1,0 +1,207 @@
+"""The training entry point: config composition, robot -> skill defaulting, clear errors, and a
+small end-to-end run of ``run(cfg)`` (checkpoint, TensorBoard events, figure, summary)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
+from omegaconf import open_dict
+
+import torchmanifold as tm
+from torchmanifold.pipeline import PipelineConfigError, resolve_skill, run, tangent_figure
+from torchmanifold.pipeline.heldout import split_edges
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIGS = REPO / "configs"
+
+
+def _compose(overrides=(), output_dir=None):
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        cfg = compose("train", overrides=list(overrides))
+    if output_dir is not None:
+        with open_dict(cfg):
+            cfg.paths.output_dir = str(output_dir)
+    return cfg
+
+
+# ------------------------------------------------------------------ composition
+def test_default_config_is_arm3_min_norm():
+    cfg = _compose()
+    assert cfg.robot.name == "arm3"
+    assert cfg.skill.name == "arm3_min_norm" and cfg.skill.robot == "arm3"
+    assert cfg.model.d == 2 and cfg.model.num_kernels == 10 and cfg.model["lambda"] == 1e-3
+    assert cfg.model.restarts == 3 and cfg.model.solver == "als" and cfg.model.max_iter == 300
+    assert cfg.data.n == 100 and cfg.data.seed == 0
+    assert cfg.trainer.accelerator == "cpu" and cfg.trainer.devices == 1
+    assert cfg.trainer.max_epochs == cfg.model.max_iter
+    assert "tensorboard" in cfg.logger
+
+
+def test_robot_picks_its_default_skill():
+    cfg = _compose(["robot=kuka", "model.d=4", "model.num_kernels=20"])
+    assert cfg.robot.name == "kuka" and cfg.skill.name == "kuka_tray"
+    assert cfg.model.d == 4 and cfg.model.num_kernels == 20
+
+
+def test_skill_override_and_auto_dimension():
+    cfg = _compose(["robot=arm3", "skill=arm3_weighted", "model.d=auto"])
+    assert cfg.skill.name == "arm3_weighted" and cfg.model.d == "auto"
+    assert resolve_skill(cfg).name == "arm3_weighted"
+
+
+def test_experiment_kuka():
+    cfg = _compose(["experiment=kuka"])
+    assert cfg.robot.name == "kuka" and cfg.skill.name == "kuka_tray"
+    assert cfg.model.d == 4 and cfg.model.num_kernels == 20
+
+
+def test_ddp_trainer_and_no_logger():
+    cfg = _compose(["trainer=ddp", "logger=none"])
+    assert cfg.trainer.devices == 2 and cfg.trainer.strategy == "ddp"
+    assert not cfg.get("logger")
+
+
+# ------------------------------------------------------------------ errors
+def test_mismatched_robot_and_skill():
+    cfg = _compose(["robot=kuka", "skill=arm3_weighted"])
+    pattern = r"skill=arm3_weighted is a skill of robot 'arm3'.*robot=kuka"
+    with pytest.raises(PipelineConfigError, match=pattern):
+        resolve_skill(cfg)
+
+
+def test_nao_has_no_skill_yet():
+    cfg = _compose(["robot=nao"])
+    pattern = r"robot=nao.*no skill.*nao_walk_left.*later issue"
+    with pytest.raises(PipelineConfigError, match=pattern):
+        resolve_skill(cfg)
+
+
+def test_unknown_skill_names():
+    with pytest.raises(HydraException, match=r"skill/nonexistent"):
+        _compose(["skill=nonexistent"])
+    cfg = _compose(["skill.name=nonexistent"])
+    with pytest.raises(PipelineConfigError, match=r"unknown skill 'nonexistent'.*arm3_min_norm"):
+        resolve_skill(cfg)
+
+
+def test_bad_model_settings_fail_before_the_oracle(tmp_path):
+    for override, pattern in [("model.d=3", r"model.d: .*1 <= d < D = 3"),
+                              ("model.num_kernels=500", r"model.num_kernels: 500 kernels"),
+                              ("model.solver=lbfgs", r"model.solver"),
+                              ("model.d=two", r"model.d")]:
+        cfg = _compose([override], output_dir=tmp_path)
+        with pytest.raises(PipelineConfigError, match=pattern):
+            run(cfg)
+    assert not any(tmp_path.iterdir())       # nothing written
+
+
+# ------------------------------------------------------------------ held-out split
+def test_split_edges_is_a_seeded_partition():
+    edges = torch.stack([torch.arange(50), torch.arange(1, 51)], 1)
+    graph = tm.manifold.NeighbourGraph(edges=edges, num_points=51, mode="knn", size=1,
+                                       mean_length=1.0)
+    train, held = split_edges(graph, 0.2, seed=3)
+    assert len(held) == 10 and len(train.edges) == 40
+    both = torch.cat([train.edges, held]).tolist()
+    assert sorted(map(tuple, both)) == sorted(map(tuple, edges.tolist()))
+    assert torch.equal(split_edges(graph, 0.2, seed=3)[1], held)
+    with pytest.raises(ValueError, match="heldout_fraction"):
+        split_edges(graph, 1.0, seed=0)
+
+
+# ------------------------------------------------------------------ end to end
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    cfg = _compose(["data.n=60", "model.max_iter=30", "data.progress=false",
+                    f"data.cache_dir={REPO / 'data'}", "callbacks=none"], output_dir=out)
+    return out, run(cfg)
+
+
+def test_run_writes_a_loadable_checkpoint(small_run):
+    out, summary = small_run
+    path = out / "checkpoints" / "model.pt"
+    assert Path(summary["checkpoint"]) == path and path.is_file()
+    model = tm.TangentSpaceModel.load(path)
+    assert model.dim == 3 and model.d == 2 and model.num_kernels == 10
+    assert model.anchors.shape == (60, 3)
+    assert model.meta["skill"] == "arm3_min_norm" and model.meta["robot"] == "arm3"
+    assert model.meta["heldout"]["kind"] == "pool"
+    assert not list(path.parent.glob(".*tmp"))          # no half-written files left
+    basis = model(model.anchors[:5])
+    assert basis.shape == (5, 3, 2) and torch.isfinite(basis).all()
+
+
+def test_run_fits_what_fit_manifold_fits(small_run):
+    """The pipeline drives the same ALS through Lightning: same Θ as tm.fit_manifold."""
+    out, summary = small_run
+    model = tm.TangentSpaceModel.load(out / "checkpoints" / "model.pt")
+    data = tm.load_skill("arm3_min_norm").dataset(60, seed=0, cache_dir=REPO / "data",
+                                                  progress=False)
+    ref = tm.fit_manifold(data, d=2, num_kernels=10, seed=0, lam=1e-3, restarts=3, max_iter=30,
+                          tol=1e-4, neighbours=6)
+    assert ref.meta["fit"]["iterations"] == summary["iterations"]
+    assert ref.meta["fit"]["best"] == summary["best_restart"]
+    torch.testing.assert_close(model.centres, ref.centres)
+    torch.testing.assert_close(model.theta, ref.theta, rtol=1e-6, atol=1e-9)
+
+
+def test_run_summary_is_sane(small_run):
+    _, s = small_run
+    assert (s["robot"], s["skill"], s["points"], s["D"], s["d"], s["K"]) == \
+        ("arm3", "arm3_min_norm", 60, 3, 2, 10)
+    assert 1 <= s["iterations"] <= 30
+    assert math.isfinite(s["final_error"]) and 0 <= s["final_error"] < 0.1
+    assert math.isfinite(s["heldout_error"]) and 0 <= s["heldout_error"] < 0.1
+    # the pool minus the 60 training points, linked by their own graph
+    assert s["heldout"]["kind"] == "pool" and s["heldout"]["pairs"] > 0
+    assert s["heldout"]["points"] == 651 - 60
+    assert s["graph"]["edges"] == s["train_edges"] > 0
+
+
+def test_run_writes_tensorboard_events_and_figure(small_run):
+    out, s = small_run
+    events = list((out / "tensorboard").glob("events.out.tfevents*"))
+    assert events
+    assert Path(s["figure"]).is_file() and Path(s["figure"]).stat().st_size > 10_000
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(out / "tensorboard"), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = acc.Tags()
+    for tag in ("train/objective_restart0", "train/objective_restart2", "train/objective_best",
+                "train/error", "eval/heldout_error"):
+        assert tag in tags["scalars"], tag
+    assert len(acc.Scalars("train/objective_best")) == s["iterations"]
+    assert "tangent_field" in tags["images"]
+    assert abs(acc.Scalars("eval/heldout_error")[-1].value - s["heldout_error"]) < 1e-6
+
+
+# ------------------------------------------------------------------ figure
+def _random_model(dim, d, n=40, k=6):
+    gen = torch.Generator().manual_seed(0)
+    states = torch.randn(n, dim, generator=gen, dtype=torch.float64)
+    theta = torch.randn(dim, d, k, generator=gen, dtype=torch.float64)
+    return tm.TangentSpaceModel(states[:k].clone(), 1.0, d, states, theta=theta), states
+
+
+@pytest.mark.parametrize("dim, d, kind", [(2, 1, "rectilinear"), (3, 2, "3d")])
+def test_tangent_figure_low_dimensions(tmp_path, dim, d, kind):
+    model, states = _random_model(dim, d)
+    fig = tangent_figure(model, states, context=states[:5] + 0.1)
+    assert fig.axes[0].name == kind and fig.axes[0].get_xlabel() == "q1"
+    fig.savefig(tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_tangent_figure_for_d_gt_3_uses_principal_components():
+    model, states = _random_model(5, 2)
+    fig = tangent_figure(model, states, max_points=20)
+    ax = fig.axes[0]
+    assert ax.name == "3d" and "PC1" in ax.get_xlabel()
+    with pytest.raises(ValueError, match="states"):
+        tangent_figure(model, states[:, :3])

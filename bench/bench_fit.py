@@ -3,7 +3,10 @@
 1. The real case of the issue: kuka_tray, 500 points, K = 20, d = 4, D = 7 (ALS, 3 restarts).
 2. Growth with N (100, 1 000, 10 000 points) and K (10, 20, 40) on a planted 3-manifold in R^7
    (a smooth map of a cube; the oracle would need hours for 10 000 KUKA targets).
-3. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
+3. Accuracy on arm3_min_norm (100 points, d=2, K=10): the median sine between the learnt and the
+   true tangent planes (implicit differentiation of the oracle's KKT system) at the 551 held-out
+   grid points, beside a local PCA of the 6 nearest training states (the baseline).
+4. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
    Kronecker rows of Eq. 8–9 solved as one least-squares problem per row of Θ, same inputs.
 
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
@@ -17,7 +20,9 @@ from common import table, timed, write
 
 import torchmanifold as tm
 from torchmanifold.manifold import objective as obj
+from torchmanifold.manifold.evaluation import local_pca_basis, subspace_sine
 from torchmanifold.manifold.fit import init_features, prepare_graph
+from torchmanifold.skills.oracle import solution_tangent
 
 
 def planted(n: int, seed: int = 0) -> torch.Tensor:
@@ -74,6 +79,24 @@ def main(quick: bool = False):
     print("per-iteration time relative to N =", sizes[0], "(linear growth: 10x per 10x N):",
           {(r["N"], r["K"]): round(r["time_ratio_vs_smallest_N"], 2) for r in rows_n})
 
+    rows_acc = []
+    arm = tm.load_skill("arm3_min_norm")
+    grid, train = arm.pool_dataset(), arm.dataset(100, seed=0)
+    used = {tuple(v) for v in train.x.tolist()}
+    held = torch.tensor([i for i, v in enumerate(grid.x.tolist()) if tuple(v) not in used])
+    q, x = grid.q[held], grid.x[held]
+    truth = solution_tangent(q, x, arm._cost, arm._task)
+    model, t = timed(lambda: tm.fit_manifold(train, d=2, num_kernels=10, seed=0))
+    with torch.no_grad():
+        ours = subspace_sine(model(q), truth)
+    pca = subspace_sine(local_pca_basis(train.q, q, d=2, k=6), truth)
+    rows_acc.append({"data": "arm3_min_norm", "heldout_points": len(held),
+                     "model_median_sine": float(ours.median()),
+                     "pca6_median_sine": float(pca.median()),
+                     "pca_over_model": float(pca.median() / ours.median()), "fit_s": t,
+                     "iterations": model.meta["fit"]["iterations"]})
+    print(table(rows_acc, list(rows_acc[0])))
+
     rows_step = []
     x = planted(300)
     states, graph = prepare_graph(x)
@@ -88,7 +111,8 @@ def main(quick: bool = False):
                       "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
                       "max_abs_diff": float((ours - kron).abs().max())})
     print(table(rows_step, list(rows_step[0])))
-    print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "theta_step": rows_step}))
+    print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
+                                "theta_step": rows_step}))
 
 
 if __name__ == "__main__":

@@ -79,6 +79,12 @@ class OracleSolution:
     cost_gap: torch.Tensor
     starts_ok: torch.Tensor
 
+    @staticmethod
+    def concat(parts: list["OracleSolution"]) -> "OracleSolution":
+        """The solutions of several batches as one, in order."""
+        return OracleSolution(**{f: torch.cat([getattr(p, f) for p in parts])
+                                 for f in OracleSolution.__dataclass_fields__})
+
 
 def _derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor,
                  step: float = 1e-7):

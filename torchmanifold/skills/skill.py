@@ -178,8 +178,7 @@ class Skill:
                 bar.update(len(parts[-1].ok))
         if bar is not None:
             bar.close()
-        merged = OracleSolution(**{f: torch.cat([getattr(p, f) for p in parts])
-                                   for f in OracleSolution.__dataclass_fields__})
+        merged = OracleSolution.concat(parts)
         if bool(merged.tie.any()):
             warnings.warn(f"{self.name}: {int(merged.tie.sum())} of {len(x)} targets have two "
                           f"distinct optima of nearly equal cost; the data is not one smooth "
@@ -275,8 +274,7 @@ class Skill:
                 total += int(sol.ok.sum())
                 tried += want
             x = torch.cat(xs)
-            sol = OracleSolution(**{f: torch.cat([getattr(s, f) for s in sols])
-                                    for f in OracleSolution.__dataclass_fields__})
+            sol = OracleSolution.concat(sols)
             data = self._from_solution(x, sol, {"kind": "random", "n": n, "seed": seed,
                                                 "success_rate": total / tried,
                                                 "ties": int(sol.tie.sum())})

@@ -142,3 +142,31 @@ def test_bad_arguments(kwargs, match):
 def test_bad_data(data, match):
     with pytest.raises(ValueError, match=match):
         tm.fit_manifold(data, d=2, num_kernels=3)
+
+
+def test_newton_step_solves_the_schur_system():
+    """The matrix-free CG step equals the dense Gauss–Newton step with ε eliminated."""
+    x, _ = cylinder(40)
+    states, graph = prepare_graph(x)
+    centres, sigma = tm.manifold.fit.init_features(states, 3, 0)
+    problem = obj.build_problem(states, graph.edges, centres, sigma)
+    lam = 1e-3
+    theta = obj.random_theta(2, 3, 2, 3, dtype=torch.float64, device="cpu",
+                             generator=torch.Generator().manual_seed(1))
+    eps, _ = obj.e_step(theta, problem.features, problem.deltas, lam)
+    damping = torch.full((2,), 1e-3, dtype=torch.float64)
+    step = obj.newton_step(theta, eps, problem, lam, damping, cg_iter=500, cg_tol=1e-13) - theta
+    f, e = problem.features, problem.features.shape[0]
+    for r in range(2):
+        h = obj.tangents(theta[r:r + 1], f)[0]                           # (E, D, d)
+        proj = h @ torch.linalg.inv(h.transpose(1, 2) @ h + lam * torch.eye(2)) @ h.transpose(1, 2)
+        g = (eps[r][:, :, None] * f[:, None, :]).reshape(e, 6)
+        reg = lam * torch.kron(torch.eye(2, dtype=torch.float64), problem.smooth)
+        block = g.T @ g + reg
+        block = block + damping[r] * block.diagonal().mean() * torch.eye(6, dtype=torch.float64)
+        schur = torch.kron(torch.eye(3, dtype=torch.float64), block) - torch.einsum(
+            "ekl,ec,ed->kcld", proj, g, g).reshape(18, 18)
+        resid = (h @ eps[r][:, :, None]).squeeze(-1) - problem.deltas
+        grad = resid.T @ g + theta[r].reshape(3, 6) @ reg
+        dense = -torch.linalg.solve(schur, grad.reshape(-1))
+        assert torch.allclose(step[r].reshape(-1), dense, rtol=1e-6, atol=1e-9)

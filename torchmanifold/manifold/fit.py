@@ -3,7 +3,8 @@
 Two solvers minimise the same objective (``objective.py``):
 
 - ``"als"``: the paper's alternating closed-form least squares (E-step, Θ-step), all restarts
-  solved together as one batch; the default, and fast for anything that fits in memory.
+  solved together as one batch, accelerated by a Newton step with ε eliminated and a closed-form
+  gauge step (:func:`als_iteration`); the default, and fast for anything that fits in memory.
 - ``"autograd"``: the same alternation in minibatches — a closed-form E-step on the batch, then an
   Adam step on Θ — inside a Lightning loop, for data too large for one solve, and able to run
   under Lightning's multi-device strategies (DDP).
@@ -12,6 +13,7 @@ Both run R random restarts (3, as in the paper) and keep the one with the smalle
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -20,8 +22,8 @@ import torch
 from .._checks import check_matrix
 from .graph import NeighbourGraph, neighbourhood_graph
 from .model import TangentSpaceModel
-from .objective import (TangentProblem, build_problem, e_step, random_theta, rebalance,
-                        regulariser, theta_step)
+from .objective import (TangentProblem, build_problem, e_step, newton_step, random_theta,
+                        rebalance, regulariser, theta_step)
 from .rbf import bandwidth, kmeans_centres
 
 SOLVERS = ("als", "autograd")
@@ -138,20 +140,20 @@ class ALSState:
         eps: (R, E, d) the E-step's ε for this Θ.
         total: (R,) objective.
         data: (R,) data term Σ||Hε − Δ||².
-        beta: (R,) current extrapolation factor of the line search.
+        damping: (R,) Levenberg–Marquardt μ of the Newton step.
     """
 
     theta: torch.Tensor
     eps: torch.Tensor
     total: torch.Tensor
     data: torch.Tensor
-    beta: torch.Tensor
+    damping: torch.Tensor
 
 
 def als_start(theta0: torch.Tensor, problem: TangentProblem, lam: float) -> ALSState:
     """The alternation's state at Θ0 (runs the first E-step)."""
     theta, eps, total, data = _balanced(theta0, problem, lam)
-    return ALSState(theta, eps, total, data, torch.full_like(total, 2.0))
+    return ALSState(theta, eps, total, data, torch.full_like(total, 1e-3))
 
 
 def _balanced(theta: torch.Tensor, problem: TangentProblem, lam: float):
@@ -161,22 +163,64 @@ def _balanced(theta: torch.Tensor, problem: TangentProblem, lam: float):
     return theta, eps, data + regulariser(theta, eps, problem.smooth, lam), data
 
 
+def _keep(take: torch.Tensor, a, b):
+    """Per restart, a where take else b (any trailing shape)."""
+    return torch.where(take.view(-1, *([1] * (a.dim() - 1))), a, b)
+
+
 def als_iteration(state: ALSState, problem: TangentProblem, lam: float) -> ALSState:
-    """One alternation: the Θ-step for the current ε, the E-step for the new Θ, and the closed-form
-    gauge step (:func:`rebalance`) — each an exact minimisation of the objective over some of its
-    variables. Then an extrapolation along the step (the line search that is standard for slow
-    ALS tails): Θ + β(Θ_new − Θ) is kept when its objective is lower, so the objective never
+    """One iteration: a damped Newton step on Θ with ε eliminated (:func:`objective.newton_step`)
+    followed by the E-step and the closed-form gauge step (:func:`rebalance`); where it does not
+    lower the objective, the paper's alternation instead — the Θ-step for the current ε, then the
+    E-step and the gauge step, each an exact minimisation over some of the variables. The
+    damping falls after a good Newton step and rises after a bad one; the objective never
     increases.
     """
-    theta_new = theta_step(problem, state.eps, lam)
-    both = torch.cat([theta_new, state.theta + state.beta[:, None, None, None]
-                      * (theta_new - state.theta)])          # evaluate both in one batch
-    theta, eps, total, data = _balanced(both, problem, lam)
-    r = theta_new.shape[0]
-    take = total[r:] < total[:r]
-    pick = lambda a: torch.where(take.view(-1, *([1] * (a.dim() - 1))), a[r:], a[:r])  # noqa: E731
-    beta = torch.where(take, state.beta * 1.5, (state.beta * 0.5).clamp_min(1.0))
-    return ALSState(pick(theta), pick(eps), pick(total), pick(data), beta)
+    cand = newton_step(state.theta, state.eps, problem, lam, state.damping)
+    finite = torch.isfinite(cand).flatten(1).all(1)        # a failed solve: keep the point
+    cand = _keep(finite, cand, state.theta)
+    theta, eps, total, data = _balanced(cand, problem, lam)
+    take = finite & (total < state.total)
+    if not bool(take.all()):
+        a_theta, a_eps, a_total, a_data = _balanced(theta_step(problem, state.eps, lam), problem, lam)
+        theta, eps = _keep(take, theta, a_theta), _keep(take, eps, a_eps)
+        total, data = _keep(take, total, a_total), _keep(take, data, a_data)
+    damping = torch.where(take, state.damping / 3, state.damping * 4).clamp(1e-8, 1e4)
+    return ALSState(theta, eps, total, data, damping)
+
+
+def restart_settled(prev: torch.Tensor, total: torch.Tensor, tol: float,
+                    margin: float = 0.5) -> torch.Tensor:
+    """(R,) bool: restarts that need no more iterations — their objective fell by at most tol
+    (relative) in the last iteration, or it is more than ``margin`` above the best restart's, so
+    it can no longer be the one kept."""
+    converged = (prev - total) <= tol * prev.abs()
+    return converged | (total > (1.0 + margin) * total.min())
+
+
+def als_update(state: ALSState, active: torch.Tensor, problem: TangentProblem, lam: float,
+               tol: float, iteration: int) -> tuple[ALSState, torch.Tensor]:
+    """:func:`als_iteration` on the restarts still active, and which of them remain so.
+
+    Args:
+        state: all R restarts; active: (R,) bool; iteration: 1-based count of this iteration
+            (restarts far above the best are only dropped from the 10th on).
+
+    Returns:
+        (the new state of all restarts, (R,) bool still active).
+    """
+    prev = state.total
+    idx = active.nonzero().squeeze(-1)
+    sub = als_iteration(ALSState(*(getattr(state, f)[idx] for f in ALSState.__dataclass_fields__)),
+                        problem, lam)
+    fields = {}
+    for f in ALSState.__dataclass_fields__:
+        full = getattr(state, f).clone()
+        full[idx] = getattr(sub, f)
+        fields[f] = full
+    state = ALSState(**fields)
+    margin = 0.5 if iteration >= 10 else math.inf
+    return state, active & ~restart_settled(prev, state.total, tol, margin)
 
 
 def fit_als(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings,
@@ -194,15 +238,15 @@ def fit_als(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings
     """
     history = FitHistory(objective=[[] for _ in range(theta0.shape[0])])
     state = als_start(theta0, problem, settings.lam)
+    active = torch.ones(theta0.shape[0], dtype=torch.bool, device=theta0.device)
     for it in range(1, settings.max_iter + 1):
-        prev = state.total
-        state = als_iteration(state, problem, settings.lam)
+        state, active = als_update(state, active, problem, settings.lam, settings.tol, it)
         for r, v in enumerate(state.total.tolist()):
             history.objective[r].append(v)
         if callback is not None:
             callback(it, state.total)
         history.iterations = it
-        if bool(((prev - state.total) <= settings.tol * prev.abs()).all()):
+        if not bool(active.any()):
             history.converged = True
             break
     history.best = int(torch.argmin(state.total))

@@ -36,7 +36,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, TensorDataset, default_collate
 
-from .fit import ALSState, FitHistory, FitSettings, als_iteration, als_start
+from .fit import ALSState, FitHistory, FitSettings, als_start, als_update
 from .objective import TangentProblem, e_step, rebalance, regulariser, tangents
 
 MODES = ("autograd", "als")
@@ -171,7 +171,6 @@ class ManifoldFitModule(L.LightningModule):
         self.register_buffer("epochs_run", torch.zeros((), dtype=torch.long))
         self.register_buffer("converged", torch.zeros((), dtype=torch.bool))
         self._als: ALSState | None = None
-        self._als_prev: torch.Tensor | None = None
         self.save_hyperparameters({"settings": dataclasses.asdict(settings),
                                    "gauge_step": gauge_step, "precondition": precondition,
                                    "patience": patience})
@@ -236,14 +235,17 @@ class ManifoldFitModule(L.LightningModule):
     def on_fit_start(self) -> None:
         if self.mode == "als":
             self._als = als_start(self.theta.detach(), self.problem, self.settings.lam)
+            self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
+                                          device=self._als.total.device)
             with torch.no_grad():
                 self.phi.copy_(self._als.theta)
 
     def training_step(self, batch, batch_idx):
         if self.mode == "als":
             with torch.no_grad():
-                self._als_prev = self._als.total
-                self._als = als_iteration(self._als, self.problem, self.settings.lam)
+                self._als, self._als_active = als_update(
+                    self._als, self._als_active, self.problem, self.settings.lam,
+                    self.settings.tol, int(self.epochs_run) + 1)
                 self.phi.copy_(self._als.theta)
             return None
         (idx,) = batch
@@ -301,8 +303,8 @@ class ManifoldFitModule(L.LightningModule):
         """The stopping rule after n recorded epochs."""
         hist = self.objective_history[:, :n]
         tol = self.settings.tol
-        if self.mode == "als":          # monotone: the rule of fit_als
-            before, now, allowed = self._als_prev, hist[:, -1], tol
+        if self.mode == "als":          # the rule of fit_als
+            return not bool(self._als_active.any())
         else:
             p = self.patience
             if n <= p:

@@ -222,6 +222,76 @@ def regulariser(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor, la
     return lam * eps.pow(2).sum((1, 2)) + lam * smooth_weight * smooth_term
 
 
+def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem, lam: float,
+                damping: torch.Tensor, cg_iter: int = 10, cg_tol: float = 1e-2) -> torch.Tensor:
+    """A damped Gauss–Newton step on Θ with ε eliminated (variable projection).
+
+    Plain alternation crawls along the valley where Hε ≈ Δ and only the regulariser still
+    changes: a move of Θ there needs a matching move of ε that the alternation makes one small
+    zig-zag at a time. Newton's step on the reduced objective f(Θ) = min_ε L(Θ, ε) takes both at
+    once. With ε at its optimum, ∇f = ∂L/∂Θ and the Gauss–Newton Hessian is the Schur complement
+
+        S = I_D ⊗ (GᵀG + λ I_d ⊗ Smooth) − Σ_e P_e ⊗ g_e g_eᵀ,
+        P_e = H_e (H_eᵀH_e + λI)⁻¹ H_eᵀ,  g_e = ε_e ⊗ f_e,
+
+    which is never formed: (S + μ·mean diag) δ = −∇f is solved by conjugate gradients from
+    products with S (O(E·D·dK) each), preconditioned by its block diagonal I_D ⊗ (GᵀG + ...),
+    whose one (dK × dK) Cholesky factor serves all D blocks.
+
+    Args:
+        theta: (R, D, d, K) current Θ; eps: (R, E, d) its E-step ε.
+        problem: the fitting data; lam: λ.
+        damping: (R,) Levenberg–Marquardt μ, relative to the mean diagonal.
+        cg_iter: conjugate-gradient iterations at most (an inexact Newton step).
+        cg_tol: relative residual at which CG stops.
+
+    Returns:
+        (R, D, d, K) the candidate Θ + δ.
+    """
+    r, dim, d, k = theta.shape
+    f, deltas, smooth = problem.features, problem.deltas, problem.smooth
+    e, dk = f.shape[0], d * k
+    eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
+    h = tangents(theta, f)                                               # (R, E, D, d)
+    m_inv = torch.linalg.inv(h.transpose(-1, -2) @ h + lam * eye_d)
+    proj = h @ m_inv @ h.transpose(-1, -2)                                # (R, E, D, D) P_e
+    resid = (h * eps[..., None, :]).sum(-1) - deltas                      # (R, E, D)
+    g = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, dk)       # rows ε ⊗ f
+    reg = lam * torch.kron(eye_d, smooth)
+    block = g.transpose(1, 2) @ g + reg                                   # (R, dK, dK)
+    scale = block.diagonal(dim1=1, dim2=2).mean(-1)
+    block = block + (damping * scale)[:, None, None] * torch.eye(dk, dtype=f.dtype, device=f.device)
+    chol = torch.linalg.cholesky_ex(block)[0]
+    grad = resid.transpose(1, 2) @ g + theta.reshape(r, dim, dk) @ reg    # (R, D, dK), ½∇f
+
+    def apply(v):                       # S v for v (R, D, dK)
+        w = g @ v.transpose(1, 2)                                         # (R, E, D) = V g_e
+        u = (proj * w[..., None, :]).sum(-1)                              # P_e V g_e
+        return v @ block - u.transpose(1, 2) @ g
+
+    def precondition(v):
+        return torch.cholesky_solve(v.transpose(1, 2), chol).transpose(1, 2)
+
+    x = torch.zeros_like(grad)
+    res = -grad
+    z = precondition(res)
+    direction = z
+    rz = (res * z).sum((1, 2))
+    target = cg_tol * grad.flatten(1).norm(dim=1)
+    for _ in range(cg_iter):
+        sd = apply(direction)
+        alpha = rz / (direction * sd).sum((1, 2)).clamp_min(torch.finfo(f.dtype).tiny)
+        x = x + alpha[:, None, None] * direction
+        res = res - alpha[:, None, None] * sd
+        if bool((res.flatten(1).norm(dim=1) <= target).all()):
+            break
+        z = precondition(res)
+        rz_new = (res * z).sum((1, 2))
+        direction = z + (rz_new / rz.clamp_min(torch.finfo(f.dtype).tiny))[:, None, None] * direction
+        rz = rz_new
+    return theta + x.reshape(r, dim, d, k)
+
+
 def random_theta(restarts: int, dim: int, d: int, num_kernels: int, *, dtype, device,
                  generator: torch.Generator) -> torch.Tensor:
     """Random initial Θ for each restart: (R, D, d, K) standard normal."""

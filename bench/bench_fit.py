@@ -107,9 +107,13 @@ def main(quick: bool = False):
     eps, _ = obj.e_step(theta, problem.features, problem.deltas, 1e-3)
     ours, t_ours = timed(lambda: obj.theta_step(problem, eps, 1e-3), repeat=5)
     kron, t_kron = timed(lambda: theta_step_kronecker(problem, eps, 1e-3))
+    # compare what Θ fits (H ε at every edge): Θ itself is not unique where a kernel sees
+    # almost no data, and there the two solves may differ harmlessly
+    fit_ours = (obj.tangents(ours, problem.features) @ eps[..., None]).squeeze(-1)
+    fit_kron = (obj.tangents(kron, problem.features) @ eps[..., None]).squeeze(-1)
     rows_step.append({"edges": problem.num_edges, "dK": 30, "shared_normal_s": t_ours,
                       "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
-                      "max_abs_diff": float((ours - kron).abs().max())})
+                      "fit_rel_diff": float((fit_ours - fit_kron).norm() / fit_kron.norm())})
     print(table(rows_step, list(rows_step[0])))
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
                                 "theta_step": rows_step}))

@@ -2,7 +2,8 @@
 
 1. The real case of the issue: kuka_tray, 500 points, K = 20, d = 4, D = 7 (ALS, 3 restarts).
 2. Growth with N (100, 1 000, 10 000 points) and K (10, 20, 40) on a planted 3-manifold in R^7
-   (a smooth map of a cube; the oracle would need hours for 10 000 KUKA targets).
+   (a smooth map of a cube; the oracle would need hours for 10 000 KUKA targets): the time of one
+   iteration of all 3 restarts (the iteration count depends on the data, not on N).
 3. Accuracy on arm3_min_norm (100 points, d=2, K=10): the median sine between the learnt and the
    true tangent planes (implicit differentiation of the oracle's KKT system) at the 551 held-out
    grid points, beside a local PCA of the 6 nearest training states (the baseline).
@@ -21,7 +22,7 @@ from common import table, timed, write
 import torchmanifold as tm
 from torchmanifold.manifold import objective as obj
 from torchmanifold.manifold.evaluation import local_pca_basis, subspace_sine
-from torchmanifold.manifold.fit import init_features, prepare_graph
+from torchmanifold.manifold.fit import als_iteration, als_start, init_features, prepare_graph
 from torchmanifold.skills.oracle import solution_tangent
 
 
@@ -67,11 +68,21 @@ def main(quick: bool = False):
     sizes = [100, 1000, 10000] if not quick else [100, 1000]
     for n in sizes:
         x = planted(n)
+        states, graph = prepare_graph(x)
         for k in ([10, 20, 40] if not quick else [10, 20]):
-            model, t = timed(lambda: tm.fit_manifold(x, d=3, num_kernels=k, seed=0, max_iter=50,
-                                                     tol=0.0))
-            rows_n.append({"N": n, "K": k, "edges": model.meta["graph"]["edges"], "fit_s": t,
-                           "s_per_iteration": t / 50, "error": model.meta["fit"]["error"]})
+            centres, sigma = init_features(states, k, 0)
+            problem, t_setup = timed(lambda: obj.build_problem(states, graph.edges, centres, sigma))
+            theta0 = obj.random_theta(3, 7, 3, k, dtype=torch.float64, device="cpu",
+                                      generator=torch.Generator().manual_seed(0))
+            state = als_start(theta0, problem, 1e-3)
+
+            def iterate(state=state, problem=problem, n_iter=10):
+                for _ in range(n_iter):
+                    state = als_iteration(state, problem, 1e-3)
+                return state
+            _, t = timed(iterate)
+            rows_n.append({"N": n, "K": k, "edges": problem.num_edges, "setup_s": t_setup,
+                           "s_per_iteration": t / 10})
     print(table(rows_n, list(rows_n[0])))
     base = {r["K"]: r["s_per_iteration"] for r in rows_n if r["N"] == sizes[0]}
     for r in rows_n:

@@ -190,7 +190,7 @@ def als_iteration(state: ALSState, problem: TangentProblem, lam: float) -> ALSSt
 
 
 def restart_settled(prev: torch.Tensor, total: torch.Tensor, tol: float,
-                    margin: float = 0.5) -> torch.Tensor:
+                    margin: float = 0.2) -> torch.Tensor:
     """(R,) bool: restarts that need no more iterations — their objective fell by at most tol
     (relative) in the last iteration, or it is more than ``margin`` above the best restart's, so
     it can no longer be the one kept."""
@@ -219,7 +219,7 @@ def als_update(state: ALSState, active: torch.Tensor, problem: TangentProblem, l
         full[idx] = getattr(sub, f)
         fields[f] = full
     state = ALSState(**fields)
-    margin = 0.5 if iteration >= 10 else math.inf
+    margin = 0.2 if iteration >= 10 else math.inf
     return state, active & ~restart_settled(prev, state.total, tol, margin)
 
 

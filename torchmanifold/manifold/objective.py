@@ -253,8 +253,9 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     e, dk = f.shape[0], d * k
     eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
     h = tangents(theta, f)                                               # (R, E, D, d)
-    m_inv = torch.linalg.inv(h.transpose(-1, -2) @ h + lam * eye_d)
-    proj = h @ m_inv @ h.transpose(-1, -2)                                # (R, E, D, D) P_e
+    flat = h.reshape(r * e, dim, d)                       # one flat batch: faster matmuls
+    m_inv = torch.linalg.inv(flat.transpose(1, 2) @ flat + lam * eye_d)
+    proj = ((flat @ m_inv) @ flat.transpose(1, 2)).reshape(r, e, dim, dim)   # P_e
     resid = (h * eps[..., None, :]).sum(-1) - deltas                      # (R, E, D)
     g = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, dk)       # rows ε ⊗ f
     reg = lam * torch.kron(eye_d, smooth)
@@ -266,7 +267,7 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
 
     def apply(v):                       # S v for v (R, D, dK)
         w = g @ v.transpose(1, 2)                                         # (R, E, D) = V g_e
-        u = (proj * w[..., None, :]).sum(-1)                              # P_e V g_e
+        u = (proj @ w[..., None]).squeeze(-1)                            # P_e V g_e
         return v @ block - u.transpose(1, 2) @ g
 
     def precondition(v):

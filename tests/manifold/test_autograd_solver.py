@@ -122,6 +122,16 @@ def test_float32_autograd_finds_the_plane():
     assert normal_sine(auto, x, normal).median() < 2e-3
 
 
+def _fit_quietly(module, problem, settings, max_epochs):
+    """A bare CPU Trainer (no logger, checkpoints or bar) fitting ``module``; returns it."""
+    with tml._quiet():
+        trainer = tml.L.Trainer(max_epochs=max_epochs, accelerator="cpu", devices=1, logger=False,
+                                enable_checkpointing=False, enable_progress_bar=False,
+                                enable_model_summary=False)
+        trainer.fit(module, datamodule=tml.EdgeDataModule.for_settings(problem, settings))
+    return trainer
+
+
 # ---------------------------------------------------------------------- the history
 def test_history_per_restart_and_logged_metrics():
     x, _ = cylinder(150)
@@ -129,11 +139,7 @@ def test_history_per_restart_and_logged_metrics():
     settings = FitSettings(d=2, num_kernels=8, max_iter=30, tol=0.0, solver="autograd",
                            batch_size=128)
     module = tml.ManifoldFitModule(problem, theta0, settings)
-    with tml._quiet():
-        trainer = tml.L.Trainer(max_epochs=30, accelerator="cpu", devices=1, logger=False,
-                                enable_checkpointing=False, enable_progress_bar=False,
-                                enable_model_summary=False)
-        trainer.fit(module, datamodule=tml.EdgeDataModule.for_settings(problem, settings))
+    trainer = _fit_quietly(module, problem, settings, max_epochs=30)
     hist = module.history()
     obj = torch.tensor(hist.objective, dtype=torch.float64)
     assert obj.shape == (3, 30) and hist.iterations == 30 and not hist.converged
@@ -178,11 +184,7 @@ def test_history_grows_past_max_iter():
     problem, theta0 = problem_of(x, num_kernels=4, restarts=2)
     settings = FitSettings(d=2, num_kernels=4, max_iter=2, tol=0.0, solver="autograd")
     module = tml.ManifoldFitModule(problem, theta0, settings)
-    with tml._quiet():
-        trainer = tml.L.Trainer(max_epochs=5, accelerator="cpu", devices=1, logger=False,
-                                enable_checkpointing=False, enable_progress_bar=False,
-                                enable_model_summary=False)
-        trainer.fit(module, datamodule=tml.EdgeDataModule.for_settings(problem, settings))
+    _fit_quietly(module, problem, settings, max_epochs=5)
     hist = module.history()
     assert hist.iterations == 5 and len(hist.objective[0]) == 5
     assert all(math.isfinite(v) for row in hist.objective for v in row)

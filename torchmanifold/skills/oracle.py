@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import torch
 
-Func = "callable (B, D) -> (B,) or (B, m)"
 
 
 @dataclass(frozen=True)
@@ -338,8 +337,7 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
     Returns:
         The best solution per target and its flags.
     """
-    b, m = target.shape
-    dim = lower.shape[0]
+    b = target.shape[0]
     dtype, device = target.dtype, target.device
     lower, upper = lower.to(dtype=dtype, device=device), upper.to(dtype=dtype, device=device)
     starts = spread_starts(b, settings.starts, lower, upper, generator)

@@ -15,7 +15,7 @@ import torch
 from .graph import NeighbourGraph
 from .model import TangentSpaceModel
 from .objective import build_problem, random_theta
-from .rbf import bandwidth, kmeans_centres
+from .rbf import init_features
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ def elbow(errors: list[float], tol: float = 0.01) -> int:
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
                      tol: float = 1e-4, folds: int = 3, dims=None,
-                     elbow_tol: float = 0.01) -> DimensionChoice:
+                     elbow_tol: float = 0.01, features=None) -> DimensionChoice:
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
@@ -86,6 +86,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         folds: number of folds over the edges.
         dims: dimensions to try (default 1 … D−1).
         elbow_tol: the share of held-out difference energy one more dimension must explain.
+        features: optional ((K, D) centres, σ) already computed for these states.
 
     Returns:
         The choice and its table.
@@ -101,8 +102,9 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     edges = graph.edges
     perm = torch.randperm(len(edges), generator=torch.Generator().manual_seed(seed))
     parts = perm.chunk(folds)
-    centres = kmeans_centres(states, num_kernels, seed=seed)
-    sigma = bandwidth(centres)
+    if features is None or features[0] is None:
+        features = init_features(states, num_kernels, seed)
+    centres, sigma = features
     errors, train_errors = [], []
     for d in dims:
         held, fit_err = [], []

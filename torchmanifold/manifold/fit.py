@@ -24,7 +24,7 @@ from .graph import NeighbourGraph, neighbourhood_graph
 from .model import TangentSpaceModel
 from .objective import (TangentProblem, build_problem, e_step, newton_step, random_theta,
                         rebalance, regulariser, theta_step)
-from .rbf import bandwidth, kmeans_centres
+from .rbf import init_features
 
 SOLVERS = ("als", "autograd")
 
@@ -123,12 +123,6 @@ def check_sizes(num_points: int, dim: int, d: int, num_kernels: int) -> None:
     if num_kernels > num_points:
         raise ValueError(f"num_kernels: {num_kernels} kernels need at least as many points, "
                          f"got {num_points}")
-
-
-def init_features(states: torch.Tensor, num_kernels: int, seed: int):
-    """k-means centres and bandwidth for the states. Returns ((K, D) centres, () σ)."""
-    centres = kmeans_centres(states, num_kernels, seed=seed)
-    return centres, bandwidth(centres)
 
 
 @dataclass
@@ -294,18 +288,20 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     started = time.perf_counter()
     states, graph = prepare_graph(data, neighbours=neighbours, space=space, radius=radius)
     meta = dict(meta or {})
+    check_sizes(states.shape[0], states.shape[1], 1 if d == "auto" else d, num_kernels)
+    centres, sigma = init_features(states, num_kernels, seed)
     if d == "auto":
         from .dimension import select_dimension
 
         choice = select_dimension(states, graph, num_kernels=num_kernels, lam=lam, seed=seed,
-                                  restarts=restarts, max_iter=max_iter, tol=tol)
+                                  restarts=restarts, max_iter=max_iter, tol=tol,
+                                  features=(centres, sigma))
         d = choice.d
         meta["dimension"] = choice.as_dict()
     check_sizes(states.shape[0], states.shape[1], d, num_kernels)
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                            max_iter=max_iter, tol=tol, solver=solver, seed=seed,
                            batch_size=batch_size, lr=lr)
-    centres, sigma = init_features(states, num_kernels, seed)
     problem = build_problem(states, graph.edges, centres, sigma)
     gen = torch.Generator().manual_seed(seed)
     theta0 = random_theta(restarts, states.shape[1], d, num_kernels, dtype=states.dtype,

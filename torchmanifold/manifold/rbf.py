@@ -55,4 +55,10 @@ def rbf_features(x: torch.Tensor, centres: torch.Tensor, sigma: torch.Tensor) ->
     return torch.exp(-sq / (2.0 * sigma * sigma))
 
 
-__all__ = ["kmeans_centres", "bandwidth", "rbf_features"]
+def init_features(states: torch.Tensor, num_kernels: int, seed: int = 0):
+    """k-means centres and their bandwidth for the states. Returns ((K, D) centres, () σ)."""
+    centres = kmeans_centres(states, num_kernels, seed=seed)
+    return centres, bandwidth(centres)
+
+
+__all__ = ["kmeans_centres", "bandwidth", "rbf_features", "init_features"]

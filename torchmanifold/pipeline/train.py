@@ -112,11 +112,12 @@ def run(cfg: DictConfig) -> dict:
     # ---------------------------------------------------------------- dimension
     meta: dict = {}
     d = mcfg.d
+    centres, sigma = init_features(states, mcfg.num_kernels, seed)
     if d == "auto":
         t0 = time.perf_counter()
         choice = select_dimension(states, train_graph, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
                                   seed=seed, restarts=mcfg.restarts, max_iter=mcfg.max_iter,
-                                  tol=mcfg.tol)
+                                  tol=mcfg.tol, features=(centres, sigma))
         d = choice.d
         meta["dimension"] = choice.as_dict()
         _info("dimension by cross-validation (%.1f s):\n%s", time.perf_counter() - t0,
@@ -132,7 +133,6 @@ def run(cfg: DictConfig) -> dict:
         warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
                       stacklevel=2)
     fit_started = time.perf_counter()
-    centres, sigma = init_features(states, mcfg.num_kernels, seed)
     problem = build_problem(states, train_graph.edges, centres, sigma)
     theta0 = random_theta(mcfg.restarts, dim, d, mcfg.num_kernels, dtype=states.dtype,
                           device=states.device, generator=torch.Generator().manual_seed(seed))

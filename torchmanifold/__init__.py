@@ -7,14 +7,19 @@ Public API (DESIGN §3)::
     skill = tm.load_skill("arm3_min_norm")
     data = skill.dataset(n=100, seed=0)
     model = tm.fit_manifold(data, d=2, num_kernels=10)
+    res = tm.geodesic(model, start, goal, num_points=20)
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
+from .planning import (GeodesicResult, GeodesicSettings, Trajectory, geodesic, path_length,
+                       resample_path, time_parameterise)
 from .robots import Robot, available_robots, load_robot
 from .skills import OracleSettings, Skill, SkillData, available_skills, load_skill
 
 __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
-           "neighbourhood_graph", "select_dimension", "Robot", "available_robots", "load_robot",
+           "neighbourhood_graph", "select_dimension", "GeodesicResult", "GeodesicSettings",
+           "Trajectory", "geodesic", "path_length", "resample_path", "time_parameterise",
+           "Robot", "available_robots", "load_robot",
            "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill"]

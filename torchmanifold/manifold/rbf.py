@@ -51,8 +51,10 @@ def rbf_features(x: torch.Tensor, centres: torch.Tensor, sigma: torch.Tensor) ->
     Returns:
         (B, K) features f(x).
     """
-    sq = (x.unsqueeze(-2) - centres).pow(2).sum(-1)  # (B, K); differentiable, unlike cdist at 0
-    return torch.exp(-sq / (2.0 * sigma * sigma))
+    # ||x||² + ||μ||² − 2 x·μ: one matmul instead of a (B, K, D) difference tensor, and
+    # differentiable everywhere (cdist's gradient is undefined at distance 0)
+    sq = (x * x).sum(-1, keepdim=True) + (centres * centres).sum(-1) - 2.0 * x @ centres.T
+    return torch.exp(-sq.clamp_min(0.0) / (2.0 * sigma * sigma))
 
 
 def init_features(states: torch.Tensor, num_kernels: int, seed: int = 0):

@@ -1,0 +1,523 @@
+"""Geodesic paths on a learnt skill manifold: ``tm.geodesic`` (§IV-A2–4, Algorithm 1, Fig. 2).
+
+A path of T waypoints q_1 … q_T with both ends fixed is planned in two phases:
+
+1. **Initialisation** (Algorithm 1): both ends grow towards each other by geodesic steps of the
+   training data's mean neighbour distance ℓ — the direction to the other end projected onto the
+   tangent space, H Hᵀ diff/|diff| — until they are within ℓ of each other (or stop getting closer);
+   the grown polyline is resampled to T waypoints by arc length.
+2. **Optimisation** of the two errors of §IV-A4, each in its own subspace, per waypoint:
+
+   - err_length = Σ ||q_i − q_{i−1}||², along the tangent space at each waypoint: the exact
+     minimiser over tangential moves q_i + U_i a_i (U_i an orthonormal tangent basis), one
+     block-tridiagonal (T−2)d × (T−2)d solve — a Newton step where the paper takes a gradient step;
+   - err_M = Σ_i ||(I − P(q̄_i))(q_{i+1} − q_i)||², the part of each segment that leaves the
+     tangent space at its midpoint q̄_i (Eq. 1 with ε eliminated), along the normal space at each
+     waypoint: Gauss–Newton steps (the Jacobian includes the turn of the tangent space), each one block-tridiagonal
+     (T−2)(D−d) solve each. This keeps ("sticks") the waypoints on the manifold.
+
+   At convergence the discrete acceleration of the path is normal to the manifold (a discrete
+   geodesic) and the segments lie in the tangent spaces.
+
+Everything is batched over queries; the only Python loops are over iterations.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import torch
+
+from .._checks import FLOAT_DTYPES, check_finite
+from ..manifold.model import TangentSpaceModel
+from .frames import orthonormalise, tangent_bases, tangent_frames
+from .trajectory import path_length, resample_path
+
+INITS = ("algorithm1", "straight")
+DEFAULT_TOL = {torch.float64: 1e-8, torch.float32: 1e-4}
+
+
+@dataclass(frozen=True)
+class GeodesicSettings:
+    """Settings of :func:`geodesic`.
+
+    Attributes:
+        num_points: T waypoints, endpoints included (>= 2).
+        init: ``"algorithm1"`` (the paper's growth from both ends) or ``"straight"`` (the straight
+            line in state space).
+        max_iter: optimisation iterations at most.
+        tol: a query has converged when no waypoint moves by more than tol × the mean segment
+            length in an iteration; None: 1e-8 for float64, 1e-4 for float32.
+        retraction_steps: Gauss–Newton steps on err_M after each length step.
+        step_length: ℓ of Algorithm 1; None: the model's mean neighbour distance.
+        max_init_steps: growth steps of Algorithm 1 at most (each end).
+        support_radius: a query is flagged as extrapolation when a waypoint lies farther than
+            support_radius × ℓ from every training state.
+    """
+
+    num_points: int = 20
+    init: str = "algorithm1"
+    max_iter: int = 100
+    tol: float | None = None
+    retraction_steps: int = 1
+    step_length: float | None = None
+    max_init_steps: int = 1000
+    support_radius: float = 2.0
+
+    def __post_init__(self):
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
+        if self.init not in INITS:
+            raise ValueError(f"init: expected one of {INITS}, got {self.init!r}")
+        for name in ("max_iter", "retraction_steps", "max_init_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
+        if self.tol is not None and not self.tol > 0:
+            raise ValueError(f"tol: expected a positive number or None, got {self.tol!r}")
+        if self.step_length is not None and not (self.step_length > 0
+                                                 and math.isfinite(self.step_length)):
+            raise ValueError(f"step_length: expected a positive number or None, "
+                             f"got {self.step_length!r}")
+        if not self.support_radius > 0:
+            raise ValueError(f"support_radius: expected a positive number, "
+                             f"got {self.support_radius!r}")
+
+
+@dataclass
+class GeodesicResult:
+    """Planned paths, per query.
+
+    Attributes:
+        path: (B, T, D) waypoints; path[:, 0] is the start and path[:, -1] the goal, exactly.
+        length: (B,) polyline length.
+        converged: (B,) bool, the step tolerance was met within max_iter.
+        iterations: (B,) optimisation iterations run (0 for a trivial path).
+        manifold_error: (B,) sqrt(Σ||(I − P(q̄))Δ||² / Σ||Δ||²): the share of the path's
+            segments that leaves the learnt tangent spaces (0 for a path on the manifold).
+        support_distance: (B,) the largest distance from a waypoint to its nearest training state,
+            in units of ℓ.
+        extrapolation: (B,) bool, support_distance > settings.support_radius: the query leaves the
+            data's support, where the model is not to be trusted.
+        initial: (B, T, D) the initial path (Algorithm 1 or the straight line).
+        settings: the settings used.
+    """
+
+    path: torch.Tensor
+    length: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    manifold_error: torch.Tensor
+    support_distance: torch.Tensor
+    extrapolation: torch.Tensor
+    initial: torch.Tensor
+    settings: GeodesicSettings = field(default_factory=GeodesicSettings)
+
+    def __len__(self) -> int:
+        return self.path.shape[0]
+
+
+# ---------------------------------------------------------------------------- linear algebra
+def block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+    """A dense symmetric block-tridiagonal matrix.
+
+    Args:
+        diag: (B, n, k, k) diagonal blocks; upper: (B, n−1, k, k) blocks (i, i+1).
+
+    Returns:
+        (B, n k, n k) with blocks (i+1, i) = upper_iᵀ.
+    """
+    b, n, k, _ = diag.shape
+    m = diag.new_zeros(b, n, n, k, k)
+    idx = torch.arange(n, device=diag.device)
+    m[:, idx, idx] = diag
+    if n > 1:
+        m[:, idx[:-1], idx[1:]] = upper
+        m[:, idx[1:], idx[:-1]] = upper.transpose(-1, -2)
+    return m.permute(0, 1, 3, 2, 4).reshape(b, n * k, n * k)
+
+
+def _spd_solve(matrix: torch.Tensor, rhs: torch.Tensor, ridge: float) -> torch.Tensor:
+    """Solve (A + ridge·mean diag·I) x = b for symmetric positive (semi)definite A.
+
+    Args:
+        matrix: (B, n, n); rhs: (B, n).
+
+    Returns:
+        (B, n); zeros where the factorisation fails.
+    """
+    n = matrix.shape[-1]
+    scale = matrix.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(torch.finfo(matrix.dtype).tiny)
+    eye = torch.eye(n, dtype=matrix.dtype, device=matrix.device)
+    chol, info = torch.linalg.cholesky_ex(matrix + (ridge * scale)[:, None, None] * eye)
+    x = torch.cholesky_solve(rhs[..., None], chol).squeeze(-1)
+    return torch.where((info == 0)[:, None] & torch.isfinite(x).all(-1, keepdim=True), x,
+                       torch.zeros_like(x))
+
+
+def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
+    """The tangential moves of the interior waypoints that minimise err_length exactly.
+
+    min_a Σ_s ||Δ_s + U_{s+1} a_{s+1} − U_s a_s||² (U of the endpoints = 0) is a quadratic with
+    the block-tridiagonal Hessian 2·[2I on the diagonal, −U_iᵀU_{i+1} beside it].
+
+    Args:
+        path: (B, T, D), T >= 3; bases: (B, T−2, D, d) orthonormal tangent bases U_i at the
+            interior waypoints.
+
+    Returns:
+        (B, T−2, D) moves U_i a_i.
+    """
+    b, n, d = path.shape[0], path.shape[1] - 2, bases.shape[-1]
+    u = bases
+    delta = path[:, 1:] - path[:, :-1]                                   # (B, T−1, D)
+    rhs = (u.transpose(-1, -2) @ (delta[:, 1:] - delta[:, :-1])[..., None]).squeeze(-1)
+    eye = torch.eye(d, dtype=path.dtype, device=path.device)
+    diag = (2.0 * eye).expand(b, n, d, d)
+    upper = -(u[:, :-1].transpose(-1, -2) @ u[:, 1:])
+    a = _spd_solve(block_tridiagonal(diag, upper), rhs.reshape(b, n * d), 1e-12)
+    return (u @ a.reshape(b, n, d, 1)).squeeze(-1)
+
+
+def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """R x = z by back substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
+    d = r.shape[-1]
+    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
+    x: list = [None] * d
+    for i in reversed(range(d)):
+        acc = z[..., i]
+        for k in range(i + 1, d):
+            acc = acc - rr[..., i, k] * x[k]
+        x[i] = acc / rr[..., i, i]
+    return torch.stack(x, -1)
+
+
+def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """Rᵀ y = z by forward substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
+    d = r.shape[-1]
+    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
+    y: list = [None] * d
+    for i in range(d):
+        acc = z[..., i]
+        for k in range(i):
+            acc = acc - rr[..., k, i] * y[k]
+        y[i] = acc / rr[..., i, i]
+    return torch.stack(y, -1)
+
+
+@dataclass
+class _Segments:
+    """err_M's pieces for every segment s of a batch of paths, flattened to S = B(T−1) rows.
+
+    delta (S, D) segment Δ_s; mids (S, D) midpoints; f (S, K) features; u (S, D, d) orthonormal
+    tangent basis and r_tri (S, d, d) with H = U R; eps (S, d) with H ε = PΔ; resid (S, D)
+    r_s = (I − P)Δ_s.
+    """
+
+    delta: torch.Tensor
+    mids: torch.Tensor
+    f: torch.Tensor
+    u: torch.Tensor
+    r_tri: torch.Tensor
+    eps: torch.Tensor
+    resid: torch.Tensor
+
+
+def _segments(model: TangentSpaceModel, path: torch.Tensor) -> _Segments:
+    dim = path.shape[-1]
+    delta = (path[:, 1:] - path[:, :-1]).reshape(-1, dim)
+    mids = (0.5 * (path[:, 1:] + path[:, :-1])).reshape(-1, dim)
+    f = model.features(mids)
+    h = torch.einsum("akj,sj->sak", model.theta.to(path), f)            # (S, D, d)
+    u = orthonormalise(h)
+    r_tri = u.transpose(-1, -2) @ h                                      # (S, d, d) upper
+    coef = (u.transpose(-1, -2) @ delta[..., None]).squeeze(-1)          # UᵀΔ
+    resid = delta - (u @ coef[..., None]).squeeze(-1)
+    return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
+
+
+def segment_residuals(model: TangentSpaceModel, path: torch.Tensor) -> torch.Tensor:
+    """The part of each segment outside the tangent space at its midpoint (err_M's residuals).
+
+    Args:
+        path: (B, T, D).
+
+    Returns:
+        (B, T−1, D) residuals r_s = (I − P(q̄_s))Δ_s, Δ_s = q_{s+1} − q_s, q̄_s its midpoint.
+    """
+    return _segments(model, path).resid.reshape(path.shape[0], path.shape[1] - 1, -1)
+
+
+def _residual_turn(model: TangentSpaceModel, seg: _Segments, w: torch.Tensor) -> torch.Tensor:
+    """dP[w] Δ: how the projection of each segment changes when its midpoint moves by w.
+
+    With H = U R, P = H G⁻¹Hᵀ and dH[w] = Σ_k Θ_k ∂f_k/∂q̄·w (∂f_k/∂q̄ = −f_k (q̄ − μ_k)/σ²),
+    dP[w]Δ = (I − P) dH ε + U R⁻ᵀ dHᵀ r — closed form, all directions at once.
+
+    Args:
+        seg: the segments (S rows); w: (S, D, c) c midpoint directions per segment.
+
+    Returns:
+        (S, c, D).
+    """
+    theta = model.theta.to(w)
+    centres, sigma = model.centres.to(w), model.sigma.to(w)
+    along = (seg.mids[:, None, :] @ w).squeeze(1)                        # (S, c) q̄·w
+    proj = along[:, None, :] - torch.einsum("ka,sac->skc", centres, w)  # (S, K, c) (q̄ − μ)·w
+    coef = -seg.f[..., None] * proj / (sigma * sigma)                    # (S, K, c)
+    dh = torch.einsum("aij,sjc->scai", theta, coef)                      # (S, c, D, d)
+    dh_eps = (dh @ seg.eps[:, None, :, None]).squeeze(-1)                # (S, c, D)
+    u = seg.u[:, None]                                                   # (S, 1, D, d)
+    normal = dh_eps - (u @ (u.transpose(-1, -2) @ dh_eps[..., None])).squeeze(-1)
+    dh_r = (dh.transpose(-1, -2) @ seg.resid[:, None, :, None]).squeeze(-1)   # (S, c, d)
+    tangential = (u @ _solve_upper_transposed(seg.r_tri, dh_r)[..., None]).squeeze(-1)
+    return normal + tangential
+
+
+def residual_jacobian(model: TangentSpaceModel, path: torch.Tensor, v: torch.Tensor):
+    """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
+
+    Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
+    moves Δ by +v and the midpoint by v/2:
+
+        ∂r_s/∂b_before = −N_s V − ½ dP[V]Δ_s,   ∂r_s/∂b_after = N_s V − ½ dP[V]Δ_s.
+
+    The turn of the tangent space with the midpoint (dP, :func:`_residual_turn`) matters: with
+    the projectors held fixed the Gauss–Newton step can raise err_M on a curved manifold.
+
+    Args:
+        path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the n = T−2 interior waypoints.
+
+    Returns:
+        ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
+        (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks that touch an endpoint are 0.
+    """
+    b, t, dim = path.shape
+    c = v.shape[-1]
+    seg = _segments(model, path)
+    zero = v.new_zeros(b, 1, dim, c)
+    v_before = torch.cat([zero, v], 1).reshape(-1, dim, c)              # waypoint s of segment s
+    v_after = torch.cat([v, zero], 1).reshape(-1, dim, c)               # waypoint s+1
+    u = seg.u
+
+    def normal(x):                                                        # N_s x, x (S, D, c)
+        return x - u @ (u.transpose(-1, -2) @ x)
+
+    turn_before = _residual_turn(model, seg, v_before).transpose(-1, -2)  # (S, D, c)
+    turn_after = _residual_turn(model, seg, v_after).transpose(-1, -2)
+    before = -normal(v_before) - 0.5 * turn_before
+    after = normal(v_after) - 0.5 * turn_after
+    shape = (b, t - 1, dim, c)
+    return seg.resid.reshape(b, t - 1, dim), before.reshape(shape), after.reshape(shape)
+
+
+def manifold_step(model: TangentSpaceModel, path: torch.Tensor, frames: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the interior waypoints.
+
+    r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
+    equations are block tridiagonal: C_jᵀC_j + A_{j+1}ᵀA_{j+1} on the diagonal, A_{j+1}ᵀC_{j+1}
+    beside it, right-hand side −(C_jᵀr_j + A_{j+1}ᵀr_{j+1}).
+
+    Args:
+        path: (B, T, D), T >= 3; frames: (B, T−2, D, D) at the interior waypoints.
+
+    Returns:
+        ((B, T−2, D) moves V_i b_i, (B,) err_M before the step).
+    """
+    d = model.d
+    b, n = path.shape[0], path.shape[1] - 2
+    v = frames[..., d:]                                                  # (B, n, D, c)
+    c = v.shape[-1]
+    r, before, after = residual_jacobian(model, path, v)
+    a_next, c_here = before[:, 1:], after[:, :-1]                        # (B, n, D, c) each
+    diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
+    upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:-1]
+    rhs = -((c_here.transpose(-1, -2) @ r[:, :-1, :, None])
+            + (a_next.transpose(-1, -2) @ r[:, 1:, :, None])).squeeze(-1)
+    step = _spd_solve(block_tridiagonal(diag, upper), rhs.reshape(b, n * c), 1e-9)
+    return (v @ step.reshape(b, n, c, 1)).squeeze(-1), r.pow(2).sum((1, 2))
+
+
+# ---------------------------------------------------------------------------- phases
+def algorithm1(model: TangentSpaceModel, start: torch.Tensor, goal: torch.Tensor, ell: float,
+               num_points: int, max_steps: int) -> torch.Tensor:
+    """The initial path of Algorithm 1, batched.
+
+    Both ends take geodesic steps towards each other — ℓ times the direction to the other end
+    projected onto the tangent space (at most a third of the gap, so they never cross) — until
+    they are within ℓ, stop getting closer, or max_steps is reached; the two grown halves are
+    joined and resampled to T waypoints by arc length. (The paper's recursion grows each half
+    towards the midpoint of the gap; the midpoint lies on the segment joining the two ends, so the
+    projected step directions are the same.)
+
+    Args:
+        start, goal: (B, D); ell: step length ℓ; num_points: T.
+
+    Returns:
+        (B, T, D) with the exact endpoints.
+    """
+    left, right = start, goal
+    lefts, rights = [left], [right]
+    prev = torch.full(start.shape[:1], math.inf, dtype=start.dtype, device=start.device)
+    active = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
+    d = model.d
+    for _ in range(max_steps):
+        diff = right - left
+        dist = diff.norm(dim=-1)
+        active = active & (dist >= ell) & (dist < prev)
+        if not bool(active.any()):
+            break
+        prev = torch.where(active, dist, prev)
+        unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
+        u = tangent_bases(model, torch.stack([left, right], 1))              # (B, 2, D, d)
+        dirs = torch.stack([unit, -unit], 1)
+        steps = (u @ (u.transpose(-1, -2) @ dirs[..., None])).squeeze(-1)    # (B, 2, D)
+        size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
+        steps = steps * (size * active)[:, None, None]
+        left, right = left + steps[:, 0], right + steps[:, 1]
+        lefts.append(left)
+        rights.append(right)
+    polyline = torch.cat([torch.stack(lefts, 1), torch.stack(rights[::-1], 1)], 1)
+    return resample_path(polyline, num_points)
+
+
+def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> torch.Tensor:
+    """(B, D), (B, D) -> (B, T, D) evenly spaced points on the segment."""
+    frac = torch.linspace(0.0, 1.0, num_points, dtype=start.dtype, device=start.device)
+    path = start[:, None] + frac[None, :, None] * (goal - start)[:, None]
+    path[:, -1] = goal
+    return path
+
+
+def optimise_path(model: TangentSpaceModel, path: torch.Tensor, settings: GeodesicSettings
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The two-step optimisation of §IV-A4 from an initial path; endpoints stay fixed.
+
+    Args:
+        path: (B, T, D) initial paths, T >= 3.
+
+    Returns:
+        ((B, T, D) paths, (B,) converged, (B,) iterations).
+    """
+    b = path.shape[0]
+    tol = settings.tol if settings.tol is not None else DEFAULT_TOL[path.dtype]
+    active = torch.ones(b, dtype=torch.bool, device=path.device)
+    iterations = torch.zeros(b, dtype=torch.long, device=path.device)
+    path = path.clone()
+    for _ in range(settings.max_iter):
+        interior = path[:, 1:-1]
+        move = length_step(path, tangent_bases(model, interior))
+        path[:, 1:-1] = interior + move * active[:, None, None]
+        moved = move.norm(dim=-1).amax(-1)
+        for _ in range(settings.retraction_steps):
+            interior = path[:, 1:-1]
+            fix, _ = manifold_step(model, path, tangent_frames(model, interior))
+            path[:, 1:-1] = interior + fix * active[:, None, None]
+            moved = moved + fix.norm(dim=-1).amax(-1)
+        iterations += active.long()
+        scale = (path[:, 1:] - path[:, :-1]).norm(dim=-1).mean(-1)
+        active = active & ~(moved <= tol * scale)
+        if not bool(active.any()):
+            break
+    return path, ~active, iterations
+
+
+# ---------------------------------------------------------------------------- public
+def _check_states(name: str, x, dim: int) -> torch.Tensor:
+    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
+        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
+    if x.dim() == 1:
+        x = x[None]
+    if x.dim() != 2 or x.shape[1] != dim:
+        raise ValueError(f"{name}: expected shape (B, {dim}) (or ({dim},)) for a model of a "
+                         f"D={dim} state space, got {tuple(x.shape)}")
+    return check_finite(name, x)
+
+
+def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> float:
+    """ℓ: the settings' step_length, else the model's mean neighbour distance."""
+    if settings.step_length is not None:
+        return float(settings.step_length)
+    ell = model.mean_edge_length
+    if not (math.isfinite(ell) and ell > 0):
+        raise ValueError("step_length: the model has no mean neighbour distance "
+                         "(mean_edge_length); pass step_length=ℓ explicitly")
+    return ell
+
+
+def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
+    """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
+    b, t, dim = path.shape
+    anchors = model.anchors.to(path)
+    nearest = torch.cdist(path.reshape(b * t, dim), anchors).amin(-1).reshape(b, t)
+    return nearest.amax(-1) / ell
+
+
+def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
+             settings: GeodesicSettings | None = None, **overrides) -> GeodesicResult:
+    """Geodesic paths on the learnt manifold between start and goal states (§IV-A).
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        start: (B, D) start states (or (D,) for one query); float32 or float64, on any device.
+        goal: (B, D) goal states, same dtype and device as ``start``.
+        num_points: T waypoints including both ends (default 20).
+        settings: :class:`GeodesicSettings`; keyword overrides (``max_iter=...``) replace fields.
+
+    Returns:
+        A :class:`GeodesicResult` with ``path`` (B, T, D), ``length``, ``converged``,
+        ``iterations``, ``manifold_error`` and the ``extrapolation`` flag, per query. A query whose
+        start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
+
+    Raises:
+        ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
+            num_points < 2, or a setting out of range.
+    """
+    if not isinstance(model, TangentSpaceModel):
+        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+    settings = settings or GeodesicSettings()
+    if num_points is not None:
+        overrides["num_points"] = num_points
+    settings = replace(settings, **overrides) if overrides else settings
+    dim = model.dim
+    start = _check_states("start", start, dim)
+    goal = _check_states("goal", goal, dim)
+    if goal.dtype != start.dtype or goal.device != start.device:
+        raise ValueError(f"goal: expected dtype {start.dtype} on {start.device} like start, "
+                         f"got {goal.dtype} on {goal.device}")
+    if goal.shape[0] != start.shape[0]:
+        raise ValueError(f"goal: expected {start.shape[0]} states like start, got {goal.shape[0]}")
+    ell = step_length_of(model, settings)
+    t = settings.num_points
+
+    with torch.no_grad():
+        if settings.init == "algorithm1":
+            initial = algorithm1(model, start, goal, ell, t, settings.max_init_steps)
+        else:
+            initial = straight_line(start, goal, t)
+        trivial = (goal - start).norm(dim=-1) == 0
+        initial[trivial] = start[trivial, None].expand(-1, t, -1)
+        if t > 2:
+            path, converged, iterations = optimise_path(model, initial, settings)
+        else:
+            path = initial.clone()
+            converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
+            iterations = torch.zeros(start.shape[0], dtype=torch.long, device=start.device)
+        path[trivial] = initial[trivial]
+        converged = converged | trivial
+        iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
+        r = segment_residuals(model, path)
+        seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
+        error = torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
+            torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
+        support = support_distance(model, path, ell)
+    return GeodesicResult(path=path, length=path_length(path), converged=converged,
+                          iterations=iterations, manifold_error=error, support_distance=support,
+                          extrapolation=support > settings.support_radius, initial=initial,
+                          settings=settings)
+
+
+__all__ = ["GeodesicResult", "GeodesicSettings", "algorithm1", "block_tridiagonal", "geodesic",
+           "length_step", "manifold_step", "optimise_path", "segment_residuals",
+           "residual_jacobian", "straight_line", "support_distance"]

@@ -1,0 +1,178 @@
+"""Paths as trajectories: arc length, resampling, and a time parameterisation for a controller.
+
+A path is a (B, T, D) batch of waypoint sequences. :func:`resample_path` places T' waypoints
+evenly by arc length along the polyline; :func:`time_parameterise` gives it a duration with a
+minimum-jerk timing law s(t) (zero velocity and acceleration at both ends), so that a controller
+can ask for the reference state and velocity at any time.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .._checks import FLOAT_DTYPES, check_finite
+
+
+def check_path(name: str, path) -> torch.Tensor:
+    """Validate a (B, T, D) float path of finite values with T >= 2."""
+    if not isinstance(path, torch.Tensor) or path.dtype not in FLOAT_DTYPES:
+        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, T, D)")
+    if path.dim() != 3 or path.shape[1] < 2:
+        raise ValueError(f"{name}: expected shape (B, T, D) with T >= 2, got {tuple(path.shape)}")
+    return check_finite(name, path)
+
+
+def segment_lengths(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, D) -> (B, T-1) lengths of consecutive segments."""
+    return (path[:, 1:] - path[:, :-1]).norm(dim=-1)
+
+
+def path_length(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, D) -> (B,) polyline length."""
+    return segment_lengths(path).sum(-1)
+
+
+def _interpolate(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Points at arc lengths s along each polyline.
+
+    Args:
+        path: (B, S, D) polylines; cum: (B, S) cumulative arc length; s: (B, T) arc lengths.
+
+    Returns:
+        (B, T, D).
+    """
+    num = path.shape[1]
+    idx = (torch.searchsorted(cum.contiguous(), s.contiguous(), right=True) - 1).clamp(0, num - 2)
+    start = cum.gather(1, idx)
+    seg = cum.gather(1, idx + 1) - start
+    w = ((s - start) / seg.clamp_min(torch.finfo(path.dtype).tiny)).clamp(0.0, 1.0)
+    d = path.shape[-1]
+    p0 = path.gather(1, idx[..., None].expand(-1, -1, d))
+    p1 = path.gather(1, (idx + 1)[..., None].expand(-1, -1, d))
+    return p0 + w[..., None] * (p1 - p0)
+
+
+def resample_path(path: torch.Tensor, num_points: int) -> torch.Tensor:
+    """Waypoints evenly spaced by arc length along each polyline; the endpoints are kept exactly.
+
+    Args:
+        path: (B, S, D) polylines, S >= 2 (repeated points are fine).
+        num_points: T' >= 2 waypoints wanted.
+
+    Returns:
+        (B, T', D). A path of zero length becomes T' copies of its point.
+    """
+    path = check_path("path", path)
+    if not isinstance(num_points, int) or num_points < 2:
+        raise ValueError(f"num_points: expected an integer >= 2, got {num_points!r}")
+    seg = segment_lengths(path)
+    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(-1)], dim=1)   # (B, S)
+    frac = torch.linspace(0.0, 1.0, num_points, dtype=path.dtype, device=path.device)
+    out = _interpolate(path, cum, cum[:, -1:] * frac)
+    out[:, 0], out[:, -1] = path[:, 0], path[:, -1]
+    return out
+
+
+def minimum_jerk(tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The quintic timing law σ(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1] and its derivative dσ/dτ."""
+    tau = tau.clamp(0.0, 1.0)
+    return (tau ** 3 * (10 - 15 * tau + 6 * tau ** 2),
+            30 * tau ** 2 * (1 - tau) ** 2)
+
+
+@dataclass
+class Trajectory:
+    """A path with a duration: reference states and velocities at any time.
+
+    Attributes:
+        path: (B, T, D) waypoints.
+        duration: (B,) seconds from the first waypoint to the last.
+        cumulative: (B, T) arc length at each waypoint.
+    """
+
+    path: torch.Tensor
+    duration: torch.Tensor
+    cumulative: torch.Tensor
+
+    @property
+    def length(self) -> torch.Tensor:
+        """(B,) arc length."""
+        return self.cumulative[:, -1]
+
+    def at(self, t) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reference state and velocity at time t (held at the ends outside [0, duration]).
+
+        Args:
+            t: a scalar, (B,) or (B, S) times in seconds.
+
+        Returns:
+            ((B, S, D) states, (B, S, D) velocities); S = 1 for a scalar or (B,) t.
+        """
+        t = torch.as_tensor(t, dtype=self.path.dtype, device=self.path.device)
+        if t.dim() == 0:
+            t = t.expand(self.path.shape[0])
+        if t.dim() == 1:
+            t = t[:, None]
+        if t.dim() != 2 or t.shape[0] != self.path.shape[0]:
+            raise ValueError(f"t: expected a scalar, (B,) or (B, S) times with B = "
+                             f"{self.path.shape[0]}, got shape {tuple(t.shape)}")
+        duration = self.duration[:, None]
+        tau = t / duration
+        sigma, dsigma = minimum_jerk(tau)
+        inside = ((tau > 0) & (tau < 1)).to(t.dtype)
+        s = sigma * self.length[:, None]                                  # (B, S)
+        states = _interpolate(self.path, self.cumulative, s)
+        # velocity = unit tangent of the segment at s × ds/dt
+        num = self.path.shape[1]
+        idx = (torch.searchsorted(self.cumulative.contiguous(), s.contiguous(), right=True)
+               - 1).clamp(0, num - 2)
+        d = self.path.shape[-1]
+        p0 = self.path.gather(1, idx[..., None].expand(-1, -1, d))
+        p1 = self.path.gather(1, (idx + 1)[..., None].expand(-1, -1, d))
+        chord = p1 - p0
+        unit = chord / chord.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(t.dtype).tiny)
+        speed = dsigma * self.length[:, None] / duration * inside
+        return states, unit * speed[..., None]
+
+    def sample(self, num_samples: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """States and velocities at evenly spaced times.
+
+        Returns:
+            ((B, S) times, (B, S, D) states, (B, S, D) velocities).
+        """
+        if not isinstance(num_samples, int) or num_samples < 2:
+            raise ValueError(f"num_samples: expected an integer >= 2, got {num_samples!r}")
+        frac = torch.linspace(0.0, 1.0, num_samples, dtype=self.path.dtype,
+                              device=self.path.device)
+        times = self.duration[:, None] * frac
+        states, velocities = self.at(times)
+        return times, states, velocities
+
+
+def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
+    """Give each path a duration with a minimum-jerk timing law along its arc length.
+
+    Args:
+        path: (B, T, D) waypoints.
+        duration: seconds, a positive scalar or (B,).
+
+    Returns:
+        A :class:`Trajectory`; ``traj.at(t)`` is the reference state and velocity at time t,
+        starting and ending at rest.
+    """
+    path = check_path("path", path)
+    duration = torch.as_tensor(duration, dtype=path.dtype, device=path.device)
+    if duration.dim() == 0:
+        duration = duration.expand(path.shape[0])
+    if duration.shape != (path.shape[0],) or not bool((duration > 0).all()) \
+            or not bool(torch.isfinite(duration).all()):
+        raise ValueError(f"duration: expected a positive scalar or ({path.shape[0]},) positive "
+                         f"seconds, got {duration.tolist()}")
+    seg = segment_lengths(path)
+    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(-1)], dim=1)
+    return Trajectory(path, duration.clone(), cum)
+
+
+__all__ = ["Trajectory", "check_path", "minimum_jerk", "path_length", "resample_path",
+           "segment_lengths", "time_parameterise"]

@@ -6,11 +6,15 @@ checkpoint, TensorBoard logs and a figure of the learnt tangent field.
 - :mod:`.config`: choosing and checking the robot/skill pair and the model settings;
 - :mod:`.heldout`: the held-out set the tangent error is measured on;
 - :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure);
-- :mod:`.viz`: :func:`tangent_figure`;
+- :mod:`.viz`: :func:`tangent_figure`, :func:`geodesic_figure`;
 - :mod:`.callbacks`: a progress printer for the Lightning loop.
+
+``plan.run(cfg)`` (:mod:`.plan`) is the whole of ``python plan.py``: geodesics planned with a
+trained model (training one first when there is no checkpoint).
 """
 from .config import PipelineConfigError, resolve_skill
 from .train import format_summary, run
-from .viz import tangent_figure
+from .viz import geodesic_figure, tangent_figure
 
-__all__ = ["PipelineConfigError", "resolve_skill", "run", "format_summary", "tangent_figure"]
+__all__ = ["PipelineConfigError", "resolve_skill", "run", "format_summary", "tangent_figure",
+           "geodesic_figure"]

@@ -1,15 +1,67 @@
 """Orthonormal tangent bases and full frames of the learnt tangent spaces, for the solvers.
 
 LAPACK's QR runs one small matrix at a time, which dominates a planner that needs tens of
-thousands of (D × d) bases per step; Gram–Schmidt written as batched vector operations is many
-times faster for the small d and D of robot skills, and forward-mode differentiable (the geodesic
-solver differentiates err_M's residuals through it).
+thousands of (D × d) bases per step; Gram–Schmidt and Householder reflections written as batched
+vector operations are many times faster for the small d and D of robot skills.
 """
 from __future__ import annotations
 
 import torch
 
 from ..manifold.model import TangentSpaceModel
+
+
+class TangentField:
+    """H_θ of a model with its tensors cast once to the solver's dtype and device.
+
+    The solvers evaluate H_θ tens of times per query; this keeps the casts out of the loop and
+    forms H from the features with one matmul.
+
+    Args:
+        model: the fitted model; dtype, device: those of the solver's states.
+    """
+
+    def __init__(self, model: TangentSpaceModel, dtype: torch.dtype, device):
+        theta = model.theta.detach().to(dtype=dtype, device=device)     # (D, d, K)
+        self.dim, self.d, self.num_kernels = theta.shape
+        self.model = model
+        self.theta = theta
+        self.theta_rows = theta.permute(2, 0, 1).reshape(self.num_kernels, -1)   # (K, D d)
+        self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
+        self.centres_sq = (self.centres * self.centres).sum(-1)                    # (K,)
+        self.sigma2 = model.sigma.detach().to(dtype=dtype, device=device) ** 2
+
+    @classmethod
+    def of(cls, model, like: torch.Tensor) -> "TangentField":
+        """``model`` itself when it is already a field of like's dtype, else a new field."""
+        if isinstance(model, TangentField) and model.theta.dtype == like.dtype \
+                and model.theta.device == like.device:
+            return model
+        if isinstance(model, TangentField):
+            model = model.model
+        return cls(model, like.dtype, like.device)
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """RBF features (as :func:`rbf_features`). x: (S, D) -> (S, K)."""
+        sq = row_dot(x, x)[:, None] + self.centres_sq - 2.0 * x @ self.centres.T
+        return torch.exp(-sq.clamp_min(0.0) / (2.0 * self.sigma2))
+
+    def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
+        """H from features. f: (S, K) -> (S, D, d)."""
+        return (f @ self.theta_rows).reshape(-1, self.dim, self.d)
+
+    def tangent(self, x: torch.Tensor) -> torch.Tensor:
+        """H_θ(x). x: (S, D) -> (S, D, d)."""
+        return self.tangent_of_features(self.features(x))
+
+
+def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,).
+
+    On the CPU a reduction over a short last axis (n = 2 … 11 here) runs several times slower as
+    ``sum`` or ``norm`` than as a product with a vector of ones.
+    """
+    return (a * b) @ torch.ones(a.shape[-1], dtype=a.dtype, device=a.device)
 
 
 def orthonormalise(h: torch.Tensor) -> torch.Tensor:
@@ -22,64 +74,68 @@ def orthonormalise(h: torch.Tensor) -> torch.Tensor:
         (..., D, d) orthonormal columns spanning the same space.
     """
     tiny = torch.finfo(h.dtype).tiny
+    cols_in = h.transpose(-1, -2).contiguous()                          # (..., d, D) rows
     cols: list[torch.Tensor] = []
     for j in range(h.shape[-1]):
-        v = h[..., j]
+        v = cols_in[..., j, :]
         for _ in range(2):
             for u in cols:
-                v = v - (u * v).sum(-1, keepdim=True) * u
-        cols.append(v / v.norm(dim=-1, keepdim=True).clamp_min(tiny))
+                v = v - row_dot(u, v)[..., None] * u
+        cols.append(v * torch.rsqrt(row_dot(v, v).clamp_min(tiny))[..., None])
     return torch.stack(cols, dim=-1)
 
 
-def complete_frame(u: torch.Tensor) -> torch.Tensor:
-    """Extend orthonormal columns to an orthogonal matrix.
-
-    The normal directions come from the coordinate axes by pivoted Gram–Schmidt: at each step the
-    axis whose part outside the current span is largest. ``rest`` stays the projector onto the
-    complement of the span so far, so the squared length of axis k's part is its diagonal entry.
+def householder_frame(h: torch.Tensor) -> torch.Tensor:
+    """The orthogonal factor of a complete QR of h, by Householder reflections as batched ops.
 
     Args:
-        u: (..., D, d) orthonormal columns.
+        h: (..., D, d) full-rank columns.
 
     Returns:
-        (..., D, D) orthogonal; the first d columns are u.
+        (..., D, D) orthogonal Q; its first d columns span h's columns, the rest their normal.
     """
-    dim, d = u.shape[-2], u.shape[-1]
-    tiny = torch.finfo(u.dtype).tiny
-    eye = torch.eye(dim, dtype=u.dtype, device=u.device)
-    rest = eye - u @ u.transpose(-1, -2)            # (..., D, D): column k = e_k minus its span part
-    cols = [u]
-    for _ in range(dim - d):
-        pick = rest.diagonal(dim1=-2, dim2=-1).argmax(-1)                 # (...,)
-        v = torch.take_along_dim(rest, pick[..., None, None].expand(*pick.shape, dim, 1), dim=-1)
-        v = v / v.norm(dim=-2, keepdim=True).clamp_min(tiny)           # (..., D, 1)
-        for _ in range(2):
-            for c in cols:
-                v = v - c @ (c.transpose(-1, -2) @ v)
-            v = v / v.norm(dim=-2, keepdim=True).clamp_min(tiny)
-        cols.append(v)
-        rest = rest - v @ (v.transpose(-1, -2) @ rest)
-    return torch.cat(cols, dim=-1)
+    dim, d = h.shape[-2], h.shape[-1]
+    tiny = torch.finfo(h.dtype).tiny
+    a = h.reshape(-1, dim, d).transpose(1, 2).contiguous()              # (S, d, D): columns as rows
+    q = None                                                             # Qᵀ, built row-wise
+    for k in range(d):
+        x = a[:, k, k:]                                                  # (S, D−k) contiguous
+        norm = row_dot(x, x).sqrt()
+        sign = torch.where(x[:, 0] >= 0, 1.0, -1.0).to(h.dtype)
+        v = torch.cat([(x[:, :1] + (sign * norm)[:, None]), x[:, 1:]], 1)   # x + sign(x₀)|x| e₁
+        v = v * torch.rsqrt(row_dot(v, v).clamp_min(tiny))[:, None]
+        if k + 1 < d:                          # reflect the remaining columns
+            rest = a[:, k + 1:, k:]
+            a[:, k + 1:, k:] = rest - 2.0 * (rest @ v[:, :, None]) * v[:, None, :]
+        full = torch.cat([v.new_zeros(v.shape[0], k), v], 1) if k else v    # (S, D)
+        if q is None:                          # Qᵀ = H_1 = I − 2vvᵀ
+            q = torch.eye(dim, dtype=h.dtype, device=h.device) - 2.0 * full[:, :, None] * full[:, None, :]
+        else:                                  # Qᵀ ← H_k Qᵀ
+            q = q - 2.0 * full[:, :, None] * (full[:, None, :] @ q)
+    return q.transpose(1, 2).reshape(*h.shape[:-1], dim)
 
 
-def tangent_bases(model: TangentSpaceModel, x: torch.Tensor) -> torch.Tensor:
-    """Orthonormal bases of span H_θ. x: (..., D) -> (..., D, d)."""
+def tangent_bases(model, x: torch.Tensor) -> torch.Tensor:
+    """Orthonormal bases of span H_θ. model: a TangentSpaceModel or TangentField;
+    x: (..., D) -> (..., D, d)."""
+    field = TangentField.of(model, x)
     shape = x.shape
-    h = model.tangent(x.reshape(-1, shape[-1]))
-    return orthonormalise(h).reshape(*shape, model.d)
+    return orthonormalise(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, field.d)
 
 
-def tangent_frames(model: TangentSpaceModel, x: torch.Tensor) -> torch.Tensor:
+def tangent_frames(model, x: torch.Tensor) -> torch.Tensor:
     """Orthogonal frames whose first d columns span the tangent space, the rest its normal.
 
     Args:
+        model: a TangentSpaceModel or TangentField.
         x: (..., D) states.
 
     Returns:
         (..., D, D).
     """
-    return complete_frame(tangent_bases(model, x))
+    field = TangentField.of(model, x)
+    shape = x.shape
+    return householder_frame(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, shape[-1])
 
 
-__all__ = ["complete_frame", "orthonormalise", "tangent_bases", "tangent_frames"]
+__all__ = ["TangentField", "householder_frame", "orthonormalise", "row_dot", "tangent_bases", "tangent_frames"]

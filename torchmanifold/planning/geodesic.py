@@ -30,11 +30,11 @@ import torch
 
 from .._checks import FLOAT_DTYPES, check_finite
 from ..manifold.model import TangentSpaceModel
-from .frames import orthonormalise, tangent_bases, tangent_frames
+from .frames import TangentField, orthonormalise, row_dot, tangent_bases, tangent_frames
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")
-DEFAULT_TOL = {torch.float64: 1e-8, torch.float32: 1e-4}
+DEFAULT_TOL = {torch.float64: 1e-7, torch.float32: 1e-4}
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class GeodesicSettings:
             line in state space).
         max_iter: optimisation iterations at most.
         tol: a query has converged when no waypoint moves by more than tol × the mean segment
-            length in an iteration; None: 1e-8 for float64, 1e-4 for float32.
+            length in an iteration; None: 1e-7 for float64, 1e-4 for float32.
         retraction_steps: Gauss–Newton steps on err_M after each length step.
         step_length: ℓ of Algorithm 1; None: the model's mean neighbour distance.
         max_init_steps: growth steps of Algorithm 1 at most (each end).
@@ -119,7 +119,7 @@ class GeodesicResult:
 
 # ---------------------------------------------------------------------------- linear algebra
 def block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
-    """A dense symmetric block-tridiagonal matrix.
+    """A dense symmetric block-tridiagonal matrix, its blocks written through strided views.
 
     Args:
         diag: (B, n, k, k) diagonal blocks; upper: (B, n−1, k, k) blocks (i, i+1).
@@ -128,38 +128,55 @@ def block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
         (B, n k, n k) with blocks (i+1, i) = upper_iᵀ.
     """
     b, n, k, _ = diag.shape
-    m = diag.new_zeros(b, n, n, k, k)
-    idx = torch.arange(n, device=diag.device)
-    m[:, idx, idx] = diag
+    nk = n * k
+    m = diag.new_zeros(b, nk, nk)
+    strides = (nk * nk, k * (nk + 1), nk, 1)        # block i starts at element (i k, i k)
+    m.as_strided((b, n, k, k), strides).copy_(diag)
     if n > 1:
-        m[:, idx[:-1], idx[1:]] = upper
-        m[:, idx[1:], idx[:-1]] = upper.transpose(-1, -2)
-    return m.permute(0, 1, 3, 2, 4).reshape(b, n * k, n * k)
+        m.as_strided((b, n - 1, k, k), strides, k).copy_(upper)
+        m.as_strided((b, n - 1, k, k), strides, k * nk).copy_(upper.transpose(-1, -2))
+    return m
 
 
-def _spd_solve(matrix: torch.Tensor, rhs: torch.Tensor, ridge: float) -> torch.Tensor:
-    """Solve (A + ridge·mean diag·I) x = b for symmetric positive (semi)definite A.
+def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor,
+                            ridge: float = 0.0) -> torch.Tensor:
+    """Solve a symmetric positive (semi)definite block-tridiagonal system, one per batch entry,
+    by a dense Cholesky factorisation (for the planner's small systems this beats a blockwise
+    elimination, which needs a loop over the blocks).
 
     Args:
-        matrix: (B, n, n); rhs: (B, n).
+        diag: (B, n, k, k); upper: (B, n−1, k, k); rhs: (B, n, k).
+        ridge: added to the diagonal, relative to its mean (a Levenberg–Marquardt damping).
 
     Returns:
-        (B, n); zeros where the factorisation fails.
+        (B, n, k); zeros for a batch entry whose factorisation fails.
     """
-    n = matrix.shape[-1]
-    scale = matrix.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(torch.finfo(matrix.dtype).tiny)
-    eye = torch.eye(n, dtype=matrix.dtype, device=matrix.device)
-    chol, info = torch.linalg.cholesky_ex(matrix + (ridge * scale)[:, None, None] * eye)
-    x = torch.cholesky_solve(rhs[..., None], chol).squeeze(-1)
-    return torch.where((info == 0)[:, None] & torch.isfinite(x).all(-1, keepdim=True), x,
-                       torch.zeros_like(x))
+    b, n, k, _ = diag.shape
+    if ridge > 0:
+        scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(torch.finfo(diag.dtype).tiny)
+        eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
+        diag = diag + (ridge * scale)[:, None, None, None] * eye
+    chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
+    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
+    return x * (info == 0)[:, None, None].to(x.dtype)
+
+
+def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p) (see :func:`row_dot`)."""
+    return row_dot(m, v[..., None, :])
+
+
+def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """mᵀ v: (..., p, q), (..., p) -> (..., q)."""
+    return row_dot(m.transpose(-1, -2), v[..., None, :])
 
 
 def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
     """The tangential moves of the interior waypoints that minimise err_length exactly.
 
     min_a Σ_s ||Δ_s + U_{s+1} a_{s+1} − U_s a_s||² (U of the endpoints = 0) is a quadratic with
-    the block-tridiagonal Hessian 2·[2I on the diagonal, −U_iᵀU_{i+1} beside it].
+    the block-tridiagonal Hessian 2·[2I on the diagonal, −U_iᵀU_{i+1} beside it], positive
+    definite like a discrete Laplacian with fixed ends.
 
     Args:
         path: (B, T, D), T >= 3; bases: (B, T−2, D, d) orthonormal tangent bases U_i at the
@@ -171,12 +188,11 @@ def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
     b, n, d = path.shape[0], path.shape[1] - 2, bases.shape[-1]
     u = bases
     delta = path[:, 1:] - path[:, :-1]                                   # (B, T−1, D)
-    rhs = (u.transpose(-1, -2) @ (delta[:, 1:] - delta[:, :-1])[..., None]).squeeze(-1)
+    rhs = rmatvec(u, delta[:, 1:] - delta[:, :-1])                       # (B, n, d)
     eye = torch.eye(d, dtype=path.dtype, device=path.device)
     diag = (2.0 * eye).expand(b, n, d, d)
     upper = -(u[:, :-1].transpose(-1, -2) @ u[:, 1:])
-    a = _spd_solve(block_tridiagonal(diag, upper), rhs.reshape(b, n * d), 1e-12)
-    return (u @ a.reshape(b, n, d, 1)).squeeze(-1)
+    return matvec(u, solve_block_tridiagonal(diag, upper, rhs))
 
 
 def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -223,20 +239,20 @@ class _Segments:
     resid: torch.Tensor
 
 
-def _segments(model: TangentSpaceModel, path: torch.Tensor) -> _Segments:
+def _segments(field: TangentField, path: torch.Tensor) -> _Segments:
     dim = path.shape[-1]
     delta = (path[:, 1:] - path[:, :-1]).reshape(-1, dim)
     mids = (0.5 * (path[:, 1:] + path[:, :-1])).reshape(-1, dim)
-    f = model.features(mids)
-    h = torch.einsum("akj,sj->sak", model.theta.to(path), f)            # (S, D, d)
+    f = field.features(mids)
+    h = field.tangent_of_features(f)                                     # (S, D, d)
     u = orthonormalise(h)
     r_tri = u.transpose(-1, -2) @ h                                      # (S, d, d) upper
-    coef = (u.transpose(-1, -2) @ delta[..., None]).squeeze(-1)          # UᵀΔ
-    resid = delta - (u @ coef[..., None]).squeeze(-1)
+    coef = rmatvec(u, delta)                                             # UᵀΔ
+    resid = delta - matvec(u, coef)
     return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
 
 
-def segment_residuals(model: TangentSpaceModel, path: torch.Tensor) -> torch.Tensor:
+def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
     """The part of each segment outside the tangent space at its midpoint (err_M's residuals).
 
     Args:
@@ -245,10 +261,11 @@ def segment_residuals(model: TangentSpaceModel, path: torch.Tensor) -> torch.Ten
     Returns:
         (B, T−1, D) residuals r_s = (I − P(q̄_s))Δ_s, Δ_s = q_{s+1} − q_s, q̄_s its midpoint.
     """
-    return _segments(model, path).resid.reshape(path.shape[0], path.shape[1] - 1, -1)
+    seg = _segments(TangentField.of(model, path), path)
+    return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 
-def _residual_turn(model: TangentSpaceModel, seg: _Segments, w: torch.Tensor) -> torch.Tensor:
+def _residual_turn(field: TangentField, seg: _Segments, w: torch.Tensor) -> torch.Tensor:
     """dP[w] Δ: how the projection of each segment changes when its midpoint moves by w.
 
     With H = U R, P = H G⁻¹Hᵀ and dH[w] = Σ_k Θ_k ∂f_k/∂q̄·w (∂f_k/∂q̄ = −f_k (q̄ − μ_k)/σ²),
@@ -260,21 +277,21 @@ def _residual_turn(model: TangentSpaceModel, seg: _Segments, w: torch.Tensor) ->
     Returns:
         (S, c, D).
     """
-    theta = model.theta.to(w)
-    centres, sigma = model.centres.to(w), model.sigma.to(w)
-    along = (seg.mids[:, None, :] @ w).squeeze(1)                        # (S, c) q̄·w
-    proj = along[:, None, :] - torch.einsum("ka,sac->skc", centres, w)  # (S, K, c) (q̄ − μ)·w
-    coef = -seg.f[..., None] * proj / (sigma * sigma)                    # (S, K, c)
-    dh = torch.einsum("aij,sjc->scai", theta, coef)                      # (S, c, D, d)
-    dh_eps = (dh @ seg.eps[:, None, :, None]).squeeze(-1)                # (S, c, D)
+    s_rows, c = w.shape[0], w.shape[-1]
+    w_rows = w.transpose(1, 2)                                           # (S, c, D)
+    along = matvec(w_rows, seg.mids)                                     # (S, c) q̄·w
+    proj = along[:, :, None] - w_rows @ field.centres.T                  # (S, c, K) (q̄ − μ)·w
+    coef = -seg.f[:, None, :] * proj / field.sigma2                      # (S, c, K)
+    dh = field.tangent_of_features(coef.reshape(s_rows * c, -1)).reshape(s_rows, c, field.dim,
+                                                                         field.d)   # (S, c, D, d)
     u = seg.u[:, None]                                                   # (S, 1, D, d)
-    normal = dh_eps - (u @ (u.transpose(-1, -2) @ dh_eps[..., None])).squeeze(-1)
-    dh_r = (dh.transpose(-1, -2) @ seg.resid[:, None, :, None]).squeeze(-1)   # (S, c, d)
-    tangential = (u @ _solve_upper_transposed(seg.r_tri, dh_r)[..., None]).squeeze(-1)
-    return normal + tangential
+    dh_eps = matvec(dh, seg.eps[:, None, :])                             # (S, c, D)
+    normal = dh_eps - matvec(u, rmatvec(u, dh_eps))
+    dh_r = rmatvec(dh, seg.resid[:, None, :])                            # (S, c, d)
+    return normal + matvec(u, _solve_upper_transposed(seg.r_tri, dh_r))
 
 
-def residual_jacobian(model: TangentSpaceModel, path: torch.Tensor, v: torch.Tensor):
+def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
 
     Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
@@ -292,26 +309,25 @@ def residual_jacobian(model: TangentSpaceModel, path: torch.Tensor, v: torch.Ten
         ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
         (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks that touch an endpoint are 0.
     """
+    field = TangentField.of(model, path)
     b, t, dim = path.shape
     c = v.shape[-1]
-    seg = _segments(model, path)
+    seg = _segments(field, path)
     zero = v.new_zeros(b, 1, dim, c)
     v_before = torch.cat([zero, v], 1).reshape(-1, dim, c)              # waypoint s of segment s
     v_after = torch.cat([v, zero], 1).reshape(-1, dim, c)               # waypoint s+1
     u = seg.u
-
-    def normal(x):                                                        # N_s x, x (S, D, c)
-        return x - u @ (u.transpose(-1, -2) @ x)
-
-    turn_before = _residual_turn(model, seg, v_before).transpose(-1, -2)  # (S, D, c)
-    turn_after = _residual_turn(model, seg, v_after).transpose(-1, -2)
-    before = -normal(v_before) - 0.5 * turn_before
-    after = normal(v_after) - 0.5 * turn_after
+    both = torch.cat([v_before, v_after], -1)                           # (S, D, 2c)
+    rows = both.transpose(1, 2)                                           # (S, 2c, D)
+    normal = rows - matvec(u[:, None], rmatvec(u[:, None], rows))        # N_s x
+    turn = 0.5 * _residual_turn(field, seg, both)                         # ½ dP[x]Δ_s
+    before = (-normal[:, :c] - turn[:, :c]).transpose(1, 2)              # (S, D, c)
+    after = (normal[:, c:] - turn[:, c:]).transpose(1, 2)
     shape = (b, t - 1, dim, c)
     return seg.resid.reshape(b, t - 1, dim), before.reshape(shape), after.reshape(shape)
 
 
-def manifold_step(model: TangentSpaceModel, path: torch.Tensor, frames: torch.Tensor
+def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the interior waypoints.
 
@@ -333,14 +349,13 @@ def manifold_step(model: TangentSpaceModel, path: torch.Tensor, frames: torch.Te
     a_next, c_here = before[:, 1:], after[:, :-1]                        # (B, n, D, c) each
     diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
     upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:-1]
-    rhs = -((c_here.transpose(-1, -2) @ r[:, :-1, :, None])
-            + (a_next.transpose(-1, -2) @ r[:, 1:, :, None])).squeeze(-1)
-    step = _spd_solve(block_tridiagonal(diag, upper), rhs.reshape(b, n * c), 1e-9)
-    return (v @ step.reshape(b, n, c, 1)).squeeze(-1), r.pow(2).sum((1, 2))
+    rhs = -(rmatvec(c_here, r[:, :-1]) + rmatvec(a_next, r[:, 1:]))     # (B, n, c)
+    step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
+    return matvec(v, step), r.pow(2).sum((1, 2))
 
 
 # ---------------------------------------------------------------------------- phases
-def algorithm1(model: TangentSpaceModel, start: torch.Tensor, goal: torch.Tensor, ell: float,
+def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
                num_points: int, max_steps: int) -> torch.Tensor:
     """The initial path of Algorithm 1, batched.
 
@@ -361,7 +376,7 @@ def algorithm1(model: TangentSpaceModel, start: torch.Tensor, goal: torch.Tensor
     lefts, rights = [left], [right]
     prev = torch.full(start.shape[:1], math.inf, dtype=start.dtype, device=start.device)
     active = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
-    d = model.d
+    field = TangentField.of(model, start)
     for _ in range(max_steps):
         diff = right - left
         dist = diff.norm(dim=-1)
@@ -370,9 +385,9 @@ def algorithm1(model: TangentSpaceModel, start: torch.Tensor, goal: torch.Tensor
             break
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
-        u = tangent_bases(model, torch.stack([left, right], 1))              # (B, 2, D, d)
+        u = tangent_bases(field, torch.stack([left, right], 1))              # (B, 2, D, d)
         dirs = torch.stack([unit, -unit], 1)
-        steps = (u @ (u.transpose(-1, -2) @ dirs[..., None])).squeeze(-1)    # (B, 2, D)
+        steps = matvec(u, rmatvec(u, dirs))                              # (B, 2, D)
         size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
         steps = steps * (size * active)[:, None, None]
         left, right = left + steps[:, 0], right + steps[:, 1]
@@ -390,7 +405,7 @@ def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> t
     return path
 
 
-def optimise_path(model: TangentSpaceModel, path: torch.Tensor, settings: GeodesicSettings
+def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The two-step optimisation of §IV-A4 from an initial path; endpoints stay fixed.
 
@@ -405,21 +420,29 @@ def optimise_path(model: TangentSpaceModel, path: torch.Tensor, settings: Geodes
     active = torch.ones(b, dtype=torch.bool, device=path.device)
     iterations = torch.zeros(b, dtype=torch.long, device=path.device)
     path = path.clone()
+    field = TangentField.of(model, path)
+    idx = torch.arange(b, device=path.device)     # the queries still iterating
+    work = path
     for _ in range(settings.max_iter):
-        interior = path[:, 1:-1]
-        move = length_step(path, tangent_bases(model, interior))
-        path[:, 1:-1] = interior + move * active[:, None, None]
-        moved = move.norm(dim=-1).amax(-1)
+        # one frame per interior waypoint and iteration: its tangent part for the length step,
+        # its normal part for the err_M step (whose Jacobian is taken at the moved path)
+        frames = tangent_frames(field, work[:, 1:-1])
+        move = length_step(work, frames[..., :field.d])
+        work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+        moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            interior = path[:, 1:-1]
-            fix, _ = manifold_step(model, path, tangent_frames(model, interior))
-            path[:, 1:-1] = interior + fix * active[:, None, None]
-            moved = moved + fix.norm(dim=-1).amax(-1)
-        iterations += active.long()
-        scale = (path[:, 1:] - path[:, :-1]).norm(dim=-1).mean(-1)
-        active = active & ~(moved <= tol * scale)
-        if not bool(active.any()):
-            break
+            fix, _ = manifold_step(field, work, frames)
+            work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
+            moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        iterations[idx] += 1
+        steps = work[:, 1:] - work[:, :-1]
+        done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
+        path[idx] = work
+        if bool(done.any()):             # converged queries leave the batch
+            active[idx[done]] = False
+            idx, work = idx[~done], work[~done]
+            if idx.numel() == 0:
+                break
     return path, ~active, iterations
 
 
@@ -450,7 +473,9 @@ def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -
     """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
     b, t, dim = path.shape
     anchors = model.anchors.to(path)
-    nearest = torch.cdist(path.reshape(b * t, dim), anchors).amin(-1).reshape(b, t)
+    x = path.reshape(b * t, dim)
+    sq = row_dot(x, x)[:, None] + row_dot(anchors, anchors) - 2.0 * x @ anchors.T   # (B T, N)
+    nearest = sq.amin(-1).clamp_min(0.0).sqrt().reshape(b, t)
     return nearest.amax(-1) / ell
 
 
@@ -492,14 +517,15 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     t = settings.num_points
 
     with torch.no_grad():
+        field = TangentField(model, start.dtype, start.device)
         if settings.init == "algorithm1":
-            initial = algorithm1(model, start, goal, ell, t, settings.max_init_steps)
+            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps)
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
         initial[trivial] = start[trivial, None].expand(-1, t, -1)
         if t > 2:
-            path, converged, iterations = optimise_path(model, initial, settings)
+            path, converged, iterations = optimise_path(field, initial, settings)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
@@ -507,7 +533,7 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         path[trivial] = initial[trivial]
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
-        r = segment_residuals(model, path)
+        r = segment_residuals(field, path)
         seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
         error = torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
             torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))

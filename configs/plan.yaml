@@ -45,7 +45,7 @@ num_points: 20           # T waypoints per path, endpoints included
 geodesic:
   init: null             # "algorithm1" (the paper's growth from both ends) or "straight"
   max_iter: null         # 100 optimisation iterations at most
-  tol: null              # 1e-8 (float64) / 1e-4 (float32): step tolerance per segment length
+  tol: null              # 1e-7 (float64) / 1e-4 (float32): step tolerance per segment length
   retraction_steps: null # 1 Gauss-Newton step on err_M after each length step
   step_length: null      # ℓ of Algorithm 1: the model's mean neighbour distance
   max_init_steps: null   # 1000 growth steps of Algorithm 1 at most

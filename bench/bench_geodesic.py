@@ -1,0 +1,99 @@
+"""Planning time of ``tm.geodesic``.
+
+1. Batching: one call for B = 1, 16, 256, 1024 arm3_min_norm queries (T = 20) against a loop of
+   B single-query calls on the same queries (the loop is timed on up to 1024 queries).
+2. Planning against the oracle (the paper's comparison, §V-B4 and Table II): the time of one
+   geodesic of T = 20 waypoints, planned alone, against the oracle's time to solve the same
+   T waypoints (their task points, in one batched call) — for arm3_min_norm, arm3_weighted and
+   kuka_tray (d = 3, its solution set's dimension, and d = 4, the paper's setting).
+
+Prints tables, writes bench/results/geodesic.json. Usage: python bench/bench_geodesic.py [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from common import table, timed, write
+
+import torchmanifold as tm
+
+MODELS = {"arm3_min_norm": (100, 2, 10), "arm3_weighted": (100, 2, 10), "kuka_tray": (500, 4, 20)}
+
+
+def on_manifold_queries(data, n: int, seed: int):
+    """n (start, goal) pairs of distinct training states: ((n, D), (n, D))."""
+    g = torch.Generator().manual_seed(seed)
+    i = torch.randint(0, len(data), (n,), generator=g)
+    j = (i + 1 + torch.randint(0, len(data) - 1, (n,), generator=g)) % len(data)
+    return data.q[i], data.q[j]
+
+
+def fitted(skill_name: str, d: int | None = None):
+    n, default_d, k = MODELS[skill_name]
+    skill = tm.load_skill(skill_name)
+    if skill.pool is not None and skill_name == "arm3_min_norm":
+        data = skill.dataset(n, seed=0)
+        pool = skill.pool_dataset()
+    else:
+        data = skill.dataset(n, seed=0)
+        pool = data
+    return skill, pool, tm.fit_manifold(data, d=d or default_d, num_kernels=k, seed=0)
+
+
+def batching(quick: bool):
+    skill, pool, model = fitted("arm3_min_norm")
+    sizes = [1, 16, 256] if quick else [1, 16, 256, 1024]
+    start, goal = on_manifold_queries(pool, max(sizes), seed=0)
+    tm.geodesic(model, start[:4], goal[:4])                               # warm up
+    rows = []
+    for b in sizes:
+        res, t_batch = timed(lambda: tm.geodesic(model, start[:b], goal[:b]), repeat=3)
+
+        def loop(b=b):
+            for i in range(b):
+                tm.geodesic(model, start[i:i + 1], goal[i:i + 1])
+        _, t_loop = timed(loop, repeat=1 if b > 16 else 3)
+        rows.append({"B": b, "batched_s": t_batch, "loop_s": t_loop,
+                     "per_query_batched_ms": 1e3 * t_batch / b, "per_query_loop_ms": 1e3 * t_loop / b,
+                     "speedup": t_loop / t_batch, "converged": float(res.converged.float().mean()),
+                     "mean_iterations": float(res.iterations.float().mean())})
+    return rows
+
+
+def against_oracle(quick: bool):
+    rows = []
+    cases = [("arm3_min_norm", None), ("arm3_weighted", None), ("kuka_tray", 3), ("kuka_tray", 4)]
+    for name, d in cases:
+        skill, pool, model = fitted(name, d)
+        paths = 2 if quick else (4 if name == "kuka_tray" else 8)
+        start, goal = on_manifold_queries(pool, paths, seed=1)
+        tm.geodesic(model, start[:1], goal[:1])                          # warm up
+        plan_times, oracle_times = [], []
+        for i in range(paths):
+            res, t = timed(lambda i=i: tm.geodesic(model, start[i:i + 1], goal[i:i + 1],
+                                                   num_points=20), repeat=3)
+            plan_times.append(t)
+            targets = skill.task(res.path[0])                            # (T, m)
+            sol, t_oracle = timed(lambda: skill.solve(targets))
+            oracle_times.append(t_oracle)
+        plan, oracle = statistics.mean(plan_times), statistics.mean(oracle_times)
+        rows.append({"skill": name, "d": model.d, "paths": paths, "T": 20,
+                     "geodesic_ms": 1e3 * plan, "oracle_s": oracle, "speedup": oracle / plan})
+    return rows
+
+
+def main(quick: bool = False):
+    rows_b = batching(quick)
+    print(table(rows_b, list(rows_b[0])))
+    rows_o = against_oracle(quick)
+    print(table(rows_o, list(rows_o[0])))
+    print("saved", write("geodesic", {"batching": rows_b, "oracle": rows_o}))
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    main(parser.parse_args().quick)

@@ -212,3 +212,35 @@ def test_model_and_step_length_are_checked():
         tm.geodesic(bare, on_plane(a, 1, 1), on_plane(a, 1, 2))
     res = tm.geodesic(bare, on_plane(a, 1, 1), on_plane(a, 1, 2), step_length=0.2)
     assert bool(res.converged.all())
+
+
+def test_block_tridiagonal_solvers_agree_and_reject_indefinite_systems():
+    from torchmanifold.planning.geodesic import block_tridiagonal, solve_block_tridiagonal
+
+    g = torch.Generator().manual_seed(0)
+    for k in (1, 2, 3, 4):
+        b, n = 9, 7
+        a = torch.randn(b, n, k, k, generator=g, dtype=torch.float64)
+        diag = a @ a.transpose(-1, -2) + 3 * k * torch.eye(k, dtype=torch.float64)
+        upper = torch.randn(b, n - 1, k, k, generator=g, dtype=torch.float64)
+        rhs = torch.randn(b, n, k, generator=g, dtype=torch.float64)
+        diag[0] = -diag[0]                                  # one indefinite system
+        dense = solve_block_tridiagonal(diag, upper, rhs, method="dense")
+        blocks = solve_block_tridiagonal(diag, upper, rhs, method="blocks")
+        full = block_tridiagonal(diag, upper)
+        pd = torch.linalg.eigvalsh(full).amin(-1) > 0
+        assert not bool(pd[0])
+        assert torch.allclose(dense, blocks, atol=1e-9)
+        assert float(dense[~pd].abs().max()) == 0.0
+        exact = torch.linalg.solve(full[pd], rhs[pd].reshape(int(pd.sum()), -1))
+        assert torch.allclose(blocks[pd].reshape(exact.shape), exact, atol=1e-9)
+
+
+def test_large_batches_match_single_queries(sphere_model):
+    # from 64 queries on the block systems are eliminated blockwise instead of densely
+    start, goal = sphere_queries(70, seed=9)
+    batch = tm.geodesic(sphere_model, start, goal, num_points=10)
+    for i in (0, 33, 69):
+        one = tm.geodesic(sphere_model, start[i], goal[i], num_points=10)
+        assert torch.allclose(one.path[0], batch.path[i], atol=1e-9)
+        assert int(one.iterations[0]) == int(batch.iterations[i])

@@ -138,27 +138,98 @@ def block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
     return m
 
 
+BLOCK_ELIMINATION_BATCH = 64   # from this many systems on, eliminate block by block
+
+
 def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor,
-                            ridge: float = 0.0) -> torch.Tensor:
-    """Solve a symmetric positive (semi)definite block-tridiagonal system, one per batch entry,
-    by a dense Cholesky factorisation (for the planner's small systems this beats a blockwise
-    elimination, which needs a loop over the blocks).
+                            ridge: float = 0.0, method: str = "auto") -> torch.Tensor:
+    """Solve symmetric positive (semi)definite block-tridiagonal systems, one per batch entry.
+
+    ``"dense"``: a Cholesky factorisation of the assembled matrix — a handful of operations,
+    the fastest for a few systems, but LAPACK factorises one system at a time, which dominates
+    for thousands. ``"blocks"``: block elimination (the block Thomas algorithm), each step a few
+    batched operations on the (B, k, k) blocks of all systems at once, with the k × k inverses by
+    Gauss–Jordan as batched vector operations — a loop over the n blocks instead of over B
+    systems. ``"auto"`` picks by batch size.
 
     Args:
         diag: (B, n, k, k); upper: (B, n−1, k, k); rhs: (B, n, k).
         ridge: added to the diagonal, relative to its mean (a Levenberg–Marquardt damping).
+        method: ``"auto"``, ``"dense"`` or ``"blocks"``.
 
     Returns:
-        (B, n, k); zeros for a batch entry whose factorisation fails.
+        (B, n, k); zeros for a system that is not positive definite (or not finite).
     """
     b, n, k, _ = diag.shape
     if ridge > 0:
         scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(torch.finfo(diag.dtype).tiny)
         eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
         diag = diag + (ridge * scale)[:, None, None, None] * eye
+    if method == "auto":
+        method = "dense" if b < BLOCK_ELIMINATION_BATCH else "blocks"
+    if method == "blocks":
+        x, ok = _block_thomas(diag, upper, rhs)
+        ok = ok & torch.isfinite(x).flatten(1).all(-1)
+        return torch.where(ok[:, None, None], x, torch.zeros_like(x))
+    if method != "dense":
+        raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
     chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
     x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
     return x * (info == 0)[:, None, None].to(x.dtype)
+
+
+def _small_inverse(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Inverses of symmetric (B, k, k) matrices by Gauss–Jordan without pivoting (stable for
+    positive definite ones), k steps of batched vector operations; closed forms for k <= 2.
+
+    Returns:
+        ((B, k, k) inverses, (B,) bool: every pivot was positive, i.e. a was positive definite).
+    """
+    k = a.shape[-1]
+    if k == 1:
+        return 1.0 / a, a[:, 0, 0] > 0
+    if k == 2:
+        p, q, r = a[:, 0, 0], a[:, 0, 1], a[:, 1, 1]
+        det = p * r - q * q
+        inv = torch.stack([torch.stack([r, -q], -1), torch.stack([-q, p], -1)], -2) / det[:, None, None]
+        return inv, (p > 0) & (det > 0)
+    eye = torch.eye(k, dtype=a.dtype, device=a.device).expand_as(a)
+    aug = torch.cat([a, eye], -1)                                       # (B, k, 2k)
+    ok = torch.ones(a.shape[0], dtype=torch.bool, device=a.device)
+    for p in range(k):
+        pivot = aug[:, p, p:p + 1]
+        ok = ok & (pivot[:, 0] > 0)
+        row = aug[:, p] / pivot                                         # (B, 2k)
+        aug = aug - aug[:, :, p:p + 1] * row[:, None, :]
+        aug[:, p] = row
+    return aug[..., k:], ok
+
+
+def _block_thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
+    """Block Thomas elimination for :func:`solve_block_tridiagonal`: S_0 = D_0,
+    S_i = D_i − U_{i−1}ᵀ S_{i−1}⁻¹ U_{i−1}, then back substitution.
+
+    Returns:
+        ((B, n, k) solutions, (B,) bool: every S_i was positive definite).
+    """
+    n = diag.shape[1]
+    inverses, ys = [], []
+    inv, ok = _small_inverse(diag[:, 0])
+    y = rhs[:, 0]
+    inverses.append(inv)
+    ys.append(y)
+    for i in range(1, n):
+        c = upper[:, i - 1]
+        w = inv @ c                                                      # S⁻¹ U
+        inv, ok_i = _small_inverse(diag[:, i] - c.transpose(-1, -2) @ w)
+        ok = ok & ok_i
+        y = rhs[:, i] - rmatvec(w, y)
+        inverses.append(inv)
+        ys.append(y)
+    xs = [matvec(inverses[-1], ys[-1])]
+    for i in range(n - 2, -1, -1):
+        xs.append(matvec(inverses[i], ys[i] - matvec(upper[:, i], xs[-1])))
+    return torch.stack(xs[::-1], 1), ok
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -265,42 +336,22 @@ def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
     return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 
-def _residual_turn(field: TangentField, seg: _Segments, w: torch.Tensor) -> torch.Tensor:
-    """dP[w] Δ: how the projection of each segment changes when its midpoint moves by w.
-
-    With H = U R, P = H G⁻¹Hᵀ and dH[w] = Σ_k Θ_k ∂f_k/∂q̄·w (∂f_k/∂q̄ = −f_k (q̄ − μ_k)/σ²),
-    dP[w]Δ = (I − P) dH ε + U R⁻ᵀ dHᵀ r — closed form, all directions at once.
-
-    Args:
-        seg: the segments (S rows); w: (S, D, c) c midpoint directions per segment.
-
-    Returns:
-        (S, c, D).
-    """
-    s_rows, c = w.shape[0], w.shape[-1]
-    w_rows = w.transpose(1, 2)                                           # (S, c, D)
-    along = matvec(w_rows, seg.mids)                                     # (S, c) q̄·w
-    proj = along[:, :, None] - w_rows @ field.centres.T                  # (S, c, K) (q̄ − μ)·w
-    coef = -seg.f[:, None, :] * proj / field.sigma2                      # (S, c, K)
-    dh = field.tangent_of_features(coef.reshape(s_rows * c, -1)).reshape(s_rows, c, field.dim,
-                                                                         field.d)   # (S, c, D, d)
-    u = seg.u[:, None]                                                   # (S, 1, D, d)
-    dh_eps = matvec(dh, seg.eps[:, None, :])                             # (S, c, D)
-    normal = dh_eps - matvec(u, rmatvec(u, dh_eps))
-    dh_r = rmatvec(dh, seg.resid[:, None, :])                            # (S, c, d)
-    return normal + matvec(u, _solve_upper_transposed(seg.r_tri, dh_r))
-
-
 def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
 
     Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
     moves Δ by +v and the midpoint by v/2:
 
-        ∂r_s/∂b_before = −N_s V − ½ dP[V]Δ_s,   ∂r_s/∂b_after = N_s V − ½ dP[V]Δ_s.
+        ∂r_s/∂b_before = −N_s V − ½ dP[V]Δ_s,   ∂r_s/∂b_after = N_s V − ½ dP[V]Δ_s,
 
-    The turn of the tangent space with the midpoint (dP, :func:`_residual_turn`) matters: with
-    the projectors held fixed the Gauss–Newton step can raise err_M on a curved manifold.
+    with N = I − P and the turn of the projection as the midpoint moves by w, in closed form:
+    H = U R, P = H G⁻¹Hᵀ, dH[w] = Σ_k Θ_k ∂f_k/∂q̄·w with ∂f_k/∂q̄ = −f_k (q̄ − μ_k)/σ², and
+
+        dP[w]Δ = N dH[w] ε + U R⁻ᵀ dH[w]ᵀ r      (ε: H ε = PΔ; r = NΔ).
+
+    The turn matters: with the projectors held fixed the Gauss–Newton step can raise err_M on a
+    curved manifold. Both blocks are computed together, σ = −1 (before) and +1 (after):
+    σN(V − ½σ dH ε) − ½ U R⁻ᵀ dHᵀ r.
 
     Args:
         path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the n = T−2 interior waypoints.
@@ -313,18 +364,26 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     b, t, dim = path.shape
     c = v.shape[-1]
     seg = _segments(field, path)
+    s_rows = seg.delta.shape[0]
     zero = v.new_zeros(b, 1, dim, c)
-    v_before = torch.cat([zero, v], 1).reshape(-1, dim, c)              # waypoint s of segment s
-    v_after = torch.cat([v, zero], 1).reshape(-1, dim, c)               # waypoint s+1
-    u = seg.u
-    both = torch.cat([v_before, v_after], -1)                           # (S, D, 2c)
-    rows = both.transpose(1, 2)                                           # (S, 2c, D)
-    normal = rows - matvec(u[:, None], rmatvec(u[:, None], rows))        # N_s x
-    turn = 0.5 * _residual_turn(field, seg, both)                         # ½ dP[x]Δ_s
-    before = (-normal[:, :c] - turn[:, :c]).transpose(1, 2)              # (S, D, c)
-    after = (normal[:, c:] - turn[:, c:]).transpose(1, 2)
-    shape = (b, t - 1, dim, c)
-    return seg.resid.reshape(b, t - 1, dim), before.reshape(shape), after.reshape(shape)
+    rows = torch.cat([torch.cat([zero, v], 1).reshape(-1, dim, c),      # waypoint s of segment s
+                      torch.cat([v, zero], 1).reshape(-1, dim, c)],     # waypoint s+1
+                     -1).transpose(1, 2)                                 # (S, 2c, D)
+    sigma = torch.cat([rows.new_full((c,), -1.0), rows.new_ones(c)])[None, :, None]
+    # dH along each direction w (the midpoint moves by w)
+    along = matvec(rows, seg.mids)                                       # (S, 2c) q̄·w
+    proj = along[:, :, None] - rows @ field.centres.T                    # (S, 2c, K) (q̄ − μ)·w
+    coef = -seg.f[:, None, :] * proj / field.sigma2
+    dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
+        s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
+    u = seg.u[:, None]                                                   # (S, 1, D, d)
+    y = rows - 0.5 * sigma * matvec(dh, seg.eps[:, None, :])             # V − ½σ dH ε
+    half_turn = 0.5 * _solve_upper_transposed(seg.r_tri, rmatvec(dh, seg.resid[:, None, :]))
+    blocks = sigma * y - matvec(u, sigma * rmatvec(u, y) + half_turn)    # (S, 2c, D)
+    shape = (b, t - 1, c, dim)
+    before = blocks[:, :c].reshape(shape).transpose(-1, -2)
+    after = blocks[:, c:].reshape(shape).transpose(-1, -2)
+    return seg.resid.reshape(b, t - 1, dim), before, after
 
 
 def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
@@ -474,8 +533,9 @@ def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -
     b, t, dim = path.shape
     anchors = model.anchors.to(path)
     x = path.reshape(b * t, dim)
-    sq = row_dot(x, x)[:, None] + row_dot(anchors, anchors) - 2.0 * x @ anchors.T   # (B T, N)
-    nearest = sq.amin(-1).clamp_min(0.0).sqrt().reshape(b, t)
+    # min_a ||x − a||² = ||x||² + min_a (||a||² − 2 x·a): one (B T, N) pass before the min
+    part = torch.addmm(row_dot(anchors, anchors), x, anchors.T, alpha=-2.0)        # (B T, N)
+    nearest = (part.amin(-1) + row_dot(x, x)).clamp_min(0.0).sqrt().reshape(b, t)
     return nearest.amax(-1) / ell
 
 

@@ -1,6 +1,8 @@
 # Tangent-space model and its fitting (§III). Names follow tm.fit_manifold.
-d: 2                   # manifold dimension, or "auto" (cross-validated elbow, §III-D)
-num_kernels: 10        # K RBF kernels
+# manifold dimension, or "auto" (cross-validated elbow, §III-D); K RBF kernels. A robot config
+# may set its own defaults (robot.model_defaults: kuka has d = 4, K = 20); else d = 2, K = 10.
+d: ${oc.select:robot.model_defaults.d,2}
+num_kernels: ${oc.select:robot.model_defaults.num_kernels,10}
 lambda: 1.0e-3         # λ of Eq. 2
 restarts: 3            # random restarts, the best is kept
 neighbours: 6          # initial k of the neighbourhood graph (grown until connected)

@@ -4,3 +4,9 @@ defaults:
   - _self_
 
 name: kuka
+# the model's defaults for this robot (configs/model/default.yaml reads them): the paper's d = 4,
+# K = 20 (§VI-A1). The solution set of position targets is 3-dimensional; model.d=3 (or auto)
+# plans more accurately (README).
+model_defaults:
+  d: 4
+  num_kernels: 20

@@ -11,8 +11,9 @@ Public API (DESIGN §3)::
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
-from .planning import (GeodesicResult, GeodesicSettings, Trajectory, geodesic, path_length,
-                       resample_path, time_parameterise)
+from .planning import (GeodesicResult, GeodesicSettings, ProjectionResult, ProjectionSettings,
+                       Trajectory, centre_distance, geodesic, manifold_distance, path_length,
+                       project, projection, resample_path, time_parameterise)
 from .robots import Robot, available_robots, load_robot
 from .skills import OracleSettings, Skill, SkillData, available_skills, load_skill
 
@@ -20,6 +21,8 @@ __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
            "neighbourhood_graph", "select_dimension", "GeodesicResult", "GeodesicSettings",
-           "Trajectory", "geodesic", "path_length", "resample_path", "time_parameterise",
+           "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
+           "manifold_distance", "path_length", "project", "projection", "resample_path",
+           "time_parameterise",
            "Robot", "available_robots", "load_robot",
            "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill"]

@@ -354,11 +354,12 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     σN(V − ½σ dH ε) − ½ U R⁻ᵀ dHᵀ r.
 
     Args:
-        path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the n = T−2 interior waypoints.
+        path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the moving waypoints: the
+            n = T−2 interior ones, or n = T−1 when the last waypoint moves too (a free end).
 
     Returns:
         ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
-        (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks that touch an endpoint are 0.
+        (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks of fixed waypoints are 0.
     """
     field = TangentField.of(model, path)
     b, t, dim = path.shape
@@ -366,8 +367,9 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     seg = _segments(field, path)
     s_rows = seg.delta.shape[0]
     zero = v.new_zeros(b, 1, dim, c)
-    rows = torch.cat([torch.cat([zero, v], 1).reshape(-1, dim, c),      # waypoint s of segment s
-                      torch.cat([v, zero], 1).reshape(-1, dim, c)],     # waypoint s+1
+    moving = torch.cat([zero, v] + ([zero] if v.shape[1] == t - 2 else []), 1)   # (B, T, D, c)
+    rows = torch.cat([moving[:, :-1].reshape(-1, dim, c),              # waypoint s of segment s
+                      moving[:, 1:].reshape(-1, dim, c)],               # waypoint s+1
                      -1).transpose(1, 2)                                 # (S, 2c, D)
     sigma = torch.cat([rows.new_full((c,), -1.0), rows.new_ones(c)])[None, :, None]
     # dH along each direction w (the midpoint moves by w)
@@ -388,27 +390,34 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
 
 def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the interior waypoints.
+    """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the moving waypoints.
 
     r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
-    equations are block tridiagonal: C_jᵀC_j + A_{j+1}ᵀA_{j+1} on the diagonal, A_{j+1}ᵀC_{j+1}
-    beside it, right-hand side −(C_jᵀr_j + A_{j+1}ᵀr_{j+1}).
+    equations are block tridiagonal: C_{j}ᵀC_{j} + A_{j+1}ᵀA_{j+1} on the diagonal (segment j
+    ends at moving waypoint j, segment j+1 starts there), A_{j+1}ᵀC_{j+1} beside it, right-hand
+    side −(C_jᵀr_j + A_{j+1}ᵀr_{j+1}).
 
     Args:
-        path: (B, T, D), T >= 3; frames: (B, T−2, D, D) at the interior waypoints.
+        path: (B, T, D), T >= 3; frames: (B, n, D, D) at the moving waypoints: the n = T−2
+            interior ones, or n = T−1 with the last waypoint free (projection).
 
     Returns:
-        ((B, T−2, D) moves V_i b_i, (B,) err_M before the step).
+        ((B, n, D) moves V_i b_i, (B,) err_M before the step).
     """
     d = model.d
-    b, n = path.shape[0], path.shape[1] - 2
+    b, n = path.shape[0], frames.shape[1]
     v = frames[..., d:]                                                  # (B, n, D, c)
     c = v.shape[-1]
     r, before, after = residual_jacobian(model, path, v)
-    a_next, c_here = before[:, 1:], after[:, :-1]                        # (B, n, D, c) each
+    if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
+        before = torch.cat([before, before.new_zeros(b, 1, *before.shape[2:])], 1)
+        r_next = torch.cat([r, r.new_zeros(b, 1, r.shape[-1])], 1)
+    else:
+        r_next = r
+    a_next, c_here = before[:, 1:n + 1], after[:, :n]                    # (B, n, D, c) each
     diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
-    upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:-1]
-    rhs = -(rmatvec(c_here, r[:, :-1]) + rmatvec(a_next, r[:, 1:]))     # (B, n, c)
+    upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:n]
+    rhs = -(rmatvec(c_here, r[:, :n]) + rmatvec(a_next, r_next[:, 1:n + 1]))   # (B, n, c)
     step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
     return matvec(v, step), r.pow(2).sum((1, 2))
 

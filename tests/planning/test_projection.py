@@ -1,0 +1,95 @@
+import pytest
+import torch
+
+import torchmanifold as tm
+
+from .conftest import plane_model, unit_sphere_cap
+
+
+def test_plane_projection_is_the_orthogonal_projection():
+    model, a = plane_model()
+    g = torch.Generator().manual_seed(0)
+    q = torch.randn(20, 3, generator=g, dtype=torch.float64)
+    res = tm.projection(model, q)
+    # the plane through the anchors (the origin's plane, spanned by a)
+    assert torch.allclose(res.q, q @ a @ a.T, atol=1e-9)
+    assert torch.allclose(res.distance, (q - q @ a @ a.T).norm(dim=1), atol=1e-9)
+    assert bool(res.converged.all())
+
+
+def test_sphere_projection_is_radial(sphere_model):
+    g = torch.Generator().manual_seed(1)
+    on = unit_sphere_cap(30, seed=11, min_z=0.5)
+    q = on * (1 + 0.15 * (2 * torch.rand(len(on), 1, generator=g, dtype=torch.float64) - 1))
+    res = tm.projection(sphere_model, q)
+    assert bool(res.converged.all()) and not bool(res.extrapolation.any())
+    assert float((res.q - on).norm(dim=1).max()) < 5e-3
+    assert torch.allclose(res.distance, (q.norm(dim=1) - 1).abs(), atol=5e-3)
+    # the on-manifold path from the anchor ends at the projection
+    assert torch.equal(res.path[:, -1], res.q) and torch.equal(res.path[:, 0], res.start)
+
+
+def test_projection_is_idempotent_and_matches_the_oracle(arm3_data):
+    skill, grid, train = arm3_data
+    model = tm.fit_manifold(train, d=2, num_kernels=10, seed=0)
+    g = torch.Generator().manual_seed(0)
+    i = torch.randint(0, len(grid), (40,), generator=g)
+    q = grid.q[i] + 0.1 * torch.randn(40, 3, generator=g, dtype=torch.float64)
+    res = tm.projection(model, q)
+    assert bool(res.converged.all())
+    again = tm.projection(model, res.q)
+    assert torch.allclose(again.q, res.q, atol=1e-10)
+    assert bool((again.distance < 1e-3 * res.distance).all())
+    sol = skill.solve(skill.task(res.q))
+    keep = sol.ok & ~res.extrapolation
+    assert int(keep.sum()) >= 35
+    rmse = (res.q - sol.q)[keep].pow(2).mean().sqrt()
+    assert float(rmse) < 0.01
+    # projecting brings states far closer to the oracle's manifold than they were
+    before = (q - skill.solve(skill.task(q)).q).pow(2).mean().sqrt()
+    assert float(rmse) < 0.1 * float(before)
+    # manifold distance: 0 on the data, the projection distance elsewhere
+    assert float(tm.manifold_distance(model, train.q[:10]).max()) < 1e-12
+    assert torch.allclose(tm.manifold_distance(model, q), res.distance)
+    assert torch.equal(tm.project(model, q), res.q)
+
+
+def test_batched_equals_one_by_one_and_given_starts(sphere_model):
+    q = unit_sphere_cap(6, seed=12, min_z=0.5) * 1.1
+    batch = tm.projection(sphere_model, q)
+    for i in range(6):
+        one = tm.projection(sphere_model, q[i])
+        assert torch.allclose(one.q[0], batch.q[i], atol=1e-12)
+    # from a given on-manifold start (the last tracked state) rather than the nearest anchor
+    res = tm.projection(sphere_model, q, start=batch.q)
+    assert torch.allclose(res.q, batch.q, atol=1e-6)
+
+
+def test_float32(sphere_model):
+    q = unit_sphere_cap(5, seed=13, min_z=0.5) * 1.1
+    r64 = tm.projection(sphere_model, q)
+    r32 = tm.projection(sphere_model.float(), q.float())
+    sphere_model.double()
+    assert r32.q.dtype == torch.float32 and bool(r32.converged.all())
+    assert torch.allclose(r32.q.double(), r64.q, atol=1e-4)
+
+
+def test_centre_distance_is_the_nearest_rbf_centre(sphere_model):
+    q = unit_sphere_cap(5, seed=14) * 1.3
+    expected = torch.cdist(q, sphere_model.centres).min(dim=1).values
+    assert torch.allclose(tm.centre_distance(sphere_model, q), expected, atol=1e-10)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"q": torch.zeros(2, 4, dtype=torch.float64)}, "q: expected shape"),
+    ({"q": torch.full((2, 3), float("nan"), dtype=torch.float64)}, "q: expected finite"),
+    ({"start": torch.zeros(3, 3, dtype=torch.float64)}, "start: expected 2 states"),
+    ({"step": 0.0}, "step"),
+    ({"num_points": 1}, "num_points"),
+])
+def test_bad_input_is_rejected(kwargs, match):
+    model, _ = plane_model()
+    args = {"q": torch.ones(2, 3, dtype=torch.float64)}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        tm.projection(model, **args)

@@ -1,0 +1,223 @@
+"""Projection onto the learnt manifold and the manifold distance (§IV-C, Figs. 5 and 7).
+
+The paper projects a state q by gradient steps q' ← q' + α H'H'ᵀ(q − q') from an on-manifold
+start (the nearest training state, or a given one such as the last tracked state). Taken alone
+those tangent steps leave a curved manifold at second order in their length. Here the moving
+point q' is the free end of a short path of T waypoints that starts at the on-manifold start, and
+the path is kept on the manifold the way geodesics are (:mod:`.geodesic`): per iteration
+
+1. the paper's step at the end, q' ← q' + α P(q')(q − q');
+2. the interior waypoints are spread evenly along the path (the exact err_length step over
+   tangential moves, both ends held);
+3. a Gauss–Newton step on err_M over normal moves of the interior waypoints *and the end*, which
+   pulls the end back onto the manifold the start lies on.
+
+At convergence q − q' is normal to the manifold at q' (a closest point), and the path from the
+start to q' lies on the manifold. The manifold distance is ||q − q'||.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import torch
+
+from .._checks import FLOAT_DTYPES, check_finite
+from ..manifold.model import TangentSpaceModel
+from .frames import TangentField, row_dot, tangent_frames
+from .geodesic import length_step, manifold_step, straight_line, support_distance
+
+DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
+
+
+@dataclass(frozen=True)
+class ProjectionSettings:
+    """Settings of :func:`projection`.
+
+    Attributes:
+        num_points: T waypoints of the path from the start to the projection (>= 2).
+        step: α of the paper's update, in (0, 1].
+        max_iter: iterations at most.
+        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||);
+            None: 1e-9 (float64), 1e-5 (float32).
+        support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
+            distance) from every training state.
+    """
+
+    num_points: int = 6
+    step: float = 1.0
+    max_iter: int = 100
+    tol: float | None = None
+    support_radius: float = 2.0
+
+    def __post_init__(self):
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
+        if not 0 < self.step <= 1:
+            raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter: expected a non-negative integer, got {self.max_iter!r}")
+        if self.tol is not None and not self.tol > 0:
+            raise ValueError(f"tol: expected a positive number or None, got {self.tol!r}")
+        if not self.support_radius > 0:
+            raise ValueError(f"support_radius: expected a positive number, "
+                             f"got {self.support_radius!r}")
+
+
+@dataclass
+class ProjectionResult:
+    """Projections of B states.
+
+    Attributes:
+        q: (B, D) the closest on-manifold states.
+        distance: (B,) ||state − q||, the manifold distance.
+        converged: (B,) bool; iterations: (B,) iterations run.
+        start: (B, D) the on-manifold starts (nearest training states unless given).
+        path: (B, T, D) the on-manifold path from the start to q.
+        support_distance: (B,) distance from q to the nearest training state, in units of ℓ.
+        extrapolation: (B,) bool, support_distance > settings.support_radius: the projection
+            lies beyond the data, where the model is not to be trusted.
+        settings: the settings used.
+    """
+
+    q: torch.Tensor
+    distance: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    start: torch.Tensor
+    path: torch.Tensor
+    support_distance: torch.Tensor
+    extrapolation: torch.Tensor
+    settings: ProjectionSettings = field(default_factory=ProjectionSettings)
+
+
+def _check_states(name: str, x, dim: int) -> torch.Tensor:
+    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
+        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
+    if x.dim() == 1:
+        x = x[None]
+    if x.dim() != 2 or x.shape[1] != dim:
+        raise ValueError(f"{name}: expected shape (B, {dim}) (or ({dim},)) for a model of a "
+                         f"D={dim} state space, got {tuple(x.shape)}")
+    return check_finite(name, x)
+
+
+def nearest_anchors(model: TangentSpaceModel, q: torch.Tensor, k: int = 1) -> torch.Tensor:
+    """The k nearest training states of each query. q: (B, D) -> (B, k, D), nearest first."""
+    anchors = model.anchors.to(q)
+    part = torch.addmm(row_dot(anchors, anchors), q, anchors.T, alpha=-2.0)        # (B, N)
+    k = min(k, anchors.shape[0])
+    return anchors[part.topk(k, dim=-1, largest=False).indices]
+
+
+def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
+                  settings: ProjectionSettings):
+    """The iteration of the module docstring.
+
+    Args:
+        target: (B, D) the states to project; start: (B, D) on-manifold starts.
+
+    Returns:
+        ((B, T, D) paths whose last waypoint is the projection, (B,) converged, (B,) iterations).
+    """
+    b, t = target.shape[0], settings.num_points
+    tol = settings.tol if settings.tol is not None else DEFAULT_TOL[target.dtype]
+    scale = 1.0 + (target - start).norm(dim=-1)
+    path = straight_line(start, start, t)                # every waypoint at the start
+    converged = torch.zeros(b, dtype=torch.bool, device=target.device)
+    iterations = torch.zeros(b, dtype=torch.long, device=target.device)
+    idx = torch.arange(b, device=target.device)
+    work, goal, tol_w = path, target, tol * scale
+    for _ in range(settings.max_iter):
+        end = work[:, -1]
+        u_end = tangent_frames(field, end)[..., :field.d]                # (B, D, d)
+        pull = (u_end @ (u_end.transpose(-1, -2) @ (goal - end)[..., None])).squeeze(-1)
+        work = torch.cat([work[:, :-1], (end + settings.step * pull)[:, None]], 1)
+        moved = row_dot(pull, pull).sqrt() * settings.step
+        if t > 2:
+            frames = tangent_frames(field, work[:, 1:-1])
+            move = length_step(work, frames[..., :field.d])
+            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            moved = moved + row_dot(move, move).amax(-1).sqrt()
+        frames = tangent_frames(field, work[:, 1:])
+        fix, _ = manifold_step(field, work, frames)
+        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
+        moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        iterations[idx] += 1
+        path[idx] = work
+        done = moved <= tol_w
+        if bool(done.any()):             # converged queries leave the batch
+            converged[idx[done]] = True
+            idx, work, goal, tol_w = idx[~done], work[~done], goal[~done], tol_w[~done]
+            if idx.numel() == 0:
+                break
+    return path, converged, iterations
+
+
+def projection(model: TangentSpaceModel, q, start=None, *,
+               settings: ProjectionSettings | None = None, **overrides) -> ProjectionResult:
+    """Project states onto the learnt manifold (§IV-C), with per-query convergence.
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        q: (B, D) states (or (D,)); float32 or float64.
+        start: optional (B, D) on-manifold starts (e.g. the last tracked states); default: the
+            nearest training state of each query, which anchors the projection to the data.
+        settings: :class:`ProjectionSettings`; keyword overrides replace fields.
+
+    Returns:
+        :class:`ProjectionResult`.
+
+    Raises:
+        ValueError: wrong shapes or dimension, NaN/Inf, mismatched dtypes, bad settings.
+    """
+    if not isinstance(model, TangentSpaceModel):
+        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+    settings = replace(settings or ProjectionSettings(), **overrides)
+    q = _check_states("q", q, model.dim)
+    with torch.no_grad():
+        field_ = TangentField(model, q.dtype, q.device)
+        if start is None:
+            start = nearest_anchors(model, q)[:, 0]
+        else:
+            start = _check_states("start", start, model.dim)
+            if start.shape[0] != q.shape[0] or start.dtype != q.dtype or start.device != q.device:
+                raise ValueError(f"start: expected {q.shape[0]} states of dtype {q.dtype} on "
+                                 f"{q.device} like q, got {tuple(start.shape)} {start.dtype} "
+                                 f"on {start.device}")
+        path, converged, iterations = project_paths(field_, q, start, settings)
+        out = path[:, -1]
+        ell = model.mean_edge_length
+        support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0
+                   else torch.full_like(out[:, 0], math.nan))
+    return ProjectionResult(q=out, distance=(q - out).norm(dim=-1), converged=converged,
+                            iterations=iterations, start=start, path=path,
+                            support_distance=support, extrapolation=support > settings.support_radius,
+                            settings=settings)
+
+
+def project(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:
+    """The closest on-manifold states: (B, D) -> (B, D). See :func:`projection` (which also
+    reports convergence) for the arguments."""
+    return projection(model, q, start, **kwargs).q
+
+
+def manifold_distance(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:
+    """The paper's manifold metric: the distance from each state to its projection.
+    (B, D) -> (B,)."""
+    return projection(model, q, start, **kwargs).distance
+
+
+def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
+    """The naive metric the paper compares against (Fig. 7(a)): the distance to the nearest
+    RBF centre. (B, D) -> (B,)."""
+    if not isinstance(model, TangentSpaceModel):
+        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+    q = _check_states("q", q, model.dim)
+    centres = model.centres.to(q)
+    part = torch.addmm(row_dot(centres, centres), q, centres.T, alpha=-2.0)
+    return (part.amin(-1) + row_dot(q, q)).clamp_min(0.0).sqrt()
+
+
+__all__ = ["ProjectionResult", "ProjectionSettings", "centre_distance", "manifold_distance",
+           "nearest_anchors", "project", "project_paths", "projection"]

@@ -1,14 +1,13 @@
 """The learnt tangent-space model H_θ of a skill manifold (§III-A/C)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 from torch import nn
 
 from .._checks import FLOAT_DTYPES, check_finite, check_matrix
+from .._files import atomic_file
 from .rbf import rbf_features
 
 FORMAT_VERSION = 1
@@ -140,16 +139,8 @@ class TangentSpaceModel(nn.Module):
     def save(self, path) -> Path:
         """Write the model to ``path`` atomically (a temporary file renamed into place)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                torch.save(self.checkpoint(), fh)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_file(path) as fh:
+            torch.save(self.checkpoint(), fh)
         return path
 
     @classmethod

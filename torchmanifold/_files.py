@@ -1,0 +1,28 @@
+"""Files written whole or not at all: a temporary file beside the target, renamed into place."""
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+
+@contextmanager
+def atomic_file(path, mode: str = "wb"):
+    """Open a temporary file in ``path``'s folder (created) for writing; when the block ends
+    without error it replaces ``path``, otherwise it is removed — no half-written file is left.
+
+    Yields:
+        the open file object.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

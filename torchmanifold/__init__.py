@@ -14,6 +14,9 @@ from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceMode
 from .planning import (GeodesicResult, GeodesicSettings, ProjectionResult, ProjectionSettings,
                        Trajectory, centre_distance, geodesic, manifold_distance, path_length,
                        project, projection, resample_path, time_parameterise)
+from .baselines import QuinticController, QuinticSettings, quintic
+from .control import (ControllerSettings, ManifoldController, Perturbation, RolloutResult,
+                      RolloutSettings, rollout)
 from .robots import Robot, available_robots, load_robot
 from .skills import OracleSettings, Skill, SkillData, available_skills, load_skill
 
@@ -24,5 +27,7 @@ __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fi
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",
            "time_parameterise",
+           "QuinticController", "QuinticSettings", "quintic", "ControllerSettings",
+           "ManifoldController", "Perturbation", "RolloutResult", "RolloutSettings", "rollout",
            "Robot", "available_robots", "load_robot",
            "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill"]

@@ -7,7 +7,11 @@ from ..robots import load_robot, rpy
 from .oracle import OracleSettings
 from .skill import Skill
 
-JOINT_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+# w of J1 = Σ w q² (§VI-A leaves it open). 0.1 makes keeping the tray flat the dominant term, as
+# in the paper's Table I (J2 ≈ 0.012 against J1 ≈ 0.7 on the manifold): the oracle's optima then
+# have J1 ≈ 0.44, J2 ≈ 0.017, a mean tilt of 0.13 rad. With w = 1 the optima tilted the tray by
+# 0.85 rad on average — no longer a tray-carrying skill.
+JOINT_WEIGHTS = (0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1)
 WORKSPACE = ((0.25, 0.6), (-0.35, 0.35), (0.5, 0.95))
 
 
@@ -55,5 +59,5 @@ def kuka_tray() -> Skill:
     robot = load_robot("kuka")
     j1, j2 = tray_costs(robot)
     return Skill(robot, cost=lambda q: j1(q) + j2(q), sampler=workspace_sampler,
-                 name="kuka_tray", version="2", oracle=OracleSettings(starts=16),
+                 name="kuka_tray", version="3", oracle=OracleSettings(starts=16),
                  initial=torch.zeros(1, robot.dof, dtype=torch.float64))

@@ -1,0 +1,328 @@
+"""Reactive control on and to a learnt skill manifold (§IV-C/D, Figs. 5 and 6).
+
+:class:`ManifoldController` follows a geodesic plan and reacts to perturbations, for B trials at
+once. Per control step, at time t and state q:
+
+- **Feedforward**: the plan's reference velocity q̇_ref(t) (a geodesic from
+  :func:`torchmanifold.geodesic`, timed by :func:`torchmanifold.time_parameterise`).
+- **Feedback** on the tracking error e = q_ref(t) − q, split at the current state by the
+  orthonormal tangent basis U(q) of the learnt manifold: the on-manifold part e_T = UUᵀe with
+  a low gain k_T (compliant along the manifold, where any state is an acceptable one) and the
+  off-manifold part e_N = e − e_T with the state-dependent gain
+  K_M(q) = k_N (1 + δ(q)/s), δ(q) = ||e_N|| (the manifold distance to first order, the reference
+  being on the manifold) and s = ``distance_scale`` (default ℓ, the data's mean neighbour
+  distance): stiff against leaving the manifold, and stiffer the farther off it is.
+
+      u = q̇_ref + k_T e_T + K_M(q) e_N
+
+- **Perturbations** (Fig. 5): a tracking error above ``replan_error`` × s marks a trial as
+  perturbed. Its state is projected onto the manifold (:func:`torchmanifold.projection`,
+  started from the last tracked state, as §IV-C1 suggests), and a geodesic is planned from the
+  projection to the goal (receding horizon). When the manifold distance exceeds
+  ``return_distance`` × s the trial first *returns* to the projection, u = K_M(q)(q' − q) with
+  δ(q) = ||q' − q|| (the exact manifold distance) — the shortest way back to the manifold —
+  and starts the new plan once within ``return_tol`` × s of q'; otherwise it starts the new
+  plan at once. A replanned motion ends when the original would have (``duration`` after the
+  reset), but lasts at least ``min_duration`` × ``duration``.
+
+The per-step work for B trials is one evaluation of H_θ, a Gram–Schmidt and a few products (no
+solver); the projection and the geodesic run only at a perturbation, for the trials it hit.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import torch
+
+from .._checks import FLOAT_DTYPES, check_finite
+from ..manifold.model import TangentSpaceModel
+from ..planning import geodesic, projection, time_parameterise
+from ..planning.frames import TangentField, orthonormalise, row_dot
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Settings of :class:`ManifoldController`.
+
+    Attributes:
+        duration: seconds from start to goal of the plan made at :meth:`~ManifoldController.reset`.
+        num_points: T waypoints of each planned geodesic.
+        feedforward: weight of the reference velocity (1: full feedforward).
+        tangent_gain: k_T, feedback gain along the manifold, 1/s.
+        normal_gain: k_N, the off-manifold gain at the manifold, 1/s; K_M(q) = k_N (1 + δ/s).
+        distance_scale: s in K_M (rad); None: the model's mean neighbour distance ℓ.
+        replan_error: tracking error, in units of s, above which a trial counts as perturbed
+            (projected and replanned).
+        return_distance: manifold distance, in units of s, above which a perturbed trial first
+            returns to its projection before following the new plan.
+        return_tol: distance to the projection, in units of s, at which the return ends.
+        min_duration: fraction of ``duration``: the shortest replanned motion.
+        max_speed: optional limit on each trial's ||u|| (rad/s); None: none.
+        projection_start: ``"last_tracked"`` (the state before the perturbation, §IV-C1) or
+            ``"nearest"`` (the nearest training state).
+    """
+
+    duration: float = 1.0
+    num_points: int = 20
+    feedforward: float = 1.0
+    tangent_gain: float = 5.0
+    normal_gain: float = 20.0
+    distance_scale: float | None = None
+    replan_error: float = 0.6
+    return_distance: float = 0.1
+    return_tol: float = 0.05
+    min_duration: float = 0.1
+    max_speed: float | None = None
+    projection_start: str = "last_tracked"
+
+    def __post_init__(self):
+        for name in ("duration", "replan_error", "return_distance", "return_tol", "min_duration"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a positive number, got {v!r}")
+        for name in ("feedforward", "tangent_gain", "normal_gain"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
+        if self.distance_scale is not None and not self.distance_scale > 0:
+            raise ValueError(f"distance_scale: expected a positive number or None, "
+                             f"got {self.distance_scale!r}")
+        if self.max_speed is not None and not self.max_speed > 0:
+            raise ValueError(f"max_speed: expected a positive number or None, got {self.max_speed!r}")
+        if self.projection_start not in ("last_tracked", "nearest"):
+            raise ValueError(f"projection_start: expected 'last_tracked' or 'nearest', "
+                             f"got {self.projection_start!r}")
+
+
+def _check_states(name: str, x, dim: int) -> torch.Tensor:
+    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
+        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
+    if x.dim() == 1:
+        x = x[None]
+    if x.dim() != 2 or x.shape[1] != dim:
+        raise ValueError(f"{name}: expected shape (B, {dim}) for a model of a D={dim} state "
+                         f"space, got {tuple(x.shape)}")
+    return check_finite(name, x)
+
+
+def check_model_for(model: TangentSpaceModel, skill=None, robot=None) -> None:
+    """Check that ``model`` was learnt for ``skill`` / ``robot``: the state dimension D always,
+    and the skill and robot names when the model's ``meta`` records them (models trained by the
+    pipeline do; ``tm.fit_manifold`` models may not).
+
+    Raises:
+        ValueError: naming ``model``, when they do not match.
+    """
+    if not isinstance(model, TangentSpaceModel):
+        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+    meta = model.meta or {}
+    if skill is not None:
+        robot = skill.robot if robot is None else robot
+        m_skill = meta.get("skill")
+        if m_skill is not None and m_skill != skill.name:
+            raise ValueError(f"model: learnt for skill {m_skill!r}, but the controller was given "
+                             f"skill {skill.name!r}")
+    if robot is not None:
+        m_robot = meta.get("robot")
+        if m_robot is not None and m_robot != robot.name:
+            raise ValueError(f"model: learnt for robot {m_robot!r}, but the controller was given "
+                             f"robot {robot.name!r}")
+        if model.dim != robot.dof:
+            raise ValueError(f"model: a model of a D={model.dim} state space cannot control "
+                             f"robot {robot.name!r} with {robot.dof} joints")
+
+
+class ManifoldController:
+    """The controller of Fig. 6 for B trials (see the module docstring).
+
+    Args:
+        model: the fitted :class:`TangentSpaceModel`.
+        settings: :class:`ControllerSettings`; keyword overrides replace fields.
+        skill, robot: optional; checked against the model (D, and the names in ``model.meta``).
+        geodesic_settings, projection_settings: optional keyword dicts for the solvers.
+
+    Use ``reset(start, goal)`` to plan, then ``step(q, t, dt)`` once per control period.
+    Per trial it records ``replans`` (B,), and of the last perturbation ``event_time`` (B,),
+    ``event_state`` (B, D), ``projection`` (B, D), ``projection_distance`` (B,),
+    ``replanned_path`` (B, T, D) (NaN where none); ``initial_path`` (B, T, D) is the first plan.
+    """
+
+    name = "manifold"
+
+    def __init__(self, model: TangentSpaceModel, settings: ControllerSettings | None = None, *,
+                 skill=None, robot=None, geodesic_settings: dict | None = None,
+                 projection_settings: dict | None = None, **overrides):
+        check_model_for(model, skill, robot)
+        self.model = model
+        self.robot = robot if robot is not None else (skill.robot if skill is not None else None)
+        self.settings = replace(settings or ControllerSettings(), **overrides)
+        ell = model.mean_edge_length
+        scale = self.settings.distance_scale
+        if scale is None:
+            if not (math.isfinite(ell) and ell > 0):
+                raise ValueError("settings: the model records no mean neighbour distance; give "
+                                 "distance_scale")
+            scale = ell
+        self.scale = float(scale)
+        self.geodesic_settings = dict(geodesic_settings or {})
+        self.projection_settings = dict(projection_settings or {})
+        self.dim = model.dim
+        self._field: TangentField | None = None
+        self.traj = None
+
+    # ------------------------------------------------------------------ helpers
+    def _field_for(self, x: torch.Tensor) -> TangentField:
+        f = self._field
+        if f is None or f.theta.dtype != x.dtype or f.theta.device != x.device:
+            f = self._field = TangentField(self.model, x.dtype, x.device)
+        return f
+
+    def tangent_basis(self, q: torch.Tensor) -> torch.Tensor:
+        """Orthonormal tangent bases at the states. q: (B, D) -> (B, D, d)."""
+        return orthonormalise(self._field_for(q).tangent(q))
+
+    def _plan(self, start: torch.Tensor, goal: torch.Tensor):
+        res = geodesic(self.model, start, goal, num_points=self.settings.num_points,
+                       **self.geodesic_settings)
+        return res
+
+    def _set_rows(self, idx: torch.Tensor, path: torch.Tensor, duration: float, t: float):
+        """Replace the plans of trials idx by path (n, T, D), starting at time t."""
+        full = self.traj.path.clone()
+        full[idx] = path
+        dur = self.traj.duration.clone()
+        dur[idx] = duration
+        self.traj = time_parameterise(full, dur)
+        self.t0 = self.t0.clone()
+        self.t0[idx] = t
+
+    def _remaining(self, t: float) -> float:
+        s = self.settings
+        return max(self.end_time - t, s.min_duration * s.duration)
+
+    # ------------------------------------------------------------------ public
+    def reset(self, start, goal, t: float = 0.0) -> None:
+        """Plan geodesics from start to goal for all trials.
+
+        Args:
+            start: (B, D) start states; goal: (B, D) goal states (same dtype/device).
+            t: the time the motion starts (seconds).
+        """
+        start = _check_states("start", start, self.dim)
+        goal = _check_states("goal", goal, self.dim)
+        if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype \
+                or goal.device != start.device:
+            raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} "
+                             f"like start, got {tuple(goal.shape)} {goal.dtype}")
+        s = self.settings
+        b = start.shape[0]
+        self.goal = goal.clone()
+        self.start_time = float(t)
+        self.end_time = float(t) + s.duration
+        res = self._plan(start, goal)
+        self.plan_result = res
+        self.initial_path = res.path.clone()
+        self.traj = time_parameterise(res.path, s.duration)
+        like = dict(dtype=start.dtype, device=start.device)
+        self.t0 = torch.full((b,), float(t), **like)
+        self.returning = torch.zeros(b, dtype=torch.bool, device=start.device)
+        self.target = torch.full_like(start, math.nan)
+        self.pending = torch.full_like(res.path, math.nan)
+        self.last_tracked = start.clone()
+        self.replans = torch.zeros(b, dtype=torch.long, device=start.device)
+        self.event_time = torch.full((b,), math.nan, **like)
+        self.event_state = torch.full_like(start, math.nan)
+        self.projection = torch.full_like(start, math.nan)
+        self.projection_distance = torch.full((b,), math.nan, **like)
+        self.projection_converged = torch.ones(b, dtype=torch.bool, device=start.device)
+        self.replan_converged = torch.ones(b, dtype=torch.bool, device=start.device)
+        self.replanned_path = torch.full_like(res.path, math.nan)
+
+    def reference(self, t) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, D) reference states and velocities of the current plans at time t."""
+        ref, vel = self.traj.at(float(t) - self.t0)
+        return ref[:, 0], vel[:, 0]
+
+    def step(self, q, t: float, dt: float | None = None) -> torch.Tensor:
+        """Joint velocities u for all trials at time t.
+
+        Args:
+            q: (B, D) current states.
+            t: seconds.
+            dt: the integration step, when known: each feedback gain is capped at 1/dt so that
+                an explicit Euler step never overshoots its target.
+
+        Returns:
+            (B, D) joint velocities.
+        """
+        if self.traj is None:
+            raise RuntimeError("step: call reset(start, goal) first")
+        q = _check_states("q", q, self.dim)
+        if q.shape[0] != self.goal.shape[0] or q.dtype != self.goal.dtype:
+            raise ValueError(f"q: expected {self.goal.shape[0]} states of dtype "
+                             f"{self.goal.dtype}, got {tuple(q.shape)} {q.dtype}")
+        s, t = self.settings, float(t)
+        cap = math.inf if dt is None else 1.0 / dt
+        # 1. trials back at their projection start their new plans
+        if bool(self.returning.any()):
+            back = self.returning & ((self.target - q).norm(dim=-1) <= s.return_tol * self.scale)
+            if bool(back.any()):
+                idx = back.nonzero().squeeze(-1)
+                self._set_rows(idx, self.pending[idx], self._remaining(t), t)
+                self.returning = self.returning & ~back
+        ref, vel = self.reference(t)
+        e = ref - q
+        # 2. perturbation: project, replan, maybe return first
+        trig = ~self.returning & (e.norm(dim=-1) > s.replan_error * self.scale)
+        if bool(trig.any()):
+            idx = trig.nonzero().squeeze(-1)
+            self._perturbed(idx, q, t)
+            ref, vel = self.reference(t)
+            e = ref - q
+        # 3. feedback split at the current state
+        u_basis = self.tangent_basis(q)                                        # (B, D, d)
+        e_t = (u_basis @ (u_basis.transpose(-1, -2) @ e[..., None])).squeeze(-1)
+        e_n = e - e_t
+        delta = row_dot(e_n, e_n).sqrt()
+        k_m = (s.normal_gain * (1.0 + delta / self.scale)).clamp_max(cap)[:, None]
+        u = s.feedforward * vel + min(s.tangent_gain, cap) * e_t + k_m * e_n
+        if bool(self.returning.any()):
+            r = self.target - q
+            dist = row_dot(r, r).sqrt()
+            k_r = (s.normal_gain * (1.0 + dist / self.scale)).clamp_max(cap)[:, None]
+            u = torch.where(self.returning[:, None], k_r * r, u)
+        if s.max_speed is not None:
+            speed = row_dot(u, u).sqrt()[:, None]
+            u = u * (s.max_speed / speed.clamp_min(s.max_speed))
+        tracking = ~self.returning
+        self.last_tracked = torch.where(tracking[:, None], q, self.last_tracked)
+        return u
+
+    def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:
+        """Project the perturbed trials' states, plan from the projections to the goals."""
+        s = self.settings
+        start = self.last_tracked[idx] if s.projection_start == "last_tracked" else None
+        proj = projection(self.model, q[idx], start, **self.projection_settings)
+        plan = self._plan(proj.q, self.goal[idx])
+        self.replans[idx] += 1
+        self.event_time[idx] = t
+        self.event_state[idx] = q[idx]
+        self.projection[idx] = proj.q
+        self.projection_distance[idx] = proj.distance
+        self.projection_converged[idx] = proj.converged
+        self.replan_converged[idx] = plan.converged
+        self.replanned_path[idx] = plan.path
+        far = proj.distance > s.return_distance * self.scale
+        if bool(far.any()):
+            f = idx[far]
+            self.returning[f] = True
+            self.target[f] = proj.q[far]
+            self.pending[f] = plan.path[far]
+        if bool((~far).any()):
+            self._set_rows(idx[~far], plan.path[~far], self._remaining(t), t)
+
+
+__all__ = ["ControllerSettings", "ManifoldController", "check_model_for"]

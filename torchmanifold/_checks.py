@@ -60,3 +60,22 @@ def check_matrix(name: str, x, cols: int | None = None, *, min_rows: int = 1,
     if t.shape[0] < min_rows:
         raise ValueError(f"{name}: expected at least {min_rows} rows, got {t.shape[0]}")
     return check_finite(name, t)
+
+
+def check_states(name: str, x, dim: int | None = None) -> torch.Tensor:
+    """Validate a (B, D) float32/float64 tensor of finite states; one (D,) state becomes (1, D).
+
+    Args:
+        name: argument name used in the error message.
+        x: the states.
+        dim: the required D (a model's or a robot's state dimension), or None for any.
+    """
+    want = f"(B, {dim})" if dim is not None else "(B, D)"
+    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
+        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape {want}")
+    if x.dim() == 1:
+        x = x[None]
+    if x.dim() != 2 or (dim is not None and x.shape[1] != dim):
+        where = f" (or ({dim},)) for a D={dim} state space" if dim is not None else ""
+        raise ValueError(f"{name}: expected shape {want}{where}, got {tuple(x.shape)}")
+    return check_finite(name, x)

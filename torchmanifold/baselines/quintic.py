@@ -18,18 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
-
-
-def _check_states(name: str, x, dim: int | None = None) -> torch.Tensor:
-    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, D)")
-    if x.dim() == 1:
-        x = x[None]
-    if x.dim() != 2 or (dim is not None and x.shape[1] != dim):
-        want = f"(B, {dim})" if dim is not None else "(B, D)"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
-    return check_finite(name, x)
+from .._checks import check_states
 
 
 @dataclass
@@ -108,8 +97,8 @@ def quintic(start, goal, duration, *, start_velocity=None, goal_velocity=None,
     Raises:
         ValueError: wrong shapes, NaN/Inf, or a non-positive duration.
     """
-    q0 = _check_states("start", start)
-    qf = _check_states("goal", goal, q0.shape[1])
+    q0 = check_states("start", start)
+    qf = check_states("goal", goal, q0.shape[1])
     if qf.shape[0] != q0.shape[0] or qf.dtype != q0.dtype or qf.device != q0.device:
         raise ValueError(f"goal: expected {q0.shape[0]} states of dtype {q0.dtype} like start, "
                          f"got {tuple(qf.shape)} {qf.dtype}")
@@ -126,7 +115,7 @@ def quintic(start, goal, duration, *, start_velocity=None, goal_velocity=None,
         if v is None:
             bounds[name] = torch.zeros_like(q0)
         else:
-            v = _check_states(name, v, dim)
+            v = check_states(name, v, dim)
             if v.shape[0] != b:
                 raise ValueError(f"{name}: expected {b} rows like start, got {v.shape[0]}")
             bounds[name] = v.to(q0)
@@ -197,8 +186,8 @@ class QuinticController:
 
     def reset(self, start, goal, t: float = 0.0) -> None:
         """Plan from start to goal. start, goal: (B, D); t: the time the motion starts."""
-        start = _check_states("start", start, self.dim)
-        goal = _check_states("goal", goal, start.shape[1])
+        start = check_states("start", start, self.dim)
+        goal = check_states("goal", goal, start.shape[1])
         if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype:
             raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} like "
                              f"start, got {tuple(goal.shape)} {goal.dtype}")
@@ -225,7 +214,7 @@ class QuinticController:
         integration step, when known (the feedback gain is capped at 1/dt). Returns (B, D)."""
         if self.plan is None:
             raise RuntimeError("step: call reset(start, goal) first")
-        q = _check_states("q", q, self.goal.shape[1])
+        q = check_states("q", q, self.goal.shape[1])
         if q.shape[0] != self.goal.shape[0]:
             raise ValueError(f"q: expected {self.goal.shape[0]} states, got {q.shape[0]}")
         s = self.settings

@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
+from .._checks import check_states
 from ..manifold.model import TangentSpaceModel
 from ..planning import geodesic, projection, time_parameterise
 from ..planning.frames import TangentField, orthonormalise, row_dot
@@ -95,17 +95,6 @@ class ControllerSettings:
         if self.projection_start not in ("last_tracked", "nearest"):
             raise ValueError(f"projection_start: expected 'last_tracked' or 'nearest', "
                              f"got {self.projection_start!r}")
-
-
-def _check_states(name: str, x, dim: int) -> torch.Tensor:
-    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
-    if x.dim() == 1:
-        x = x[None]
-    if x.dim() != 2 or x.shape[1] != dim:
-        raise ValueError(f"{name}: expected shape (B, {dim}) for a model of a D={dim} state "
-                         f"space, got {tuple(x.shape)}")
-    return check_finite(name, x)
 
 
 def check_model_for(model: TangentSpaceModel, skill=None, robot=None) -> None:
@@ -211,8 +200,8 @@ class ManifoldController:
             start: (B, D) start states; goal: (B, D) goal states (same dtype/device).
             t: the time the motion starts (seconds).
         """
-        start = _check_states("start", start, self.dim)
-        goal = _check_states("goal", goal, self.dim)
+        start = check_states("start", start, self.dim)
+        goal = check_states("goal", goal, self.dim)
         if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype \
                 or goal.device != start.device:
             raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} "
@@ -260,7 +249,7 @@ class ManifoldController:
         """
         if self.traj is None:
             raise RuntimeError("step: call reset(start, goal) first")
-        q = _check_states("q", q, self.dim)
+        q = check_states("q", q, self.dim)
         if q.shape[0] != self.goal.shape[0] or q.dtype != self.goal.dtype:
             raise ValueError(f"q: expected {self.goal.shape[0]} states of dtype "
                              f"{self.goal.dtype}, got {tuple(q.shape)} {q.dtype}")

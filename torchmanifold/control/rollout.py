@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
+from .._checks import FLOAT_DTYPES, check_finite, check_states
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,17 +183,6 @@ def _limits(controller, lower, upper, dim, like):
     return out
 
 
-def _check_states(name, x, dim=None):
-    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, D)")
-    if x.dim() == 1:
-        x = x[None]
-    if x.dim() != 2 or (dim is not None and x.shape[1] != dim):
-        want = f"(B, {dim})" if dim is not None else "(B, D)"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
-    return check_finite(name, x)
-
-
 def rollout(controller, start, goal, *, perturbation: Perturbation | None = None,
             settings: RolloutSettings | None = None, lower=None, upper=None,
             **overrides) -> RolloutResult:
@@ -218,9 +207,9 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
     from dataclasses import replace
     settings = replace(settings or RolloutSettings(), **overrides)
     dim = getattr(controller, "dim", None)
-    start = _check_states("start", start, dim)
+    start = check_states("start", start, dim)
     dim = start.shape[1]
-    goal = _check_states("goal", goal, dim)
+    goal = check_states("goal", goal, dim)
     if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype or goal.device != start.device:
         raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} like "
                          f"start, got {tuple(goal.shape)} {goal.dtype}")

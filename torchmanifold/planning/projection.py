@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
+from .._checks import check_states
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField, row_dot, tangent_frames
 from .geodesic import length_step, manifold_step, straight_line, support_distance
@@ -89,17 +89,6 @@ class ProjectionResult:
     support_distance: torch.Tensor
     extrapolation: torch.Tensor
     settings: ProjectionSettings = field(default_factory=ProjectionSettings)
-
-
-def _check_states(name: str, x, dim: int) -> torch.Tensor:
-    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
-    if x.dim() == 1:
-        x = x[None]
-    if x.dim() != 2 or x.shape[1] != dim:
-        raise ValueError(f"{name}: expected shape (B, {dim}) (or ({dim},)) for a model of a "
-                         f"D={dim} state space, got {tuple(x.shape)}")
-    return check_finite(name, x)
 
 
 def nearest_anchors(model: TangentSpaceModel, q: torch.Tensor, k: int = 1) -> torch.Tensor:
@@ -174,13 +163,13 @@ def projection(model: TangentSpaceModel, q, start=None, *,
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
     settings = replace(settings or ProjectionSettings(), **overrides)
-    q = _check_states("q", q, model.dim)
+    q = check_states("q", q, model.dim)
     with torch.no_grad():
         field_ = TangentField(model, q.dtype, q.device)
         if start is None:
             start = nearest_anchors(model, q)[:, 0]
         else:
-            start = _check_states("start", start, model.dim)
+            start = check_states("start", start, model.dim)
             if start.shape[0] != q.shape[0] or start.dtype != q.dtype or start.device != q.device:
                 raise ValueError(f"start: expected {q.shape[0]} states of dtype {q.dtype} on "
                                  f"{q.device} like q, got {tuple(start.shape)} {start.dtype} "
@@ -213,7 +202,7 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     RBF centre. (B, D) -> (B,)."""
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
-    q = _check_states("q", q, model.dim)
+    q = check_states("q", q, model.dim)
     centres = model.centres.to(q)
     part = torch.addmm(row_dot(centres, centres), q, centres.T, alpha=-2.0)
     return (part.amin(-1) + row_dot(q, q)).clamp_min(0.0).sqrt()

@@ -55,4 +55,15 @@ geodesic:
 duration: 2.0            # seconds per path
 time_samples: 50         # S samples of states and velocities
 
+# task-space obstacles (Algorithm 2, §IV-B), in the skill's task space (m = 2 for arm3: x, y;
+# m = 3 for kuka: the flange position), e.g.
+#   'obstacles=[{type: sphere, center: [0.3, 0.45], radius: 0.08}]'
+#   'obstacles=[{type: box, center: [0.45, 0.0, 0.7], half_extents: [0.05, 0.05, 0.05]}]'
+# []: none (plain geodesics)
+obstacles: []
+obstacle_mode: points    # "points": shapes sampled and mapped onto the manifold (the paper's);
+                         # "fk": signed distance of the tip through forward kinematics
+obstacle: {}             # overrides of tm ObstacleSettings: beta, step, max_iter, smoothing,
+                         # tol, length, rest_length, margin, num_samples, seed, ...
+
 figure: true             # paths.png (and in TensorBoard)

@@ -56,7 +56,7 @@ from ..manifold.model import CheckpointError, TangentSpaceModel
 from ..planning import GeodesicSettings, geodesic, time_parameterise
 from . import logging as tblog
 from .config import PipelineConfigError, resolve_skill
-from .viz import geodesic_figure
+from .viz import geodesic_figure, obstacle_figure
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ FIGURE_NAME = "paths.png"
 TRAIN_DIR = "train"
 # keys of plan.yaml that the training run (checkpoint=null) does not need
 PLAN_KEYS = ("checkpoint", "queries", "num_points", "geodesic", "duration", "time_samples",
-             "figure")
+             "figure", "obstacles", "obstacle_mode", "obstacle")
 
 
 # ---------------------------------------------------------------------------- config
@@ -106,6 +106,62 @@ def geodesic_settings(cfg: DictConfig) -> GeodesicSettings:
         return GeodesicSettings(num_points=num_points, **overrides)
     except (TypeError, ValueError) as exc:
         raise PipelineConfigError(f"geodesic.{exc}") from None
+
+
+def obstacle_spec(cfg: DictConfig, skill):
+    """``cfg.obstacles`` (a list of ``{type: sphere, center, radius}`` / ``{type: box, center,
+    half_extents}`` in the skill's task space), ``obstacle_mode`` and ``obstacle.*``
+    (:class:`ObstacleSettings` fields) as (shapes or None, mode, settings).
+
+    Raises:
+        PipelineConfigError: a malformed obstacle, a wrong task dimension, a bad mode or setting.
+    """
+    from ..planning.obstacles import MODES, Box, ObstacleSettings, Sphere
+
+    node = cfg.get("obstacles")
+    if isinstance(node, ListConfig):
+        node = OmegaConf.to_container(node, resolve=True)
+    if not node:
+        return None, None, None
+    if not isinstance(node, list):
+        raise PipelineConfigError(f"obstacles: expected a list of {{type: sphere|box, ...}}, "
+                                  f"got {node!r}")
+    m = skill.task_dim
+    shapes = []
+    for i, o in enumerate(node):
+        key = f"obstacles[{i}]"
+        if not isinstance(o, dict) or o.get("type") not in ("sphere", "box"):
+            raise PipelineConfigError(f"{key}: expected {{type: sphere, center, radius}} or "
+                                      f"{{type: box, center, half_extents}}, got {o!r}")
+        center = _matrix(f"{key}.center", o.get("center"), m, f"a point of skill "
+                         f"{skill.name}'s m={m} task space")[0]
+        try:
+            if o["type"] == "sphere":
+                extra = set(o) - {"type", "center", "radius"}
+                shapes.append(Sphere(center, o.get("radius")))
+            else:
+                extra = set(o) - {"type", "center", "half_extents"}
+                half = _matrix(f"{key}.half_extents", o.get("half_extents"), m, "half extents")[0]
+                shapes.append(Box(center, half))
+        except ValueError as exc:
+            raise PipelineConfigError(f"{key}.{exc}") from None
+        if extra:
+            raise PipelineConfigError(f"{key}: unknown keys {sorted(extra)}")
+    mode = cfg.get("obstacle_mode", "points")
+    if mode not in MODES:
+        raise PipelineConfigError(f"obstacle_mode: expected one of {MODES}, got {mode!r}")
+    opts = cfg.get("obstacle") or {}
+    opts = OmegaConf.to_container(opts, resolve=True) if isinstance(opts, DictConfig) else dict(opts)
+    fields = {f.name for f in dataclasses.fields(ObstacleSettings)}
+    for key in opts:
+        if key not in fields:
+            raise PipelineConfigError(f"obstacle.{key}: not a setting of ObstacleSettings; "
+                                      f"expected one of {sorted(fields)}")
+    try:
+        settings = ObstacleSettings(**{k: v for k, v in opts.items() if v is not None})
+    except (TypeError, ValueError) as exc:
+        raise PipelineConfigError(f"obstacle.{exc}") from None
+    return shapes, mode, settings
 
 
 def _duration(cfg: DictConfig) -> tuple[float | None, int]:
@@ -399,6 +455,7 @@ def run(cfg: DictConfig) -> dict:
     settings = geodesic_settings(cfg)
     duration, time_samples = _duration(cfg)
     spec = query_spec(cfg, skill)
+    shapes, obstacle_mode, obstacle_settings = obstacle_spec(cfg, skill)
     out_dir = Path(cfg.paths.output_dir)
     ckpt = cfg.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, (str, os.PathLike)):
@@ -434,7 +491,12 @@ def run(cfg: DictConfig) -> dict:
     log.info("%d queries (mode=%s, %.2f s); planning with T=%d, init=%s", b, spec.mode,
              query_seconds, settings.num_points, settings.init)
     t0 = time.perf_counter()
-    result = geodesic(model, start, goal, settings=settings)
+    if shapes:
+        result = geodesic(model, start, goal, settings=settings, obstacles=shapes,
+                          obstacle_mode=obstacle_mode, task=skill,
+                          obstacle_settings=obstacle_settings)
+    else:
+        result = geodesic(model, start, goal, settings=settings)
     planning_seconds = time.perf_counter() - t0
     with torch.no_grad():
         t = settings.num_points
@@ -448,6 +510,16 @@ def run(cfg: DictConfig) -> dict:
     for key in ("start_target", "goal_target"):
         if key in queries:
             arrays[key] = queries[key]
+    if shapes:
+        with torch.no_grad():
+            task_free = skill.task(result.unconstrained.reshape(b * t, -1).double()).reshape(b, t, -1)
+        arrays.update(unconstrained=result.unconstrained, task_unconstrained=task_free,
+                      clear=result.clear, min_clearance=result.min_clearance,
+                      endpoint_inside=result.endpoint_inside,
+                      obstacle_iterations=result.obstacle_iterations)
+        if result.obstacle_points is not None:
+            arrays.update(obstacle_points=result.obstacle_points,
+                          obstacle_mask=result.obstacle_mask)
     if duration is not None:
         traj = time_parameterise(result.path, duration)
         times, states, velocities = traj.sample(time_samples)
@@ -480,6 +552,13 @@ def run(cfg: DictConfig) -> dict:
         "log_dir": None,
     }
 
+    if shapes:
+        summary.update(obstacles=len(shapes), obstacle_mode=obstacle_mode,
+                       clear=int(result.clear.sum()),
+                       min_clearance=float(result.min_clearance.min()),
+                       endpoint_inside=int(result.endpoint_inside.sum()),
+                       obstacle_settings=dataclasses.asdict(obstacle_settings))
+
     # ---------------------------------------------------------------- outputs
     loggers = _instantiate_loggers(cfg.get("logger"))
     summary["log_dir"] = next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None)
@@ -488,7 +567,11 @@ def run(cfg: DictConfig) -> dict:
     fig = None
     if cfg.get("figure", True):
         names = list(getattr(skill.robot, "joint_names", []) or [])
-        fig = geodesic_figure(
+        fig = obstacle_figure(
+            model, result, task_path, arrays["task_unconstrained"], shapes=shapes,
+            max_paths=b, title=(f"{skill.name}: {b} constrained geodesic{'s' if b != 1 else ''} "
+                                f"(obstacle_mode={obstacle_mode}); {summary['clear']} clear")
+        ) if shapes else geodesic_figure(
             model, result, task_path, task_anchors=skill.task(model.anchors.double()),
             labels=names if len(names) == model.dim else None,
             title=(f"{skill.name}: {b} geodesic{'s' if b != 1 else ''} (mode={spec.mode}, "

@@ -348,3 +348,94 @@ def geodesic_figure(model, result, task_paths: torch.Tensor | None = None, *,
                  f"(D={dim}, d={d}, K={model.num_kernels}), T={t}")
     fig.suptitle(title, fontsize=10)
     return fig
+
+
+def obstacle_figure(model, result, task_paths: torch.Tensor, task_unconstrained: torch.Tensor,
+                    *, shapes=None, task_samples: torch.Tensor | None = None,
+                    max_paths: int = 6, title: str | None = None) -> Figure:
+    """Constrained geodesics around obstacles, after Fig. 11 of the paper.
+
+    Left: joint space (D = 3; for D > 3 the training states' first three principal components)
+    with the unconstrained geodesics in red, the constrained ones in blue and the state-space
+    obstacle points (points mode) as small red circles, over the training states. Right: the
+    same paths in task space (x, y; the first two coordinates of a 3-D task) with the obstacles
+    (circles for spheres, rectangles for boxes; per-query shapes in the colour of their path's
+    marker).
+
+    Args:
+        model: the TangentSpaceModel; result: a GeodesicResult planned with ``obstacles``
+            (``path``, ``unconstrained``, ``obstacle_points``, ``obstacle_mask``).
+        task_paths, task_unconstrained: (B, T, m) task points of the constrained and the
+            unconstrained paths.
+        shapes: the task-space Sphere/Box obstacles, or None.
+        task_samples: optional (B, M, m) task samples the obstacle points were mapped from.
+        max_paths: paths drawn at most (the first ones).
+        title: figure title.
+
+    Returns:
+        The figure (two panels).
+    """
+    from matplotlib.patches import Circle, Rectangle
+
+    from ..planning.obstacles import Sphere
+
+    if result.unconstrained is None:
+        raise ValueError("result: expected a GeodesicResult planned with obstacles")
+    dim = model.dim
+    b = min(max_paths, result.path.shape[0])
+    anchors = model.anchors.detach().double().cpu()
+    if dim <= 3:
+        project = lambda x: x  # noqa: E731
+        names = [f"q{i + 1}" for i in range(dim)]
+    else:
+        mean, axes, share = _principal_axes(anchors, 3)
+        project = lambda x: (x - mean) @ axes  # noqa: E731
+        names = [f"PC{i + 1} ({100 * float(s):.0f} %)" for i, s in enumerate(share)]
+    ndim = min(dim, 3)
+    fig = Figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d" if ndim == 3 else None)
+    cloud = _as_numpy(project(anchors))
+    ax.scatter(*cloud.T, s=3, color="0.75")
+    for i in range(b):
+        for p, colour in ((result.unconstrained[i], "tab:red"), (result.path[i], "tab:blue")):
+            pts = _as_numpy(project(p.detach().double().cpu()))
+            ax.plot(*pts.T, color=colour, linewidth=1.4)
+            ax.scatter(*pts[[0, -1]].T, s=14, color="k")
+        if result.obstacle_points is not None:
+            o = result.obstacle_points[i][result.obstacle_mask[i]].detach().double().cpu()
+            o = _as_numpy(project(o))[::2]
+            ax.scatter(*o.T, s=7, facecolors="none", edgecolors="tab:red", linewidths=0.5)
+    for k, name in enumerate(names[:ndim]):
+        getattr(ax, f"set_{'xyz'[k]}label")(name)
+    ax.set_title("joint space: unconstrained (red), constrained (blue)", fontsize=9)
+    tx = fig.add_subplot(1, 2, 2)
+    for i in range(b):
+        tu = _as_numpy(task_unconstrained[i].detach().double().cpu())
+        tp = _as_numpy(task_paths[i].detach().double().cpu())
+        tx.plot(tu[:, 0], tu[:, 1], color="tab:red", linewidth=1.2)
+        tx.plot(tp[:, 0], tp[:, 1], color="tab:blue", linewidth=1.4, marker=".", markersize=3)
+        tx.scatter(tp[[0, -1], 0], tp[[0, -1], 1], s=14, color="k", zorder=3)
+        if task_samples is not None:
+            ts = _as_numpy(task_samples[i].detach().double().cpu())[::3]
+            tx.scatter(ts[:, 0], ts[:, 1], s=3, color="tab:red", alpha=0.3)
+    for s in shapes or []:
+        c, extent = s.tensors(torch.float64, "cpu")
+        rows = max(c.shape[0], extent.shape[0])
+        for i in range(min(rows, b) if rows > 1 else 1):
+            ci = c[min(i, c.shape[0] - 1)]
+            ei = extent[min(i, extent.shape[0] - 1)]
+            if isinstance(s, Sphere):
+                tx.add_patch(Circle((float(ci[0]), float(ci[1])), float(ei), fill=False,
+                                    color="k", linewidth=1.0))
+            else:
+                tx.add_patch(Rectangle((float(ci[0] - ei[0]), float(ci[1] - ei[1])),
+                                       2 * float(ei[0]), 2 * float(ei[1]), fill=False,
+                                       color="k", linewidth=1.0))
+    tx.set_aspect("equal")
+    tx.set_xlabel("x")
+    tx.set_ylabel("y")
+    tx.set_title("task space" + (" (x, y of 3)" if task_paths.shape[-1] > 2 else ""), fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
+from .._checks import check_states
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField, orthonormalise, row_dot, tangent_bases, tangent_frames
 from .trajectory import path_length, resample_path
@@ -101,6 +101,21 @@ class GeodesicResult:
             data's support, where the model is not to be trusted.
         initial: (B, T, D) the initial path (Algorithm 1 or the straight line).
         settings: the settings used.
+
+    With ``obstacles`` (Algorithm 2, :mod:`.obstacles`) ``path`` is the constrained path and:
+
+        unconstrained: (B, T, D) the geodesic before the obstacles were taken into account.
+        clear: (B,) bool, every interior waypoint clears the obstacles (points: no obstacle
+            point within βℓ; fk: every robot point at least ``margin`` outside every shape) and
+            neither endpoint is inside one.
+        min_clearance: (B,) the smallest distance of an interior waypoint to an obstacle point
+            (points, state units) or the smallest signed distance of a robot point to a shape
+            (fk, task units).
+        endpoint_inside: (B,) bool, the start or goal lies in an obstacle (points: within ℓ of
+            an obstacle point; fk: inside a shape) — flagged, never cleared.
+        obstacle_iterations: (B,) Algorithm 2 iterations.
+        obstacle_points, obstacle_mask: (B, M, D) state-space obstacle points and (B, M) bool
+            the ones in use (points mode), else None.
     """
 
     path: torch.Tensor
@@ -112,6 +127,13 @@ class GeodesicResult:
     extrapolation: torch.Tensor
     initial: torch.Tensor
     settings: GeodesicSettings = field(default_factory=GeodesicSettings)
+    unconstrained: torch.Tensor | None = None
+    clear: torch.Tensor | None = None
+    min_clearance: torch.Tensor | None = None
+    endpoint_inside: torch.Tensor | None = None
+    obstacle_iterations: torch.Tensor | None = None
+    obstacle_points: torch.Tensor | None = None
+    obstacle_mask: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.path.shape[0]
@@ -407,7 +429,6 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
     d = model.d
     b, n = path.shape[0], frames.shape[1]
     v = frames[..., d:]                                                  # (B, n, D, c)
-    c = v.shape[-1]
     r, before, after = residual_jacobian(model, path, v)
     if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
         before = torch.cat([before, before.new_zeros(b, 1, *before.shape[2:])], 1)
@@ -515,17 +536,6 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings
 
 
 # ---------------------------------------------------------------------------- public
-def _check_states(name: str, x, dim: int) -> torch.Tensor:
-    if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
-        raise ValueError(f"{name}: expected a float32 or float64 tensor of shape (B, {dim})")
-    if x.dim() == 1:
-        x = x[None]
-    if x.dim() != 2 or x.shape[1] != dim:
-        raise ValueError(f"{name}: expected shape (B, {dim}) (or ({dim},)) for a model of a "
-                         f"D={dim} state space, got {tuple(x.shape)}")
-    return check_finite(name, x)
-
-
 def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> float:
     """ℓ: the settings' step_length, else the model's mean neighbour distance."""
     if settings.step_length is not None:
@@ -549,7 +559,9 @@ def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -
 
 
 def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
-             settings: GeodesicSettings | None = None, **overrides) -> GeodesicResult:
+             settings: GeodesicSettings | None = None, obstacles=None,
+             obstacle_mode: str | None = None, task=None, obstacle_settings=None,
+             **overrides) -> GeodesicResult:
     """Geodesic paths on the learnt manifold between start and goal states (§IV-A).
 
     Args:
@@ -558,6 +570,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         goal: (B, D) goal states, same dtype and device as ``start``.
         num_points: T waypoints including both ends (default 20).
         settings: :class:`GeodesicSettings`; keyword overrides (``max_iter=...``) replace fields.
+        obstacles: Algorithm 2 (:mod:`.obstacles`): (M, D) state-space obstacle points for all
+            queries or (B, M, D) per query; or task-space ``Sphere``/``Box`` shapes (a list).
+        obstacle_mode: ``"points"`` (the paper's: shapes are sampled and mapped onto the
+            manifold) or ``"fk"`` (signed distance of the robot's points through forward
+            kinematics); default points for tensors, fk for shapes.
+        task: for shapes: the Skill (or a map (S, D) -> (S, m), or (S, P, m) robot points).
+        obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
 
     Returns:
         A :class:`GeodesicResult` with ``path`` (B, T, D), ``length``, ``converged``,
@@ -575,8 +594,8 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         overrides["num_points"] = num_points
     settings = replace(settings, **overrides) if overrides else settings
     dim = model.dim
-    start = _check_states("start", start, dim)
-    goal = _check_states("goal", goal, dim)
+    start = check_states("start", start, dim)
+    goal = check_states("goal", goal, dim)
     if goal.dtype != start.dtype or goal.device != start.device:
         raise ValueError(f"goal: expected dtype {start.dtype} on {start.device} like start, "
                          f"got {goal.dtype} on {goal.device}")
@@ -584,6 +603,12 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         raise ValueError(f"goal: expected {start.shape[0]} states like start, got {goal.shape[0]}")
     ell = step_length_of(model, settings)
     t = settings.num_points
+    if obstacles is not None:
+        from . import obstacles as _obstacles
+        problem = _obstacles.prepare(model, obstacles, start, mode=obstacle_mode, task=task,
+                                     settings=obstacle_settings)
+    elif obstacle_mode is not None or task is not None or obstacle_settings is not None:
+        raise ValueError("obstacles: obstacle_mode, task and obstacle_settings need obstacles")
 
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)
@@ -607,10 +632,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         error = torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
             torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
         support = support_distance(model, path, ell)
-    return GeodesicResult(path=path, length=path_length(path), converged=converged,
-                          iterations=iterations, manifold_error=error, support_distance=support,
-                          extrapolation=support > settings.support_radius, initial=initial,
-                          settings=settings)
+    result = GeodesicResult(path=path, length=path_length(path), converged=converged,
+                            iterations=iterations, manifold_error=error, support_distance=support,
+                            extrapolation=support > settings.support_radius, initial=initial,
+                            settings=settings)
+    if obstacles is not None:
+        result = _obstacles.apply(problem, model, result, ell)
+    return result
 
 
 __all__ = ["GeodesicResult", "GeodesicSettings", "algorithm1", "block_tridiagonal", "geodesic",

@@ -1,0 +1,169 @@
+"""Constrained geodesics (Algorithm 2, tm.geodesic(..., obstacles=...)): a planted plane with an
+obstacle point on the path, fixed endpoints, batched against one-by-one, both task-space modes on
+arm3_weighted, and the errors and flags of bad input."""
+import pytest
+import torch
+
+import torchmanifold as tm
+from torchmanifold.planning.geodesic import straight_line
+from torchmanifold.planning.obstacles import (Box, ObstacleSettings, Sphere, link_points,
+                                              manifold_ik)
+
+from .conftest import plane_model
+
+
+def plane_query(a, dtype=torch.float64):
+    """Start/goal on the plane and the straight line's midpoint: ((1, 3), (1, 3), (3,))."""
+    start = (a @ torch.tensor([-1.0, 0.2], dtype=torch.float64))[None].to(dtype)
+    goal = (a @ torch.tensor([1.0, -0.1], dtype=torch.float64))[None].to(dtype)
+    return start, goal, (0.5 * (start + goal))[0]
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_plane_path_bends_around_a_point_on_it_and_stays_in_the_plane(dtype):
+    model, a = plane_model()
+    model = model.to(dtype)
+    start, goal, mid = plane_query(a, dtype)
+    obstacle = mid[None]                                   # exactly on the straight geodesic
+    res = tm.geodesic(model, start, goal, num_points=20, obstacles=obstacle)
+    assert res.path.dtype == dtype and res.path.shape == (1, 20, 3)
+    line = straight_line(start, goal, 20)
+    assert torch.allclose(res.unconstrained, line, atol=1e-4 if dtype == torch.float32 else 1e-9)
+    assert bool(res.clear.all()) and not bool(res.endpoint_inside.any())
+    # the clearance unit is the unconstrained spacing: every waypoint (and segment midpoint) at
+    # least that far from the point
+    spacing = float((goal - start).norm()) / 19
+    dist = (res.path[0] - obstacle).norm(dim=-1)
+    assert float(dist[1:-1].min()) >= spacing * (1 - 1e-4)
+    assert float(res.min_clearance) >= spacing * (1 - 1e-4)
+    # it bent: the waypoint nearest the obstacle moved off the line by more than the spacing
+    offset = (res.path[0] - line[0]).norm(dim=-1).max()
+    assert float(offset) > spacing
+    # on the plane throughout, endpoints exactly fixed
+    normal = torch.linalg.qr(a, mode="complete")[0][:, 2].to(dtype)
+    tol = 1e-5 if dtype == torch.float32 else 1e-10
+    assert float((res.path[0] @ normal).abs().max()) < tol
+    assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
+    assert bool((res.manifold_error < 10 * tol).all())
+    assert float(res.length) > float((goal - start).norm())
+
+
+def test_plane_batched_equals_one_by_one():
+    model, a = plane_model()
+    g = torch.Generator().manual_seed(3)
+    coef = torch.randn(2, 4, 2, generator=g, dtype=torch.float64)
+    start, goal = coef[0] @ a.T, coef[1] @ a.T                            # (4, 3) on the plane
+    mid = 0.5 * (start + goal)
+    side = (torch.randn(4, 2, generator=g, dtype=torch.float64) * 0.05) @ a.T
+    points = torch.stack([mid + side, mid + side + 0.05 * (goal - start)], 1)   # (4, 2, 3)
+    res = tm.geodesic(model, start, goal, num_points=15, obstacles=points)
+    assert bool(res.clear.all())
+    for i in range(4):
+        one = tm.geodesic(model, start[i:i + 1], goal[i:i + 1], num_points=15,
+                          obstacles=points[i])
+        assert torch.allclose(one.path, res.path[i:i + 1], atol=1e-10)
+        assert int(one.obstacle_iterations) == int(res.obstacle_iterations[i])
+        assert torch.allclose(one.min_clearance, res.min_clearance[i:i + 1], atol=1e-10)
+    # shared (M, D) points broadcast to every query
+    shared = tm.geodesic(model, start, goal, num_points=15, obstacles=points[0])
+    assert shared.obstacle_points.shape == (4, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def arm3():
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    i = torch.tensor([3, 11, 27, 40])
+    j = torch.tensor([60, 71, 85, 99])
+    start, goal = data.q[i], data.q[j]
+    free = tm.geodesic(model, start, goal, num_points=20)
+    task = skill.task(free.path.reshape(-1, 3)).reshape(4, 20, 2)
+    centre = 0.5 * (task[:, 9] + task[:, 10])
+    ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
+    radius = (0.4 * ends).clamp_max(0.08)
+    sphere = Sphere(centre, radius)
+    assert bool((sphere.signed_distance(task)[:, 1:-1] < 0).any(-1).all())   # blocked
+    return skill, model, start, goal, sphere
+
+
+@pytest.mark.parametrize("mode", ["points", "fk"])
+def test_arm3_task_space_modes_clear_a_sphere(arm3, mode):
+    skill, model, start, goal, sphere = arm3
+    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, obstacle_mode=mode,
+                      task=skill)
+    task = skill.task(res.path.reshape(-1, 3)).reshape(4, 20, 2)
+    assert bool((sphere.signed_distance(task) > 0).all())
+    assert bool(res.clear.all())
+    assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
+    assert float(res.manifold_error.max()) < 0.1
+    if mode == "points":
+        assert res.obstacle_points.shape[:2] == (4, ObstacleSettings().num_samples)
+        # the mapped points solve their task samples and lie inside the sphere in task space
+        pts = res.obstacle_points[res.obstacle_mask]
+        assert float(res.obstacle_mask.double().mean()) > 0.9
+        inside = sphere.signed_distance(skill.task(pts).reshape(4, -1, 2)[:, :5])
+        assert bool((inside <= 1e-3).all())
+    else:
+        assert bool((res.min_clearance >= ObstacleSettings().margin - 1e-9).all())
+
+
+def test_fk_mode_with_link_points_and_a_box(arm3):
+    skill, model, start, goal, sphere = arm3
+    c, r = sphere.tensors(torch.float64, "cpu")
+    box = Box(c, torch.stack([r, r], 1) * 0.8)
+    pts = link_points(skill.robot, [skill.robot.link_names[-1]], dims=(0, 1))
+    res = tm.geodesic(model, start, goal, num_points=20, obstacles=[box], task=pts)
+    task = skill.task(res.path.reshape(-1, 3)).reshape(4, 20, 2)
+    assert bool((box.signed_distance(task) > 0).all())
+
+
+def test_manifold_ik_matches_the_task_and_stays_near_the_oracle(arm3):
+    skill, model, *_ = arm3
+    x = torch.tensor([[0.3, 0.5], [-0.4, 0.3], [0.1, 0.8]], dtype=torch.float64)
+    sol = manifold_ik(model, skill.task, x)
+    assert bool(sol.ok.all())
+    assert float((skill.task(sol.q) - x).norm(dim=-1).max()) < 1e-5
+    oracle = skill.solve(x)
+    assert float((sol.q - oracle.q).pow(2).mean().sqrt()) < 0.05
+
+
+def test_bad_input_names_the_argument(arm3):
+    skill, model, start, goal, sphere = arm3
+    with pytest.raises(ValueError, match="obstacles"):
+        tm.geodesic(model, start, goal, obstacles=torch.zeros(5, 4, dtype=torch.float64))
+    with pytest.raises(ValueError, match="obstacles"):
+        tm.geodesic(model, start, goal, obstacles=torch.zeros(3, 5, 3, dtype=torch.float64))
+    with pytest.raises(ValueError, match="obstacles"):
+        tm.geodesic(model, start, goal, obstacles=torch.full((5, 3), float("nan"),
+                                                             dtype=torch.float64))
+    with pytest.raises(ValueError, match="beta"):
+        ObstacleSettings(beta=1.0)
+    with pytest.raises(ValueError, match="beta"):
+        ObstacleSettings(beta=0.5)
+    with pytest.raises(ValueError, match="obstacles\\[0\\]"):
+        tm.geodesic(model, start, goal, obstacles=Sphere([0.1, 0.2, 0.3], 0.1), task=skill)
+    with pytest.raises(ValueError, match="task"):
+        tm.geodesic(model, start, goal, obstacles=sphere)
+    with pytest.raises(ValueError, match="obstacle_mode"):
+        tm.geodesic(model, start, goal, obstacles=sphere, task=skill, obstacle_mode="walls")
+    with pytest.raises(ValueError, match="obstacle_mode"):
+        tm.geodesic(model, start, goal, obstacles=torch.zeros(5, 3, dtype=torch.float64),
+                    obstacle_mode="fk")
+    with pytest.raises(ValueError, match="radius"):
+        Sphere([0.0, 0.0], -1.0)
+    with pytest.raises(ValueError, match="half_extents"):
+        Box([0.0, 0.0], [0.1])
+
+
+def test_start_inside_an_obstacle_is_flagged_not_raised(arm3):
+    skill, model, start, goal, _ = arm3
+    x0 = skill.task(start[:2])
+    inside = Sphere(x0, torch.tensor([0.05, 0.05], dtype=torch.float64))
+    with pytest.warns(UserWarning, match="inside an obstacle"):
+        res = tm.geodesic(model, start[:2], goal[:2], obstacles=inside, task=skill)
+    assert bool(res.endpoint_inside.all()) and not bool(res.clear.any())
+    assert torch.equal(res.path[:, 0], start[:2])
+    with pytest.warns(UserWarning, match="inside an obstacle"):
+        res = tm.geodesic(model, start[:2], goal[:2], obstacles=start[:2, None])
+    assert bool(res.endpoint_inside.all()) and not bool(res.clear.any())

@@ -4,4 +4,10 @@ list of rows of plain numbers and strings, with the settings used) and its figur
 
 - ``geodesic_accuracy``: §V-A3, Fig. 9 — waypoint RMSE of geodesics against the oracle,
   interpolating and extrapolating, beside the straight line in joint space, and planning time.
+- ``obstacles``: §IV-B, §V-B3, Fig. 11 — blocked queries cleared by Algorithm 2, with obstacles
+  mapped onto the manifold (``points``) or through forward kinematics (``fk``).
+- ``manifold_metric``: §IV-C, Figs. 7 and 12 — the manifold metric against the naive one and the
+  true distance to the oracle's solutions; projections of random states against the oracle.
+- ``table1``: §V-C, §VI-A2, Table I, Figs. 13 and 15 — true costs of the manifold controller and
+  the quintic planner, unperturbed and perturbed.
 """

@@ -307,3 +307,33 @@ def test_geodesic_figure(tmp_path, dim, d, kinds):
         geodesic_figure(model, res.path[..., :1])
     with pytest.raises(ValueError, match="task_paths"):
         geodesic_figure(model, res, task[:1])
+
+
+# ------------------------------------------------------------------ obstacles
+@pytest.mark.parametrize("mode", ["points", "fk"])
+def test_obstacle_from_config_is_cleared(arm3_checkpoint, tmp_path, mode):
+    start, goal = [[0.2, 0.3]], [[0.5, 0.6]]
+    base = ["queries.mode=targets", f"queries.start={start}", f"queries.goal={goal}",
+            "logger=none", "duration=null"]
+    run(_plan_cfg(tmp_path / "free", arm3_checkpoint, *base, "figure=false"))
+    free, _ = _load(tmp_path / "free")
+    centre = free["task_path"][0, 10].tolist()          # on the unconstrained path
+    radius = 0.05
+    out = tmp_path / mode
+    summary = run(_plan_cfg(out, arm3_checkpoint, *base, f"obstacle_mode={mode}",
+                            f"obstacles=[{{type: sphere, center: {centre}, radius: {radius}}}]"))
+    a, s = _load(out)
+    assert s["obstacles"] == 1 and s["obstacle_mode"] == mode and summary["clear"] == 1
+    dist = lambda p: np.linalg.norm(p - np.array(centre), axis=-1)  # noqa: E731
+    assert dist(a["task_unconstrained"][0]).min() < radius           # it was blocked
+    assert dist(a["task_path"][0]).min() >= radius                   # and now goes round
+    np.testing.assert_array_equal(a["path"][:, 0], a["start"])
+    np.testing.assert_array_equal(a["path"][:, -1], a["goal"])
+    assert bool(a["clear"].all()) and (out / "paths.png").stat().st_size > 0
+
+
+def test_obstacle_of_the_wrong_task_dimension_is_named(arm3_checkpoint, tmp_path):
+    cfg = _plan_cfg(tmp_path, arm3_checkpoint, "logger=none",
+                    "obstacles=[{type: sphere, center: [0.3, 0.4, 0.1], radius: 0.05}]")
+    with pytest.raises(PipelineConfigError, match=r"obstacles\[0\]\.center"):
+        run(cfg)

@@ -15,7 +15,8 @@ paper's spring system, per iteration and for all queries at once:
    learnt manifold; the endpoints never move.
 
 A query stops when every interior waypoint is clear of the obstacles (no obstacle point within
-βℓ: the paper's 𝒪 = ∅), or when no waypoint moves by more than tol × the mean segment length.
+ℓ, the clearance — the repulsion reaches further, βℓ, since it fades to zero at its range: the
+paper's 𝒪 = ∅), or when no waypoint moves by more than tol × the mean segment length.
 
 Two kinds of obstacles (``obstacle_mode``):
 

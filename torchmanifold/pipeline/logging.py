@@ -33,6 +33,14 @@ def markdown_table(header: list[str], rows: list[list]) -> str:
     return "\n".join(lines)
 
 
+def summary_text(rows: list[tuple[str, str]], markdown: bool = False) -> str:
+    """(name, value) rows as aligned plain text, or as a Markdown table (TensorBoard text)."""
+    if markdown:
+        return markdown_table(["", ""], [[k, v] for k, v in rows])
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
 def log_dimension_choice(loggers, choice) -> None:
     """The d-selection table (:class:`DimensionChoice`) as scalars per d and as text."""
     rows = [[d, f"{e:.3e}", f"{t:.3e}", "chosen" if d == choice.d else ""]

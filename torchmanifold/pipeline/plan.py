@@ -628,10 +628,7 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
         rows.append(("figure", summary["files"]["figure"]))
     if summary.get("log_dir"):
         rows.append(("tensorboard", summary["log_dir"]))
-    if markdown:
-        return tblog.markdown_table(["", ""], [[k, v] for k, v in rows])
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+    return tblog.summary_text(rows, markdown)
 
 
 __all__ = ["run", "format_summary", "geodesic_settings", "query_spec", "build_queries",

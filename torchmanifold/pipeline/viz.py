@@ -25,6 +25,17 @@ COLOURS = ("tab:blue", "tab:green", "tab:orange", "tab:red", "tab:purple", "tab:
            "tab:pink", "tab:olive")
 
 
+def _label_axes(ax, names, ndim: int) -> None:
+    """Axis names; the 3-D view angle, or equal scales in 2-D."""
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    if ndim == 3:
+        ax.set_zlabel(names[2])
+        ax.view_init(elev=22, azim=-60)
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
+
+
 def _principal_axes(states: torch.Tensor, k: int):
     """(D,) mean, (D, k) leading principal directions and (k,) shares of variance."""
     mean = states.mean(0)
@@ -108,13 +119,7 @@ def tangent_figure(model, states: torch.Tensor, *, context: torch.Tensor | None 
         else:
             ax.quiver(p[:, 0], p[:, 1], v[:, 0, a], v[:, 1, a], color=colour, angles="xy",
                       scale_units="xy", scale=1.0, width=0.003, label=f"tangent {a + 1}")
-    ax.set_xlabel(names[0])
-    ax.set_ylabel(names[1])
-    if ndim == 3:
-        ax.set_zlabel(names[2])
-        ax.view_init(elev=22, azim=-60)
-    else:
-        ax.set_aspect("equal", adjustable="datalim")
+    _label_axes(ax, names, ndim)
     ax.legend(loc="upper left", fontsize=8)
     if title is None:
         where = "joint space" if dim <= 3 else "first 3 principal components"
@@ -290,13 +295,7 @@ def geodesic_figure(model, result, task_paths: torch.Tensor | None = None, *,
         for p in init.reshape(b, t, ndim):
             ax.plot(*p.T, color="0.4", linewidth=0.7, linestyle="--")
     _draw_paths(ax, drawn, colours, styles, ndim)
-    ax.set_xlabel(names[0])
-    ax.set_ylabel(names[1])
-    if ndim == 3:
-        ax.set_zlabel(names[2])
-        ax.view_init(elev=22, azim=-60)
-    else:
-        ax.set_aspect("equal", adjustable="datalim")
+    _label_axes(ax, names, ndim)
     ax.set_title(f"{where}", fontsize=9)
 
     handles = [Line2D([], [], color="0.55", marker=".", linestyle="", label="training states"),

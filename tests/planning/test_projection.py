@@ -93,3 +93,23 @@ def test_bad_input_is_rejected(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         tm.projection(model, **args)
+
+
+def test_kuka_projection_is_idempotent_and_matches_the_oracle():
+    # d = 3: the dimension of kuka_tray's solution set (one optimum per 3-D position)
+    skill = tm.load_skill("kuka_tray")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=3, num_kernels=20, seed=0)
+    g = torch.Generator().manual_seed(0)
+    i = torch.randint(0, len(data), (30,), generator=g)
+    q = data.q[i] + 0.1 * torch.randn(30, 7, generator=g, dtype=torch.float64)
+    res = tm.projection(model, q)
+    assert bool(res.converged.all())
+    again = tm.projection(model, res.q)
+    # the anchor is the projection's own nearest training state, so re-projection stays put
+    assert torch.allclose(again.q, res.q, atol=1e-10)
+    assert bool((again.distance < 1e-3 * res.distance).all())
+    sol = skill.solve(skill.task(res.q))
+    keep = sol.ok & ~res.extrapolation
+    assert int(keep.sum()) >= 25
+    assert float((res.q - sol.q)[keep].pow(2).mean().sqrt()) < 0.01

@@ -143,6 +143,33 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     return path, converged, iterations
 
 
+def _consistent_anchor(model, field_, q, start, path, converged, iterations, settings,
+                       rounds: int = 3):
+    """Re-project from the projection's own nearest training state where it is not the start.
+
+    The learnt tangent field is not exactly integrable, so paths from different training states
+    end on slightly different "leaves"; re-projecting a projected state from *its* nearest
+    training state could then move it. Where the anchor of q and the anchor of its projection
+    differ, q is projected again from the latter, up to ``rounds`` times, and the result whose
+    anchor is its own nearest training state is kept (else the closest one).
+
+    Returns:
+        (start, path, converged, iterations), updated.
+    """
+    for _ in range(rounds):
+        own = nearest_anchors(model, path[:, -1])[:, 0]
+        moved = (own != start).any(-1)
+        if not bool(moved.any()):
+            break
+        idx = moved.nonzero().squeeze(-1)
+        p2, c2, it2 = project_paths(field_, q[idx], own[idx], settings)
+        start, path = start.clone(), path.clone()
+        converged, iterations = converged.clone(), iterations + 0
+        start[idx], path[idx], converged[idx] = own[idx], p2, c2
+        iterations[idx] = iterations[idx] + it2
+    return start, path, converged, iterations
+
+
 def projection(model: TangentSpaceModel, q, start=None, *,
                settings: ProjectionSettings | None = None, **overrides) -> ProjectionResult:
     """Project states onto the learnt manifold (§IV-C), with per-query convergence.
@@ -151,7 +178,9 @@ def projection(model: TangentSpaceModel, q, start=None, *,
         model: a fitted :class:`TangentSpaceModel`.
         q: (B, D) states (or (D,)); float32 or float64.
         start: optional (B, D) on-manifold starts (e.g. the last tracked states); default: the
-            nearest training state of each query, which anchors the projection to the data.
+            nearest training state of each query, which anchors the projection to the data —
+            and then, where the projection's own nearest training state is another one, again
+            from that one (:func:`_consistent_anchor`), which makes projection idempotent.
         settings: :class:`ProjectionSettings`; keyword overrides replace fields.
 
     Returns:
@@ -168,13 +197,16 @@ def projection(model: TangentSpaceModel, q, start=None, *,
         field_ = TangentField(model, q.dtype, q.device)
         if start is None:
             start = nearest_anchors(model, q)[:, 0]
+            path, converged, iterations = project_paths(field_, q, start, settings)
+            start, path, converged, iterations = _consistent_anchor(
+                model, field_, q, start, path, converged, iterations, settings)
         else:
             start = check_states("start", start, model.dim)
             if start.shape[0] != q.shape[0] or start.dtype != q.dtype or start.device != q.device:
                 raise ValueError(f"start: expected {q.shape[0]} states of dtype {q.dtype} on "
                                  f"{q.device} like q, got {tuple(start.shape)} {start.dtype} "
                                  f"on {start.device}")
-        path, converged, iterations = project_paths(field_, q, start, settings)
+            path, converged, iterations = project_paths(field_, q, start, settings)
         out = path[:, -1]
         ell = model.mean_edge_length
         support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0

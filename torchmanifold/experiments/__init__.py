@@ -8,6 +8,8 @@ list of rows of plain numbers and strings, with the settings used) and its figur
   mapped onto the manifold (``points``) or through forward kinematics (``fk``).
 - ``manifold_metric``: §IV-C, Figs. 7 and 12 — the manifold metric against the naive one and the
   true distance to the oracle's solutions; projections of random states against the oracle.
+- ``projection_accuracy``: §IV-C — projections of random states against the oracle, and
+  idempotence, for arm3 and KUKA.
 - ``table1``: §V-C, §VI-A2, Table I, Figs. 13 and 15 — true costs of the manifold controller and
   the quintic planner, unperturbed and perturbed.
 """

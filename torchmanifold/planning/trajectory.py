@@ -33,14 +33,14 @@ def path_length(path: torch.Tensor) -> torch.Tensor:
     return segment_lengths(path).sum(-1)
 
 
-def _interpolate(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """Points at arc lengths s along each polyline.
+def _locate(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor):
+    """The segment and its end points at arc lengths s along each polyline.
 
     Args:
         path: (B, S, D) polylines; cum: (B, S) cumulative arc length; s: (B, T) arc lengths.
 
     Returns:
-        (B, T, D).
+        ((B, T) fraction along the segment in [0, 1], (B, T, D) its start, (B, T, D) its end).
     """
     num = path.shape[1]
     idx = (torch.searchsorted(cum.contiguous(), s.contiguous(), right=True) - 1).clamp(0, num - 2)
@@ -50,6 +50,12 @@ def _interpolate(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torc
     d = path.shape[-1]
     p0 = path.gather(1, idx[..., None].expand(-1, -1, d))
     p1 = path.gather(1, (idx + 1)[..., None].expand(-1, -1, d))
+    return w, p0, p1
+
+
+def _interpolate(path: torch.Tensor, cum: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Points at arc lengths s along each polyline: (B, S, D), (B, S), (B, T) -> (B, T, D)."""
+    w, p0, p1 = _locate(path, cum, s)
     return p0 + w[..., None] * (p1 - p0)
 
 
@@ -122,15 +128,10 @@ class Trajectory:
         sigma, dsigma = minimum_jerk(tau)
         inside = ((tau > 0) & (tau < 1)).to(t.dtype)
         s = sigma * self.length[:, None]                                  # (B, S)
-        states = _interpolate(self.path, self.cumulative, s)
-        # velocity = unit tangent of the segment at s × ds/dt
-        num = self.path.shape[1]
-        idx = (torch.searchsorted(self.cumulative.contiguous(), s.contiguous(), right=True)
-               - 1).clamp(0, num - 2)
-        d = self.path.shape[-1]
-        p0 = self.path.gather(1, idx[..., None].expand(-1, -1, d))
-        p1 = self.path.gather(1, (idx + 1)[..., None].expand(-1, -1, d))
+        w, p0, p1 = _locate(self.path, self.cumulative, s)
         chord = p1 - p0
+        states = p0 + w[..., None] * chord
+        # velocity = unit tangent of the segment at s × ds/dt
         unit = chord / chord.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(t.dtype).tiny)
         speed = dsigma * self.length[:, None] / duration * inside
         return states, unit * speed[..., None]

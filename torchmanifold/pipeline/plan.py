@@ -42,7 +42,6 @@ import logging
 import math
 import os
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
@@ -52,6 +51,7 @@ import torch
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
+from .._files import atomic_file
 from ..manifold.model import CheckpointError, TangentSpaceModel
 from ..planning import GeodesicSettings, geodesic, time_parameterise
 from . import logging as tblog
@@ -396,16 +396,8 @@ def build_queries(skill, spec: QuerySpec) -> dict:
 # ---------------------------------------------------------------------------- files
 def _write_atomic(path: Path, write) -> None:
     """Call ``write(fileobj)`` on a temporary file beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_file(path) as fh:
+        write(fh)
 
 
 def _plain(value):

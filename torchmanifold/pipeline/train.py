@@ -23,6 +23,7 @@ import torch
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
 
+from .._files import atomic_file
 from ..manifold.dimension import select_dimension
 from ..manifold.fit import FitSettings, init_features, prepare_graph
 from ..manifold.lightning import EdgeDataModule
@@ -211,14 +212,8 @@ def run(cfg: DictConfig) -> dict:
 
 def _save_figure(fig, path: Path) -> None:
     """Write a PNG atomically (a temporary file renamed into place)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        fig.savefig(tmp, format="png")
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_file(path) as fh:
+        fig.savefig(fh, format="png")
 
 
 def format_summary(summary: dict, markdown: bool = False) -> str:

@@ -36,9 +36,10 @@ from dataclasses import dataclass, replace
 import torch
 
 from .._checks import check_states
+from .._ops import row_dot
 from ..manifold.model import TangentSpaceModel
 from ..planning import geodesic, projection, time_parameterise
-from ..planning.frames import TangentField, orthonormalise, row_dot
+from ..planning.frames import TangentField, orthonormalise
 
 
 @dataclass(frozen=True)

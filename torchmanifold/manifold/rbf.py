@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from sklearn.cluster import KMeans
 
+from .._ops import squared_distances
+
 
 def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Tensor:
     """K-means centres of the data.
@@ -53,8 +55,7 @@ def rbf_features(x: torch.Tensor, centres: torch.Tensor, sigma: torch.Tensor) ->
     """
     # ||x||² + ||μ||² − 2 x·μ: one matmul instead of a (B, K, D) difference tensor, and
     # differentiable everywhere (cdist's gradient is undefined at distance 0)
-    sq = (x * x).sum(-1, keepdim=True) + (centres * centres).sum(-1) - 2.0 * x @ centres.T
-    return torch.exp(-sq.clamp_min(0.0) / (2.0 * sigma * sigma))
+    return torch.exp(-squared_distances(x, centres) / (2.0 * sigma * sigma))
 
 
 def init_features(states: torch.Tensor, num_kernels: int, seed: int = 0):

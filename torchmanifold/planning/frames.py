@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import torch
 
+from .._ops import row_dot
 from ..manifold.model import TangentSpaceModel
+from ..manifold.rbf import rbf_features
 
 
 class TangentField:
@@ -28,8 +30,7 @@ class TangentField:
         self.theta = theta
         self.theta_rows = theta.permute(2, 0, 1).reshape(self.num_kernels, -1)   # (K, D d)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
-        self.centres_sq = (self.centres * self.centres).sum(-1)                    # (K,)
-        self.sigma2 = model.sigma.detach().to(dtype=dtype, device=device) ** 2
+        self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
 
     @classmethod
     def of(cls, model, like: torch.Tensor) -> "TangentField":
@@ -42,9 +43,8 @@ class TangentField:
         return cls(model, like.dtype, like.device)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """RBF features (as :func:`rbf_features`). x: (S, D) -> (S, K)."""
-        sq = row_dot(x, x)[:, None] + self.centres_sq - 2.0 * x @ self.centres.T
-        return torch.exp(-sq.clamp_min(0.0) / (2.0 * self.sigma2))
+        """RBF features (:func:`rbf_features`). x: (S, D) -> (S, K)."""
+        return rbf_features(x, self.centres, self.sigma)
 
     def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
         """H from features. f: (S, K) -> (S, D, d)."""
@@ -53,15 +53,6 @@ class TangentField:
     def tangent(self, x: torch.Tensor) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d)."""
         return self.tangent_of_features(self.features(x))
-
-
-def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,).
-
-    On the CPU a reduction over a short last axis (n = 2 … 11 here) runs several times slower as
-    ``sum`` or ``norm`` than as a product with a vector of ones.
-    """
-    return (a * b) @ torch.ones(a.shape[-1], dtype=a.dtype, device=a.device)
 
 
 def orthonormalise(h: torch.Tensor) -> torch.Tensor:
@@ -138,4 +129,4 @@ def tangent_frames(model, x: torch.Tensor) -> torch.Tensor:
     return householder_frame(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, shape[-1])
 
 
-__all__ = ["TangentField", "householder_frame", "orthonormalise", "row_dot", "tangent_bases", "tangent_frames"]
+__all__ = ["TangentField", "householder_frame", "orthonormalise", "tangent_bases", "tangent_frames"]

@@ -29,8 +29,9 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .._checks import check_states
+from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
-from .frames import TangentField, orthonormalise, row_dot, tangent_bases, tangent_frames
+from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")
@@ -254,16 +255,6 @@ def _block_thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
     return torch.stack(xs[::-1], 1), ok
 
 
-def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p) (see :func:`row_dot`)."""
-    return row_dot(m, v[..., None, :])
-
-
-def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """mᵀ v: (..., p, q), (..., p) -> (..., q)."""
-    return row_dot(m.transpose(-1, -2), v[..., None, :])
-
-
 def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
     """The tangential moves of the interior waypoints that minimise err_length exactly.
 
@@ -397,7 +388,7 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     # dH along each direction w (the midpoint moves by w)
     along = matvec(rows, seg.mids)                                       # (S, 2c) q̄·w
     proj = along[:, :, None] - rows @ field.centres.T                    # (S, 2c, K) (q̄ − μ)·w
-    coef = -seg.f[:, None, :] * proj / field.sigma2
+    coef = -seg.f[:, None, :] * proj / (field.sigma * field.sigma)
     dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
         s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
     u = seg.u[:, None]                                                   # (S, 1, D, d)
@@ -550,12 +541,8 @@ def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> floa
 def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
     """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
     b, t, dim = path.shape
-    anchors = model.anchors.to(path)
-    x = path.reshape(b * t, dim)
-    # min_a ||x − a||² = ||x||² + min_a (||a||² − 2 x·a): one (B T, N) pass before the min
-    part = torch.addmm(row_dot(anchors, anchors), x, anchors.T, alpha=-2.0)        # (B T, N)
-    nearest = (part.amin(-1) + row_dot(x, x)).clamp_min(0.0).sqrt().reshape(b, t)
-    return nearest.amax(-1) / ell
+    dist, _ = nearest(path.reshape(b * t, dim), model.anchors.to(path))
+    return dist.reshape(b, t).amax(-1) / ell
 
 
 def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,

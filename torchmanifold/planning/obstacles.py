@@ -45,7 +45,8 @@ from typing import Callable, Sequence
 import torch
 
 from .._checks import FLOAT_DTYPES, check_finite
-from .frames import TangentField, row_dot, tangent_bases, tangent_frames
+from .._ops import row_dot
+from .frames import TangentField, tangent_bases, tangent_frames
 from .geodesic import (length_step, manifold_step, segment_residuals, straight_line,
                        support_distance)
 from .trajectory import path_length

@@ -23,8 +23,9 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .._checks import check_states
+from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
-from .frames import TangentField, row_dot, tangent_frames
+from .frames import TangentField, tangent_frames
 from .geodesic import length_step, manifold_step, straight_line, support_distance
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
@@ -91,12 +92,10 @@ class ProjectionResult:
     settings: ProjectionSettings = field(default_factory=ProjectionSettings)
 
 
-def nearest_anchors(model: TangentSpaceModel, q: torch.Tensor, k: int = 1) -> torch.Tensor:
-    """The k nearest training states of each query. q: (B, D) -> (B, k, D), nearest first."""
+def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
+    """The nearest training state of each query. q: (B, D) -> (B, D)."""
     anchors = model.anchors.to(q)
-    part = torch.addmm(row_dot(anchors, anchors), q, anchors.T, alpha=-2.0)        # (B, N)
-    k = min(k, anchors.shape[0])
-    return anchors[part.topk(k, dim=-1, largest=False).indices]
+    return anchors[nearest(q, anchors)[1]]
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -120,7 +119,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     for _ in range(settings.max_iter):
         end = work[:, -1]
         u_end = tangent_frames(field, end)[..., :field.d]                # (B, D, d)
-        pull = (u_end @ (u_end.transpose(-1, -2) @ (goal - end)[..., None])).squeeze(-1)
+        pull = matvec(u_end, rmatvec(u_end, goal - end))
         work = torch.cat([work[:, :-1], (end + settings.step * pull)[:, None]], 1)
         moved = row_dot(pull, pull).sqrt() * settings.step
         if t > 2:
@@ -157,7 +156,7 @@ def _consistent_anchor(model, field_, q, start, path, converged, iterations, set
         (start, path, converged, iterations), updated.
     """
     for _ in range(rounds):
-        own = nearest_anchors(model, path[:, -1])[:, 0]
+        own = nearest_anchor(model, path[:, -1])
         moved = (own != start).any(-1)
         if not bool(moved.any()):
             break
@@ -196,7 +195,7 @@ def projection(model: TangentSpaceModel, q, start=None, *,
     with torch.no_grad():
         field_ = TangentField(model, q.dtype, q.device)
         if start is None:
-            start = nearest_anchors(model, q)[:, 0]
+            start = nearest_anchor(model, q)
             path, converged, iterations = project_paths(field_, q, start, settings)
             start, path, converged, iterations = _consistent_anchor(
                 model, field_, q, start, path, converged, iterations, settings)
@@ -235,10 +234,8 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
     q = check_states("q", q, model.dim)
-    centres = model.centres.to(q)
-    part = torch.addmm(row_dot(centres, centres), q, centres.T, alpha=-2.0)
-    return (part.amin(-1) + row_dot(q, q)).clamp_min(0.0).sqrt()
+    return nearest(q, model.centres.to(q))[0]
 
 
 __all__ = ["ProjectionResult", "ProjectionSettings", "centre_distance", "manifold_distance",
-           "nearest_anchors", "project", "project_paths", "projection"]
+           "nearest_anchor", "project", "project_paths", "projection"]

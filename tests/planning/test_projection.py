@@ -29,26 +29,40 @@ def test_sphere_projection_is_radial(sphere_model):
     assert torch.equal(res.path[:, -1], res.q) and torch.equal(res.path[:, 0], res.start)
 
 
-def test_projection_is_idempotent_and_matches_the_oracle(arm3_data):
-    skill, grid, train = arm3_data
-    model = tm.fit_manifold(train, d=2, num_kernels=10, seed=0)
+def _noisy(states: torch.Tensor, n: int, noise: float = 0.1) -> torch.Tensor:
+    """n random rows of states plus N(0, noise²) joint noise (seed 0)."""
     g = torch.Generator().manual_seed(0)
-    i = torch.randint(0, len(grid), (40,), generator=g)
-    q = grid.q[i] + 0.1 * torch.randn(40, 3, generator=g, dtype=torch.float64)
+    i = torch.randint(0, len(states), (n,), generator=g)
+    return states[i] + noise * torch.randn(n, states.shape[1], generator=g, dtype=torch.float64)
+
+
+def _check_idempotent_and_on_the_oracle(model, skill, q, min_scored: int) -> torch.Tensor:
+    """Projection converges, is idempotent, and lands on the oracle's solutions; returns the
+    RMSE against the oracle."""
     res = tm.projection(model, q)
     assert bool(res.converged.all())
     again = tm.projection(model, res.q)
+    # the anchor is the projection's own nearest training state, so re-projection stays put
     assert torch.allclose(again.q, res.q, atol=1e-10)
     assert bool((again.distance < 1e-3 * res.distance).all())
     sol = skill.solve(skill.task(res.q))
     keep = sol.ok & ~res.extrapolation
-    assert int(keep.sum()) >= 35
+    assert int(keep.sum()) >= min_scored
     rmse = (res.q - sol.q)[keep].pow(2).mean().sqrt()
     assert float(rmse) < 0.01
+    return rmse
+
+
+def test_projection_is_idempotent_and_matches_the_oracle(arm3_data):
+    skill, grid, train = arm3_data
+    model = tm.fit_manifold(train, d=2, num_kernels=10, seed=0)
+    q = _noisy(grid.q, 40)
+    rmse = _check_idempotent_and_on_the_oracle(model, skill, q, min_scored=35)
     # projecting brings states far closer to the oracle's manifold than they were
     before = (q - skill.solve(skill.task(q)).q).pow(2).mean().sqrt()
     assert float(rmse) < 0.1 * float(before)
     # manifold distance: 0 on the data, the projection distance elsewhere
+    res = tm.projection(model, q)
     assert float(tm.manifold_distance(model, train.q[:10]).max()) < 1e-12
     assert torch.allclose(tm.manifold_distance(model, q), res.distance)
     assert torch.equal(tm.project(model, q), res.q)
@@ -100,16 +114,4 @@ def test_kuka_projection_is_idempotent_and_matches_the_oracle():
     skill = tm.load_skill("kuka_tray")
     data = skill.dataset(100, seed=0, progress=False)
     model = tm.fit_manifold(data, d=3, num_kernels=20, seed=0)
-    g = torch.Generator().manual_seed(0)
-    i = torch.randint(0, len(data), (30,), generator=g)
-    q = data.q[i] + 0.1 * torch.randn(30, 7, generator=g, dtype=torch.float64)
-    res = tm.projection(model, q)
-    assert bool(res.converged.all())
-    again = tm.projection(model, res.q)
-    # the anchor is the projection's own nearest training state, so re-projection stays put
-    assert torch.allclose(again.q, res.q, atol=1e-10)
-    assert bool((again.distance < 1e-3 * res.distance).all())
-    sol = skill.solve(skill.task(res.q))
-    keep = sol.ok & ~res.extrapolation
-    assert int(keep.sum()) >= 25
-    assert float((res.q - sol.q)[keep].pow(2).mean().sqrt()) < 0.01
+    _check_idempotent_and_on_the_oracle(model, skill, _noisy(data.q, 30), min_scored=25)

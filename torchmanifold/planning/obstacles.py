@@ -44,7 +44,7 @@ from typing import Callable, Sequence
 
 import torch
 
-from .._checks import FLOAT_DTYPES, check_finite
+from .._checks import FLOAT_DTYPES, as_float_tensor, check_finite
 from .._ops import row_dot
 from .frames import TangentField, tangent_bases, tangent_frames
 from .geodesic import (length_step, manifold_step, segment_residuals, straight_line,
@@ -56,16 +56,8 @@ MODES = ("points", "fk")
 
 # ---------------------------------------------------------------------------- shapes
 def _tensor(name: str, value, dtype=torch.float64, device=None) -> torch.Tensor:
-    if isinstance(value, torch.Tensor):
-        if value.dtype not in FLOAT_DTYPES:
-            raise ValueError(f"{name}: expected a float tensor, got dtype {value.dtype}")
-        t = value.detach().to(dtype=dtype, device=device)
-    else:
-        try:
-            t = torch.as_tensor(value, dtype=dtype, device=device)
-        except (TypeError, ValueError, RuntimeError) as exc:
-            raise ValueError(f"{name}: expected numbers, could not convert {value!r} ({exc})") from None
-    return check_finite(name, t)
+    """A shape's numbers as a finite float tensor of the solver's dtype and device."""
+    return check_finite(name, as_float_tensor(name, value, dtype=dtype, device=device).detach())
 
 
 @dataclass(frozen=True, eq=False)

@@ -62,14 +62,19 @@ def check_matrix(name: str, x, cols: int | None = None, *, min_rows: int = 1,
     return check_finite(name, t)
 
 
-def check_states(name: str, x, dim: int | None = None) -> torch.Tensor:
+def check_states(name: str, x, dim: int | None = None, *, like: torch.Tensor | None = None,
+                 like_name: str = "start") -> torch.Tensor:
     """Validate a (B, D) float32/float64 tensor of finite states; one (D,) state becomes (1, D).
 
     Args:
         name: argument name used in the error message.
         x: the states.
-        dim: the required D (a model's or a robot's state dimension), or None for any.
+        dim: the required D (a model's or a robot's state dimension), or None for any (or like's).
+        like: optional (B, D) states x must match in B, D, dtype and device (a start for a goal).
+        like_name: like's argument name, for the message.
     """
+    if like is not None and dim is None:
+        dim = like.shape[1]
     want = f"(B, {dim})" if dim is not None else "(B, D)"
     if not isinstance(x, torch.Tensor) or x.dtype not in FLOAT_DTYPES:
         raise ValueError(f"{name}: expected a float32 or float64 tensor of shape {want}")
@@ -78,4 +83,11 @@ def check_states(name: str, x, dim: int | None = None) -> torch.Tensor:
     if x.dim() != 2 or (dim is not None and x.shape[1] != dim):
         where = f" (or ({dim},)) for a D={dim} state space" if dim is not None else ""
         raise ValueError(f"{name}: expected shape {want}{where}, got {tuple(x.shape)}")
+    if like is not None:
+        if x.dtype != like.dtype or x.device != like.device:
+            raise ValueError(f"{name}: expected dtype {like.dtype} on {like.device} like "
+                             f"{like_name}, got {x.dtype} on {x.device}")
+        if x.shape[0] != like.shape[0]:
+            raise ValueError(f"{name}: expected {like.shape[0]} states like {like_name}, "
+                             f"got {x.shape[0]}")
     return check_finite(name, x)

@@ -98,10 +98,7 @@ def quintic(start, goal, duration, *, start_velocity=None, goal_velocity=None,
         ValueError: wrong shapes, NaN/Inf, or a non-positive duration.
     """
     q0 = check_states("start", start)
-    qf = check_states("goal", goal, q0.shape[1])
-    if qf.shape[0] != q0.shape[0] or qf.dtype != q0.dtype or qf.device != q0.device:
-        raise ValueError(f"goal: expected {q0.shape[0]} states of dtype {q0.dtype} like start, "
-                         f"got {tuple(qf.shape)} {qf.dtype}")
+    qf = check_states("goal", goal, like=q0)
     b, dim = q0.shape
     dur = torch.as_tensor(duration, dtype=q0.dtype, device=q0.device)
     if dur.dim() == 0:

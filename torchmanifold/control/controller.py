@@ -202,11 +202,7 @@ class ManifoldController:
             t: the time the motion starts (seconds).
         """
         start = check_states("start", start, self.dim)
-        goal = check_states("goal", goal, self.dim)
-        if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype \
-                or goal.device != start.device:
-            raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} "
-                             f"like start, got {tuple(goal.shape)} {goal.dtype}")
+        goal = check_states("goal", goal, self.dim, like=start)
         s = self.settings
         b = start.shape[0]
         self.goal = goal.clone()

@@ -209,10 +209,7 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
     dim = getattr(controller, "dim", None)
     start = check_states("start", start, dim)
     dim = start.shape[1]
-    goal = check_states("goal", goal, dim)
-    if goal.shape[0] != start.shape[0] or goal.dtype != start.dtype or goal.device != start.device:
-        raise ValueError(f"goal: expected {start.shape[0]} states of dtype {start.dtype} like "
-                         f"start, got {tuple(goal.shape)} {goal.dtype}")
+    goal = check_states("goal", goal, dim, like=start)
     if perturbation is not None and not isinstance(perturbation, Perturbation):
         raise ValueError(f"perturbation: expected a Perturbation or None, "
                          f"got {type(perturbation).__name__}")

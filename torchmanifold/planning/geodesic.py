@@ -582,12 +582,7 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     settings = replace(settings, **overrides) if overrides else settings
     dim = model.dim
     start = check_states("start", start, dim)
-    goal = check_states("goal", goal, dim)
-    if goal.dtype != start.dtype or goal.device != start.device:
-        raise ValueError(f"goal: expected dtype {start.dtype} on {start.device} like start, "
-                         f"got {goal.dtype} on {goal.device}")
-    if goal.shape[0] != start.shape[0]:
-        raise ValueError(f"goal: expected {start.shape[0]} states like start, got {goal.shape[0]}")
+    goal = check_states("goal", goal, dim, like=start)
     ell = step_length_of(model, settings)
     t = settings.num_points
     if obstacles is not None:

@@ -200,11 +200,7 @@ def projection(model: TangentSpaceModel, q, start=None, *,
             start, path, converged, iterations = _consistent_anchor(
                 model, field_, q, start, path, converged, iterations, settings)
         else:
-            start = check_states("start", start, model.dim)
-            if start.shape[0] != q.shape[0] or start.dtype != q.dtype or start.device != q.device:
-                raise ValueError(f"start: expected {q.shape[0]} states of dtype {q.dtype} on "
-                                 f"{q.device} like q, got {tuple(start.shape)} {start.dtype} "
-                                 f"on {start.device}")
+            start = check_states("start", start, model.dim, like=q, like_name="q")
             path, converged, iterations = project_paths(field_, q, start, settings)
         out = path[:, -1]
         ell = model.mean_edge_length

@@ -28,6 +28,12 @@ def segment_lengths(path: torch.Tensor) -> torch.Tensor:
     return (path[:, 1:] - path[:, :-1]).norm(dim=-1)
 
 
+def cumulative_length(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, D) -> (B, T) arc length at each waypoint (0 at the first)."""
+    seg = segment_lengths(path)
+    return torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(-1)], dim=1)
+
+
 def path_length(path: torch.Tensor) -> torch.Tensor:
     """(B, T, D) -> (B,) polyline length."""
     return segment_lengths(path).sum(-1)
@@ -72,8 +78,7 @@ def resample_path(path: torch.Tensor, num_points: int) -> torch.Tensor:
     path = check_path("path", path)
     if not isinstance(num_points, int) or num_points < 2:
         raise ValueError(f"num_points: expected an integer >= 2, got {num_points!r}")
-    seg = segment_lengths(path)
-    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(-1)], dim=1)   # (B, S)
+    cum = cumulative_length(path)                                        # (B, S)
     frac = torch.linspace(0.0, 1.0, num_points, dtype=path.dtype, device=path.device)
     out = _interpolate(path, cum, cum[:, -1:] * frac)
     out[:, 0], out[:, -1] = path[:, 0], path[:, -1]
@@ -170,10 +175,8 @@ def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
             or not bool(torch.isfinite(duration).all()):
         raise ValueError(f"duration: expected a positive scalar or ({path.shape[0]},) positive "
                          f"seconds, got {duration.tolist()}")
-    seg = segment_lengths(path)
-    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), seg.cumsum(-1)], dim=1)
-    return Trajectory(path, duration.clone(), cum)
+    return Trajectory(path, duration.clone(), cumulative_length(path))
 
 
-__all__ = ["Trajectory", "check_path", "minimum_jerk", "path_length", "resample_path",
+__all__ = ["Trajectory", "check_path", "cumulative_length", "minimum_jerk", "path_length", "resample_path",
            "segment_lengths", "time_parameterise"]

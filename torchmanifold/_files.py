@@ -1,6 +1,7 @@
 """Files written whole or not at all: a temporary file beside the target, renamed into place."""
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from contextlib import contextmanager
@@ -26,3 +27,17 @@ def atomic_file(path, mode: str = "wb"):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def json_safe(value):
+    """Plain JSON values, recursively: NaN/Inf -> None (strict JSON), tensors and numpy arrays ->
+    lists, numpy scalars -> numbers."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (int, float, str, bool)):
+        return json_safe(value.tolist())       # torch.Tensor, np.ndarray, np.generic
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

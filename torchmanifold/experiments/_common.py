@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from .._files import atomic_file
+from .._files import atomic_file, json_safe
 
 
 def setup_threads() -> None:
@@ -26,9 +26,9 @@ def results_dir(path=None) -> Path:
 
 
 def write_json(path: Path, obj) -> Path:
-    """Write JSON atomically (a temporary file renamed into place)."""
+    """Write strict JSON (NaN -> null, see :func:`json_safe`) atomically."""
     with atomic_file(path, "w") as fh:
-        json.dump(obj, fh, indent=2)
+        json.dump(json_safe(obj), fh, indent=2)
     return Path(path)
 
 

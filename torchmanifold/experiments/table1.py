@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, replace
 import torch
 
 from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from .geodesic_accuracy import query_states
 
 NAME = "table1"
 
@@ -65,29 +66,6 @@ FULL = {
 }
 TRIALS, QUICK_TRIALS = 100, 8
 DURATION, DT, PERTURB_TIME = 1.0, 0.002, 0.25
-ARM3_BOX = ((0.1, 0.1), (0.6, 0.7))
-
-
-# ---------------------------------------------------------------------------- queries
-def sample_targets(skill, n: int, g: torch.Generator) -> torch.Tensor:
-    """n task-space targets inside the skill's training region: (n, m)."""
-    if skill.name == "arm3_min_norm":
-        lo = torch.tensor(ARM3_BOX[0], dtype=torch.float64)
-        hi = torch.tensor(ARM3_BOX[1], dtype=torch.float64)
-        return lo + (hi - lo) * torch.rand(n, 2, generator=g, dtype=torch.float64)
-    return skill.sample(n, g)
-
-
-def start_goal_pairs(skill, n: int, g: torch.Generator):
-    """n start/goal states: the oracle's solutions of random targets. ((n, D), (n, D))."""
-    x = sample_targets(skill, 3 * n, g)
-    sol = skill.solve_many(x, generator=g)
-    good = sol.ok & ~sol.tie
-    q = sol.q[good]
-    if len(q) < 2 * n:
-        raise RuntimeError(f"{skill.name}: the oracle solved only {len(q)} of the {2 * n} "
-                           f"targets needed")
-    return q[:n], q[n:2 * n]
 
 
 # ---------------------------------------------------------------------------- scoring
@@ -151,6 +129,7 @@ def run_robot(setup: RobotSetup, trials: int, seed: int = 0, excess_samples: int
               log=print, dt: float = DT):
     """All rows of one robot, and the samples for its figure."""
     import torchmanifold as tm
+
     from ..baselines import QuinticController, QuinticSettings
     from ..control import ControllerSettings, ManifoldController, Perturbation, rollout
     from ..control.rollout import random_offsets
@@ -159,7 +138,8 @@ def run_robot(setup: RobotSetup, trials: int, seed: int = 0, excess_samples: int
     data = skill.dataset(setup.train_points, seed=0, progress=False)
     g = torch.Generator().manual_seed(seed)
     with Timer() as t_q:
-        start, goal = start_goal_pairs(skill, trials, g)
+        # random targets inside the training region (arm3: the grid's box), by the oracle
+        start, goal, _, _ = query_states(skill, "interpolation", trials, g)
     log(f"{setup.robot}: {trials} start/goal pairs by the oracle in {t_q.seconds:.1f} s")
     csettings = ControllerSettings(duration=DURATION)
     qsettings = QuinticSettings(duration=DURATION)
@@ -321,17 +301,6 @@ def verdict(rows: list[dict]) -> list[str]:
     return lines
 
 
-def _plain(obj):
-    """NaN/Inf -> None (strict JSON), recursively."""
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def main(quick: bool = False, robots=None, trials: int | None = None, size: float | None = None,
          excess_samples: int | None = None, seed: int = 0, out=None, figures: bool = True,
          log=print, dt: float = DT) -> list[dict]:
@@ -361,7 +330,7 @@ def main(quick: bool = False, robots=None, trials: int | None = None, size: floa
     log(table(rows, COLUMNS))
     for line in verdict(rows):
         log(line)
-    write_json(out / f"{NAME}.json", [_plain(r) for r in rows])
+    write_json(out / f"{NAME}.json", rows)
     for fname, fig in figs.items():
         save_figure(fig, out / fname)
     log(f"wrote {out / (NAME + '.json')}" + (f" and {', '.join(sorted(figs))}" if figs else ""))

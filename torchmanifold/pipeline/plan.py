@@ -51,7 +51,7 @@ import torch
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
-from .._files import atomic_file
+from .._files import atomic_file, json_safe
 from ..manifold.model import CheckpointError, TangentSpaceModel
 from ..planning import GeodesicSettings, geodesic, time_parameterise
 from . import logging as tblog
@@ -400,21 +400,6 @@ def _write_atomic(path: Path, write) -> None:
         write(fh)
 
 
-def _plain(value):
-    """JSON-safe: NaN/Inf -> None, tensors/numpy -> lists and numbers."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (torch.Tensor, np.ndarray)):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _numpy(x: torch.Tensor) -> np.ndarray:
     return x.detach().cpu().numpy()
 
@@ -583,7 +568,7 @@ def run(cfg: DictConfig) -> dict:
         tblog.log_hyperparams(loggers, tblog.config_params(cfg), metrics)
         tblog.finalize(loggers)
     _write_atomic(out_dir / SUMMARY_NAME,
-                  lambda fh: fh.write(json.dumps(_plain(summary), indent=2).encode()))
+                  lambda fh: fh.write(json.dumps(json_safe(summary), indent=2).encode()))
     log.info("\n%s", format_summary(summary))
     return summary
 

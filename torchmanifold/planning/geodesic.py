@@ -401,8 +401,7 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     return seg.resid.reshape(b, t - 1, dim), before, after
 
 
-def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
+def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
     """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the moving waypoints.
 
     r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
@@ -415,7 +414,7 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
             interior ones, or n = T−1 with the last waypoint free (projection).
 
     Returns:
-        ((B, n, D) moves V_i b_i, (B,) err_M before the step).
+        (B, n, D) moves V_i b_i.
     """
     d = model.d
     b, n = path.shape[0], frames.shape[1]
@@ -431,7 +430,7 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor
     upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:n]
     rhs = -(rmatvec(c_here, r[:, :n]) + rmatvec(a_next, r_next[:, 1:n + 1]))   # (B, n, c)
     step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
-    return matvec(v, step), r.pow(2).sum((1, 2))
+    return matvec(v, step)
 
 
 # ---------------------------------------------------------------------------- phases
@@ -511,7 +510,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings
         work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
         moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            fix, _ = manifold_step(field, work, frames)
+            fix = manifold_step(field, work, frames)
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[idx] += 1

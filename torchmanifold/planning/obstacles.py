@@ -387,7 +387,7 @@ def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int =
         frames = tangent_frames(fld, work[:, 1:-1])
         work = torch.cat([work[:, :1], work[:, 1:-1] + length_step(work, frames[..., :d]),
                           work[:, -1:]], 1)
-        fix, _ = manifold_step(fld, work, tangent_frames(fld, work[:, 1:]))
+        fix = manifold_step(fld, work, tangent_frames(fld, work[:, 1:]))
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         path[idx] = work
     q = path[:, -1]
@@ -592,7 +592,7 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
         work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
         total = move
         for _ in range(settings.retraction_steps):
-            fix, _ = manifold_step(field, work, tangent_frames(field, work[:, 1:-1]))
+            fix = manifold_step(field, work, tangent_frames(field, work[:, 1:-1]))
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
             total = total + fix
         iterations[idx] += 1

@@ -128,7 +128,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
         frames = tangent_frames(field, work[:, 1:])
-        fix, _ = manifold_step(field, work, frames)
+        fix = manifold_step(field, work, frames)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[idx] += 1

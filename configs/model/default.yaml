@@ -4,7 +4,8 @@
 d: ${oc.select:robot.model_defaults.d,2}
 num_kernels: ${oc.select:robot.model_defaults.num_kernels,10}
 lambda: 1.0e-3         # λ of Eq. 2
-restarts: 3            # random restarts, the best is kept
+restarts: 3            # restarts, the best is kept
+init: pca              # "pca": the first restart from aligned local PCA frames, the others random; "random"
 neighbours: 6          # initial k of the neighbourhood graph (grown until connected)
 space: auto            # neighbours in "task" space, "state" space, or "auto"
 solver: als            # "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)

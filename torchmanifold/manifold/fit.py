@@ -24,9 +24,11 @@ from .graph import NeighbourGraph, neighbourhood_graph
 from .model import TangentSpaceModel
 from .objective import (TangentProblem, build_problem, e_step, newton_step, random_theta,
                         rebalance, regulariser, theta_step)
+from .initial import pca_theta
 from .rbf import init_features
 
 SOLVERS = ("als", "autograd")
+INITS = ("pca", "random")
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,8 @@ class FitSettings:
         tol: converged when the objective's relative decrease over one iteration (epoch) is below it.
         solver: ``"als"`` or ``"autograd"``.
         seed: seed for k-means and the random initial Θ.
+        init: ``"pca"`` (the first restart starts from aligned local PCA frames,
+            :mod:`.initial`, the others from random Θ) or ``"random"`` (all random, the paper's).
         batch_size: edges per minibatch (autograd).
         lr: Adam learning rate (autograd).
     """
@@ -54,6 +58,7 @@ class FitSettings:
     tol: float = 1e-4
     solver: str = "als"
     seed: int = 0
+    init: str = "pca"
     batch_size: int = 512
     lr: float = 0.02
 
@@ -248,10 +253,32 @@ def fit_als(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings
     return state.theta, history
 
 
+def initial_theta(problem: TangentProblem, states: torch.Tensor, edges: torch.Tensor,
+                  features: tuple[torch.Tensor, torch.Tensor], settings: FitSettings) -> torch.Tensor:
+    """Θ0 of every restart: random (seeded by ``settings.seed``), the first from aligned local
+    PCA frames when ``settings.init == "pca"``.
+
+    Args:
+        problem: the fitting problem; states: (N, D); edges: (E, 2) its connected graph;
+        features: ((K, D) centres, () σ); settings: d, K, restarts, seed, init, λ.
+
+    Returns:
+        (R, D, d, K) Θ0.
+    """
+    if settings.init not in INITS:
+        raise ValueError(f"init: expected one of {INITS}, got {settings.init!r}")
+    theta0 = random_theta(settings.restarts, states.shape[1], settings.d, settings.num_kernels,
+                          dtype=states.dtype, device=states.device,
+                          generator=torch.Generator().manual_seed(settings.seed))
+    if settings.init == "pca":
+        theta0[0] = pca_theta(states, edges, *features, problem.smooth, settings.d, settings.lam)
+    return theta0
+
+
 def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float = 1e-3,
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
                  space: str = "auto", radius: float | None = None, max_iter: int = 300,
-                 tol: float = 1e-4, batch_size: int = 512, lr: float = 0.02,
+                 tol: float = 1e-4, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
                  trainer_kwargs: dict | None = None, meta: dict | None = None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 
@@ -270,6 +297,8 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         radius: use a radius graph instead of knn.
         max_iter: ALS iterations / autograd epochs at most.
         tol: relative objective decrease for convergence.
+        init: ``"pca"``: the first restart starts from aligned local PCA frames, the others from
+            random Θ; ``"random"``: all from random Θ.
         batch_size, lr: autograd minibatch size and Adam learning rate.
         trainer_kwargs: extra ``lightning.Trainer`` arguments for the autograd solver (for
             example ``{"devices": 2, "strategy": "ddp"}``).
@@ -281,6 +310,8 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     """
     if solver not in SOLVERS:
         raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+    if init not in INITS:
+        raise ValueError(f"init: expected one of {INITS}, got {init!r}")
     if not isinstance(restarts, int) or restarts < 1:
         raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
     if not lam > 0:
@@ -300,12 +331,10 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         meta["dimension"] = choice.as_dict()
     check_sizes(states.shape[0], states.shape[1], d, num_kernels)
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
-                           max_iter=max_iter, tol=tol, solver=solver, seed=seed,
+                           max_iter=max_iter, tol=tol, solver=solver, seed=seed, init=init,
                            batch_size=batch_size, lr=lr)
     problem = build_problem(states, graph.edges, centres, sigma)
-    gen = torch.Generator().manual_seed(seed)
-    theta0 = random_theta(restarts, states.shape[1], d, num_kernels, dtype=states.dtype,
-                          device=states.device, generator=gen)
+    theta0 = initial_theta(problem, states, graph.edges, (centres, sigma), settings)
     if solver == "als":
         theta, history = fit_als(problem, theta0, settings)
     else:

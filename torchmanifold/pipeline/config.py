@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig
 
-from ..manifold.fit import SOLVERS, check_sizes
+from ..manifold.fit import INITS, SOLVERS, check_sizes
 from ..skills import Skill, available_skills, load_skill
 
 
@@ -71,8 +71,8 @@ class ModelConfig:
 
     Attributes:
         d: manifold dimension, or ``"auto"``.
-        num_kernels, lam, restarts, neighbours, space, solver, max_iter, tol, batch_size, lr: as
-            in :func:`tm.fit_manifold`.
+        num_kernels, lam, restarts, neighbours, space, solver, max_iter, tol, init, batch_size,
+            lr: as in :func:`tm.fit_manifold`.
     """
 
     d: int | str
@@ -84,6 +84,7 @@ class ModelConfig:
     solver: str
     max_iter: int
     tol: float
+    init: str
     batch_size: int
     lr: float
 
@@ -119,6 +120,9 @@ def model_config(model: DictConfig) -> ModelConfig:
     if model.space not in ("auto", "task", "state"):
         raise PipelineConfigError(f"model.space: expected 'auto', 'task' or 'state', "
                                   f"got {model.space!r}")
+    init = model.get("init", "pca")
+    if init not in INITS:
+        raise PipelineConfigError(f"model.init: expected one of {INITS}, got {init!r}")
     tol = model.tol
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or tol < 0:
         raise PipelineConfigError(f"model.tol: expected a number >= 0, got {tol!r}")
@@ -128,5 +132,6 @@ def model_config(model: DictConfig) -> ModelConfig:
                        neighbours=_positive_int("model.neighbours", model.neighbours),
                        space=model.space, solver=model.solver,
                        max_iter=_positive_int("model.max_iter", model.max_iter), tol=float(tol),
+                       init=init,
                        batch_size=_positive_int("model.batch_size", model.batch_size),
                        lr=_positive_float("model.lr", model.lr))

@@ -19,16 +19,15 @@ from dataclasses import asdict
 from pathlib import Path
 
 import hydra
-import torch
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
 
 from .._files import atomic_file
 from ..manifold.dimension import select_dimension
-from ..manifold.fit import FitSettings, init_features, prepare_graph
+from ..manifold.fit import FitSettings, init_features, initial_theta, prepare_graph
 from ..manifold.lightning import EdgeDataModule
 from ..manifold.model import TangentSpaceModel
-from ..manifold.objective import build_problem, random_theta
+from ..manifold.objective import build_problem
 from . import logging as tblog
 from .config import PipelineConfigError, check_model_sizes, model_config, resolve_skill
 from .heldout import make_heldout
@@ -129,14 +128,14 @@ def run(cfg: DictConfig) -> dict:
     # ---------------------------------------------------------------- problem and fit
     settings = FitSettings(d=d, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
                            restarts=mcfg.restarts, max_iter=mcfg.max_iter, tol=mcfg.tol,
-                           solver=mcfg.solver, seed=seed, batch_size=mcfg.batch_size, lr=mcfg.lr)
+                           solver=mcfg.solver, seed=seed, init=mcfg.init,
+                           batch_size=mcfg.batch_size, lr=mcfg.lr)
     if int(cfg.trainer.get("max_epochs", settings.max_iter)) != settings.max_iter:
         warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
                       stacklevel=2)
     fit_started = time.perf_counter()
     problem = build_problem(states, train_graph.edges, centres, sigma)
-    theta0 = random_theta(mcfg.restarts, dim, d, mcfg.num_kernels, dtype=states.dtype,
-                          device=states.device, generator=torch.Generator().manual_seed(seed))
+    theta0 = initial_theta(problem, states, train_graph.edges, (centres, sigma), settings)
     module = hydra.utils.instantiate(cfg.model.module)(problem, theta0, settings)
     datamodule = EdgeDataModule.for_settings(problem, settings)
     _info("fitting: %s solver, d=%d, K=%d, %d restarts, at most %d epochs", settings.solver, d,

@@ -10,7 +10,7 @@ neighbours: 6          # initial k of the neighbourhood graph (grown until conne
 space: auto            # neighbours in "task" space, "state" space, or "auto"
 solver: als            # "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)
 max_iter: 300          # epochs at most
-tol: 1.0e-4            # stop when no restart's objective fell by more than tol (relative)
+tol: 1.0e-3            # stop when no restart's objective fell by more than tol (relative)
 batch_size: 512        # autograd: edges per minibatch
 lr: 0.02               # autograd: Adam learning rate
 

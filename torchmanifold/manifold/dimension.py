@@ -75,7 +75,7 @@ def elbow(errors: list[float], tol: float = 0.01) -> int:
 
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
-                     tol: float = 1e-4, folds: int = 3, dims=None,
+                     tol: float = 1e-3, folds: int = 3, dims=None,
                      elbow_tol: float = 0.01, features=None) -> DimensionChoice:
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 

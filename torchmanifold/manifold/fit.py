@@ -42,6 +42,9 @@ class FitSettings:
         restarts: random restarts, the best kept.
         max_iter: ALS iterations (or autograd epochs) at most.
         tol: converged when the objective's relative decrease over one iteration (epoch) is below it.
+            ALS ends in a slow linear tail; past 1e-3 the held-out tangent accuracy of kuka_tray
+            and arm3_min_norm models no longer changes (median sine to ±5e-5 over 6 seeds) while
+            1e-4 takes about 50 % more iterations.
         solver: ``"als"`` or ``"autograd"``.
         seed: seed for k-means and the random initial Θ.
         init: ``"pca"`` (the first restart starts from aligned local PCA frames,
@@ -55,7 +58,7 @@ class FitSettings:
     lam: float = 1e-3
     restarts: int = 3
     max_iter: int = 300
-    tol: float = 1e-4
+    tol: float = 1e-3
     solver: str = "als"
     seed: int = 0
     init: str = "pca"
@@ -278,7 +281,7 @@ def initial_theta(problem: TangentProblem, states: torch.Tensor, edges: torch.Te
 def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float = 1e-3,
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
                  space: str = "auto", radius: float | None = None, max_iter: int = 300,
-                 tol: float = 1e-4, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
+                 tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
                  trainer_kwargs: dict | None = None, meta: dict | None = None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 

@@ -10,7 +10,7 @@ def test_small_run_writes_rows_with_the_design_keys(tmp_path, monkeypatch):
     monkeypatch.setitem(table1.FULL, "kuka", table1.RobotSetup("kuka", "kuka_tray", 100, (3,),
                                                                20, 0.5))
     rows = table1.main(quick=True, robots=["arm3", "kuka"], trials=2, excess_samples=1,
-                       out=tmp_path, log=lambda *a: None, dt=0.01)
+                       out=tmp_path, log=lambda *a: None, dt=0.005)
     saved = json.loads((tmp_path / "table1.json").read_text())
     assert len(saved) == len(rows) == 8
     cells = {(r["robot"], r["method"], r["perturbed"]) for r in saved}

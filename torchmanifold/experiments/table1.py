@@ -1,8 +1,15 @@
 """Table I (§V-C, §VI-A2; Figs. 13 and 15): manifold control against the naive quintic planner.
 
-Protocol, per robot: ``trials`` random start/goal pairs — the oracle's solutions of random
-task-space targets inside the training region (arm3_min_norm: the grid box x ∈ [0.1, 0.6],
-y ∈ [0.1, 0.7]; kuka_tray: the skill's workspace box) — are each executed by
+Row groups (``--robots``): ``arm3`` is arm3_weighted, the paper's setting — §V-C "uses the
+implementation presented in §V-B2", the weighted cost w = (4, 2, 1) over the upper half disc,
+whose solution set "bends backwards towards the edges, much like a section cut of a bent tube";
+``arm3_min_norm`` is the minimum-norm skill of §V-A over the grid box, run as well; ``kuka`` is
+kuka_tray.
+
+Protocol, per row group: ``trials`` random start/goal pairs — the oracle's solutions of random
+task-space targets inside the training region (arm3_weighted: the upper half disc;
+arm3_min_norm: the grid box x ∈ [0.1, 0.6], y ∈ [0.1, 0.7]; kuka_tray: the skill's workspace
+box) — are each executed by
 
 - ``manifold``: :class:`~torchmanifold.control.ManifoldController` — a geodesic on the learnt
   manifold (arm3: 100 training points, d = 2, K = 10; kuka: 500 points, K = 20, d = 3, the
@@ -14,7 +21,14 @@ y ∈ [0.1, 0.7]; kuka_tray: the skill's workspace box) — are each executed by
 in a kinematic rollout (q̇ = u, dt = 2 ms, duration 1 s), unperturbed and with a perturbation at
 t = 0.25 s: a jump of ``size`` rad in a random direction, the *same* offsets for every method
 (drawn so that every method's planned state at t = 0.25 s plus the offset stays inside the joint
-limits).
+limits). Sizes: arm3 0.5 rad; kuka 0.8 rad, calibrated to the paper's account that the naive
+planner "on average tilts the tray by 0.55 rad" (0.8 rad gives a mean largest tilt of 0.53 rad
+for the naive planner; 0.5 rad gave 0.35).
+
+Where the solution set is nearly flat between the pairs, as arm3_min_norm's is across its box,
+the joint-space chord of the naive planner is as cheap as the geodesic (J along the geodesic
+minus J along the chord: +0.02 % on average over 60 pairs; −5.4 % on arm3_weighted, −0.7 % on
+kuka_tray), so there the unperturbed costs tie and only the perturbed ones separate.
 
 **Cost per trajectory** = the time average of the true cost over the executed motion,
 (1/T_end) ∫₀^T_end J(q(t)) dt (trapezoid rule over the dt grid), J the skill's cost
@@ -61,8 +75,9 @@ class RobotSetup:
 
 
 FULL = {
-    "arm3": RobotSetup("arm3", "arm3_min_norm", 100, (2,), 10, 0.5),
-    "kuka": RobotSetup("kuka", "kuka_tray", 500, (3, 4), 20, 0.5),
+    "arm3": RobotSetup("arm3", "arm3_weighted", 100, (2,), 10, 0.5),
+    "arm3_min_norm": RobotSetup("arm3", "arm3_min_norm", 100, (2,), 10, 0.5),
+    "kuka": RobotSetup("kuka", "kuka_tray", 500, (3, 4), 20, 0.8),
 }
 TRIALS, QUICK_TRIALS = 100, 8
 DURATION, DT, PERTURB_TIME = 1.0, 0.002, 0.25
@@ -277,25 +292,26 @@ def trajectory_figure(setup: RobotSetup, skill, sample):
 
 
 # ---------------------------------------------------------------------------- main
-COLUMNS = ["robot", "method", "d", "perturbed", "cost_mean", "cost_std", "j1_mean", "j1_std",
-           "j2_mean", "j2_std", "max_tilt", "excess_mean", "excess_std", "reached", "time_s"]
+COLUMNS = ["robot", "skill", "method", "d", "perturbed", "cost_mean", "cost_std", "j1_mean",
+           "j1_std", "j2_mean", "j2_std", "max_tilt", "excess_mean", "excess_std", "reached",
+           "time_s"]
 
 
 def verdict(rows: list[dict]) -> list[str]:
     """The paper's claims checked on the rows (first manifold d of each robot)."""
     lines = []
-    for robot in sorted({r["robot"] for r in rows}):
-        rr = [r for r in rows if r["robot"] == robot]
+    for robot, skill in sorted({(r["robot"], r["skill"]) for r in rows}):
+        rr = [r for r in rows if r["robot"] == robot and r["skill"] == skill]
         d0 = next(r["d"] for r in rr if r["method"] == "manifold")
         for perturbed in (False, True):
             m = next(r for r in rr if r["method"] == "manifold" and r["d"] == d0
                      and r["perturbed"] == perturbed)
             n = next(r for r in rr if r["method"] == "naive" and r["perturbed"] == perturbed)
-            lines.append(f"{robot} d={d0} perturbed={perturbed}: manifold cost {m['cost_mean']:.4f} "
+            lines.append(f"{skill} d={d0} perturbed={perturbed}: manifold cost {m['cost_mean']:.4f} "
                          f"{'<' if m['cost_mean'] < n['cost_mean'] else '>='} naive "
                          f"{n['cost_mean']:.4f}")
             if "j2_mean" in m and perturbed:
-                lines.append(f"{robot} perturbed J2: manifold {m['j2_mean']:.4f} vs naive "
+                lines.append(f"{skill} perturbed J2: manifold {m['j2_mean']:.4f} vs naive "
                              f"{n['j2_mean']:.4f} (ratio {m['j2_mean'] / n['j2_mean']:.3f}; "
                              f"paper 0.0785 / 0.5546 = 0.142)")
     return lines
@@ -343,7 +359,7 @@ if __name__ == "__main__":
     parser.add_argument("--robots", nargs="+", default=None, help=f"subset of {sorted(FULL)}")
     parser.add_argument("--trials", type=int, default=None, help=f"start/goal pairs ({TRIALS})")
     parser.add_argument("--size", type=float, default=None,
-                        help="perturbation size in rad (arm3 0.5, kuka 0.5)")
+                        help="perturbation size in rad (arm3 0.5, kuka 0.8)")
     parser.add_argument("--excess-samples", type=int, default=None,
                         help="times per trajectory the oracle scores for the excess cost (4; 0: off)")
     parser.add_argument("--seed", type=int, default=0)

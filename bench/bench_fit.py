@@ -7,6 +7,10 @@
 3. Accuracy on arm3_min_norm (100 points, d=2, K=10): the median sine between the learnt and the
    true tangent planes (implicit differentiation of the oracle's KKT system) at the 551 held-out
    grid points, beside a local PCA of the 6 nearest training states (the baseline).
+5. Starting points, same data and seeds: the paper's three random restarts against the first
+   restart from aligned local PCA frames (init="pca", the default), on arm3_min_norm over 10
+   seeds: how many seeds end in a poor basin (best objective over twice the lowest seen) and
+   the held-out tangent sines; and fitting times for both on kuka_tray.
 4. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
    Kronecker rows of Eq. 8–9 solved as one least-squares problem per row of Θ, same inputs.
 
@@ -126,8 +130,32 @@ def main(quick: bool = False):
                       "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
                       "fit_rel_diff": float((fit_ours - fit_kron).norm() / fit_kron.norm())})
     print(table(rows_step, list(rows_step[0])))
+    rows_init = []
+    seeds = range(10 if not quick else 3)
+    for init in ("random", "pca"):
+        objective, sines, kuka_t = [], [], []
+        for seed in seeds:
+            model = tm.fit_manifold(train, d=2, num_kernels=10, seed=seed, init=init)
+            fit = model.meta["fit"]
+            objective.append(fit["objective"][fit["best"]][-1])
+            with torch.no_grad():
+                sines.append(float(subspace_sine(model(q), truth).median()))
+            _, t = timed(lambda: tm.fit_manifold(data, d=4, num_kernels=20, seed=seed,
+                                                 init=init))
+            kuka_t.append(t)
+        rows_init.append({"init": init, "seeds": len(objective), "objective": objective,
+                          "sines": sines, "kuka_fit_s": kuka_t})
+    lowest = min(min(r["objective"]) for r in rows_init)
+    for r in rows_init:
+        r["poor_seeds"] = sum(v > 2 * lowest for v in r["objective"])
+        r["arm3_median_sine_worst"] = max(r["sines"])
+        r["arm3_median_sine_median"] = sorted(r["sines"])[len(r["sines"]) // 2]
+        r["kuka_fit_s_median"] = sorted(r["kuka_fit_s"])[len(r["kuka_fit_s"]) // 2]
+        r["kuka_fit_s_max"] = max(r["kuka_fit_s"])
+    print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
+                            "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
-                                "theta_step": rows_step}))
+                                "theta_step": rows_step, "init": rows_init}))
 
 
 if __name__ == "__main__":

@@ -11,19 +11,22 @@ Public API (DESIGN §3)::
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
-from .planning import (GeodesicResult, GeodesicSettings, ProjectionResult, ProjectionSettings,
-                       Trajectory, centre_distance, geodesic, manifold_distance, path_length,
-                       project, projection, resample_path, time_parameterise)
+from .planning import (DemonstrationPlanner, GeodesicResult, GeodesicSettings, ProjectionResult,
+                       ProjectionSettings, Trajectory, centre_distance, geodesic,
+                       manifold_distance, path_length, project, projection, resample_path,
+                       time_parameterise)
 from .baselines import QuinticController, QuinticSettings, quintic
 from .control import (ControllerSettings, ManifoldController, Perturbation, RolloutResult,
                       RolloutSettings, rollout)
 from .robots import Robot, available_robots, load_robot
-from .skills import OracleSettings, Skill, SkillData, available_skills, load_skill
+from .skills import (DemonstrationSkill, OracleSettings, Skill, SkillData, available_skills,
+                     load_skill)
 
 __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
            "neighbourhood_graph", "select_dimension", "GeodesicResult", "GeodesicSettings",
+           "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",
            "time_parameterise",

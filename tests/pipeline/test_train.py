@@ -73,11 +73,14 @@ def test_mismatched_robot_and_skill():
         resolve_skill(cfg)
 
 
-def test_nao_has_no_skill_yet():
+def test_nao_skills_resolve():
     cfg = _compose(["robot=nao"])
-    pattern = r"robot=nao.*no skill.*nao_walk_left.*later issue"
-    with pytest.raises(PipelineConfigError, match=pattern):
-        resolve_skill(cfg)
+    assert resolve_skill(cfg).name == "nao_balance"          # the robot's default skill
+    assert (cfg.model.d, cfg.model.num_kernels) == (4, 20)
+    assert resolve_skill(_compose(["robot=nao", "skill=nao_walk_left"])).name == "nao_walk_left"
+    assert resolve_skill(_compose(["robot=nao", "skill=nao_walk_right"])).swing == "r_sole"
+    with pytest.raises(PipelineConfigError, match=r"skill=nao_balance is a skill of robot 'nao'"):
+        resolve_skill(_compose(["robot=kuka", "skill=nao_balance"]))
 
 
 def test_unknown_skill_names():
@@ -143,7 +146,7 @@ def test_run_fits_what_fit_manifold_fits(small_run):
     data = tm.load_skill("arm3_min_norm").dataset(60, seed=0, cache_dir=REPO / "data",
                                                   progress=False)
     ref = tm.fit_manifold(data, d=2, num_kernels=10, seed=0, lam=1e-3, restarts=3, max_iter=30,
-                          tol=1e-4, neighbours=6)
+                          tol=1e-3, neighbours=6)
     assert ref.meta["fit"]["iterations"] == summary["iterations"]
     assert ref.meta["fit"]["best"] == summary["best_restart"]
     torch.testing.assert_close(model.centres, ref.centres)
@@ -205,3 +208,15 @@ def test_tangent_figure_for_d_gt_3_uses_principal_components():
     assert ax.name == "3d" and "PC1" in ax.get_xlabel()
     with pytest.raises(ValueError, match="states"):
         tangent_figure(model, states[:, :3])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("skill", ["nao_walk_left", "nao_balance"])
+def test_nao_training_runs(tmp_path, skill):
+    # 40 poses (4 oracle steps, or ~100 balance targets): about half a minute of oracle time
+    cfg = _compose(["robot=nao", f"skill={skill}", "data.n=40", "model.num_kernels=10",
+                    "data.progress=false", f"data.cache_dir={tmp_path / 'data'}", "callbacks=none",
+                    "logger=none"], output_dir=tmp_path)
+    summary = run(cfg)
+    model = tm.TangentSpaceModel.load(summary["checkpoint"])
+    assert model.dim == 11 and model.d == 4 and summary["points"] == 40

@@ -33,16 +33,14 @@ def resolve_skill(cfg: DictConfig) -> Skill:
     by the robot's config unless ``skill=<name>`` overrides it.
 
     Raises:
-        PipelineConfigError: no skill for the robot (NAO, for now), or a skill of another robot.
+        PipelineConfigError: no skill for the robot, or a skill of another robot.
         ValueError: a skill name the registry does not know (from :func:`tm.load_skill`).
     """
     robot = cfg.robot.name
     skill_cfg = cfg.get("skill")
     if skill_cfg is None or skill_cfg.get("name") is None:
-        planned = list(cfg.robot.get("planned_skills") or [])
-        later = (f" (its skills {', '.join(planned)} come in a later issue)" if planned else "")
         raise PipelineConfigError(
-            f"robot={robot}: this robot has no skill to train on yet{later}. "
+            f"robot={robot}: no skill chosen and the robot config names no default skill. "
             f"Choose one of the available robot/skill pairs: {_known_pairs()}")
     name = skill_cfg.name
     declared = skill_cfg.get("robot")

@@ -1,0 +1,42 @@
+import json
+
+import pytest
+import torch
+
+from torchmanifold.experiments import table2
+from torchmanifold.skills.nao import NaoBalance
+
+
+def test_random_poses_are_within_the_limits_and_mostly_unstable():
+    skill = NaoBalance()
+    q = table2.random_poses(skill.robot, 200, torch.Generator().manual_seed(0))
+    assert bool(skill.robot.within_limits(q).all())
+    # the sanity check of the stability test: random leg poses rarely balance on one foot
+    assert float(skill.stable(q).double().mean()) < 0.2
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="trials"):
+        table2.main(trials=1, out=tmp_path)
+    with pytest.raises(ValueError, match="train_points"):
+        table2.main(train_points=10, out=tmp_path)
+
+
+@pytest.mark.slow
+def test_small_run(tmp_path):
+    # 80 balance poses (about a minute of oracle time when not cached), 4 trials
+    rows = table2.main(trials=4, train_points=80, out=tmp_path, log=lambda *a: None)
+    saved = json.loads((tmp_path / "table2.json").read_text())
+    assert [r["case"] for r in saved] == ["oracle", "random", "projection",
+                                          "projection_in_support", "geodesic"]
+    for r in saved:
+        for key in ("case", "trials", "time_s", "rmse", "stable", "unstable"):
+            assert key in r
+        assert r["trials"] == 4
+    by = {r["case"]: r for r in rows}
+    assert by["random"]["stable"] + by["random"]["unstable"] == 4
+    assert by["geodesic"]["stable"] + by["geodesic"]["unstable"] == 4 * table2.WAYPOINTS
+    assert by["projection"]["rmse"] < 0.1
+    assert by["projection"]["stable"] >= 2
+    assert by["projection_in_support"]["rmse"] < 0.1
+    assert (tmp_path / "table2_poses.png").stat().st_size > 0

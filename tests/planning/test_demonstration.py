@@ -1,0 +1,151 @@
+"""Generating motions on a manifold learnt from demonstrations."""
+import numpy as np
+import pytest
+import torch
+
+import torchmanifold as tm
+from torchmanifold.experiments.similarity import nearest_demo_dtw
+from torchmanifold.planning.demonstration import DemonstrationPlanner
+from torchmanifold.planning.geodesic import straight_line
+from torchmanifold.planning.trajectory import path_length
+
+
+def _fit(name, kernels):
+    skill = tm.load_skill(name)
+    data = skill.dataset(per_demo=100)
+    model = tm.fit_manifold(data, d=1, num_kernels=kernels, seed=0, radius=1e-6 * skill.extent)
+    return skill, data, model
+
+
+@pytest.fixture(scope="module")
+def angle():
+    return _fit("lasa:Angle", 5)
+
+
+@pytest.fixture(scope="module")
+def snake():
+    return _fit("lasa:Snake", 20)
+
+
+def square(skill, size):
+    off = torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float64)
+    return skill.starts[0] + size * skill.extent * off
+
+
+def shape_error(skill, traj):
+    """DTW distance to the nearest demonstration, relative to the extent."""
+    return nearest_demo_dtw(np.asarray(traj), skill.resampled(100).numpy()) / skill.extent
+
+
+def test_walk_reaches_the_goal_like_the_demonstrations(angle):
+    skill, data, model = angle
+    planner = DemonstrationPlanner(model, data)
+    assert planner.settings.method == "walk"
+    starts = square(skill, 0.02)
+    gen = planner.from_start(starts, skill.goal)
+    assert gen.trajectory.shape == (9, 51, 2)
+    assert torch.equal(gen.trajectory[:, 0], starts)
+    assert torch.equal(gen.trajectory[:, -1], skill.goal.expand(9, 2))
+    assert torch.equal(gen.trajectory[:, 1], gen.projected)
+    assert bool((gen.projection_distance <= 0.03 * skill.extent).all())
+    assert bool(gen.converged.all())
+    # about one step of ℓ per demonstration sample (100 per demonstration)
+    assert bool(((gen.iterations > 80) & (gen.iterations < 130)).all())
+    assert shape_error(skill, gen.trajectory).max() < 0.04     # the demonstrations are 0.037 apart
+    assert gen.manifold_error.max() < 0.3                       # the segments follow the field
+
+
+def test_walk_follows_a_winding_shape(snake):
+    """Snake winds away from its goal and back twice: a straight shortcut (what Algorithm 1's
+    goal-directed steps and the geodesic's length term pull towards) is far from it, the walk
+    is close to it and as long as the demonstrations."""
+    skill, data, model = snake
+    planner = DemonstrationPlanner(model, data)
+    starts = square(skill, 0.02)
+    gen = planner.from_start(starts, skill.goal)
+    assert bool(gen.converged.all())
+    assert torch.equal(gen.trajectory[:, -1], skill.goal.expand(9, 2))
+    walk = shape_error(skill, gen.trajectory)
+    shortcut = shape_error(skill, straight_line(gen.projected, skill.goal.expand(9, 2), 50))
+    assert walk.max() < 0.03 and shortcut.min() > 0.1      # success needs < 0.05
+    demo_length = path_length(skill.resampled(100)).mean()
+    assert bool((path_length(gen.trajectory) > 0.9 * demo_length).all())
+    assert bool((path_length(gen.trajectory) < 1.2 * demo_length).all())
+
+
+def test_walk_keeps_its_heading_where_a_demonstration_loops_back():
+    """One Saeghe demonstration loops back through the others the other way: oriented by the
+    nearest training state alone the walk turns round there and shuttles to the step cap."""
+    skill, data, model = _fit("lasa:Saeghe", 20)
+    gen = DemonstrationPlanner(model, data).from_start(square(skill, 0.004), skill.goal)
+    assert torch.equal(gen.trajectory[:, -1], skill.goal.expand(9, 2))
+    assert bool((gen.iterations < 200).all())           # ~100 steps, not the cap (~300)
+    assert shape_error(skill, gen.trajectory).max() < 0.05
+
+
+def test_walk_batched_equals_one_by_one(snake):
+    skill, data, model = snake
+    planner = DemonstrationPlanner(model, data)
+    starts = square(skill, 0.004)[[0, 4, 8]]
+    both = planner.from_start(starts, skill.goal)
+    for b in range(3):
+        one = planner.from_start(starts[b:b + 1], skill.goal)
+        assert torch.allclose(both.trajectory[b], one.trajectory[0], atol=1e-9)
+        assert int(both.iterations[b]) == int(one.iterations[0])
+
+
+def test_new_goals_end_at_the_goal(snake):
+    skill, data, model = snake
+    planner = DemonstrationPlanner(model, data)
+    goals = skill.goal + 0.02 * skill.extent * torch.tensor([[1.0, 0.0], [0.0, -1.0]],
+                                                            dtype=torch.float64)
+    gen = planner.to_goal(skill.starts[0], goals)
+    assert torch.equal(gen.trajectory[:, -1], goals)
+    assert torch.equal(gen.trajectory[:, 0], skill.starts[0].expand(2, 2))
+    assert torch.equal(gen.geodesic[:, -1], gen.projected)      # the walk arrived
+    assert shape_error(skill, gen.trajectory).max() < 0.03
+
+
+def test_walk_that_cannot_arrive_is_not_converged(angle):
+    skill, data, model = angle
+    planner = DemonstrationPlanner(model, data, step_cap=1.0)
+    # the goal is the demonstrations' *start*: the oriented walk moves away from it
+    gen = planner.to_goal(skill.goal, skill.starts[0][None])
+    assert not bool(gen.converged.any())
+    assert not torch.allclose(gen.geodesic[0, -1], gen.projected[0])
+
+
+def test_graph_replay_and_its_optimisation(angle):
+    skill, data, model = angle
+    replay = DemonstrationPlanner(model, data, method="graph").from_start(square(skill, 0.02),
+                                                                          skill.goal)
+    assert torch.allclose(replay.trajectory[:, -1], skill.goal.expand(9, 2))
+    assert shape_error(skill, replay.trajectory).max() < 0.04
+    planner = DemonstrationPlanner(model, data, method="graph", max_iter=50)
+    starts = square(skill, 0.004)[:3]
+    both = planner.from_start(starts, skill.goal)
+    one = planner.from_start(starts[1:2], skill.goal)
+    assert torch.allclose(both.trajectory[1], one.trajectory[0], atol=1e-9)
+    assert both.manifold_error.max() < 0.1
+    assert shape_error(skill, both.trajectory).max() < 0.05
+
+
+def test_bad_input(angle):
+    skill, data, model = angle
+    planner = DemonstrationPlanner(model, data)
+    with pytest.raises(ValueError, match="start: expected shape"):
+        planner.from_start(torch.zeros(2, 3, dtype=torch.float64), skill.goal)
+    with pytest.raises(ValueError, match="start: expected finite"):
+        planner.from_start(torch.full((1, 2), float("nan"), dtype=torch.float64), skill.goal)
+    with pytest.raises(ValueError, match="start: expected 3 states like goal"):
+        planner.to_goal(skill.starts[:2], torch.zeros(3, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="data: expected the training data"):
+        DemonstrationPlanner(model, skill.dataset(per_demo=50))
+    with pytest.raises(ValueError, match="trust"):
+        DemonstrationPlanner(model, data, trust=0.0)
+    with pytest.raises(ValueError, match="num_points"):
+        DemonstrationPlanner(model, data, num_points=2)
+    with pytest.raises(ValueError, match="method"):
+        DemonstrationPlanner(model, data, method="replay")
+    with pytest.raises(ValueError, match="step"):
+        DemonstrationPlanner(model, data, step=1.5)

@@ -1,0 +1,482 @@
+"""Generating motions from a manifold learnt from demonstrations (§VIII-D, Figs. 29–31).
+
+A new start is first projected onto the manifold (:func:`~.projection.projection`, from its
+nearest training state); the motion runs from the start to its projection (the reactive return
+of Fig. 5) and on along the manifold from the projection to the goal. A new goal is projected
+likewise: the motion runs on the manifold from the start to the goal's projection, and a last
+segment leaves the manifold to the goal itself.
+
+How the on-manifold part is generated (``GenerationSettings.method``):
+
+- ``"walk"`` (the default; d = 1): walking on the manifold along the learnt tangent field, in
+  Algorithm 1's steps of length ℓ (the model's mean edge length). Per step the learnt tangent
+  H(q) is normalised and *oriented by the demonstrations' direction of motion* — a d = 1
+  tangent has no sign of its own, and Algorithm 1's choice (the direction to the other end
+  projected onto the tangent) points the wrong way wherever a demonstration winds away from its
+  goal (LASA's Snake, Sine, W, N, Z, G, J, Leaf shapes); the sign is taken from the learnt
+  tangent at the training state the walk was last projected from, oriented once along its
+  demonstration (the state ``ORIENT_WINDOW`` samples later minus the one as many earlier);
+  where that training state lies on another demonstration than the previous one and its
+  tangent points head-on back along the last step (cos < −``HEAD_ON``: a demonstration that
+  crosses the others the other way, like Saeghe's loop), the walk keeps its heading instead.
+  After the step the point is projected back onto the
+  manifold from its nearest training state a by the paper's update q ← a + u uᵀ(q − a) (§IV-C,
+  one iteration, α = 1, u the unit learnt tangent at a). The walk stops within ℓ of the target
+  (or where it passes its closest point inside ``join_radius`` × ℓ) and is joined to it; it is
+  resampled to T waypoints. All queries step together (in numpy: ~100 steps on a few dozen
+  states cost per-operation overhead only). The learnt model gives every direction of the
+  motion; the training states serve as the projection's anchors and, through their order, the
+  orientation. Without the re-projection (the field's integral curve from the projected start
+  alone, with a Heun corrector) the walk left the tube on Snake, Sine, Leaf_1 and even Angle
+  at K = 5; only pick_place kept to it. Where the learnt tangent is far off the
+  demonstrations' direction the walk stalls or oscillates between neighbouring anchors: at
+  K = 5 on Snake, WShape, Sharpc, Saeghe (10 % of Snake's training states are off by > 55°);
+  at K = 20 without the head-on rule where a demonstration loops back through the others
+  (Saeghe, 8 of 36 Table IV motions; 34 with it). A walk that does not arrive within ``step_cap``
+  ends where it stopped and is reported as not converged.
+- ``"graph"``: **demonstration replay**, not generation from the learnt model: the shortest
+  path through the neighbourhood graph of the training data (temporal links along each
+  demonstration plus nearest-neighbour links between them) from the training state nearest the
+  projected start to the one nearest the goal, resampled to T waypoints between the exact ends.
+  The learnt model is used only to project the start. Optionally (``max_iter`` > 0) that path
+  is then optimised as a geodesic of the learnt field (:func:`optimise_in_trust_region`): with
+  a field that is off by 10–20° in places and branches of a winding curve passing near each
+  other, the length term pulls such paths across the tube.
+
+``tm.geodesic`` (Algorithm 1 + the geodesic solver) is the third way; it shortcuts winding
+curves for the reason above.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .._checks import check_states
+from .._ops import nearest, row_dot
+from ..manifold.graph import neighbourhood_graph
+from ..manifold.model import TangentSpaceModel
+from .frames import TangentField, tangent_frames
+from .geodesic import length_step, manifold_step, segment_residuals
+from .projection import nearest_anchor, projection
+from .trajectory import path_length, resample_path
+
+METHODS = ("walk", "graph")
+ORIENT_WINDOW = 3
+HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
+
+
+@dataclass(frozen=True)
+class GenerationSettings:
+    """Settings of :class:`DemonstrationPlanner`.
+
+    Attributes:
+        num_points: T waypoints of the on-manifold part (>= 3).
+        method: ``"walk"`` (along the learnt tangent field; d = 1 only) or ``"graph"``
+            (demonstration replay through the neighbourhood graph); see the module docstring.
+        neighbours: k of the knn links between demonstrations in the planner's graph (grown
+            until connected); temporal links along each demonstration are always there.
+        radius: a radius graph grown from this radius instead of knn (None: knn) — e.g. the
+            graph the model was fitted on.
+        cross_weight: factor on the length of links between different demonstrations in the
+            shortest-path search (> 1 prefers following a demonstration to hopping across).
+        max_iter: ``"graph"`` only: iterations of the geodesic optimisation from the graph path
+            (0, the default: the graph path itself; see the module docstring).
+        trust: largest move of a waypoint per iteration, as a fraction of the path's mean
+            segment length (see :func:`optimise_in_trust_region`).
+        tol: converged when no waypoint moves by more than tol × the mean segment length.
+        length_steps: take the err_length steps (False: only the err_M steps, which move the
+            path onto the learnt tangent spaces without shortening it).
+        projection_iter: iterations of the projection of a new start (goal) at most. Most
+            converge in 2–5; the few that do not (they creep along a leaf of an inexact field,
+            e.g. 3 of 18 Snake starts) are on the manifold after every iteration, so the motion
+            starts from where they got — 10 keeps generation fast (a 30-iteration cap moves
+            those ends by < 1 % of the extent).
+        projection_tol: its tolerance, relative to the data's mean neighbour distance ℓ (an
+            absolute tolerance would be scale-dependent: LASA is in mm, pick_place in m).
+        step: ``"walk"``: step length as a fraction of ℓ, in (0, 1].
+        join_radius: ``"walk"``: a walk also stops where its distance to the target starts
+            growing within this many ℓ of it (>= 1); it always stops within ℓ.
+        step_cap: ``"walk"``: at most this many times the longest demonstration's length in
+            steps (>= 1); a walk still going then is not converged and ends where it got.
+    """
+
+    num_points: int = 50
+    method: str = "walk"
+    neighbours: int = 1
+    radius: float | None = None
+    cross_weight: float = 1.0
+    max_iter: int = 0
+    trust: float = 0.2
+    tol: float = 1e-4
+    length_steps: bool = True
+    projection_iter: int = 10
+    projection_tol: float = 1e-4
+    step: float = 1.0
+    join_radius: float = 2.0
+    step_cap: float = 3.0
+
+    def __post_init__(self):
+        if not isinstance(self.num_points, int) or self.num_points < 3:
+            raise ValueError(f"num_points: expected an integer >= 3, got {self.num_points!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {self.method!r}")
+        if not isinstance(self.neighbours, int) or self.neighbours < 1:
+            raise ValueError(f"neighbours: expected a positive integer, got {self.neighbours!r}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter: expected a non-negative integer, got {self.max_iter!r}")
+        if not self.trust > 0:
+            raise ValueError(f"trust: expected a positive number, got {self.trust!r}")
+        if not self.cross_weight >= 1:
+            raise ValueError(f"cross_weight: expected a factor >= 1, got {self.cross_weight!r}")
+        if not self.tol > 0:
+            raise ValueError(f"tol: expected a positive number, got {self.tol!r}")
+        if not isinstance(self.projection_iter, int) or self.projection_iter < 1:
+            raise ValueError(f"projection_iter: expected a positive integer, "
+                             f"got {self.projection_iter!r}")
+        if not self.projection_tol > 0:
+            raise ValueError(f"projection_tol: expected a positive number, "
+                             f"got {self.projection_tol!r}")
+        if not 0 < self.step <= 1:
+            raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
+        if not self.join_radius >= 1:
+            raise ValueError(f"join_radius: expected a number >= 1, got {self.join_radius!r}")
+        if not self.step_cap >= 1:
+            raise ValueError(f"step_cap: expected a number >= 1, got {self.step_cap!r}")
+
+
+def _clip(move: torch.Tensor, limit: torch.Tensor) -> torch.Tensor:
+    """Scale each waypoint's move (B, n, D) to at most limit (B,)."""
+    size = row_dot(move, move).sqrt().clamp_min(torch.finfo(move.dtype).tiny)
+    return move * (limit[:, None] / size).clamp(max=1.0)[..., None]
+
+
+def optimise_in_trust_region(field_: TangentField, path: torch.Tensor, settings: GenerationSettings
+                             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The geodesic optimisation of §IV-A4 (:mod:`.geodesic`'s length step along the tangent
+    spaces, then a Gauss–Newton step on err_M across them) with every waypoint's move clipped
+    to ``trust`` × the mean segment length, endpoints fixed.
+
+    Why clipped: the exact length step is the minimiser of a model linearised at each
+    waypoint; on a winding curve (d = 1) a waypoint's tangent *line* leaves the curve within a
+    fraction of a segment, and the unclipped step sends waypoints along it across the tube.
+
+    Args:
+        path: (B, T, D) initial paths, T >= 3.
+
+    Returns:
+        ((B, T, D) paths, (B,) converged, (B,) iterations).
+    """
+    b = path.shape[0]
+    converged = torch.zeros(b, dtype=torch.bool, device=path.device)
+    iterations = torch.zeros(b, dtype=torch.long, device=path.device)
+    path = path.clone()
+    idx = torch.arange(b, device=path.device)
+    work = path
+    for _ in range(settings.max_iter):
+        steps = work[:, 1:] - work[:, :-1]
+        limit = settings.trust * row_dot(steps, steps).sqrt().mean(-1)       # (B',)
+        frames = tangent_frames(field_, work[:, 1:-1])
+        if settings.length_steps:
+            move = _clip(length_step(work, frames[..., :field_.d]), limit)
+            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+        else:
+            move = torch.zeros_like(work[:, 1:-1])
+        fix = _clip(manifold_step(field_, work, frames), limit)
+        work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
+        moved = (row_dot(move, move).sqrt() + row_dot(fix, fix).sqrt()).amax(-1)
+        iterations[idx] += 1
+        path[idx] = work
+        done = moved <= settings.tol * limit / settings.trust
+        if bool(done.any()):             # converged queries leave the batch
+            converged[idx[done]] = True
+            idx, work = idx[~done], work[~done]
+            if idx.numel() == 0:
+                break
+    return path, converged, iterations
+
+
+@dataclass
+class Generation:
+    """Generated motions, per query.
+
+    Attributes:
+        trajectory: (B, T + 1, D) the whole motion: for a new start [start, on-manifold path
+            from its projection to the goal]; for a new goal [on-manifold path from the start to
+            the goal's projection, goal]. A walk that did not converge ends where it stopped.
+        geodesic: (B, T, D) the on-manifold part.
+        projected: (B, D) the projected start (or goal).
+        projection_distance: (B,) how far the projection moved it (the manifold distance).
+        converged: (B,) bool: the walk reached its target (or the geodesic optimisation
+            converged), and the projection converged.
+        iterations: (B,) steps of the walk (optimisation iterations for ``"graph"``).
+        manifold_error: (B,) the share of the geodesic's segments off the tangent spaces.
+        length: (B,) length of the whole motion.
+    """
+
+    trajectory: torch.Tensor
+    geodesic: torch.Tensor
+    projected: torch.Tensor
+    projection_distance: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    manifold_error: torch.Tensor
+    length: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.trajectory.shape[0]
+
+
+class DemonstrationPlanner:
+    """Plans motions on a manifold learnt from demonstrations, batched over queries (see the
+    module docstring for the methods).
+
+    Args:
+        model: the fitted model (its anchors are the training states).
+        data: the training data the model was fitted on (``.q`` (N, D) equal to the model's
+            anchors, ``.traj`` (N,) demonstration ids for the temporal links).
+        settings: :class:`GenerationSettings`; keyword overrides replace fields.
+    """
+
+    def __init__(self, model: TangentSpaceModel, data, settings: GenerationSettings | None = None,
+                 **overrides):
+        if not isinstance(model, TangentSpaceModel):
+            raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+        self.settings = replace(settings or GenerationSettings(), **overrides)
+        q = torch.as_tensor(data.q, dtype=torch.float64)
+        if q.shape != model.anchors.shape or not torch.allclose(q, model.anchors.double().cpu()):
+            raise ValueError("data: expected the training data the model was fitted on "
+                             f"(states equal to model.anchors {tuple(model.anchors.shape)})")
+        self.model = model
+        graph = neighbourhood_graph(q, k=self.settings.neighbours, radius=self.settings.radius,
+                                    traj=data.traj)
+        e = graph.edges.numpy()
+        w = np.linalg.norm(q.numpy()[e[:, 1]] - q.numpy()[e[:, 0]], axis=1)
+        traj = torch.as_tensor(data.traj).numpy()
+        w = np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * self.settings.cross_weight)
+        n = len(q)
+        self._adjacency = coo_matrix((np.concatenate([w, w]),
+                                      (np.concatenate([e[:, 0], e[:, 1]]),
+                                       np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
+        self._anchors = q
+        # the learnt tangent at every training state, oriented along its demonstration's motion
+        # (the state ORIENT_WINDOW samples later − the one as many earlier, in data.traj order,
+        # within the demonstration: one sample each way is fooled by the little hooks some
+        # recordings start with): d = 1 tangents have no sign of their own
+        traj_t = torch.as_tensor(data.traj)
+        i = torch.arange(n)
+        succ, pred = i.clone(), i.clone()
+        for _ in range(ORIENT_WINDOW):
+            nxt, prv = (succ + 1).clamp(max=n - 1), (pred - 1).clamp(min=0)
+            succ = torch.where(traj_t[nxt] == traj_t, nxt, succ)
+            pred = torch.where(traj_t[prv] == traj_t, prv, pred)
+        with torch.no_grad():
+            u = TangentField(model, torch.float64, "cpu").tangent(q)[..., 0]       # (N, D) if d = 1
+        motion = q[succ] - q[pred]
+        u = u * torch.rsqrt(row_dot(u, u).clamp_min(torch.finfo(u.dtype).tiny))[:, None]
+        self._anchor_tangents = u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
+        seg = (q[1:] - q[:-1]).norm(dim=-1) * (traj_t[1:] == traj_t[:-1])
+        ids = torch.unique(traj_t, return_inverse=True)[1]
+        self._demo_ids = ids.numpy()
+        self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
+                              .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
+
+    # ------------------------------------------------------------------ pieces
+    def graph_paths(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Initial paths through the training data, resampled: (B, D), (B, D) -> (B, T, D)
+        with the exact ends."""
+        anchors = self._anchors.to(start)
+        i = nearest(start, anchors)[1].cpu().numpy()
+        j = nearest(goal, anchors)[1].cpu().numpy()
+        targets, inverse = np.unique(j, return_inverse=True)
+        _, pred = dijkstra(self._adjacency, directed=False, indices=targets,
+                           return_predecessors=True)                    # (G, N) trees to goals
+        rows = inverse.reshape(-1)
+        # walk every query from its start node to its goal node at once
+        nodes = [i.copy()]
+        current = i.copy()
+        while True:
+            nxt = pred[rows, current]
+            moving = nxt >= 0
+            if not moving.any():
+                break
+            current = np.where(moving, nxt, current)
+            nodes.append(current.copy())
+        idx = torch.as_tensor(np.stack(nodes, 1), device=start.device)   # (B, L), padded by repeats
+        polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
+        return resample_path(polyline, self.settings.num_points)
+
+    def walk(self, start: torch.Tensor, target: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Walk on the manifold from start to target along the learnt tangent field (d = 1).
+
+        Per step, for every query still walking: the learnt tangent H(q) at the current point,
+        normalised and oriented like the (oriented) learnt tangent of the training state q was
+        last projected from; a step of length ``step`` × ℓ along it to p; then the paper's
+        projection update from p's nearest training state a, q ← a + u uᵀ(p − a) with u the unit
+        learnt tangent at a (one iteration of §IV-C with α = 1), which keeps the walk on the
+        learnt manifold near the data despite the field's error.
+        A query stops when it comes within ℓ of its target, or when its distance to the target
+        grows again inside ``join_radius`` × ℓ (it passed its closest point), and is joined to
+        the target; one that has not stopped after ``step_cap`` × the longest demonstration's
+        length ends where it got, not converged.
+
+        Args:
+            start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
+
+        Returns:
+            ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken).
+        """
+        if self.model.d != 1:
+            raise ValueError(f"walk: expected a model with d = 1 (a curve), got d = {self.model.d}; "
+                             "use method='graph' or tm.geodesic")
+        st = self.settings
+        ell = self.model.mean_edge_length
+        h_len = st.step * ell
+        b = start.shape[0]
+        cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
+        # the loop runs ~100 steps on a few dozen states, where per-operation overhead is all
+        # the cost: it runs in numpy (~1 µs per operation against torch's ~3–5 µs) on the
+        # learnt field written out as a few fused operations
+        field_ = TangentField(self.model, torch.float64, "cpu")
+        centres_t = field_.centres.T.numpy().copy()                          # (D, K)
+        theta = field_.theta_rows.numpy()                                    # (K, D)
+        c_sq = (centres_t * centres_t).sum(0)
+        inv = -0.5 / float(field_.sigma) ** 2
+        anchors = self._anchors.numpy()
+        anchors_t = anchors.T.copy()
+        a_sq = (anchors * anchors).sum(-1)
+        dim = start.shape[1]
+        table = np.concatenate([anchors, self._anchor_tangents.numpy()], 1)  # (N, 2D)
+        demos = self._demo_ids
+        tiny = np.finfo(np.float64).tiny
+        q = start.detach().cpu().double().numpy()
+        goal = target.detach().cpu().double().numpy()
+        points = [q]
+        end = np.full(b, cap + 1)
+        prev = ((goal - q) ** 2).sum(-1)
+        ell2, join2 = ell * ell, (st.join_radius * ell) ** 2
+        active = prev > ell2
+        end[~active] = 0
+        j = (a_sq - 2.0 * (q @ anchors_t)).argmin(-1)
+        u, demo = table[j, dim:], demos[j]
+        step_prev = np.zeros_like(q)              # no previous step yet
+        demo_prev = demo
+        k = 0
+        for k in range(1, cap + 1):
+            f = np.exp((c_sq - 2.0 * (q @ centres_t) + (q * q).sum(-1, keepdims=True)) * inv)
+            h = f @ theta                                                     # H(q), (B, D)
+            # oriented like the tangent of q's anchor (the one q was last projected from) —
+            # unless that anchor is on another demonstration than the one before and points
+            # head-on back along the last step: a demonstration crossing this one the other
+            # way (Saeghe's loop); then the walk keeps its heading
+            sign = np.sign((h * u).sum(-1, keepdims=True))
+            back = np.sign((h * step_prev).sum(-1, keepdims=True))
+            cos = (u * step_prev).sum(-1, keepdims=True) / np.sqrt(
+                np.maximum((step_prev * step_prev).sum(-1, keepdims=True), tiny))
+            keep = (demo != demo_prev)[:, None] & (sign * back < 0) & (cos < -HEAD_ON)
+            sign = np.where(keep, back, sign)
+            h *= sign * (h_len / np.sqrt(np.maximum((h * h).sum(-1, keepdims=True), tiny)))
+            p = q + h
+            j = (a_sq - 2.0 * (p @ anchors_t)).argmin(-1)
+            au = table[j]
+            a, u = au[:, :dim], au[:, dim:]
+            demo_prev, demo = demo, demos[j]
+            p = a + u * ((p - a) * u).sum(-1, keepdims=True)                 # §IV-C from a
+            step_prev = p - q
+            q = np.where(active[:, None], p, q)
+            points.append(q)
+            rem = ((goal - q) ** 2).sum(-1)
+            stop = active & ((rem <= ell2) | ((rem > prev) & (rem <= join2)))
+            prev = rem
+            if stop.any():
+                end[stop] = k
+                active &= ~stop
+                if not active.any():
+                    break
+        converged = torch.as_tensor(end <= cap, device=start.device)
+        points = torch.as_tensor(np.stack(points, 1)).to(start)              # (B, k + 1, D)
+        q = points[:, -1]
+        last = torch.as_tensor(np.minimum(end, k), device=start.device)
+        steps = last.clone()
+        # join the converged walks to their targets; pad every walk by repeating its end
+        points = torch.cat([points, q[:, None]], 1)
+        last = last + converged.long()
+        points[converged, last[converged]] = target[converged]           # the exact target
+        pick = torch.minimum(torch.arange(points.shape[1], device=start.device)[None],
+                             last[:, None])                                 # (B, L)
+        polyline = points.gather(1, pick[..., None].expand(-1, -1, start.shape[1]))
+        return resample_path(polyline, st.num_points), converged, steps
+
+    def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
+        """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:
+        ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error)."""
+        with torch.no_grad():
+            field_ = TangentField(self.model, start.dtype, start.device)
+            if self.settings.method == "walk":
+                path, converged, iterations = self.walk(start, goal)
+            elif self.settings.max_iter > 0:
+                initial = self.graph_paths(start, goal)
+                path, converged, iterations = optimise_in_trust_region(field_, initial,
+                                                                       self.settings)
+            else:
+                path = self.graph_paths(start, goal)
+                converged = torch.ones(len(start), dtype=torch.bool, device=start.device)
+                iterations = torch.zeros(len(start), dtype=torch.long, device=start.device)
+            r = segment_residuals(field_, path)
+            seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2)).clamp_min(
+                torch.finfo(path.dtype).tiny)
+            error = (r.pow(2).sum((1, 2)) / seg2).sqrt()
+        return path, converged, iterations, error
+
+    # ------------------------------------------------------------------ public
+    def from_start(self, start, goal) -> Generation:
+        """Motions from new starts: project each start, then the on-manifold path to the goal.
+
+        Args:
+            start: (B, D) new starts (off the manifold, typically); goal: (B, D) or (D,) goals
+                on the manifold (the demonstrations' end).
+        """
+        start = check_states("start", start, self.model.dim)
+        goal = self._broadcast("goal", goal, start)
+        proj = self._project(start)
+        path, converged, iterations, error = self.geodesics(proj.q, goal)
+        trajectory = torch.cat([start[:, None], path], 1)
+        return Generation(trajectory, path, proj.q, proj.distance, converged & proj.converged,
+                          iterations, error, path_length(trajectory))
+
+    def to_goal(self, start, goal) -> Generation:
+        """Motions to new goals: the on-manifold path from the start to each goal's projection,
+        then on to the goal.
+
+        Args:
+            start: (B, D) or (D,) starts on the manifold; goal: (B, D) new goals.
+        """
+        goal = check_states("goal", goal, self.model.dim)
+        start = self._broadcast("start", start, goal)
+        proj = self._project(goal)
+        path, converged, iterations, error = self.geodesics(start, proj.q)
+        trajectory = torch.cat([path, goal[:, None]], 1)
+        return Generation(trajectory, path, proj.q, proj.distance, converged & proj.converged,
+                          iterations, error, path_length(trajectory))
+
+    def _project(self, q: torch.Tensor):
+        # from the nearest training state, as the paper does; the re-anchoring that makes
+        # tm.project idempotent is not needed for a one-off start and doubles its cost
+        return projection(self.model, q, nearest_anchor(self.model, q),
+                          max_iter=self.settings.projection_iter,
+                          tol=self.settings.projection_tol * self.model.mean_edge_length)
+
+    def _broadcast(self, name: str, x, like: torch.Tensor) -> torch.Tensor:
+        """One (D,) state for every query, or (B, D) states matching ``like``."""
+        if isinstance(x, torch.Tensor) and x.dim() == 1:
+            x = x.to(like)[None].expand(like.shape[0], -1).contiguous()
+        return check_states(name, x, self.model.dim, like=like,
+                            like_name="goal" if name == "start" else "start")
+
+
+__all__ = ["DemonstrationPlanner", "Generation", "GenerationSettings"]

@@ -1,0 +1,146 @@
+"""Skills given by demonstrations rather than by an oracle (§VIII).
+
+A demonstration skill is a small set of S recorded motions, each N_s samples of a position in
+task space; the position itself is the state (D = m = 2 for LASA, 3 for pick_place), so there is
+no robot and no oracle. Its :meth:`DemonstrationSkill.dataset` is a :class:`SkillData` whose
+trajectory ids make the neighbourhood graph link consecutive samples of one demonstration
+(§VIII-C), so ``tm.fit_manifold(skill.dataset(), d=1, num_kernels=5)`` learns the paper's model.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .._checks import as_float_tensor, check_finite
+from .skill import SkillData
+
+
+def resample_by_arc_length(demo: np.ndarray, num_points: int) -> np.ndarray:
+    """Points evenly spaced by arc length along one demonstration, ends kept exactly.
+
+    Recorded motions slow down near the goal, so samples evenly spaced in time crowd there; even
+    spacing in arc length gives the neighbourhood graph evenly spaced neighbours instead.
+
+    Args:
+        demo: (N, D) samples of one motion; num_points: N' >= 2.
+
+    Returns:
+        (N', D).
+    """
+    seg = np.linalg.norm(np.diff(demo, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    if cum[-1] == 0:
+        return np.repeat(demo[:1], num_points, axis=0)
+    s = np.linspace(0.0, cum[-1], num_points)
+    out = np.stack([np.interp(s, cum, demo[:, k]) for k in range(demo.shape[1])], axis=1)
+    out[0], out[-1] = demo[0], demo[-1]
+    return out
+
+
+class DemonstrationSkill:
+    """A skill learnt from demonstrated motions (LASA shapes, pick_place).
+
+    Args:
+        demonstrations: (S, N, D) S demonstrations of N samples each (positions).
+        name: skill name.
+        dt: sampling period of the demonstrations (seconds), for the baselines' time limits.
+        meta: how the demonstrations were made (source, generator settings).
+
+    Attributes:
+        demonstrations: (S, N, D) float64.
+        dt: sampling period.
+        name: skill name.
+    """
+
+    def __init__(self, demonstrations, name: str = "demonstrations", dt: float = 0.01,
+                 meta: dict | None = None):
+        demos = as_float_tensor("demonstrations", demonstrations, dtype=torch.float64)
+        if demos.dim() != 3 or demos.shape[0] < 1 or demos.shape[1] < 2 or demos.shape[2] < 2:
+            raise ValueError(f"demonstrations: expected shape (S, N, D) with S >= 1, N >= 2, "
+                             f"D >= 2, got {tuple(demos.shape)}")
+        check_finite("demonstrations", demos)
+        if not dt > 0:
+            raise ValueError(f"dt: expected a positive sampling period, got {dt!r}")
+        self.demonstrations = demos
+        self.name = name
+        self.dt = float(dt)
+        self.meta = dict(meta or {})
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def dim(self) -> int:
+        """D, the state (= task) dimension."""
+        return self.demonstrations.shape[-1]
+
+    @property
+    def task_dim(self) -> int:
+        """m = D: the state is the task-space position."""
+        return self.dim
+
+    @property
+    def num_demonstrations(self) -> int:
+        return self.demonstrations.shape[0]
+
+    @property
+    def starts(self) -> torch.Tensor:
+        """(S, D) the first sample of each demonstration."""
+        return self.demonstrations[:, 0]
+
+    @property
+    def goal(self) -> torch.Tensor:
+        """(D,) the demonstrations' mean end point (the attractor)."""
+        return self.demonstrations[:, -1].mean(0)
+
+    @property
+    def extent(self) -> float:
+        """The largest side of the demonstrations' bounding box: the length scale that
+        perturbations, tolerances and shape scores are measured in."""
+        flat = self.demonstrations.reshape(-1, self.dim)
+        return float((flat.max(0).values - flat.min(0).values).max())
+
+    def task(self, q) -> torch.Tensor:
+        """The identity task map: (B, D) -> (B, D)."""
+        return as_float_tensor("q", q)
+
+    # ------------------------------------------------------------------ data
+    def resampled(self, per_demo: int | None = None) -> torch.Tensor:
+        """(S, N', D): each demonstration resampled to N' points evenly spaced by arc length
+        (the recorded samples when per_demo is None)."""
+        if per_demo is None:
+            return self.demonstrations.clone()
+        if not isinstance(per_demo, int) or per_demo < 2:
+            raise ValueError(f"per_demo: expected an integer >= 2, got {per_demo!r}")
+        demos = self.demonstrations.numpy()
+        return torch.as_tensor(np.stack([resample_by_arc_length(d, per_demo) for d in demos]))
+
+    def dataset(self, n: int | None = None, seed: int = 0, *, per_demo: int | None = None,
+                **_ignored) -> SkillData:
+        """The demonstrations as training data, one trajectory id per demonstration.
+
+        Args:
+            n: total points wanted (split evenly: n // S per demonstration), or None.
+            seed: unused (the resampling is deterministic); accepted like :meth:`Skill.dataset`.
+            per_demo: points per demonstration (instead of n); None with n None: every sample.
+
+        Returns:
+            SkillData with q = x the (S·N', D) positions, traj (S·N',) the demonstration index,
+            cost zeros.
+        """
+        if n is not None and per_demo is not None:
+            raise ValueError("n: give n (total points) or per_demo, not both")
+        if n is not None:
+            if not isinstance(n, int) or n < 2 * self.num_demonstrations:
+                raise ValueError(f"n: expected an integer >= {2 * self.num_demonstrations} "
+                                 f"(2 per demonstration), got {n!r}")
+            per_demo = n // self.num_demonstrations
+        demos = self.resampled(per_demo)
+        s, t, d = demos.shape
+        q = demos.reshape(s * t, d)
+        traj = torch.arange(s).repeat_interleave(t)
+        return SkillData(q=q, x=q.clone(), traj=traj, cost=torch.zeros(s * t, dtype=q.dtype),
+                         skill=self.name, meta={**self.meta, "kind": "demonstrations",
+                                                "per_demo": t, "demonstrations": s})
+
+    def __repr__(self) -> str:
+        s, n, d = self.demonstrations.shape
+        return f"DemonstrationSkill(name={self.name!r}, demonstrations={s}, samples={n}, D={d})"

@@ -57,6 +57,21 @@ def table(rows: list[dict], cols: list[str]) -> str:
     return "\n".join(lines)
 
 
+def report(name: str, rows: list[dict], columns: list[str], out: Path, figures: dict | None = None,
+           verdict: list[str] = (), log=print) -> None:
+    """The end of every experiment: print the table and the verdict lines, write
+    ``out/<name>.json`` and the figures (file name -> figure) beside it, say what was written."""
+    figures = figures or {}
+    log(table(rows, columns))
+    for line in verdict:
+        log(line)
+    write_json(out / f"{name}.json", rows)
+    for fname, fig in figures.items():
+        save_figure(fig, out / fname)
+    log(f"wrote {out / (name + '.json')}"
+        + (f" and {', '.join(sorted(figures))}" if figures else ""))
+
+
 class Timer:
     """``with Timer() as t: ...``; ``t.seconds`` afterwards."""
 

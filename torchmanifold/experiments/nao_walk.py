@@ -55,7 +55,7 @@ from ..planning.obstacles import ObstacleSettings, Sphere, apply, manifold_ik, p
 from ..planning.trajectory import resample_path
 from ..robots.nao import stability_margin
 from ..skills.nao import POINTS_PER_PHASE, STABILITY_MARGIN, NaoWalk, StepPlan, step_plans
-from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from ._common import Timer, report, results_dir, setup_threads
 
 NAME = "nao_walk"
 LEGS = {"left": "l_sole", "right": "r_sole"}
@@ -287,13 +287,7 @@ def main(quick: bool = False, legs=None, steps: int | None = None, train_steps: 
         rows.append(row)
         if figures_on:
             figs.update(figures(leg, extra))
-    log(table(rows, COLUMNS))
-    for line in verdict(rows):
-        log(line)
-    write_json(out / f"{NAME}.json", rows)
-    for fname, fig in figs.items():
-        save_figure(fig, out / fname)
-    log(f"wrote {out / (NAME + '.json')}" + (f" and {', '.join(sorted(figs))}" if figs else ""))
+    report(NAME, rows, COLUMNS, out, figs, verdict(rows), log)
     return rows
 
 

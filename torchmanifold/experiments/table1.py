@@ -56,7 +56,7 @@ from dataclasses import asdict, dataclass, replace
 
 import torch
 
-from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from ._common import Timer, report, results_dir, setup_threads
 from .geodesic_accuracy import query_states
 
 NAME = "table1"
@@ -343,13 +343,7 @@ def main(quick: bool = False, robots=None, trials: int | None = None, size: floa
         rows += robot_rows
         if figures:
             figs[f"{NAME}_{name}.png"] = trajectory_figure(setup, skill, sample)
-    log(table(rows, COLUMNS))
-    for line in verdict(rows):
-        log(line)
-    write_json(out / f"{NAME}.json", rows)
-    for fname, fig in figs.items():
-        save_figure(fig, out / fname)
-    log(f"wrote {out / (NAME + '.json')}" + (f" and {', '.join(sorted(figs))}" if figs else ""))
+    report(NAME, rows, COLUMNS, out, figs, verdict(rows), log)
     return rows
 
 

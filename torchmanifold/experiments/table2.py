@@ -45,7 +45,7 @@ from ..planning.geodesic import geodesic
 from .._ops import nearest
 from ..planning.projection import projection
 from ..skills.nao import STABILITY_MARGIN, NaoBalance
-from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from ._common import Timer, report, results_dir, setup_threads
 
 NAME = "table2"
 TRIALS, QUICK_TRIALS = 50, 6
@@ -107,6 +107,17 @@ def _counts(stable: torch.Tensor) -> dict:
     return {"stable": int(stable.sum()), "unstable": int((~stable).sum())}
 
 
+def _scored(skill, q: torch.Tensor, gen: torch.Generator) -> dict:
+    """RMSE (rad) of poses q (B, J) against the oracle's poses for their own swing-foot
+    positions (mean, median, max over the ones the oracle solves), and their stability counts."""
+    ref = skill.solve(skill.task(q).detach(), generator=gen, warn_ties=False, discard=False)
+    err = (q[ref.ok] - ref.q[ref.ok]).pow(2).mean(-1).sqrt()
+    stats = {k: (float(getattr(err, k)()) if len(err) else math.nan)
+             for k in ("mean", "median", "max")}
+    return {"rmse": stats["mean"], "rmse_median": stats["median"], "rmse_max": stats["max"],
+            **_counts(skill.stable(q)), "oracle_solved": int(ref.ok.sum())}
+
+
 def run(trials: int, train_points: int, kernel_grid=KERNEL_GRID, seed: int = 0, log=print):
     """The rows of Table II and what the figure needs."""
     skill = NaoBalance()
@@ -136,26 +147,14 @@ def run(trials: int, train_points: int, kernel_grid=KERNEL_GRID, seed: int = 0, 
     with Timer() as pt:
         proj = projection(model, q_rand)
     q_proj = proj.q
-    ref = skill.solve(skill.task(q_proj).detach(), generator=gen, warn_ties=False, discard=False)
-    err = (q_proj[ref.ok] - ref.q[ref.ok]).pow(2).mean(-1).sqrt()
     rows.append({"case": "projection", "trials": trials, "time_s": pt.seconds / trials,
-                 "rmse": float(err.mean()) if len(err) else math.nan,
-                 "rmse_median": float(err.median()) if len(err) else math.nan,
-                 "rmse_max": float(err.max()) if len(err) else math.nan,
-                 **_counts(skill.stable(q_proj)), "oracle_solved": int(ref.ok.sum()),
-                 "converged": int(proj.converged.sum()),
+                 **_scored(skill, q_proj, gen), "converged": int(proj.converged.sum()),
                  "extrapolation": int(proj.extrapolation.sum())})
     # the same projections cut at the edge of the data's support
     with Timer() as st:
         q_sup, cut = supported_projection(model, q_rand)
-    ref2 = skill.solve(skill.task(q_sup).detach(), generator=gen, warn_ties=False, discard=False)
-    err2 = (q_sup[ref2.ok] - ref2.q[ref2.ok]).pow(2).mean(-1).sqrt()
     rows.append({"case": "projection_in_support", "trials": trials, "time_s": st.seconds / trials,
-                 "rmse": float(err2.mean()) if len(err2) else math.nan,
-                 "rmse_median": float(err2.median()) if len(err2) else math.nan,
-                 "rmse_max": float(err2.max()) if len(err2) else math.nan,
-                 **_counts(skill.stable(q_sup)), "oracle_solved": int(ref2.ok.sum()),
-                 "cut": int(cut.sum())})
+                 **_scored(skill, q_sup, gen), "cut": int(cut.sum())})
     # geodesics through the projected poses, each to the next
     nxt = torch.roll(q_proj, -1, 0)
     with Timer() as gt:
@@ -212,13 +211,8 @@ def main(quick: bool = False, trials: int | None = None, train_points: int = TRA
         r["settings"] = {**r["settings"], "quick": quick}
     s = rows[0]["settings"]
     log(f"balance manifold: N={s['train_points']}, d={s['d']}, K={s['num_kernels']} (by CV)")
-    log(table(rows, COLUMNS))
-    for line in verdict(rows):
-        log(line)
-    write_json(out / f"{NAME}.json", rows)
-    if figures:
-        save_figure(figure(extra), out / f"{NAME}_poses.png")
-    log(f"wrote {out / (NAME + '.json')}" + (f" and {NAME}_poses.png" if figures else ""))
+    report(NAME, rows, COLUMNS, out, {f"{NAME}_poses.png": figure(extra)} if figures else None,
+           verdict(rows), log)
     return rows
 
 

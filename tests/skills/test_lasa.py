@@ -4,7 +4,8 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.skills.demonstrations import DemonstrationSkill, resample_by_arc_length
+from torchmanifold.planning.trajectory import resample_path
+from torchmanifold.skills.demonstrations import DemonstrationSkill
 from torchmanifold.skills.lasa import shapes
 
 
@@ -40,7 +41,7 @@ def test_dataset_has_temporal_ids_and_even_spacing():
 
 def test_resample_keeps_ends_and_lies_on_polyline():
     demo = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
-    out = resample_by_arc_length(demo, 4)
+    out = resample_path(torch.as_tensor(demo)[None], 4)[0].numpy()
     assert np.allclose(out, [[0, 0], [1, 0], [1, 1], [1, 2]])
 
 

@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from ._common import Timer, report, results_dir, setup_threads
 
 NAME = "geodesic_accuracy"
 CASES = ("interpolation", "extrapolation")
@@ -346,13 +346,9 @@ def main(quick: bool = False, skills=None, num_points: int = 20, out=None) -> li
         rows += skill_rows
         if name.startswith("arm3"):
             figures[f"{NAME}_paths_{name}.png"] = paths_figure(name, samples)
-    print(table(rows, COLUMNS))
-    write_json(out / f"{NAME}.json", rows)
     figures[f"{NAME}_rmse.png"] = rmse_figure(rows)
     figures[f"{NAME}_time.png"] = time_figure(rows)
-    for fname, fig in figures.items():
-        save_figure(fig, out / fname)
-    print(f"wrote {out / (NAME + '.json')} and {', '.join(sorted(figures))}")
+    report(NAME, rows, COLUMNS, out, figures)
     return rows
 
 

@@ -41,7 +41,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ._common import Timer, results_dir, save_figure, setup_threads, table, write_json
+from ._common import Timer, report, results_dir, setup_threads
 from .geodesic_accuracy import waypoint_rmse
 
 NAME = "obstacles"
@@ -234,11 +234,7 @@ def main(quick: bool = False, skills=None, out=None) -> list[dict]:
         figures[f"{NAME}_{name}.png"] = obstacle_figure(
             model, res, task, free_task, shapes=[sphere], max_paths=5,
             title=f"{name}: constrained geodesics around spheres (points mode, Algorithm 2)")
-    print(table(rows, COLUMNS))
-    write_json(out / f"{NAME}.json", rows)
-    for fname, fig in figures.items():
-        save_figure(fig, out / fname)
-    print(f"wrote {out / (NAME + '.json')} and {', '.join(sorted(figures))}")
+    report(NAME, rows, COLUMNS, out, figures)
     return rows
 
 

@@ -8,33 +8,11 @@ trajectory ids make the neighbourhood graph link consecutive samples of one demo
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from .._checks import as_float_tensor, check_finite
+from .._paths import resample_path
 from .skill import SkillData
-
-
-def resample_by_arc_length(demo: np.ndarray, num_points: int) -> np.ndarray:
-    """Points evenly spaced by arc length along one demonstration, ends kept exactly.
-
-    Recorded motions slow down near the goal, so samples evenly spaced in time crowd there; even
-    spacing in arc length gives the neighbourhood graph evenly spaced neighbours instead.
-
-    Args:
-        demo: (N, D) samples of one motion; num_points: N' >= 2.
-
-    Returns:
-        (N', D).
-    """
-    seg = np.linalg.norm(np.diff(demo, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    if cum[-1] == 0:
-        return np.repeat(demo[:1], num_points, axis=0)
-    s = np.linspace(0.0, cum[-1], num_points)
-    out = np.stack([np.interp(s, cum, demo[:, k]) for k in range(demo.shape[1])], axis=1)
-    out[0], out[-1] = demo[0], demo[-1]
-    return out
 
 
 class DemonstrationSkill:
@@ -110,8 +88,9 @@ class DemonstrationSkill:
             return self.demonstrations.clone()
         if not isinstance(per_demo, int) or per_demo < 2:
             raise ValueError(f"per_demo: expected an integer >= 2, got {per_demo!r}")
-        demos = self.demonstrations.numpy()
-        return torch.as_tensor(np.stack([resample_by_arc_length(d, per_demo) for d in demos]))
+        # evenly by arc length: recorded motions slow down near the goal, so samples evenly
+        # spaced in time crowd there, and the graph wants evenly spaced neighbours
+        return resample_path(self.demonstrations, per_demo)
 
     def dataset(self, n: int | None = None, seed: int = 0, *, per_demo: int | None = None,
                 **_ignored) -> SkillData:

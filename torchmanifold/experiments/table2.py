@@ -41,8 +41,7 @@ import torch
 
 from ..manifold.dimension import select_dimension
 from ..manifold.fit import fit_manifold, prepare_graph
-from ..planning.geodesic import geodesic
-from .._ops import nearest
+from ..planning.geodesic import geodesic, waypoint_support
 from ..planning.projection import projection
 from ..skills.nao import STABILITY_MARGIN, NaoBalance
 from ._common import Timer, report, results_dir, setup_threads
@@ -94,10 +93,8 @@ def supported_projection(model, q: torch.Tensor, radius: float = 2.0, num_points
     waypoint within ``radius`` ℓ of a training state (the manifold is only learnt there).
     """
     res = projection(model, q, num_points=num_points)
-    b, t, dim = res.path.shape
-    dist, _ = nearest(res.path.reshape(b * t, dim), model.anchors.to(q))
-    inside = dist.reshape(b, t) <= radius * model.mean_edge_length
-    out = ~inside
+    b, t, _ = res.path.shape
+    out = waypoint_support(model, res.path, model.mean_edge_length) > radius
     first_out = torch.where(out.any(1), out.double().argmax(1), torch.full((b,), t))
     last = (first_out - 1).clamp_min(0)
     return res.path[torch.arange(b), last], out.any(1)

@@ -537,11 +537,16 @@ def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> floa
     return ell
 
 
-def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
-    """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
+def waypoint_support(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
+    """(B, T, D) -> (B, T) each waypoint's distance to its nearest anchor, in units of ℓ."""
     b, t, dim = path.shape
     dist, _ = nearest(path.reshape(b * t, dim), model.anchors.to(path))
-    return dist.reshape(b, t).amax(-1) / ell
+    return dist.reshape(b, t) / ell
+
+
+def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
+    """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
+    return waypoint_support(model, path, ell).amax(-1)
 
 
 def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import torch
 
+from .robot import relative_pose
+
 __all__ = ["SOLES", "sole_polygon", "in_frame", "stance_com", "support_margin",
            "stability_margin", "static_stability"]
 
@@ -59,18 +61,7 @@ def in_frame(robot, q: torch.Tensor, names, stance: str) -> dict[str, torch.Tens
     """
     names = list(names)
     frames = robot.link_frames(q, [stance, *names])
-    ts = frames[stance]
-    rt = ts[:, :3, :3].transpose(-1, -2)
-    out = {}
-    for n in names:
-        t = frames[n]
-        r = rt @ t[:, :3, :3]
-        p = (rt @ (t[:, :3, 3] - ts[:, :3, 3]).unsqueeze(-1)).squeeze(-1)
-        top = torch.cat([r, p.unsqueeze(-1)], -1)
-        bottom = torch.zeros_like(t[:, 3:, :])
-        bottom[..., 3] = 1.0
-        out[n] = torch.cat([top, bottom], -2)
-    return out
+    return {n: relative_pose(frames[n], frames[stance]) for n in names}
 
 
 def stance_com(robot, q: torch.Tensor, stance: str) -> torch.Tensor:

@@ -55,6 +55,18 @@ _SUPPORTED = _MOVABLE + ("fixed",)
 # pure helpers
 # ----------------------------------------------------------------------------------------------
 
+def relative_pose(T: torch.Tensor, Tr: torch.Tensor) -> torch.Tensor:
+    """Poses T (..., B, 4, 4) expressed in the frame whose pose (in the same frame as T) is
+    Tr (B, 4, 4): Tr⁻¹ T, with the rigid inverse written out (differentiable)."""
+    Rt = Tr[:, :3, :3].transpose(-1, -2)
+    R = Rt @ T[..., :3, :3]
+    p = (Rt @ (T[..., :3, 3] - Tr[:, :3, 3]).unsqueeze(-1)).squeeze(-1)
+    top = torch.cat([R, p.unsqueeze(-1)], dim=-1)
+    bottom = torch.zeros_like(T[..., 3:, :])
+    bottom[..., 3] = 1.0
+    return torch.cat([top, bottom], dim=-2)
+
+
 def rpy(R) -> torch.Tensor:
     """Roll, pitch, yaw of rotation matrices (ZYX convention: R = Rz(yaw) Ry(pitch) Rx(roll)).
 
@@ -657,15 +669,7 @@ class Robot:
 
     def _relative(self, T: torch.Tensor, Tr: torch.Tensor | None) -> torch.Tensor:
         """Express (..., B, 4, 4) world poses T in the root frame whose world pose is Tr (B, 4, 4)."""
-        if Tr is None:
-            return T
-        Rt = Tr[:, :3, :3].transpose(-1, -2)
-        R = Rt @ T[..., :3, :3]
-        p = (Rt @ (T[..., :3, 3] - Tr[:, :3, 3]).unsqueeze(-1)).squeeze(-1)
-        top = torch.cat([R, p.unsqueeze(-1)], dim=-1)
-        bottom = torch.zeros_like(T[..., 3:, :])
-        bottom[..., 3] = 1.0
-        return torch.cat([top, bottom], dim=-2)
+        return T if Tr is None else relative_pose(T, Tr)
 
     def _root_pose(self, t: _Tensors, Tk: torch.Tensor) -> torch.Tensor | None:
         return None if self._root_is_base else self._frames_world(t, Tk, self._root_idx)

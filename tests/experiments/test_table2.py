@@ -28,7 +28,7 @@ def test_small_run(tmp_path):
     rows = table2.main(trials=4, train_points=80, out=tmp_path, log=lambda *a: None)
     saved = json.loads((tmp_path / "table2.json").read_text())
     assert [r["case"] for r in saved] == ["oracle", "random", "projection",
-                                          "projection_in_support", "geodesic"]
+                                          "projection_unbounded", "geodesic"]
     for r in saved:
         for key in ("case", "trials", "time_s", "rmse", "stable", "unstable"):
             assert key in r
@@ -38,5 +38,6 @@ def test_small_run(tmp_path):
     assert by["geodesic"]["stable"] + by["geodesic"]["unstable"] == 4 * table2.WAYPOINTS
     assert by["projection"]["rmse"] < 0.1
     assert by["projection"]["stable"] >= 2
-    assert by["projection_in_support"]["rmse"] < 0.1
+    assert by["projection_unbounded"]["rmse"] < 0.2
+    assert 0 <= by["projection"]["bounded"] <= 4
     assert (tmp_path / "table2_poses.png").stat().st_size > 0

@@ -115,3 +115,38 @@ def test_kuka_projection_is_idempotent_and_matches_the_oracle():
     data = skill.dataset(100, seed=0, progress=False)
     model = tm.fit_manifold(data, d=3, num_kernels=20, seed=0)
     _check_idempotent_and_on_the_oracle(model, skill, _noisy(data.q, 30), min_scored=25)
+
+
+def test_anchor_spacing_is_the_median_nearest_neighbour_distance():
+    from torchmanifold.planning.projection import anchor_spacing
+
+    model, _ = plane_model()
+    d = torch.cdist(model.anchors, model.anchors)
+    d.fill_diagonal_(float("inf"))
+    expected = float(d.min(1).values.median())
+    assert anchor_spacing(model) == pytest.approx(expected)
+    assert anchor_spacing(model, chunk=7) == pytest.approx(expected)
+
+
+def test_bound_holds_the_projection_to_the_data(sphere_model):
+    from torchmanifold.planning.projection import anchor_spacing
+
+    # the model knows the cap z > 0.2; the closest sphere point of the first query is at
+    # z = −0.6, far beyond it, the second's inside it
+    far = torch.tensor([[0.8, 0.0, -0.6], [0.3, 0.2, 0.93]], dtype=torch.float64)
+    q = far * 1.2
+    free = tm.projection(sphere_model, q, num_points=16)
+    held = tm.projection(sphere_model, q, num_points=16, bound=1.0)
+    assert held.bounded.tolist() == [True, False]
+    assert free.bounded is None
+    # in the data: the same closest point; beyond it: a point of the path towards it, on the
+    # sphere and within one spacing of a training state
+    assert torch.allclose(held.q[1], free.q[1])
+    gap = torch.cdist(held.q[:1], sphere_model.anchors).min()
+    assert float(gap) <= anchor_spacing(sphere_model) + 1e-12
+    assert abs(float(held.q[0].norm()) - 1.0) < 1e-2
+    assert float(held.q[0, 2]) > 0.1 and float(free.q[0, 2]) < -0.3
+    assert any(torch.allclose(held.q[0], w) for w in free.path[0])
+    assert torch.allclose(held.distance, (q - held.q).norm(dim=-1))
+    with pytest.raises(ValueError, match="bound"):
+        tm.projection(sphere_model, q, bound=0.0)

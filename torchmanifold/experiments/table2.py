@@ -10,14 +10,17 @@ smallest held-out error at that d). Then, over ``trials`` trials:
   ``time_s`` per target (all targets batched); stable/unstable count the converged ones (the
   paper's † — unreachable targets are not counted);
 - ``random``: poses uniform within the joint limits (Fig. 26's grey skeletons);
-- ``projection``: each random pose projected onto the learnt manifold (:func:`tm.projection`,
-  batched; ``time_s`` per pose); ``rmse``: the root mean square joint error (rad) of each
-  projection against the oracle's pose for the projection's own swing-foot position, averaged
-  over the projections the oracle solves;
-- ``projection_in_support``: the same, with each projection's on-manifold path from its
-  nearest training state cut at the last waypoint within 2 ℓ of a training state
-  (:func:`supported_projection`): random poses are far from the data, and their closest
-  points on the learnt manifold mostly lie beyond it, where the model extrapolates;
+- ``projection``: each random pose projected onto the learnt manifold *within the data's
+  support* (:func:`tm.projection` with ``bound=SUPPORT_BOUND``, batched; ``time_s`` per pose):
+  random poses are far from the data, and their closest points on the learnt manifold mostly lie
+  beyond it, where the model extrapolates (the balance manifold is only known where the oracle's
+  poses are), so the on-manifold path from the nearest training state towards the closest point
+  is cut at its last waypoint within one training-state spacing (the poses' median
+  nearest-neighbour distance) of a training pose; ``rmse``: the root mean square joint error
+  (rad) of each projection against the oracle's pose for the projection's own swing-foot
+  position, averaged over the projections the oracle solves;
+- ``projection_unbounded``: the same with the plain closest point of the learnt manifold
+  (:func:`tm.projection`'s default), extrapolation included;
 - ``geodesic``: the geodesics (10 waypoints) from each projected pose to the next (Fig. 27's
   motion through the poses); ``time_s`` per geodesic; stable/unstable count *waypoints*, and
   ``paths_stable`` the geodesics whose every waypoint is stable.
@@ -41,7 +44,7 @@ import torch
 
 from ..manifold.dimension import select_dimension
 from ..manifold.fit import fit_manifold, prepare_graph
-from ..planning.geodesic import geodesic, waypoint_support
+from ..planning.geodesic import geodesic
 from ..planning.projection import projection
 from ..skills.nao import STABILITY_MARGIN, NaoBalance
 from ._common import Timer, report, results_dir, setup_threads
@@ -51,6 +54,8 @@ TRIALS, QUICK_TRIALS = 50, 6
 TRAIN_POINTS = 500
 KERNEL_GRID = (10, 20, 40)
 WAYPOINTS = 10
+SUPPORT_BOUND = 1.0          # training-state spacings (see the module docstring)
+PROJECTION_POINTS = 16       # waypoints of the projection's path: where the bound cuts it
 COLUMNS = ["case", "trials", "time_s", "rmse", "stable", "unstable"]
 
 
@@ -82,22 +87,6 @@ def random_poses(robot, n: int, generator: torch.Generator) -> torch.Tensor:
     """(n, J) uniform within the joint limits."""
     lo, hi = robot.lower.double(), robot.upper.double()
     return lo + torch.rand(n, robot.dof, generator=generator, dtype=torch.float64) * (hi - lo)
-
-
-def supported_projection(model, q: torch.Tensor, radius: float = 2.0, num_points: int = 16):
-    """Projections kept within the data's support: (B, D) -> ((B, D) states, (B,) bool cut).
-
-    :func:`tm.projection` returns the closest state on the learnt manifold, which for a pose far
-    from the data (a random one) often lies many ℓ beyond every training state, where the model
-    extrapolates. Its on-manifold path from the nearest training state is cut at the last
-    waypoint within ``radius`` ℓ of a training state (the manifold is only learnt there).
-    """
-    res = projection(model, q, num_points=num_points)
-    b, t, _ = res.path.shape
-    out = waypoint_support(model, res.path, model.mean_edge_length) > radius
-    first_out = torch.where(out.any(1), out.double().argmax(1), torch.full((b,), t))
-    last = (first_out - 1).clamp_min(0)
-    return res.path[torch.arange(b), last], out.any(1)
 
 
 def _counts(stable: torch.Tensor) -> dict:
@@ -140,18 +129,19 @@ def run(trials: int, train_points: int, kernel_grid=KERNEL_GRID, seed: int = 0, 
     q_rand = random_poses(robot, trials, gen)
     rows.append({"case": "random", "trials": trials, "time_s": None, "rmse": None,
                  **_counts(skill.stable(q_rand))})
-    # their projections onto the learnt manifold, scored against the oracle at their task point
+    # their projections onto the learnt manifold within the data's support, scored against
+    # the oracle at their task point; then the unbounded closest points
     with Timer() as pt:
-        proj = projection(model, q_rand)
+        proj = projection(model, q_rand, num_points=PROJECTION_POINTS, bound=SUPPORT_BOUND)
     q_proj = proj.q
     rows.append({"case": "projection", "trials": trials, "time_s": pt.seconds / trials,
                  **_scored(skill, q_proj, gen), "converged": int(proj.converged.sum()),
-                 "extrapolation": int(proj.extrapolation.sum())})
-    # the same projections cut at the edge of the data's support
-    with Timer() as st:
-        q_sup, cut = supported_projection(model, q_rand)
-    rows.append({"case": "projection_in_support", "trials": trials, "time_s": st.seconds / trials,
-                 **_scored(skill, q_sup, gen), "cut": int(cut.sum())})
+                 "bounded": int(proj.bounded.sum()), "bound": SUPPORT_BOUND})
+    with Timer() as ut:
+        free = projection(model, q_rand)
+    rows.append({"case": "projection_unbounded", "trials": trials, "time_s": ut.seconds / trials,
+                 **_scored(skill, free.q, gen), "converged": int(free.converged.sum()),
+                 "extrapolation": int(free.extrapolation.sum())})
     # geodesics through the projected poses, each to the next
     nxt = torch.roll(q_proj, -1, 0)
     with Timer() as gt:
@@ -182,13 +172,15 @@ def verdict(rows: list[dict]) -> list[str]:
     p, g, r = by["projection"], by["geodesic"], by["random"]
     ps = p["stable"] / p["trials"]
     gs = g["stable"] / (g["stable"] + g["unstable"])
-    lines = [f"projections stable {ps:.0%} (target >= 90%, paper 47/50), rmse {p['rmse']:.4f} rad "
-             f"(median {p['rmse_median']:.4f}; target <= 0.01, paper 0.01); "
-             f"{p['extrapolation']} of {p['trials']} lie beyond 2 ℓ of the data"]
-    if "projection_in_support" in by:
-        s = by["projection_in_support"]
-        lines.append(f"projections cut at the data's support: rmse {s['rmse']:.4f} rad "
-                     f"(median {s['rmse_median']:.4f}), stable {s['stable']}/{s['trials']}")
+    lines = [f"projections (within {p['bound']:g} training-state spacing of the data) stable "
+             f"{ps:.0%} (target >= 90%, paper 47/50), rmse {p['rmse']:.4f} rad "
+             f"(median {p['rmse_median']:.4f}; target <= 0.01, paper 0.01); {p['bounded']} of "
+             f"{p['trials']} held at the data's support"]
+    if "projection_unbounded" in by:
+        u = by["projection_unbounded"]
+        lines.append(f"unbounded closest points: rmse {u['rmse']:.4f} rad (median "
+                     f"{u['rmse_median']:.4f}), stable {u['stable']}/{u['trials']}; "
+                     f"{u['extrapolation']} lie beyond 2 ℓ of the data")
     return lines + [
         f"geodesic waypoints stable {gs:.0%} (target >= 84%, paper 42/50)",
         f"random poses unstable {r['unstable']}/{r['trials']} (paper 50/50)"]

@@ -14,6 +14,12 @@ the path is kept on the manifold the way geodesics are (:mod:`.geodesic`): per i
 
 At convergence q − q' is normal to the manifold at q' (a closest point), and the path from the
 start to q' lies on the manifold. The manifold distance is ||q − q'||.
+
+The learnt manifold is only known near its training states: for a state far from the data (a
+random pose) the closest point of the learnt manifold often lies beyond them, where the model
+extrapolates. ``bound`` holds the projection to the data's support: the path from the start
+is cut at its last waypoint within ``bound`` × the training states' spacing (their median
+nearest-neighbour distance) of a training state, and that waypoint is the projection.
 """
 from __future__ import annotations
 
@@ -26,7 +32,8 @@ from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField, tangent_frames
-from .geodesic import length_step, manifold_step, straight_line, support_distance
+from .geodesic import (length_step, manifold_step, straight_line, support_distance,
+                       waypoint_support)
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
 
@@ -43,6 +50,9 @@ class ProjectionSettings:
             None: 1e-9 (float64), 1e-5 (float32).
         support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
             distance) from every training state.
+        bound: None (the closest point of the learnt manifold, wherever it is), or hold the
+            projection within this many training-state spacings (:func:`anchor_spacing`) of a
+            training state (see the module docstring); more ``num_points`` place the cut finer.
     """
 
     num_points: int = 6
@@ -50,6 +60,7 @@ class ProjectionSettings:
     max_iter: int = 100
     tol: float | None = None
     support_radius: float = 2.0
+    bound: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.num_points, int) or self.num_points < 2:
@@ -63,6 +74,8 @@ class ProjectionSettings:
         if not self.support_radius > 0:
             raise ValueError(f"support_radius: expected a positive number, "
                              f"got {self.support_radius!r}")
+        if self.bound is not None and not self.bound > 0:
+            raise ValueError(f"bound: expected None or a positive number, got {self.bound!r}")
 
 
 @dataclass
@@ -79,6 +92,8 @@ class ProjectionResult:
         extrapolation: (B,) bool, support_distance > settings.support_radius: the projection
             lies beyond the data, where the model is not to be trusted.
         settings: the settings used.
+        bounded: (B,) bool, the path was cut at the data's support (``settings.bound``); None
+            without a bound.
     """
 
     q: torch.Tensor
@@ -90,12 +105,48 @@ class ProjectionResult:
     support_distance: torch.Tensor
     extrapolation: torch.Tensor
     settings: ProjectionSettings = field(default_factory=ProjectionSettings)
+    bounded: torch.Tensor | None = None
 
 
 def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
     """The nearest training state of each query. q: (B, D) -> (B, D)."""
     anchors = model.anchors.to(q)
     return anchors[nearest(q, anchors)[1]]
+
+
+def anchor_spacing(model: TangentSpaceModel, chunk: int = 2048) -> float:
+    """The training states' spacing: the median distance from each to its nearest other one."""
+    anchors = model.anchors.detach()
+    if anchors.shape[0] < 2:
+        raise ValueError("model: the spacing of its training states needs at least two of them")
+    dist = []
+    for i in range(0, anchors.shape[0], chunk):
+        d2 = torch.cdist(anchors[i:i + chunk], anchors)
+        d2[torch.arange(d2.shape[0]), torch.arange(i, i + d2.shape[0])] = math.inf   # not itself
+        dist.append(d2.min(-1).values)
+    return float(torch.cat(dist).median())
+
+
+def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cut paths from on-manifold starts at their last waypoint within ``radius`` × the
+    training states' spacing of one of them, repeating it to the end.
+
+    Args:
+        path: (B, T, D) paths whose first waypoint is a training state (or near one).
+
+    Returns:
+        ((B, T, D) cut paths, (B,) bool: cut).
+    """
+    b, t, _ = path.shape
+    gap = waypoint_support(model, path, anchor_spacing(model))              # (B, T)
+    out = gap > radius
+    out[:, 0] = False                                                      # the start is kept
+    cut = out.any(1)
+    last = torch.where(cut, out.to(torch.int8).argmax(1) - 1, torch.full_like(cut, t - 1,
+                                                                        dtype=torch.long))
+    keep = torch.minimum(torch.arange(t, device=path.device)[None], last[:, None])   # (B, T)
+    return path.gather(1, keep[..., None].expand_as(path)), cut
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -202,14 +253,18 @@ def projection(model: TangentSpaceModel, q, start=None, *,
         else:
             start = check_states("start", start, model.dim, like=q, like_name="q")
             path, converged, iterations = project_paths(field_, q, start, settings)
+        bounded = None
+        if settings.bound is not None:
+            path, bounded = hold_to_support(model, path, settings.bound)
         out = path[:, -1]
         ell = model.mean_edge_length
         support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0
                    else torch.full_like(out[:, 0], math.nan))
     return ProjectionResult(q=out, distance=(q - out).norm(dim=-1), converged=converged,
                             iterations=iterations, start=start, path=path,
-                            support_distance=support, extrapolation=support > settings.support_radius,
-                            settings=settings)
+                            support_distance=support,
+                            extrapolation=support > settings.support_radius, settings=settings,
+                            bounded=bounded)
 
 
 def project(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:
@@ -233,5 +288,6 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     return nearest(q, model.centres.to(q))[0]
 
 
-__all__ = ["ProjectionResult", "ProjectionSettings", "centre_distance", "manifold_distance",
-           "nearest_anchor", "project", "project_paths", "projection"]
+__all__ = ["ProjectionResult", "ProjectionSettings", "anchor_spacing", "centre_distance",
+           "hold_to_support", "manifold_distance", "nearest_anchor", "project", "project_paths",
+           "projection"]

@@ -55,6 +55,26 @@ def test_walk_reaches_the_goal_like_the_demonstrations(angle):
     assert gen.manifold_error.max() < 0.3                       # the segments follow the field
 
 
+def test_walk_projects_starts_from_their_nearest_training_state(snake):
+    """The walk's start projection is §IV-C's update from the nearest training state, one
+    iteration: on that state's tangent line, and close to the iterated tm.projection."""
+    skill, data, model = snake
+    planner = DemonstrationPlanner(model, data)
+    starts = square(skill, 0.02)
+    gen = planner.from_start(starts, skill.goal)
+    a = model.anchors[torch.cdist(starts, model.anchors).argmin(1)]
+    u = model(a).detach()[..., 0]
+    u = u / u.norm(dim=1, keepdim=True)
+    off = gen.projected - a
+    assert torch.allclose(off, u * (off * u).sum(1, keepdim=True), atol=1e-12)   # on the line
+    assert torch.allclose(gen.projection_distance, (starts - gen.projected).norm(dim=1))
+    full = tm.projection(model, starts, start=a).q
+    assert float((full - gen.projected).norm(dim=1).max()) < 0.2 * model.mean_edge_length
+    # the replay planner keeps the iterated projection
+    graph = DemonstrationPlanner(model, data, method="graph").from_start(starts, skill.goal)
+    assert float((graph.projected - full).norm(dim=1).max()) < 1e-3 * model.mean_edge_length
+
+
 def test_walk_follows_a_winding_shape(snake):
     """Snake winds away from its goal and back twice: a straight shortcut (what Algorithm 1's
     goal-directed steps and the geodesic's length term pull towards) is far from it, the walk

@@ -1,9 +1,9 @@
 """Generating motions from a manifold learnt from demonstrations (§VIII-D, Figs. 29–31).
 
-A new start is first projected onto the manifold (:func:`~.projection.projection`, from its
-nearest training state); the motion runs from the start to its projection (the reactive return
-of Fig. 5) and on along the manifold from the projection to the goal. A new goal is projected
-likewise: the motion runs on the manifold from the start to the goal's projection, and a last
+A new start is first projected onto the manifold from its nearest training state (§IV-C; for
+the walk one iteration, see ``DemonstrationPlanner._project``); the motion runs from the start
+to its projection (the reactive return of Fig. 5) and on along the manifold from the
+projection to the goal. A new goal is projected likewise: the motion runs on the manifold from the start to the goal's projection, and a last
 segment leaves the manifold to the goal itself.
 
 How the on-manifold part is generated (``GenerationSettings.method``):
@@ -343,15 +343,24 @@ class DemonstrationPlanner:
         # the cost: it runs in numpy (~1 µs per operation against torch's ~3–5 µs) on the
         # learnt field written out as a few fused operations
         field_ = TangentField(self.model, torch.float64, "cpu")
-        centres_t = field_.centres.T.numpy().copy()                          # (D, K)
-        theta = field_.theta_rows.numpy()                                    # (K, D)
-        c_sq = (centres_t * centres_t).sum(0)
-        inv = -0.5 / float(field_.sigma) ** 2
-        anchors = self._anchors.numpy()
-        anchors_t = anchors.T.copy()
-        a_sq = (anchors * anchors).sum(-1)
         dim = start.shape[1]
-        table = np.concatenate([anchors, self._anchor_tangents.numpy()], 1)  # (N, 2D)
+        anchors = self._anchors.numpy()
+        # H(q) up to a positive factor per query, which the normalisation below removes: with m
+        # the centres' mean, exp(−||q − c_k||²/2σ²) ∝ exp(q·w_k + b_k), w_k = (c_k − m)/σ²,
+        # b_k = −(m·(c_k − m) + ||c_k − m||²/2)/σ²; shifted by the largest exponent at q's
+        # anchor a (q is within a step of it), so that it neither overflows nor underflows far
+        # from the centres — the bias b − max_k(a·w_k + b_k) is a column block of the anchor table
+        centres = field_.centres.numpy()
+        sigma2 = float(field_.sigma) ** 2
+        rel = centres - centres.mean(0)
+        feat_w = (rel.T / sigma2).copy()                                     # (D, K)
+        feat_b = -(centres.mean(0) @ rel.T + 0.5 * (rel * rel).sum(-1)) / sigma2
+        z_a = anchors @ feat_w + feat_b                                      # (N, K)
+        bias = feat_b - z_a.max(-1, keepdims=True)
+        theta = field_.theta_rows.numpy()                                    # (K, D)
+        search_w = (-2.0 * anchors.T).copy()                                 # nearest anchor:
+        a_sq = (anchors * anchors).sum(-1)                                   # argmin ||a||² − 2a·p
+        table = np.concatenate([anchors, self._anchor_tangents.numpy(), bias], 1)  # (N, 2D + K)
         demos = self._demo_ids
         tiny = np.finfo(np.float64).tiny
         q = start.detach().cpu().double().numpy()
@@ -362,42 +371,45 @@ class DemonstrationPlanner:
         ell2, join2 = ell * ell, (st.join_radius * ell) ** 2
         active = prev > ell2
         end[~active] = 0
-        j = (a_sq - 2.0 * (q @ anchors_t)).argmin(-1)
-        u, demo = table[j, dim:], demos[j]
+        j = (q @ search_w + a_sq).argmin(-1)
+        u, shift, demo = table[j, dim:2 * dim], table[j, 2 * dim:], demos[j]
         step_prev = np.zeros_like(q)              # no previous step yet
         demo_prev = demo
+        ones = np.ones(dim)                       # row sums as matvecs: cheaper than .sum(-1)
         k = 0
         for k in range(1, cap + 1):
-            f = np.exp((c_sq - 2.0 * (q @ centres_t) + (q * q).sum(-1, keepdims=True)) * inv)
-            h = f @ theta                                                     # H(q), (B, D)
+            h = np.exp(q @ feat_w + shift) @ theta                           # ∝ H(q), (B, D)
             # oriented like the tangent of q's anchor (the one q was last projected from) —
             # unless that anchor is on another demonstration than the one before and points
             # head-on back along the last step: a demonstration crossing this one the other
             # way (Saeghe's loop); then the walk keeps its heading
-            sign = np.sign((h * u).sum(-1, keepdims=True))
-            back = np.sign((h * step_prev).sum(-1, keepdims=True))
-            cos = (u * step_prev).sum(-1, keepdims=True) / np.sqrt(
-                np.maximum((step_prev * step_prev).sum(-1, keepdims=True), tiny))
-            keep = (demo != demo_prev)[:, None] & (sign * back < 0) & (cos < -HEAD_ON)
-            sign = np.where(keep, back, sign)
-            h *= sign * (h_len / np.sqrt(np.maximum((h * h).sum(-1, keepdims=True), tiny)))
+            along = (h * u) @ ones
+            changed = demo != demo_prev
+            if changed.any():
+                back = (h * step_prev) @ ones
+                size = np.sqrt((step_prev * step_prev) @ ones)
+                head_on = (u * step_prev) @ ones < -HEAD_ON * size
+                along = np.where(changed & (along * back < 0) & head_on, back, along)
+            h *= np.copysign(h_len / np.sqrt(np.maximum((h * h) @ ones, tiny)), along)[:, None]
             p = q + h
-            j = (a_sq - 2.0 * (p @ anchors_t)).argmin(-1)
-            au = table[j]
-            a, u = au[:, :dim], au[:, dim:]
+            j = (p @ search_w + a_sq).argmin(-1)
+            row = table[j]
+            a, u, shift = row[:, :dim], row[:, dim:2 * dim], row[:, 2 * dim:]
             demo_prev, demo = demo, demos[j]
-            p = a + u * ((p - a) * u).sum(-1, keepdims=True)                 # §IV-C from a
+            p = a + u * (((p - a) * u) @ ones)[:, None]                     # §IV-C from a
             step_prev = p - q
-            q = np.where(active[:, None], p, q)
+            q = p if active.all() else np.where(active[:, None], p, q)
             points.append(q)
-            rem = ((goal - q) ** 2).sum(-1)
-            stop = active & ((rem <= ell2) | ((rem > prev) & (rem <= join2)))
+            rem = ((goal - q) ** 2) @ ones
+            near = rem <= join2                   # the stop rules only apply near the target
+            if near.any():
+                stop = active & ((rem <= ell2) | ((rem > prev) & near))
+                if stop.any():
+                    end[stop] = k
+                    active &= ~stop
+                    if not active.any():
+                        break
             prev = rem
-            if stop.any():
-                end[stop] = k
-                active &= ~stop
-                if not active.any():
-                    break
         converged = torch.as_tensor(end <= cap, device=start.device)
         points = torch.as_tensor(np.stack(points, 1)).to(start)              # (B, k + 1, D)
         q = points[:, -1]
@@ -443,10 +455,10 @@ class DemonstrationPlanner:
         """
         start = check_states("start", start, self.model.dim)
         goal = self._broadcast("goal", goal, start)
-        proj = self._project(start)
-        path, converged, iterations, error = self.geodesics(proj.q, goal)
+        projected, distance, proj_ok = self._project(start)
+        path, converged, iterations, error = self.geodesics(projected, goal)
         trajectory = torch.cat([start[:, None], path], 1)
-        return Generation(trajectory, path, proj.q, proj.distance, converged & proj.converged,
+        return Generation(trajectory, path, projected, distance, converged & proj_ok,
                           iterations, error, path_length(trajectory))
 
     def to_goal(self, start, goal) -> Generation:
@@ -458,18 +470,39 @@ class DemonstrationPlanner:
         """
         goal = check_states("goal", goal, self.model.dim)
         start = self._broadcast("start", start, goal)
-        proj = self._project(goal)
-        path, converged, iterations, error = self.geodesics(start, proj.q)
+        projected, distance, proj_ok = self._project(goal)
+        path, converged, iterations, error = self.geodesics(start, projected)
         trajectory = torch.cat([path, goal[:, None]], 1)
-        return Generation(trajectory, path, proj.q, proj.distance, converged & proj.converged,
+        return Generation(trajectory, path, projected, distance, converged & proj_ok,
                           iterations, error, path_length(trajectory))
 
-    def _project(self, q: torch.Tensor):
-        # from the nearest training state, as the paper does; the re-anchoring that makes
-        # tm.project idempotent is not needed for a one-off start and doubles its cost
-        return projection(self.model, q, nearest_anchor(self.model, q),
+    def _project(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """New starts (goals) onto the manifold: ((B, D) projections, (B,) distances, (B,)
+        converged).
+
+        ``"walk"``: the way the walk projects after every step — from the nearest training
+        state a, q' = a + u uᵀ(q − a) with u the unit learnt tangent at a (§IV-C, one iteration,
+        α = 1); the walk's own re-projections then keep it on the manifold. This costs a few
+        operations where the iterated :func:`~.projection.projection` takes 3–10 iterations of
+        its path solver (~1 ms each on a LASA batch of 18: as long as the whole walk). On the
+        Table IV queries (≤ 2 % of the extent off a demonstration) the two differ by less than
+        ℓ in 60 of the 62 sets of starts or goals, by 2.7 ℓ at most (Trapezoid's large goal
+        changes), ℓ being about 1 % of a demonstration's length. ``"graph"``:
+        :func:`~.projection.projection` from the nearest training state, as the paper does (the
+        re-anchoring that makes ``tm.project`` idempotent is not needed for a one-off start and
+        doubles its cost).
+        """
+        if self.settings.method == "walk":
+            anchors = self._anchors.to(q)
+            j = nearest(q, anchors)[1]
+            a, u = anchors[j], self._anchor_tangents.to(q)[j]
+            out = a + u * row_dot(q - a, u)[:, None]
+            return out, (q - out).norm(dim=-1), torch.ones(len(q), dtype=torch.bool,
+                                                          device=q.device)
+        proj = projection(self.model, q, nearest_anchor(self.model, q),
                           max_iter=self.settings.projection_iter,
                           tol=self.settings.projection_tol * self.model.mean_edge_length)
+        return proj.q, proj.distance, proj.converged
 
     def _broadcast(self, name: str, x, like: torch.Tensor) -> torch.Tensor:
         """One (D,) state for every query, or (B, D) states matching ``like``."""

@@ -47,6 +47,16 @@ def test_rows_and_counts(angle_rows):
 def test_bad_dataset_name(tmp_path):
     with pytest.raises(ValueError, match="datasets: unknown data set 'lasa:Nope'"):
         table4.main(datasets=["lasa:Nope"], out=tmp_path, figures=False)
+    with pytest.raises(ValueError, match="kernels: expected None or an integer >= 2"):
+        table4.main(datasets=["lasa:Angle"], out=tmp_path, figures=False, kernels=1)
+
+
+def test_kernels_override(tmp_path):
+    rows = table4.main(datasets=["lasa:Angle"], out=tmp_path, figures=False, kernels=5,
+                       log=lambda *a: None)
+    assert {r["settings"]["kernels"] for r in rows} == {5}
+    # Angle's single bend is within reach of 5 kernels
+    assert table4.overall(rows)["manifold"]["percent"] >= 90
 
 
 @pytest.mark.slow

@@ -27,7 +27,10 @@ Methods (:data:`._lfd.METHODS`), K per data set by :func:`._lfd.kernels_for` (5 
   ``dmp``.
 
     python -m torchmanifold.experiments.table4 [--quick] [--datasets lasa:Angle pick_place ...]
-        [--out DIR] [--no-figures]
+        [--kernels K] [--out DIR] [--no-figures]
+
+``--kernels 5`` runs every data set at the paper's K = 5 (the default keeps 20 on LASA, see
+:func:`._lfd.kernels_for`).
 
 Writes results/table4.json (rows: dataset, change, size, method, success, failure, shape_score,
 end_error, trajectories, generation_time_s, d, settings) and figures table4_pick_place.png
@@ -50,9 +53,11 @@ CELLS = [(c, s) for c in ("start", "goal") for s in ("small", "large")]
 COLUMNS = ["dataset", "change", "size", "method", "success", "failure", "shape_score"]
 
 
-def run_dataset(name: str, seed: int = 0, log=print) -> tuple[list[dict], dict]:
-    """Rows of one data set and the motions for the figures."""
-    prep = prepare(name, seed=seed)
+def run_dataset(name: str, seed: int = 0, log=print, kernels: int | None = None
+                ) -> tuple[list[dict], dict]:
+    """Rows of one data set and the motions for the figures (K: ``kernels``, or
+    :func:`._lfd.kernels_for` when None)."""
+    prep = prepare(name, kernels=kernels, seed=seed)
     rows, motions = [], {}
     for change, size in CELLS:
         starts, goals = queries(prep, change, size)
@@ -201,13 +206,15 @@ def lasa_figure(results: dict):
 
 
 def main(quick: bool = False, datasets=None, seed: int = 0, out=None, figures: bool = True,
-         log=print) -> list[dict]:
+         log=print, kernels: int | None = None) -> list[dict]:
     setup_threads()
     names = check_datasets(datasets if datasets is not None else (QUICK if quick else None))
+    if kernels is not None and (not isinstance(kernels, int) or kernels < 2):
+        raise ValueError(f"kernels: expected None or an integer >= 2, got {kernels!r}")
     out = results_dir(out)
     rows, results = [], {}
     for n in names:
-        r, res = run_dataset(n, seed, log)
+        r, res = run_dataset(n, seed, log, kernels)
         rows += r
         results[n] = res
         for row in r:
@@ -240,5 +247,9 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")
     parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--kernels", type=int, default=None,
+                        help="K of the manifold and gmr on every data set (default: 5 on "
+                             "pick_place, 20 on LASA)")
     args = parser.parse_args()
-    main(args.quick, args.datasets, args.seed, args.out, not args.no_figures)
+    main(args.quick, args.datasets, args.seed, args.out, not args.no_figures,
+         kernels=args.kernels)

@@ -121,9 +121,10 @@ def anchor_spacing(model: TangentSpaceModel, chunk: int = 2048) -> float:
         raise ValueError("model: the spacing of its training states needs at least two of them")
     dist = []
     for i in range(0, anchors.shape[0], chunk):
-        d2 = torch.cdist(anchors[i:i + chunk], anchors)
-        d2[torch.arange(d2.shape[0]), torch.arange(i, i + d2.shape[0])] = math.inf   # not itself
-        dist.append(d2.min(-1).values)
+        block = torch.cdist(anchors[i:i + chunk], anchors)
+        rows = torch.arange(block.shape[0])
+        block[rows, rows + i] = math.inf                                     # not itself
+        dist.append(block.min(-1).values)
     return float(torch.cat(dist).median())
 
 

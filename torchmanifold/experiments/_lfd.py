@@ -57,8 +57,8 @@ def kernels_for(name: str) -> int:
     """K of both the manifold and GMM/GMR on a data set: the paper's 5 on pick_place; 20 on the
     LASA shapes, whose winding curves a field of 5 kernels cannot follow (on Snake its learnt
     tangent is off the demonstrations' direction by > 55° at 10 % of the training states, by
-    > 12° with 20), and the walk stalled at their sharp turns (an earlier version: 73 % success
-    over Table IV at K = 5, 97 % at K = 20)."""
+    > 12° with 20), and the walk stalls at their sharp turns: over Table IV 887 of 1188 motions
+    (74.7 %) succeed with K = 5 on every data set (``table4 --kernels 5``), 1186 with these K."""
     return LASA_KERNELS if name.startswith("lasa:") else KERNELS
 
 

@@ -125,7 +125,9 @@ def test_anchor_spacing_is_the_median_nearest_neighbour_distance():
     d.fill_diagonal_(float("inf"))
     expected = float(d.min(1).values.median())
     assert anchor_spacing(model) == pytest.approx(expected)
-    assert anchor_spacing(model, chunk=7) == pytest.approx(expected)
+    assert anchor_spacing(model) == pytest.approx(expected)            # cached
+    model.anchors.mul_(2.0)                    # new anchors in place: the cache sees it
+    assert anchor_spacing(model) == pytest.approx(2.0 * expected)
 
 
 def test_bound_holds_the_projection_to_the_data(sphere_model):

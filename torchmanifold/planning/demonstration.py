@@ -3,8 +3,8 @@
 A new start is first projected onto the manifold from its nearest training state (§IV-C; for
 the walk one iteration, see ``DemonstrationPlanner._project``); the motion runs from the start
 to its projection (the reactive return of Fig. 5) and on along the manifold from the
-projection to the goal. A new goal is projected likewise: the motion runs on the manifold from the start to the goal's projection, and a last
-segment leaves the manifold to the goal itself.
+projection to the goal. A new goal is projected likewise: the motion runs on the manifold from
+the start to the goal's projection, and a last segment leaves the manifold to the goal itself.
 
 How the on-manifold part is generated (``GenerationSettings.method``):
 
@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -61,7 +62,7 @@ from .._ops import nearest, row_dot
 from ..manifold.graph import neighbourhood_graph
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField, tangent_frames
-from .geodesic import length_step, manifold_step, segment_residuals
+from .geodesic import length_step, manifold_error, manifold_step
 from .projection import nearest_anchor, projection
 from .trajectory import path_length, resample_path
 
@@ -252,22 +253,14 @@ class DemonstrationPlanner:
             raise ValueError("data: expected the training data the model was fitted on "
                              f"(states equal to model.anchors {tuple(model.anchors.shape)})")
         self.model = model
-        graph = neighbourhood_graph(q, k=self.settings.neighbours, radius=self.settings.radius,
-                                    traj=data.traj)
-        e = graph.edges.numpy()
-        w = np.linalg.norm(q.numpy()[e[:, 1]] - q.numpy()[e[:, 0]], axis=1)
-        traj = torch.as_tensor(data.traj).numpy()
-        w = np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * self.settings.cross_weight)
-        n = len(q)
-        self._adjacency = coo_matrix((np.concatenate([w, w]),
-                                      (np.concatenate([e[:, 0], e[:, 1]]),
-                                       np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
+        self._traj = torch.as_tensor(data.traj)
         self._anchors = q
         # the learnt tangent at every training state, oriented along its demonstration's motion
         # (the state ORIENT_WINDOW samples later − the one as many earlier, in data.traj order,
         # within the demonstration: one sample each way is fooled by the little hooks some
         # recordings start with): d = 1 tangents have no sign of their own
-        traj_t = torch.as_tensor(data.traj)
+        traj_t = self._traj
+        n = len(q)
         i = torch.arange(n)
         succ, pred = i.clone(), i.clone()
         for _ in range(ORIENT_WINDOW):
@@ -284,6 +277,47 @@ class DemonstrationPlanner:
         self._demo_ids = ids.numpy()
         self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
                               .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
+
+    @cached_property
+    def _adjacency(self):
+        """(N, N) sparse link lengths of the replay graph (temporal links along each
+        demonstration, knn or radius links between them × ``cross_weight``); built on first
+        use — the walk never needs it."""
+        q, st = self._anchors, self.settings
+        graph = neighbourhood_graph(q, k=st.neighbours, radius=st.radius, traj=self._traj)
+        e = graph.edges.numpy()
+        w = np.linalg.norm(q.numpy()[e[:, 1]] - q.numpy()[e[:, 0]], axis=1)
+        traj = self._traj.numpy()
+        w = np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * st.cross_weight)
+        n = len(q)
+        return coo_matrix((np.concatenate([w, w]),
+                           (np.concatenate([e[:, 0], e[:, 1]]),
+                            np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
+
+    @cached_property
+    def _walk_tables(self) -> tuple[np.ndarray, ...]:
+        """What the walk needs of the model, computed once:
+        (feat_w (D, K), theta (K, D), search_w (D, N), a_sq (N,), table (N, 2D + K)).
+
+        H(q) up to a positive factor per query, which the walk's normalisation removes: with m
+        the centres' mean, exp(−||q − c_k||²/2σ²) ∝ exp(q·w_k + b_k), w_k = (c_k − m)/σ²,
+        b_k = −(m·(c_k − m) + ||c_k − m||²/2)/σ²; shifted by the largest exponent at q's anchor
+        a (q is within a step of it), so that it neither overflows nor underflows far from the
+        centres — the bias b − max_k(a·w_k + b_k) is a column block of the anchor table
+        [a, u, bias].
+        The nearest anchor of p is argmin ||a||² − 2a·p = argmin (p @ search_w + a_sq).
+        """
+        field_ = TangentField(self.model, torch.float64, "cpu")
+        anchors = self._anchors.numpy()
+        centres = field_.centres.numpy()
+        sigma2 = float(field_.sigma) ** 2
+        rel = centres - centres.mean(0)
+        feat_w = (rel.T / sigma2).copy()
+        feat_b = -(centres.mean(0) @ rel.T + 0.5 * (rel * rel).sum(-1)) / sigma2
+        bias = feat_b - (anchors @ feat_w + feat_b).max(-1, keepdims=True)
+        table = np.concatenate([anchors, self._anchor_tangents.numpy(), bias], 1)
+        return (feat_w, field_.theta_rows.numpy(), (-2.0 * anchors.T).copy(),
+                (anchors * anchors).sum(-1), table)
 
     # ------------------------------------------------------------------ pieces
     def graph_paths(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
@@ -342,25 +376,8 @@ class DemonstrationPlanner:
         # the loop runs ~100 steps on a few dozen states, where per-operation overhead is all
         # the cost: it runs in numpy (~1 µs per operation against torch's ~3–5 µs) on the
         # learnt field written out as a few fused operations
-        field_ = TangentField(self.model, torch.float64, "cpu")
+        feat_w, theta, search_w, a_sq, table = self._walk_tables
         dim = start.shape[1]
-        anchors = self._anchors.numpy()
-        # H(q) up to a positive factor per query, which the normalisation below removes: with m
-        # the centres' mean, exp(−||q − c_k||²/2σ²) ∝ exp(q·w_k + b_k), w_k = (c_k − m)/σ²,
-        # b_k = −(m·(c_k − m) + ||c_k − m||²/2)/σ²; shifted by the largest exponent at q's
-        # anchor a (q is within a step of it), so that it neither overflows nor underflows far
-        # from the centres — the bias b − max_k(a·w_k + b_k) is a column block of the anchor table
-        centres = field_.centres.numpy()
-        sigma2 = float(field_.sigma) ** 2
-        rel = centres - centres.mean(0)
-        feat_w = (rel.T / sigma2).copy()                                     # (D, K)
-        feat_b = -(centres.mean(0) @ rel.T + 0.5 * (rel * rel).sum(-1)) / sigma2
-        z_a = anchors @ feat_w + feat_b                                      # (N, K)
-        bias = feat_b - z_a.max(-1, keepdims=True)
-        theta = field_.theta_rows.numpy()                                    # (K, D)
-        search_w = (-2.0 * anchors.T).copy()                                 # nearest anchor:
-        a_sq = (anchors * anchors).sum(-1)                                   # argmin ||a||² − 2a·p
-        table = np.concatenate([anchors, self._anchor_tangents.numpy(), bias], 1)  # (N, 2D + K)
         demos = self._demo_ids
         tiny = np.finfo(np.float64).tiny
         q = start.detach().cpu().double().numpy()
@@ -439,10 +456,7 @@ class DemonstrationPlanner:
                 path = self.graph_paths(start, goal)
                 converged = torch.ones(len(start), dtype=torch.bool, device=start.device)
                 iterations = torch.zeros(len(start), dtype=torch.long, device=start.device)
-            r = segment_residuals(field_, path)
-            seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2)).clamp_min(
-                torch.finfo(path.dtype).tiny)
-            error = (r.pow(2).sum((1, 2)) / seg2).sqrt()
+            error = manifold_error(field_, path)
         return path, converged, iterations, error
 
     # ------------------------------------------------------------------ public

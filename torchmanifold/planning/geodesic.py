@@ -349,6 +349,16 @@ def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
     return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 
+
+def manifold_error(model, path: torch.Tensor) -> torch.Tensor:
+    """The share of a path's segments off the learnt tangent spaces:
+    sqrt(Σ ||(I − P(q̄))Δ||² / Σ ||Δ||²) over its segments; 0 for a path of one point.
+    (B, T, D) -> (B,)."""
+    r = segment_residuals(model, path)
+    seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
+    return torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
+        torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
+
 def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
 
@@ -613,10 +623,7 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         path[trivial] = initial[trivial]
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
-        r = segment_residuals(field, path)
-        seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
-        error = torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
-            torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
+        error = manifold_error(field, path)
         support = support_distance(model, path, ell)
     result = GeodesicResult(path=path, length=path_length(path), converged=converged,
                             iterations=iterations, manifold_error=error, support_distance=support,
@@ -628,5 +635,5 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
 
 
 __all__ = ["GeodesicResult", "GeodesicSettings", "algorithm1", "block_tridiagonal", "geodesic",
-           "length_step", "manifold_step", "optimise_path", "segment_residuals",
+           "length_step", "manifold_error", "manifold_step", "optimise_path", "segment_residuals",
            "residual_jacobian", "straight_line", "support_distance"]

@@ -47,7 +47,7 @@ import torch
 from .._checks import FLOAT_DTYPES, as_float_tensor, check_finite
 from .._ops import row_dot
 from .frames import TangentField, tangent_bases, tangent_frames
-from .geodesic import (length_step, manifold_step, segment_residuals, straight_line,
+from .geodesic import (length_step, manifold_error, manifold_step, straight_line,
                        support_distance)
 from .trajectory import path_length
 
@@ -759,10 +759,7 @@ def apply(problem: ObstacleProblem, model, result, ell: float):
         else:
             min_clear = term.signed(inner, all_idx).amin(-1)
         clear = clear & ~endpoint_inside
-        r = segment_residuals(fld, path)
-        seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
-        error = torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
-            torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
+        error = manifold_error(fld, path)
         support = support_distance(model, path, ell)
     if bool(endpoint_inside.any()):
         warnings.warn(f"obstacles: {int(endpoint_inside.sum())} of {b} queries start or end "

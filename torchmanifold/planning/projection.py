@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import torch
+from scipy.spatial import cKDTree
 
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
@@ -114,18 +115,23 @@ def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
     return anchors[nearest(q, anchors)[1]]
 
 
-def anchor_spacing(model: TangentSpaceModel, chunk: int = 2048) -> float:
-    """The training states' spacing: the median distance from each to its nearest other one."""
+def anchor_spacing(model: TangentSpaceModel) -> float:
+    """The training states' spacing: the median distance from each to its nearest other one.
+
+    A k-d tree query (O(N log N)), cached on the model for its current anchors, so that a
+    bounded projection in a control loop does not search the anchors again every step.
+    """
     anchors = model.anchors.detach()
     if anchors.shape[0] < 2:
         raise ValueError("model: the spacing of its training states needs at least two of them")
-    dist = []
-    for i in range(0, anchors.shape[0], chunk):
-        block = torch.cdist(anchors[i:i + chunk], anchors)
-        rows = torch.arange(block.shape[0])
-        block[rows, rows + i] = math.inf                                     # not itself
-        dist.append(block.min(-1).values)
-    return float(torch.cat(dist).median())
+    key = (anchors.data_ptr(), anchors._version, tuple(anchors.shape))
+    cached = getattr(model, "_anchor_spacing_cache", None)
+    if cached is None or cached[0] != key:
+        points = anchors.cpu().double().numpy()
+        dist = cKDTree(points).query(points, k=2)[0][:, 1]          # the nearest other state
+        cached = (key, float(torch.from_numpy(dist).median()))      # the lower middle one
+        object.__setattr__(model, "_anchor_spacing_cache", cached)
+    return cached[1]
 
 
 def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float

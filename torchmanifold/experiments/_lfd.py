@@ -7,7 +7,7 @@ Per data set (a LASA shape or pick_place):
   ends at the goal, so the temporal chains already meet there and the tangent field is learnt
   from the motion directions alone (k-nearest-neighbour links between neighbouring
   demonstrations would teach it the *across-tube* directions: 30–40 % of a k = 1 graph's edges
-  here); d by cross-validation (:func:`tm.select_dimension`, inside ``fit_manifold(d="auto")``);
+  here); d by cross-validation (:func:`tm.select_dimension`, as ``fit_manifold(d="auto")`` does);
   K by :func:`kernels_for` (5 on pick_place as in the paper, 20 on LASA). Motions by
   :class:`~torchmanifold.planning.demonstration.DemonstrationPlanner` (see ``METHODS``):
   ``manifold`` is its walk along the learnt tangent field; ``graph`` is demonstration replay.
@@ -23,14 +23,16 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from ..baselines.dmp import DMPBaseline, DMPSettings
 from ..baselines.gmr import GMRBaseline, GMRSettings
-from ..manifold.fit import fit_manifold
+from ..manifold.dimension import select_dimension
+from ..manifold.fit import fit_manifold, prepare_graph
+from ..manifold.rbf import init_features
 from ..planning.demonstration import DemonstrationPlanner, GenerationSettings
 from ..planning.geodesic import geodesic
 from ..planning.projection import projection
@@ -100,11 +102,21 @@ class Prepared:
     graph_planner: DemonstrationPlanner      # demonstration replay through the graph
     graph_geodesic_planner: DemonstrationPlanner   # graph path + geodesic optimisation
     gmr: GMRBaseline               # at the manifold's K
-    gmr5: GMRBaseline              # at K = 5 (the same object where K = 5)
     dmp: DMPBaseline
     reference: np.ndarray          # (S, 100, D) demonstrations resampled for the shape score
     extent: float
     train_seconds: dict
+    seed: int = 0
+    _gmr5: GMRBaseline | None = field(default=None, repr=False)
+
+    @property
+    def gmr5(self) -> GMRBaseline:
+        """GMM/GMR at K = 5: ``gmr`` itself where K = 5, else fitted on first use (Table III
+        does not need it)."""
+        if self._gmr5 is None:
+            self._gmr5 = (self.gmr if self.gmr.settings.num_components == KERNELS else
+                          fit_gmr(self.skill, KERNELS, self.seed))
+        return self._gmr5
 
     @property
     def centre(self) -> np.ndarray:
@@ -114,6 +126,15 @@ class Prepared:
     @property
     def goal(self) -> np.ndarray:
         return self.skill.goal.numpy()
+
+
+def fit_gmr(skill, kernels: int, seed: int = 0) -> GMRBaseline:
+    """GMM/GMR with ``kernels`` components on the skill's demonstrations subsampled in time to
+    PER_DEMO samples, rolled out up to TIME_LIMIT × their duration."""
+    demos = time_subsample(skill.demonstrations.numpy(), PER_DEMO)
+    dt = skill.dt * (skill.demonstrations.shape[1] - 1) / (PER_DEMO - 1)
+    return GMRBaseline(demos, dt, GMRSettings(num_components=kernels, time_limit=TIME_LIMIT,
+                                              stop_tol=0.5 * END_TOL * skill.extent, seed=seed))
 
 
 def prepare(name: str, kernels: int | None = None, seed: int = 0,
@@ -129,31 +150,30 @@ def prepare(name: str, kernels: int | None = None, seed: int = 0,
     extent = skill.extent
     data = skill.dataset(per_demo=PER_DEMO)
     times = {}
+    # §III-D's cross-validation of d, timed apart from the fit at the chosen d (Table III)
     t0 = time.perf_counter()
-    auto = fit_manifold(data, d="auto", num_kernels=kernels, seed=seed, radius=1e-6 * extent)
+    states, graph = prepare_graph(data, radius=1e-6 * extent)
+    features = init_features(states, kernels, seed)
+    choice = select_dimension(states, graph, num_kernels=kernels, seed=seed, max_iter=300,
+                              features=features)            # as fit_manifold(d="auto") does
     times["manifold_cv"] = time.perf_counter() - t0
-    # Table III: training at the chosen d (what the paper times) and the planner's graph
+    # Table III: training at the chosen d (what the paper times) and the planner
     t0 = time.perf_counter()
-    model = fit_manifold(data, d=auto.d, num_kernels=kernels, seed=seed, radius=1e-6 * extent)
+    model = fit_manifold(data, d=choice.d, num_kernels=kernels, seed=seed, radius=1e-6 * extent)
     planner = DemonstrationPlanner(model, data, generation)
     times["manifold"] = time.perf_counter() - t0
-    model.meta["dimension"] = auto.meta["dimension"]
+    model.meta["dimension"] = choice.as_dict()
+    gmr = fit_gmr(skill, kernels, seed)
+    times["gmr"] = gmr.train_seconds
     demos = time_subsample(skill.demonstrations.numpy(), PER_DEMO)
     dt = skill.dt * (skill.demonstrations.shape[1] - 1) / (PER_DEMO - 1)
-    gmr = GMRBaseline(demos, dt, GMRSettings(num_components=kernels, time_limit=TIME_LIMIT,
-                                             stop_tol=0.5 * END_TOL * extent, seed=seed))
-    times["gmr"] = gmr.train_seconds
-    gmr5 = gmr if kernels == KERNELS else GMRBaseline(
-        demos, dt, GMRSettings(num_components=KERNELS, time_limit=TIME_LIMIT,
-                               stop_tol=0.5 * END_TOL * extent, seed=seed))
     dmp = DMPBaseline(demos[0], dt, DMPSettings(time_limit=TIME_LIMIT))
     times["dmp"] = dmp.train_seconds
     graph_planner = DemonstrationPlanner(model, data, generation, method="graph")
     graph_geodesic_planner = DemonstrationPlanner(model, data, generation, method="graph",
                                                   max_iter=50)
     return Prepared(name, skill, data, model, planner, graph_planner, graph_geodesic_planner,
-                    gmr, gmr5, dmp,
-                    skill.resampled(PER_DEMO).numpy(), extent, times)
+                    gmr, dmp, skill.resampled(PER_DEMO).numpy(), extent, times, seed)
 
 
 def queries(prep: Prepared, change: str, size: str) -> tuple[np.ndarray, np.ndarray]:

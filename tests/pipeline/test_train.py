@@ -83,6 +83,12 @@ def test_nao_skills_resolve():
         resolve_skill(_compose(["robot=kuka", "skill=nao_balance"]))
 
 
+def test_demonstration_skill_is_not_a_robot_skill():
+    cfg = _compose(["robot=nao", "skill.name=pick_place"])
+    with pytest.raises(PipelineConfigError, match=r"skill=pick_place is a set of demonstrations"):
+        resolve_skill(cfg)
+
+
 def test_unknown_skill_names():
     with pytest.raises(HydraException, match=r"skill/nonexistent"):
         _compose(["skill=nonexistent"])

@@ -55,6 +55,11 @@ def resolve_skill(cfg: DictConfig) -> Skill:
         skill = load_skill(name)
     except ValueError as exc:         # an unknown name: the registry lists the known ones
         raise PipelineConfigError(f"skill.name={name}: {exc}") from None
+    if not isinstance(skill, Skill):     # learnt from demonstrations: no robot, no oracle
+        raise PipelineConfigError(
+            f"skill={name} is a set of demonstrations ({type(skill).__name__}), not a robot "
+            f"skill train.py can solve; fit it with tm.fit_manifold(skill.dataset(), d=1) or "
+            f"run python -m torchmanifold.experiments.table4. Available pairs: {_known_pairs()}")
     if skill.robot.name != robot:
         raise PipelineConfigError(
             f"skill={name} runs on robot {skill.robot.name!r} but robot={robot} was chosen "

@@ -42,7 +42,7 @@ import torch
 
 from .._checks import check_matrix
 from ..robots import load_robot
-from ..robots.nao import in_frame, sole_polygon, stability_margin, stance_com
+from ..robots.nao import in_frame, sole_polygon, stance_com, static_stability
 from .oracle import OracleSettings, OracleSolution
 from .skill import Skill, SkillData
 
@@ -259,7 +259,7 @@ class NaoWalk(Skill):
     def stable(self, q: torch.Tensor, margin: float = STABILITY_MARGIN) -> torch.Tensor:
         """(B,) statically stable: single support (swing) or double support (shift)."""
         q = check_matrix("q", q, cols=self.dim)
-        return stability_margin(self.robot, q, self.stance, self.phase == "shift") >= margin
+        return static_stability(self.robot, q, margin, self.stance, self.phase == "shift")
 
     def steps(self, n_steps: int, seed: int = 0, cache_dir=None, progress: bool = False
               ) -> tuple[StepPlan, SkillData, SkillData]:
@@ -370,8 +370,8 @@ class NaoBalance(Skill):
     def stable(self, q: torch.Tensor, margin: float | None = None) -> torch.Tensor:
         """(B,) statically stable on the left foot."""
         q = check_matrix("q", q, cols=self.dim)
-        m = self.margin if margin is None else margin
-        return stability_margin(self.robot, q, self.stance) >= m
+        return static_stability(self.robot, q, self.margin if margin is None else margin,
+                                self.stance)
 
     def solve(self, x, generator=None, settings=None, warn_ties: bool = True,
               discard: bool = True) -> OracleSolution:

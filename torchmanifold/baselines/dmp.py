@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import as_float_tensor, check_finite
+from .._checks import as_float_tensor, check_finite, check_states
 
 
 @dataclass(frozen=True)
@@ -92,12 +92,7 @@ class DMPBaseline:
     def _states(self, name: str, x) -> np.ndarray:
         if x is None:
             return (self.start if name == "start" else self.goal)[None]
-        t = check_finite(name, as_float_tensor(name, x)).double().numpy()
-        if t.ndim == 1:
-            t = t[None]
-        if t.ndim != 2 or t.shape[1] != self.dim:
-            raise ValueError(f"{name}: expected shape (B, {self.dim}), got {t.shape}")
-        return t
+        return check_states(name, as_float_tensor(name, x).double(), self.dim).numpy()
 
 
 __all__ = ["DMPBaseline", "DMPRollout", "DMPSettings"]

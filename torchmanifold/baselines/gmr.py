@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import as_float_tensor, check_finite
+from .._checks import as_float_tensor, check_finite, check_states
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,7 @@ class GMRBaseline:
         return GMRRollout(traj, steps, reached, time.perf_counter() - started)
 
     def _states(self, name: str, x, rows: int | None = None) -> np.ndarray:
-        t = check_finite(name, as_float_tensor(name, x)).double().numpy()
-        if t.ndim == 1:
-            t = t[None]
-        if t.ndim != 2 or t.shape[1] != self.dim:
-            raise ValueError(f"{name}: expected shape (B, {self.dim}), got {t.shape}")
+        t = check_states(name, as_float_tensor(name, x).double(), self.dim).numpy()
         if rows is not None:
             if len(t) == 1:
                 t = np.repeat(t, rows, 0)

@@ -69,6 +69,13 @@ def all_datasets() -> list[str]:
     return [f"lasa:{s}" for s in shapes()] + ["pick_place"]
 
 
+def add_dataset_arguments(parser, quick: list[str]) -> None:
+    """The ``--quick`` and ``--datasets`` options of the demonstration experiments' CLIs."""
+    parser.add_argument("--quick", action="store_true", help=f"only {', '.join(quick)}")
+    parser.add_argument("--datasets", nargs="+", default=None,
+                        help="lasa:<Shape> names and/or pick_place (default: all 31)")
+
+
 def check_datasets(names) -> list[str]:
     known = all_datasets()
     names = list(names) if names is not None else known

@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 
 from ._common import results_dir, setup_threads, table, write_json
-from ._lfd import check_datasets, generate, prepare, queries
+from ._lfd import add_dataset_arguments, check_datasets, generate, prepare, queries
 
 NAME = "table3"
 QUICK = ["pick_place", "lasa:Angle"]
@@ -83,9 +83,7 @@ def main(quick: bool = False, datasets=None, repeat: int = 3, seed: int = 0, out
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK)}")
-    parser.add_argument("--datasets", nargs="+", default=None,
-                        help="lasa:<Shape> names and/or pick_place (default: all 31)")
+    add_dataset_arguments(parser, QUICK)
     parser.add_argument("--repeat", type=int, default=3, help="generation timings, best kept")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")

@@ -44,7 +44,8 @@ import argparse
 import numpy as np
 
 from ._common import results_dir, save_figure, setup_threads, table, write_json
-from ._lfd import METHODS, SIZES, check_datasets, generate, prepare, queries
+from ._lfd import (METHODS, SIZES, add_dataset_arguments, check_datasets, generate, prepare,
+                   queries)
 from .similarity import DTW_TOL, END_TOL, success
 
 NAME = "table4"
@@ -241,9 +242,7 @@ def main(quick: bool = False, datasets=None, seed: int = 0, out=None, figures: b
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK)}")
-    parser.add_argument("--datasets", nargs="+", default=None,
-                        help="lasa:<Shape> names and/or pick_place (default: all 31)")
+    add_dataset_arguments(parser, QUICK)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")
     parser.add_argument("--no-figures", action="store_true")

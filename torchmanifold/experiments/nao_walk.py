@@ -155,6 +155,21 @@ def _rmse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (a - b).pow(2).mean((1, 2)).sqrt()
 
 
+def _obstacle_stats(blocked, cleared, after, dense, x_gen, x_bent, bent_stable) -> dict:
+    """The blocked steps' obstacle measures (NaN when no step is blocked)."""
+    keys = ("obstacle_cleared_fraction", "obstacle_min_clearance", "obstacle_no_contact_fraction",
+            "obstacle_lateral_m", "obstacle_apex_before", "obstacle_apex_after",
+            "obstacle_stable_fraction")
+    if not bool(blocked.any()):
+        return dict.fromkeys(keys, math.nan)
+    gen, bent = x_gen[blocked], x_bent[blocked]
+    values = (cleared[blocked].double().mean(), after[blocked].min(),
+              (dense[blocked] >= 0).double().mean(),
+              (bent[..., 1] - gen[..., 1]).abs().amax(-1).mean(), gen[..., 2].amax(-1).mean(),
+              bent[..., 2].amax(-1).mean(), bent_stable.double().mean())
+    return {k: float(v) for k, v in zip(keys, values)}
+
+
 def run_leg(leg: str, steps: int, train_steps: int, d: int, kernels: int, seed: int = 0,
             log=print, cv: bool = True) -> tuple[dict, dict]:
     """One row of the table and what its figures need (``cv``: also cross-validate d)."""
@@ -210,20 +225,8 @@ def run_leg(leg: str, steps: int, train_steps: int, d: int, kernels: int, seed: 
         "stable_fraction": float(stable.double().mean()),
         "oracle_stable_fraction": float(oracle_stable.double().mean()),
         "blocked": int(blocked.sum()),
-        "obstacle_cleared_fraction": (float(cleared[blocked].double().mean())
-                                      if bool(blocked.any()) else math.nan),
-        "obstacle_min_clearance": float(after[blocked].min()) if bool(blocked.any()) else math.nan,
-        "obstacle_no_contact_fraction": (float((dense[blocked] >= 0).double().mean())
-                                         if bool(blocked.any()) else math.nan),
-        "obstacle_lateral_m": (float((x_bent[blocked][..., 1] - x_gen[blocked][..., 1]).abs()
-                                     .amax(-1).mean()) if bool(blocked.any()) else math.nan),
-        "obstacle_apex_before": (float(x_gen[blocked][..., 2].amax(-1).mean())
-                                 if bool(blocked.any()) else math.nan),
-        "obstacle_apex_after": float(x_bent[blocked][..., 2].amax(-1).mean())
-        if bool(blocked.any()) else math.nan,
+        **_obstacle_stats(blocked, cleared, after, dense, x_gen, x_bent, bent_stable),
         "obstacle_time_s": bent_time,
-        "obstacle_stable_fraction": (float(bent_stable.double().mean())
-                                     if bool(blocked.any()) else math.nan),
         "steps": steps, "solved_steps": int(solved.sum()),
         "ik_residual_max": float(out["ik_residual"].max()),
         "cv_d_swing": cv_d["swing"], "cv_d_shift": cv_d["shift"],

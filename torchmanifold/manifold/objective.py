@@ -11,13 +11,19 @@ rows of Θ — the Kronecker rows of Eq. 8–9 are never formed. The paper compr
 neighbourhood by an SVD (Eq. 3); we keep the per-pair form of Eq. 1, which is exact and as cheap.
 
 All functions are batched over R independent restarts: Θ has shape (R, D, d, K).
+Inside the solvers the per-edge quantities (H_e, ε_e, their d × d systems) are kept with the edge
+index last, so each step is a few GEMMs and whole-array operations (:mod:`.edgewise`) rather than
+thousands of tiny batched matrix calls; the public functions keep the (R, E, ...) layout.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 
+from . import edgewise
 from .rbf import rbf_features
 
 
@@ -41,6 +47,18 @@ class TangentProblem:
     @property
     def num_edges(self) -> int:
         return self.deltas.shape[0]
+
+    @cached_property
+    def deltas_t(self) -> torch.Tensor:
+        """(D, E) Δ with the edge index last (:mod:`.edgewise`'s layout)."""
+        return self.deltas.T.contiguous()
+
+    @cached_property
+    def feature_pairs(self) -> torch.Tensor:
+        """(E, K(K+1)/2) products f_ek f_el for k ≤ l (for :func:`kron_gram`), built once."""
+        i, j = torch.triu_indices(self.features.shape[1], self.features.shape[1],
+                                  device=self.features.device)
+        return self.features[:, i] * self.features[:, j]
 
 
 def smoothness_matrix(features: torch.Tensor, edges: torch.Tensor, num_points: int) -> torch.Tensor:
@@ -99,24 +117,35 @@ def tangents(theta: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
     return torch.einsum("rkaj,ej->reka", theta, features)
 
 
-def gram_terms(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor):
-    """HᵀH and HᵀΔ at every edge.
-
-    The per-edge matrices are tiny (D × d), so the products are written as broadcast
-    multiply-and-sum, which is far faster than E small batched matmuls.
+def tangents_t(theta: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+    """H with the edge index last (the layout of :mod:`.edgewise`): (R, D, d, E), one GEMM.
 
     Args:
         theta: (R, D, d, K).
         features: (E, K).
-        deltas: (E, D).
-
-    Returns:
-        ((R, E, d, d) HᵀH, (R, E, d) HᵀΔ).
     """
-    h = tangents(theta, features)                                   # (R, E, D, d)
-    hth = (h[..., :, None] * h[..., None, :]).sum(-3)
-    htd = (h * deltas[None, :, :, None]).sum(-2)
-    return hth, htd
+    r, dim, d, k = theta.shape
+    return (theta.reshape(r * dim * d, k) @ features.T).view(r, dim, d, -1)
+
+
+def _long_matmul(b: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """b @ m for b (M, E), m (E, Q) with a long inner dimension E. When M ≥ Q it is computed as
+    (mᵀbᵀ)ᵀ, which BLAS runs 1.5–2.5× faster for those shapes (measured for E = 400…20 000).
+    Returns (M, Q), possibly a transposed view."""
+    return (m.T @ b.T).T if b.shape[0] >= m.shape[1] else b @ m
+
+
+def _hth_t(h_t: torch.Tensor) -> torch.Tensor:
+    """HᵀH (R, d, d, E) from H (R, D, d, E)."""
+    return (h_t[:, :, :, None, :] * h_t[:, :, None, :, :]).sum(1)
+
+
+def _add_diagonal(m: torch.Tensor, value) -> torch.Tensor:
+    """m + value·I for m (R, d, d, E) (a new tensor)."""
+    out = m.clone()
+    idx = torch.arange(m.shape[1], device=m.device)
+    out[:, idx, idx, :] += value
+    return out
 
 
 def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, lam: float):
@@ -131,14 +160,67 @@ def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, la
     Returns:
         ((R, E, d) ε, (R,) data term Σ_e ||H_e ε_e − Δ_e||²).
     """
-    hth, htd = gram_terms(theta, features, deltas)
-    d = hth.shape[-1]
-    eye = torch.eye(d, dtype=hth.dtype, device=hth.device)
-    eps = torch.linalg.solve_ex(hth + lam * eye, htd[..., None])[0].squeeze(-1)
+    h_t = tangents_t(theta, features)                                     # (R, D, d, E)
+    hth = _hth_t(h_t)
+    htd = (h_t * deltas.T[None, :, None, :]).sum(1)                       # HᵀΔ: (R, d, E)
+    eps = edgewise.spd_solve(_add_diagonal(hth, lam), htd)                # (R, d, E)
     # ||Hε − Δ||² = εᵀHᵀHε − 2εᵀHᵀΔ + ||Δ||², reusing the Gram terms
-    quad = (eps[..., :, None] * hth * eps[..., None, :]).sum((-1, -2))
-    data = (quad - 2.0 * (eps * htd).sum(-1)).sum(-1) + deltas.pow(2).sum()
-    return eps, data.clamp_min(0.0)
+    quad = (eps[:, :, None, :] * hth * eps[:, None, :, :]).sum((1, 2))
+    data = (quad - 2.0 * (eps * htd).sum(1)).sum(-1) + deltas.pow(2).sum()
+    return eps.transpose(1, 2), data.clamp_min(0.0)
+
+
+@functools.lru_cache(maxsize=64)
+def _kron_index(d: int, k: int, device: torch.device):
+    """Index maps of :func:`kron_gram`: the pairs i ≤ j of d, and for each entry ((i,k),(j,l))
+    of the (dK × dK) result its place in the (pairs of d) × (pairs of K) moment table."""
+    def pairs(n):
+        i, j = torch.triu_indices(n, n)
+        where = torch.zeros(n, n, dtype=torch.long)
+        where[i, j] = torch.arange(len(i))
+        where[j, i] = torch.arange(len(i))
+        return i, j, where
+    di, dj, dwhere = pairs(d)
+    _, _, kwhere = pairs(k)
+    num_k = k * (k + 1) // 2
+    flat = (dwhere[:, None, :, None] * num_k + kwhere[None, :, None, :]).reshape(-1)
+    return di.to(device), dj.to(device), flat.to(device)
+
+
+def kron_gram(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
+    """GᵀG for the rows g_e = ε_e ⊗ f_e: Σ_e (ε_e ε_eᵀ) ⊗ (f_e f_eᵀ).
+
+    Both factors are symmetric, so only the moments Σ_e ε_ei ε_ej f_ek f_el with i ≤ j, k ≤ l
+    are computed, one GEMM against the cached f_ek f_el table: about a third of the flops of
+    GᵀG. Where that (E, K(K+1)/2) table would be larger than the rows G themselves (many
+    kernels, small d), GᵀG is formed from G instead.
+
+    Args:
+        eps: (R, E, d) alignment factors.
+        problem: the fitting data.
+
+    Returns:
+        (R, dK, dK) symmetric PSD.
+    """
+    r, e, d = eps.shape
+    f = problem.features
+    k = f.shape[1]
+    if k + 1 > 2 * r * d:
+        rows = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, d * k)
+        return rows.transpose(1, 2) @ rows
+    di, dj, flat = _kron_index(d, k, eps.device)
+    eps_t = eps.transpose(1, 2)
+    w = (eps_t[:, di, :] * eps_t[:, dj, :]).reshape(-1, e)                # (R·pairs, E)
+    moments = _long_matmul(w, problem.feature_pairs).reshape(r, -1)
+    return moments[:, flat].view(r, d * k, d * k)
+
+
+def _eps_times_deltas(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
+    """GᵀΔ for the rows g_e = ε_e ⊗ f_e: (R, dK, D), from ε (R, E, d)."""
+    r, e, d = eps.shape
+    w = (eps.transpose(1, 2)[:, :, None, :] * problem.deltas_t[None, None]).reshape(-1, e)
+    out = _long_matmul(w, problem.features).reshape(r, d, -1, problem.features.shape[1])
+    return out.permute(0, 1, 3, 2).reshape(r, -1, out.shape[2])            # (R, d·K, D)
 
 
 def theta_step(problem: TangentProblem, eps: torch.Tensor, lam: float) -> torch.Tensor:
@@ -155,14 +237,12 @@ def theta_step(problem: TangentProblem, eps: torch.Tensor, lam: float) -> torch.
     r, e, d = eps.shape
     f = problem.features
     k = f.shape[1]
-    g = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, d * k)   # rows ε ⊗ f
     eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
-    normal = g.transpose(1, 2) @ g + lam * torch.kron(eye_d, problem.smooth)
+    normal = kron_gram(eps, problem) + lam * torch.kron(eye_d, problem.smooth)
     # a tiny ridge keeps the solve defined when some kernel sees no data
     jitter = 1e-12 * normal.diagonal(dim1=1, dim2=2).sum(-1).clamp_min(1.0)
     normal = normal + jitter[:, None, None] * torch.eye(d * k, dtype=f.dtype, device=f.device)
-    rhs = g.transpose(1, 2) @ problem.deltas                              # (R, dK, D)
-    sol = torch.linalg.solve(normal, rhs)
+    sol = torch.linalg.solve(normal, _eps_times_deltas(eps, problem))     # (R, dK, D)
     return sol.reshape(r, d, k, -1).permute(0, 3, 1, 2).contiguous()
 
 
@@ -236,7 +316,9 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
 
     which is never formed: (S + μ·mean diag) δ = −∇f is solved by conjugate gradients from
     products with S (O(E·D·dK) each), preconditioned by its block diagonal I_D ⊗ (GᵀG + ...),
-    whose one (dK × dK) Cholesky factor serves all D blocks.
+    whose one (dK × dK) Cholesky factor serves all D blocks. A product reads V as a tangent
+    field (one GEMM), contracts it with ε_e and the rank-d factor U_e of P_e = U_e U_eᵀ edge by
+    edge, and maps back with one more GEMM; g_e is never formed either.
 
     Args:
         theta: (R, D, d, K) current Θ; eps: (R, E, d) its E-step ε.
@@ -249,29 +331,37 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
         (R, D, d, K) the candidate Θ + δ.
     """
     r, dim, d, k = theta.shape
-    f, deltas, smooth = problem.features, problem.deltas, problem.smooth
+    f, smooth = problem.features, problem.smooth
     e, dk = f.shape[0], d * k
     eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
-    h = tangents(theta, f)                                               # (R, E, D, d)
-    flat = h.reshape(r * e, dim, d)                       # one flat batch: faster matmuls
-    m_inv = torch.linalg.inv(flat.transpose(1, 2) @ flat + lam * eye_d)
-    proj = ((flat @ m_inv) @ flat.transpose(1, 2)).reshape(r, e, dim, dim)   # P_e
-    resid = (h * eps[..., None, :]).sum(-1) - deltas                      # (R, E, D)
-    g = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, dk)       # rows ε ⊗ f
+    h_t = tangents_t(theta, f)                                            # (R, D, d, E)
+    chol = edgewise.cholesky(_add_diagonal(_hth_t(h_t), lam))
+    # P_e = H (HᵀH + λI)⁻¹ Hᵀ = U Uᵀ with U = H L⁻ᵀ: each row of H solved against L
+    u_t = edgewise.solve_lower(chol[:, None], h_t)                       # (R, D, d, E)
+    eps_t = eps.transpose(1, 2).contiguous()                              # (R, d, E)
+    resid_t = (h_t * eps_t[:, None]).sum(2) - problem.deltas_t            # (R, D, E)
     reg = lam * torch.kron(eye_d, smooth)
-    block = g.transpose(1, 2) @ g + reg                                   # (R, dK, dK)
+    block = kron_gram(eps, problem) + reg                                 # (R, dK, dK)
     scale = block.diagonal(dim1=1, dim2=2).mean(-1)
     block = block + (damping * scale)[:, None, None] * torch.eye(dk, dtype=f.dtype, device=f.device)
-    chol = torch.linalg.cholesky_ex(block)[0]
-    grad = resid.transpose(1, 2) @ g + theta.reshape(r, dim, dk) @ reg    # (R, D, dK), ½∇f
+    # the preconditioner as an explicit inverse: one small GEMM per CG step instead of two
+    # triangular solves
+    block_inv = torch.cholesky_inverse(torch.linalg.cholesky_ex(block)[0])
+
+    def times_g(w_t):                   # Σ_e w_e g_eᵀ for w (R, D, E) -> (R, D, dK)
+        b = (w_t[:, :, None, :] * eps_t[:, None]).reshape(r * dim * d, e)
+        return _long_matmul(b, f).reshape(r, dim, dk)
+
+    grad = times_g(resid_t) + theta.reshape(r, dim, dk) @ reg             # (R, D, dK), ½∇f
 
     def apply(v):                       # S v for v (R, D, dK)
-        w = g @ v.transpose(1, 2)                                         # (R, E, D) = V g_e
-        u = (proj @ w[..., None]).squeeze(-1)                            # P_e V g_e
-        return v @ block - u.transpose(1, 2) @ g
+        a = tangents_t(v.reshape(r, dim, d, k), f)                           # V as a field: (R, D, d, E)
+        w = (a * eps_t[:, None]).sum(2)                                   # V g_e: (R, D, E)
+        c = (u_t * w[:, :, None]).sum(1)                                  # Uᵀ V g_e: (R, d, E)
+        return v @ block - times_g((u_t * c[:, None]).sum(2))             # P_e V g_e g_eᵀ
 
     def precondition(v):
-        return torch.cholesky_solve(v.transpose(1, 2), chol).transpose(1, 2)
+        return v @ block_inv
 
     x = torch.zeros_like(grad)
     res = -grad

@@ -7,12 +7,15 @@
 3. Accuracy on arm3_min_norm (100 points, d=2, K=10): the median sine between the learnt and the
    true tangent planes (implicit differentiation of the oracle's KKT system) at the 551 held-out
    grid points, beside a local PCA of the 6 nearest training states (the baseline).
+4. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
+   Kronecker rows of Eq. 8–9 solved as one least-squares problem per row of Θ, same inputs.
 5. Starting points, same data and seeds: the paper's three random restarts against the first
    restart from aligned local PCA frames (init="pca", the default), on arm3_min_norm over 10
    seeds: how many seeds end in a poor basin (best objective over twice the lowest seen) and
    the held-out tangent sines; and fitting times for both on kuka_tray.
-4. The Θ-step against its textbook form: our shared (dK × dK) normal matrix GᵀG against the
-   Kronecker rows of Eq. 8–9 solved as one least-squares problem per row of Θ, same inputs.
+6. The E-step's thousands of (d × d) systems on kuka_tray (500 points, d = 4, K = 20, 3 restarts):
+   our edges-last vectorised Cholesky (manifold.edgewise) against one batched torch.linalg.solve
+   over the (R·E) matrices, same Θ.
 
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
 """
@@ -55,6 +58,15 @@ def theta_step_kronecker(problem, eps, lam):
             sols.append(torch.linalg.lstsq(a, b[:, None]).solution[:, 0])
         out.append(torch.stack(sols).reshape(-1, d, k))
     return torch.stack(out)
+
+
+def e_step_batched_lapack(theta, problem, lam):
+    """ε = (HᵀH + λI)⁻¹HᵀΔ with H (R, E, D, d) and one batched torch.linalg.solve: (R, E, d)."""
+    h = obj.tangents(theta, problem.features)
+    eye = torch.eye(h.shape[-1], dtype=h.dtype)
+    hth = h.transpose(-1, -2) @ h
+    htd = (h.transpose(-1, -2) @ problem.deltas[None, :, :, None])
+    return torch.linalg.solve(hth + lam * eye, htd).squeeze(-1)
 
 
 def main(quick: bool = False):
@@ -130,6 +142,20 @@ def main(quick: bool = False):
                       "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
                       "fit_rel_diff": float((fit_ours - fit_kron).norm() / fit_kron.norm())})
     print(table(rows_step, list(rows_step[0])))
+
+    rows_estep = []
+    states, graph = prepare_graph(data)
+    centres, sigma = init_features(states, 20, 0)
+    problem = obj.build_problem(states, graph.edges, centres, sigma)
+    theta = obj.random_theta(3, 7, 4, 20, dtype=torch.float64, device="cpu",
+                             generator=torch.Generator().manual_seed(0))
+    (eps, _), t_ours = timed(lambda: obj.e_step(theta, problem.features, problem.deltas, 1e-3),
+                             repeat=20)
+    eps_ref, t_ref = timed(lambda: e_step_batched_lapack(theta, problem, 1e-3), repeat=20)
+    rows_estep.append({"edges": problem.num_edges, "restarts": 3, "d": 4, "edgewise_s": t_ours,
+                       "batched_linalg_s": t_ref, "speedup": t_ref / t_ours,
+                       "max_rel_diff": float((eps - eps_ref).abs().max() / eps_ref.abs().max())})
+    print(table(rows_estep, list(rows_estep[0])))
     rows_init = []
     seeds = range(10 if not quick else 3)
     for init in ("random", "pca"):
@@ -155,7 +181,8 @@ def main(quick: bool = False):
     print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
                             "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
-                                "theta_step": rows_step, "init": rows_init}))
+                                "theta_step": rows_step, "init": rows_init,
+                                "e_step": rows_estep}))
 
 
 if __name__ == "__main__":

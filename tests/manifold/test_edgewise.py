@@ -25,7 +25,7 @@ def test_cholesky_and_solves_match_torch(d):
     y = edgewise.solve_lower(chol, b)
     assert torch.allclose(y.movedim(-1, -2), torch.linalg.solve_triangular(ref, b_ref, upper=False)[..., 0],
                           rtol=1e-9, atol=1e-11)
-    x = edgewise.solve_lower_t(chol, b)
+    x = edgewise.solve_lower(chol, b, transpose=True)
     assert torch.allclose(x.movedim(-1, -2),
                           torch.linalg.solve_triangular(ref.transpose(-1, -2), b_ref, upper=True)[..., 0],
                           rtol=1e-9, atol=1e-11)

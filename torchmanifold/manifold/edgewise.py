@@ -32,12 +32,14 @@ def cholesky(m: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def solve_lower(chol: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """y with L y = b (forward substitution).
+def solve_lower(chol: torch.Tensor, b: torch.Tensor, transpose: bool = False) -> torch.Tensor:
+    """y with L y = b (forward substitution), or with Lᵀ y = b when ``transpose`` (back
+    substitution).
 
     Args:
         chol: (..., d, d, E) lower triangular L.
         b: (..., d, E), broadcasting with chol's leading dimensions.
+        transpose: solve with Lᵀ.
 
     Returns:
         (..., d, E) y.
@@ -45,30 +47,16 @@ def solve_lower(chol: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     d = chol.shape[-2]
     shape = torch.broadcast_shapes(chol.shape[:-3], b.shape[:-2]) + b.shape[-2:]
     y = torch.empty(shape, dtype=b.dtype, device=b.device)
-    for i in range(d):
-        y[..., i, :] = (b[..., i, :] - (chol[..., i, :i, :] * y[..., :i, :]).sum(-2)) / chol[..., i, i, :]
+    for i in (reversed(range(d)) if transpose else range(d)):
+        if transpose:                       # row i of Lᵀ is column i of L
+            known = (chol[..., i + 1:, i, :] * y[..., i + 1:, :]).sum(-2)
+        else:
+            known = (chol[..., i, :i, :] * y[..., :i, :]).sum(-2)
+        y[..., i, :] = (b[..., i, :] - known) / chol[..., i, i, :]
     return y
-
-
-def solve_lower_t(chol: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """x with Lᵀ x = b (back substitution).
-
-    Args:
-        chol: (..., d, d, E) lower triangular L.
-        b: (..., d, E), broadcasting with chol's leading dimensions.
-
-    Returns:
-        (..., d, E) x.
-    """
-    d = chol.shape[-2]
-    shape = torch.broadcast_shapes(chol.shape[:-3], b.shape[:-2]) + b.shape[-2:]
-    x = torch.empty(shape, dtype=b.dtype, device=b.device)
-    for i in reversed(range(d)):
-        x[..., i, :] = (b[..., i, :] - (chol[..., i + 1:, i, :] * x[..., i + 1:, :]).sum(-2)) / chol[..., i, i, :]
-    return x
 
 
 def spd_solve(m: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """x with m x = b for SPD m: (..., d, d, E), (..., d, E) -> (..., d, E)."""
     chol = cholesky(m)
-    return solve_lower_t(chol, solve_lower(chol, b))
+    return solve_lower(chol, solve_lower(chol, b), transpose=True)

@@ -23,11 +23,15 @@ def cholesky(m: torch.Tensor) -> torch.Tensor:
     d = m.shape[-2]
     out = torch.zeros_like(m)
     for j in range(d):
-        pivot = m[..., j, j, :] - out[..., j, :j, :].pow(2).sum(-2)
+        pivot = m[..., j, j, :]
+        if j:
+            pivot = pivot - out[..., j, :j, :].pow(2).sum(-2)
         diag = pivot.sqrt()
         out[..., j, j, :] = diag
         if j + 1 < d:
-            col = m[..., j + 1:, j, :] - (out[..., j + 1:, :j, :] * out[..., j:j + 1, :j, :]).sum(-2)
+            col = m[..., j + 1:, j, :]
+            if j:
+                col = col - (out[..., j + 1:, :j, :] * out[..., j:j + 1, :j, :]).sum(-2)
             out[..., j + 1:, j, :] = col / diag[..., None, :]
     return out
 
@@ -47,12 +51,15 @@ def solve_lower(chol: torch.Tensor, b: torch.Tensor, transpose: bool = False) ->
     d = chol.shape[-2]
     shape = torch.broadcast_shapes(chol.shape[:-3], b.shape[:-2]) + b.shape[-2:]
     y = torch.empty(shape, dtype=b.dtype, device=b.device)
-    for i in (reversed(range(d)) if transpose else range(d)):
-        if transpose:                       # row i of Lᵀ is column i of L
-            known = (chol[..., i + 1:, i, :] * y[..., i + 1:, :]).sum(-2)
-        else:
-            known = (chol[..., i, :i, :] * y[..., :i, :]).sum(-2)
-        y[..., i, :] = (b[..., i, :] - known) / chol[..., i, i, :]
+    for step, i in enumerate(reversed(range(d)) if transpose else range(d)):
+        rhs = b[..., i, :]
+        if step:
+            if transpose:                   # row i of Lᵀ is column i of L
+                known = (chol[..., i + 1:, i, :] * y[..., i + 1:, :]).sum(-2)
+            else:
+                known = (chol[..., i, :i, :] * y[..., :i, :]).sum(-2)
+            rhs = rhs - known
+        y[..., i, :] = rhs / chol[..., i, i, :]
     return y
 
 

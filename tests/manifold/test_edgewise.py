@@ -68,3 +68,27 @@ def test_tangents_layouts_agree():
     feats = torch.rand(25, 6, dtype=torch.float64)
     assert torch.allclose(obj.tangents_t(theta, feats).permute(0, 3, 1, 2),
                           obj.tangents(theta, feats), rtol=1e-12, atol=1e-14)
+
+
+def test_newton_step_and_gram_do_not_depend_on_the_edge_blocks(monkeypatch):
+    """Summing over blocks of edges (to keep temporaries in cache) changes nothing."""
+    from torchmanifold.manifold.fit import init_features, prepare_graph
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.sin(torch.rand(80, 2, generator=g, dtype=torch.float64)
+                  @ torch.randn(2, 4, generator=g, dtype=torch.float64))
+    states, graph = prepare_graph(x)
+    centres, sigma = init_features(states, 5, 0)
+    problem = obj.build_problem(states, graph.edges, centres, sigma)
+    theta = obj.random_theta(3, 4, 2, 5, dtype=torch.float64, device="cpu", generator=g)
+    eps, _ = obj.e_step(theta, problem.features, problem.deltas, 1e-3)
+    damping = torch.full((3,), 1e-3, dtype=torch.float64)
+    def products():   # kron_gram by moments (d = 2, R = 3) and by rows (d = 1, R = 1)
+        return (obj.newton_step(theta, eps, problem, 1e-3, damping), obj.kron_gram(eps, problem),
+                obj.kron_gram(eps[:1, :, :1].contiguous(), problem))
+    whole = products()
+    monkeypatch.setattr(obj, "EDGE_BLOCK", 7)
+    assert len(obj.edge_blocks(problem.num_edges)) > 10
+    blocked = products()
+    for a, b in zip(whole, blocked):
+        assert torch.allclose(a, b, rtol=1e-10, atol=1e-12)

@@ -27,6 +27,16 @@ from . import edgewise
 from .rbf import rbf_features
 
 
+EDGE_BLOCK = 4096
+"""Edges per block of the products that sum over edges: their (R, D, d, block) temporaries then
+stay in cache (beyond a few thousand edges whole-array passes become memory-bound)."""
+
+
+def edge_blocks(num_edges: int) -> list[slice]:
+    """Consecutive blocks of at most :data:`EDGE_BLOCK` edges covering 0 … E − 1."""
+    return [slice(s, min(s + EDGE_BLOCK, num_edges)) for s in range(0, num_edges, EDGE_BLOCK)]
+
+
 @dataclass(frozen=True)
 class TangentProblem:
     """The data of the fitting problem, built once per data set.
@@ -136,8 +146,12 @@ def _long_matmul(b: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
 
 
 def _hth_t(h_t: torch.Tensor) -> torch.Tensor:
-    """HᵀH (R, d, d, E) from H (R, D, d, E)."""
-    return (h_t[:, :, :, None, :] * h_t[:, :, None, :, :]).sum(1)
+    """HᵀH (R, d, d, E) from H (R, D, d, E), accumulated row by row of H (no (R, D, d, d, E)
+    temporary)."""
+    out = h_t[:, 0, :, None, :] * h_t[:, 0, None, :, :]
+    for a in range(1, h_t.shape[1]):
+        out.addcmul_(h_t[:, a, :, None, :], h_t[:, a, None, :, :])
+    return out
 
 
 def _add_diagonal(m: torch.Tensor, value) -> torch.Tensor:
@@ -182,8 +196,7 @@ def _kron_index(d: int, k: int, device: torch.device):
         return i, j, where
     di, dj, dwhere = pairs(d)
     _, _, kwhere = pairs(k)
-    num_k = k * (k + 1) // 2
-    flat = (dwhere[:, None, :, None] * num_k + kwhere[None, :, None, :]).reshape(-1)
+    flat = (dwhere[:, None, :, None] * (k * (k + 1) // 2) + kwhere[None, :, None, :]).reshape(-1)
     return di.to(device), dj.to(device), flat.to(device)
 
 
@@ -191,9 +204,9 @@ def kron_gram(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
     """GᵀG for the rows g_e = ε_e ⊗ f_e: Σ_e (ε_e ε_eᵀ) ⊗ (f_e f_eᵀ).
 
     Both factors are symmetric, so only the moments Σ_e ε_ei ε_ej f_ek f_el with i ≤ j, k ≤ l
-    are computed, one GEMM against the cached f_ek f_el table: about a third of the flops of
-    GᵀG. Where that (E, K(K+1)/2) table would be larger than the rows G themselves (many
-    kernels, small d), GᵀG is formed from G instead.
+    are computed, one GEMM per block of edges against the problem's cached table of f_ek f_el:
+    about a third of the flops of GᵀG. Where that (E, K(K+1)/2) table would be larger than the
+    rows of G themselves (many kernels, small d), GᵀG is formed from the rows instead.
 
     Args:
         eps: (R, E, d) alignment factors.
@@ -205,14 +218,23 @@ def kron_gram(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
     r, e, d = eps.shape
     f = problem.features
     k = f.shape[1]
-    if k + 1 > 2 * r * d:
-        rows = (eps[..., :, None] * f[None, :, None, :]).reshape(r, e, d * k)
-        return rows.transpose(1, 2) @ rows
-    di, dj, flat = _kron_index(d, k, eps.device)
+    moments = k + 1 <= 2 * r * d
+    if moments:
+        di, dj, flat = _kron_index(d, k, eps.device)
+        pairs = problem.feature_pairs
     eps_t = eps.transpose(1, 2)
-    w = (eps_t[:, di, :] * eps_t[:, dj, :]).reshape(-1, e)                # (R·pairs, E)
-    moments = _long_matmul(w, problem.feature_pairs).reshape(r, -1)
-    return moments[:, flat].view(r, d * k, d * k)
+    out = 0.0
+    for blk in edge_blocks(e):
+        fb = f[blk]
+        if moments:
+            w = (eps_t[:, di, blk] * eps_t[:, dj, blk]).reshape(-1, fb.shape[0])  # (R·pairs, B)
+            out = out + _long_matmul(w, pairs[blk])
+        else:
+            rows = (eps[:, blk, :, None] * fb[None, :, None, :]).reshape(r, fb.shape[0], d * k)
+            out = out + rows.transpose(1, 2) @ rows
+    if moments:
+        return out.reshape(r, -1)[:, flat].view(r, d * k, d * k)
+    return out
 
 
 def _eps_times_deltas(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
@@ -348,17 +370,25 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     # triangular solves
     block_inv = torch.cholesky_inverse(torch.linalg.cholesky_ex(block)[0])
 
-    def times_g(w_t):                   # Σ_e w_e g_eᵀ for w (R, D, E) -> (R, D, dK)
-        b = (w_t[:, :, None, :] * eps_t[:, None]).reshape(r * dim * d, e)
-        return _long_matmul(b, f).reshape(r, dim, dk)
+    # the products run over blocks of edges (:data:`EDGE_BLOCK`)
+    blocks = edge_blocks(e)
 
-    grad = times_g(resid_t) + theta.reshape(r, dim, dk) @ reg             # (R, D, dK), ½∇f
+    def times_g(w_t, blk):              # Σ_{e in blk} w_e g_eᵀ for w (R, D, |blk|) -> (R, D, dK)
+        b = (w_t[:, :, None, :] * eps_t[:, None, :, blk]).reshape(r * dim * d, -1)
+        return _long_matmul(b, f[blk]).reshape(r, dim, dk)
+
+    grad = theta.reshape(r, dim, dk) @ reg                                # (R, D, dK), ½∇f
+    for blk in blocks:
+        grad = grad + times_g(resid_t[..., blk], blk)
 
     def apply(v):                       # S v for v (R, D, dK)
-        a = tangents_t(v.reshape(r, dim, d, k), f)                           # V as a field: (R, D, d, E)
-        w = (a * eps_t[:, None]).sum(2)                                   # V g_e: (R, D, E)
-        c = (u_t * w[:, :, None]).sum(1)                                  # Uᵀ V g_e: (R, d, E)
-        return v @ block - times_g((u_t * c[:, None]).sum(2))             # P_e V g_e g_eᵀ
+        out = v @ block
+        for blk in blocks:
+            a = tangents_t(v.reshape(r, dim, d, k), f[blk])               # V as a field: (R, D, d, B)
+            w = (a * eps_t[:, None, :, blk]).sum(2)                       # V g_e: (R, D, B)
+            c = (u_t[..., blk] * w[:, :, None]).sum(1)                    # Uᵀ V g_e: (R, d, B)
+            out = out - times_g((u_t[..., blk] * c[:, None]).sum(2), blk)  # P_e V g_e g_eᵀ
+        return out
 
     def precondition(v):
         return v @ block_inv

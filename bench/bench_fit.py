@@ -105,6 +105,14 @@ def main(quick: bool = False):
         r["time_ratio_vs_smallest_N"] = r["s_per_iteration"] / base[r["K"]]
     print("per-iteration time relative to N =", sizes[0], "(linear growth: 10x per 10x N):",
           {(r["N"], r["K"]): round(r["time_ratio_vs_smallest_N"], 2) for r in rows_n})
+    prev = {}
+    for r in rows_n:                        # each size against the one 10x smaller
+        if r["K"] in prev:
+            r["time_ratio_vs_previous_N"] = r["s_per_iteration"] / prev[r["K"]]
+        prev[r["K"]] = r["s_per_iteration"]
+    print("per-iteration time relative to the 10x smaller N:",
+          {(r["N"], r["K"]): round(r["time_ratio_vs_previous_N"], 2)
+           for r in rows_n if "time_ratio_vs_previous_N" in r})
 
     rows_acc = []
     arm = tm.load_skill("arm3_min_norm")

@@ -25,7 +25,7 @@ def slsqp(skill, x: torch.Tensor, starts: int, seed: int = 0):
         q = torch.tensor(v[None], dtype=torch.float64, requires_grad=True)
         j = skill.cost(q).sum()
         (g,) = torch.autograd.grad(j, q)
-        return float(j), g[0].numpy()
+        return float(j.detach()), g[0].numpy()
 
     costs, oks = [], []
     for target in x:

@@ -338,7 +338,7 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
 
     which is never formed: (S + μ·mean diag) δ = −∇f is solved by conjugate gradients from
     products with S (O(E·D·dK) each), preconditioned by its block diagonal I_D ⊗ (GᵀG + ...),
-    whose one (dK × dK) Cholesky factor serves all D blocks. A product reads V as a tangent
+    whose one (dK × dK) inverse serves all D blocks. A product reads V as a tangent
     field (one GEMM), contracts it with ε_e and the rank-d factor U_e of P_e = U_e U_eᵀ edge by
     edge, and maps back with one more GEMM; g_e is never formed either.
 

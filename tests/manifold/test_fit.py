@@ -101,6 +101,20 @@ def test_float32_fit():
     assert float(normal_sine(model, xt.float(), nt.float()).median()) < 1e-3
 
 
+def test_float32_kuka_fit_runs_in_float64():
+    """float32 data are fitted in float64 (in float32 the smoothness matrix lost its positive
+    semi-definiteness on kuka_tray and the gauge step diverged) and returned in float32."""
+    data = tm.load_skill("kuka_tray").dataset(100, seed=0, progress=False)
+    q32 = data.q.float()
+    model = tm.fit_manifold(q32, d=4, num_kernels=20, seed=0)
+    fit = model.meta["fit"]
+    assert model.theta.dtype == torch.float32 and model.anchors.dtype == torch.float32
+    assert all(0.0 <= r[-1] < float("inf") for r in fit["objective"])
+    assert fit["converged"] and fit["error"] < 1e-3
+    same = tm.fit_manifold(q32.double(), d=4, num_kernels=20, seed=0)
+    assert torch.equal(model.theta, same.theta.float())
+
+
 def test_arm3_tangents_beat_local_pca(arm3_data):
     skill, grid, data = arm3_data
     train = {tuple(v) for v in data.x.tolist()}

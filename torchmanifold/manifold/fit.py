@@ -308,8 +308,9 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         meta: metadata stored in the model (robot, skill, ...).
 
     Returns:
-        The fitted :class:`TangentSpaceModel`; ``model.meta["fit"]`` holds the history and
-        ``model.meta["dimension"]`` the cross-validation table when d was ``"auto"``.
+        The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit itself always runs in
+        float64); ``model.meta["fit"]`` holds the history and ``model.meta["dimension"]`` the
+        cross-validation table when d was ``"auto"``.
     """
     if solver not in SOLVERS:
         raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
@@ -320,9 +321,13 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     if not lam > 0:
         raise ValueError(f"lam: expected a positive number, got {lam!r}")
     started = time.perf_counter()
-    states, graph = prepare_graph(data, neighbours=neighbours, space=space, radius=radius)
+    data_states, graph = prepare_graph(data, neighbours=neighbours, space=space, radius=radius)
     meta = dict(meta or {})
-    check_sizes(states.shape[0], states.shape[1], 1 if d == "auto" else d, num_kernels)
+    check_sizes(data_states.shape[0], data_states.shape[1], 1 if d == "auto" else d, num_kernels)
+    # the fit runs in float64 whatever the data's dtype: in float32 the smoothness matrix (a
+    # difference of large sums) loses its positive semi-definiteness and the gauge step then
+    # diverges (kuka_tray at d = 4); the model is returned in the data's dtype
+    states = data_states.to(torch.float64)
     centres, sigma = init_features(states, num_kernels, seed)
     if d == "auto":
         from .dimension import select_dimension
@@ -348,5 +353,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     meta.update(graph={"mode": graph.mode, "size": graph.size, "edges": int(graph.edges.shape[0]),
                        "space": space},
                 settings=asdict(settings), fit=asdict(history))
-    return TangentSpaceModel(centres, sigma, d, states, theta=theta[history.best],
+    dtype = data_states.dtype
+    return TangentSpaceModel(centres.to(dtype), sigma.to(dtype), d, data_states,
+                             theta=theta[history.best].to(dtype),
                              mean_edge_length=graph.mean_length, meta=meta)

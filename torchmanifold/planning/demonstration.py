@@ -39,9 +39,10 @@ How the on-manifold part is generated (``GenerationSettings.method``):
   demonstration plus nearest-neighbour links between them) from the training state nearest the
   projected start to the one nearest the goal, resampled to T waypoints between the exact ends.
   The learnt model is used only to project the start. Optionally (``max_iter`` > 0) that path
-  is then optimised as a geodesic of the learnt field (:func:`optimise_in_trust_region`): with
-  a field that is off by 10–20° in places and branches of a winding curve passing near each
-  other, the length term pulls such paths across the tube.
+  is then optimised as a geodesic of the learnt field (:func:`~.geodesic.optimise_path` with
+  its moves clipped to a trust region): with a field that is off by 10–20° in places and
+  branches of a winding curve passing near each other, the length term pulls such paths across
+  the tube.
 
 ``tm.geodesic`` (Algorithm 1 + the geodesic solver) is the third way; it shortcuts winding
 curves for the reason above.
@@ -61,8 +62,8 @@ from .._checks import check_states
 from .._ops import nearest, row_dot
 from ..manifold.graph import neighbourhood_graph
 from ..manifold.model import TangentSpaceModel
-from .frames import TangentField, tangent_frames
-from .geodesic import length_step, manifold_error, manifold_step
+from .frames import TangentField
+from .geodesic import GeodesicSettings, manifold_error, optimise_path
 from .projection import nearest_anchor, projection
 from .trajectory import path_length, resample_path
 
@@ -88,7 +89,7 @@ class GenerationSettings:
         max_iter: ``"graph"`` only: iterations of the geodesic optimisation from the graph path
             (0, the default: the graph path itself; see the module docstring).
         trust: largest move of a waypoint per iteration, as a fraction of the path's mean
-            segment length (see :func:`optimise_in_trust_region`).
+            segment length (``optimise_path``'s ``trust``).
         tol: converged when no waypoint moves by more than tol × the mean segment length.
         length_steps: take the err_length steps (False: only the err_M steps, which move the
             path onto the learnt tangent spaces without shortening it).
@@ -148,57 +149,6 @@ class GenerationSettings:
             raise ValueError(f"join_radius: expected a number >= 1, got {self.join_radius!r}")
         if not self.step_cap >= 1:
             raise ValueError(f"step_cap: expected a number >= 1, got {self.step_cap!r}")
-
-
-def _clip(move: torch.Tensor, limit: torch.Tensor) -> torch.Tensor:
-    """Scale each waypoint's move (B, n, D) to at most limit (B,)."""
-    size = row_dot(move, move).sqrt().clamp_min(torch.finfo(move.dtype).tiny)
-    return move * (limit[:, None] / size).clamp(max=1.0)[..., None]
-
-
-def optimise_in_trust_region(field_: TangentField, path: torch.Tensor, settings: GenerationSettings
-                             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The geodesic optimisation of §IV-A4 (:mod:`.geodesic`'s length step along the tangent
-    spaces, then a Gauss–Newton step on err_M across them) with every waypoint's move clipped
-    to ``trust`` × the mean segment length, endpoints fixed.
-
-    Why clipped: the exact length step is the minimiser of a model linearised at each
-    waypoint; on a winding curve (d = 1) a waypoint's tangent *line* leaves the curve within a
-    fraction of a segment, and the unclipped step sends waypoints along it across the tube.
-
-    Args:
-        path: (B, T, D) initial paths, T >= 3.
-
-    Returns:
-        ((B, T, D) paths, (B,) converged, (B,) iterations).
-    """
-    b = path.shape[0]
-    converged = torch.zeros(b, dtype=torch.bool, device=path.device)
-    iterations = torch.zeros(b, dtype=torch.long, device=path.device)
-    path = path.clone()
-    idx = torch.arange(b, device=path.device)
-    work = path
-    for _ in range(settings.max_iter):
-        steps = work[:, 1:] - work[:, :-1]
-        limit = settings.trust * row_dot(steps, steps).sqrt().mean(-1)       # (B',)
-        frames = tangent_frames(field_, work[:, 1:-1])
-        if settings.length_steps:
-            move = _clip(length_step(work, frames[..., :field_.d]), limit)
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
-        else:
-            move = torch.zeros_like(work[:, 1:-1])
-        fix = _clip(manifold_step(field_, work, frames), limit)
-        work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
-        moved = (row_dot(move, move).sqrt() + row_dot(fix, fix).sqrt()).amax(-1)
-        iterations[idx] += 1
-        path[idx] = work
-        done = moved <= settings.tol * limit / settings.trust
-        if bool(done.any()):             # converged queries leave the batch
-            converged[idx[done]] = True
-            idx, work = idx[~done], work[~done]
-            if idx.numel() == 0:
-                break
-    return path, converged, iterations
 
 
 @dataclass
@@ -449,9 +399,11 @@ class DemonstrationPlanner:
             if self.settings.method == "walk":
                 path, converged, iterations = self.walk(start, goal)
             elif self.settings.max_iter > 0:
-                initial = self.graph_paths(start, goal)
-                path, converged, iterations = optimise_in_trust_region(field_, initial,
-                                                                       self.settings)
+                st = self.settings
+                path, converged, iterations = optimise_path(
+                    field_, self.graph_paths(start, goal),
+                    GeodesicSettings(num_points=st.num_points, max_iter=st.max_iter, tol=st.tol),
+                    trust=st.trust, length_steps=st.length_steps)
             else:
                 path = self.graph_paths(start, goal)
                 converged = torch.ones(len(start), dtype=torch.bool, device=start.device)

@@ -349,7 +349,6 @@ def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
     return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 
-
 def manifold_error(model, path: torch.Tensor) -> torch.Tensor:
     """The share of a path's segments off the learnt tangent spaces:
     sqrt(Σ ||(I − P(q̄))Δ||² / Σ ||Δ||²) over its segments; 0 for a path of one point.
@@ -358,6 +357,7 @@ def manifold_error(model, path: torch.Tensor) -> torch.Tensor:
     seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
     return torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
         torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
+
 
 def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
@@ -494,12 +494,28 @@ def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> t
     return path
 
 
-def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings
+def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:
+    """Scale each waypoint's move (B, n, D) to at most limit (B,) (None: unchanged)."""
+    if limit is None:
+        return move
+    size = row_dot(move, move).sqrt().clamp_min(torch.finfo(move.dtype).tiny)
+    return move * (limit[:, None] / size).clamp(max=1.0)[..., None]
+
+
+def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
+                  trust: float | None = None, length_steps: bool = True
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The two-step optimisation of §IV-A4 from an initial path; endpoints stay fixed.
 
     Args:
         path: (B, T, D) initial paths, T >= 3.
+        trust: clip every waypoint's move (each length step and each err_M step) to trust × the
+            path's mean segment length (None: unclipped). On a winding curve (d = 1) a
+            waypoint's tangent *line* leaves the curve within a fraction of a segment, and the
+            exact length step, the minimiser of a model linearised at each waypoint, then sends
+            waypoints along it across the tube (:mod:`.demonstration`'s graph paths).
+        length_steps: take the err_length steps (False: only the err_M steps, which move the
+            path onto the learnt tangent spaces without shortening it).
 
     Returns:
         ((B, T, D) paths, (B,) converged, (B,) iterations).
@@ -513,14 +529,20 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings
     idx = torch.arange(b, device=path.device)     # the queries still iterating
     work = path
     for _ in range(settings.max_iter):
+        limit = None
+        if trust is not None:
+            steps = work[:, 1:] - work[:, :-1]
+            limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
         frames = tangent_frames(field, work[:, 1:-1])
-        move = length_step(work, frames[..., :field.d])
-        work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
-        moved = row_dot(move, move).amax(-1).sqrt()
+        moved = work.new_zeros(work.shape[0])
+        if length_steps:
+            move = _clip(length_step(work, frames[..., :field.d]), limit)
+            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            fix = manifold_step(field, work, frames)
+            fix = _clip(manifold_step(field, work, frames), limit)
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[idx] += 1

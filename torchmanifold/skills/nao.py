@@ -85,7 +85,8 @@ def _hips(frames) -> torch.Tensor:
 
 
 class _Terms:
-    """The cost terms of one stance/swing pair, evaluated from one FK pass per call."""
+    """The cost terms of one stance/swing pair (the frame terms from one FK pass; the CoM term
+    takes its own)."""
 
     def __init__(self, robot, stance: str, swing: str, posture: float = W_POSTURE):
         self.robot, self.stance, self.swing, self.posture = robot, stance, swing, posture
@@ -205,9 +206,15 @@ def step_plans(n: int, swing: str, generator: torch.Generator | None = None,
     zero = torch.zeros(n, dtype=torch.float64)
     start = torch.stack([span(u[:, 0], START_X), side * span(u[:, 1], STEP_Y), zero], -1)
     goal = torch.stack([span(u[:, 2], GOAL_X), side * span(u[:, 3], STEP_Y), zero], -1)
-    apex = span(u[:, 4], APEX)
-    stance = _other(swing)
-    shift = shift_targets(goal, sole_polygon(robot, stance).mean(0), sole_polygon(robot, swing).mean(0))
+    return plan_of(start, goal, span(u[:, 4], APEX), swing, robot)
+
+
+def plan_of(start: torch.Tensor, goal: torch.Tensor, apex: torch.Tensor, swing: str,
+            robot) -> StepPlan:
+    """The :class:`StepPlan` of steps (S, 3) start → (S, 3) goal with (S,) apex heights of the
+    ``swing`` foot: both phases' targets."""
+    shift = shift_targets(goal, sole_polygon(robot, _other(swing)).mean(0),
+                          sole_polygon(robot, swing).mean(0))
     return StepPlan(start, goal, apex, swing_targets(start, goal, apex), shift)
 
 
@@ -310,12 +317,8 @@ class NaoWalk(Skill):
         blob = self._cached(key, make, cache_dir)
         s = n_steps * POINTS_PER_PHASE
         meta = blob.meta
-        start = torch.tensor(meta["start"], dtype=torch.float64)
-        goal = torch.tensor(meta["goal"], dtype=torch.float64)
-        apex = torch.tensor(meta["apex"], dtype=torch.float64)
-        plan = StepPlan(start, goal, apex, swing_targets(start, goal, apex),
-                        shift_targets(goal, sole_polygon(self.robot, self.stance).mean(0),
-                                      sole_polygon(self.robot, self.swing).mean(0)))
+        plan = plan_of(*(torch.tensor(meta[k], dtype=torch.float64)
+                         for k in ("start", "goal", "apex")), self.swing, self.robot)
         sw = SkillData(q=blob.q[:s], x=plan.swing.reshape(-1, 3), traj=blob.traj[:s],
                        cost=blob.cost[:s], skill=swing.name, meta={**meta, "phase": "swing"})
         sh = SkillData(q=blob.q[s:], x=plan.shift.reshape(-1, 5), traj=blob.traj[s:],

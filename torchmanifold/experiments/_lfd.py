@@ -135,11 +135,17 @@ class Prepared:
         return self.skill.goal.numpy()
 
 
-def fit_gmr(skill, kernels: int, seed: int = 0) -> GMRBaseline:
-    """GMM/GMR with ``kernels`` components on the skill's demonstrations subsampled in time to
-    PER_DEMO samples, rolled out up to TIME_LIMIT × their duration."""
+def baseline_demonstrations(skill) -> tuple[np.ndarray, float]:
+    """The baselines' training data: the demonstrations subsampled in time to PER_DEMO samples,
+    ((S, PER_DEMO, D), their sampling period)."""
     demos = time_subsample(skill.demonstrations.numpy(), PER_DEMO)
-    dt = skill.dt * (skill.demonstrations.shape[1] - 1) / (PER_DEMO - 1)
+    return demos, skill.dt * (skill.demonstrations.shape[1] - 1) / (PER_DEMO - 1)
+
+
+def fit_gmr(skill, kernels: int, seed: int = 0) -> GMRBaseline:
+    """GMM/GMR with ``kernels`` components on :func:`baseline_demonstrations`, rolled out up to
+    TIME_LIMIT × their duration."""
+    demos, dt = baseline_demonstrations(skill)
     return GMRBaseline(demos, dt, GMRSettings(num_components=kernels, time_limit=TIME_LIMIT,
                                               stop_tol=0.5 * END_TOL * skill.extent, seed=seed))
 
@@ -172,8 +178,7 @@ def prepare(name: str, kernels: int | None = None, seed: int = 0,
     model.meta["dimension"] = choice.as_dict()
     gmr = fit_gmr(skill, kernels, seed)
     times["gmr"] = gmr.train_seconds
-    demos = time_subsample(skill.demonstrations.numpy(), PER_DEMO)
-    dt = skill.dt * (skill.demonstrations.shape[1] - 1) / (PER_DEMO - 1)
+    demos, dt = baseline_demonstrations(skill)
     dmp = DMPBaseline(demos[0], dt, DMPSettings(time_limit=TIME_LIMIT))
     times["dmp"] = dmp.train_seconds
     graph_planner = DemonstrationPlanner(model, data, generation, method="graph")

@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from .._paths import resample_path
+
 RESAMPLE = 100
 END_TOL = 0.01
 DTW_TOL = 0.05
@@ -31,8 +33,6 @@ DTW_TOL = 0.05
 
 def _resample(curves: np.ndarray, num: int) -> np.ndarray:
     """(P, T, D) -> (P, num, D) evenly spaced by arc length."""
-    from ..planning.trajectory import resample_path
-
     return resample_path(torch.as_tensor(curves, dtype=torch.float64), num).numpy()
 
 

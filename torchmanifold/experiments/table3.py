@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import results_dir, setup_threads, table, write_json
+from ._common import report, results_dir, setup_threads, table
 from ._lfd import add_dataset_arguments, check_datasets, generate, prepare, queries
 
 NAME = "table3"
@@ -73,11 +73,10 @@ def main(quick: bool = False, datasets=None, repeat: int = 3, seed: int = 0, out
         log(table(rows[-3:], COLUMNS))
     for r in rows:
         r["settings"]["quick"] = quick
-    log(table(rows + means(rows), COLUMNS))
-    log("paper (iCub, K = 5): manifold train 1.38 s, generation 0.0817 s; "
-        "GMM/GMR train 2.35 s, generation 0.0853 s")
-    write_json(out / f"{NAME}.json", rows)
-    log(f"wrote {out / (NAME + '.json')}")
+    report(NAME, rows, COLUMNS, out, verdict=[
+        table(means(rows), COLUMNS),
+        "paper (iCub, K = 5): manifold train 1.38 s, generation 0.0817 s; "
+        "GMM/GMR train 2.35 s, generation 0.0853 s"], log=log)
     return rows
 
 

@@ -43,7 +43,7 @@ import argparse
 
 import numpy as np
 
-from ._common import results_dir, save_figure, setup_threads, table, write_json
+from ._common import report, results_dir, setup_threads, table
 from ._lfd import (METHODS, SIZES, add_dataset_arguments, check_datasets, generate, prepare,
                    queries)
 from .similarity import DTW_TOL, END_TOL, success
@@ -220,23 +220,17 @@ def main(quick: bool = False, datasets=None, seed: int = 0, out=None, figures: b
         results[n] = res
         for row in r:
             row["settings"]["quick"] = quick
-    log(table(rows, COLUMNS))
-    log(table(shape_table(rows), ["dataset", *METHODS]))
-    log(table(summary_rows(rows), COLUMNS))
-    tot = overall(rows)
-    for m, v in tot.items():
-        log(f"overall {m}: {v['success']}/{v['trajectories']} = {v['percent']:.1f} %")
-    write_json(out / f"{NAME}.json", rows)
-    written = []
+    figs = {}
     if figures:
         if "pick_place" in results:
-            written.append(save_figure(pick_place_figure(results["pick_place"]),
-                                       out / f"{NAME}_pick_place.png").name)
-            written.append(save_figure(metric_figure(results["pick_place"]["prep"]),
-                                       out / f"{NAME}_metric.png").name)
+            figs[f"{NAME}_pick_place.png"] = pick_place_figure(results["pick_place"])
+            figs[f"{NAME}_metric.png"] = metric_figure(results["pick_place"]["prep"])
         if any(n.startswith("lasa:") for n in results):
-            written.append(save_figure(lasa_figure(results), out / f"{NAME}_lasa.png").name)
-    log(f"wrote {out / (NAME + '.json')}" + (f" and {', '.join(written)}" if written else ""))
+            figs[f"{NAME}_lasa.png"] = lasa_figure(results)
+    summary = [table(shape_table(rows), ["dataset", *METHODS]), table(summary_rows(rows), COLUMNS)]
+    summary += [f"overall {m}: {v['success']}/{v['trajectories']} = {v['percent']:.1f} %"
+                for m, v in overall(rows).items()]
+    report(NAME, rows, COLUMNS, out, figs, summary, log)
     return rows
 
 

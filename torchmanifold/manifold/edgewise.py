@@ -4,7 +4,9 @@ Fitting solves a (d × d) system (HᵀH + λI) per neighbour pair in every itera
 4 × 4 matrices. Batched LAPACK calls spend about 0.1–0.2 µs per matrix on dispatch there, while a
 Cholesky factorisation written as d vectorised column steps over the edge axis costs a few
 whole-array operations per column. Layout: a batch of matrices is (..., d, d, E), of vectors
-(..., d, E); leading dimensions broadcast.
+(..., d, E); leading dimensions broadcast. (The geodesic solver keeps its own substitutions in
+its batch-first layout, :func:`~torchmanifold.planning.geodesic._solve_upper`: routed through
+these on transposed views, planning was 3–8 % slower.)
 """
 from __future__ import annotations
 

@@ -28,6 +28,7 @@ Conventions (checked against pytorch-kinematics 0.10.0):
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
 import os
 import re
@@ -303,6 +304,7 @@ class Robot:
             raise ValueError("urdf: expected URDF text (a str starting with '<'); "
                              "to load a file use Robot.from_urdf(path, root, tip)")
         text = _clean_urdf_text(urdf)
+        self._urdf_sha256 = hashlib.sha256(urdf.encode("utf-8")).hexdigest()
         robot_name, links, jinfo = _parse_urdf(text)
         if not jinfo:
             raise ValueError("urdf: the URDF has no <joint>; a robot needs at least one movable joint")
@@ -614,6 +616,23 @@ class Robot:
     def total_mass(self) -> float:
         """Sum of the URDF ``<inertial>`` masses of all links (kg)."""
         return self._total_mass
+
+    @property
+    def urdf_sha256(self) -> str:
+        """SHA-256 of the URDF text the robot was built from (hex)."""
+        return self._urdf_sha256
+
+    def fingerprint(self) -> dict:
+        """Everything about the robot that changes its kinematics, as plain JSON values: the
+        URDF's content hash, root, tip, active joints, ties, fixed joint values and limits.
+        Dataset caches and checkpoints key on it (two robots with equal fingerprints compute the
+        same fk for the same state)."""
+        return {"urdf_sha256": self._urdf_sha256, "root": self._root, "tip": self._tip,
+                "joints": list(self._joint_names),
+                "ties": {j: list(v) for j, v in sorted(self._ties.items())},
+                "fixed": {j: round(v, 12) for j, v in sorted(self.fixed_joint_positions.items())},
+                "lower": [round(float(v), 12) for v in self._lower],
+                "upper": [round(float(v), 12) for v in self._upper]}
 
     def __repr__(self) -> str:
         return f"Robot(name={self._name!r}, dof={self.dof}, root={self._root!r}, tip={self._tip!r})"

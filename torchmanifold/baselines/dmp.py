@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import as_float_tensor, check_finite, check_states
+from .._extras import require
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class DMPBaseline:
     """
 
     def __init__(self, demonstration, dt: float, settings: DMPSettings = DMPSettings()):
-        from movement_primitives.dmp import DMP
+        DMP = require("movement_primitives.dmp", "the DMP baseline").DMP
 
         demo = check_finite("demonstration", as_float_tensor("demonstration", demonstration)
                             ).double().numpy()

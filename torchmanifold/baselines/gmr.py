@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import as_float_tensor, check_finite, check_states
+from .._extras import require
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class GMRBaseline:
     """
 
     def __init__(self, demonstrations, dt: float, settings: GMRSettings = GMRSettings()):
-        from gmr import GMM
+        GMM = require("gmr", "the GMM/GMR baseline").GMM
 
         demos = check_finite("demonstrations", as_float_tensor("demonstrations", demonstrations,
                                                                dtype=None)).double().numpy()

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import functools
 import importlib.resources
-import importlib.util
 from pathlib import Path
 
+from torchmanifold._extras import locate
 from torchmanifold.robots.robot import Robot
 
 __all__ = ["load_robot", "available_robots", "NAO_LEG_JOINTS", "NAO_FIXED_POSE"]
@@ -42,13 +42,9 @@ def nao_urdf_path() -> Path:
     """Path of the NAO URDF shipped by qibullet (found without importing qibullet).
 
     Raises:
-        ModuleNotFoundError: qibullet is not installed.
+        MissingExtraError: qibullet (the ``nao`` extra) is not installed.
     """
-    spec = importlib.util.find_spec("qibullet")
-    if spec is None or not spec.submodule_search_locations:
-        raise ModuleNotFoundError("robot 'nao' reads qibullet/robot_data/nao.urdf, but the qibullet package "
-                                  "is not installed (pip install qibullet==1.4.6)", name="qibullet")
-    path = Path(list(spec.submodule_search_locations)[0]) / "robot_data" / "nao.urdf"
+    path = locate("qibullet", "robot 'nao' (qibullet/robot_data/nao.urdf)") / "robot_data" / "nao.urdf"
     if not path.is_file():
         raise ModuleNotFoundError(f"robot 'nao': qibullet is installed but {path} is missing", name="qibullet")
     return path

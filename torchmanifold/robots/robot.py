@@ -40,8 +40,6 @@ from typing import Mapping, Sequence
 import numpy as np
 import torch
 
-import pytorch_kinematics as pk
-
 from torchmanifold._checks import as_float_tensor, check_finite, check_matrix
 
 __all__ = ["Robot", "rpy"]
@@ -231,6 +229,8 @@ def _build_reduced_chain(names, parent, offset, joints) -> "pk.Chain":
         offset: K (4, 4) float64 transforms parent frame -> joint frame (before the joint's motion).
         joints: K ``_JointInfo`` (None for the root).
     """
+    import pytorch_kinematics as pk   # on first use: importing it imports matplotlib.pyplot (~0.7 s)
+
     f64 = torch.float64
     frames = []
     for k, name in enumerate(names):
@@ -308,6 +308,8 @@ class Robot:
         robot_name, links, jinfo = _parse_urdf(text)
         if not jinfo:
             raise ValueError("urdf: the URDF has no <joint>; a robot needs at least one movable joint")
+        import pytorch_kinematics as pk   # on first use, see _build_reduced_chain
+
         try:
             chain = pk.build_chain_from_urdf(text)
         except Exception as exc:  # urdf_parser_py raises assorted errors on bad input

@@ -8,10 +8,31 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def _umask() -> int:
+    """The process's file-creation mask.
+
+    Linux reports it in /proc; elsewhere reading it means setting it (set straight back), which
+    another thread creating a file in that instant could see.
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_file(path, mode: str = "wb"):
     """Open a temporary file in ``path``'s folder (created) for writing; when the block ends
     without error it replaces ``path``, otherwise it is removed — no half-written file is left.
+
+    The file gets the mode an ordinary ``open(path, "w")`` would give it, ``0o666 & ~umask``
+    (mkstemp creates it 0600, private even where the user's umask shares their files).
 
     Yields:
         the open file object.
@@ -22,6 +43,7 @@ def atomic_file(path, mode: str = "wb"):
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -5,16 +5,39 @@ checkpoint, TensorBoard logs and a figure of the learnt tangent field.
 
 - :mod:`.config`: choosing and checking the robot/skill pair and the model settings;
 - :mod:`.heldout`: the held-out set the tangent error is measured on;
-- :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure);
+- :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure)
+  and :func:`~.logging.quiet_lightning` (the console shows the library's lines);
 - :mod:`.viz`: :func:`tangent_figure`, :func:`geodesic_figure`;
 - :mod:`.callbacks`: a progress printer for the Lightning loop.
 
 ``plan.run(cfg)`` (:mod:`.plan`) is the whole of ``python plan.py``: geodesics planned with a
 trained model (training one first when there is no checkpoint).
+
+The names below load on first access, so ``from torchmanifold.pipeline import
+PipelineConfigError`` costs neither Lightning nor matplotlib. Importing the package installs
+:func:`~.logging.quiet_lightning`'s filter: a pipeline run's console shows the library's lines,
+not Lightning's accelerator banners and tips.
 """
-from .config import PipelineConfigError, resolve_skill
-from .train import format_summary, run
-from .viz import geodesic_figure, tangent_figure
+from importlib import import_module
+
+from .logging import quiet_lightning
+
+quiet_lightning()
+
+_LAZY = {"PipelineConfigError": ".config", "resolve_skill": ".config", "run": ".train",
+         "format_summary": ".train", "tangent_figure": ".viz", "geodesic_figure": ".viz"}
 
 __all__ = ["PipelineConfigError", "resolve_skill", "run", "format_summary", "tangent_figure",
            "geodesic_figure"]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -9,15 +9,62 @@
 
 Every function takes Lightning loggers and writes to the TensorBoard ones only, so a run with
 ``logger=none`` or another logger needs no special case.
+
+:func:`quiet_lightning` keeps Lightning's set-up chatter (accelerator banners, "💡 Tip" lines,
+DDP banners, "`Trainer.fit` stopped") off the console, so a run shows the library's own lines.
+It imports nothing heavy and may be called before Lightning is imported.
 """
 from __future__ import annotations
 
-from lightning.pytorch.loggers import Logger, TensorBoardLogger
+import logging
+import re
+from typing import TYPE_CHECKING
+
 from omegaconf import DictConfig, OmegaConf
+
+if TYPE_CHECKING:
+    from lightning.pytorch.loggers import Logger, TensorBoardLogger
+
+#: the loggers Lightning's banners and tips are recorded on (rank_zero_info and module loggers)
+LIGHTNING_CHATTER_LOGGERS = ("lightning.pytorch.utilities.rank_zero",
+                             "lightning.fabric.utilities.rank_zero",
+                             "lightning.pytorch.accelerators.cuda",
+                             "lightning.fabric.utilities.distributed")
+
+_CHATTER = re.compile(
+    r"\s*(?:💡 Tip:"                                     # litlogger / litmodels advertisements
+    r"|(?:GPU|TPU|HPU|IPU|MPS) available:"               # accelerator banners
+    r"|`Trainer\.fit` stopped:"                          # max_epochs reached
+    r"|LOCAL_RANK: \d+ - CUDA_VISIBLE_DEVICES"           # device banner per rank
+    r"|Initializing distributed: GLOBAL_RANK"            # DDP set-up banners
+    r"|-+\s*distributed_backend=)")
+
+
+class LightningChatterFilter(logging.Filter):
+    """Drops Lightning's banner and tip records; every other record (its warnings, a user's
+    ``rank_zero_info``) passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return _CHATTER.match(record.getMessage()) is None
+
+
+def quiet_lightning() -> None:
+    """Keep Lightning's banners and tips off the console (idempotent).
+
+    Call it once before the ``Trainer`` is built (train.py and plan.py do, in ``main``); it adds
+    a :class:`LightningChatterFilter` to each of :data:`LIGHTNING_CHATTER_LOGGERS` and does not
+    import Lightning.
+    """
+    for name in LIGHTNING_CHATTER_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, LightningChatterFilter) for f in logger.filters):
+            logger.addFilter(LightningChatterFilter())
 
 
 def tensorboard_loggers(loggers: list[Logger]) -> list[TensorBoardLogger]:
     """The TensorBoard loggers among ``loggers``."""
+    from lightning.pytorch.loggers import TensorBoardLogger
+
     return [lg for lg in loggers if isinstance(lg, TensorBoardLogger)]
 
 
@@ -69,8 +116,9 @@ def config_params(cfg: DictConfig) -> dict:
 
 def log_hyperparams(loggers, params: dict, metrics: dict[str, float] | None = None) -> None:
     """Record the config; with ``metrics`` also the HPARAMS-tab entry relating them."""
+    tensorboard = tensorboard_loggers(loggers)
     for lg in loggers:
-        if metrics is not None and isinstance(lg, TensorBoardLogger):
+        if metrics is not None and any(lg is tb for tb in tensorboard):
             lg.log_hyperparams(params, metrics={f"hp/{k}": v for k, v in metrics.items()})
         else:
             lg.log_hyperparams(params)

@@ -14,7 +14,6 @@ tensorboard/ (and train/ when a model was trained first).
 import sys
 
 import hydra
-import lightning  # noqa: F401  (before Hydra sets up logging: see hydra.job_logging in train.yaml)
 from omegaconf import DictConfig
 
 

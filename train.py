@@ -11,7 +11,6 @@ Outputs go to Hydra's run dir: checkpoints/model.pt, checkpoints/tangent_field.p
 import sys
 
 import hydra
-import lightning  # noqa: F401  (before Hydra sets up logging: see hydra.job_logging in train.yaml)
 from omegaconf import DictConfig
 
 

@@ -1,3 +1,4 @@
+import copy
 import math
 
 import pytest
@@ -107,8 +108,9 @@ def test_batched_equals_one_by_one(sphere_model):
 def test_float32_agrees_with_float64(sphere_model):
     start, goal = sphere_queries(5, seed=4)
     r64 = tm.geodesic(sphere_model, start, goal, num_points=15)
-    r32 = tm.geodesic(sphere_model.float(), start.float(), goal.float(), num_points=15)
-    sphere_model.double()
+    model32 = copy.deepcopy(sphere_model).float()        # a copy: the fixture is shared
+    r32 = tm.geodesic(model32, start.float(), goal.float(), num_points=15)
+    assert sphere_model.centres.dtype == torch.float64
     assert r32.path.dtype == torch.float32 and bool(r32.converged.all())
     assert torch.allclose(r32.path.double(), r64.path, atol=2e-4)
 

@@ -1,3 +1,5 @@
+import copy
+
 import pytest
 import torch
 
@@ -82,8 +84,9 @@ def test_batched_equals_one_by_one_and_given_starts(sphere_model):
 def test_float32(sphere_model):
     q = unit_sphere_cap(5, seed=13, min_z=0.5) * 1.1
     r64 = tm.projection(sphere_model, q)
-    r32 = tm.projection(sphere_model.float(), q.float())
-    sphere_model.double()
+    model32 = copy.deepcopy(sphere_model).float()        # a copy: the fixture is shared
+    r32 = tm.projection(model32, q.float())
+    assert sphere_model.centres.dtype == torch.float64
     assert r32.q.dtype == torch.float32 and bool(r32.converged.all())
     assert torch.allclose(r32.q.double(), r64.q, atol=1e-4)
 

@@ -192,3 +192,49 @@ def test_extras_table_matches_pyproject():
         assert package.lower() in {norm(r) for r in opt[extra]}, (package, extra)
         assert package.lower() not in {norm(r) for r in core}
     assert "torchmanifold[lfd,nao]" in opt["dev"]
+
+
+# the one-way flow of the architecture (README "Architecture"): a package may import only
+# packages of a lower rank; the small shared modules (torchmanifold/_*.py) import no package
+RANKS = {"_": 0, "robots": 1, "skills": 2, "manifold": 3, "planning": 4, "control": 5,
+         "baselines": 5, "pipeline": 6, "experiments": 7}
+
+
+def _package_imports() -> dict[str, set[str]]:
+    """package (or "_" for the shared modules) -> the torchmanifold packages it imports
+    anywhere in its files, function-level imports included."""
+    import ast
+
+    root = REPO / "torchmanifold"
+    edges: dict[str, set[str]] = {}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root)
+        if rel == Path("__init__.py"):
+            continue                                          # the public API: imports all
+        own = rel.parts[0] if len(rel.parts) > 1 else "_"
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = list(rel.parent.parts)[:len(rel.parent.parts) - (node.level - 1)]
+                targets.append(base + (node.module.split(".") if node.module else []))
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("torchmanifold."):
+                targets.append(node.module.split(".")[1:])
+            elif isinstance(node, ast.Import):
+                targets += [a.name.split(".")[1:] for a in node.names
+                            if a.name.startswith("torchmanifold.")]
+            for t in targets:
+                if t:
+                    pkg = "_" if t[0].startswith("_") else t[0]
+                    if pkg != own:
+                        edges.setdefault(own, set()).add(pkg)
+    return edges
+
+
+def test_layers_import_only_upwards():
+    edges = _package_imports()
+    assert set(edges) <= set(RANKS), set(edges) - set(RANKS)
+    wrong = sorted((src, dst) for src, dsts in edges.items() for dst in dsts
+                   if RANKS[dst] >= RANKS[src] and not (src == dst))
+    assert wrong == []
+    # the scan sees real edges (it is not vacuous)
+    assert {"robots", "_"} <= edges["skills"] and "manifold" in edges["planning"]

@@ -3,7 +3,7 @@
 This is the expensive optimisation whose solutions the paper learns from (§V-A1, §VI-A). It is a
 sequential quadratic programme solved for every target and every start at once:
 
-- the Hessian of the Lagrangian J + λᵀc by central differences of exact autograd gradients,
+- the Hessian of the Lagrangian J + λᵀc by forward differences of exact autograd gradients,
   all evaluated in one batched backward pass, with c(q) = f(q) − x;
 - a null-space step: a Gauss–Newton step onto the constraint, plus a Newton step for the cost in
   the constraint's null space, whose reduced Hessian is eigen-clamped positive so that every step

@@ -1,8 +1,12 @@
 import json
 
+import numpy as np
+import pytest
 import torch
 
 from torchmanifold.experiments import geodesic_accuracy as ga
+
+from .conftest import points
 
 
 def test_query_regions_are_inside_and_outside_the_training_box():
@@ -18,7 +22,7 @@ def test_query_regions_are_inside_and_outside_the_training_box():
     assert float(outside.norm(dim=1).max()) <= 0.95
 
 
-def test_small_run_writes_rows_with_the_design_keys(tmp_path, monkeypatch):
+def test_small_run_writes_rows_with_the_design_keys(tmp_path, monkeypatch, drawn):
     monkeypatch.setitem(ga.FULL, "arm3_min_norm",
                         ga.SkillSetup("arm3_min_norm", 100, (2,), 10, 1, 3, True))
     monkeypatch.setattr(ga, "QUICK_QUERIES", 3)
@@ -35,4 +39,25 @@ def test_small_run_writes_rows_with_the_design_keys(tmp_path, monkeypatch):
     assert geo["interpolation"]["converged"] == 1.0
     for name in ("geodesic_accuracy_rmse.png", "geodesic_accuracy_time.png",
                  "geodesic_accuracy_paths_arm3_min_norm.png"):
-        assert (tmp_path / name).stat().st_size > 0
+        assert (tmp_path / name).is_file()
+    # Fig. 9(c): the bars are the rows' trial RMSEs, geodesic beside straight line per case
+    (ax,) = drawn["geodesic_accuracy_rmse.png"].axes
+    heights = [b.get_height() for b in ax.patches]
+    expected = [next(r["trial_rmse_mean"] for r in saved if r["case"] == case
+                     and r["method"] == method) for case in ga.CASES
+                for method in ("geodesic", "straight_line")]
+    assert heights == pytest.approx(expected, rel=1e-12)
+    # Fig. 9(d): per geodesic row, its time alone, batched and the oracle's
+    (ax,) = drawn["geodesic_accuracy_time.png"].axes
+    rows_geo = [r for r in saved if r["method"] == "geodesic"]
+    expected = [r[key] for key in ("single_time_s", "time_s", "oracle_time_s") for r in rows_geo]
+    assert [b.get_height() for b in ax.patches] == pytest.approx(expected, rel=1e-12)
+    # Fig. 9(a)/(b): each geodesic beside the straight line between the same two states
+    for ax in drawn["geodesic_accuracy_paths_arm3_min_norm.png"].axes:
+        geodesics = [points(ln) for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+        straight = [points(ln) for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+        assert len(geodesics) == len(straight) == 3                   # QUICK_QUERIES
+        for g, s in zip(geodesics, straight):
+            assert len(g) == len(s) == 6                              # num_points
+            np.testing.assert_allclose(g[[0, -1]], s[[0, -1]], atol=1e-9)
+            assert np.abs(g - s).max() > 1e-6                         # ... but a different path

@@ -1,8 +1,11 @@
 import json
 
+import numpy as np
 import torch
 
 from torchmanifold.experiments import manifold_metric as mm
+
+from .conftest import points
 
 
 def test_true_distance_of_surface_points_and_offsets(arm3_data):
@@ -17,7 +20,7 @@ def test_true_distance_of_surface_points_and_offsets(arm3_data):
     assert torch.allclose(dist, torch.full_like(dist, 0.05), atol=2e-3)
 
 
-def test_small_run_writes_rows_and_figures(tmp_path):
+def test_small_run_writes_rows_and_figures(tmp_path, drawn):
     s = mm.Settings(grid=9, upsample=3, states=16, paths_drawn=8)
     rows = mm.main(out=tmp_path, settings=s)
     saved = json.loads((tmp_path / "manifold_metric.json").read_text())
@@ -43,4 +46,17 @@ def test_small_run_writes_rows_and_figures(tmp_path):
     assert proj["rmse_vs_oracle"] < 0.01            # projections land on the oracle's manifold
     assert proj["in_task_region"] + proj["outside_task_region"] == 16
     for name in ("manifold_metric_volume.png", "manifold_metric_projections.png"):
-        assert (tmp_path / name).stat().st_size > 0
+        assert (tmp_path / name).is_file()
+    # Fig. 12: per view, the 8 drawn states, a segment from each to its projection, and the
+    # on-manifold path from a training state that ends at that projection
+    fig = drawn["manifold_metric_projections.png"]
+    views, hist = fig.axes[:2], fig.axes[2]
+    for ax in views:
+        segments = [points(ln) for ln in ax.get_lines() if ln.get_color() == "0.3"]
+        paths = [points(ln) for ln in ax.get_lines() if ln.get_color() == "tab:blue"]
+        assert len(segments) == len(paths) == 8
+        for seg, path in zip(segments, paths):
+            assert seg.shape == (2, 3) and len(path) > 2
+            np.testing.assert_allclose(path[-1], seg[1], atol=1e-9)
+    # the histogram counts every converged projection once
+    assert sum(p.get_height() for p in hist.patches) == proj["states"] * proj["converged"]

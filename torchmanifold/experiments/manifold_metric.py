@@ -390,7 +390,9 @@ def projections_figure(proj, pool, data, row, s: Settings):
     ax = fig.add_subplot(1, 3, 3)
     e = err.clamp_min(1e-12).log10()
     region, flagged = proj["region"], res.extrapolation
-    bins = torch.linspace(float(e[good].min()), float(e[good].max()), 31).numpy()
+    # float64 edges: float32 ones can round the largest value out of the last bin
+    bins = torch.linspace(float(e[good].min()), float(e[good].max()), 31,
+                          dtype=torch.float64).numpy()
     groups = ((good & region & ~flagged, "tab:green", "task point in the grid's region"),
               (good & ~region & ~flagged, "tab:purple", "outside it (not flagged)"),
               (good & flagged, "tab:orange", "flagged extrapolation"))

@@ -1,10 +1,13 @@
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from torchmanifold.experiments import nao_walk
+
+from .conftest import points
 from torchmanifold.skills.nao import NaoWalk, step_plans
 
 KEYS = ("leg", "rmse", "time_s", "oracle_time_s", "stable_fraction", "obstacle_cleared_fraction")
@@ -19,7 +22,7 @@ def test_ball_sits_under_the_middle_of_the_step():
     assert torch.allclose(apex[:, 2], plan.apex)
 
 
-def test_quick_run_of_one_leg(tmp_path):
+def test_quick_run_of_one_leg(tmp_path, drawn):
     # trains on the 25 cached oracle steps (data/; about 35 s to make when missing)
     rows = nao_walk.main(quick=True, legs=["left"], steps=4, out=tmp_path, log=lambda *a: None)
     saved = json.loads((tmp_path / "nao_walk.json").read_text())
@@ -38,7 +41,36 @@ def test_quick_run_of_one_leg(tmp_path):
     else:
         assert row["obstacle_cleared_fraction"] is None or math.isnan(row["obstacle_cleared_fraction"])
     for name in ("nao_walk_left.png", "nao_walk_left_step.png"):
-        assert (tmp_path / name).stat().st_size > 0
+        assert (tmp_path / name).is_file()
+    check_swing_figure(drawn["nao_walk_left.png"], row)
+    (panel,) = drawn["nao_walk_left_step.png"].axes                   # one step, one 3-D panel
+    assert panel.get_title() == "generated left step (every third pose)"
+    assert len(panel.get_lines()) > 10                                # the skeleton's links
+
+
+def check_swing_figure(fig, row):
+    """Figs. 19/22: top and side views of the swing foot paths; blocked steps: the generated
+    path (red dashed), the one bent around the ball (blue) between the same end points, outside
+    the ball."""
+    top, side = fig.axes
+    style = lambda ax, colour: [points(ln) for ln in ax.get_lines()  # noqa: E731
+                                if ln.get_color() == colour and ln.get_marker() in ("None", "")]
+    if not row["blocked"]:
+        assert len(top.get_lines()) == row["solved_steps"] + 1        # + the stance foot marker
+        return
+    n = min(row["blocked"], 6)
+    gen_top, gen_side = style(top, "tab:red"), style(side, "tab:red")
+    bent_top, bent_side = style(top, "tab:blue"), style(side, "tab:blue")
+    assert len(gen_top) == len(bent_top) == len(gen_side) == len(bent_side) == n
+    assert len(top.patches) == len(side.patches) == n
+    for i in range(n):
+        gen = np.column_stack([gen_top[i], gen_side[i][:, 1]])       # (T, 3) in cm
+        bent = np.column_stack([bent_top[i], bent_side[i][:, 1]])
+        np.testing.assert_allclose(gen_top[i][:, 0], gen_side[i][:, 0])   # the same path
+        np.testing.assert_allclose(bent[[0, -1]], gen[[0, -1]], atol=1e-6)
+        ball = top.patches[i]
+        centre = np.array([*ball.center, side.patches[i].center[1]])
+        assert np.linalg.norm(bent - centre, axis=1).min() > ball.radius
 
 
 def test_bad_arguments(tmp_path):

@@ -23,7 +23,7 @@ def test_bad_arguments(tmp_path):
 
 
 @pytest.mark.slow
-def test_small_run(tmp_path):
+def test_small_run(tmp_path, drawn):
     # 80 balance poses (about a minute of oracle time when not cached), 4 trials
     rows = table2.main(trials=4, train_points=80, out=tmp_path, log=lambda *a: None)
     saved = json.loads((tmp_path / "table2.json").read_text())
@@ -40,4 +40,13 @@ def test_small_run(tmp_path):
     assert by["projection"]["stable"] >= 2
     assert by["projection_unbounded"]["rmse"] < 0.2
     assert 0 <= by["projection"]["bounded"] <= 4
-    assert (tmp_path / "table2_poses.png").stat().st_size > 0
+    assert (tmp_path / "table2_poses.png").is_file()
+    # five trials at most, one panel each: a random pose (grey) and its projection (black),
+    # the same skeleton twice
+    panels = drawn["table2_poses.png"].axes
+    assert [ax.get_title() for ax in panels] == [
+        f"trial {i}: random (grey) → projected (black)" for i in range(4)]
+    for ax in panels:
+        grey = [ln for ln in ax.get_lines() if ln.get_color() == "0.7"]
+        black = [ln for ln in ax.get_lines() if ln.get_color() == "k"]
+        assert len(grey) == len(black) > 10

@@ -60,10 +60,23 @@ def test_kernels_override(tmp_path):
 
 
 @pytest.mark.slow
-def test_quick_with_figures(tmp_path):
+def test_quick_with_figures(tmp_path, drawn):
     rows = table4.main(quick=True, out=tmp_path, log=lambda *a: None)
     total = table4.overall(rows)
     assert total["manifold"]["percent"] >= 90
     assert total["manifold"]["success"] > total["gmr"]["success"]
     for name in ("table4_pick_place.png", "table4_metric.png", "table4_lasa.png"):
-        assert (tmp_path / name).stat().st_size > 0
+        assert (tmp_path / name).is_file()
+    # Figs. 29-31: per method and change, the 27 motions drawn green (success) or orange, as
+    # many green as the table counts
+    panels = drawn["table4_pick_place.png"].axes
+    assert len(panels) == 6
+    for ax in panels:
+        method, rest = ax.get_title().split(": ")
+        change = rest.split(" ")[0]
+        green = sum(ln.get_color() == "tab:green" for ln in ax.get_lines())
+        orange = sum(ln.get_color() == "tab:orange" for ln in ax.get_lines())
+        row = next(r for r in rows if r["dataset"] == "pick_place" and r["method"] == method
+                   and r["change"] == change and r["size"] == "large")
+        assert rest.endswith(f"{green}/27") and green + orange == 27
+        assert green == row["success"]

@@ -34,6 +34,12 @@ def _load(out: Path):
     return arrays, json.loads((out / "summary.json").read_text())
 
 
+def _points(line) -> np.ndarray:
+    """(n, 2) or (n, 3) vertices of a drawn line."""
+    data = line.get_data_3d() if hasattr(line, "get_data_3d") else line.get_data()
+    return np.stack(data, 1).astype(float)
+
+
 def _no_temporary_files(out: Path):
     return not [p for p in out.rglob(".*") if p.name.endswith(".tmp")]
 
@@ -300,7 +306,16 @@ def test_geodesic_figure(tmp_path, dim, d, kinds):
     if dim > 3:
         assert "PC1" in fig.axes[0].get_xlabel()
     fig.savefig(tmp_path / "f.png")
-    assert (tmp_path / "f.png").stat().st_size > 10_000
+    # the planned paths are drawn (the initial ones thinner), in joint space for D <= 3
+    for ax, drawn_from in zip(fig.axes, (res.path, task)):
+        ndim = 3 if ax.name == "3d" else 2
+        paths = [_points(ln) for ln in ax.get_lines() if ln.get_linewidth() == 1.6]
+        assert len(paths) == 3 and all(p.shape == (6, ndim) for p in paths)
+        if drawn_from is task or dim <= 3:
+            np.testing.assert_allclose(np.stack(paths), drawn_from[..., :ndim].numpy(),
+                                       atol=1e-12)
+    initial = [ln for ln in fig.axes[0].get_lines() if ln.get_linewidth() == 0.7]
+    assert len(initial) == 3
     one = geodesic_figure(model, res.path)                # paths only: one panel
     assert len(one.axes) == 1
     with pytest.raises(ValueError, match="result"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -201,10 +202,23 @@ def _random_model(dim, d, n=40, k=6):
 @pytest.mark.parametrize("dim, d, kind", [(2, 1, "rectilinear"), (3, 2, "3d")])
 def test_tangent_figure_low_dimensions(tmp_path, dim, d, kind):
     model, states = _random_model(dim, d)
-    fig = tangent_figure(model, states, context=states[:5] + 0.1)
-    assert fig.axes[0].name == kind and fig.axes[0].get_xlabel() == "q1"
+    fig = tangent_figure(model, states, context=states[:5] + 0.1, length=0.5)
+    ax = fig.axes[0]
+    assert ax.name == kind and ax.get_xlabel() == "q1"
     fig.savefig(tmp_path / "f.png")
-    assert (tmp_path / "f.png").stat().st_size > 10_000
+    # one arrow set per tangent direction, an arrow at each of the 40 states
+    from matplotlib.quiver import Quiver
+
+    arrows = [c for c in ax.collections if isinstance(c, Quiver) or "Line3D" in type(c).__name__]
+    assert len(arrows) == d
+    if dim == 2:                    # 2-D: at the states, along the orthonormal tangent, length 0.5
+        basis = model.orthonormal_basis(states).detach().numpy()          # (N, 2, 1)
+        (q,) = arrows
+        np.testing.assert_allclose(np.column_stack([q.X, q.Y]), states.numpy(), atol=1e-12)
+        np.testing.assert_allclose(np.column_stack([q.U, q.V]), 0.5 * basis[:, :, 0],
+                                   atol=1e-12)
+    else:                           # 3-D: shaft and two head strokes per arrow
+        assert all(len(a.get_segments()) == 3 * 40 for a in arrows)
 
 
 def test_tangent_figure_for_d_gt_3_uses_principal_components():

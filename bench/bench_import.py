@@ -10,6 +10,10 @@ nothing is written into the repository.
 
     python bench/bench_import.py              # imports only
     python bench/bench_import.py --cli        # also train.py / plan.py start-up (slower)
+    python bench/bench_import.py --cli --compare /path/to/other/checkout   # before / after
+
+With ``--compare`` every command also runs against another checkout of the project (its
+package on PYTHONPATH, its train.py / plan.py), interleaved with this one's in the same rounds.
 
 Writes bench/results/import.json.
 """
@@ -36,17 +40,17 @@ IMPORTS = [
      ["-c", "import torchmanifold as tm; tm.load_robot('arm3')"]),
 ]
 
-CLI = [
-    ("train.py model.d=-1 (value error)", [str(REPO / "train.py"), "model.d=-1"]),
-    ("train.py modle.d=2 (unknown key)", [str(REPO / "train.py"), "modle.d=2"]),
-    ("plan.py queries.n=0 (value error)", [str(REPO / "plan.py"), "queries.n=0"]),
-]
+
+def cli(repo: Path) -> list[tuple[str, list[str]]]:
+    return [("train.py model.d=-1 (value error)", [str(repo / "train.py"), "model.d=-1"]),
+            ("train.py modle.d=2 (unknown key)", [str(repo / "train.py"), "modle.d=2"]),
+            ("plan.py queries.n=0 (value error)", [str(repo / "plan.py"), "queries.n=0"])]
 
 
-def run_once(args: list[str], cwd: str) -> float:
-    """Wall time of ``python <args>`` in a fresh interpreter (its exit status is not checked: the
-    CLI commands are meant to fail)."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+def run_once(args: list[str], cwd: str, repo: Path = REPO) -> float:
+    """Wall time of ``python <args>`` in a fresh interpreter with ``repo``'s package (its exit
+    status is not checked: the CLI commands are meant to fail)."""
+    env = dict(os.environ, PYTHONPATH=str(repo), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg", TORCHMANIFOLD_DATA=str(Path(cwd) / "data"))
     t0 = time.perf_counter()
     subprocess.run([sys.executable, *args], cwd=cwd, env=env, stdout=subprocess.DEVNULL,
@@ -59,30 +63,41 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=7, help="rounds (fresh interpreters each)")
     parser.add_argument("--cli", action="store_true", help="also time train.py / plan.py start-up")
     parser.add_argument("--cli-repeat", type=int, default=3)
+    parser.add_argument("--compare", action="append", default=[], metavar="CHECKOUT",
+                        help="also run every command against this checkout (repeatable)")
     args = parser.parse_args()
 
-    commands = IMPORTS + (CLI if args.cli else [])
-    times: dict[str, list[float]] = {label: [] for label, _ in commands}
+    repos = [("this", REPO)] + [(str(Path(c)), Path(c).resolve()) for c in args.compare]
+    commands = []                                   # (checkout label, command label, argv, repo)
+    for name, repo in repos:
+        for label, cmd in IMPORTS + (cli(repo) if args.cli else []):
+            commands.append((name, label, cmd, repo, label in dict(cli(repo))))
+    times = {(c[0], c[1]): [] for c in commands}
     with tempfile.TemporaryDirectory(prefix="bench_import_") as cwd:
         for r in range(args.repeat):
-            for label, cmd in commands:
-                if label in dict(CLI) and r >= args.cli_repeat:
+            for name, label, cmd, repo, is_cli in commands:
+                if is_cli and r >= args.cli_repeat:
                     continue
-                times[label].append(run_once(cmd, cwd))
+                times[(name, label)].append(run_once(cmd, cwd, repo))
 
-    torch_median = statistics.median(times["import torch"])
+    # torch's import does not depend on the checkout: pool its runs
+    torch_times = [t for (name, label), ts in times.items() if label == "import torch" for t in ts]
+    torch_median = statistics.median(torch_times)
     rows = []
-    for label, cmd in commands:
-        ts = times[label]
+    for name, label, cmd, repo, _ in commands:
+        if label == "import torch" and name != "this":
+            continue
+        ts = times[(name, label)]
         med = statistics.median(ts)
-        rows.append({"command": label, "runs": len(ts), "median_s": med, "min_s": min(ts),
-                     "minus_torch_s": med - torch_median, "ratio_to_torch": med / torch_median,
-                     "argv": ["python", *cmd]})
-    print(table(rows, ["command", "runs", "median_s", "min_s", "minus_torch_s",
+        rows.append({"checkout": name, "command": label, "runs": len(ts), "median_s": med,
+                     "min_s": min(ts), "minus_torch_s": med - torch_median,
+                     "ratio_to_torch": med / torch_median, "argv": ["python", *cmd]})
+    print(table(rows, ["checkout", "command", "runs", "median_s", "min_s", "minus_torch_s",
                        "ratio_to_torch"]))
-    tm = next(r for r in rows if r["command"] == "import torchmanifold")
-    print(f"\nimport torchmanifold costs {tm['minus_torch_s']:+.2f} s over import torch "
-          f"(target: at most +1 s)")
+    for r in rows:
+        if r["command"] == "import torchmanifold":
+            print(f"{r['checkout']}: import torchmanifold costs {r['minus_torch_s']:+.2f} s over "
+                  f"import torch (target: at most +1 s)")
     print(f"wrote {write('import', rows)}")
 
 

@@ -51,9 +51,10 @@ class LightningChatterFilter(logging.Filter):
 def quiet_lightning() -> None:
     """Keep Lightning's banners and tips off the console (idempotent).
 
-    Call it once before the ``Trainer`` is built (train.py and plan.py do, in ``main``); it adds
-    a :class:`LightningChatterFilter` to each of :data:`LIGHTNING_CHATTER_LOGGERS` and does not
-    import Lightning.
+    Importing :mod:`torchmanifold.pipeline` calls it, so the pipeline's runs (``train.py``,
+    ``plan.py``, ``pipeline.train.run``) are quiet; elsewhere call it before building a
+    ``Trainer``. It adds a :class:`LightningChatterFilter` to each of
+    :data:`LIGHTNING_CHATTER_LOGGERS` and does not import Lightning.
     """
     for name in LIGHTNING_CHATTER_LOGGERS:
         logger = logging.getLogger(name)

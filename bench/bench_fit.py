@@ -17,7 +17,14 @@
    our edges-last vectorised Cholesky (manifold.edgewise) against one batched torch.linalg.solve
    over the (R·E) matrices, same Θ.
 
+7. ``d="auto"`` against one fit: ``fit_manifold(d="auto")`` (graph, features, the cross-validation
+   of d and the fit at the chosen d) against ``fit_manifold(d=<that d>)`` on the same data
+   (arm3_weighted, kuka_tray; 100 and 300 points), best of 3 interleaved runs each, and the
+   full cross-validation it replaced (d = 1 … D−1, three random restarts to convergence), with
+   the d each chooses.
+
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
+[--only dimension] (one table, written to bench/results/fit_dimension.json).
 """
 from __future__ import annotations
 
@@ -29,7 +36,8 @@ from common import table, timed, write
 import torchmanifold as tm
 from torchmanifold.manifold import objective as obj
 from torchmanifold.manifold.evaluation import local_pca_basis, subspace_sine
-from torchmanifold.manifold.fit import als_iteration, als_start, init_features, prepare_graph
+from torchmanifold.manifold.fit import init_features, prepare_graph
+from torchmanifold.manifold.solvers.als import als_iteration, als_start
 from torchmanifold.skills.oracle import solution_tangent
 
 
@@ -69,7 +77,47 @@ def e_step_batched_lapack(theta, problem, lam):
     return torch.linalg.solve(hth + lam * eye, htd).squeeze(-1)
 
 
-def main(quick: bool = False):
+def dimension_rows(quick: bool = False) -> list[dict]:
+    """Table 7: d="auto" against one fit of the chosen d (see the module docstring)."""
+    from torchmanifold.manifold.dimension import select_dimension
+    from torchmanifold.manifold.fit import prepare_graph as graph_of
+
+    rows = []
+    cases = [("arm3_weighted", 10), ("kuka_tray", 20)]
+    sizes = [100] if quick else [100, 300]
+    for name, k in cases:
+        for n in sizes:
+            data = tm.load_skill(name).dataset(n, seed=0)
+            auto_t, one_t = float("inf"), float("inf")
+            for _ in range(3):                  # interleaved, so that load changes hit both
+                auto, t = timed(lambda: tm.fit_manifold(data, d="auto", num_kernels=k, seed=0))
+                auto_t = min(auto_t, t)
+                _, t = timed(lambda: tm.fit_manifold(data, d=auto.d, num_kernels=k, seed=0))
+                one_t = min(one_t, t)
+
+            def full():
+                states, graph = graph_of(data)
+                states = states.double()
+                return select_dimension(states, graph, num_kernels=k, seed=0, restarts=3,
+                                        max_iter=300, tol=1e-3,
+                                        features=init_features(states, k, 0))
+            choice, full_t = timed(full)
+            rows.append({"data": name, "N": n, "K": k, "d_auto": auto.d, "d_full_cv": choice.d,
+                         "auto_s": auto_t, "one_fit_s": one_t, "ratio": auto_t / one_t,
+                         "full_cv_s": full_t, "auto_dims_fitted": auto.meta["dimension"]["dims"],
+                         "auto_heldout_error": auto.meta["dimension"]["heldout_error"],
+                         "full_heldout_error": choice.errors})
+    print(table(rows, ["data", "N", "K", "d_auto", "d_full_cv", "auto_s", "one_fit_s", "ratio",
+                       "full_cv_s"]))
+    print("ratio = fit_manifold(d='auto') time / fit_manifold(d=chosen) time (best of 3 each)")
+    return rows
+
+
+def main(quick: bool = False, only: str | None = None):
+    if only == "dimension":
+        rows = dimension_rows(quick)
+        print("wrote", write("fit_dimension", {"dimension": rows}))
+        return
     rows_real = []
     skill = tm.load_skill("kuka_tray")
     data = skill.dataset(500 if not quick else 100, seed=0)
@@ -188,12 +236,15 @@ def main(quick: bool = False):
         r["kuka_fit_s_max"] = max(r["kuka_fit_s"])
     print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
                             "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
+    rows_dim = dimension_rows(quick)
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
                                 "theta_step": rows_step, "init": rows_init,
-                                "e_step": rows_estep}))
+                                "e_step": rows_estep, "dimension": rows_dim}))
 
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
-    main(p.parse_args().quick)
+    p.add_argument("--only", choices=["dimension"], default=None)
+    args = p.parse_args()
+    main(args.quick, args.only)

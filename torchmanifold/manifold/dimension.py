@@ -13,9 +13,12 @@ from dataclasses import dataclass
 import torch
 
 from .graph import NeighbourGraph
+from .initial import align_frames, frames_theta, local_frames
 from .model import TangentSpaceModel
 from .objective import build_problem, random_theta
+from .problem import FitSettings
 from .rbf import init_features
+from .solvers.als import iterate as als_iterate
 
 
 @dataclass(frozen=True)
@@ -73,54 +76,108 @@ def elbow(errors: list[float], tol: float = 0.01) -> int:
     return len(errors) - 1
 
 
+AUTO = {"restarts": 1, "init": "pca", "max_iter": 3, "tol": 1e-2, "folds": 3,
+        "stop_at_elbow": True}
+"""The cross-validation ``fit_manifold(d="auto")`` runs (:func:`choose_dimension`). The elbow
+needs e(d) only to about 1e-2, and the choice is clear-cut on every skill tried: below the
+intrinsic dimension e(d) is 0.07–0.6, at it 1e-4–3e-3. From aligned local PCA frames three ALS
+iterations of one restart settle e(d) well within that (the full cross-validation, three random
+restarts to convergence, chose the same d on arm3_min_norm, arm3_weighted, kuka_tray and the NAO
+skills), and stopping at the elbow skips the dimensions above d + 1: 10–20× less work.
+"""
+
+
+def choose_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
+                     lam: float = 1e-3, seed: int = 0, features=None) -> DimensionChoice:
+    """The d of ``fit_manifold(d="auto")``: :func:`select_dimension` with the settings
+    :data:`AUTO`, on the fit's own graph and features.
+
+    Args:
+        states: (N, D) training states; graph: their neighbourhood graph; num_kernels: K.
+        features: optional ((K, D) centres, σ) already computed for these states.
+    """
+    return select_dimension(states, graph, num_kernels=num_kernels, lam=lam, seed=seed,
+                            features=features, **AUTO)
+
+
+def settled_elbow(errors: list[float], tol: float = 0.01) -> int | None:
+    """The elbow's index if the errors known so far (e(d) for the first dimensions) already fix
+    it: the first i with e(i) − e(i+1) < ``tol`` among the known pairs; None while none is."""
+    for i in range(len(errors) - 1):
+        if float(errors[i]) - float(errors[i + 1]) < tol:
+            return i
+    return None
+
+
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
                      tol: float = 1e-3, folds: int = 3, dims=None,
-                     elbow_tol: float = 0.01, features=None) -> DimensionChoice:
+                     elbow_tol: float = 0.01, features=None, init: str = "random",
+                     stop_at_elbow: bool = False) -> DimensionChoice:
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
         states: (N, D) training states.
         graph: their neighbourhood graph.
         num_kernels: K for every model.
+        lam, restarts, max_iter, tol: the ALS fit of every fold (:mod:`.solvers.als`).
         folds: number of folds over the edges.
-        dims: dimensions to try (default 1 … D−1).
+        dims: dimensions to try, in increasing order (default 1 … D−1).
         elbow_tol: the share of held-out difference energy one more dimension must explain.
         features: optional ((K, D) centres, σ) already computed for these states.
+        init: ``"random"``: every restart from random Θ; ``"pca"``: the first from aligned
+            local PCA frames of the fold's graph (:mod:`.initial`), which starts ALS near its
+            optimum, so that few iterations and one restart suffice.
+        stop_at_elbow: stop once the elbow is known: it depends only on e(d) up to the first d
+            with e(d) − e(d+1) < ``elbow_tol``, so dimensions beyond that d + 1 are not fitted
+            (the table then ends there).
 
     Returns:
         The choice and its table.
     """
-    from .fit import FitSettings, fit_als
-
     dim = states.shape[1]
     dims = list(dims) if dims is not None else list(range(1, dim))
     if dim < 2:
         raise ValueError("states: cannot choose a manifold dimension for D < 2")
     if folds < 2:
         raise ValueError(f"folds: expected at least 2, got {folds}")
+    if init not in ("random", "pca"):
+        raise ValueError(f"init: expected 'random' or 'pca', got {init!r}")
     edges = graph.edges
     perm = torch.randperm(len(edges), generator=torch.Generator().manual_seed(seed))
     parts = perm.chunk(folds)
     if features is None or features[0] is None:
         features = init_features(states, num_kernels, seed)
     centres, sigma = features
+    # the folds' problems do not depend on d: built once
+    problems = []
+    for f in range(len(parts)):
+        train = torch.cat([p for i, p in enumerate(parts) if i != f])
+        problems.append((edges[train], build_problem(states, edges[train], centres, sigma)))
     errors, train_errors = [], []
     for d in dims:
         held, fit_err = [], []
+        settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
+                               max_iter=max_iter, tol=tol, seed=seed)
+        # local PCA frames do not depend on the fold (only their alignment along its graph)
+        frames = local_frames(states, d) if init == "pca" else None
         for f, test in enumerate(parts):
-            train = torch.cat([p for i, p in enumerate(parts) if i != f])
-            problem = build_problem(states, edges[train], centres, sigma)
-            settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
-                                   max_iter=max_iter, tol=tol, seed=seed)
+            train_edges, problem = problems[f]
             gen = torch.Generator().manual_seed(seed + f)
             theta0 = random_theta(restarts, dim, d, num_kernels, dtype=states.dtype,
                                   device=states.device, generator=gen)
-            theta, history = fit_als(problem, theta0, settings)
+            if init == "pca":
+                theta0[0] = frames_theta(states, align_frames(frames, train_edges), centres,
+                                         sigma, problem.smooth, lam)
+            theta, history = als_iterate(problem, theta0, settings)
             model = TangentSpaceModel(centres, sigma, d, states, theta=theta[history.best])
             held.append(heldout_error(model, states, edges[test]))
             fit_err.append(history.error)
         errors.append(sum(held) / len(held))
         train_errors.append(sum(fit_err) / len(fit_err))
-    choice = dims[elbow(errors, elbow_tol)]
-    return DimensionChoice(d=choice, dims=dims, errors=errors, train_errors=train_errors)
+        if stop_at_elbow and settled_elbow(errors, elbow_tol) is not None:
+            break                    # e(d) beyond this cannot move the elbow
+    tried = dims[:len(errors)]
+    index = elbow(errors, elbow_tol) if len(tried) == len(dims) else \
+        settled_elbow(errors, elbow_tol)
+    return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors)

@@ -1,28 +1,20 @@
-"""Fitting the tangent-space model inside Lightning (§III-C): the ``"autograd"`` solver.
+"""The registered solvers inside Lightning: ``trainer.fit`` runs their iterations (§III-C).
 
-The objective is the one of ``objective.py``. Two modes of :class:`ManifoldFitModule`:
+:class:`ManifoldFitModule` receives the prepared problem (:func:`fit.prepare_fit`) and runs one
+solver's own steps, so that a training pipeline gets Lightning's loop, loggers, callbacks and
+strategies while fitting exactly what :func:`fit.fit_manifold` fits without a trainer:
 
-- ``"autograd"``: minibatches of neighbour pairs (edges). For each batch a closed-form E-step
-  gives the alignment factors ε of its edges for the current Θ (held fixed); the batch's share of
-  the objective, Σ_batch ||H_Θ(x̄)ε − Δ||² + λΣ||ε||² + λ(|batch|/E)·smoothness, is then
-  differentiated in Θ and Adam takes one step. At the end of each epoch the closed-form gauge
-  step (:func:`objective.rebalance`, an exact minimiser over a flat direction of the objective)
-  is applied to Θ, and the full objective is evaluated. Under DDP each device sees its share of
-  the edges, the gradients are all-reduced, and the epoch-end work (full E-step on all edges,
-  gauge step) is done on every device, with rank 0's result broadcast so that Θ, the history and
-  the stopping decision are bit-identical everywhere.
-- ``"als"``: manual optimisation; each epoch is one closed-form alternation
-  (:func:`fit.als_iteration`) on the full problem, so that a training pipeline can drive the
-  paper's ALS with Lightning's loop, logging and callbacks.
-
-Adam runs on Θ in whitened feature coordinates (see :class:`ManifoldFitModule`): RBF features
-overlap so much that plain Adam on Θ makes little progress, while whitened it matches ALS.
+- ``"als"``: manual optimisation; each epoch is one :func:`solvers.als.als_update` on the full
+  problem, and the fit stops by ALS's own rule (no restart left active).
+- ``"autograd"``: automatic optimisation over minibatches of edges; each step is
+  :func:`solvers.autograd.batch_loss` and Adam, each epoch ends with
+  :func:`solvers.autograd.full_objective`, and the fit stops by
+  :func:`solvers.autograd.converged`. Under DDP each device sees its share of the edges, the
+  gradients are all-reduced, and the epoch-end work is done on every device with rank 0's result
+  broadcast, so that Θ, the history and the stopping decision are bit-identical everywhere.
 
 Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch.
-ALS stops once no restart's objective decreased by more than ``tol`` (relative) over an
-iteration, exactly as :func:`fit.fit_als`; autograd, whose objective is noisy, once over the
-last few epochs no restart's best objective so far decreased by more than ``tol`` per epoch.
-:func:`fit_autograd` is the entry point ``fit_manifold(..., solver="autograd")`` calls.
+:func:`fit_with_trainer` is what ``fit_manifold(..., trainer=...)`` calls.
 """
 from __future__ import annotations
 
@@ -34,40 +26,29 @@ import warnings
 import lightning as L
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, TensorDataset, default_collate
+from torch.utils.data import DataLoader, TensorDataset
 
-from .fit import ALSState, FitHistory, FitSettings, als_start, als_update
-from .objective import TangentProblem, e_step, rebalance, regulariser, tangents
+from .objective import TangentProblem
+from .problem import FitHistory, FitProblem, FitSettings
+from .solvers import als as als_solver
+from .solvers import autograd as ag
+from .solvers.als import ALSState
+from .solvers.autograd import EdgeIndices, whitening  # noqa: F401  (re-exported)
 
 MODES = ("autograd", "als")
 
-
-class EdgeIndices(TensorDataset):
-    """The ``TensorDataset`` of ``arange(E)``, fetching a whole batch with one indexing operation
-    (the per-item fetch and collate of a plain ``TensorDataset`` costs more than a training step
-    on small problems)."""
-
-    def __init__(self, num_edges: int):
-        super().__init__(torch.arange(num_edges))
-
-    def __getitems__(self, indices) -> list[torch.Tensor]:
-        return [self.tensors[0][torch.as_tensor(indices, dtype=torch.long)]]
-
-
-def _edge_batch(data: list) -> tuple[torch.Tensor]:
-    """Collate a batch of edge indices into ``((B,) indices,)``: what
-    :meth:`EdgeIndices.__getitems__` fetched, or single ``(index,)`` items."""
-    if len(data) == 1 and isinstance(data[0], torch.Tensor):
-        return (data[0],)
-    return tuple(default_collate(data))
+# Lightning's hints that do not apply to a one-batch, optimiser-free (ALS) loop on CPU
+IGNORED_WARNINGS = (".*does not have many workers.*", ".*configure_optimizers` returned `None`.*",
+                    r".*isinstance\(treespec, LeafSpec\).*", ".*LeafSpec.*is deprecated.*")
 
 
 class EdgeDataModule(L.LightningDataModule):
     """Minibatches of edge indices.
 
     Each batch is a one-element tuple holding a (B,) int64 tensor of edge indices into the
-    problem's (E, ...) tensors. Batches are shuffled with a seeded generator; under a distributed
-    strategy Lightning swaps in a ``DistributedSampler`` so that each device gets its share.
+    problem's (E, ...) tensors: the batches of :func:`solvers.autograd.edge_loader`. Under a
+    distributed strategy Lightning swaps in a ``DistributedSampler`` so that each device gets its
+    share.
 
     Args:
         num_edges: E.
@@ -94,10 +75,7 @@ class EdgeDataModule(L.LightningDataModule):
         if self.single_batch:
             # one index per epoch; under DDP the sampler pads so every device gets one batch
             return DataLoader(TensorDataset(torch.zeros(1, dtype=torch.long)), batch_size=1)
-        generator = torch.Generator().manual_seed(self.seed)
-        return DataLoader(EdgeIndices(self.num_edges), batch_size=self.batch_size,
-                          shuffle=self.shuffle, generator=generator if self.shuffle else None,
-                          collate_fn=_edge_batch)
+        return ag.edge_loader(self.num_edges, self.batch_size, self.seed, self.shuffle)
 
     @classmethod
     def for_settings(cls, problem: TangentProblem, settings: FitSettings) -> "EdgeDataModule":
@@ -107,60 +85,62 @@ class EdgeDataModule(L.LightningDataModule):
 
 
 class ManifoldFitModule(L.LightningModule):
-    """Θ of R restarts fitted to a :class:`TangentProblem` by Lightning.
+    """Θ of R restarts fitted by one registered solver's iterations under ``trainer.fit``.
 
-    The module receives the problem and the initial Θ; it does not build them. The problem's
-    tensors are buffers (they move with the module), and so is the history of the objective, so
-    that it survives a ``ddp_spawn`` round trip.
+    The module receives the problem and Θ0; it does not build them. The problem's tensors are
+    buffers (they move with the module), and so is the history of the objective, so that it
+    survives a ``ddp_spawn`` round trip.
 
-    The only parameter is ``phi`` (R, D, d, K): Θ in whitened feature coordinates; the property
-    ``theta`` (R, D, d, K) is Θ itself, differentiable in Φ. Θ = Φ W with
-    W = (FᵀF/E + δI)^{-1/2} the inverse square root of the features' second moment. The objective
-    is unchanged (H_Θ(x̄) = Φ W f(x̄)), but its curvature in Φ is far better conditioned: RBF
-    features overlap, FᵀF has a condition number near 1e7 on typical data, and Adam on raw Θ
-    crawls along its small-eigenvalue directions. With ``precondition=False`` W = I and Φ = Θ.
-    The gauge step acts on the d axis (Θ → ΘA), which commutes with W, so it is applied to Φ
-    directly with the whitened smoothness matrix.
+    The only parameter is ``phi`` (R, D, d, K): Θ in the solver's coordinates (whitened features
+    for autograd, :func:`solvers.autograd.whitening`; Θ itself for ALS); the property ``theta``
+    (R, D, d, K) is Θ = Φ W, differentiable in Φ.
 
     Args:
-        problem: the fitting data (E edges, D dims, K kernels).
+        problem: the prepared :class:`FitProblem` (then ``theta0`` and ``settings`` default to
+            its own), or the objective's :class:`TangentProblem` (E edges, D dims, K kernels).
         theta0: (R, D, d, K) initial Θ.
-        settings: λ, tol, max_iter (epochs), lr, and solver: ``"autograd"`` (minibatch
-            E-step + Adam on Θ) or ``"als"`` (one closed-form alternation per epoch).
-        gauge_step: apply the closed-form gauge step at the end of each autograd epoch.
-        precondition: optimise Θ in whitened feature coordinates (autograd).
-        patience: autograd stops once, over the last ``patience`` epochs, the best objective so
-            far of every restart fell by less than ``tol`` (relative) per epoch on average.
+        settings: the fit's settings; ``solver`` picks the mode (``"als"`` or ``"autograd"``).
+        gauge_step, precondition, patience: override the settings' autograd options (None:
+            the settings').
     """
 
-    def __init__(self, problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings, *,
-                 gauge_step: bool = True, precondition: bool = True, patience: int = 5):
+    def __init__(self, problem: FitProblem | TangentProblem, theta0: torch.Tensor | None = None,
+                 settings: FitSettings | None = None, *, gauge_step: bool | None = None,
+                 precondition: bool | None = None, patience: int | None = None):
         super().__init__()
+        if isinstance(problem, FitProblem):
+            theta0 = problem.theta0 if theta0 is None else theta0
+            settings = problem.settings if settings is None else settings
+            problem = problem.objective
+        if settings is None or theta0 is None:
+            raise ValueError("problem: expected a FitProblem, or a TangentProblem with theta0 "
+                             "and settings")
+        overrides = {k: v for k, v in dict(gauge_step=gauge_step, precondition=precondition,
+                                           patience=patience).items() if v is not None}
+        settings = dataclasses.replace(settings, **overrides)
         if settings.solver not in MODES:
-            raise ValueError(f"settings.solver: expected one of {MODES}, got {settings.solver!r}")
+            raise ValueError(f"settings.solver: expected one of {MODES} under Lightning, got "
+                             f"{settings.solver!r}")
+        if not isinstance(settings.patience, int) or settings.patience < 1:
+            raise ValueError(f"patience: expected a positive integer, got {settings.patience!r}")
         dim, k = problem.deltas.shape[1], problem.features.shape[1]
         if (not isinstance(theta0, torch.Tensor) or theta0.dim() != 4 or theta0.shape[1] != dim
                 or theta0.shape[2] != settings.d or theta0.shape[3] != k):
             raise ValueError(f"theta0: expected shape (R, D, d, K) = (R, {dim}, {settings.d}, "
                              f"{k}), got {tuple(getattr(theta0, 'shape', ()))}")
-        if not isinstance(patience, int) or patience < 1:
-            raise ValueError(f"patience: expected a positive integer, got {patience!r}")
         self.settings = settings
         self.mode = settings.solver
-        self.gauge_step = gauge_step
-        self.patience = patience
+        self.gauge_step = settings.gauge_step
+        self.patience = settings.patience
         self.automatic_optimization = self.mode == "autograd"
         self.scale = float(problem.scale)
         dtype = problem.features.dtype
         self.register_buffer("features", problem.features.detach().clone())
         self.register_buffer("deltas", problem.deltas.detach().clone())
         self.register_buffer("smooth", problem.smooth.detach().clone())
-        if precondition and self.mode == "autograd":
-            w, w_inv, f_white, s_white = whitening(problem.features, problem.smooth)
-        else:
-            w = w_inv = torch.eye(k, dtype=dtype, device=problem.features.device)
-            f_white, s_white = problem.features, problem.smooth
-        self.register_buffer("whiten", w)
+        w, w_inv, f_white, s_white = ag.coordinates(
+            problem, settings.precondition and self.mode == "autograd")
+        self.register_buffer("whiten", w.detach().clone())
         self.register_buffer("features_white", f_white.detach().clone())
         self.register_buffer("smooth_white", s_white.detach().clone())
         self.phi = nn.Parameter((theta0.detach().to(dtype) @ w_inv).contiguous())
@@ -171,9 +151,7 @@ class ManifoldFitModule(L.LightningModule):
         self.register_buffer("epochs_run", torch.zeros((), dtype=torch.long))
         self.register_buffer("converged", torch.zeros((), dtype=torch.bool))
         self._als: ALSState | None = None
-        self.save_hyperparameters({"settings": dataclasses.asdict(settings),
-                                   "gauge_step": gauge_step, "precondition": precondition,
-                                   "patience": patience})
+        self.save_hyperparameters({"settings": dataclasses.asdict(settings)})
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -191,40 +169,18 @@ class ManifoldFitModule(L.LightningModule):
         return self.deltas.shape[0]
 
     def full_objective(self):
-        """Full E-step on all edges, the gauge step, and the objective there.
+        """:func:`solvers.autograd.full_objective` at the current Φ.
 
         Returns:
             ((R, D, d, K) gauge-balanced Φ, (R,) objective, (R,) data term Σ||Hε − Δ||²).
         """
-        lam = self.settings.lam
-        with torch.no_grad():
-            phi = self.phi.detach()
-            eps, data = e_step(phi, self.features_white, self.deltas, lam)
-            if self.gauge_step:
-                phi, eps = rebalance(phi, eps, self.smooth_white)
-            total = data + regulariser(phi, eps, self.smooth_white, lam)
-        return phi, total, data
+        return ag.full_objective(self.phi, self.features_white, self.deltas, self.smooth_white,
+                                 self.settings.lam, self.gauge_step)
 
     def batch_loss(self, idx: torch.Tensor) -> torch.Tensor:
-        """The batch's share of the objective, differentiable in Θ, with ε from a closed-form
-        E-step on the batch held fixed:
-        Σ_batch ||H(x̄)ε − Δ||² + λΣ_batch||ε||² + λ(|batch|/E)·smoothness.
-
-        Args:
-            idx: (B,) edge indices.
-
-        Returns:
-            (R,) loss of each restart.
-        """
-        lam = self.settings.lam
-        f, delta = self.features_white[idx], self.deltas[idx]
-        with torch.no_grad():
-            eps, _ = e_step(self.phi.detach(), f, delta, lam)            # (R, B, d)
-        h = tangents(self.phi, f)                                       # (R, B, D, d)
-        resid = (h * eps[:, :, None, :]).sum(-1) - delta                # (R, B, D)
-        weight = idx.shape[0] / self.num_edges
-        return resid.pow(2).sum((1, 2)) + regulariser(self.phi, eps, self.smooth_white, lam,
-                                                     weight)
+        """:func:`solvers.autograd.batch_loss` of the edges ``idx`` (B,): (R,) differentiable."""
+        return ag.batch_loss(self.phi, self.features_white, self.deltas, self.smooth_white,
+                             self.settings.lam, idx, self.num_edges)
 
     # ------------------------------------------------------------------ Lightning hooks
     def configure_optimizers(self):
@@ -234,7 +190,7 @@ class ManifoldFitModule(L.LightningModule):
 
     def on_fit_start(self) -> None:
         if self.mode == "als":
-            self._als = als_start(self.theta.detach(), self.problem, self.settings.lam)
+            self._als = als_solver.als_start(self.theta.detach(), self.problem, self.settings.lam)
             self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
                                           device=self._als.total.device)
             with torch.no_grad():
@@ -243,7 +199,7 @@ class ManifoldFitModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         if self.mode == "als":
             with torch.no_grad():
-                self._als, self._als_active = als_update(
+                self._als, self._als_active = als_solver.als_update(
                     self._als, self._als_active, self.problem, self.settings.lam,
                     self.settings.tol, int(self.epochs_run) + 1)
                 self.phi.copy_(self._als.theta)
@@ -269,7 +225,7 @@ class ManifoldFitModule(L.LightningModule):
         self.objective_history[:, epoch] = total
         self.final_data.copy_(data)
         self.epochs_run += 1
-        best = _argmin(total)
+        best = ag.argmin(total)
         values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
         values["train/objective_best"] = float(total[best])
         values["train/error"] = float(data[best]) / self.scale
@@ -300,20 +256,10 @@ class ManifoldFitModule(L.LightningModule):
         return packed[:phi.numel()].view_as(phi), packed[-2 * r:-r], packed[-r:]
 
     def _converged(self, n: int) -> bool:
-        """The stopping rule after n recorded epochs."""
-        hist = self.objective_history[:, :n]
-        tol = self.settings.tol
-        if self.mode == "als":          # the rule of fit_als
+        """The solver's own stopping rule after n recorded epochs."""
+        if self.mode == "als":                   # als.iterate's rule: no restart left active
             return not bool(self._als_active.any())
-        else:
-            p = self.patience
-            if n <= p:
-                return False
-            best = torch.cummin(hist.nan_to_num(nan=float("inf")), dim=1).values
-            before, now, allowed = best[:, -1 - p], best[:, -1], tol * p
-        # a restart that has diverged (non-finite) has nothing left to converge
-        done = ((before - now) <= allowed * before.abs()) | ~torch.isfinite(now)
-        return bool(done.all())
+        return ag.converged(self.objective_history[:, :n], self.settings.tol, self.patience)
 
     # ------------------------------------------------------------------ results
     def fitted_theta(self) -> torch.Tensor:
@@ -328,51 +274,14 @@ class ManifoldFitModule(L.LightningModule):
         """What fitting did, as a :class:`FitHistory` (``seconds`` left 0)."""
         n = int(self.epochs_run)
         obj = self.objective_history[:, :n].cpu()
-        best = _argmin(obj[:, -1]) if n > 0 else 0
+        best = ag.argmin(obj[:, -1]) if n > 0 else 0
         err = float(self.final_data[best]) / self.scale if n > 0 else float("nan")
         return FitHistory(objective=obj.tolist(), best=best, iterations=n,
                           converged=bool(self.converged), error=err)
 
 
-def whitening(features: torch.Tensor, smooth: torch.Tensor, ridge: float = 1e-6):
-    """The whitened coordinates of the features, computed in float64.
-
-    W = (FᵀF/E + δI)^{-1/2} with δ = ridge · tr(FᵀF/E)/K, so that the whitened features F W have
-    (nearly) the identity as second moment, and the smoothness matrix in those coordinates,
-    W S W, projected onto the PSD cone (in float32 the rounding of S and of the product can leave
-    small negative eigenvalues, which the optimiser would then exploit).
-
-    Args:
-        features: (E, K) F.
-        smooth: (K, K) S.
-        ridge: relative ridge δ.
-
-    Returns:
-        ((K, K) W, (K, K) W⁻¹, (E, K) F W, (K, K) W S W), in the features' dtype.
-    """
-    dtype = features.dtype
-    f = features.detach().double()
-    g = f.T @ f / f.shape[0]
-    k = g.shape[0]
-    g = g + ridge * g.trace() / k * torch.eye(k, dtype=g.dtype, device=g.device)
-    lam, vec = torch.linalg.eigh(0.5 * (g + g.T))
-    lam = lam.clamp_min(torch.finfo(g.dtype).tiny)
-    white = (vec * lam.rsqrt()) @ vec.T
-    white_inv = (vec * lam.sqrt()) @ vec.T
-    s = white @ smooth.detach().double() @ white
-    lam_s, vec_s = torch.linalg.eigh(0.5 * (s + s.T))
-    s = (vec_s * lam_s.clamp_min(0.0)) @ vec_s.T
-    sym = lambda m: (0.5 * (m + m.T)).to(dtype)  # noqa: E731
-    return sym(white), sym(white_inv), (f @ white).to(dtype), sym(s)
-
-
-def _argmin(values: torch.Tensor) -> int:
-    """Index of the smallest value, NaN counted as +inf."""
-    return int(torch.argmin(values.nan_to_num(nan=float("inf"))))
-
-
 @contextlib.contextmanager
-def _quiet():
+def quiet():
     """Silence Lightning's set-up chatter (device banners, the few-workers hint)."""
     loggers = [logging.getLogger(n) for n in ("lightning.pytorch.utilities.rank_zero",
                                                "lightning.pytorch.accelerators.cuda",
@@ -382,67 +291,76 @@ def _quiet():
         lg.setLevel(logging.WARNING)
     try:
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*does not have many workers.*")
-            warnings.filterwarnings("ignore", message=".*configure_optimizers` returned `None`.*")
-            # Lightning 2.6 against torch 2.13's pytree (not ours to fix)
-            warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
+            for pattern in IGNORED_WARNINGS:
+                warnings.filterwarnings("ignore", message=pattern)
             yield
     finally:
         for lg, lvl in zip(loggers, levels):
             lg.setLevel(lvl)
 
 
-def fit_lightning(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings,
-                  trainer_kwargs: dict | None = None, **module_kwargs
-                  ) -> tuple[torch.Tensor, FitHistory]:
-    """Fit Θ with a ``lightning.Trainer`` in the mode ``settings.solver`` (``"autograd"`` or
-    ``"als"``).
+_quiet = quiet          # the name the tests and scripts used before
 
-    Args:
-        problem: the fitting data.
-        theta0: (R, D, d, K) initial Θ.
-        settings: solver settings; ``max_iter`` is the number of epochs at most.
-        trainer_kwargs: extra ``lightning.Trainer`` arguments (accelerator, devices, strategy...).
-        **module_kwargs: passed to :class:`ManifoldFitModule`.
 
-    Returns:
-        ((R, D, d, K) final Θ of all restarts, on theta0's device, history).
-    """
-    trainer_kwargs = dict(trainer_kwargs or {})
-    if trainer_kwargs.get("max_epochs") is not None and trainer_kwargs["max_epochs"] > 0:
-        settings = dataclasses.replace(settings, max_iter=int(trainer_kwargs["max_epochs"]))
-    module = ManifoldFitModule(problem, theta0, settings, **module_kwargs)
-    data = EdgeDataModule.for_settings(problem, settings)
-    kwargs = dict(max_epochs=settings.max_iter, accelerator="cpu", devices=1, logger=False,
+def default_trainer(max_epochs: int, **trainer_kwargs) -> L.Trainer:
+    """A quiet ``lightning.Trainer`` for fitting (CPU, one device, no logger, checkpoints, bar or
+    summary), with ``trainer_kwargs`` (accelerator, devices, strategy, ...) on top."""
+    kwargs = dict(max_epochs=max_epochs, accelerator="cpu", devices=1, logger=False,
                   enable_checkpointing=False, enable_progress_bar=False,
                   enable_model_summary=False, deterministic="warn")
     kwargs.update(trainer_kwargs)
+    with quiet():
+        return L.Trainer(**kwargs)
+
+
+def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trainer | None = None,
+                     *, trainer_kwargs: dict | None = None, module=None
+                     ) -> tuple[torch.Tensor, FitHistory, FitSettings]:
+    """Run the solver ``settings.solver`` under ``trainer.fit``.
+
+    Args:
+        problem: the prepared fit.
+        settings: its settings (``max_iter``: epochs at most, unless the trainer sets
+            ``max_epochs``, which then wins).
+        trainer: a ``lightning.Trainer`` (a pipeline's, with its loggers and callbacks); None:
+            :func:`default_trainer` with ``trainer_kwargs``.
+        module: a factory ``module(problem, theta0, settings) -> ManifoldFitModule`` (e.g. a
+            Hydra partial); None: :class:`ManifoldFitModule`.
+
+    Returns:
+        ((R, D, d, K) final Θ of every restart, on Θ0's device; history; the settings the module
+        ran with). Under DDP every process returns the same Θ.
+
+    Raises:
+        RuntimeError: the trainer ran no epoch (its limits).
+    """
+    trainer_kwargs = dict(trainer_kwargs or {})
+    if trainer is None:
+        epochs = trainer_kwargs.pop("max_epochs", None)
+        if epochs is not None and epochs > 0:
+            settings = dataclasses.replace(settings, max_iter=int(epochs))
+        trainer = default_trainer(settings.max_iter, **trainer_kwargs)
+    elif trainer_kwargs:
+        raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
+    elif trainer.max_epochs is not None and trainer.max_epochs > 0:
+        settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
+    factory = ManifoldFitModule if module is None else module
+    fitted = factory(problem.objective, problem.theta0, settings)
+    data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
     try:
-        with _quiet():
-            trainer = L.Trainer(**kwargs)
-            trainer.fit(module, datamodule=data)
+        with warnings.catch_warnings():
+            for pattern in IGNORED_WARNINGS:
+                warnings.filterwarnings("ignore", message=pattern)
+            trainer.fit(fitted, datamodule=data)
     finally:
         torch.use_deterministic_algorithms(was_deterministic, warn_only=was_warn_only)
-    theta = module.fitted_theta().to(theta0.device)
-    return theta, module.history()
+    history = fitted.history()
+    if history.iterations == 0:
+        raise RuntimeError("trainer.fit ran no epoch; check the trainer's max_epochs / limits")
+    return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-def fit_autograd(problem: TangentProblem, theta0: torch.Tensor, settings: FitSettings,
-                 trainer_kwargs: dict | None = None) -> tuple[torch.Tensor, FitHistory]:
-    """The ``"autograd"`` solver of :func:`fit_manifold`: minibatch E-steps and Adam on Θ.
-
-    Args:
-        problem: the fitting data.
-        theta0: (R, D, d, K) initial Θ.
-        settings: λ, tol, max_iter (epochs), batch_size, lr, seed (of the shuffle).
-        trainer_kwargs: extra ``lightning.Trainer`` arguments, e.g.
-            ``{"accelerator": "cpu", "devices": 2, "strategy": "ddp"}``.
-
-    Returns:
-        ((R, D, d, K) final Θ of all restarts, history). Under DDP every process returns the same
-        trained Θ.
-    """
-    settings = dataclasses.replace(settings, solver="autograd")
-    return fit_lightning(problem, theta0, settings, trainer_kwargs)
+__all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "quiet", "default_trainer",
+           "fit_with_trainer", "whitening"]

@@ -146,17 +146,23 @@ def test_run_writes_a_loadable_checkpoint(small_run):
 
 
 def test_run_fits_what_fit_manifold_fits(small_run):
-    """The pipeline drives the same ALS through Lightning: same Θ as tm.fit_manifold."""
+    """One fitting path: the pipeline (Trainer, loggers, the config's LightningModule) and
+    tm.fit_manifold on the same data and settings give the same Θ to 1e-12."""
     out, summary = small_run
     model = tm.TangentSpaceModel.load(out / "checkpoints" / "model.pt")
     data = tm.load_skill("arm3_min_norm").dataset(60, seed=0, cache_dir=REPO / "data",
                                                   progress=False)
     ref = tm.fit_manifold(data, d=2, num_kernels=10, seed=0, lam=1e-3, restarts=3, max_iter=30,
                           tol=1e-3, neighbours=6)
-    assert ref.meta["fit"]["iterations"] == summary["iterations"]
+    assert ref.meta["fit"]["iterations"] == summary["iterations"] > 1
     assert ref.meta["fit"]["best"] == summary["best_restart"]
-    torch.testing.assert_close(model.centres, ref.centres)
-    torch.testing.assert_close(model.theta, ref.theta, rtol=1e-6, atol=1e-9)
+    assert ref.meta["fit"]["converged"] == summary["converged"]
+    torch.testing.assert_close(model.centres, ref.centres, rtol=0, atol=0)
+    torch.testing.assert_close(model.theta, ref.theta, rtol=0, atol=1e-12)
+    torch.testing.assert_close(torch.tensor(model.meta["fit"]["objective"]),
+                               torch.tensor(ref.meta["fit"]["objective"]), rtol=1e-12, atol=0)
+    assert model.mean_edge_length == ref.mean_edge_length
+    assert model.meta["settings"] == ref.meta["settings"]
 
 
 def test_run_summary_is_sane(small_run):

@@ -41,6 +41,12 @@ class DimensionChoice:
         return {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
                 "train_error": list(self.train_errors)}
 
+    @classmethod
+    def from_dict(cls, table: dict) -> "DimensionChoice":
+        """The choice back from :meth:`as_dict` (e.g. ``model.meta["dimension"]``)."""
+        return cls(d=int(table["d"]), dims=list(table["dims"]),
+                   errors=list(table["heldout_error"]), train_errors=list(table["train_error"]))
+
     def table(self) -> str:
         """A plain-text table of the selection."""
         rows = ["d  held-out error  train error"]

@@ -119,7 +119,8 @@ def model_config(model: DictConfig) -> ModelConfig:
     if not (d == "auto" or (isinstance(d, int) and not isinstance(d, bool) and d >= 1)):
         raise PipelineConfigError(f"model.d: expected a positive integer or 'auto', got {d!r}")
     if model.solver not in SOLVERS:
-        raise PipelineConfigError(f"model.solver: expected one of {SOLVERS}, got {model.solver!r}")
+        raise PipelineConfigError(f"model.solver: expected one of {tuple(SOLVERS)}, got "
+                                  f"{model.solver!r}")
     if model.space not in ("auto", "task", "state"):
         raise PipelineConfigError(f"model.space: expected 'auto', 'task' or 'state', "
                                   f"got {model.space!r}")

@@ -3,12 +3,12 @@
 1. choose the skill (the robot's default, or ``skill=``) and generate or load its data (the
    oracle, with a progress bar; cached under ``data.cache_dir``);
 2. build the connected neighbourhood graph and split off the held-out set (:mod:`.heldout`);
-3. choose d by cross-validation when ``model.d=auto`` (§III-D) and log its table;
-4. build the fitting problem exactly as :func:`tm.fit_manifold` does (its helpers: k-means
-   centres, bandwidth, problem, random Θ0 of every restart), hand it to the LightningModule from
-   the config, and ``trainer.fit`` it;
-5. keep the best restart as a :class:`TangentSpaceModel`, measure its held-out tangent error, and
-   save it atomically to ``paths.checkpoint`` with a figure of its tangent field beside it.
+3. instantiate the Trainer (loggers, callbacks) and the LightningModule from the config and call
+   :func:`tm.fit_manifold` with them on the training graph: the one fitting path (features, d by
+   cross-validation when ``model.d=auto``, Θ0, the registered solver's iterations under
+   ``trainer.fit``), so the pipeline fits exactly the Θ that ``tm.fit_manifold`` fits;
+4. measure the model's held-out tangent error and save it atomically to ``paths.checkpoint``
+   with a figure of its tangent field beside it.
 """
 from __future__ import annotations
 
@@ -23,11 +23,9 @@ from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
 
 from .._files import atomic_file
-from ..manifold.dimension import select_dimension
-from ..manifold.fit import FitSettings, init_features, initial_theta, prepare_graph
-from ..manifold.lightning import EdgeDataModule
-from ..manifold.model import TangentSpaceModel
-from ..manifold.objective import build_problem
+from ..manifold.dimension import DimensionChoice
+from ..manifold.fit import fit_manifold
+from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
 from .config import PipelineConfigError, check_model_sizes, model_config, resolve_skill
 from .heldout import make_heldout
@@ -36,10 +34,6 @@ from .viz import tangent_figure
 log = logging.getLogger(__name__)
 
 FIGURE_NAME = "tangent_field.png"
-
-# Lightning's hints that do not apply to a one-batch, optimiser-free (ALS) loop on CPU
-_IGNORED_WARNINGS = (".*does not have many workers.*", ".*configure_optimizers` returned `None`.*",
-                     ".*LeafSpec.*is deprecated.*")
 
 
 def _instantiate_dict(node, what: str) -> list:
@@ -109,56 +103,29 @@ def run(cfg: DictConfig) -> dict:
     params = tblog.config_params(cfg)
     tblog.log_hyperparams(loggers, params)
 
-    # ---------------------------------------------------------------- dimension
-    meta: dict = {}
-    d = mcfg.d
-    centres, sigma = init_features(states, mcfg.num_kernels, seed)
-    if d == "auto":
-        t0 = time.perf_counter()
-        choice = select_dimension(states, train_graph, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
-                                  seed=seed, restarts=mcfg.restarts, max_iter=mcfg.max_iter,
-                                  tol=mcfg.tol, features=(centres, sigma))
-        d = choice.d
-        meta["dimension"] = choice.as_dict()
-        _info("dimension by cross-validation (%.1f s):\n%s", time.perf_counter() - t0,
-              choice.table())
-        tblog.log_dimension_choice(loggers, choice)
-    check_model_sizes(n, dim, d, mcfg.num_kernels, f"skill {skill.name}")
-
-    # ---------------------------------------------------------------- problem and fit
-    settings = FitSettings(d=d, num_kernels=mcfg.num_kernels, lam=mcfg.lam,
-                           restarts=mcfg.restarts, max_iter=mcfg.max_iter, tol=mcfg.tol,
-                           solver=mcfg.solver, seed=seed, init=mcfg.init,
-                           batch_size=mcfg.batch_size, lr=mcfg.lr)
-    if int(cfg.trainer.get("max_epochs", settings.max_iter)) != settings.max_iter:
+    # ---------------------------------------------------------------- the fit (tm.fit_manifold)
+    if int(cfg.trainer.get("max_epochs", mcfg.max_iter)) != mcfg.max_iter:
         warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
                       stacklevel=2)
-    fit_started = time.perf_counter()
-    problem = build_problem(states, train_graph.edges, centres, sigma)
-    theta0 = initial_theta(problem, states, train_graph.edges, (centres, sigma), settings)
-    module = hydra.utils.instantiate(cfg.model.module)(problem, theta0, settings)
-    datamodule = EdgeDataModule.for_settings(problem, settings)
-    _info("fitting: %s solver, d=%d, K=%d, %d restarts, at most %d epochs", settings.solver, d,
-          mcfg.num_kernels, mcfg.restarts, settings.max_iter)
-    with warnings.catch_warnings():
-        for pattern in _IGNORED_WARNINGS:
-            warnings.filterwarnings("ignore", message=pattern)
-        trainer.fit(module, datamodule=datamodule)
-    history = module.history()
-    history.seconds = time.perf_counter() - fit_started
-    if history.iterations == 0:
-        raise RuntimeError("trainer.fit ran no epoch; check trainer.max_epochs / limits")
-
-    # ---------------------------------------------------------------- the model
-    meta.update(robot=skill.robot.name, skill=skill.name,
-                data={"n": n, "seed": int(cfg.data.seed), **{k: v for k, v in data.meta.items()
-                                                             if isinstance(v, (int, float, str))}},
-                graph={"mode": graph.mode, "size": graph.size, "edges": int(graph.edges.shape[0]),
-                       "train_edges": int(train_graph.edges.shape[0]), "space": mcfg.space},
-                settings=asdict(settings), fit=asdict(history))
-    model = TangentSpaceModel(centres, sigma, d, states,
-                              theta=module.best_theta().to(states.device, states.dtype),
-                              mean_edge_length=graph.mean_length, meta=meta)
+    _info("fitting: %s solver, d=%s, K=%d, %d restarts, at most %d epochs", mcfg.solver, mcfg.d,
+          mcfg.num_kernels, mcfg.restarts, mcfg.max_iter)
+    meta = {"robot": skill.robot.name, "skill": skill.name,
+            "data": {"n": n, "seed": int(cfg.data.seed),
+                     **{k: v for k, v in data.meta.items() if isinstance(v, (int, float, str))}}}
+    model = fit_manifold(data, d=mcfg.d, num_kernels=mcfg.num_kernels, seed=seed, lam=mcfg.lam,
+                         restarts=mcfg.restarts, solver=mcfg.solver, neighbours=mcfg.neighbours,
+                         space=mcfg.space, max_iter=mcfg.max_iter, tol=mcfg.tol, init=mcfg.init,
+                         batch_size=mcfg.batch_size, lr=mcfg.lr, graph=train_graph,
+                         trainer=trainer, module=hydra.utils.instantiate(cfg.model.module),
+                         meta=meta)
+    history = FitHistory(**model.meta["fit"])
+    d = model.d
+    if model.meta.get("dimension") is not None:
+        choice = DimensionChoice.from_dict(model.meta["dimension"])
+        _info("dimension by cross-validation:\n%s", choice.table())
+        tblog.log_dimension_choice(loggers, choice)
+    model.meta["graph"].update(edges=int(graph.edges.shape[0]),
+                               train_edges=int(train_graph.edges.shape[0]))
     heldout_err = heldout.error(model)
     model.meta["heldout"] = {"kind": heldout.kind, "pairs": heldout.num_pairs,
                              "points": heldout.num_points,
@@ -167,7 +134,7 @@ def run(cfg: DictConfig) -> dict:
 
     summary = {
         "robot": skill.robot.name, "skill": skill.name, "points": n, "D": dim, "d": d,
-        "K": mcfg.num_kernels, "graph": dict(meta["graph"]),
+        "K": mcfg.num_kernels, "graph": dict(model.meta["graph"]),
         "train_edges": int(train_graph.edges.shape[0]),
         "final_error": history.error, "heldout_error": heldout_err,
         "heldout": {"kind": heldout.kind, "pairs": heldout.num_pairs,
@@ -179,7 +146,7 @@ def run(cfg: DictConfig) -> dict:
         "fit_seconds": history.seconds, "data_seconds": data_seconds,
         "checkpoint": str(ckpt_path), "figure": None,
         "log_dir": next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None),
-        "dimension": meta.get("dimension"),
+        "dimension": model.meta.get("dimension"),
     }
 
     # ---------------------------------------------------------------- outputs (rank 0)

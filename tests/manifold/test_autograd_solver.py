@@ -1,10 +1,10 @@
-"""The Lightning solvers of ``torchmanifold.manifold.lightning`` on planted manifolds.
+"""The registered solvers, plain and inside Lightning, on planted manifolds.
 
 Planted cases (known tangent planes): a tilted plane z = 0.3x − 0.2y, a cylinder patch and a
 sphere cap (polar angle < 60°: a whole sphere has no smooth global 2-frame, hairy ball). Both
-solvers, ALS and autograd (minibatch E-step + Adam in Lightning), must find the true planes and
-agree with each other; the history is recorded per restart; ALS inside Lightning reproduces
-``fit_als`` exactly; and a two-process CPU DDP run fits the plane.
+solvers, ALS and autograd (minibatch E-step + Adam), must find the true planes and agree with
+each other; the history is recorded per restart; each solver gives the same Θ whether it runs as
+a plain loop or under ``trainer.fit``; and a two-process CPU DDP run fits the plane.
 """
 import json
 import math
@@ -19,8 +19,8 @@ import torch
 
 from torchmanifold.manifold import fit_manifold
 from torchmanifold.manifold import lightning as tml
-from torchmanifold.manifold.fit import FitSettings, fit_als, init_features, prepare_graph
-from torchmanifold.manifold.objective import build_problem, random_theta
+from torchmanifold.manifold.fit import FitSettings, prepare_fit, run_solver
+from torchmanifold.manifold.solvers import als, autograd
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -69,13 +69,11 @@ def plane_sine(model_a, model_b, x):
     return torch.linalg.matrix_norm(resid, ord=2)
 
 
-def problem_of(x, num_kernels=10, restarts=3, seed=0):
-    states, graph = prepare_graph(x)
-    centres, sigma = init_features(states, num_kernels, seed)
-    problem = build_problem(states, graph.edges, centres, sigma)
-    theta0 = random_theta(restarts, x.shape[1], 2, num_kernels, dtype=x.dtype, device=x.device,
-                          generator=torch.Generator().manual_seed(seed))
-    return problem, theta0
+def problem_of(x, num_kernels=10, restarts=3, seed=0, **settings):
+    """The prepared fit (all restarts from random Θ) and its settings."""
+    settings = FitSettings(d=2, num_kernels=num_kernels, restarts=restarts, seed=seed,
+                           init="random", **settings)
+    return prepare_fit(x, settings), settings
 
 
 # ---------------------------------------------------------------------- agreement with truth
@@ -113,32 +111,36 @@ def test_curved_surfaces_both_solvers_agree(surface):
     assert best_auto < 2.0 * best_als
 
 
-def test_float32_autograd_finds_the_plane():
-    x, normal = plane(200, dtype=torch.float32)
-    auto = fit_manifold(x, d=2, num_kernels=10, solver="autograd", max_iter=100, seed=0)
-    assert auto.theta.dtype == torch.float32
-    hist = torch.tensor(auto.meta["fit"]["objective"], dtype=torch.float64)
-    assert torch.isfinite(hist).all() and (hist >= 0).all()
-    assert normal_sine(auto, x, normal).median() < 2e-3
+def test_float32_autograd_fits_in_float64_and_returns_float32():
+    x64, normal = plane(200)
+    x32 = x64.float()
+    auto = fit_manifold(x32, d=2, num_kernels=10, solver="autograd", max_iter=100, seed=0)
+    assert auto.theta.dtype == torch.float32 and auto.anchors.dtype == torch.float32
+    assert auto.centres.dtype == torch.float32 and auto.sigma.dtype == torch.float32
+    # the fit ran in float64 on the float32 points: the same Θ as a float64 fit of those points
+    ref = fit_manifold(x32.double(), d=2, num_kernels=10, solver="autograd", max_iter=100, seed=0)
+    assert auto.meta["fit"] == {**ref.meta["fit"], "seconds": auto.meta["fit"]["seconds"]}
+    torch.testing.assert_close(auto.theta, ref.theta.float(), rtol=0, atol=0)
+    with torch.no_grad():
+        torch.testing.assert_close(auto(x32), ref(x64).float(), rtol=1e-5, atol=1e-5)
+    assert normal_sine(auto, x32, normal.float()).median() < 2e-3
 
 
 def _fit_quietly(module, problem, settings, max_epochs):
     """A bare CPU Trainer (no logger, checkpoints or bar) fitting ``module``; returns it."""
-    with tml._quiet():
-        trainer = tml.L.Trainer(max_epochs=max_epochs, accelerator="cpu", devices=1, logger=False,
-                                enable_checkpointing=False, enable_progress_bar=False,
-                                enable_model_summary=False)
-        trainer.fit(module, datamodule=tml.EdgeDataModule.for_settings(problem, settings))
+    trainer = tml.default_trainer(max_epochs)
+    with tml.quiet():
+        trainer.fit(module, datamodule=tml.EdgeDataModule.for_settings(problem.objective,
+                                                                       settings))
     return trainer
 
 
 # ---------------------------------------------------------------------- the history
 def test_history_per_restart_and_logged_metrics():
     x, _ = cylinder(150)
-    problem, theta0 = problem_of(x, num_kernels=8)
-    settings = FitSettings(d=2, num_kernels=8, max_iter=30, tol=0.0, solver="autograd",
-                           batch_size=128)
-    module = tml.ManifoldFitModule(problem, theta0, settings)
+    problem, settings = problem_of(x, num_kernels=8, max_iter=30, tol=0.0, solver="autograd",
+                                   batch_size=128)
+    module = tml.ManifoldFitModule(problem)
     trainer = _fit_quietly(module, problem, settings, max_epochs=30)
     hist = module.history()
     obj = torch.tensor(hist.objective, dtype=torch.float64)
@@ -151,8 +153,12 @@ def test_history_per_restart_and_logged_metrics():
     _, total, data = module.full_objective()
     assert (total <= obj[:, -1] * (1 + 1e-12)).all()
     torch.testing.assert_close(total, obj[:, -1], rtol=1e-3, atol=0)
-    assert hist.error == pytest.approx(float(data[hist.best]) / problem.scale, rel=1e-3)
-    torch.testing.assert_close(module.best_theta(), module.fitted_theta()[hist.best])
+    assert hist.error == pytest.approx(float(data[hist.best]) / problem.objective.scale, rel=1e-3)
+    # the kept Θ, evaluated afresh by ALS's E-step, has the smallest objective of all restarts
+    fresh = als.als_start(module.fitted_theta(), problem.objective, settings.lam).total
+    best = als.als_start(module.best_theta()[None], problem.objective, settings.lam).total
+    torch.testing.assert_close(best[0], fresh.min(), rtol=1e-12, atol=0)
+    torch.testing.assert_close(best[0], obj[:, -1].min(), rtol=1e-3, atol=0)
     # what train.py sees through Lightning's logging
     metrics = trainer.callback_metrics
     for r in range(3):
@@ -161,73 +167,85 @@ def test_history_per_restart_and_logged_metrics():
     assert float(metrics["train/error"]) == pytest.approx(hist.error)
 
 
-def test_als_inside_lightning_reproduces_fit_als():
+@pytest.mark.parametrize("solver, extra", [("als", {}), ("autograd", {"batch_size": 100})])
+def test_each_solver_gives_the_same_theta_plain_and_under_lightning(solver, extra):
+    """One stopping rule per solver, one result, whichever entry point."""
     x, _ = sphere_cap(150)
-    problem, theta0 = problem_of(x, num_kernels=8)
-    settings = FitSettings(d=2, num_kernels=8, max_iter=40, solver="als")
-    theta_ref, ref = fit_als(problem, theta0, settings)
-    theta, hist = tml.fit_lightning(problem, theta0, settings)
+    problem, settings = problem_of(x, num_kernels=8, max_iter=40, solver=solver, **extra)
+    theta_ref, ref = run_solver(problem)[:2]
+    theta, hist = run_solver(problem, trainer_kwargs={})[:2]
     obj = torch.tensor(hist.objective, dtype=torch.float64)
-    assert obj.shape == (3, hist.iterations)
-    assert (obj[:, 1:] <= obj[:, :-1] * (1 + 1e-12)).all()     # non-increasing
+    assert obj.shape == (3, hist.iterations) and hist.iterations > 5
+    if solver == "als":
+        assert (obj[:, 1:] <= obj[:, :-1] * (1 + 1e-12)).all()     # non-increasing
     assert hist.iterations == ref.iterations and hist.converged == ref.converged
     assert hist.best == ref.best == int(obj[:, -1].argmin())
-    ref_obj = torch.tensor(ref.objective, dtype=torch.float64)
-    torch.testing.assert_close(obj, ref_obj, rtol=1e-12, atol=0)
-    torch.testing.assert_close(theta, theta_ref, rtol=1e-10, atol=1e-12)
-    assert hist.error == pytest.approx(ref.error, rel=1e-10)
+    torch.testing.assert_close(obj, torch.tensor(ref.objective, dtype=torch.float64),
+                               rtol=1e-12, atol=0)
+    torch.testing.assert_close(theta, theta_ref, rtol=0, atol=1e-12)
+    assert hist.error == pytest.approx(ref.error, rel=1e-12)
+    # and through the public entry point, with and without a Trainer
+    a = fit_manifold(x, d=2, num_kernels=8, max_iter=40, solver=solver, init="random", **extra)
+    b = fit_manifold(x, d=2, num_kernels=8, max_iter=40, solver=solver, init="random",
+                     trainer=tml.default_trainer(40), **extra)
+    torch.testing.assert_close(a.theta, theta_ref[ref.best], rtol=0, atol=1e-12)
+    torch.testing.assert_close(b.theta, a.theta, rtol=0, atol=1e-12)
 
 
 def test_history_grows_past_max_iter():
     # a pipeline's own Trainer may run more epochs than settings.max_iter
     x, _ = plane(60)
-    problem, theta0 = problem_of(x, num_kernels=4, restarts=2)
-    settings = FitSettings(d=2, num_kernels=4, max_iter=2, tol=0.0, solver="autograd")
-    module = tml.ManifoldFitModule(problem, theta0, settings)
+    problem, settings = problem_of(x, num_kernels=4, restarts=2, max_iter=2, tol=0.0,
+                                   solver="autograd")
+    module = tml.ManifoldFitModule(problem)
     _fit_quietly(module, problem, settings, max_epochs=5)
     hist = module.history()
     assert hist.iterations == 5 and len(hist.objective[0]) == 5
     assert all(math.isfinite(v) for row in hist.objective for v in row)
     # and a state dict of the grown module loads into a fresh one (the ddp_spawn round trip)
-    fresh = tml.ManifoldFitModule(problem, theta0, settings)
+    fresh = tml.ManifoldFitModule(problem)
     fresh.load_state_dict(module.state_dict())
     assert fresh.history() == hist
-    # fit_lightning sizes the history by the trainer's max_epochs
-    _, hist2 = tml.fit_lightning(problem, theta0, settings, {"max_epochs": 3})
-    assert hist2.iterations == 3
+    # the trainer's max_epochs wins over settings.max_iter
+    _, hist2, ran = tml.fit_with_trainer(problem, settings, trainer_kwargs={"max_epochs": 3})
+    assert hist2.iterations == 3 and ran.max_iter == 3
+    _, hist3, _ = tml.fit_with_trainer(problem, settings, tml.default_trainer(4))
+    assert hist3.iterations == 4
 
 
 def test_stops_at_tolerance():
     x, _ = plane(80)
-    problem, theta0 = problem_of(x, num_kernels=6)
-    settings = FitSettings(d=2, num_kernels=6, max_iter=200, tol=1e-2, solver="autograd")
-    _, hist = tml.fit_autograd(problem, theta0, settings, {})
+    problem, settings = problem_of(x, num_kernels=6, max_iter=200, tol=1e-2, solver="autograd")
+    _, hist = autograd.fit(problem, settings)
     assert hist.converged and 5 < hist.iterations < 200
     assert len(hist.objective[0]) == hist.iterations
+    # the rule: over the last `patience` epochs every restart's best fell by <= tol·patience
+    obj = torch.tensor(hist.objective, dtype=torch.float64)
+    p = settings.patience
+    assert bool((obj[:, -1 - p] - obj[:, -1] <= settings.tol * p * obj[:, -1 - p]).all())
+    assert not autograd.converged(obj[:, :-1], settings.tol, p)       # not one epoch earlier
 
 
 def test_gauge_step_speeds_up_autograd():
     # measured at 40 epochs: 0.179 with the gauge step, 0.521 without
     x, _ = sphere_cap(150)
-    problem, theta0 = problem_of(x, num_kernels=8)
-    settings = FitSettings(d=2, num_kernels=8, max_iter=40, tol=0.0, solver="autograd")
+    problem, settings = problem_of(x, num_kernels=8, max_iter=40, tol=0.0, solver="autograd")
     finals = {}
     for gauge in (True, False):
-        _, hist = tml.fit_lightning(problem, theta0, settings, gauge_step=gauge)
+        _, hist = autograd.fit(problem, replace(settings, gauge_step=gauge))
         finals[gauge] = min(row[-1] for row in hist.objective)
     assert finals[True] < 0.6 * finals[False]
 
 
 def test_restores_global_determinism_flag():
     x, _ = plane(60)
-    problem, theta0 = problem_of(x, num_kernels=4, restarts=1)
-    settings = FitSettings(d=2, num_kernels=4, max_iter=2, solver="autograd")
+    problem, settings = problem_of(x, num_kernels=4, restarts=1, max_iter=2, solver="autograd")
     before = torch.are_deterministic_algorithms_enabled()
-    a, _ = tml.fit_autograd(problem, theta0, settings, {})
+    a, _, _ = tml.fit_with_trainer(problem, settings)
     assert torch.are_deterministic_algorithms_enabled() == before
-    b, _ = tml.fit_autograd(problem, theta0, settings, {})
+    b, _, _ = tml.fit_with_trainer(problem, settings)
     torch.testing.assert_close(a, b, rtol=0, atol=0)            # seeded: reproducible
-    assert not torch.equal(a, theta0)                           # and it moved
+    assert not torch.equal(a, problem.theta0)                   # and it moved
 
 
 # ---------------------------------------------------------------------- data module, checks
@@ -249,22 +267,22 @@ def test_edge_data_module_batches():
 
 def test_module_rejects_bad_input():
     x, _ = plane(60)
-    problem, theta0 = problem_of(x, num_kernels=4, restarts=2)
-    settings = FitSettings(d=2, num_kernels=4, solver="autograd")
+    problem, settings = problem_of(x, num_kernels=4, restarts=2, solver="autograd")
     with pytest.raises(ValueError, match="theta0"):
-        tml.ManifoldFitModule(problem, theta0[:, :, :1], settings)
+        tml.ManifoldFitModule(problem.objective, problem.theta0[:, :, :1], settings)
     with pytest.raises(ValueError, match="solver"):
-        tml.ManifoldFitModule(problem, theta0, replace(settings, solver="sgd"))
+        tml.ManifoldFitModule(problem, settings=replace(settings, solver="sgd"))
+    with pytest.raises(ValueError, match="problem"):
+        tml.ManifoldFitModule(problem.objective)
 
 
 def test_whitening_leaves_the_model_unchanged():
     x, _ = cylinder(100)
-    problem, theta0 = problem_of(x, num_kernels=8)
-    settings = FitSettings(d=2, num_kernels=8, solver="autograd")
-    plain = tml.ManifoldFitModule(problem, theta0, settings, precondition=False)
-    white = tml.ManifoldFitModule(problem, theta0, settings)
-    torch.testing.assert_close(white.theta.detach(), theta0, rtol=1e-7, atol=1e-9)
-    idx = torch.arange(0, problem.num_edges, 3)
+    problem, settings = problem_of(x, num_kernels=8, solver="autograd")
+    plain = tml.ManifoldFitModule(problem, precondition=False)
+    white = tml.ManifoldFitModule(problem)
+    torch.testing.assert_close(white.theta.detach(), problem.theta0, rtol=1e-7, atol=1e-9)
+    idx = torch.arange(0, problem.objective.num_edges, 3)
     torch.testing.assert_close(white.batch_loss(idx), plain.batch_loss(idx), rtol=1e-7, atol=0)
     torch.testing.assert_close(white.full_objective()[1], plain.full_objective()[1],
                                rtol=1e-7, atol=0)

@@ -94,10 +94,22 @@ def test_closed_form_steps_are_exact_minimisers():
 
 
 def test_float32_fit():
+    """float32 data: fitted in float64, returned in float32, the same model as a float64 fit of
+    the same (rounded) points."""
     x, _ = plane(150)
-    model = tm.fit_manifold(x.float(), d=2, num_kernels=6)
-    assert model.theta.dtype == torch.float32
+    x32 = x.float()
+    model = tm.fit_manifold(x32, d=2, num_kernels=6)
+    ref = tm.fit_manifold(x32.double(), d=2, num_kernels=6)
+    for name in ("theta", "centres", "sigma", "anchors"):
+        assert getattr(model, name).dtype == torch.float32, name
+        torch.testing.assert_close(getattr(model, name), getattr(ref, name).float(), rtol=0,
+                                   atol=0)
+    assert model.meta["fit"]["objective"] == ref.meta["fit"]["objective"]
     xt, nt = plane(50, seed=2)
+    with torch.no_grad():
+        basis = model(xt.float())
+        assert basis.dtype == torch.float32
+        torch.testing.assert_close(basis, ref(xt).float(), rtol=1e-5, atol=1e-6)
     assert float(normal_sine(model, xt.float(), nt.float()).median()) < 1e-3
 
 

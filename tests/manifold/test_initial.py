@@ -61,19 +61,20 @@ def test_frames_theta_fits_a_plane_exactly():
 
 
 @pytest.mark.parametrize("seed", [3, 8, 9])
-def test_pca_start_finds_the_good_basin_where_random_restarts_do_not(arm3_data, seed):
-    """For these seeds all three random restarts of arm3_min_norm end in poor local minima
-    (objective 0.12–0.20 against 0.02); the aligned-PCA restart does not."""
+def test_pca_start_reaches_a_lower_objective_in_fewer_iterations(arm3_data, seed):
+    """arm3_min_norm, d = 2, K = 10. Measured: one restart from aligned PCA frames starts at an
+    objective of 0.0191–0.0203 and ends at 0.0188–0.0203 in 4–10 iterations; three random
+    restarts of the same seed end at best 0.13–0.22 after 19–27 iterations."""
     _, _, data = arm3_data
     rand = tm.fit_manifold(data, d=2, num_kernels=10, seed=seed, init="random")
-    pca = tm.fit_manifold(data, d=2, num_kernels=10, seed=seed, init="pca")
-
-    def best(model):
-        fit = model.meta["fit"]
-        return fit["objective"][fit["best"]][-1]
-
-    assert best(rand) > 0.1
-    assert best(pca) < 0.03
+    pca = tm.fit_manifold(data, d=2, num_kernels=10, seed=seed, init="pca", restarts=1)
+    f_rand, f_pca = rand.meta["fit"], pca.meta["fit"]
+    best_rand = f_rand["objective"][f_rand["best"]][-1]
+    start, end = f_pca["objective"][0][0], f_pca["objective"][0][-1]
+    assert f_pca["converged"] and f_pca["iterations"] <= 12
+    assert f_pca["iterations"] < f_rand["iterations"]
+    assert 0.017 < end <= start < 0.022              # it starts in the good basin and stays
+    assert end < 0.5 * best_rand
 
 
 def test_pca_init_fits_the_plane_and_rejects_unknown_inits():

@@ -7,7 +7,6 @@ between kernels covered.
 from __future__ import annotations
 
 import torch
-from sklearn.cluster import KMeans
 
 from .._ops import squared_distances
 
@@ -23,6 +22,8 @@ def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Te
     Returns:
         (K, D) centres, same dtype and device as ``x``.
     """
+    from sklearn.cluster import KMeans      # here, not at import: sklearn takes ~1 s to import
+
     km = KMeans(n_clusters=num_kernels, n_init=10, random_state=seed)
     km.fit(x.detach().cpu().double().numpy())
     return torch.as_tensor(km.cluster_centers_, dtype=x.dtype, device=x.device)

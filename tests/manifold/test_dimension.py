@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 import torchmanifold as tm
@@ -30,3 +31,73 @@ def test_helix_is_a_curve():
 def test_arm3_min_norm_is_two_dimensional(arm3_data):
     _, _, data = arm3_data
     assert tm.fit_manifold(data, d="auto", num_kernels=10).d == 2
+
+
+def test_settled_elbow_needs_the_next_dimension():
+    from torchmanifold.manifold.dimension import settled_elbow
+
+    assert settled_elbow([0.5]) is None                    # e(2) unknown: not settled
+    assert settled_elbow([0.5, 0.3]) is None
+    assert settled_elbow([0.5, 0.3, 0.295]) == 1
+    errors = [0.7, 0.4, 0.01, 0.005, 0.002, 0.001]
+    assert settled_elbow(errors[:4]) == elbow(errors) == 2
+
+
+def test_stopping_at_the_elbow_changes_nothing_it_fitted():
+    """Same fits as the full cross-validation for the dimensions it tries (to the last bit), the
+    same choice, and no fit beyond d + 1."""
+    from torchmanifold.manifold.dimension import select_dimension
+    from torchmanifold.manifold.fit import prepare_graph
+
+    g = torch.Generator().manual_seed(0)
+    y = torch.rand(200, 2, generator=g, dtype=torch.float64)
+    a = torch.randn(2, 5, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    x = torch.sin(1.2 * y @ a)                             # a curved 2-manifold in R^5
+    states, graph = prepare_graph(x)
+    kwargs = dict(num_kernels=8, restarts=1, max_iter=5, init="pca")
+    full = select_dimension(states, graph, **kwargs)
+    early = select_dimension(states, graph, stop_at_elbow=True, **kwargs)
+    assert full.dims == [1, 2, 3, 4] and full.d == 2
+    assert early.dims == [1, 2, 3] and early.d == 2
+    assert early.errors == full.errors[:3] and early.train_errors == full.train_errors[:3]
+
+
+def test_auto_fits_the_chosen_d_as_a_direct_fit_would():
+    x, _ = sphere_cap(200)
+    auto = tm.fit_manifold(x, d="auto", num_kernels=8)
+    direct = tm.fit_manifold(x, d=auto.d, num_kernels=8)
+    assert auto.d == 2
+    torch.testing.assert_close(auto.theta, direct.theta, rtol=0, atol=0)
+    assert auto.meta["fit"]["objective"] == direct.meta["fit"]["objective"]
+    assert auto.meta["settings"] == direct.meta["settings"]
+
+
+@pytest.mark.parametrize("skill, n, kernels, expected", [("arm3_weighted", 100, 10, 2),
+                                                          ("kuka_tray", 100, 20, 3)])
+def test_auto_dimension_of_the_paper_skills(skill, n, kernels, expected):
+    """d="auto" (the quick cross-validation) chooses what the full one chose: measured
+    arm3_weighted e(d) = 0.17, 4.7e-4 (full: 0.12, 2e-4); kuka_tray 0.30, 0.094, 1.3e-4,
+    1.6e-4 (full: 0.21, 0.094, 1e-4, 1e-4, 0, 0)."""
+    data = tm.load_skill(skill).dataset(n, seed=0, progress=False)
+    model = tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0)
+    table = model.meta["dimension"]
+    assert model.d == expected == table["d"]
+    assert table["dims"] == list(range(1, expected + 2 if expected + 1 < data.q.shape[1]
+                                       else expected + 1))
+    e = table["heldout_error"]
+    # clear-cut: one more dimension below d explains > 5 %, above it < 0.5 %
+    assert e[expected - 2] - e[expected - 1] > 0.05
+    assert (e[expected - 1] - e[expected] if expected < len(e) else e[expected - 1]) < 5e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("skill, n, kernels", [("arm3_weighted", 300, 10), ("kuka_tray", 300, 20)])
+def test_auto_dimension_agrees_with_the_full_cross_validation(skill, n, kernels):
+    from torchmanifold.manifold.dimension import select_dimension
+    from torchmanifold.manifold.fit import init_features, prepare_graph
+
+    data = tm.load_skill(skill).dataset(n, seed=0, progress=False)
+    states, graph = prepare_graph(data)
+    full = select_dimension(states, graph, num_kernels=kernels, restarts=3, max_iter=300,
+                            features=init_features(states, kernels, 0))
+    assert tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0).d == full.d

@@ -76,8 +76,8 @@ def test_auto_fits_the_chosen_d_as_a_direct_fit_would():
                                                           ("kuka_tray", 100, 20, 3)])
 def test_auto_dimension_of_the_paper_skills(skill, n, kernels, expected):
     """d="auto" (the quick cross-validation) chooses what the full one chose: measured
-    arm3_weighted e(d) = 0.17, 4.7e-4 (full: 0.12, 2e-4); kuka_tray 0.30, 0.094, 1.3e-4,
-    1.6e-4 (full: 0.21, 0.094, 1e-4, 1e-4, 0, 0)."""
+    arm3_weighted e(d) = 0.26, 6.7e-4 (full: 0.12, 2e-4); kuka_tray 0.30, 0.10, 1.8e-4,
+    1.7e-4 (full: 0.21, 0.094, 1e-4, 1e-4, 0, 0)."""
     data = tm.load_skill(skill).dataset(n, seed=0, progress=False)
     model = tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0)
     table = model.meta["dimension"]

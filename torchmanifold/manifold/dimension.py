@@ -82,14 +82,15 @@ def elbow(errors: list[float], tol: float = 0.01) -> int:
     return len(errors) - 1
 
 
-AUTO = {"restarts": 1, "init": "pca", "max_iter": 3, "tol": 1e-2, "folds": 3,
+AUTO = {"restarts": 1, "init": "pca", "max_iter": 2, "tol": 1e-2, "folds": 3,
         "stop_at_elbow": True}
 """The cross-validation ``fit_manifold(d="auto")`` runs (:func:`choose_dimension`). The elbow
-needs e(d) only to about 1e-2, and the choice is clear-cut on every skill tried: below the
-intrinsic dimension e(d) is 0.07–0.6, at it 1e-4–3e-3. From aligned local PCA frames three ALS
-iterations of one restart settle e(d) well within that (the full cross-validation, three random
-restarts to convergence, chose the same d on arm3_min_norm, arm3_weighted, kuka_tray and the NAO
-skills), and stopping at the elbow skips the dimensions above d + 1: 10–20× less work.
+needs e(d) only to about 1e-2, and the choice is clear-cut on the skills tried: below the
+intrinsic dimension one more dimension explains 8–30 % of the held-out differences, at it less
+than 0.1 %. From aligned local PCA frames two ALS iterations of one restart settle e(d) well
+within that (the full cross-validation — three random restarts to convergence — chooses the same
+d on arm3_min_norm, arm3_weighted and kuka_tray, tests/manifold/test_dimension.py), and stopping
+at the elbow skips the dimensions above d + 1: about 10× less work (bench/bench_fit.py).
 """
 
 
@@ -132,8 +133,8 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         elbow_tol: the share of held-out difference energy one more dimension must explain.
         features: optional ((K, D) centres, σ) already computed for these states.
         init: ``"random"``: every restart from random Θ; ``"pca"``: the first from aligned
-            local PCA frames of the fold's graph (:mod:`.initial`), which starts ALS near its
-            optimum, so that few iterations and one restart suffice.
+            local PCA frames (:mod:`.initial`), fitted on the fold's pairs, which starts ALS near
+            its optimum, so that few iterations and one restart suffice.
         stop_at_elbow: stop once the elbow is known: it depends only on e(d) up to the first d
             with e(d) − e(d+1) < ``elbow_tol``, so dimensions beyond that d + 1 are not fitted
             (the table then ends there).
@@ -159,22 +160,22 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     problems = []
     for f in range(len(parts)):
         train = torch.cat([p for i, p in enumerate(parts) if i != f])
-        problems.append((edges[train], build_problem(states, edges[train], centres, sigma)))
+        problems.append(build_problem(states, edges[train], centres, sigma))
     errors, train_errors = [], []
     for d in dims:
         held, fit_err = [], []
         settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                                max_iter=max_iter, tol=tol, seed=seed)
-        # local PCA frames do not depend on the fold (only their alignment along its graph)
-        frames = local_frames(states, d) if init == "pca" else None
+        # the aligned local PCA frames depend on the states' nearest neighbours (all states are
+        # in every fold) and on the graph only for their bases' orientation: built once per d
+        frames = align_frames(local_frames(states, d), edges) if init == "pca" else None
         for f, test in enumerate(parts):
-            train_edges, problem = problems[f]
+            problem = problems[f]
             gen = torch.Generator().manual_seed(seed + f)
             theta0 = random_theta(restarts, dim, d, num_kernels, dtype=states.dtype,
                                   device=states.device, generator=gen)
             if init == "pca":
-                theta0[0] = frames_theta(states, align_frames(frames, train_edges), centres,
-                                         sigma, problem.smooth, lam)
+                theta0[0] = frames_theta(states, frames, centres, sigma, problem.smooth, lam)
             theta, history = als_iterate(problem, theta0, settings)
             model = TangentSpaceModel(centres, sigma, d, states, theta=theta[history.best])
             held.append(heldout_error(model, states, edges[test]))

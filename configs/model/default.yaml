@@ -8,16 +8,18 @@ restarts: 3            # restarts, the best is kept
 init: pca              # "pca": the first restart from aligned local PCA frames, the others random; "random"
 neighbours: 6          # initial k of the neighbourhood graph (grown until connected)
 space: auto            # neighbours in "task" space, "state" space, or "auto"
-solver: als            # "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)
+solver: als            # a registered solver: "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)
 max_iter: 300          # epochs at most
 tol: 1.0e-3            # stop when no restart's objective fell by more than tol (relative)
 batch_size: 512        # autograd: edges per minibatch
 lr: 0.02               # autograd: Adam learning rate
 
-# the LightningModule; it receives the problem, Θ0 and the settings (built by the pipeline)
+# the LightningModule that runs the solver's iterations under trainer.fit; tm.fit_manifold
+# builds the problem, Θ0 and the settings (prepare_fit) and hands them to it
 module:
   _target_: torchmanifold.manifold.lightning.ManifoldFitModule
   _partial_: true
-  gauge_step: true     # autograd: closed-form gauge step after each epoch
-  precondition: true   # autograd: Adam on Θ in whitened feature coordinates
-  patience: 5          # autograd: epochs over which the tolerance is averaged
+  # autograd options, the same defaults as tm.fit_manifold's (FitSettings)
+  gauge_step: true     # closed-form gauge step after each epoch
+  precondition: true   # Adam on Θ in whitened feature coordinates
+  patience: 5          # epochs over which the tolerance is averaged

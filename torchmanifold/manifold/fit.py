@@ -32,8 +32,8 @@ from .rbf import init_features
 from .solvers import SOLVERS, get_solver, register_solver
 
 
-def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = None
-                ) -> FitProblem:
+def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = None,
+                model_kwargs: dict | None = None) -> FitProblem:
     """Everything a solver needs, built once from the data.
 
     Args:
@@ -44,6 +44,8 @@ def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = N
         graph: a neighbourhood graph of the N states to use instead of building one from
             ``settings.neighbours/space/radius`` (e.g. the pipeline's graph without its
             held-out pairs).
+        model_kwargs: further keyword arguments of the :class:`TangentSpaceModel` the fit
+            returns (:meth:`FitProblem.model`).
 
     Returns:
         The :class:`FitProblem` (its ``settings`` with d resolved).
@@ -74,8 +76,9 @@ def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = N
         check_sizes(n, dim, settings.d, settings.num_kernels)
     objective = build_problem(states, graph.edges, centres, sigma)
     theta0 = initial_theta(objective, states, graph.edges, (centres, sigma), settings)
-    # every keyword the model takes from the data goes here, in this one place
-    model_kwargs: dict = {}
+    # every keyword the model receives besides what the fit computes goes here, in this one
+    # place (the caller's, and what the data carry for it)
+    model_kwargs = dict(model_kwargs or {})
     return FitProblem(settings=settings, states=states, graph=graph, centres=centres,
                       sigma=sigma, objective=objective, theta0=theta0, dtype=q.dtype,
                       model_kwargs=model_kwargs, dimension=dimension)

@@ -325,7 +325,8 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
         trainer: a ``lightning.Trainer`` (a pipeline's, with its loggers and callbacks); None:
             :func:`default_trainer` with ``trainer_kwargs``.
         module: a factory ``module(problem, theta0, settings) -> ManifoldFitModule`` (e.g. a
-            Hydra partial); None: :class:`ManifoldFitModule`.
+            Hydra partial), called with the :class:`FitProblem`, its Θ0 and the settings; None:
+            :class:`ManifoldFitModule`.
 
     Returns:
         ((R, D, d, K) final Θ of every restart, on Θ0's device; history; the settings the module
@@ -345,7 +346,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     elif trainer.max_epochs is not None and trainer.max_epochs > 0:
         settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
     factory = ManifoldFitModule if module is None else module
-    fitted = factory(problem.objective, problem.theta0, settings)
+    fitted = factory(problem, problem.theta0, settings)
     data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()

@@ -1,8 +1,9 @@
 """Skills: robot + task cost + target sampler + the oracle that resolves redundancy."""
+from .cache import CacheError, CacheMismatchError
 from .demonstrations import DemonstrationSkill
 from .oracle import OracleSettings, OracleSolution, solve_batch
 from .registry import available_skills, load_skill
 from .skill import Skill, SkillData
 
-__all__ = ["DemonstrationSkill", "OracleSettings", "OracleSolution", "solve_batch",
+__all__ = ["CacheError", "CacheMismatchError", "DemonstrationSkill", "OracleSettings", "OracleSolution", "solve_batch",
            "available_skills", "load_skill", "Skill", "SkillData"]

@@ -36,6 +36,7 @@ than ``MAX_BALANCE_COST`` or that are not statically stable are discarded.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -43,6 +44,8 @@ import torch
 from .._checks import check_matrix
 from ..robots import load_robot
 from ..robots.nao import in_frame, sole_polygon, stance_com, static_stability
+from .cache import StreamFiles, digest, fingerprint_map, probe_generator, probe_states
+from .generate import chunk_generator, run_stream
 from .oracle import OracleSettings, OracleSolution
 from .skill import Skill, SkillData
 
@@ -74,6 +77,7 @@ W_POSTURE_BALANCE = 0.3
 MAX_BALANCE_COST = 0.1           # flat + upright + com above this: a bad optimum, discarded
 STABILITY_MARGIN = 0.005         # m inside the support polygon
 NAO_ORACLE = OracleSettings(starts=1, max_iter=60, neighbour_starts=3)
+STEP_CHUNK = 8                   # walking steps per chunk of oracle work (80 poses per phase)
 
 
 def _other(sole: str) -> str:
@@ -268,71 +272,97 @@ class NaoWalk(Skill):
         q = check_matrix("q", q, cols=self.dim)
         return static_stability(self.robot, q, margin, self.stance, self.phase == "shift")
 
-    def steps(self, n_steps: int, seed: int = 0, cache_dir=None, progress: bool = False
-              ) -> tuple[StepPlan, SkillData, SkillData]:
+    def _steps_key(self, swing: "NaoWalk", shift: "NaoWalk", chunk: int) -> dict:
+        """The steps stream's cache key: both phases' costs and task maps, the step sampler."""
+        key = swing._key("random", 0, chunk)
+        probes = probe_states(self.robot.lower, self.robot.upper)
+        plan = step_plans(4, self.swing, probe_generator(), self.robot)
+        key.update(kind="steps", seed=None,
+                   cost=f"{key['cost']}+{fingerprint_map(shift._cost, probes)}",
+                   task=f"{key['task']}+{fingerprint_map(shift._task, probes)}",
+                   targets=digest(plan.swing, plan.shift))
+        return key
+
+    def step_rows(self, seed: int, c: int) -> dict:
+        """Chunk c of the steps stream ``seed``, computed afresh from
+        :func:`~.generate.chunk_generator` (seed, c) alone: S = :data:`STEP_CHUNK` random steps,
+        both phases solved.
+
+        Returns:
+            dict of start, goal (S, 3), apex (S,), q_swing, q_shift (S, 10, D), cost_swing,
+            cost_shift (S, 10), tie and ok (S,) (every pose of both phases solved).
+        """
+        swing, shift = self.phase_skill("swing"), self.phase_skill("shift")
+        t, chunk = POINTS_PER_PHASE, STEP_CHUNK
+        gen = chunk_generator(seed, c)
+        plan = step_plans(chunk, self.swing, gen, self.robot)
+        sw = swing.solve(plan.swing.reshape(-1, 3), generator=gen, warn_ties=False)
+        sh = shift.solve(plan.shift.reshape(-1, 5), generator=gen, warn_ties=False)
+        good = sw.ok.reshape(chunk, t).all(1) & sh.ok.reshape(chunk, t).all(1)
+        return {"start": plan.start, "goal": plan.goal, "apex": plan.apex,
+                "q_swing": sw.q.reshape(chunk, t, -1), "q_shift": sh.q.reshape(chunk, t, -1),
+                "cost_swing": sw.cost.reshape(chunk, t), "cost_shift": sh.cost.reshape(chunk, t),
+                "tie": (sw.tie | sh.tie).reshape(chunk, t).any(1), "ok": good}
+
+    def steps(self, n_steps: int, seed: int = 0, cache_dir=None, progress: bool = False,
+              refresh: bool = False) -> tuple[StepPlan, SkillData, SkillData]:
         """Solve both phases of ``n_steps`` random steps; steps with a failed pose are replaced.
+
+        The steps come in chunks of :data:`STEP_CHUNK` steps whose draws depend on (seed, chunk)
+        only (:mod:`.generate`): ``steps(n)`` is the first n solved steps of one stream, cached
+        (``<swing skill name>_steps_seed<seed>.pt``, see :mod:`.cache`) and resumable, with one
+        progress bar.
+
+        Args:
+            n_steps: S steps; seed: the stream; cache_dir, progress, refresh: as
+                :meth:`Skill.dataset`.
 
         Returns:
             (plan (S steps), swing data (S·10 poses), shift data (S·10 poses)); each SkillData's
             ``traj`` is the step index, points in phase order.
         """
-        if not isinstance(n_steps, int) or n_steps < 1:
+        if not isinstance(n_steps, int) or isinstance(n_steps, bool) or n_steps < 1:
             raise ValueError(f"n_steps: expected a positive integer, got {n_steps!r}")
         swing, shift = self.phase_skill("swing"), self.phase_skill("shift")
-        key = self._key("steps", n_steps, seed)
-        key["skill"] = f"nao_walk_{self.swing}"
-
-        def make() -> SkillData:
-            gen = torch.Generator().manual_seed(seed)
-            plans, qs_w, qs_s, total, tried = [], [], [], 0, 0
-            while total < n_steps:
-                if tried > 10 * n_steps:
-                    raise ValueError(f"{self.name}: only {total} of {tried} random steps solved")
-                want = max(2, int(1.2 * (n_steps - total)) + 1)
-                plan = step_plans(want, self.swing, gen, self.robot)
-                t = POINTS_PER_PHASE
-                sw = swing.solve_many(plan.swing.reshape(-1, 3), generator=gen, chunk=len(plan) * t)
-                sh = shift.solve_many(plan.shift.reshape(-1, 5), generator=gen, chunk=len(plan) * t)
-                good = sw.ok.reshape(want, t).all(1) & sh.ok.reshape(want, t).all(1)
-                plans.append(plan.subset(good))
-                qs_w.append(sw.q.reshape(want, t, -1)[good])
-                qs_s.append(sh.q.reshape(want, t, -1)[good])
-                total += int(good.sum())
-                tried += want
-            plan = StepPlan(*(torch.cat([getattr(p, f) for p in plans])[:n_steps]
-                              for f in StepPlan.__dataclass_fields__))
-            qw, qh = torch.cat(qs_w)[:n_steps], torch.cat(qs_s)[:n_steps]
-            traj = torch.arange(n_steps).repeat_interleave(POINTS_PER_PHASE)
-            flat = {"start": plan.start, "goal": plan.goal, "apex": plan.apex}
-            return SkillData(q=torch.cat([qw.reshape(-1, self.dim), qh.reshape(-1, self.dim)]),
-                             x=torch.cat([plan.swing.reshape(-1, 3),
-                                          plan.shift.reshape(-1, 5)[:, :3]]),
-                             traj=torch.cat([traj, traj]),
-                             cost=torch.cat([swing.cost(qw.reshape(-1, self.dim)),
-                                             shift.cost(qh.reshape(-1, self.dim))]),
-                             skill=key["skill"],
-                             meta={"kind": "steps", "n_steps": n_steps, "seed": seed,
-                                   "success_rate": total / tried,
-                                   **{k: v.tolist() for k, v in flat.items()}})
-        blob = self._cached(key, make, cache_dir)
-        s = n_steps * POINTS_PER_PHASE
-        meta = blob.meta
-        plan = plan_of(*(torch.tensor(meta[k], dtype=torch.float64)
-                         for k in ("start", "goal", "apex")), self.swing, self.robot)
-        sw = SkillData(q=blob.q[:s], x=plan.swing.reshape(-1, 3), traj=blob.traj[:s],
-                       cost=blob.cost[:s], skill=swing.name, meta={**meta, "phase": "swing"})
-        sh = SkillData(q=blob.q[s:], x=plan.shift.reshape(-1, 5), traj=blob.traj[s:],
-                       cost=blob.cost[s:], skill=shift.name, meta={**meta, "phase": "shift"})
+        t, chunk = POINTS_PER_PHASE, STEP_CHUNK
+        files = None
+        if self.cache and cache_dir is not False:
+            files = StreamFiles(f"{swing.name}_steps_seed{seed}",
+                                {**self._steps_key(swing, shift, chunk), "seed": int(seed)},
+                                cache_dir)
+        rows, made = run_stream(lambda c: self.step_rows(seed, c), files=files, need=n_steps,
+                                refresh=refresh, progress=progress, unit="step",
+                                desc=f"oracle {swing.name} steps", what="random steps")
+        idx = rows["ok"].nonzero().squeeze(-1)[:n_steps]
+        tried = int(idx[-1]) + 1
+        plan = plan_of(rows["start"][idx], rows["goal"][idx], rows["apex"][idx], self.swing,
+                       self.robot)
+        traj = torch.arange(n_steps).repeat_interleave(t)
+        ties = int(rows["tie"][idx].sum())
+        if made and ties:
+            warnings.warn(f"{swing.name}: {ties} of {n_steps} steps have a pose with two distinct "
+                          f"optima of nearly equal cost", stacklevel=2)
+        meta = {"kind": "steps", "n_steps": n_steps, "seed": seed, "success_rate": n_steps / tried,
+                "ties": ties, "chunk": chunk}
+        sw = swing.with_limits(SkillData(
+            q=rows["q_swing"][idx].reshape(-1, self.dim), x=plan.swing.reshape(-1, 3), traj=traj,
+            cost=rows["cost_swing"][idx].reshape(-1), skill=swing.name,
+            meta={**meta, "phase": "swing"}))
+        sh = shift.with_limits(SkillData(
+            q=rows["q_shift"][idx].reshape(-1, self.dim), x=plan.shift.reshape(-1, 5),
+            traj=traj.clone(), cost=rows["cost_shift"][idx].reshape(-1), skill=shift.name,
+            meta={**meta, "phase": "shift"}))
         return plan, sw, sh
 
-    def dataset(self, n: int = 100, seed: int = 0, cache_dir=None,
-                progress: bool = True) -> SkillData:
-        """n poses of this phase from ⌈n / 10⌉ random steps (trajectory id = step)."""
-        if not isinstance(n, int) or n < 1:
+    def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
+                refresh: bool = False) -> SkillData:
+        """n poses of this phase from ⌈n / 10⌉ random steps (trajectory id = step); the first
+        steps of the :meth:`steps` stream."""
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
-        _, sw, sh = self.steps(-(-n // POINTS_PER_PHASE), seed, cache_dir, progress)
+        _, sw, sh = self.steps(-(-n // POINTS_PER_PHASE), seed, cache_dir, progress, refresh)
         data = sw if self.phase == "swing" else sh
-        return data.subset(torch.arange(n))
+        return self.with_limits(data.subset(torch.arange(n)))
 
 
 def nao_walk_left() -> NaoWalk:
@@ -369,6 +399,9 @@ class NaoBalance(Skill):
         super().__init__(robot, cost=cost, sampler=balance_sampler, task=self.terms.swing_position,
                          name="nao_balance", version="4", oracle=NAO_ORACLE,
                          initial=balance_starts())
+
+    def _settings(self) -> dict:
+        return {"max_cost": self.max_cost, "margin": self.margin}
 
     def stable(self, q: torch.Tensor, margin: float | None = None) -> torch.Tensor:
         """(B,) statically stable on the left foot."""

@@ -1,32 +1,51 @@
 """A skill: a robot, a task cost J(q), a sampler of task-space targets, and the oracle.
 
 The oracle resolves the robot's redundancy for each target, ``min J(q) s.t. f(q) = x`` within the
-joint limits; its solutions are the example states the manifold is learnt from (§IV-A1). Datasets
-are cached under ``data/`` keyed by skill, size and seed, and regenerated when missing or stale.
+joint limits; its solutions are the example states the manifold is learnt from (§IV-A1).
+Datasets are generated in resumable chunks (:mod:`.generate`) and cached in files keyed by
+everything that changes them (:mod:`.cache`): a file made with another cost, robot or sampler is
+refused with an error that says what differs, never returned.
 """
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 import warnings
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Callable
 
 import torch
 
-from .._files import atomic_file
-
 from .._checks import check_matrix
+from .cache import (DATA_FORMAT, PROBES, CacheMismatchError, StreamFiles, default_data_dir,
+                    digest, fingerprint_map, probe_generator, probe_states)
+from .generate import chunk_generator, run_stream
 from .oracle import OracleSettings, OracleSolution, solve_batch
 
-DATA_VERSION = 1
+__all__ = ["Skill", "SkillData", "CacheMismatchError", "default_data_dir", "limit_meta",
+           "LIMIT_TOL", "CHUNK_SIZE"]
+
+#: targets per chunk of oracle work (part of the cache key: it changes the oracle's batches)
+CHUNK_SIZE = 64
+#: a state is at a limit when within this distance of it (rad, or m for prismatic joints)
+LIMIT_TOL = 1e-6
 
 
-def default_data_dir() -> Path:
-    """Where datasets are cached: ``$TORCHMANIFOLD_DATA`` or ``./data``."""
-    return Path(os.environ.get("TORCHMANIFOLD_DATA", "data"))
+def limit_meta(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
+               names=None, tol: float = LIMIT_TOL) -> dict:
+    """How many states sit at a joint limit.
+
+    Args:
+        q: (N, D) states; lower, upper: (D,) limits; names: D joint names.
+
+    Returns:
+        ``{"at_limit": states with some joint within tol of a limit, "at_limit_joints":
+        {joint name: states at that joint's limit}}`` (only joints with a count > 0).
+    """
+    lo, hi = lower.to(q), upper.to(q)
+    at = ((q - lo).abs() <= tol) | ((hi - q).abs() <= tol)          # (N, D)
+    names = list(names) if names is not None else [f"q{i}" for i in range(q.shape[1])]
+    counts = at.sum(0).tolist()
+    return {"at_limit": int(at.any(1).sum()),
+            "at_limit_joints": {nm: int(c) for nm, c in zip(names, counts) if c}}
 
 
 @dataclass
@@ -40,7 +59,10 @@ class SkillData:
             links are added to the neighbourhood graph).
         cost: (N,) the task cost of each state.
         skill: name of the skill.
-        meta: plain settings used to make the data.
+        meta: plain settings used to make the data; for a robot skill also ``at_limit`` (states
+            within 1e-6 of a joint limit) and ``at_limit_joints`` (per joint name).
+        lower, upper: (D,) float64 joint limits of the robot the data came from, or None
+            (demonstration data, raw tensors).
     """
 
     q: torch.Tensor
@@ -49,19 +71,16 @@ class SkillData:
     cost: torch.Tensor
     skill: str = "custom"
     meta: dict = field(default_factory=dict)
+    lower: torch.Tensor | None = None
+    upper: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.q.shape[0]
 
     def subset(self, index: torch.Tensor) -> "SkillData":
-        """The points at ``index`` (N',) as a new SkillData."""
+        """The points at ``index`` (N',) as a new SkillData (limits and meta kept)."""
         return replace(self, q=self.q[index], x=self.x[index], traj=self.traj[index],
                        cost=self.cost[index])
-
-
-def _save_atomic(obj, path: Path) -> None:
-    with atomic_file(path) as fh:
-        torch.save(obj, fh)
 
 
 class Skill:
@@ -72,18 +91,22 @@ class Skill:
         cost: J, (B, D) -> (B,), differentiable twice (the oracle uses its Hessian).
         sampler: ``sampler(n, generator) -> (n, m)`` task-space targets.
         task: f, (B, D) -> (B, m) task map; defaults to the tip position ``robot.position``.
-        name: skill name, used in cache file names.
-        version: bump it when the cost, task or sampler changes, so cached data goes stale.
+        name: skill name, used in cache file names (``<name>_<kind>_seed<seed>.pt``).
+        version: part of the cache key, for changes that the key cannot see (e.g. a subclass's
+            own solve); changes of the cost, task, sampler, robot and oracle settings are
+            detected by the key itself.
         oracle: oracle settings (starts, tolerances).
         initial: optional (S0, D) starts the oracle tries for every target besides random ones.
         pool: optional (P, m) fixed target set (a grid): datasets are subsets of its solutions.
         cache: whether :meth:`dataset` caches to disk.
+        chunk_size: targets per chunk of oracle work (part of the cache key).
     """
 
     def __init__(self, robot, cost: Callable, sampler: Callable | None = None, *,
                  task: Callable | None = None, name: str = "custom", version: str = "1",
                  oracle: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
-                 pool: torch.Tensor | None = None, cache: bool = True):
+                 pool: torch.Tensor | None = None, cache: bool = True,
+                 chunk_size: int = CHUNK_SIZE):
         if not callable(cost):
             raise ValueError("cost: expected a callable (B, D) -> (B,)")
         if sampler is None and pool is None:
@@ -101,6 +124,9 @@ class Skill:
         self.initial = None if initial is None else check_matrix("initial", initial, cols=robot.dof)
         self.pool = None if pool is None else check_matrix("pool", pool)
         self.cache = cache
+        if not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1:
+            raise ValueError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
+        self.chunk_size = chunk_size
         probe = self._task(torch.zeros(1, robot.dof, dtype=torch.float64))
         self.task_dim = probe.shape[-1]
 
@@ -179,69 +205,127 @@ class Skill:
         return merged
 
     # ------------------------------------------------------------------ data
-    def _key(self, kind: str, n: int, seed: int) -> dict:
-        return {"skill": self.name, "version": self.version, "data_version": DATA_VERSION,
-                "kind": kind, "n": n, "seed": seed, "robot": self.robot.name,
-                "oracle": asdict(self.oracle)}
+    def _settings(self) -> dict:
+        """Settings of a subclass that change its data beyond cost, task, sampler and oracle
+        (e.g. a rule that discards solutions); part of the cache key. Plain JSON values."""
+        return {}
 
-    def _cache_path(self, key: dict, cache_dir: Path) -> Path:
-        digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:8]
-        return cache_dir / f"{self.name}_{key['kind']}_n{key['n']}_seed{key['seed']}_{digest}.pt"
+    def _key(self, kind: str, seed: int, chunk: int) -> dict:
+        """The cache key of a stream (see :mod:`.cache`): everything that changes its data."""
+        probes = probe_states(self.robot.lower, self.robot.upper)
+        if kind == "pool":
+            targets = digest(self.pool)
+        else:
+            targets = digest(self.sample(PROBES, probe_generator()))
+        return {"format": DATA_FORMAT,
+                "skill": {"name": self.name, "version": self.version,
+                          "class": type(self).__name__, "settings": self._settings()},
+                "kind": kind, "robot": self.robot.fingerprint(),
+                "task": fingerprint_map(self._task, probes),
+                "cost": fingerprint_map(self._cost, probes),
+                "targets": targets, "oracle": asdict(self.oracle),
+                "initial": digest(self.initial), "seed": int(seed), "chunk": int(chunk)}
 
-    def _cached(self, key: dict, make: Callable[[], SkillData], cache_dir) -> SkillData:
+    def _files(self, kind: str, seed: int, chunk: int, cache_dir) -> StreamFiles | None:
         if not self.cache or cache_dir is False:
-            return make()
-        path = self._cache_path(key, Path(cache_dir) if cache_dir else default_data_dir())
-        if path.is_file():
-            try:
-                blob = torch.load(path, weights_only=True)
-                if blob.get("key") == key:
-                    return SkillData(**blob["data"])
-            except Exception:  # unreadable or older format: regenerate below
-                pass
-        data = make()
-        _save_atomic({"key": key, "data": {f: getattr(data, f) for f in
-                                           SkillData.__dataclass_fields__}}, path)
+            return None
+        return StreamFiles(f"{self.name}_{kind}_seed{seed}", self._key(kind, seed, chunk),
+                           cache_dir)
+
+    def _solve_rows(self, x: torch.Tensor, generator: torch.Generator) -> dict:
+        """One chunk's rows: targets (R, m), states (R, D), ok, cost, tie (R,)."""
+        sol = self.solve(x, generator=generator, warn_ties=False)
+        return {"x": x, "q": sol.q, "ok": sol.ok, "cost": sol.cost, "tie": sol.tie}
+
+    def chunk_rows(self, kind: str, seed: int, c: int) -> dict:
+        """Chunk c of the stream (kind ``"pool"`` or ``"random"``, seed), computed afresh: its
+        targets and the oracle's starts come from :func:`~.generate.chunk_generator` (seed, c)
+        alone. The pool's stream has seed 0.
+
+        Returns:
+            dict of x (R, m), q (R, D), ok, cost, tie (R,), R = :attr:`chunk_size` (or the pool's
+            remainder).
+        """
+        gen = chunk_generator(seed, c)
+        if kind == "pool":
+            size = self.chunk_size
+            return self._solve_rows(self.pool[c * size:(c + 1) * size], gen)
+        if kind == "random":
+            return self._solve_rows(self.sample(self.chunk_size, gen), gen)
+        raise ValueError(f"kind: expected 'pool' or 'random', got {kind!r}")
+
+    def with_limits(self, data: SkillData) -> SkillData:
+        """``data`` with this robot's joint limits (``lower``/``upper``, (D,) float64) and the
+        count of states at a limit in ``meta`` (see :func:`limit_meta`)."""
+        lower, upper = self.robot.lower.double(), self.robot.upper.double()
+        data.lower, data.upper = lower, upper
+        data.meta = {**data.meta, **limit_meta(data.q, lower, upper, self.robot.joint_names)}
         return data
 
-    def _from_solution(self, x: torch.Tensor, sol: OracleSolution, meta: dict) -> SkillData:
-        ok = sol.ok
-        q = sol.q[ok]
-        return SkillData(q=q, x=x[ok], traj=torch.arange(q.shape[0]), cost=sol.cost[ok],
-                         skill=self.name, meta=meta)
+    def _warn_ties(self, ties: int, count: int) -> None:
+        if ties:
+            warnings.warn(f"{self.name}: {ties} of {count} data points have two distinct optima "
+                          f"of nearly equal cost; the solution set splits into sheets there and "
+                          f"is not one smooth manifold", stacklevel=3)
 
-    def pool_dataset(self, cache_dir=None, progress: bool = True) -> SkillData:
-        """The oracle's solutions for the whole target pool (failures discarded)."""
+    def pool_dataset(self, cache_dir=None, progress: bool = True,
+                     refresh: bool = False) -> SkillData:
+        """The oracle's solutions for the whole target pool (failures discarded).
+
+        Args:
+            cache_dir: cache folder (default ``$TORCHMANIFOLD_DATA`` or ``data/``), or False.
+            progress: one progress bar while the oracle works.
+            refresh: regenerate, replacing a cached file (even one made with another key).
+
+        Returns:
+            SkillData of the P' <= P solved pool targets, in pool order.
+        """
         if self.pool is None:
             raise ValueError(f"{self.name}: this skill has no fixed target pool")
-        key = self._key("pool", len(self.pool), 0)
+        size, chunk = len(self.pool), self.chunk_size
+        num = -(-size // chunk)
 
-        def make():
-            gen = torch.Generator().manual_seed(0)
-            sol = self.solve_many(self.pool, generator=gen, progress=progress)
-            return self._from_solution(self.pool, sol, {"kind": "pool",
-                                                        "success_rate": float(sol.ok.double().mean()),
-                                                        "ties": int(sol.tie.sum())})
-        return self._cached(key, make, cache_dir)
+        rows, made = run_stream(lambda c: self.chunk_rows("pool", 0, c), files=self._files("pool", 0, chunk, cache_dir),
+                                num_chunks=num, refresh=refresh, progress=progress, total=size,
+                                desc=f"oracle {self.name}", what="pool targets")
+        ok = rows["ok"]
+        q = rows["q"][ok]
+        data = SkillData(q=q, x=rows["x"][ok], traj=torch.arange(q.shape[0]),
+                         cost=rows["cost"][ok], skill=self.name,
+                         meta={"kind": "pool", "success_rate": float(ok.double().mean()),
+                               "ties": int(rows["tie"][ok].sum()), "chunks": num})
+        if made:
+            self._warn_ties(data.meta["ties"], len(data))
+        return self.with_limits(data)
 
-    def dataset(self, n: int = 100, seed: int = 0, cache_dir=None,
-                progress: bool = True) -> SkillData:
+    def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
+                refresh: bool = False) -> SkillData:
         """n example solutions: random targets solved by the oracle, failures discarded and
         replaced, or n points of the pool's solutions (a random subsample, as in §V-A1).
+
+        The random targets come in chunks of :attr:`chunk_size` whose draws depend on (seed,
+        chunk index) only, so the data are the first n solved targets of one stream: a larger n
+        extends it, and an interrupted run resumes (see :mod:`.generate`).
 
         Args:
             n: number of points.
             seed: seed of the targets and of the oracle's starts.
-            cache_dir: cache folder (default ``data/``), or False to skip the cache.
-            progress: show a progress bar while the oracle works.
+            cache_dir: cache folder (default ``$TORCHMANIFOLD_DATA`` or ``data/``; the shipped
+                ``data/shipped`` files are read too), or False to skip the cache.
+            progress: one progress bar while the oracle works.
+            refresh: regenerate, replacing a cached file (even one made with another key).
 
         Returns:
-            SkillData with N = n points.
+            SkillData with N = n points, the robot's limits and ``meta["at_limit"]``.
+
+        Raises:
+            CacheMismatchError: the cache file of this skill name and seed holds data of another
+                cost, task, robot, sampler or oracle setting (it names which).
         """
-        if not isinstance(n, int) or n < 1:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
         if self.pool is not None:
-            full = self.pool_dataset(cache_dir=cache_dir, progress=progress)
+            full = self.pool_dataset(cache_dir=cache_dir, progress=progress, refresh=refresh)
             if n > len(full):
                 raise ValueError(f"n: the {self.name} pool has {len(full)} solved targets, "
                                  f"asked for {n}")
@@ -249,33 +333,22 @@ class Skill:
             data = full.subset(idx)
             data.traj = torch.arange(n)
             data.meta = {**full.meta, "kind": "subsample", "n": n, "seed": seed}
-            return data
-        key = self._key("random", n, seed)
-
-        def make():
-            gen = torch.Generator().manual_seed(seed)
-            xs, sols, total, tried = [], [], 0, 0
-            while total < n:
-                if tried > 20 * n:
-                    raise ValueError(f"{self.name}: the oracle solved only {total} of {tried} "
-                                     f"sampled targets; the sampler draws unreachable targets")
-                want = max(8, int(1.3 * (n - total)))
-                x = self.sample(want, gen)
-                sol = self.solve_many(x, generator=gen, progress=progress)
-                xs.append(x)
-                sols.append(sol)
-                total += int(sol.ok.sum())
-                tried += want
-            x = torch.cat(xs)
-            sol = OracleSolution.concat(sols)
-            data = self._from_solution(x, sol, {"kind": "random", "n": n, "seed": seed,
-                                                "success_rate": total / tried,
-                                                "ties": int(sol.tie.sum())})
-            keep = torch.arange(n)
-            data = data.subset(keep)
-            data.traj = keep
-            return data
-        return self._cached(key, make, cache_dir)
+            return self.with_limits(data)
+        chunk = self.chunk_size
+        rows, made = run_stream(lambda c: self.chunk_rows("random", seed, c), files=self._files("random", seed, chunk, cache_dir),
+                                need=n, refresh=refresh, progress=progress,
+                                desc=f"oracle {self.name}")
+        ok = rows["ok"]
+        idx = ok.nonzero().squeeze(-1)[:n]
+        tried = int(idx[-1]) + 1                        # rows of the stream the n points used
+        data = SkillData(q=rows["q"][idx], x=rows["x"][idx], traj=torch.arange(n),
+                         cost=rows["cost"][idx], skill=self.name,
+                         meta={"kind": "random", "n": n, "seed": seed,
+                               "success_rate": n / tried, "ties": int(rows["tie"][idx].sum()),
+                               "chunk": chunk})
+        if made:
+            self._warn_ties(data.meta["ties"], n)
+        return self.with_limits(data)
 
     def __repr__(self) -> str:
         return f"Skill(name={self.name!r}, robot={self.robot.name!r}, D={self.dim}, m={self.task_dim})"

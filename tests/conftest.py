@@ -1,8 +1,15 @@
 import os
+import tempfile
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+# Tests never write into the repository (or into a user's own cache): the dataset cache of the
+# whole session is a fresh temporary folder. Datasets the repository ships (data/shipped/) are
+# read from there; anything else the oracle makes lands in this folder and is gone afterwards.
+_DATA = tempfile.TemporaryDirectory(prefix="torchmanifold-test-data-")
+os.environ["TORCHMANIFOLD_DATA"] = _DATA.name
 
 import pytest  # noqa: E402
 import torch  # noqa: E402

@@ -16,9 +16,9 @@ from omegaconf import open_dict  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"
 
-# a small, fast training run of arm3_min_norm (the grid's oracle solutions are cached in data/)
-SMALL_TRAIN = ["data.n=60", "model.max_iter=30", "data.progress=false",
-               f"data.cache_dir={REPO / 'data'}", "callbacks=none"]
+# a small, fast training run of arm3_min_norm (the grid's oracle solutions ship in data/shipped;
+# the cache dir is the session's temporary $TORCHMANIFOLD_DATA, see tests/conftest.py)
+SMALL_TRAIN = ["data.n=60", "model.max_iter=30", "data.progress=false", "callbacks=none"]
 
 
 def compose_config(name: str, overrides=(), output_dir=None):

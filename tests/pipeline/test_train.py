@@ -126,8 +126,8 @@ def test_split_edges_is_a_seeded_partition():
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    cfg = _compose(["data.n=60", "model.max_iter=30", "data.progress=false",
-                    f"data.cache_dir={REPO / 'data'}", "callbacks=none"], output_dir=out)
+    cfg = _compose(["data.n=60", "model.max_iter=30", "data.progress=false", "callbacks=none"],
+                   output_dir=out)
     return out, run(cfg)
 
 
@@ -149,8 +149,7 @@ def test_run_fits_what_fit_manifold_fits(small_run):
     """The pipeline drives the same ALS through Lightning: same Θ as tm.fit_manifold."""
     out, summary = small_run
     model = tm.TangentSpaceModel.load(out / "checkpoints" / "model.pt")
-    data = tm.load_skill("arm3_min_norm").dataset(60, seed=0, cache_dir=REPO / "data",
-                                                  progress=False)
+    data = tm.load_skill("arm3_min_norm").dataset(60, seed=0, progress=False)
     ref = tm.fit_manifold(data, d=2, num_kernels=10, seed=0, lam=1e-3, restarts=3, max_iter=30,
                           tol=1e-3, neighbours=6)
     assert ref.meta["fit"]["iterations"] == summary["iterations"]

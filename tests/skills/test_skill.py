@@ -25,20 +25,20 @@ def _small_skill(version="1"):
                     oracle=tm.OracleSettings(starts=4))
 
 
-def test_random_dataset_is_cached_and_regenerated_when_stale(tmp_path):
+def test_random_dataset_is_cached_and_a_changed_definition_is_refused(tmp_path):
     skill = _small_skill()
     data = skill.dataset(12, seed=0, cache_dir=tmp_path, progress=False)
-    files = list(tmp_path.glob("test_reach_random_n12_seed0_*.pt"))
-    assert len(data) == 12 and len(files) == 1
-    assert float((skill.task(data.q) - data.x).norm(dim=1).max()) <= 1e-6
+    files = list(tmp_path.iterdir())
+    assert [f.name for f in files] == ["test_reach_random_seed0.pt"]
+    assert len(data) == 12 and float((skill.task(data.q) - data.x).norm(dim=1).max()) <= 1e-6
+    torch.testing.assert_close(data.cost, skill.cost(data.q))
     mtime = files[0].stat().st_mtime_ns
     assert torch.equal(skill.dataset(12, seed=0, cache_dir=tmp_path, progress=False).q, data.q)
     assert files[0].stat().st_mtime_ns == mtime            # read, not rewritten
     stale = _small_skill(version="2")                      # the definition changed
-    stale.dataset(12, seed=0, cache_dir=tmp_path, progress=False)
-    assert len(list(tmp_path.glob("test_reach_random_n12_seed0_*.pt"))) == 2
-    files[0].write_bytes(b"corrupt")                       # unreadable: regenerated
-    assert torch.equal(skill.dataset(12, seed=0, cache_dir=tmp_path, progress=False).q, data.q)
+    with pytest.raises(tm.skills.cache.CacheMismatchError, match="different skill"):
+        stale.dataset(12, seed=0, cache_dir=tmp_path, progress=False)
+    assert files[0].stat().st_mtime_ns == mtime            # not overwritten either
     assert not list(tmp_path.glob(".*.tmp"))
 
 

@@ -130,6 +130,16 @@ def test_interrupted_generation_resumes_bit_identical(tmp_path, monkeypatch):
     assert torch.equal(reach().dataset(50, seed=3, cache_dir=False, progress=False).q, whole.q)
 
 
+def test_parallel_workers_give_bit_identical_data(tmp_path):
+    one = reach().dataset(40, seed=2, cache_dir=False, progress=False)
+    two = reach().dataset(40, seed=2, cache_dir=tmp_path, progress=False, workers=2)
+    for f in ("q", "x", "cost"):
+        assert torch.equal(getattr(one, f), getattr(two, f)), f
+    assert not (tmp_path / "custom_random_seed2.parts").exists()
+    with pytest.raises(ValueError, match="workers"):
+        reach().dataset(4, cache_dir=False, progress=False, workers=0)
+
+
 def test_a_larger_n_extends_the_same_stream(tmp_path):
     skill = reach()
     small = skill.dataset(10, seed=0, cache_dir=tmp_path, progress=False)

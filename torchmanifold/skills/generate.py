@@ -39,6 +39,49 @@ def concat_rows(parts: list[dict]) -> dict:
     return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
+_WORK: Callable[[int], dict] | None = None
+
+
+def _init_worker(fn) -> None:
+    """A worker process: one thread (the cores are the workers), the chunk function inherited."""
+    global _WORK
+    _WORK = fn
+    torch.set_num_threads(1)
+
+
+def _call_worker(c: int) -> tuple[int, dict]:
+    return c, _WORK(c)
+
+
+def _workers(solve_chunk, workers: int):
+    """A pool of forked worker processes for ``workers`` > 1, else None."""
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers: expected a positive integer, got {workers!r}")
+    if workers == 1:
+        return None
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    if "fork" not in mp.get_all_start_methods():
+        raise ValueError("workers: parallel generation needs the 'fork' start method (Linux, "
+                         "macOS); use workers=1 here")
+    # fork: the chunk function (a closure over the skill and its cost) is inherited, not pickled
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),
+                               initializer=_init_worker, initargs=(solve_chunk,))
+
+
+def _compute(solve_chunk, todo: list[int], pool):
+    """Yield (c, rows) for the chunks in ``todo``, in the order they finish."""
+    if pool is None or len(todo) < 2:
+        for c in todo:
+            yield c, solve_chunk(c)
+        return
+    from concurrent.futures import as_completed
+
+    for fut in as_completed([pool.submit(_call_worker, c) for c in todo]):
+        yield fut.result()
+
+
 def _bar(progress: bool, total: int, initial: int, desc: str, unit: str):
     if not progress:
         return None
@@ -50,7 +93,8 @@ def _bar(progress: bool, total: int, initial: int, desc: str, unit: str):
 def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
                need: int | None = None, num_chunks: int | None = None, refresh: bool = False,
                progress: bool = False, total: int | None = None, desc: str = "oracle",
-               unit: str = "target", what: str = "sampled targets") -> tuple[dict, int]:
+               unit: str = "target", what: str = "sampled targets",
+               workers: int = 1) -> tuple[dict, int]:
     """Run (or resume, or just read) a stream until it holds enough solved rows.
 
     Args:
@@ -64,6 +108,8 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
             an ETA.
         total: the bar's total for a closed stream (its number of rows; default: ``need``).
         desc, unit, what: the bar's label, its unit, and what a row is (for errors).
+        workers: chunks computed at once in worker processes (forked, one thread each); the
+            data are bit-identical to one worker's, since chunks are independent.
 
     Returns:
         (the stream's rows, the number of chunks computed by this call).
@@ -91,18 +137,26 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     bar = _bar(progress, total, solved if need is not None else rows, desc, unit) \
         if total is not None else None
     made = 0
+    pool = _workers(solve_chunk, workers)
     try:
         while not enough():
-            rows_c = files.load_part(done) if files is not None else None
-            if rows_c is None:
-                rows_c = solve_chunk(done)
+            # the next batch of chunk indices (one per worker): finished parts are read, the
+            # others computed — each written the moment it is done
+            batch = list(range(done, done + max(1, workers) if need is not None
+                               else min(done + max(1, workers), num_chunks)))
+            ready = {c: files.load_part(c) if files is not None else None for c in batch}
+            todo = [c for c in batch if ready[c] is None]
+            for c, rows_c in _compute(solve_chunk, todo, pool):
                 made += 1
                 if files is not None:
-                    files.save_part(done, rows_c)
-            parts.append(rows_c)
-            done += 1
-            rows += len(rows_c["ok"])
-            solved += int(rows_c["ok"].sum())
+                    files.save_part(c, rows_c)
+                ready[c] = rows_c
+            for c in batch:
+                rows_c = ready[c]
+                parts.append(rows_c)
+                done += 1
+                rows += len(rows_c["ok"])
+                solved += int(rows_c["ok"].sum())
             if bar is not None:
                 bar.n = min(solved if need is not None else rows, bar.total)
                 bar.set_postfix_str(f"rejected {rows - solved}", refresh=False)
@@ -117,6 +171,8 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     finally:
         if bar is not None:
             bar.close()
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     out = concat_rows(parts)
     if files is not None and done > base:
         files.save(done, out)

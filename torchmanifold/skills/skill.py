@@ -268,14 +268,15 @@ class Skill:
                           f"of nearly equal cost; the solution set splits into sheets there and "
                           f"is not one smooth manifold", stacklevel=3)
 
-    def pool_dataset(self, cache_dir=None, progress: bool = True,
-                     refresh: bool = False) -> SkillData:
+    def pool_dataset(self, cache_dir=None, progress: bool = True, refresh: bool = False,
+                     workers: int = 1) -> SkillData:
         """The oracle's solutions for the whole target pool (failures discarded).
 
         Args:
             cache_dir: cache folder (default ``$TORCHMANIFOLD_DATA`` or ``data/``), or False.
             progress: one progress bar while the oracle works.
             refresh: regenerate, replacing a cached file (even one made with another key).
+            workers: chunks solved at once in worker processes (same data as one worker).
 
         Returns:
             SkillData of the P' <= P solved pool targets, in pool order.
@@ -287,7 +288,7 @@ class Skill:
 
         rows, made = run_stream(lambda c: self.chunk_rows("pool", 0, c), files=self._files("pool", 0, chunk, cache_dir),
                                 num_chunks=num, refresh=refresh, progress=progress, total=size,
-                                desc=f"oracle {self.name}", what="pool targets")
+                                desc=f"oracle {self.name}", what="pool targets", workers=workers)
         ok = rows["ok"]
         q = rows["q"][ok]
         data = SkillData(q=q, x=rows["x"][ok], traj=torch.arange(q.shape[0]),
@@ -299,7 +300,7 @@ class Skill:
         return self.with_limits(data)
 
     def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
-                refresh: bool = False) -> SkillData:
+                refresh: bool = False, workers: int = 1) -> SkillData:
         """n example solutions: random targets solved by the oracle, failures discarded and
         replaced, or n points of the pool's solutions (a random subsample, as in §V-A1).
 
@@ -314,6 +315,8 @@ class Skill:
                 ``data/shipped`` files are read too), or False to skip the cache.
             progress: one progress bar while the oracle works.
             refresh: regenerate, replacing a cached file (even one made with another key).
+            workers: chunks solved at once in worker processes (forked, one thread each); the
+                data are bit-identical to one worker's.
 
         Returns:
             SkillData with N = n points, the robot's limits and ``meta["at_limit"]``.
@@ -325,7 +328,8 @@ class Skill:
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
         if self.pool is not None:
-            full = self.pool_dataset(cache_dir=cache_dir, progress=progress, refresh=refresh)
+            full = self.pool_dataset(cache_dir=cache_dir, progress=progress, refresh=refresh,
+                                     workers=workers)
             if n > len(full):
                 raise ValueError(f"n: the {self.name} pool has {len(full)} solved targets, "
                                  f"asked for {n}")
@@ -337,7 +341,7 @@ class Skill:
         chunk = self.chunk_size
         rows, made = run_stream(lambda c: self.chunk_rows("random", seed, c), files=self._files("random", seed, chunk, cache_dir),
                                 need=n, refresh=refresh, progress=progress,
-                                desc=f"oracle {self.name}")
+                                desc=f"oracle {self.name}", workers=workers)
         ok = rows["ok"]
         idx = ok.nonzero().squeeze(-1)[:n]
         tried = int(idx[-1]) + 1                        # rows of the stream the n points used

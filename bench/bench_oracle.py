@@ -1,7 +1,9 @@
 """The oracle's time per target for each skill, batched, against scipy's SLSQP solving the same
-targets one by one from the same number of random starts (a conventional per-target optimiser).
+targets one by one from the same number of random starts (a conventional per-target optimiser);
+and dataset generation with 2 worker processes against 1 (same chunks, bit-identical data).
 
-Prints a table and writes bench/results/oracle.json. Usage: python bench/bench_oracle.py [--quick]
+Prints tables and writes bench/results/oracle.json and oracle_workers.json.
+Usage: python bench/bench_oracle.py [--quick] [--workers-only]
 """
 from __future__ import annotations
 
@@ -78,7 +80,32 @@ def main(quick: bool = False):
     print("wrote", write("oracle", rows))
 
 
+def bench_workers(quick: bool = False, workers: int = 2):
+    """One uncached dataset generated with 1 worker and with ``workers`` worker processes."""
+    rows = []
+    for name, n in [("arm3_weighted", 128), ("kuka_tray", 64)]:
+        skill = tm.load_skill(name)
+        skill.chunk_size = 16 if quick else 32            # several chunks per dataset either way
+        n = n // 4 if quick else n
+        one, t_one = timed(lambda: skill.dataset(n, seed=0, cache_dir=False, progress=False))
+        many, t_many = timed(lambda: skill.dataset(n, seed=0, cache_dir=False, progress=False,
+                                                   workers=workers))
+        rows.append({"skill": name, "points": n, "chunk": skill.chunk_size,
+                     "chunks": -(-n // skill.chunk_size), "workers": workers,
+                     "one_worker_s": t_one, "workers_s": t_many, "speedup": t_one / t_many,
+                     "bit_identical": bool(torch.equal(one.q, many.q)
+                                           and torch.equal(one.x, many.x))})
+    print(table(rows, list(rows[0])))
+    print(f"speedup = time with 1 worker / time with {workers} worker processes "
+          f"(os.cpu_count() = {__import__('os').cpu_count()})")
+    print("wrote", write("oracle_workers", rows))
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
-    main(p.parse_args().quick)
+    p.add_argument("--workers-only", action="store_true")
+    args = p.parse_args()
+    if not args.workers_only:
+        main(args.quick)
+    bench_workers(args.quick)

@@ -251,7 +251,10 @@ def test_saturating_optimum_is_counted():
 
 
 # ------------------------------------------------------------------ shipped data
-SHIPPED = sorted(shipped_data_dir().glob("*.pt"))
+SHIPPED_DIR = shipped_data_dir()
+SHIPPED = sorted(SHIPPED_DIR.glob("*.pt")) if SHIPPED_DIR else []
+needs_shipped = pytest.mark.skipif(SHIPPED_DIR is None, reason="TORCHMANIFOLD_SHIPPED='' turns "
+                                                               "the shipped datasets off")
 
 
 def _skill_of(stem: str):
@@ -259,6 +262,7 @@ def _skill_of(stem: str):
     return tm.load_skill(name)
 
 
+@needs_shipped
 def test_the_paper_datasets_ship_and_are_recognised():
     names = {p.stem for p in SHIPPED}
     assert {"arm3_min_norm_pool_seed0", "arm3_weighted_random_seed0", "kuka_tray_random_seed0",
@@ -277,6 +281,7 @@ def test_the_paper_datasets_ship_and_are_recognised():
         assert key_diff(blob["key"], key) == [], path.name
 
 
+@needs_shipped
 def test_shipped_data_is_read_without_the_oracle_or_a_copy(tmp_path, monkeypatch):
     def no_oracle(*a, **k):
         raise AssertionError("the oracle ran")
@@ -294,6 +299,7 @@ def test_shipped_data_is_read_without_the_oracle_or_a_copy(tmp_path, monkeypatch
     assert list(tmp_path.iterdir()) == []            # read in place, nothing written
 
 
+@needs_shipped
 def test_regenerated_chunks_equal_the_shipped_data():
     """The oracle still makes the shipped data: a few chunks regenerated bit for bit."""
     grid = tm.load_skill("arm3_min_norm")

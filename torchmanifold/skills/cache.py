@@ -25,8 +25,9 @@ that differ and the ways out (``refresh=True`` to regenerate in place, delete th
 skill another ``name``, or pass another ``cache_dir``).
 
 Lookup order: the user cache dir (``cache_dir``, else ``$TORCHMANIFOLD_DATA``, else ``./data``),
-then the shipped files (``data/shipped/`` of the repository, read only; a shipped file whose key
-differs is simply not used), else the oracle generates into the user cache dir.
+then the shipped files (``data/shipped/`` of the repository or ``$TORCHMANIFOLD_SHIPPED``, read
+only; a shipped file whose key differs is simply not used), else the oracle generates into the
+user cache dir.
 """
 from __future__ import annotations
 
@@ -88,8 +89,12 @@ def default_data_dir() -> Path:
     return Path(os.environ.get("TORCHMANIFOLD_DATA", "data"))
 
 
-def shipped_data_dir() -> Path:
-    """The read-only datasets shipped with the repository: ``<repository>/data/shipped``."""
+def shipped_data_dir() -> Path | None:
+    """The read-only datasets shipped with the repository: ``$TORCHMANIFOLD_SHIPPED`` if set
+    (empty: none), else ``<repository>/data/shipped``."""
+    env = os.environ.get("TORCHMANIFOLD_SHIPPED")
+    if env is not None:
+        return Path(env) if env else None
     return Path(__file__).resolve().parents[2] / "data" / "shipped"
 
 
@@ -207,8 +212,8 @@ class StreamFiles:
         self.dir = Path(cache_dir) if cache_dir else default_data_dir()
         self.path = self.dir / f"{stem}.pt"
         self.parts = self.dir / f"{stem}.parts"
-        self.shipped = None if shipped is False else (
-            Path(shipped) if shipped else shipped_data_dir()) / f"{stem}.pt"
+        where = None if shipped is False else (Path(shipped) if shipped else shipped_data_dir())
+        self.shipped = None if where is None else where / f"{stem}.pt"
 
     def _check(self, path: Path, blob: dict) -> dict:
         parts = key_diff(blob["key"], self.key)

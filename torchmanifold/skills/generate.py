@@ -82,6 +82,18 @@ def _compute(solve_chunk, todo: list[int], pool):
         yield fut.result()
 
 
+def _show(bar, extra: list[dict], rows: int, solved: int, open_stream: bool) -> None:
+    """Move the bar to the solved rows (open stream) or all rows (closed), extra chunks
+    included; the postfix counts the rejected rows."""
+    if bar is None:
+        return
+    rows += sum(len(p["ok"]) for p in extra)
+    solved += sum(int(p["ok"].sum()) for p in extra)
+    bar.n = min(solved if open_stream else rows, bar.total)
+    bar.set_postfix_str(f"rejected {rows - solved}", refresh=False)
+    bar.refresh()
+
+
 def _bar(progress: bool, total: int, initial: int, desc: str, unit: str):
     if not progress:
         return None
@@ -151,16 +163,15 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
                 if files is not None:
                     files.save_part(c, rows_c)
                 ready[c] = rows_c
+                _show(bar, [ready[k] for k in batch if ready[k] is not None], rows, solved,
+                      need is not None)
             for c in batch:
                 rows_c = ready[c]
                 parts.append(rows_c)
                 done += 1
                 rows += len(rows_c["ok"])
                 solved += int(rows_c["ok"].sum())
-            if bar is not None:
-                bar.n = min(solved if need is not None else rows, bar.total)
-                bar.set_postfix_str(f"rejected {rows - solved}", refresh=False)
-                bar.refresh()
+            _show(bar, [], rows, solved, need is not None)
             if need is not None and not enough():
                 fraction = solved / rows
                 if fraction < MIN_SUCCESS or rows > MAX_TRIES_PER_ROW * need:

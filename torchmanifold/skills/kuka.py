@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 
 from ..robots import load_robot, rpy
-from .oracle import OracleSettings
+from .config import skill_from_config
 from .skill import Skill
 
 # w of J1 = Σ w q² (§VI-A leaves it open). 0.1 makes keeping the tray flat the dominant term, as
@@ -54,10 +54,21 @@ def workspace_sampler(n: int, generator: torch.Generator | None = None) -> torch
     return torch.cat(out)[:n]
 
 
+#: §VI-A: min J1 + J2 s.t. the flange reaches x, J1 = Σ 0.1 q², J2 = pitch² + roll² of the flange;
+#: targets in WORKSPACE at least MIN_REACH from the shoulder; the oracle also starts at q = 0
+KUKA_TRAY = {
+    "name": "kuka_tray", "robot": "kuka", "version": "3",
+    "task": {"type": "position"},
+    "cost": {"type": "sum", "terms": [
+        {"type": "joint_quadratic", "weights": list(JOINT_WEIGHTS), "centre": [0.0] * 7},
+        {"type": "tip_orientation", "angles": ["roll", "pitch"]}]},
+    "targets": {"type": "box", "low": [w[0] for w in WORKSPACE], "high": [w[1] for w in WORKSPACE],
+                "centre": list(SHOULDER), "min_distance": MIN_REACH},
+    "oracle": {"starts": 16},
+    "initial": "zeros",
+}
+
+
 def kuka_tray() -> Skill:
-    """§VI-A: min J1 + J2 s.t. the flange reaches the target position."""
-    robot = load_robot("kuka")
-    j1, j2 = tray_costs(robot)
-    return Skill(robot, cost=lambda q: j1(q) + j2(q), sampler=workspace_sampler,
-                 name="kuka_tray", version="3", oracle=OracleSettings(starts=16),
-                 initial=torch.zeros(1, robot.dof, dtype=torch.float64))
+    """§VI-A: min J1 + J2 s.t. the flange reaches the target position (:data:`KUKA_TRAY`)."""
+    return skill_from_config(KUKA_TRAY, load_robot("kuka"))

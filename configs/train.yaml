@@ -4,11 +4,17 @@
 #   python train.py robot=kuka model.d=4 model.num_kernels=20
 #   python train.py robot=arm3 skill=arm3_weighted model.d=auto
 #   python train.py experiment=kuka
+#   python train.py skill=lasa skill.shape=Snake      # demonstrations: no robot (d=1, K=20)
+#   python train.py skill=pick_place
+#   python train.py --config-dir DIR robot=my_arm skill=my_reach   # your own robot (README)
 #
-# The robot config chooses its default skill (robot/<name>.yaml puts `skill` in the defaults
-# list); `skill=<name>` overrides it, and a skill of another robot is rejected.
+# robot/<name>.yaml names a URDF and its chain (and its default skill, `skill:`);
+# skill/<name>.yaml names the robot, the task, the cost and the targets (the schema:
+# torchmanifold/skills/config.py). `skill=<name>` chooses the skill; without it the robot's
+# `skill` is read from skill/<that>.yaml on the search path; a skill of another robot is rejected.
 defaults:
   - robot: arm3
+  - skill: null          # null: the robot config's `skill`
   - model: default
   - trainer: default
   - logger: tensorboard
@@ -22,15 +28,19 @@ task_name: train
 seed: 0
 
 data:
-  n: 100                 # training points (oracle solutions)
+  n: 100                 # training points (oracle solutions); demonstration skills use skill.per_demo
   seed: 0                # seed of the targets (or of the pool subsample) and the oracle's starts
   cache_dir: ${oc.env:TORCHMANIFOLD_DATA,data}
   progress: true         # the oracle's progress bar
+  reach_check: 16        # probe this many targets with the oracle first: < 50 % reachable is an
+                         # error naming the share (skills given by config; 0: no probe)
 
 eval:
   # held-out tangent error: "pool" = the skill's pool points not used for training
-  # (arm3_min_norm's grid), "edges" = a random share of the neighbour pairs kept out of training,
-  # "auto" = pool when the skill has one, edges otherwise; "none" = skip.
+  # (arm3_min_norm's grid, a targets file), "edges" = a random share of the neighbour pairs kept
+  # out of training, "between" = demonstrations resampled halfway between the training points
+  # (their consecutive pairs); "auto" = pool when the skill has one, between for demonstrations,
+  # edges otherwise; "none" = skip.
   heldout: auto
   heldout_fraction: 0.1  # share of the edges held out ("edges")
   figure: true           # tangent-field figure (PNG beside the checkpoint and in TensorBoard)

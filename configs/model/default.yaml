@@ -1,8 +1,9 @@
 # Tangent-space model and its fitting (§III). Names follow tm.fit_manifold.
-# manifold dimension, or "auto" (cross-validated elbow, §III-D); K RBF kernels. A robot config
-# may set its own defaults (robot.model_defaults: kuka has d = 4, K = 20); else d = 2, K = 10.
-d: ${oc.select:robot.model_defaults.d,2}
-num_kernels: ${oc.select:robot.model_defaults.num_kernels,10}
+# manifold dimension, or "auto" (cross-validated elbow, §III-D); K RBF kernels. A skill or robot
+# config may set its own defaults (skill.model_defaults: lasa has d = 1, K = 20;
+# robot.model_defaults: kuka has d = 4, K = 20), the skill's first; else d = 2, K = 10.
+d: ${oc.select:skill.model_defaults.d,${oc.select:robot.model_defaults.d,2}}
+num_kernels: ${oc.select:skill.model_defaults.num_kernels,${oc.select:robot.model_defaults.num_kernels,10}}
 lambda: 1.0e-3         # λ of Eq. 2
 restarts: 3            # restarts, the best is kept
 init: pca              # "pca": the first restart from aligned local PCA frames, the others random; "random"

@@ -1,71 +1,281 @@
-"""Reading the training config: the robot/skill pair and the model settings."""
+"""Reading the training config: the robot and skill (from their YAML configs) and the model
+settings.
+
+Where config files are: Hydra's config search path (``HydraConfig.get().runtime.config_sources``:
+the repository's configs/ and every ``--config-dir`` / ``hydra.searchpath`` entry, in Hydra's
+order), or, outside a Hydra run (``hydra.compose`` in tests and notebooks), the repository's
+configs/. A robot's relative ``urdf`` (and a skill's relative target ``file``) is resolved against
+the directory of the config file that holds it, then against the working directory.
+
+The skill: ``skill=<name>`` chooses ``skill/<name>.yaml``; without it the robot config's
+``skill`` key names the default, read from ``skill/<that name>.yaml`` on the search path; a robot
+config with neither is an error listing the skill configs there.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from ..manifold.fit import INITS, SOLVERS, check_sizes
-from ..skills import Skill, available_skills, load_skill
+from ..robots.registry import (available_robots, load_robot, resolve_urdf, robot_config,
+                               robot_from_config)
+from ..skills import Skill
+from ..skills.config import demonstration_from_config, reachable_fraction, skill_from_config
+
+log = logging.getLogger(__name__)
+
+#: the repository's configs/ (used outside a Hydra run)
+REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 class PipelineConfigError(ValueError):
     """A training config that names an impossible combination (a skill of another robot, a robot
-    without skills, a bad model setting)."""
+    without skills, a bad robot/skill/model setting)."""
 
 
-def _skills_by_robot() -> dict[str, list[str]]:
-    """Registered skill names grouped by their robot's name (loads the skills' robots)."""
+# ---------------------------------------------------------------------------- search path
+def _hydra():
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.get() if HydraConfig.initialized() else None
+
+
+def config_dirs() -> list[Path]:
+    """The directories of the config search path, in Hydra's order (see the module docstring)."""
+    hc = _hydra()
+    dirs = []
+    if hc is not None:
+        for src in hc.runtime.config_sources:
+            if src.schema == "file" and src.path:
+                dirs.append(Path(src.path))
+    if not dirs:
+        dirs = [REPO_CONFIGS]
+    return [d for d in dirs if d.is_dir()]
+
+
+def group_file(group: str, name: str) -> Path | None:
+    """The first ``<dir>/<group>/<name>.yaml`` on the search path, or None."""
+    for d in config_dirs():
+        f = d / group / f"{name}.yaml"
+        if f.is_file():
+            return f
+    return None
+
+
+def _choice(group: str, fallback: str | None) -> str | None:
+    hc = _hydra()
+    if hc is not None:
+        choice = hc.runtime.choices.get(group)
+        if choice:
+            return str(choice)
+    return fallback
+
+
+def explicit_choices() -> dict[str, str]:
+    """``robot=`` / ``skill=`` given on the command line (Hydra's ``overrides.task``); empty
+    outside a Hydra run."""
+    hc = _hydra()
+    out: dict[str, str] = {}
+    if hc is None:
+        return out
+    for item in hc.overrides.task:
+        key, sep, value = str(item).lstrip("+~").partition("=")
+        if sep and key in ("robot", "skill", "robot.name", "skill.name"):
+            out[key.split(".")[0]] = value
+    return out
+
+
+def skill_configs() -> dict[str, list[str]]:
+    """The skill configs on the search path grouped by their robot (``-`` for demonstration
+    skills): {robot: [skill file names]}."""
     out: dict[str, list[str]] = {}
-    for name in available_skills():
-        out.setdefault(load_skill(name).robot.name, []).append(name)
+    seen = set()
+    for d in config_dirs():
+        for f in sorted((d / "skill").glob("*.yaml")):
+            if f.stem in seen:
+                continue
+            seen.add(f.stem)
+            try:
+                node = OmegaConf.load(f)
+                robot = node.get("robot") or "-"
+            except Exception:      # an unreadable file is reported when it is chosen
+                robot = "?"
+            out.setdefault(str(robot), []).append(f.stem)
     return out
 
 
 def _known_pairs() -> str:
-    return "; ".join(f"robot={r}: {', '.join(s)}" for r, s in sorted(_skills_by_robot().items()))
+    return "; ".join(f"robot={r}: {', '.join(s)}" if r != "-" else f"no robot: {', '.join(s)}"
+                     for r, s in sorted(skill_configs().items()))
+
+
+# ---------------------------------------------------------------------------- resolution
+@dataclass
+class Resolved:
+    """The robot and skill a config asks for.
+
+    Attributes:
+        skill: a :class:`Skill`, or a :class:`DemonstrationSkill` (``kind == "demonstrations"``).
+        robot: the :class:`Robot` (None for demonstrations).
+        robot_config: the robot config as a plain dict, with ``urdf_path`` (the resolved
+            absolute URDF path) and ``urdf_sha256`` (None for demonstrations).
+        skill_config: the skill config as a plain dict (a target file's path made absolute).
+        kind: ``"robot"`` or ``"demonstrations"``.
+        per_demo, radius: demonstrations: points per demonstration and the graph's start
+            radius relative to the extent.
+    """
+
+    skill: object
+    robot: object | None
+    robot_config: dict | None
+    skill_config: dict
+    kind: str = "robot"
+    per_demo: int | None = None
+    radius: float | None = None
+    files: dict = field(default_factory=dict)
+
+
+def _container(node) -> dict:
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_container(node, resolve=True)
+    return dict(node)
+
+
+def _skill_node(cfg: DictConfig, robot_cfg: dict | None) -> tuple[dict, Path | None]:
+    """The skill config dict and its file: ``cfg.skill``, or the robot's default skill."""
+    node = cfg.get("skill")
+    if node is not None:
+        spec = _container(node)
+        if spec.get("name") is None:
+            raise PipelineConfigError(f"skill.name: required; the skill config "
+                                      f"{_choice('skill', '?')} has none")
+        return spec, group_file("skill", _choice("skill", spec["name"]))
+    robot = (robot_cfg or {}).get("name", "?")
+    default = (robot_cfg or {}).get("skill")
+    if default is None:
+        raise PipelineConfigError(
+            f"robot={robot}: no skill chosen and the robot config names no default skill "
+            f"(robot.skill). Choose one with skill=<name>; skill configs on the search path: "
+            f"{_known_pairs()}")
+    path = group_file("skill", default)
+    if path is None:
+        raise PipelineConfigError(
+            f"robot.skill: robot {robot}'s default skill {default!r} has no config "
+            f"skill/{default}.yaml on the search path ({', '.join(map(str, config_dirs()))}); "
+            f"skill configs there: {_known_pairs()}")
+    return _container(OmegaConf.load(path)), path
+
+
+def _robot(spec: dict, path: Path | None):
+    """The robot of a config dict: the shared named robot when the dict is the package's."""
+    name = spec.get("name")
+    if name in available_robots() and {k: v for k, v in spec.items()
+                                       if k not in ("urdf_path", "urdf_sha256")} == robot_config(name):
+        robot = load_robot(name)
+        if spec.get("urdf_sha256") not in (None, robot.urdf_sha256):
+            robot_from_config(spec)      # raises the hash mismatch, naming both
+        return robot
+    return robot_from_config(spec, base_dirs=[path.parent] if path is not None else [])
+
+
+def resolve(cfg: DictConfig, *, check_reach: bool = True) -> Resolved:
+    """Build the robot and the skill ``cfg`` asks for, checked against each other.
+
+    Args:
+        cfg: the composed config (``cfg.robot``, optional ``cfg.skill``, ``cfg.data``).
+        check_reach: probe ``data.reach_check`` targets with the oracle (config skills only)
+            and reject targets mostly out of reach.
+
+    Raises:
+        PipelineConfigError: naming the key: no skill, a skill of another robot, a URDF that does
+            not exist, a link or joint not in it, a bad cost/target/task entry, targets out of
+            reach (with the reachable share).
+    """
+    robot_cfg = _container(cfg.robot) if cfg.get("robot") is not None else None
+    skill_cfg, skill_path = _skill_node(cfg, robot_cfg)
+    base = [skill_path.parent] if skill_path is not None else []
+    try:
+        if skill_cfg.get("type") == "demonstrations":
+            skill, per_demo, radius = demonstration_from_config(skill_cfg)
+            return Resolved(skill, None, None, skill_cfg, "demonstrations", per_demo, radius)
+        if robot_cfg is None:
+            raise PipelineConfigError(f"robot: skill {skill_cfg.get('name')} needs a robot config "
+                                      f"(robot=<name>)")
+        declared = skill_cfg.get("robot")
+        name = skill_cfg.get("name")
+        robot_name = robot_cfg.get("name")
+        if declared is not None and declared != robot_name:
+            own = skill_configs().get(str(robot_name))
+            other = (f"pick a skill of {robot_name} ({', '.join(own)})" if own
+                     else f"robot {robot_name} has no skill config yet")
+            raise PipelineConfigError(
+                f"skill={name} is a skill of robot {declared!r}, but robot={robot_name} was "
+                f"chosen (skill.robot: {declared}); use robot={declared}, or {other}. Skill "
+                f"configs: {_known_pairs()}")
+        robot_path = group_file("robot", _choice("robot", robot_name))
+        robot = _robot(robot_cfg, robot_path)
+        skill = skill_from_config(skill_cfg, robot, base_dirs=base)
+    except PipelineConfigError:
+        raise
+    except ValueError as exc:
+        raise PipelineConfigError(str(exc)) from None
+    if not robot_cfg.get("urdf_path"):
+        robot_cfg["urdf_path"] = str(resolve_urdf(
+            robot_cfg["urdf"], [robot_path.parent] if robot_path is not None else []))
+    robot_cfg["urdf_sha256"] = robot.urdf_sha256
+    targets = skill_cfg.get("targets") or {}
+    if targets.get("type") == "file":      # absolute, so a checkpoint's config finds it again
+        p = Path(targets["path"]).expanduser()
+        if not p.is_absolute():
+            p = next((b / p for b in base + [Path.cwd()] if (b / p).is_file()), p)
+        targets["path"] = str(p.resolve())
+    res = Resolved(skill, robot, robot_cfg, skill_cfg, "robot",
+                   files={"robot": robot_path, "skill": skill_path})
+    count = int((cfg.get("data") or {}).get("reach_check", 0) or 0)
+    if check_reach and count > 0 and skill_cfg.get("type", "config") == "config":
+        check_reachable(skill, count, int((cfg.get("data") or {}).get("seed", 0)))
+    return res
+
+
+#: a reachability probe below this share of solved targets is an error
+MIN_REACHABLE = 0.5
+
+
+def check_reachable(skill: Skill, count: int, seed: int = 0) -> float:
+    """Probe ``count`` of the skill's targets with the oracle before the dataset is made.
+
+    Raises:
+        PipelineConfigError: fewer than :data:`MIN_REACHABLE` of them are reachable.
+    """
+    frac, tried = reachable_fraction(skill, count, seed)
+    if frac < MIN_REACHABLE:
+        raise PipelineConfigError(
+            f"skill.targets: only {round(frac * tried)} of {tried} probe targets "
+            f"({100 * frac:.0f} %) of skill {skill.name} are reachable by robot "
+            f"{skill.robot.name} (its oracle found no joint state reaching them within the "
+            f"joint limits); move the targets into the robot's workspace")
+    if frac < 1.0:
+        log.warning("skill %s: %.0f %% of %d probe targets are reachable; the oracle discards "
+                    "the others while making the data", skill.name, 100 * frac, tried)
+    return frac
 
 
 def resolve_skill(cfg: DictConfig) -> Skill:
-    """The skill ``cfg`` asks for, checked against its robot.
-
-    ``cfg.robot.name`` is the robot; ``cfg.skill`` (``name``, ``robot``) the skill config, chosen
-    by the robot's config unless ``skill=<name>`` overrides it.
+    """The robot skill ``cfg`` asks for (:func:`resolve` without the reach probe).
 
     Raises:
-        PipelineConfigError: no skill for the robot, or a skill of another robot.
-        ValueError: a skill name the registry does not know (from :func:`tm.load_skill`).
+        PipelineConfigError: as :func:`resolve`, or a demonstration skill.
     """
-    robot = cfg.robot.name
-    skill_cfg = cfg.get("skill")
-    if skill_cfg is None or skill_cfg.get("name") is None:
+    res = resolve(cfg, check_reach=False)
+    if res.kind != "robot":
         raise PipelineConfigError(
-            f"robot={robot}: no skill chosen and the robot config names no default skill. "
-            f"Choose one of the available robot/skill pairs: {_known_pairs()}")
-    name = skill_cfg.name
-    declared = skill_cfg.get("robot")
-    if declared is not None and declared != robot:
-        own = _skills_by_robot().get(robot)
-        other = (f"pick a skill of {robot} ({', '.join(own)})" if own
-                 else f"robot {robot} has no skill yet")
-        raise PipelineConfigError(
-            f"skill={name} is a skill of robot {declared!r}, but robot={robot} was chosen; "
-            f"use robot={declared}, or {other}. Available pairs: {_known_pairs()}")
-    try:
-        skill = load_skill(name)
-    except ValueError as exc:         # an unknown name: the registry lists the known ones
-        raise PipelineConfigError(f"skill.name={name}: {exc}") from None
-    if not isinstance(skill, Skill):     # learnt from demonstrations: no robot, no oracle
-        raise PipelineConfigError(
-            f"skill={name} is a set of demonstrations ({type(skill).__name__}), not a robot "
-            f"skill train.py can solve; fit it with tm.fit_manifold(skill.dataset(), d=1) or "
-            f"run python -m torchmanifold.experiments.table4. Available pairs: {_known_pairs()}")
-    if skill.robot.name != robot:
-        raise PipelineConfigError(
-            f"skill={name} runs on robot {skill.robot.name!r} but robot={robot} was chosen "
-            f"(configs/skill/{name}.yaml says robot: {declared!r}). Available pairs: "
-            f"{_known_pairs()}")
-    return skill
+            f"skill={res.skill_config['name']} is a set of demonstrations "
+            f"({type(res.skill).__name__}), not a robot skill with an oracle")
+    return res.skill
 
 
 @dataclass(frozen=True)

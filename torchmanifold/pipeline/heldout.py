@@ -10,6 +10,9 @@ Two kinds of held-out pairs:
   the pool points not used for training, linked by their own neighbourhood graph, are unseen
   states and unseen pairs.
 - ``"edges"``: a random share of the training data's neighbour pairs is kept out of the fit.
+- ``"between"``: demonstration skills (no oracle): each demonstration resampled by arc length
+  halfway between its N' training points gives N' − 1 unseen states on the demonstrated motion;
+  the pairs of consecutive ones are the demonstrated direction there.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ import torch
 from ..manifold.dimension import heldout_error
 from ..manifold.graph import NeighbourGraph, neighbourhood_graph
 
-KINDS = ("auto", "pool", "edges", "none")
+KINDS = ("auto", "pool", "edges", "between", "none")
 
 
 @dataclass(frozen=True)
@@ -87,14 +90,30 @@ def _unused_pool_points(pool, data) -> torch.Tensor:
     return torch.nonzero(dist.min(dim=1).values > 1e-12).squeeze(1)
 
 
+def between_demonstrations(skill, per_demo: int) -> HeldOut:
+    """The ``"between"`` held-out set of a demonstration skill trained on ``per_demo`` points per
+    demonstration: (S · (per_demo − 1), D) states halfway (by arc length) between the training
+    points, and their S · (per_demo − 2) consecutive pairs."""
+    if per_demo < 3:
+        return HeldOut("none", description="per_demo < 3: no pairs between training points")
+    fine = skill.resampled(2 * per_demo - 1)        # even indices: the training points
+    mid = fine[:, 1::2]                             # (S, per_demo - 1, D)
+    s, t, _ = mid.shape
+    start = (torch.arange(s)[:, None] * t + torch.arange(t - 1)[None]).reshape(-1)
+    edges = torch.stack([start, start + 1], dim=1)
+    return HeldOut("between", mid.reshape(s * t, -1), edges,
+                   f"{s * t} demonstration points halfway between the training points, "
+                   f"{len(edges)} consecutive pairs")
+
+
 def make_heldout(kind: str, skill, data, states: torch.Tensor, graph: NeighbourGraph, *,
                  fraction: float = 0.1, seed: int = 0, neighbours: int = 6, space: str = "auto",
                  cache_dir=None, progress: bool = True) -> tuple[NeighbourGraph, HeldOut]:
     """The training graph and the held-out pairs.
 
     Args:
-        kind: ``"auto"`` (pool when the skill has one, else edges), ``"pool"``, ``"edges"`` or
-            ``"none"``.
+        kind: ``"auto"`` (pool when the skill has one, between for demonstrations, else edges),
+            ``"pool"``, ``"edges"``, ``"between"`` or ``"none"``.
         skill: the skill (its pool, if any).
         data: the training SkillData.
         states: (N, D) training states.
@@ -108,10 +127,17 @@ def make_heldout(kind: str, skill, data, states: torch.Tensor, graph: NeighbourG
     """
     if kind not in KINDS:
         raise ValueError(f"eval.heldout: expected one of {KINDS}, got {kind!r}")
+    demos = hasattr(skill, "demonstrations")
     if kind == "auto":
-        kind = "pool" if getattr(skill, "pool", None) is not None else "edges"
+        kind = ("pool" if getattr(skill, "pool", None) is not None else
+                "between" if demos else "edges")
     if kind == "none":
         return graph, HeldOut("none")
+    if kind == "between":
+        if not demos:
+            raise ValueError(f"eval.heldout: 'between' needs a demonstration skill; "
+                             f"{skill.name} has an oracle (use 'pool' or 'edges')")
+        return graph, between_demonstrations(skill, int(data.meta["per_demo"]))
     if kind == "edges":
         train, held = split_edges(graph, fraction, seed)
         return train, HeldOut("edges", states, held,

@@ -1,7 +1,10 @@
 """``run(cfg)``: everything ``python train.py`` does, callable from tests and notebooks.
 
-1. choose the skill (the robot's default, or ``skill=``) and generate or load its data (the
-   oracle, with a progress bar; cached under ``data.cache_dir``);
+1. build the robot and the skill from their configs (:func:`.config.resolve`: the robot's
+   default skill, or ``skill=``; every key checked and the targets probed for reach before the
+   oracle runs) and generate or load its data (the oracle, with a progress bar; cached under
+   ``data.cache_dir``), or, for a demonstration skill, its demonstrations resampled by arc
+   length and linked by a temporal radius graph as in the LfD experiments;
 2. build the connected neighbourhood graph and split off the held-out set (:mod:`.heldout`);
 3. choose d by cross-validation when ``model.d=auto`` (§III-D) and log its table;
 4. build the fitting problem exactly as :func:`tm.fit_manifold` does (its helpers: k-means
@@ -9,6 +12,9 @@
    the config, and ``trainer.fit`` it;
 5. keep the best restart as a :class:`TangentSpaceModel`, measure its held-out tangent error, and
    save it atomically to ``paths.checkpoint`` with a figure of its tangent field beside it.
+   The checkpoint's meta holds the robot and skill configs (``robot_config`` with the resolved
+   ``urdf_path`` and ``urdf_sha256``, ``skill_config``), so ``plan.py checkpoint=...`` rebuilds
+   both.
 """
 from __future__ import annotations
 
@@ -29,7 +35,7 @@ from ..manifold.lightning import EdgeDataModule
 from ..manifold.model import TangentSpaceModel
 from ..manifold.objective import build_problem
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, model_config, resolve_skill
+from .config import PipelineConfigError, check_model_sizes, model_config, resolve
 from .heldout import make_heldout
 from .viz import tangent_figure
 
@@ -75,23 +81,36 @@ def run(cfg: DictConfig) -> dict:
         ValueError: bad sizes (d >= D, more kernels than points, ...), from the library.
     """
     started = time.perf_counter()
-    skill = resolve_skill(cfg)
     mcfg = model_config(cfg.model)
+    res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
+    skill = res.skill
+    demos = res.kind == "demonstrations"
+    robot_name = None if demos else skill.robot.name
+    num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
     # sizes first: a bad d or K should not wait for the oracle
-    check_model_sizes(int(cfg.data.n), skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
+    check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
                       mcfg.num_kernels, f"skill {skill.name}")
+    if not demos and res.skill_config.get("type", "config") == "config":
+        from .config import check_reachable
+        count = int(cfg.data.get("reach_check", 0) or 0)
+        if count > 0:
+            check_reachable(skill, count, int(cfg.data.seed))
     seed = int(cfg.seed)
     out_dir = Path(cfg.paths.output_dir)
     ckpt_path = Path(cfg.paths.checkpoint)
-    _info("skill %s on robot %s (D=%d); output in %s", skill.name, skill.robot.name, skill.dim,
-          out_dir)
+    _info("skill %s on robot %s (D=%d); output in %s", skill.name, robot_name or "(none: "
+          "demonstrations)", skill.dim, out_dir)
 
     # ---------------------------------------------------------------- data and graph
     t0 = time.perf_counter()
-    data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed), cache_dir=cfg.data.cache_dir,
-                         progress=bool(cfg.data.progress))
+    if demos:      # the LfD experiments' set-up (experiments/_lfd.py): temporal radius graph
+        data = skill.dataset(per_demo=res.per_demo)
+        states, graph = prepare_graph(data, radius=res.radius * skill.extent)
+    else:
+        data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed),
+                             cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress))
+        states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     data_seconds = time.perf_counter() - t0
-    states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,
                                         fraction=float(cfg.eval.heldout_fraction), seed=seed,
                                         neighbours=mcfg.neighbours, space=mcfg.space,
@@ -150,7 +169,8 @@ def run(cfg: DictConfig) -> dict:
         raise RuntimeError("trainer.fit ran no epoch; check trainer.max_epochs / limits")
 
     # ---------------------------------------------------------------- the model
-    meta.update(robot=skill.robot.name, skill=skill.name,
+    meta.update(robot=robot_name, skill=skill.name,
+                robot_config=res.robot_config, skill_config=res.skill_config,
                 data={"n": n, "seed": int(cfg.data.seed), **{k: v for k, v in data.meta.items()
                                                              if isinstance(v, (int, float, str))}},
                 graph={"mode": graph.mode, "size": graph.size, "edges": int(graph.edges.shape[0]),
@@ -166,7 +186,7 @@ def run(cfg: DictConfig) -> dict:
     model.meta["config"] = params
 
     summary = {
-        "robot": skill.robot.name, "skill": skill.name, "points": n, "D": dim, "d": d,
+        "robot": robot_name, "skill": skill.name, "points": n, "D": dim, "d": d,
         "K": mcfg.num_kernels, "graph": dict(meta["graph"]),
         "train_edges": int(train_graph.edges.shape[0]),
         "final_error": history.error, "heldout_error": heldout_err,
@@ -190,7 +210,7 @@ def run(cfg: DictConfig) -> dict:
                        step=history.iterations)
         if cfg.eval.figure:
             context = heldout.states if heldout.kind == "pool" else None
-            names = list(getattr(skill.robot, "joint_names", []) or [])
+            names = list(getattr(getattr(skill, "robot", None), "joint_names", []) or [])
             fig = tangent_figure(model, states, context=context,
                                  max_points=int(cfg.eval.figure_points),
                                  labels=names if len(names) == dim else None,
@@ -220,7 +240,8 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     g = summary["graph"]
     held = summary["heldout"]
     rows = [
-        ("skill", f"{summary['skill']} (robot {summary['robot']})"),
+        ("skill", f"{summary['skill']} (robot {summary['robot']})" if summary["robot"] else
+                  f"{summary['skill']} (demonstrations)"),
         ("points", f"{summary['points']}  (D={summary['D']}, d={summary['d']}, K={summary['K']})"),
         ("graph", f"{g['mode']} {g['size']}, {g['edges']} edges ({summary['train_edges']} "
                   f"for training)"),

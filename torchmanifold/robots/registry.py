@@ -181,7 +181,9 @@ def robot_from_config(spec: Mapping, base_dirs: Sequence[str | os.PathLike] = ()
     Args:
         spec: the config, a plain mapping.
         base_dirs: where a relative ``urdf`` is looked for (the config file's directory first);
-            the working directory is tried last.
+            the working directory is tried last. A config that records ``urdf_path`` (the
+            resolved path, as checkpoints do) is read from there when that file exists, and one
+            that records ``urdf_sha256`` must match the file's content hash.
 
     Returns:
         The robot, named ``spec["name"]``.
@@ -189,21 +191,32 @@ def robot_from_config(spec: Mapping, base_dirs: Sequence[str | os.PathLike] = ()
     Raises:
         ValueError: naming the key: a missing/unknown key, a URDF that does not exist or does not
             parse, a root/tip link or a joint that is not in the URDF, a fixed value outside its
-            joint's limits.
+            joint's limits, a URDF whose hash differs from ``urdf_sha256``.
     """
     spec = check_robot_config(spec)
-    path = resolve_urdf(spec["urdf"], base_dirs, key="robot.urdf")
+    saved = spec.get("urdf_path")
+    if saved and Path(saved).is_file():     # the path resolved when the config was first used
+        path = Path(saved)
+    else:
+        path = resolve_urdf(spec["urdf"], base_dirs, key="robot.urdf")
     ties = None
     if spec.get("ties"):
         ties = {j: (v if isinstance(v, str) else tuple(v)) for j, v in spec["ties"].items()}
     try:
-        return Robot.from_urdf(path, spec["root"], spec["tip"], name=spec["name"],
+        robot = Robot.from_urdf(path, spec["root"], spec["tip"], name=spec["name"],
                                joints=spec.get("joints"), ties=ties,
                                fixed=spec.get("fixed") or None)
     except ValueError as exc:         # Robot names its argument: root, tip, joints, urdf, ...
         key, _, why = str(exc).partition(": ")
         raise ValueError(f"robot.{'urdf' if key == 'path' else key}: {why} (URDF {path})"
                          ) from None
+    want = spec.get("urdf_sha256")
+    if want is not None and want != robot.urdf_sha256:
+        raise ValueError(
+            f"robot.urdf_sha256: the URDF {path} has SHA-256 {robot.urdf_sha256[:12]}..., but the "
+            f"config records {str(want)[:12]}... (the file the model was trained on has changed "
+            f"since); restore that URDF, or train a new model on the current one")
+    return robot
 
 
 def nao_urdf_path() -> Path:

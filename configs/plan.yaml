@@ -2,6 +2,7 @@
 #
 #   python plan.py                             # arm3: train a model, plan 10 random queries
 #   python plan.py checkpoint=outputs/train/<date>/<time>/checkpoints/model.pt
+#   python plan.py --config-dir DIR checkpoint=PATH   # your own robot: no robot=/skill= needed
 #   python plan.py robot=kuka queries.n=8      # the KUKA tray skill
 #   python plan.py queries.mode=targets 'queries.start=[[0.3,0.2],[0.2,0.6]]' \
 #                  'queries.goal=[[0.5,0.6],[0.55,0.15]]'        # task-space targets (oracle)
@@ -12,8 +13,11 @@
 # experiment groups and defaults, so `python plan.py robot=kuka` plans on the skill that
 # `python train.py robot=kuka` trains. Those settings are used when there is no checkpoint
 # (checkpoint=null): a model is trained first, into <run dir>/train/ (checkpoints/model.pt,
-# its figure and TensorBoard logs), and planned on. With a checkpoint, the model's skill,
-# robot and state dimension must match the configured ones.
+# its figure and TensorBoard logs), and planned on. A checkpoint written by train.py brings its
+# own robot and skill (the configs it was trained with, its URDF by absolute path and content
+# hash): no robot=/skill= needed, and one that contradicts the checkpoint is an error; a URDF
+# changed since training is an error too. Older checkpoints: the model's skill, robot and state
+# dimension must match the configured ones.
 #
 # Outputs in Hydra's run dir, outputs/plan/<date>/<time>/: paths.npz, summary.json, paths.png,
 # tensorboard/ (logger=tensorboard), plan.log.

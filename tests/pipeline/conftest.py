@@ -21,12 +21,25 @@ SMALL_TRAIN = ["data.n=60", "model.max_iter=30", "data.progress=false",
                f"data.cache_dir={REPO / 'data'}", "callbacks=none"]
 
 
-def compose_config(name: str, overrides=(), output_dir=None):
-    """Compose configs/<name>.yaml as Hydra would, with paths.output_dir set (no Hydra run)."""
+def compose_config(name: str, overrides=(), output_dir=None, config_dir=None):
+    """Compose configs/<name>.yaml as Hydra would, with paths.output_dir set (no Hydra run).
+
+    Hydra's runtime config (search path, choices, command-line overrides) is installed as
+    ``HydraConfig`` like a real run does, so the pipeline sees which ``robot=``/``skill=`` were
+    given and where config files are; ``config_dir`` adds a directory to the search path, as
+    ``--config-dir`` does."""
+    from hydra.core.hydra_config import HydraConfig
+
+    overrides = list(overrides)
+    if config_dir is not None:
+        overrides.append(f"hydra.searchpath=[file://{config_dir}]")
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose(name, overrides=list(overrides))
-    if output_dir is not None:
-        with open_dict(cfg):
+        cfg = compose(name, overrides=overrides, return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        # the task overrides as on a command line (hydra.* ones are not the job's)
+        del cfg["hydra"]
+        if output_dir is not None:
             cfg.paths.output_dir = str(output_dir)
     return cfg
 

@@ -7,32 +7,32 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
-from omegaconf import open_dict
 
 import torchmanifold as tm
 from torchmanifold.pipeline import PipelineConfigError, resolve_skill, run, tangent_figure
+from torchmanifold.pipeline.config import resolve
 from torchmanifold.pipeline.heldout import split_edges
+
+from .conftest import compose_config
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"
 
 
 def _compose(overrides=(), output_dir=None):
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("train", overrides=list(overrides))
-    if output_dir is not None:
-        with open_dict(cfg):
-            cfg.paths.output_dir = str(output_dir)
-    return cfg
+    return compose_config("train", overrides, output_dir=output_dir)
 
 
 # ------------------------------------------------------------------ composition
 def test_default_config_is_arm3_min_norm():
     cfg = _compose()
-    assert cfg.robot.name == "arm3"
-    assert cfg.skill.name == "arm3_min_norm" and cfg.skill.robot == "arm3"
+    assert cfg.robot.name == "arm3" and cfg.robot.skill == "arm3_min_norm"
+    assert cfg.get("skill") is None                  # the robot's default, read when resolved
+    res = resolve(cfg, check_reach=False)
+    assert res.skill.name == "arm3_min_norm" and res.skill_config["robot"] == "arm3"
+    assert res.robot_config["urdf_sha256"] == tm.load_robot("arm3").urdf_sha256
+    assert Path(res.robot_config["urdf_path"]).is_absolute()
     assert cfg.model.d == 2 and cfg.model.num_kernels == 10 and cfg.model["lambda"] == 1e-3
     assert cfg.model.restarts == 3 and cfg.model.solver == "als" and cfg.model.max_iter == 300
     assert cfg.data.n == 100 and cfg.data.seed == 0
@@ -43,7 +43,7 @@ def test_default_config_is_arm3_min_norm():
 
 def test_robot_picks_its_default_skill():
     cfg = _compose(["robot=kuka", "model.d=4", "model.num_kernels=20"])
-    assert cfg.robot.name == "kuka" and cfg.skill.name == "kuka_tray"
+    assert cfg.robot.name == "kuka" and resolve_skill(cfg).name == "kuka_tray"
     assert cfg.model.d == 4 and cfg.model.num_kernels == 20
 
 
@@ -55,7 +55,7 @@ def test_skill_override_and_auto_dimension():
 
 def test_experiment_kuka():
     cfg = _compose(["experiment=kuka"])
-    assert cfg.robot.name == "kuka" and cfg.skill.name == "kuka_tray"
+    assert cfg.robot.name == "kuka" and resolve_skill(cfg).name == "kuka_tray"
     assert cfg.model.d == 4 and cfg.model.num_kernels == 20
 
 
@@ -83,17 +83,28 @@ def test_nao_skills_resolve():
         resolve_skill(_compose(["robot=kuka", "skill=nao_balance"]))
 
 
-def test_demonstration_skill_is_not_a_robot_skill():
-    cfg = _compose(["robot=nao", "skill.name=pick_place"])
-    with pytest.raises(PipelineConfigError, match=r"skill=pick_place is a set of demonstrations"):
-        resolve_skill(cfg)
+def test_demonstration_skills_need_no_robot():
+    for overrides, name, dim, k in ((["skill=pick_place"], "pick_place", 3, 5),
+                                    (["skill=lasa", "skill.shape=Snake"], "lasa:Snake", 2, 20),
+                                    (["robot=nao", "skill=lasa"], "lasa:Angle", 2, 20)):
+        cfg = _compose(overrides)
+        res = resolve(cfg)
+        assert res.kind == "demonstrations" and res.robot is None and res.robot_config is None
+        assert res.skill.name == name and res.skill.dim == dim and res.per_demo == 100
+        assert (cfg.model.d, cfg.model.num_kernels) == (1, k)       # the LfD set-up
+        with pytest.raises(PipelineConfigError, match=rf"skill={name} is a set of demonstrations"):
+            resolve_skill(cfg)
+    with pytest.raises(PipelineConfigError, match=r"skill.shape: unknown LASA shape 'Circle'"):
+        resolve(_compose(["skill=lasa", "skill.shape=Circle"]))
 
 
 def test_unknown_skill_names():
     with pytest.raises(HydraException, match=r"skill/nonexistent"):
         _compose(["skill=nonexistent"])
-    cfg = _compose(["skill.name=nonexistent"])
-    with pytest.raises(PipelineConfigError, match=r"unknown skill 'nonexistent'.*arm3_min_norm"):
+    cfg = _compose(["robot.skill=nonexistent"])
+    with pytest.raises(PipelineConfigError, match=r"robot.skill: robot arm3's default skill "
+                                                  r"'nonexistent' has no config "
+                                                  r"skill/nonexistent.yaml.*arm3_min_norm"):
         resolve_skill(cfg)
 
 

@@ -1,10 +1,13 @@
 """``run(cfg)``: everything ``python plan.py`` does, callable from tests and notebooks.
 
-1. choose the skill (as ``train.py`` does) and check the query and planner settings, before
-   anything slow runs;
-2. load the model from ``checkpoint`` and check it is a model of that skill (its robot, skill
-   and state dimension); with ``checkpoint=null`` train one first with the same config
-   (:func:`torchmanifold.pipeline.train.run`, into ``<run dir>/train/``);
+1. check the planner settings; with a ``checkpoint``, load it and rebuild its robot and skill
+   from the configs train.py stored in it (:func:`skill_of_checkpoint`; an explicit ``robot=``
+   or ``skill=`` that contradicts them is an error, a changed URDF too); older checkpoints and
+   ``checkpoint=null`` use the configured skill (as ``train.py`` does); then check the queries,
+   before anything slow runs;
+2. with ``checkpoint=null`` train a model first with the same config
+   (:func:`torchmanifold.pipeline.train.run`, into ``<run dir>/train/``); every model is checked
+   to be one of that skill (its robot, skill and state dimension);
 3. build the start/goal states: random oracle solutions, task-space targets solved by the
    oracle, or explicit joint states (``queries.mode``);
 4. plan all queries with one batched :func:`tm.geodesic` call and give each path a minimum-jerk
@@ -276,26 +279,85 @@ def _checkpoint_file(path: Path) -> Path:
     return path
 
 
-def load_checked_model(path, skill) -> TangentSpaceModel:
+def _load_model(path: Path) -> TangentSpaceModel:
+    try:
+        return TangentSpaceModel.load(path)
+    except CheckpointError as exc:
+        raise PipelineConfigError(
+            f"checkpoint={path}: {exc}. Give a model.pt written by train.py (e.g. "
+            f"outputs/train/<date>/<time>/checkpoints/model.pt), or checkpoint=null to train "
+            f"one first") from None
+
+
+def skill_of_checkpoint(cfg: DictConfig, path) -> tuple[object, TangentSpaceModel]:
+    """The skill to plan with for a checkpoint, and the loaded model.
+
+    A checkpoint written by train.py holds its robot and skill configs
+    (``meta["robot_config"]``, ``meta["skill_config"]``): the robot is rebuilt from the URDF at
+    the recorded absolute path (``urdf_path``; a URDF whose content hash differs from the recorded
+    ``urdf_sha256`` is an error) and the skill from its config, whatever ``cfg.robot`` /
+    ``cfg.skill`` say, unless ``robot=`` / ``skill=`` were given on the command line: then they
+    must name the checkpoint's. Older checkpoints (no configs in meta) use the configured skill,
+    checked against the model's skill name, robot name and D (:func:`load_checked_model`).
+
+    Raises:
+        PipelineConfigError: an unreadable checkpoint, an explicit robot=/skill= that contradicts
+            it (naming both), a changed or missing URDF, a demonstration skill's checkpoint.
+    """
+    from .config import _robot, explicit_choices
+    from ..skills.config import skill_from_config
+
+    path = _checkpoint_file(Path(path))
+    model = _load_model(path)
+    meta = model.meta or {}
+    rcfg, scfg = meta.get("robot_config"), meta.get("skill_config")
+    if scfg is None:                       # a checkpoint from before configs were stored
+        skill = resolve_skill(cfg)
+        return skill, load_checked_model(path, skill, model=model)
+    explicit = explicit_choices()
+    m_robot = (rcfg or {}).get("name")
+    for group, mine in (("robot", m_robot), ("skill", scfg.get("name"))):
+        if group not in explicit:
+            continue
+        node = cfg.get(group)
+        given = node.get("name") if node is not None else None
+        if given != mine:
+            raise PipelineConfigError(
+                f"{group}={explicit[group]} contradicts checkpoint={path}: the model was trained "
+                f"on {group} {mine!r} (robot {m_robot!r}, skill {scfg.get('name')!r}), the "
+                f"command line asks for {group} {given!r}; drop {group}= to plan with the "
+                f"checkpoint's, or give a checkpoint of {given!r}")
+    if scfg.get("type") == "demonstrations" or rcfg is None:
+        raise PipelineConfigError(
+            f"checkpoint={path} is a model of the demonstration skill {scfg.get('name')!r} (no "
+            f"robot, no oracle); plan.py plans robot skills. Use "
+            f"tm.DemonstrationPlanner (python -m torchmanifold.experiments.table4)")
+    try:
+        robot = _robot(rcfg, None)
+        skill = skill_from_config(scfg, robot)
+    except ValueError as exc:
+        raise PipelineConfigError(f"checkpoint={path}: its {exc}") from None
+    log.info("checkpoint %s: robot %s (URDF %s, sha256 %s...) and skill %s from its configs",
+             path, robot.name, rcfg.get("urdf_path"), robot.urdf_sha256[:12], skill.name)
+    return skill, load_checked_model(path, skill, model=model)
+
+
+def load_checked_model(path, skill, model: TangentSpaceModel | None = None) -> TangentSpaceModel:
     """Load a checkpoint and check that it is a model of ``skill``.
 
     Args:
         path: a ``model.pt`` file, or a directory holding ``checkpoints/model.pt`` or
             ``model.pt``.
         skill: the configured skill.
+        model: the checkpoint, already loaded (else it is read from ``path``).
 
     Raises:
         PipelineConfigError: a missing or unreadable checkpoint, or a model of another skill,
             robot or state dimension (a model without skill metadata is checked by D only).
     """
     path = _checkpoint_file(Path(path))
-    try:
-        model = TangentSpaceModel.load(path)
-    except CheckpointError as exc:
-        raise PipelineConfigError(
-            f"checkpoint={path}: {exc}. Give a model.pt written by train.py (e.g. "
-            f"outputs/train/<date>/<time>/checkpoints/model.pt), or checkpoint=null to train "
-            f"one first") from None
+    if model is None:
+        model = _load_model(path)
     meta = model.meta or {}
     m_skill, m_robot = meta.get("skill"), meta.get("robot")
     configured = f"skill={skill.name} (robot={skill.robot.name}, D={skill.dim})"
@@ -427,12 +489,9 @@ def run(cfg: DictConfig) -> dict:
             mismatched checkpoint; a target the oracle cannot reach.
     """
     started = time.perf_counter()
-    skill = resolve_skill(cfg)
     # every setting is checked before a model is loaded or trained
     settings = geodesic_settings(cfg)
     duration, time_samples = _duration(cfg)
-    spec = query_spec(cfg, skill)
-    shapes, obstacle_mode, obstacle_settings = obstacle_spec(cfg, skill)
     out_dir = Path(cfg.paths.output_dir)
     ckpt = cfg.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, (str, os.PathLike)):
@@ -444,12 +503,16 @@ def run(cfg: DictConfig) -> dict:
             f"train one first")
 
     # ---------------------------------------------------------------- model and queries
-    # a given checkpoint is checked first and the queries built before any training, so that
-    # a mismatched model or an unreachable target fails fast
+    # a given checkpoint is checked first (its robot and skill come from it) and the queries
+    # built before any training, so that a mismatched model or an unreachable target fails fast
     model = train_summary = None
     if ckpt is not None:
         ckpt_path = _checkpoint_file(Path(ckpt))
-        model = load_checked_model(ckpt_path, skill)
+        skill, model = skill_of_checkpoint(cfg, ckpt_path)
+    else:
+        skill = resolve_skill(cfg)
+    spec = query_spec(cfg, skill)
+    shapes, obstacle_mode, obstacle_settings = obstacle_spec(cfg, skill)
     t0 = time.perf_counter()
     queries = build_queries(skill, spec)
     query_seconds = time.perf_counter() - t0
@@ -609,5 +672,5 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
 
 
 __all__ = ["run", "format_summary", "geodesic_settings", "query_spec", "build_queries",
-           "random_queries", "load_checked_model", "QuerySpec", "PATHS_NAME", "SUMMARY_NAME",
+           "random_queries", "load_checked_model", "skill_of_checkpoint", "QuerySpec", "PATHS_NAME", "SUMMARY_NAME",
            "FIGURE_NAME"]

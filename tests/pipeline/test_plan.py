@@ -43,7 +43,7 @@ def test_plan_config_extends_train():
     for overrides in ([], ["robot=kuka"], ["experiment=kuka"], ["skill=arm3_weighted"]):
         plan, train = compose_config("plan", overrides), compose_config("train", overrides)
         for key in ("robot", "skill", "model", "trainer", "data", "seed"):
-            assert plan[key] == train[key], (overrides, key)
+            assert plan.get(key) == train.get(key), (overrides, key)
     cfg = compose_config("plan")
     assert cfg.task_name == "plan" and cfg.checkpoint is None and cfg.num_points == 20
     assert cfg.queries.mode == "random" and cfg.queries.n == 10 and cfg.queries.seed == 0
@@ -198,17 +198,37 @@ def test_bad_checkpoints(arm3_checkpoint, tmp_path):
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint")
     _expect_error(out, _plan_cfg(out, garbage, "logger=none"), r"garbage\.pt.*cannot read")
-    # a model of another skill of the same robot
+    # a checkpoint from before the configs were stored in it: checked against the configured
+    # skill as before (a model of another skill of the same robot)
     model = tm.TangentSpaceModel.load(arm3_checkpoint)
+    del model.meta["robot_config"], model.meta["skill_config"]
     model.meta["skill"] = "arm3_weighted"
     other = model.save(tmp_path / "weighted.pt")
     _expect_error(out, _plan_cfg(out, other, "logger=none"),
                   r"skill 'arm3_weighted' \(robot 'arm3', D=3\).*skill=arm3_min_norm "
                   r"\(robot=arm3, D=3\).*robot=arm3 skill=arm3_weighted")
-    # the arm3 model for the KUKA skill: robot and D differ
-    _expect_error(out, _plan_cfg(out, arm3_checkpoint, "robot=kuka", "logger=none"),
+    # the old arm3 model for the KUKA skill: robot and D differ
+    model.meta["skill"] = "arm3_min_norm"
+    old = model.save(tmp_path / "old.pt")
+    _expect_error(out, _plan_cfg(out, old, "robot=kuka", "logger=none"),
                   r"skill 'arm3_min_norm' \(robot 'arm3', D=3\).*skill=kuka_tray "
                   r"\(robot=kuka, D=7\)")
+    # ... and an old checkpoint of the configured skill still plans
+    cfg = _plan_cfg(tmp_path / "ok1", old, "logger=none", "queries.n=1", "figure=false",
+                    "duration=null")
+    assert run(cfg)["skill"] == SKILL
+    # a checkpoint with its configs: robot= / skill= that contradict it are errors naming both
+    _expect_error(out, _plan_cfg(out, arm3_checkpoint, "robot=kuka", "logger=none"),
+                  r"robot=kuka contradicts checkpoint=.*model.pt: the model was trained on robot "
+                  r"'arm3' \(robot 'arm3', skill 'arm3_min_norm'\), the command line asks for "
+                  r"robot 'kuka'")
+    _expect_error(out, _plan_cfg(out, arm3_checkpoint, "skill=arm3_weighted", "logger=none"),
+                  r"skill=arm3_weighted contradicts checkpoint=.*trained on skill "
+                  r"'arm3_min_norm'.*asks for skill 'arm3_weighted'")
+    # naming the checkpoint's own robot and skill is fine
+    cfg = _plan_cfg(tmp_path / "ok2", arm3_checkpoint, "robot=arm3", "skill=arm3_min_norm",
+                    "logger=none", "queries.n=1", "figure=false", "duration=null")
+    assert run(cfg)["skill"] == SKILL
     # a run directory is accepted in place of its checkpoint
     cfg = _plan_cfg(out, arm3_checkpoint.parent.parent, "logger=none", "queries.n=1",
                     "figure=false", "duration=null")

@@ -326,7 +326,7 @@ def skill_of_checkpoint(cfg: DictConfig, path) -> tuple[object, TangentSpaceMode
                 f"{group}={explicit[group]} contradicts checkpoint={path}: the model was trained "
                 f"on {group} {mine!r} (robot {m_robot!r}, skill {scfg.get('name')!r}), the "
                 f"command line asks for {group} {given!r}; drop {group}= to plan with the "
-                f"checkpoint's, or give a checkpoint of {given!r}")
+                f"checkpoint's {group}, or give a checkpoint of {group} {given!r}")
     if scfg.get("type") == "demonstrations" or rcfg is None:
         raise PipelineConfigError(
             f"checkpoint={path} is a model of the demonstration skill {scfg.get('name')!r} (no "

@@ -108,9 +108,11 @@ def skill_configs() -> dict[str, list[str]]:
     return out
 
 
-def _known_pairs() -> str:
+def _known_pairs(first: str | None = None) -> str:
+    """The skill configs by robot, ``first``'s (the chosen robot's) first."""
+    pairs = sorted(skill_configs().items(), key=lambda kv: (kv[0] != first, kv[0] == "-", kv[0]))
     return "; ".join(f"robot={r}: {', '.join(s)}" if r != "-" else f"no robot: {', '.join(s)}"
-                     for r, s in sorted(skill_configs().items()))
+                     for r, s in pairs)
 
 
 # ---------------------------------------------------------------------------- resolution
@@ -160,13 +162,13 @@ def _skill_node(cfg: DictConfig, robot_cfg: dict | None) -> tuple[dict, Path | N
         raise PipelineConfigError(
             f"robot={robot}: no skill chosen and the robot config names no default skill "
             f"(robot.skill). Choose one with skill=<name>; skill configs on the search path: "
-            f"{_known_pairs()}")
+            f"{_known_pairs(robot)}")
     path = group_file("skill", default)
     if path is None:
         raise PipelineConfigError(
             f"robot.skill: robot {robot}'s default skill {default!r} has no config "
             f"skill/{default}.yaml on the search path ({', '.join(map(str, config_dirs()))}); "
-            f"skill configs there: {_known_pairs()}")
+            f"skill configs there: {_known_pairs(robot)}")
     return _container(OmegaConf.load(path)), path
 
 
@@ -215,7 +217,7 @@ def resolve(cfg: DictConfig, *, check_reach: bool = True) -> Resolved:
             raise PipelineConfigError(
                 f"skill={name} is a skill of robot {declared!r}, but robot={robot_name} was "
                 f"chosen (skill.robot: {declared}); use robot={declared}, or {other}. Skill "
-                f"configs: {_known_pairs()}")
+                f"configs: {_known_pairs(robot_name)}")
         robot_path = group_file("robot", _choice("robot", robot_name))
         robot = _robot(robot_cfg, robot_path)
         skill = skill_from_config(skill_cfg, robot, base_dirs=base)

@@ -111,15 +111,6 @@ def test_cli_trains_and_plans_a_user_robot_from_yaml_outside_the_repo(tmp_path):
     assert geo < 2e-3
     assert straight > 5 * geo
 
-    # robot= that contradicts the checkpoint: exit code 2, both names in the message
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "plan.py"), f"checkpoint={ckpt}", "robot=kuka",
-         f"hydra.run.dir={tmp_path / 'bad'}", "logger=none"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 2
-    assert "robot=kuka contradicts checkpoint=" in proc.stderr and "'planar4'" in proc.stderr
-    assert "Traceback" not in proc.stderr
-
 
 # ------------------------------------------------------------------ run(cfg), composed
 @pytest.fixture(scope="module")

@@ -201,6 +201,27 @@ def test_run_writes_tensorboard_events_and_figure(small_run):
     assert abs(acc.Scalars("eval/heldout_error")[-1].value - s["heldout_error"]) < 1e-6
 
 
+def test_demonstration_skill_trains_as_the_lfd_experiments_fit(tmp_path):
+    """skill=pick_place: 100 points per demonstration, the temporal radius graph, d = 1, K = 5:
+    the model tm.fit_manifold fits with that set-up (experiments/_lfd.py), and a held-out error
+    on the demonstrations between the training points."""
+    cfg = _compose(["skill=pick_place", "model.max_iter=40", "logger=none", "callbacks=none"],
+                   output_dir=tmp_path)
+    summary = run(cfg)
+    skill = tm.load_skill("pick_place")
+    assert (summary["robot"], summary["skill"], summary["points"], summary["d"], summary["K"]) == \
+        (None, "pick_place", 500, 1, 5)
+    assert summary["heldout"]["kind"] == "between" and summary["heldout"]["points"] == 5 * 99
+    assert 0 <= summary["heldout_error"] < 0.05
+    model = tm.TangentSpaceModel.load(summary["checkpoint"])
+    assert model.meta["robot_config"] is None and model.meta["skill_config"]["source"] == "pick_place"
+    data = skill.dataset(per_demo=100)
+    ref = tm.fit_manifold(data, d=1, num_kernels=5, seed=0, lam=1e-3, restarts=3, max_iter=40,
+                          tol=1e-3, radius=1e-6 * skill.extent)
+    assert ref.meta["graph"]["edges"] == summary["graph"]["edges"]
+    torch.testing.assert_close(model.theta, ref.theta, rtol=1e-6, atol=1e-9)
+
+
 # ------------------------------------------------------------------ figure
 def _random_model(dim, d, n=40, k=6):
     gen = torch.Generator().manual_seed(0)

@@ -185,6 +185,19 @@ def test_file_targets_make_a_pool_skill(tmp_path):
     torch.testing.assert_close(skill.task(data.q), data.x, atol=1e-6, rtol=0)
 
 
+def test_config_skills_that_differ_do_not_share_cached_data(tmp_path):
+    """Two configs of the same name and version that differ only in the cost's centre: the
+    second's dataset holds its own optima, not the first's cached ones."""
+    robot, spec = _planar4_skill(tmp_path)
+    other = {**spec, "cost": {**spec["cost"], "centre": [-0.3, 0.2, 0.9, 0.1]}}
+    a = skill_from_config(spec, robot).dataset(n=4, seed=0, cache_dir=tmp_path, progress=False)
+    skill_b = skill_from_config(other, robot)
+    b = skill_b.dataset(n=4, seed=0, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("reach4_*.pt"))) == 2
+    assert float((a.q - b.q).abs().max()) > 1e-2
+    torch.testing.assert_close(b.cost, skill_b.cost(b.q))
+
+
 def test_reachable_fraction(tmp_path):
     robot, spec = _planar4_skill(tmp_path)
     assert reachable_fraction(skill_from_config(spec, robot), count=8)[0] == 1.0

@@ -487,7 +487,8 @@ def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLik
         raise ValueError(f"skill.version: expected a string, got {version!r}")
     return Skill(robot, cost=cost, sampler=sampler, pool=pool, task=task, name=spec["name"],
                  version=str(version), oracle=_oracle(spec.get("oracle")),
-                 initial=_initial(spec.get("initial"), robot))
+                 initial=_initial(spec.get("initial"), robot),
+                 spec={k: v for k, v in spec.items() if k != "model_defaults"})
 
 
 def demonstration_from_config(spec: Mapping):

@@ -78,12 +78,14 @@ class Skill:
         initial: optional (S0, D) starts the oracle tries for every target besides random ones.
         pool: optional (P, m) fixed target set (a grid): datasets are subsets of its solutions.
         cache: whether :meth:`dataset` caches to disk.
+        spec: the plain config dict the skill was built from (:mod:`.config`), or None; the
+            dataset cache keys on it, so two configs that differ make different files.
     """
 
     def __init__(self, robot, cost: Callable, sampler: Callable | None = None, *,
                  task: Callable | None = None, name: str = "custom", version: str = "1",
                  oracle: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
-                 pool: torch.Tensor | None = None, cache: bool = True):
+                 pool: torch.Tensor | None = None, cache: bool = True, spec: dict | None = None):
         if not callable(cost):
             raise ValueError("cost: expected a callable (B, D) -> (B,)")
         if sampler is None and pool is None:
@@ -101,6 +103,7 @@ class Skill:
         self.initial = None if initial is None else check_matrix("initial", initial, cols=robot.dof)
         self.pool = None if pool is None else check_matrix("pool", pool)
         self.cache = cache
+        self.spec = None if spec is None else json.loads(json.dumps(spec, sort_keys=True))
         probe = self._task(torch.zeros(1, robot.dof, dtype=torch.float64))
         self.task_dim = probe.shape[-1]
 
@@ -180,9 +183,13 @@ class Skill:
 
     # ------------------------------------------------------------------ data
     def _key(self, kind: str, n: int, seed: int) -> dict:
-        return {"skill": self.name, "version": self.version, "data_version": DATA_VERSION,
-                "kind": kind, "n": n, "seed": seed, "robot": self.robot.name,
-                "oracle": asdict(self.oracle)}
+        key = {"skill": self.name, "version": self.version, "data_version": DATA_VERSION,
+               "kind": kind, "n": n, "seed": seed, "robot": self.robot.name,
+               "oracle": asdict(self.oracle)}
+        if self.spec is not None:
+            key["spec"] = self.spec
+            key["robot_fingerprint"] = self.robot.fingerprint()
+        return key
 
     def _cache_path(self, key: dict, cache_dir: Path) -> Path:
         digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:8]

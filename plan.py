@@ -2,6 +2,7 @@
 
     python plan.py                                 # arm3: train a model first, 10 random queries
     python plan.py checkpoint=outputs/train/<date>/<time>/checkpoints/model.pt queries.n=20
+                                                   # the checkpoint's own robot and skill
     python plan.py robot=kuka queries.n=8
     python plan.py queries.mode=targets 'queries.start=[0.3,0.2]' 'queries.goal=[0.5,0.6]'
     python plan.py queries.mode=states 'queries.start=[-0.645,1.208,1.848]' \

@@ -4,8 +4,11 @@
     python train.py robot=kuka model.d=4 model.num_kernels=20
     python train.py robot=arm3 skill=arm3_weighted model.d=auto
     python train.py experiment=kuka trainer=ddp model.solver=autograd
+    python train.py skill=lasa skill.shape=Snake                 # demonstrations, no robot
+    python train.py --config-dir DIR robot=planar4 skill=reach4  # your own robot (README)
 
-The config lives in configs/ (train.yaml and its groups); the work in torchmanifold.pipeline.
+The config lives in configs/ (train.yaml and its groups; DIR/robot/*.yaml and DIR/skill/*.yaml
+of --config-dir join them); the work in torchmanifold.pipeline.
 Outputs go to Hydra's run dir: checkpoints/model.pt, checkpoints/tangent_field.png, tensorboard/.
 """
 import sys

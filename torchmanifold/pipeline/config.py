@@ -175,8 +175,9 @@ def _skill_node(cfg: DictConfig, robot_cfg: dict | None) -> tuple[dict, Path | N
 def _robot(spec: dict, path: Path | None):
     """The robot of a config dict: the shared named robot when the dict is the package's."""
     name = spec.get("name")
-    if name in available_robots() and {k: v for k, v in spec.items()
-                                       if k not in ("urdf_path", "urdf_sha256")} == robot_config(name):
+    kinematic = ("name", "urdf", "root", "tip", "joints", "fixed", "ties")
+    if name in available_robots() and all(spec.get(k) == robot_config(name).get(k)
+                                          for k in kinematic):
         robot = load_robot(name)
         if spec.get("urdf_sha256") not in (None, robot.urdf_sha256):
             robot_from_config(spec)      # raises the hash mismatch, naming both

@@ -89,6 +89,13 @@ def explicit_choices() -> dict[str, str]:
     return out
 
 
+def _given(key: str) -> bool:
+    """Whether ``key=...`` was given on the command line (False outside a Hydra run)."""
+    hc = _hydra()
+    return hc is not None and any(str(o).lstrip("+~").partition("=")[0] == key
+                                  for o in hc.overrides.task)
+
+
 def skill_configs() -> dict[str, list[str]]:
     """The skill configs on the search path grouped by their robot (``-`` for demonstration
     skills): {robot: [skill file names]}."""
@@ -204,6 +211,13 @@ def resolve(cfg: DictConfig, *, check_reach: bool = True) -> Resolved:
     try:
         if skill_cfg.get("type") == "demonstrations":
             skill, per_demo, radius = demonstration_from_config(skill_cfg)
+            given = explicit_choices()
+            if "robot" in given:
+                log.warning("robot=%s is not used: skill %s is learnt from demonstrations (no "
+                            "robot)", given["robot"], skill.name)
+            if _given("data.n"):
+                log.warning("data.n is not used by demonstration skills: %s trains on "
+                            "skill.per_demo=%d points per demonstration", skill.name, per_demo)
             return Resolved(skill, None, None, skill_cfg, "demonstrations", per_demo, radius)
         if robot_cfg is None:
             raise PipelineConfigError(f"robot: skill {skill_cfg.get('name')} needs a robot config "

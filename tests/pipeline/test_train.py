@@ -214,7 +214,8 @@ def test_demonstration_skill_trains_as_the_lfd_experiments_fit(tmp_path):
     assert summary["heldout"]["kind"] == "between" and summary["heldout"]["points"] == 5 * 99
     assert 0 <= summary["heldout_error"] < 0.05
     model = tm.TangentSpaceModel.load(summary["checkpoint"])
-    assert model.meta["robot_config"] is None and model.meta["skill_config"]["source"] == "pick_place"
+    assert model.meta["robot_config"] is None
+    assert model.meta["skill_config"]["source"] == "pick_place"
     data = skill.dataset(per_demo=100)
     ref = tm.fit_manifold(data, d=1, num_kernels=5, seed=0, lam=1e-3, restarts=3, max_iter=40,
                           tol=1e-3, radius=1e-6 * skill.extent)

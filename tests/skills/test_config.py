@@ -14,7 +14,8 @@ from omegaconf import OmegaConf
 import torchmanifold as tm
 from torchmanifold.robots import load_robot, rpy
 from torchmanifold.robots.registry import robot_config, robot_from_config
-from torchmanifold.skills.arm3 import ARM3_MIN_NORM, ARM3_WEIGHTED, min_norm_grid, upper_disc_sampler
+from torchmanifold.skills.arm3 import (ARM3_MIN_NORM, ARM3_WEIGHTED, min_norm_grid,
+                                       upper_disc_sampler)
 from torchmanifold.skills.config import (build_cost, build_targets, reachable_fraction,
                                          skill_from_config)
 from torchmanifold.skills.kuka import KUKA_TRAY, tray_costs, workspace_sampler

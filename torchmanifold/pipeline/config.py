@@ -14,7 +14,6 @@ config with neither is an error listing the skill configs there.
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -3,7 +3,8 @@ checkpoint, TensorBoard logs and a figure of the learnt tangent field.
 
 ``run(cfg)`` is the whole of ``python train.py``; the other modules are its parts:
 
-- :mod:`.config`: choosing and checking the robot/skill pair and the model settings;
+- :mod:`.config`: building the robot and skill from their configs (the search path, the
+  robot's default skill, the reach probe) and checking the model settings;
 - :mod:`.heldout`: the held-out set the tangent error is measured on;
 - :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure)
   and :func:`~.logging.quiet_lightning` (the console shows the library's lines);
@@ -24,10 +25,10 @@ from .logging import quiet_lightning
 
 quiet_lightning()
 
-_LAZY = {"PipelineConfigError": ".config", "resolve_skill": ".config", "run": ".train",
+_LAZY = {"PipelineConfigError": ".config", "resolve": ".config", "resolve_skill": ".config", "run": ".train",
          "format_summary": ".train", "tangent_figure": ".viz", "geodesic_figure": ".viz"}
 
-__all__ = ["PipelineConfigError", "resolve_skill", "run", "format_summary", "tangent_figure",
+__all__ = ["PipelineConfigError", "resolve", "resolve_skill", "run", "format_summary", "tangent_figure",
            "geodesic_figure"]
 
 

@@ -1,7 +1,10 @@
 """``run(cfg)``: everything ``python train.py`` does, callable from tests and notebooks.
 
-1. choose the skill (the robot's default, or ``skill=``) and generate or load its data (the
-   oracle, with a progress bar; cached under ``data.cache_dir``);
+1. build the robot and the skill from their configs (:func:`.config.resolve`: the robot's
+   default skill, or ``skill=``; every key checked and the targets probed for reach before the
+   oracle runs) and generate or load its data (the oracle, with a progress bar; cached under
+   ``data.cache_dir``), or, for a demonstration skill, its demonstrations resampled by arc
+   length and linked by a temporal radius graph as in the LfD experiments;
 2. build the connected neighbourhood graph and split off the held-out set (:mod:`.heldout`);
 3. instantiate the Trainer (loggers, callbacks) and the LightningModule from the config and call
    :func:`tm.fit_manifold` with them on the training graph: the one fitting path (features, d by
@@ -9,6 +12,9 @@
    ``trainer.fit``), so the pipeline fits exactly the Θ that ``tm.fit_manifold`` fits;
 4. measure the model's held-out tangent error and save it atomically to ``paths.checkpoint``
    with a figure of its tangent field beside it.
+   The checkpoint's meta holds the robot and skill configs (``robot_config`` with the resolved
+   ``urdf_path`` and ``urdf_sha256``, ``skill_config``), so ``plan.py checkpoint=...`` rebuilds
+   both.
 """
 from __future__ import annotations
 
@@ -27,7 +33,7 @@ from ..manifold.dimension import DimensionChoice
 from ..manifold.fit import fit_manifold
 from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, model_config, resolve_skill
+from .config import PipelineConfigError, check_model_sizes, model_config, resolve
 from .heldout import make_heldout
 from .viz import tangent_figure
 
@@ -69,23 +75,36 @@ def run(cfg: DictConfig) -> dict:
         ValueError: bad sizes (d >= D, more kernels than points, ...), from the library.
     """
     started = time.perf_counter()
-    skill = resolve_skill(cfg)
     mcfg = model_config(cfg.model)
+    res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
+    skill = res.skill
+    demos = res.kind == "demonstrations"
+    robot_name = None if demos else skill.robot.name
+    num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
     # sizes first: a bad d or K should not wait for the oracle
-    check_model_sizes(int(cfg.data.n), skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
+    check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
                       mcfg.num_kernels, f"skill {skill.name}")
+    if not demos and res.skill_config.get("type", "config") == "config":
+        from .config import check_reachable
+        count = int(cfg.data.get("reach_check", 0) or 0)
+        if count > 0:
+            check_reachable(skill, count, int(cfg.data.seed))
     seed = int(cfg.seed)
     out_dir = Path(cfg.paths.output_dir)
     ckpt_path = Path(cfg.paths.checkpoint)
-    _info("skill %s on robot %s (D=%d); output in %s", skill.name, skill.robot.name, skill.dim,
-          out_dir)
+    _info("skill %s on robot %s (D=%d); output in %s", skill.name, robot_name or "(none: "
+          "demonstrations)", skill.dim, out_dir)
 
     # ---------------------------------------------------------------- data and graph
     t0 = time.perf_counter()
-    data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed), cache_dir=cfg.data.cache_dir,
-                         progress=bool(cfg.data.progress))
+    if demos:      # the LfD experiments' set-up (experiments/_lfd.py): temporal radius graph
+        data = skill.dataset(per_demo=res.per_demo)
+        states, graph = prepare_graph(data, radius=res.radius * skill.extent)
+    else:
+        data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed),
+                             cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress))
+        states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     data_seconds = time.perf_counter() - t0
-    states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,
                                         fraction=float(cfg.eval.heldout_fraction), seed=seed,
                                         neighbours=mcfg.neighbours, space=mcfg.space,
@@ -109,7 +128,8 @@ def run(cfg: DictConfig) -> dict:
                       stacklevel=2)
     _info("fitting: %s solver, d=%s, K=%d, %d restarts, at most %d epochs", mcfg.solver, mcfg.d,
           mcfg.num_kernels, mcfg.restarts, mcfg.max_iter)
-    meta = {"robot": skill.robot.name, "skill": skill.name,
+    meta = {"robot": robot_name, "skill": skill.name,
+            "robot_config": res.robot_config, "skill_config": res.skill_config,
             "data": {"n": n, "seed": int(cfg.data.seed),
                      **{k: v for k, v in data.meta.items() if isinstance(v, (int, float, str))}}}
     model = fit_manifold(data, d=mcfg.d, num_kernels=mcfg.num_kernels, seed=seed, lam=mcfg.lam,
@@ -133,7 +153,7 @@ def run(cfg: DictConfig) -> dict:
     model.meta["config"] = params
 
     summary = {
-        "robot": skill.robot.name, "skill": skill.name, "points": n, "D": dim, "d": d,
+        "robot": robot_name, "skill": skill.name, "points": n, "D": dim, "d": d,
         "K": mcfg.num_kernels, "graph": dict(model.meta["graph"]),
         "train_edges": int(train_graph.edges.shape[0]),
         "final_error": history.error, "heldout_error": heldout_err,
@@ -157,7 +177,7 @@ def run(cfg: DictConfig) -> dict:
                        step=history.iterations)
         if cfg.eval.figure:
             context = heldout.states if heldout.kind == "pool" else None
-            names = list(getattr(skill.robot, "joint_names", []) or [])
+            names = list(getattr(getattr(skill, "robot", None), "joint_names", []) or [])
             fig = tangent_figure(model, states, context=context,
                                  max_points=int(cfg.eval.figure_points),
                                  labels=names if len(names) == dim else None,
@@ -187,7 +207,8 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     g = summary["graph"]
     held = summary["heldout"]
     rows = [
-        ("skill", f"{summary['skill']} (robot {summary['robot']})"),
+        ("skill", f"{summary['skill']} (robot {summary['robot']})" if summary["robot"] else
+                  f"{summary['skill']} (demonstrations)"),
         ("points", f"{summary['points']}  (D={summary['D']}, d={summary['d']}, K={summary['K']})"),
         ("graph", f"{g['mode']} {g['size']}, {g['edges']} edges ({summary['train_edges']} "
                   f"for training)"),

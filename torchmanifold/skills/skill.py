@@ -8,6 +8,7 @@ refused with an error that says what differs, never returned.
 """
 from __future__ import annotations
 
+import json
 import warnings
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
@@ -100,13 +101,15 @@ class Skill:
         pool: optional (P, m) fixed target set (a grid): datasets are subsets of its solutions.
         cache: whether :meth:`dataset` caches to disk.
         chunk_size: targets per chunk of oracle work (part of the cache key).
+        spec: the plain config dict the skill was built from (:mod:`.config`), or None; the
+            dataset cache keys on it too.
     """
 
     def __init__(self, robot, cost: Callable, sampler: Callable | None = None, *,
                  task: Callable | None = None, name: str = "custom", version: str = "1",
                  oracle: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
                  pool: torch.Tensor | None = None, cache: bool = True,
-                 chunk_size: int = CHUNK_SIZE):
+                 chunk_size: int = CHUNK_SIZE, spec: dict | None = None):
         if not callable(cost):
             raise ValueError("cost: expected a callable (B, D) -> (B,)")
         if sampler is None and pool is None:
@@ -127,6 +130,7 @@ class Skill:
         if not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1:
             raise ValueError(f"chunk_size: expected a positive integer, got {chunk_size!r}")
         self.chunk_size = chunk_size
+        self.spec = None if spec is None else json.loads(json.dumps(spec, sort_keys=True))
         probe = self._task(torch.zeros(1, robot.dof, dtype=torch.float64))
         self.task_dim = probe.shape[-1]
 

@@ -320,3 +320,17 @@ def test_tests_do_not_write_into_the_repository():
     data = Path(os.environ["TORCHMANIFOLD_DATA"]).resolve()
     assert REPO not in data.parents and data != REPO / "data"
     assert cache_mod.default_data_dir().resolve() == data
+
+
+@needs_shipped
+@pytest.mark.slow
+@pytest.mark.parametrize("stem", ["kuka_tray_random_seed0", "nao_balance_random_seed0",
+                                  "nao_walk_left_steps_seed0", "nao_walk_right_steps_seed0"])
+def test_first_chunk_of_every_shipped_stream_regenerates(stem):
+    """(slow: ~30 s a chunk) chunk 0 of each oracle-heavy shipped stream, regenerated."""
+    blob = torch.load(SHIPPED_DIR / f"{stem}.pt", weights_only=True)
+    skill = _skill_of(stem)
+    rows = skill.step_rows(0, 0) if "_steps_" in stem else skill.chunk_rows("random", 0, 0)
+    size = len(rows["ok"])
+    for k, v in rows.items():
+        assert torch.equal(v, blob["rows"][k][:size]), k

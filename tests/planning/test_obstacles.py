@@ -74,8 +74,12 @@ def arm3():
     skill = tm.load_skill("arm3_weighted")
     data = skill.dataset(100, seed=0, progress=False)
     model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
-    i = torch.tensor([3, 11, 27, 40])
-    j = torch.tensor([60, 71, 85, 99])
+    # queries between interior targets (within 0.85 of the base; the arm's full stretch is 1):
+    # a detour around the sphere needs room within reach on both sides of the straight path
+    inner = (skill.task(data.q).norm(dim=1) < 0.85).nonzero().squeeze(1)
+    half = len(inner) // 2
+    pick = torch.tensor([1, 7, 15, 22])
+    i, j = inner[:half][pick], inner[half:][pick]
     start, goal = data.q[i], data.q[j]
     free = tm.geodesic(model, start, goal, num_points=20)
     task = skill.task(free.path.reshape(-1, 3)).reshape(4, 20, 2)

@@ -25,6 +25,11 @@ def reach(cost=None, sampler=upper_disc_sampler, name="custom", chunk_size=16, *
                     chunk_size=chunk_size, **kw)
 
 
+def same(a: torch.Tensor, b: torch.Tensor) -> None:
+    """Bit for bit, NaN (the states of failed targets) equal to NaN."""
+    torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
+
+
 def weighted(q):
     return (q * torch.tensor([4.0, 2.0, 1.0], dtype=q.dtype)).pow(2).sum(-1)
 
@@ -124,6 +129,10 @@ def test_interrupted_generation_resumes_bit_identical(tmp_path, monkeypatch):
     for f in ("q", "x", "cost", "traj"):
         assert torch.equal(getattr(resumed, f), getattr(whole, f)), f
     assert resumed.meta == whole.meta
+    stream_a = torch.load(tmp_path / "a" / "custom_random_seed3.pt", weights_only=True)["rows"]
+    stream_b = torch.load(tmp_path / "b" / "custom_random_seed3.pt", weights_only=True)["rows"]
+    for k in stream_b:                                          # failed targets included
+        same(stream_a[k], stream_b[k])
     assert not parts.exists()                                   # parts cleaned up when done
     assert not list((tmp_path / "a").glob(".*.tmp"))
     # uncached generation runs the same stream
@@ -308,12 +317,12 @@ def test_regenerated_chunks_equal_the_shipped_data():
     for c in (0, blob["chunks"] - 1):
         rows = grid.chunk_rows("pool", 0, c)
         for k, v in rows.items():
-            assert torch.equal(v, blob["rows"][k][c * size:(c + 1) * size]), (c, k)
+            same(v, blob["rows"][k][c * size:(c + 1) * size])
     weighted_skill = tm.load_skill("arm3_weighted")
     blob = torch.load(shipped_data_dir() / "arm3_weighted_random_seed0.pt", weights_only=True)
     rows = weighted_skill.chunk_rows("random", 0, 1)
     for k, v in rows.items():
-        assert torch.equal(v, blob["rows"][k][size:2 * size]), k
+        same(v, blob["rows"][k][size:2 * size])
 
 
 def test_tests_do_not_write_into_the_repository():
@@ -333,4 +342,4 @@ def test_first_chunk_of_every_shipped_stream_regenerates(stem):
     rows = skill.step_rows(0, 0) if "_steps_" in stem else skill.chunk_rows("random", 0, 0)
     size = len(rows["ok"])
     for k, v in rows.items():
-        assert torch.equal(v, blob["rows"][k][:size]), k
+        same(v, blob["rows"][k][:size])

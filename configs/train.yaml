@@ -32,6 +32,8 @@ data:
   seed: 0                # seed of the targets (or of the pool subsample) and the oracle's starts
   cache_dir: ${oc.env:TORCHMANIFOLD_DATA,data}
   progress: true         # the oracle's progress bar
+  workers: 1             # oracle chunks solved at once in worker processes (same data as 1)
+  refresh: false         # regenerate the dataset, replacing a cached file made with another key
   reach_check: 16        # probe this many targets with the oracle first: < 50 % reachable is an
                          # error naming the share (skills given by config; 0: no probe)
 

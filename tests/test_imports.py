@@ -48,8 +48,6 @@ def test_import_loads_no_optional_or_heavy_package(loaded_on_import):
     assert [m for m in loaded_on_import if m != "sklearn"] == []
 
 
-@pytest.mark.xfail(reason="manifold/rbf.py imports sklearn at module level until helper 'fitting' "
-                          "makes the k-means import lazy; remove this mark after that merge")
 def test_import_loads_no_sklearn(loaded_on_import):
     assert "sklearn" not in loaded_on_import
 

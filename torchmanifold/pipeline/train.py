@@ -102,7 +102,9 @@ def run(cfg: DictConfig) -> dict:
         states, graph = prepare_graph(data, radius=res.radius * skill.extent)
     else:
         data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed),
-                             cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress))
+                             cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress),
+                             refresh=bool(cfg.data.get("refresh", False)),
+                             workers=int(cfg.data.get("workers", 1)))
         states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     data_seconds = time.perf_counter() - t0
     train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,

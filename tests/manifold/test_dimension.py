@@ -101,3 +101,26 @@ def test_auto_dimension_agrees_with_the_full_cross_validation(skill, n, kernels)
     full = select_dimension(states, graph, num_kernels=kernels, restarts=3, max_iter=300,
                             features=init_features(states, kernels, 0))
     assert tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0).d == full.d
+
+
+def test_gaps_near_the_threshold_are_refined():
+    from torchmanifold.manifold.dimension import _ambiguous
+
+    # NAO's weight-shift phase after two iterations per fold: e(3) − e(4) = 0.007 is too close
+    # to the 1 % threshold to trust; after refinement (4 iterations) 0.0022 is not
+    assert _ambiguous([0.4, 0.098, 0.021, 0.014], index=2, tol=0.01) == [2]
+    assert _ambiguous([0.4, 0.098, 0.0034, 0.0012], index=2, tol=0.01) == []
+    assert _ambiguous([0.3, 0.1, 0.00018, 0.00017], index=2, tol=0.01) == []
+
+
+@pytest.mark.slow
+def test_auto_dimension_of_the_nao_walking_phases():
+    """The experiment's data (25 steps, 250 poses per phase, K = 20): the full cross-validation
+    chose 3 for both phases of both legs (nao_walk's cv_d); so does d="auto"."""
+    from torchmanifold.experiments.nao_walk import LEGS
+    from torchmanifold.skills.nao import NaoWalk
+
+    _, swing, shift = NaoWalk(LEGS["left"]).steps(25, seed=0)
+    for data in (swing, shift):
+        model = tm.fit_manifold(data, d="auto", num_kernels=20, seed=0)
+        assert model.d == 3 and model.meta["dimension"]["dims"] == [1, 2, 3, 4]

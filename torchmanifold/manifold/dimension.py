@@ -18,7 +18,7 @@ from .model import TangentSpaceModel
 from .objective import build_problem, random_theta
 from .problem import FitSettings
 from .rbf import init_features
-from .solvers.als import iterate as als_iterate
+from .solvers.als import als_start, als_update
 
 
 @dataclass(frozen=True)
@@ -82,15 +82,17 @@ def elbow(errors: list[float], tol: float = 0.01) -> int:
     return len(errors) - 1
 
 
-AUTO = {"restarts": 1, "init": "pca", "max_iter": 2, "tol": 1e-2, "folds": 3,
-        "stop_at_elbow": True}
+AUTO = {"restarts": 1, "init": "pca", "first_iter": 2, "max_iter": 30, "tol": 1e-2,
+        "folds": 3, "stop_at_elbow": True}
 """The cross-validation ``fit_manifold(d="auto")`` runs (:func:`choose_dimension`). The elbow
-needs e(d) only to about 1e-2, and the choice is clear-cut on the skills tried: below the
-intrinsic dimension one more dimension explains 8–30 % of the held-out differences, at it less
-than 0.1 %. From aligned local PCA frames two ALS iterations of one restart settle e(d) well
-within that (the full cross-validation — three random restarts to convergence — chooses the same
-d on arm3_min_norm, arm3_weighted and kuka_tray, tests/manifold/test_dimension.py), and stopping
-at the elbow skips the dimensions above d + 1: about 10× less work (bench/bench_fit.py).
+needs e(d) only to about 1e-2, and on the skills tried it is clear-cut: below the intrinsic
+dimension one more dimension explains 5–30 % of the held-out differences, at it far less than
+1 %. So each fold is one restart from aligned local PCA frames with two ALS iterations; only
+where a gap e(d) − e(d+1) comes out near the 1 % threshold are the fits on either side of it
+iterated further (to convergence at most); and dimensions beyond the elbow's d + 1 are not
+fitted. The full cross-validation (three random restarts to convergence, every d) chooses the
+same d on arm3_min_norm, arm3_weighted, kuka_tray and the NAO walking phases
+(tests/manifold/test_dimension.py); the cost is 2–3 fits (bench/bench_fit.py).
 """
 
 
@@ -116,11 +118,71 @@ def settled_elbow(errors: list[float], tol: float = 0.01) -> int | None:
     return None
 
 
+class _Candidate:
+    """The fold fits of one d, advanced a few ALS iterations at a time."""
+
+    def __init__(self, d, states, edges, tests, problems, features, settings, init, seed):
+        centres, sigma = features
+        self.d, self.states, self.tests, self.problems = d, states, tests, problems
+        self.features, self.settings = features, settings
+        frames = None
+        if init == "pca":
+            # the aligned local PCA frames depend on the states' nearest neighbours (all states
+            # are in every fold) and on the graph only for their bases' orientation: once per d
+            frames = align_frames(local_frames(states, d), edges)
+        self.runs = []
+        for f, (_, problem) in enumerate(problems):
+            gen = torch.Generator().manual_seed(seed + f)
+            theta0 = random_theta(settings.restarts, states.shape[1], d, settings.num_kernels,
+                                  dtype=states.dtype, device=states.device, generator=gen)
+            if frames is not None:
+                theta0[0] = frames_theta(states, frames, centres, sigma, problem.smooth,
+                                         settings.lam)
+            state = als_start(theta0, problem, settings.lam)
+            active = torch.ones(settings.restarts, dtype=torch.bool, device=states.device)
+            self.runs.append([state, active, 0])
+
+    @property
+    def settled(self) -> bool:
+        """Every fold fit converged or at max_iter."""
+        return all(it >= self.settings.max_iter or not bool(active.any())
+                   for _, active, it in self.runs)
+
+    def advance(self, iterations: int) -> None:
+        s = self.settings
+        for run, (_, problem) in zip(self.runs, self.problems):
+            for _ in range(iterations):
+                state, active, it = run
+                if it >= s.max_iter or not bool(active.any()):
+                    break
+                state, active = als_update(state, active, problem, s.lam, s.tol, it + 1)
+                run[:] = [state, active, it + 1]
+
+    def errors(self) -> tuple[float, float]:
+        """(held-out e(d), training error), averaged over the folds."""
+        centres, sigma = self.features
+        held, train = [], []
+        for (state, _, _), test, (_, problem) in zip(self.runs, self.tests, self.problems):
+            best = int(torch.argmin(state.total))
+            model = TangentSpaceModel(centres, sigma, self.d, self.states,
+                                      theta=state.theta[best])
+            held.append(heldout_error(model, self.states, test))
+            train.append(float(state.data[best]) / problem.scale)
+        return sum(held) / len(held), sum(train) / len(train)
+
+
+def _ambiguous(errors: list[float], index: int, tol: float, band: float = 0.5) -> list[int]:
+    """The gaps e(j) − e(j+1), j ≤ index, within ``band``·tol of the threshold tol."""
+    return [j for j in range(min(index + 1, len(errors) - 1))
+            if abs(float(errors[j]) - float(errors[j + 1]) - tol) < band * tol]
+
+
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
                      tol: float = 1e-3, folds: int = 3, dims=None,
                      elbow_tol: float = 0.01, features=None, init: str = "random",
-                     stop_at_elbow: bool = False) -> DimensionChoice:
+                     stop_at_elbow: bool = False, first_iter: int | None = None
+                     ) -> DimensionChoice:
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
@@ -138,6 +200,10 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         stop_at_elbow: stop once the elbow is known: it depends only on e(d) up to the first d
             with e(d) − e(d+1) < ``elbow_tol``, so dimensions beyond that d + 1 are not fitted
             (the table then ends there).
+        first_iter: with ``stop_at_elbow``, the ALS iterations each fold fit first gets; fits
+            on either side of a gap within ±50 % of ``elbow_tol`` then get as many again, until
+            the gaps are clear or those fits have converged (or reached ``max_iter``). None:
+            every fit runs to convergence.
 
     Returns:
         The choice and its table.
@@ -159,30 +225,34 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     # the folds' problems do not depend on d: built once
     problems = []
     for f in range(len(parts)):
-        train = torch.cat([p for i, p in enumerate(parts) if i != f])
-        problems.append(build_problem(states, edges[train], centres, sigma))
-    errors, train_errors = [], []
+        train = edges[torch.cat([p for i, p in enumerate(parts) if i != f])]
+        problems.append((train, build_problem(states, train, centres, sigma)))
+    tests = [edges[p] for p in parts]
+    step = max_iter if first_iter is None or not stop_at_elbow else first_iter
+    candidates, errors, train_errors = [], [], []
     for d in dims:
-        held, fit_err = [], []
         settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                                max_iter=max_iter, tol=tol, seed=seed)
-        # the aligned local PCA frames depend on the states' nearest neighbours (all states are
-        # in every fold) and on the graph only for their bases' orientation: built once per d
-        frames = align_frames(local_frames(states, d), edges) if init == "pca" else None
-        for f, test in enumerate(parts):
-            problem = problems[f]
-            gen = torch.Generator().manual_seed(seed + f)
-            theta0 = random_theta(restarts, dim, d, num_kernels, dtype=states.dtype,
-                                  device=states.device, generator=gen)
-            if init == "pca":
-                theta0[0] = frames_theta(states, frames, centres, sigma, problem.smooth, lam)
-            theta, history = als_iterate(problem, theta0, settings)
-            model = TangentSpaceModel(centres, sigma, d, states, theta=theta[history.best])
-            held.append(heldout_error(model, states, edges[test]))
-            fit_err.append(history.error)
-        errors.append(sum(held) / len(held))
-        train_errors.append(sum(fit_err) / len(fit_err))
-        if stop_at_elbow and settled_elbow(errors, elbow_tol) is not None:
+        cand = _Candidate(d, states, edges, tests, problems, features, settings, init, seed)
+        cand.advance(step)
+        candidates.append(cand)
+        held, train = cand.errors()
+        errors.append(held)
+        train_errors.append(train)
+        if not stop_at_elbow:
+            continue
+        index = settled_elbow(errors, elbow_tol)
+        while index is not None:
+            # refine the fits beside gaps near the threshold, while they can still move
+            todo = {k for j in _ambiguous(errors, index, elbow_tol) for k in (j, j + 1)
+                    if not candidates[k].settled}
+            if not todo:
+                break
+            for k in sorted(todo):
+                candidates[k].advance(step)
+                errors[k], train_errors[k] = candidates[k].errors()
+            index = settled_elbow(errors, elbow_tol)
+        if index is not None:
             break                    # e(d) beyond this cannot move the elbow
     tried = dims[:len(errors)]
     index = elbow(errors, elbow_tol) if len(tried) == len(dims) else \

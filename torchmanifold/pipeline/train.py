@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from dataclasses import asdict
 from pathlib import Path
 
 import hydra

@@ -19,12 +19,12 @@
 
 7. ``d="auto"`` against one fit: ``fit_manifold(d="auto")`` (graph, features, the cross-validation
    of d and the fit at the chosen d) against ``fit_manifold(d=<that d>)`` on the same data
-   (arm3_weighted, kuka_tray; 100 and 300 points), best of 3 interleaved runs each, and the
-   full cross-validation it replaced (d = 1 … D−1, three random restarts to convergence), with
-   the d each chooses.
+   (arm3_weighted, kuka_tray; 100 and 300 points; with --nao also NAO's walking phases), best
+   of 3 interleaved runs each, and the full cross-validation it replaced (d = 1 … D−1, three
+   random restarts to convergence), with the d each chooses.
 
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
-[--only dimension] (one table, written to bench/results/fit_dimension.json).
+[--only dimension] [--nao] (--only: table 7 alone, written to bench/results/fit_dimension.json).
 """
 from __future__ import annotations
 
@@ -77,45 +77,57 @@ def e_step_batched_lapack(theta, problem, lam):
     return torch.linalg.solve(hth + lam * eye, htd).squeeze(-1)
 
 
-def dimension_rows(quick: bool = False) -> list[dict]:
+def dimension_cases(quick: bool = False, nao: bool = False):
+    """(name, N, K, data, dims of the full cross-validation) of table 7; with ``nao`` also the NAO walking phases of the experiment
+    (25 steps of the left leg: 250 poses per phase, K = 20; slow to generate once)."""
+    for name, k in [("arm3_weighted", 10), ("kuka_tray", 20)]:
+        for n in ([100] if quick else [100, 300]):
+            yield name, n, k, tm.load_skill(name).dataset(n, seed=0), None
+    if nao:
+        from torchmanifold.experiments.nao_walk import LEGS
+        from torchmanifold.skills.nao import NaoWalk
+
+        _, swing, shift = NaoWalk(LEGS["left"]).steps(25, seed=0)
+        # the experiment's own cross-validation tries d = 1 … 5 (of D − 1 = 10)
+        yield "nao_walk_left swing", len(swing), 20, swing, range(1, 6)
+        yield "nao_walk_left shift", len(shift), 20, shift, range(1, 6)
+
+
+def dimension_rows(quick: bool = False, nao: bool = False) -> list[dict]:
     """Table 7: d="auto" against one fit of the chosen d (see the module docstring)."""
     from torchmanifold.manifold.dimension import select_dimension
     from torchmanifold.manifold.fit import prepare_graph as graph_of
 
     rows = []
-    cases = [("arm3_weighted", 10), ("kuka_tray", 20)]
-    sizes = [100] if quick else [100, 300]
-    for name, k in cases:
-        for n in sizes:
-            data = tm.load_skill(name).dataset(n, seed=0)
-            auto_t, one_t = float("inf"), float("inf")
-            for _ in range(3):                  # interleaved, so that load changes hit both
-                auto, t = timed(lambda: tm.fit_manifold(data, d="auto", num_kernels=k, seed=0))
-                auto_t = min(auto_t, t)
-                _, t = timed(lambda: tm.fit_manifold(data, d=auto.d, num_kernels=k, seed=0))
-                one_t = min(one_t, t)
+    for name, n, k, data, dims in dimension_cases(quick, nao):
+        auto_t, one_t = float("inf"), float("inf")
+        for _ in range(3):                  # interleaved, so that load changes hit both
+            auto, t = timed(lambda: tm.fit_manifold(data, d="auto", num_kernels=k, seed=0))
+            auto_t = min(auto_t, t)
+            _, t = timed(lambda: tm.fit_manifold(data, d=auto.d, num_kernels=k, seed=0))
+            one_t = min(one_t, t)
 
-            def full():
-                states, graph = graph_of(data)
-                states = states.double()
-                return select_dimension(states, graph, num_kernels=k, seed=0, restarts=3,
-                                        max_iter=300, tol=1e-3,
-                                        features=init_features(states, k, 0))
-            choice, full_t = timed(full)
-            rows.append({"data": name, "N": n, "K": k, "d_auto": auto.d, "d_full_cv": choice.d,
-                         "auto_s": auto_t, "one_fit_s": one_t, "ratio": auto_t / one_t,
-                         "full_cv_s": full_t, "auto_dims_fitted": auto.meta["dimension"]["dims"],
-                         "auto_heldout_error": auto.meta["dimension"]["heldout_error"],
-                         "full_heldout_error": choice.errors})
+        def full():
+            states, graph = graph_of(data)
+            states = states.double()
+            return select_dimension(states, graph, num_kernels=k, seed=0, restarts=3,
+                                    max_iter=300, tol=1e-3, dims=dims,
+                                    features=init_features(states, k, 0))
+        choice, full_t = timed(full)
+        rows.append({"data": name, "N": n, "K": k, "d_auto": auto.d, "d_full_cv": choice.d,
+                     "auto_s": auto_t, "one_fit_s": one_t, "ratio": auto_t / one_t,
+                     "full_cv_s": full_t, "auto_dims_fitted": auto.meta["dimension"]["dims"],
+                     "auto_heldout_error": auto.meta["dimension"]["heldout_error"],
+                     "full_heldout_error": choice.errors})
     print(table(rows, ["data", "N", "K", "d_auto", "d_full_cv", "auto_s", "one_fit_s", "ratio",
                        "full_cv_s"]))
     print("ratio = fit_manifold(d='auto') time / fit_manifold(d=chosen) time (best of 3 each)")
     return rows
 
 
-def main(quick: bool = False, only: str | None = None):
+def main(quick: bool = False, only: str | None = None, nao: bool = False):
     if only == "dimension":
-        rows = dimension_rows(quick)
+        rows = dimension_rows(quick, nao)
         print("wrote", write("fit_dimension", {"dimension": rows}))
         return
     rows_real = []
@@ -236,7 +248,7 @@ def main(quick: bool = False, only: str | None = None):
         r["kuka_fit_s_max"] = max(r["kuka_fit_s"])
     print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
                             "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
-    rows_dim = dimension_rows(quick)
+    rows_dim = dimension_rows(quick, nao)
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
                                 "theta_step": rows_step, "init": rows_init,
                                 "e_step": rows_estep, "dimension": rows_dim}))
@@ -246,5 +258,6 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
     p.add_argument("--only", choices=["dimension"], default=None)
+    p.add_argument("--nao", action="store_true", help="table 7 also on the NAO walking phases")
     args = p.parse_args()
-    main(args.quick, args.only)
+    main(args.quick, args.only, args.nao)

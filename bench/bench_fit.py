@@ -78,8 +78,9 @@ def e_step_batched_lapack(theta, problem, lam):
 
 
 def dimension_cases(quick: bool = False, nao: bool = False):
-    """(name, N, K, data, dims of the full cross-validation) of table 7; with ``nao`` also the NAO walking phases of the experiment
-    (25 steps of the left leg: 250 poses per phase, K = 20; slow to generate once)."""
+    """(name, N, K, data, dims of the full cross-validation) of table 7; with ``nao`` also the
+    NAO walking phases of the experiment (25 steps of the left leg: 250 poses per phase, K = 20)
+    and nao_balance (500 poses, K = 40), slow to generate once."""
     for name, k in [("arm3_weighted", 10), ("kuka_tray", 20)]:
         for n in ([100] if quick else [100, 300]):
             yield name, n, k, tm.load_skill(name).dataset(n, seed=0), None
@@ -91,6 +92,9 @@ def dimension_cases(quick: bool = False, nao: bool = False):
         # the experiment's own cross-validation tries d = 1 … 5 (of D − 1 = 10)
         yield "nao_walk_left swing", len(swing), 20, swing, range(1, 6)
         yield "nao_walk_left shift", len(shift), 20, shift, range(1, 6)
+        # Table II's data and its cross-validated K; its cross-validation tries d = 1 … 6
+        yield "nao_balance", 500, 40, tm.load_skill("nao_balance").dataset(500, seed=0), \
+            range(1, 7)
 
 
 def dimension_rows(quick: bool = False, nao: bool = False) -> list[dict]:

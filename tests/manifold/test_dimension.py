@@ -124,3 +124,12 @@ def test_auto_dimension_of_the_nao_walking_phases():
     for data in (swing, shift):
         model = tm.fit_manifold(data, d="auto", num_kernels=20, seed=0)
         assert model.d == 3 and model.meta["dimension"]["dims"] == [1, 2, 3, 4]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kernels", [10, 20, 40])
+def test_auto_dimension_of_nao_balance(kernels):
+    """Table II's data (500 poses): the full cross-validation chooses d = 3 for K = 10, 20 and
+    40 (measured e(d) at K = 40: 0.19, 0.064, 0.0017, 2.7e-4, ...); so does d="auto"."""
+    data = tm.load_skill("nao_balance").dataset(500, seed=0, progress=False)
+    assert tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0).d == 3

@@ -91,8 +91,8 @@ dimension one more dimension explains 5–30 % of the held-out differences, at i
 where a gap e(d) − e(d+1) comes out near the 1 % threshold are the fits on either side of it
 iterated further (to convergence at most); and dimensions beyond the elbow's d + 1 are not
 fitted. The full cross-validation (three random restarts to convergence, every d) chooses the
-same d on arm3_min_norm, arm3_weighted, kuka_tray and the NAO walking phases
-(tests/manifold/test_dimension.py); the cost is 2–3 fits (bench/bench_fit.py).
+same d on arm3_min_norm, arm3_weighted, kuka_tray, the NAO walking phases and nao_balance
+(tests/manifold/test_dimension.py); d="auto" costs 1.5–2.5 fits (bench/bench_fit.py).
 """
 
 

@@ -336,6 +336,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
         RuntimeError: the trainer ran no epoch (its limits).
     """
     trainer_kwargs = dict(trainer_kwargs or {})
+    own = trainer is None                # our quiet default: silence Lightning's chatter too
     if trainer is None:
         epochs = trainer_kwargs.pop("max_epochs", None)
         if epochs is not None and epochs > 0:
@@ -351,7 +352,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
     try:
-        with warnings.catch_warnings():
+        with quiet() if own else warnings.catch_warnings():
             for pattern in IGNORED_WARNINGS:
                 warnings.filterwarnings("ignore", message=pattern)
             trainer.fit(fitted, datamodule=data)

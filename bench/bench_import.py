@@ -3,7 +3,8 @@ first line of work.
 
 Every command runs in a fresh interpreter, the commands interleaved round by round (so a busy
 machine slows them alike), ``--repeat`` rounds; the table gives the median and best wall time of
-each, its difference to ``python -c "import torch"`` and the ratio. The CLI commands stop at a
+each, its difference to ``python -c "import torch"`` and the ratio, and the same for the median
+CPU time (user + system), which a machine shared with other work inflates less. The CLI commands stop at a
 config error (``model.d=-1``: the value is checked by the pipeline; ``modle.d=2``: a misspelt
 key, rejected by Hydra), so they time the start-up alone. They run in a temporary folder, so
 nothing is written into the repository.
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -47,15 +49,20 @@ def cli(repo: Path) -> list[tuple[str, list[str]]]:
             ("plan.py queries.n=0 (value error)", [str(repo / "plan.py"), "queries.n=0"])]
 
 
-def run_once(args: list[str], cwd: str, repo: Path = REPO) -> float:
-    """Wall time of ``python <args>`` in a fresh interpreter with ``repo``'s package (its exit
-    status is not checked: the CLI commands are meant to fail)."""
+def run_once(args: list[str], cwd: str, repo: Path = REPO) -> tuple[float, float]:
+    """(wall time, CPU time) of ``python <args>`` in a fresh interpreter with ``repo``'s package
+    (its exit status is not checked: the CLI commands are meant to fail). The CPU time (user +
+    system of the child) is the steadier measure on a shared machine."""
     env = dict(os.environ, PYTHONPATH=str(repo), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg", TORCHMANIFOLD_DATA=str(Path(cwd) / "data"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, *args], cwd=cwd, env=env, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL, check=False)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def main() -> None:
@@ -81,23 +88,26 @@ def main() -> None:
                 times[(name, label)].append(run_once(cmd, cwd, repo))
 
     # torch's import does not depend on the checkout: pool its runs
-    torch_times = [t for (name, label), ts in times.items() if label == "import torch" for t in ts]
-    torch_median = statistics.median(torch_times)
+    pooled = [t for (name, label), ts in times.items() if label == "import torch" for t in ts]
+    torch_wall = statistics.median(t[0] for t in pooled)
+    torch_cpu = statistics.median(t[1] for t in pooled)
     rows = []
     for name, label, cmd, repo, _ in commands:
         if label == "import torch" and name != "this":
             continue
         ts = times[(name, label)]
-        med = statistics.median(ts)
-        rows.append({"checkout": name, "command": label, "runs": len(ts), "median_s": med,
-                     "min_s": min(ts), "minus_torch_s": med - torch_median,
-                     "ratio_to_torch": med / torch_median, "argv": ["python", *cmd]})
+        wall, cpu = statistics.median(t[0] for t in ts), statistics.median(t[1] for t in ts)
+        rows.append({"checkout": name, "command": label, "runs": len(ts), "median_s": wall,
+                     "min_s": min(t[0] for t in ts), "minus_torch_s": wall - torch_wall,
+                     "ratio_to_torch": wall / torch_wall, "cpu_s": cpu,
+                     "cpu_minus_torch_s": cpu - torch_cpu, "cpu_ratio_to_torch": cpu / torch_cpu,
+                     "argv": ["python", *cmd]})
     print(table(rows, ["checkout", "command", "runs", "median_s", "min_s", "minus_torch_s",
-                       "ratio_to_torch"]))
+                       "ratio_to_torch", "cpu_s", "cpu_minus_torch_s", "cpu_ratio_to_torch"]))
     for r in rows:
         if r["command"] == "import torchmanifold":
-            print(f"{r['checkout']}: import torchmanifold costs {r['minus_torch_s']:+.2f} s over "
-                  f"import torch (target: at most +1 s)")
+            print(f"{r['checkout']}: import torchmanifold costs {r['minus_torch_s']:+.2f} s wall, "
+                  f"{r['cpu_minus_torch_s']:+.2f} s CPU over import torch (target: at most +1 s)")
     print(f"wrote {write('import', rows)}")
 
 

@@ -102,6 +102,68 @@ def test_bad_inputs():
         TangentSpaceModel(torch.randn(4, 3, dtype=torch.float64), 1.0, 3, torch.randn(5, 3, dtype=torch.float64))
 
 
-def test_public_names():
-    assert tm.TangentSpaceModel is TangentSpaceModel
-    assert callable(tm.fit_manifold) and callable(tm.load_robot) and callable(tm.load_skill)
+def test_public_names_build_working_objects():
+    # the names users import: a model built through tm computes the same field, and the
+    # registry names load the paper's robot and skill with their sizes
+    m = _model()
+    x = torch.randn(3, 3, dtype=torch.float64)
+    via_tm = tm.TangentSpaceModel(m.centres, m.sigma, 2, m.anchors, theta=m.theta.detach())
+    assert torch.equal(via_tm(x), m(x))
+    robot = tm.load_robot("arm3")
+    assert robot.dof == 3 and tuple(robot.position(torch.zeros(1, 3, dtype=torch.float64)).shape) == (1, 3)
+    assert tm.load_skill("arm3_min_norm").dim == 3
+
+
+def _plane_model():
+    """A plane's model (tangent plane spanned by a everywhere) with limits and metadata."""
+    g = torch.Generator().manual_seed(1)
+    a = torch.linalg.qr(torch.randn(3, 2, generator=g, dtype=torch.float64))[0]
+    centres = torch.randn(6, 3, generator=g, dtype=torch.float64)
+    anchors = (a @ torch.randn(2, 30, generator=g, dtype=torch.float64)).T
+    theta = a[:, :, None].expand(3, 2, 6).clone()
+    model = TangentSpaceModel(centres, 3.0, 2, anchors, theta=theta, mean_edge_length=0.3,
+                              meta={"robot": "plane"}, lower=torch.full((3,), -5.0),
+                              upper=torch.full((3,), 5.0))
+    start = (a @ torch.randn(2, 3, generator=g, dtype=torch.float64)).T
+    goal = (a @ torch.randn(2, 3, generator=g, dtype=torch.float64)).T
+    return model, start, goal
+
+
+def test_state_dict_restores_a_model_that_plans():
+    model, start, goal = _plane_model()
+    sd = model.state_dict()
+    assert "_extra_state" in sd
+    fresh = TangentSpaceModel(torch.zeros(6, 3, dtype=torch.float64), 1.0, 2,
+                              torch.zeros(30, 3, dtype=torch.float64))
+    assert fresh.lower is None and fresh.mean_edge_length != fresh.mean_edge_length   # NaN
+    fresh.load_state_dict(sd)
+    assert fresh.d == 2 and fresh.mean_edge_length == 0.3 and fresh.meta == {"robot": "plane"}
+    assert torch.equal(fresh.lower, model.lower) and torch.equal(fresh.upper, model.upper)
+    ref = tm.geodesic(model, start, goal, num_points=12)
+    back = tm.geodesic(fresh, start, goal, num_points=12)
+    # the same values; only the memory layout of Θ differs (rounding of the sums, 1e-16)
+    assert torch.allclose(back.path, ref.path, atol=1e-14, rtol=0)
+    assert torch.equal(back.converged, ref.converged)
+    # a model without limits loads into one with limits and removes them, and back
+    unbounded = TangentSpaceModel(model.centres, model.sigma, 2, model.anchors, theta=model.theta)
+    fresh.load_state_dict(unbounded.state_dict())
+    assert fresh.lower is None and fresh.upper is None
+    # d must match Θ's shape
+    bad = model.state_dict()
+    bad["_extra_state"] = dict(bad["_extra_state"], d=1)
+    with pytest.raises(ValueError, match="d = 1"):
+        fresh.load_state_dict(bad)
+
+
+def test_torch_save_of_the_module_round_trips_and_plans(tmp_path):
+    model, start, goal = _plane_model()
+    torch.save(model, tmp_path / "module.pt")
+    back = torch.load(tmp_path / "module.pt", weights_only=False)
+    ref = tm.geodesic(model, start, goal, num_points=12)
+    res = tm.geodesic(back, start, goal, num_points=12)
+    assert torch.equal(res.path, ref.path)
+    assert back.meta == model.meta and torch.equal(back.upper, model.upper)
+    # the checkpoint file (weights only) keeps the limits too, and float32 moves them along
+    loaded = TangentSpaceModel.load(model.save(tmp_path / "model.pt"))
+    assert torch.equal(loaded.lower, model.lower)
+    assert loaded.float().lower.dtype == torch.float32

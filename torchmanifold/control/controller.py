@@ -27,6 +27,13 @@ once. Per control step, at time t and state q:
 
 The per-step work for B trials is one evaluation of H_θ, a Gram–Schmidt and a few products (no
 solver); the projection and the geodesic run only at a perturbation, for the trials it hit.
+
+**Joint limits** (the model's, else the robot's): the plans and projections lie within them
+(the planners keep them), and with ``dt`` given the command is a box step
+(:func:`torchmanifold.manifold.limits.box_step`): its components that would push a joint on a
+limit further out are dropped and the rest is shortened so that q + dt·u stays within the
+limits. ``at_limit`` (B,) flags the trials whose command was limited, whose state or reference
+lay on a limit, at any step since :meth:`~ManifoldController.reset`.
 """
 from __future__ import annotations
 
@@ -37,6 +44,7 @@ import torch
 
 from .._checks import check_states
 from .._ops import row_dot
+from ..manifold.limits import SOLVER_ATOL, box_step, check_limits, limit_side
 from ..manifold.model import TangentSpaceModel
 from ..planning import geodesic, projection, time_parameterise
 from ..planning.frames import TangentField, orthonormalise
@@ -160,6 +168,13 @@ class ManifoldController:
         self.geodesic_settings = dict(geodesic_settings or {})
         self.projection_settings = dict(projection_settings or {})
         self.dim = model.dim
+        if model.lower is not None:
+            lower, upper = model.lower, model.upper
+        elif self.robot is not None:
+            lower, upper = self.robot.lower, self.robot.upper
+        else:
+            lower = upper = None
+        self.lower, self.upper = check_limits(lower, upper, self.dim)
         self._field: TangentField | None = None
         self.traj = None
 
@@ -226,6 +241,8 @@ class ManifoldController:
         self.projection_converged = torch.ones(b, dtype=torch.bool, device=start.device)
         self.replan_converged = torch.ones(b, dtype=torch.bool, device=start.device)
         self.replanned_path = torch.full_like(res.path, math.nan)
+        self.at_limit = res.at_limit.clone() if res.at_limit is not None else \
+            torch.zeros(b, dtype=torch.bool, device=start.device)
 
     def reference(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, D) reference states and velocities of the current plans at time t."""
@@ -283,8 +300,25 @@ class ManifoldController:
         if s.max_speed is not None:
             speed = row_dot(u, u).sqrt()[:, None]
             u = u * (s.max_speed / speed.clamp_min(s.max_speed))
+        if self.lower is not None:
+            u = self._within_limits(q, ref, u, dt)
         tracking = ~self.returning
         self.last_tracked = torch.where(tracking[:, None], q, self.last_tracked)
+        return u
+
+    def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,
+                       dt: float | None) -> torch.Tensor:
+        """The command as a box step (with dt), and the trials at a limit flagged."""
+        lower, upper = self.lower.to(q), self.upper.to(q)
+        atol = SOLVER_ATOL[q.dtype]
+        at = (limit_side(q, lower, upper, atol) != 0).any(-1) | \
+            (limit_side(ref, lower, upper, atol) != 0).any(-1)
+        if dt is not None:
+            moved, _ = box_step(q, dt * u, lower, upper, atol)
+            limited = ((moved - q) != dt * u).any(-1)
+            u = torch.where(limited[:, None], (moved - q) / dt, u)
+            at = at | limited
+        self.at_limit = self.at_limit | at
         return u
 
     def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:
@@ -301,6 +335,8 @@ class ManifoldController:
         self.projection_converged[idx] = proj.converged
         self.replan_converged[idx] = plan.converged
         self.replanned_path[idx] = plan.path
+        if plan.at_limit is not None:
+            self.at_limit[idx] = self.at_limit[idx] | plan.at_limit | proj.at_limit
         far = proj.distance > s.return_distance * self.scale
         if bool(far.any()):
             f = idx[far]

@@ -18,6 +18,12 @@ them, :func:`rollout` raises a ``ValueError`` naming ``perturbation``. Clipping 
 perturbation's size and direction per trial without saying so, so that two methods compared on
 "the same" perturbations would not get the same ones, and a state pressed against a hard stop is
 not the kinematic model integrated here.
+
+**Joint stops.** The integration never leaves the limits: a step q + dt·u that would cross a
+limit stops at it (a hard joint stop, :func:`torchmanifold.manifold.limits.box_step`), and the
+trial is flagged (``clamped``); ``at_limit`` flags the trials with some state on a limit. A
+:class:`~torchmanifold.control.ManifoldController` keeps its own commands within the limits, so
+its trials are never clamped.
 """
 from __future__ import annotations
 
@@ -27,6 +33,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .._checks import FLOAT_DTYPES, check_finite, check_states
+from ..manifold.limits import SOLVER_ATOL, box_step, limit_side
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,6 +112,9 @@ class RolloutResult:
         perturbed_index: index into times of the push's start (-1 when unperturbed);
             released_index: index of its end.
         method: the controller's name.
+        at_limit: (B,) bool, some executed state lies on a joint limit.
+        clamped: (B,) bool, some integration step was stopped at a limit (the controller
+            commanded past it).
     """
 
     times: torch.Tensor
@@ -119,6 +129,8 @@ class RolloutResult:
     released_index: int = -1
     method: str = ""
     settings: RolloutSettings = field(default_factory=RolloutSettings)
+    at_limit: torch.Tensor | None = None
+    clamped: torch.Tensor | None = None
 
 
 def random_offsets(size: float, anchors, lower: torch.Tensor, upper: torch.Tensor,
@@ -166,6 +178,9 @@ def random_offsets(size: float, anchors, lower: torch.Tensor, upper: torch.Tenso
 
 def _limits(controller, lower, upper, dim, like):
     robot = getattr(controller, "robot", None)
+    model = getattr(controller, "model", None)
+    if lower is None and upper is None and getattr(model, "lower", None) is not None:
+        lower, upper = model.lower, model.upper
     if lower is None and robot is not None:
         lower = robot.lower
     if upper is None and robot is not None:
@@ -194,8 +209,9 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
         start: (B, D) start states; goal: (B, D) goal states.
         perturbation: optional :class:`Perturbation`.
         settings: :class:`RolloutSettings`; keyword overrides replace fields.
-        lower, upper: optional (D,) joint limits; default: the controller's robot's, if any.
-            States must start inside them, and a perturbation may not leave them.
+        lower, upper: optional (D,) joint limits; default: the controller's model's, else its
+            robot's, if any. States must start inside them, a perturbation may not leave them,
+            and the integration stops at them (flagged, ``clamped``).
 
     Returns:
         :class:`RolloutResult`.
@@ -239,6 +255,9 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
             offsets = random_offsets(perturbation.size, planned, lo, hi, g,
                                      perturbation.limit_margin, perturbation.max_tries)
 
+    bounded = bool(torch.isfinite(lo).any() or torch.isfinite(hi).any())
+    atol = SOLVER_ATOL[start.dtype]
+    clamped = torch.zeros(b, dtype=torch.bool, device=start.device)
     states = start.new_empty(b, steps + 1, dim)
     controls = torch.zeros_like(states)
     q = start.clone()
@@ -264,7 +283,12 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
         else:
             u = controller.step(q, t, dt)
             controls[:, k] = u
-        q = q + dt * u
+        if bounded:
+            q_next, _ = box_step(q, dt * u, lo, hi, atol)
+            clamped = clamped | ((q_next - (q + dt * u)).abs() > atol).any(-1)
+            q = q_next
+        else:
+            q = q + dt * u
         states[:, k + 1] = q
         if k + 1 == r_index and r_index > p_index:
             pushed = q.clone()
@@ -274,7 +298,9 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
                          final_error=final_error, reached=final_error <= settings.goal_tol,
                          offsets=offsets, pushed=pushed, perturbed_index=p_index, released_index=r_index,
                          method=getattr(controller, "name", type(controller).__name__),
-                         settings=settings)
+                         settings=settings,
+                         at_limit=(limit_side(states, lo, hi, atol) != 0).flatten(1).any(-1),
+                         clamped=clamped)
 
 
 __all__ = ["Perturbation", "RolloutResult", "RolloutSettings", "random_offsets", "rollout"]

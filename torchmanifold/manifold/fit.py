@@ -25,6 +25,7 @@ from .model import TangentSpaceModel
 from .objective import (TangentProblem, build_problem, e_step, newton_step, random_theta,
                         rebalance, regulariser, theta_step)
 from .initial import pca_theta
+from .limits import data_limits
 from .rbf import init_features
 
 SOLVERS = ("als", "autograd")
@@ -282,7 +283,8 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
                  space: str = "auto", radius: float | None = None, max_iter: int = 300,
                  tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
-                 trainer_kwargs: dict | None = None, meta: dict | None = None) -> TangentSpaceModel:
+                 trainer_kwargs: dict | None = None, meta: dict | None = None,
+                 lower=None, upper=None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 
     Args:
@@ -306,6 +308,9 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         trainer_kwargs: extra ``lightning.Trainer`` arguments for the autograd solver (for
             example ``{"devices": 2, "strategy": "ddp"}``).
         meta: metadata stored in the model (robot, skill, ...).
+        lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
+            when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)
+            says when training states lie at a limit.
 
     Returns:
         The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit itself always runs in
@@ -354,6 +359,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                        "space": space},
                 settings=asdict(settings), fit=asdict(history))
     dtype = data_states.dtype
+    lower, upper = data_limits(data, lower, upper, data_states)
     return TangentSpaceModel(centres.to(dtype), sigma.to(dtype), d, data_states,
                              theta=theta[history.best].to(dtype),
-                             mean_edge_length=graph.mean_length, meta=meta)
+                             mean_edge_length=graph.mean_length, meta=meta, lower=lower, upper=upper)

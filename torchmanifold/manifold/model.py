@@ -8,9 +8,12 @@ from torch import nn
 
 from .._checks import FLOAT_DTYPES, check_finite, check_matrix
 from .._files import atomic_file
+from .limits import check_limits
 from .rbf import rbf_features
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded)
+READABLE_VERSIONS = (1, 2)
 
 
 class CheckpointError(ValueError):
@@ -21,8 +24,11 @@ class TangentSpaceModel(nn.Module):
     """H_θ(x) = [Θ¹f(x) … Θᴰf(x)]ᵀ ∈ R^{D×d}: a linear model on K RBF features.
 
     Row k of H_θ(x) is Θ^k f(x) with Θ^k a (d, K) matrix; the columns of H_θ(x) span the tangent
-    space at x. Only Θ is a parameter; the RBF centres, the bandwidth and the training states are
-    buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ and to the input.
+    space at x. Only Θ is a parameter; the RBF centres, the bandwidth, the training states and the
+    joint limits are buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ
+    and to the input. ``d``, ℓ, ``meta`` and the limits travel in the ``state_dict`` as its extra
+    state, so ``load_state_dict`` into a fresh model of the same shapes restores a model that
+    plans.
 
     Args:
         centres: (K, D) RBF centres μ.
@@ -32,11 +38,13 @@ class TangentSpaceModel(nn.Module):
         theta: optional (D, d, K) initial parameters; zeros otherwise.
         mean_edge_length: ℓ, the mean neighbour distance of the training data in state space.
         meta: plain metadata saved with the model (robot, skill, fitting settings...).
+        lower, upper: optional (D,) joint limits of the state space (both or neither); the
+            planners keep every state within them. None: unbounded.
     """
 
     def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,
                  theta: torch.Tensor | None = None, mean_edge_length: float = float("nan"),
-                 meta: dict | None = None):
+                 meta: dict | None = None, lower=None, upper=None):
         super().__init__()
         centres = check_matrix("centres", centres)
         num_kernels, dim = centres.shape
@@ -55,9 +63,46 @@ class TangentSpaceModel(nn.Module):
         self.register_buffer("centres", centres.detach().clone())
         self.register_buffer("sigma", sigma.detach().clone())
         self.register_buffer("anchors", anchors.detach().clone())
+        lower, upper = check_limits(lower, upper, dim, dtype=centres.dtype, device=centres.device)
+        # not persistent: they travel in the extra state, so that a bounded and an unbounded
+        # model have the same state_dict keys
+        self.register_buffer("lower", lower, persistent=False)
+        self.register_buffer("upper", upper, persistent=False)
         self.d = d
         self.mean_edge_length = float(mean_edge_length)
         self.meta = dict(meta or {})
+
+    # ------------------------------------------------------------------ state
+    @property
+    def bounded(self) -> bool:
+        """Whether the model has joint limits."""
+        return self.lower is not None
+
+    def set_limits(self, lower, upper) -> "TangentSpaceModel":
+        """Replace the joint limits ((D,) each, or both None); returns the model."""
+        lower, upper = check_limits(lower, upper, self.dim, dtype=self.centres.dtype,
+                                    device=self.centres.device)
+        self.lower, self.upper = lower, upper
+        return self
+
+    def get_extra_state(self) -> dict:
+        """d, ℓ, meta and the limits, saved in the ``state_dict`` beside the tensors."""
+        return {"d": self.d, "mean_edge_length": self.mean_edge_length, "meta": self.meta,
+                "lower": None if self.lower is None else self.lower.detach().cpu(),
+                "upper": None if self.upper is None else self.upper.detach().cpu()}
+
+    def set_extra_state(self, state) -> None:
+        """Restore :meth:`get_extra_state`; d must match Θ's shape."""
+        if not isinstance(state, dict) or "d" not in state:
+            raise ValueError("state_dict: the extra state of a TangentSpaceModel is missing "
+                             "or malformed")
+        if int(state["d"]) != self.theta.shape[1]:
+            raise ValueError(f"state_dict: d = {state['d']} does not match theta of shape "
+                             f"{tuple(self.theta.shape)}")
+        self.d = int(state["d"])
+        self.mean_edge_length = float(state.get("mean_edge_length", float("nan")))
+        self.meta = dict(state.get("meta") or {})
+        self.set_limits(state.get("lower"), state.get("upper"))
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -133,7 +178,10 @@ class TangentSpaceModel(nn.Module):
             "num_kernels": self.num_kernels,
             "mean_edge_length": self.mean_edge_length,
             "meta": self.meta,
-            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
+            "lower": None if self.lower is None else self.lower.detach().cpu(),
+            "upper": None if self.upper is None else self.upper.detach().cpu(),
+            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()
+                           if isinstance(v, torch.Tensor)},
         }
 
     def save(self, path) -> Path:
@@ -149,14 +197,15 @@ class TangentSpaceModel(nn.Module):
         if not isinstance(ckpt, dict) or ckpt.get("format") != "torchmanifold.TangentSpaceModel":
             raise CheckpointError("checkpoint: not a torchmanifold TangentSpaceModel checkpoint")
         version = ckpt.get("format_version")
-        if version != FORMAT_VERSION:
+        if version not in READABLE_VERSIONS:
             raise CheckpointError(f"checkpoint: format version {version!r} is not supported "
-                                  f"(this torchmanifold reads version {FORMAT_VERSION})")
+                                  f"(this torchmanifold reads versions {READABLE_VERSIONS})")
         try:
             sd = ckpt["state_dict"]
             model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
                         theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
-                        meta=ckpt.get("meta"))
+                        meta=ckpt.get("meta"), lower=ckpt.get("lower"),
+                        upper=ckpt.get("upper"))
         except (KeyError, TypeError) as exc:
             raise CheckpointError(f"checkpoint: missing or malformed entry ({exc})") from None
         except ValueError as exc:
@@ -182,4 +231,4 @@ class TangentSpaceModel(nn.Module):
 
     def extra_repr(self) -> str:
         return (f"D={self.dim}, d={self.d}, K={self.num_kernels}, sigma={float(self.sigma):.4g}, "
-                f"anchors={self.anchors.shape[0]}")
+                f"anchors={self.anchors.shape[0]}, bounded={self.bounded}")

@@ -114,19 +114,25 @@ def tangent_bases(model, x: torch.Tensor) -> torch.Tensor:
     return orthonormalise(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, field.d)
 
 
-def tangent_frames(model, x: torch.Tensor) -> torch.Tensor:
+def tangent_frames(model, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
     """Orthogonal frames whose first d columns span the tangent space, the rest its normal.
 
     Args:
         model: a TangentSpaceModel or TangentField.
         x: (..., D) states.
+        mask: optional (..., D) 1 for a free coordinate, 0 for one held at a joint limit: the
+            tangent space is then that of H_θ with the held rows zeroed (it runs along the
+            face), and the normal part holds the held coordinates' directions.
 
     Returns:
         (..., D, D).
     """
     field = TangentField.of(model, x)
     shape = x.shape
-    return householder_frame(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, shape[-1])
+    h = field.tangent(x.reshape(-1, shape[-1]))
+    if mask is not None:
+        h = h * mask.reshape(-1, shape[-1])[..., None]
+    return householder_frame(h).reshape(*shape, shape[-1])
 
 
 __all__ = ["TangentField", "householder_frame", "orthonormalise", "tangent_bases", "tangent_frames"]

@@ -30,8 +30,10 @@ import torch
 
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
+from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
+from .frames import (TangentField, householder_frame, orthonormalise, tangent_bases,
+                     tangent_frames)
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")
@@ -102,6 +104,8 @@ class GeodesicResult:
             data's support, where the model is not to be trusted.
         initial: (B, T, D) the initial path (Algorithm 1 or the straight line).
         settings: the settings used.
+        at_limit: (B,) bool, some waypoint lies on a joint limit of the model (every waypoint
+            lies within them; all False for a model without limits).
 
     With ``obstacles`` (Algorithm 2, :mod:`.obstacles`) ``path`` is the constrained path and:
 
@@ -128,6 +132,7 @@ class GeodesicResult:
     extrapolation: torch.Tensor
     initial: torch.Tensor
     settings: GeodesicSettings = field(default_factory=GeodesicSettings)
+    at_limit: torch.Tensor | None = None
     unconstrained: torch.Tensor | None = None
     clear: torch.Tensor | None = None
     min_clearance: torch.Tensor | None = None
@@ -323,43 +328,90 @@ class _Segments:
     resid: torch.Tensor
 
 
-def _segments(field: TangentField, path: torch.Tensor) -> _Segments:
+def _segments(field: TangentField, path: torch.Tensor,
+              seg_mask: "FaceSegments | None" = None) -> _Segments:
     dim = path.shape[-1]
     delta = (path[:, 1:] - path[:, :-1]).reshape(-1, dim)
     mids = (0.5 * (path[:, 1:] + path[:, :-1])).reshape(-1, dim)
     f = field.features(mids)
     h = field.tangent_of_features(f)                                     # (S, D, d)
+    if seg_mask is not None:             # a segment along a face: its tangent space runs in it
+        h = h * seg_mask.rows.reshape(-1, dim)[..., None]
     u = orthonormalise(h)
     r_tri = u.transpose(-1, -2) @ h                                      # (S, d, d) upper
     coef = rmatvec(u, delta)                                             # UᵀΔ
     resid = delta - matvec(u, coef)
+    if seg_mask is not None:             # segments across a kink carry no residual
+        resid = resid * seg_mask.weight.reshape(-1, 1)
     return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
 
 
-def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
+@dataclass
+class FaceSegments:
+    """How err_M measures the segments of paths that touch the joint limits.
+
+    Attributes:
+        rows: (B, T−1, D) 0 where both ends of the segment lie on the same bound of that joint
+            (the segment runs along the face: its tangent space is H_θ with those rows zeroed),
+            else 1.
+        weight: (B, T−1) 0 for a segment with one end on a bound the other end is not on (it
+            crosses the kink where the set of optima meets the face: neither the interior nor
+            the face's tangent space holds it), else 1.
+    """
+
+    rows: torch.Tensor
+    weight: torch.Tensor
+
+
+#: whether segments that cross a kink carry no err_M residual (see :class:`FaceSegments`)
+FREE_KINKS = True
+
+
+def segment_mask(limits: JointLimits | None, path: torch.Tensor,
+                 free_kinks: bool | None = None) -> "FaceSegments | None":
+    """:class:`FaceSegments` of (B, T, D) paths; None when no segment touches a bound (or
+    there are no limits)."""
+    if limits is None:
+        return None
+    side = limits.side(path)
+    touch = (side[:, 1:] != 0) | (side[:, :-1] != 0)
+    if not bool(touch.any()):
+        return None
+    along = (side[:, 1:] == side[:, :-1]) & (side[:, 1:] != 0)
+    kink = ((side[:, 1:] != side[:, :-1]) & touch).any(-1)
+    free_kinks = FREE_KINKS if free_kinks is None else free_kinks
+    weight = (~kink).to(path.dtype) if free_kinks else torch.ones_like(kink, dtype=path.dtype)
+    return FaceSegments((~along).to(path.dtype), weight)
+
+
+def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = None
+                      ) -> torch.Tensor:
     """The part of each segment outside the tangent space at its midpoint (err_M's residuals).
 
     Args:
         path: (B, T, D).
+        limits: optional joint limits: a segment along a face is measured against the tangent
+            space along that face (:func:`segment_mask`).
 
     Returns:
         (B, T−1, D) residuals r_s = (I − P(q̄_s))Δ_s, Δ_s = q_{s+1} − q_s, q̄_s its midpoint.
     """
-    seg = _segments(TangentField.of(model, path), path)
+    seg = _segments(TangentField.of(model, path), path, segment_mask(limits, path))
     return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 
-def manifold_error(model, path: torch.Tensor) -> torch.Tensor:
+def manifold_error(model, path: torch.Tensor, limits: JointLimits | None = None) -> torch.Tensor:
     """The share of a path's segments off the learnt tangent spaces:
     sqrt(Σ ||(I − P(q̄))Δ||² / Σ ||Δ||²) over its segments; 0 for a path of one point.
     (B, T, D) -> (B,)."""
-    r = segment_residuals(model, path)
+    r = segment_residuals(model, path, limits)
     seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
     return torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
         torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
 
 
-def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
+def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor,
+                      seg_mask: torch.Tensor | None = None):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
 
     Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
@@ -379,6 +431,7 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     Args:
         path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the moving waypoints: the
             n = T−2 interior ones, or n = T−1 when the last waypoint moves too (a free end).
+        seg_mask: optional (B, T−1, D) :func:`segment_mask` (H's masked rows, and dH's, are 0).
 
     Returns:
         ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
@@ -387,7 +440,7 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     field = TangentField.of(model, path)
     b, t, dim = path.shape
     c = v.shape[-1]
-    seg = _segments(field, path)
+    seg = _segments(field, path, seg_mask)
     s_rows = seg.delta.shape[0]
     zero = v.new_zeros(b, 1, dim, c)
     moving = torch.cat([zero, v] + ([zero] if v.shape[1] == t - 2 else []), 1)   # (B, T, D, c)
@@ -401,17 +454,23 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
     coef = -seg.f[:, None, :] * proj / (field.sigma * field.sigma)
     dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
         s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
+    if seg_mask is not None:
+        dh = dh * seg_mask.rows.reshape(s_rows, 1, dim, 1)
     u = seg.u[:, None]                                                   # (S, 1, D, d)
     y = rows - 0.5 * sigma * matvec(dh, seg.eps[:, None, :])             # V − ½σ dH ε
     half_turn = 0.5 * _solve_upper_transposed(seg.r_tri, rmatvec(dh, seg.resid[:, None, :]))
     blocks = sigma * y - matvec(u, sigma * rmatvec(u, y) + half_turn)    # (S, 2c, D)
     shape = (b, t - 1, c, dim)
+    if seg_mask is not None:
+        blocks = blocks * seg_mask.weight.reshape(s_rows, 1, 1)
     before = blocks[:, :c].reshape(shape).transpose(-1, -2)
     after = blocks[:, c:].reshape(shape).transpose(-1, -2)
     return seg.resid.reshape(b, t - 1, dim), before, after
 
 
-def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
+                  mask: torch.Tensor | None = None,
+                  seg_mask: torch.Tensor | None = None) -> torch.Tensor:
     """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the moving waypoints.
 
     r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
@@ -419,9 +478,17 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tens
     ends at moving waypoint j, segment j+1 starts there), A_{j+1}ᵀC_{j+1} beside it, right-hand
     side −(C_jᵀr_j + A_{j+1}ᵀr_{j+1}).
 
+    With joint limits, a waypoint's coordinates held at a bound (``mask`` 0) do not move: its
+    moves are M V_i b_i (M zeroes the held rows; the frames come from the masked tangent space,
+    :func:`tangent_frames` with the mask, so M V_i spans the normal directions within the face),
+    and ||(I − M) V_i b_i||² is added to the objective, which removes the null space of M V_i
+    without biasing the moves.
+
     Args:
         path: (B, T, D), T >= 3; frames: (B, n, D, D) at the moving waypoints: the n = T−2
             interior ones, or n = T−1 with the last waypoint free (projection).
+        mask: optional (B, n, D) 1 for a free coordinate, 0 for one held at a bound.
+        seg_mask: optional (B, T−1, D) :func:`segment_mask` of the path.
 
     Returns:
         (B, n, D) moves V_i b_i.
@@ -429,7 +496,8 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tens
     d = model.d
     b, n = path.shape[0], frames.shape[1]
     v = frames[..., d:]                                                  # (B, n, D, c)
-    r, before, after = residual_jacobian(model, path, v)
+    moves = v if mask is None else v * mask[..., None]
+    r, before, after = residual_jacobian(model, path, moves, seg_mask)
     if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
         before = torch.cat([before, before.new_zeros(b, 1, *before.shape[2:])], 1)
         r_next = torch.cat([r, r.new_zeros(b, 1, r.shape[-1])], 1)
@@ -437,21 +505,129 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tens
         r_next = r
     a_next, c_here = before[:, 1:n + 1], after[:, :n]                    # (B, n, D, c) each
     diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
+    if mask is not None:                 # ||(I − M) V b||²: the held directions
+        held = v * (1.0 - mask)[..., None]
+        diag = diag + held.transpose(-1, -2) @ held
     upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:n]
     rhs = -(rmatvec(c_here, r[:, :n]) + rmatvec(a_next, r_next[:, 1:n + 1]))   # (B, n, c)
     step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
-    return matvec(v, step)
+    return matvec(moves, step)
+
+
+# ---------------------------------------------------------------------------- joint limits
+def face_frames(field: TangentField, limits: JointLimits, x: torch.Tensor,
+                pull: torch.Tensor | None = None, along: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frames of the tangent spaces along the faces of the joint-limit box the states press on.
+
+    A coordinate at a bound is *held* (an active set) unless the move the solver wants there —
+    ``pull`` projected onto the full tangent space — points back into the box *and* no path
+    neighbour lies on the same bound (``along``). A zero pull holds it, so a converged state
+    stays put. The neighbour rule keeps a run of waypoints along a face on it: the learnt field
+    carries on smoothly past the bound, so leaving the face in its direction would leave the
+    set of optima, which runs along the face there; only a waypoint that merely touches the
+    bound between interior neighbours is released. Without ``pull`` every coordinate at a
+    bound is held. The frames are those of H_θ with the held rows zeroed
+    (:func:`tangent_frames` with the mask).
+
+    Args:
+        x: (B, n, D) states; pull: optional (B, n, D) the solver's descent directions;
+            along: optional (B, n, D) bool, a path neighbour lies on the same bound.
+
+    Returns:
+        ((B, n, D, D) frames, (B, n, D) mask: 1 free, 0 held).
+    """
+    b, n, dim = x.shape
+    h = field.tangent(x.reshape(-1, dim)).reshape(b, n, dim, field.d)
+    side = limits.side(x)
+    if pull is None:
+        held = side != 0
+    else:
+        u = orthonormalise(h)
+        p = matvec(u, rmatvec(u, pull))
+        held = ((side > 0) & (p >= 0)) | ((side < 0) & (p <= 0))
+        if along is not None:
+            held = held | ((side != 0) & along)
+    mask = (~held).to(x.dtype)
+    return householder_frame(h * mask[..., None]), mask
+
+
+def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path: torch.Tensor,
+                          frames: torch.Tensor, free_kinks: bool | None = None) -> torch.Tensor:
+    """:func:`manifold_step` within the joint limits.
+
+    The coordinates on a bound are held (the set of optima runs along the bound, where the
+    smooth field carries on past it): the step is taken with the frames of the tangent space
+    along the face (:func:`tangent_frames` with the mask) and the segments along a face
+    measured in it (:func:`segment_mask`); the caller makes it a box step. Queries with no
+    waypoint on a bound take the unbounded step. (Releasing a coordinate whose unbounded step
+    points back into the box was tried: the smooth field's unbounded step has no reliable sign
+    on a face — on kuka_min_norm_wide it broke idempotence and moved no projection closer to
+    the oracle.)
+
+    Args:
+        path: (B, T, D); frames: (B, n, D, D) unbounded frames at the moving waypoints (the
+            n = T−2 interior ones, or n = T−1 with a free end); free_kinks: see
+            :func:`segment_mask`.
+
+    Returns:
+        (B, n, D) moves; exactly :func:`manifold_step`'s for queries with nothing held.
+    """
+    n = frames.shape[1]
+    rows = None if limits is None else _bounded_rows(limits, path)
+    if rows is None or not bool(rows.any()):
+        return manifold_step(field, path, frames)
+    fix = manifold_step(field, path, frames)
+    moving = path[:, 1:1 + n]
+    held = limits.side(moving) != 0
+    mask = (~held).to(path.dtype)
+    held_frames = tangent_frames(field, moving, mask)
+    fix_held = manifold_step(field, path, held_frames, mask, segment_mask(limits, path, free_kinks))
+    return _pick(rows, fix_held, fix)
+
+
+def neighbours_along(limits: JointLimits, path: torch.Tensor) -> torch.Tensor:
+    """(B, T, D) -> (B, T−2, D) bool: a neighbour of the interior waypoint lies on the same
+    bound of that joint as the waypoint."""
+    side = limits.side(path)
+    mid = side[:, 1:-1]
+    return (mid != 0) & ((side[:, :-2] == mid) | (side[:, 2:] == mid))
+
+
+def _bounded_rows(limits: JointLimits, *paths: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: some waypoint of the query lies on a bound in any of the (B, T, D) paths."""
+    out = None
+    for p in paths:
+        at = limits.at(p).flatten(1).any(-1)
+        out = at if out is None else out | at
+    return out
+
+
+def _pick(rows: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per query, a where rows else b (any trailing shape)."""
+    return torch.where(rows.view(-1, *([1] * (a.dim() - 1))), a, b)
+
+
+def path_at_limit(limits: JointLimits | None, path: torch.Tensor) -> torch.Tensor:
+    """(B, T, D) -> (B,) bool: some waypoint lies on a joint limit (all False without limits)."""
+    if limits is None:
+        return torch.zeros(path.shape[0], dtype=torch.bool, device=path.device)
+    return limits.at(path).flatten(1).any(-1)
 
 
 # ---------------------------------------------------------------------------- phases
 def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
-               num_points: int, max_steps: int) -> torch.Tensor:
+               num_points: int, max_steps: int, limits: JointLimits | None = None
+               ) -> torch.Tensor:
     """The initial path of Algorithm 1, batched.
 
     Both ends take geodesic steps towards each other — ℓ times the direction to the other end
     projected onto the tangent space (at most a third of the gap, so they never cross) — until
     they are within ℓ, stop getting closer, or max_steps is reached; the two grown halves are
-    joined and resampled to T waypoints by arc length. (The paper's recursion grows each half
+    joined and resampled to T waypoints by arc length. With joint limits every step is a box
+    step (:meth:`JointLimits.step`) and an end on a bound grows along the face (the tangent
+    space with the bound coordinates held, :func:`face_frames`), so the grown ends, and the
+    resampled path between them, stay within the limits. (The paper's recursion grows each half
     towards the midpoint of the gap; the midpoint lies on the segment joining the two ends, so the
     projected step directions are the same.)
 
@@ -474,12 +650,22 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
             break
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
-        u = tangent_bases(field, torch.stack([left, right], 1))              # (B, 2, D, d)
+        ends = torch.stack([left, right], 1)
+        if limits is not None and bool(limits.at(ends).any()):
+            # an end on a bound grows along the face: the learnt field continues past the bound,
+            # and the set of optima runs along it
+            u = face_frames(field, limits, ends)[0][..., :field.d]
+        else:
+            u = tangent_bases(field, ends)                               # (B, 2, D, d)
         dirs = torch.stack([unit, -unit], 1)
         steps = matvec(u, rmatvec(u, dirs))                              # (B, 2, D)
         size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
         steps = steps * (size * active)[:, None, None]
-        left, right = left + steps[:, 0], right + steps[:, 1]
+        if limits is None:
+            left, right = left + steps[:, 0], right + steps[:, 1]
+        else:
+            steps = limits.move(torch.stack([left, right], 1), steps)
+            left, right = left + steps[:, 0], right + steps[:, 1]
         lefts.append(left)
         rights.append(right)
     polyline = torch.cat([torch.stack(lefts, 1), torch.stack(rights[::-1], 1)], 1)
@@ -494,6 +680,19 @@ def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> t
     return path
 
 
+def _moved(path: torch.Tensor, move: torch.Tensor, limits: JointLimits | None
+           ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Move the interior waypoints of (B, T, D) paths by (B, T−2, D), by box steps when there
+    are limits; returns (the moved paths, the moves made)."""
+    inner = path[:, 1:-1]
+    if limits is None:
+        new = inner + move
+    else:
+        move = limits.move(inner, move)
+        new = inner + move
+    return torch.cat([path[:, :1], new, path[:, -1:]], 1), move
+
+
 def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:
     """Scale each waypoint's move (B, n, D) to at most limit (B,) (None: unchanged)."""
     if limit is None:
@@ -503,7 +702,8 @@ def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:
 
 
 def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
-                  trust: float | None = None, length_steps: bool = True
+                  trust: float | None = None, length_steps: bool = True,
+                  limits: JointLimits | None = None
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The two-step optimisation of §IV-A4 from an initial path; endpoints stay fixed.
 
@@ -516,6 +716,11 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             waypoints along it across the tube (:mod:`.demonstration`'s graph paths).
         length_steps: take the err_length steps (False: only the err_M steps, which move the
             path onto the learnt tangent spaces without shortening it).
+        limits: optional joint limits (the path must start inside them): every move is a box
+            step, the length step of a waypoint on a bound runs along the face its descent
+            presses on and the err_M step holds its bound coordinates (:func:`face_frames`),
+            and segments along a face are measured against the face's tangent space. Queries
+            with no waypoint on a bound take exactly the unbounded steps.
 
     Returns:
         ((B, T, D) paths, (B,) converged, (B,) iterations).
@@ -535,15 +740,21 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
-        frames = tangent_frames(field, work[:, 1:-1])
+        rows = None if limits is None else _bounded_rows(limits, work)
+        if rows is not None and bool(rows.any()):
+            inner = work[:, 1:-1]
+            lap = work[:, 2:] - 2.0 * inner + work[:, :-2]      # the length step's descent
+            frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
+        else:
+            frames = tangent_frames(field, work[:, 1:-1])
         moved = work.new_zeros(work.shape[0])
         if length_steps:
             move = _clip(length_step(work, frames[..., :field.d]), limit)
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            work, move = _moved(work, move, limits)
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            fix = _clip(manifold_step(field, work, frames), limit)
-            work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
+            fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
+            work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[idx] += 1
         steps = work[:, 1:] - work[:, :-1]
@@ -606,9 +817,14 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         ``iterations``, ``manifold_error`` and the ``extrapolation`` flag, per query. A query whose
         start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
 
+    With joint limits on the model (``model.lower``/``model.upper``) every waypoint of the
+    initial and the optimised path stays within them (:func:`optimise_path`), and
+    ``at_limit`` flags the paths that touch one.
+
     Raises:
         ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
-            num_points < 2, or a setting out of range.
+            num_points < 2, a setting out of range, or a start or goal outside the model's
+            joint limits.
     """
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
@@ -619,6 +835,10 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     dim = model.dim
     start = check_states("start", start, dim)
     goal = check_states("goal", goal, dim, like=start)
+    limits = JointLimits.of(model, start)
+    if limits is not None:
+        limits.check("start", start)
+        limits.check("goal", goal)
     ell = step_length_of(model, settings)
     t = settings.num_points
     if obstacles is not None:
@@ -631,13 +851,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)
         if settings.init == "algorithm1":
-            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps)
+            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps, limits)
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
         initial[trivial] = start[trivial, None].expand(-1, t, -1)
         if t > 2:
-            path, converged, iterations = optimise_path(field, initial, settings)
+            path, converged, iterations = optimise_path(field, initial, settings, limits=limits)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
@@ -645,14 +865,14 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         path[trivial] = initial[trivial]
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
-        error = manifold_error(field, path)
+        error = manifold_error(field, path, limits)
         support = support_distance(model, path, ell)
     result = GeodesicResult(path=path, length=path_length(path), converged=converged,
                             iterations=iterations, manifold_error=error, support_distance=support,
                             extrapolation=support > settings.support_radius, initial=initial,
-                            settings=settings)
+                            settings=settings, at_limit=path_at_limit(limits, path))
     if obstacles is not None:
-        result = _obstacles.apply(problem, model, result, ell)
+        result = _obstacles.apply(problem, model, result, ell, limits)
     return result
 
 

@@ -47,8 +47,8 @@ import torch
 from .._checks import FLOAT_DTYPES, as_float_tensor, check_finite
 from .._ops import row_dot
 from .frames import TangentField, tangent_bases, tangent_frames
-from .geodesic import (length_step, manifold_error, manifold_step, straight_line,
-                       support_distance)
+from .geodesic import (bounded_manifold_step, length_step, manifold_error, manifold_step,
+                       path_at_limit, straight_line, support_distance)
 from .trajectory import path_length
 
 MODES = ("points", "fk")
@@ -534,12 +534,15 @@ def _checked(path: torch.Tensor) -> torch.Tensor:
 
 
 def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
-          settings: ObstacleSettings):
+          settings: ObstacleSettings, limits=None):
     """Algorithm 2 from initial paths; endpoints stay fixed; batched over queries.
 
     Args:
         field: the model's tangent field; path: (B, T, D) initial (unconstrained) paths, T >= 3.
         term: the obstacle term (points or fk); ell: (B,) ℓ per query.
+        limits: optional :class:`~torchmanifold.manifold.limits.JointLimits` (the path inside
+            them): the force and smoothing moves are box steps, and the err_M step holds the
+            coordinates on a bound (:func:`.geodesic.face_frames`), so no waypoint leaves them.
 
     Returns:
         ((B, T, D) paths, (B,) bool clear, (B,) bool converged (stopped by tol), (B,) iterations).
@@ -589,10 +592,14 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
         if settings.smoothing > 0:
             moved_path = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
             move = move + settings.smoothing * _project(bases, _curvature_move(moved_path))
+        if limits is not None:
+            move = limits.move(inner, move)
         work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
         total = move
         for _ in range(settings.retraction_steps):
-            fix = manifold_step(field, work, tangent_frames(field, work[:, 1:-1]))
+            fix = bounded_manifold_step(field, limits, work, tangent_frames(field, work[:, 1:-1]))
+            if limits is not None:
+                fix = limits.move(work[:, 1:-1], fix)
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
             total = total + fix
         iterations[idx] += 1
@@ -714,12 +721,13 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
     return ObstacleProblem("fk", None, None, None, shapes, fn, settings)
 
 
-def apply(problem: ObstacleProblem, model, result, ell: float):
+def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
     """Bend the unconstrained paths of ``result`` around the obstacles (Algorithm 2).
 
     Args:
         problem: from :func:`prepare`; model: the TangentSpaceModel; result: the unconstrained
-            GeodesicResult; ell: the model's ℓ.
+            GeodesicResult; ell: the model's ℓ; limits: the model's joint limits in the
+            path's dtype, or None.
 
     Returns:
         A GeodesicResult with the constrained ``path`` and its ``length``, ``manifold_error``,
@@ -749,7 +757,7 @@ def apply(problem: ObstacleProblem, model, result, ell: float):
         endpoint_inside = (term.signed(ends, all_idx) < 0).any(-1)
     with torch.no_grad():
         if t > 2:
-            path, clear, _, iters = avoid(fld, path0, term, unit, settings)
+            path, clear, _, iters = avoid(fld, path0, term, unit, settings, limits)
         else:
             path, iters = path0.clone(), torch.zeros(b, dtype=torch.long, device=path0.device)
             clear = torch.ones(b, dtype=torch.bool, device=path0.device)
@@ -759,7 +767,7 @@ def apply(problem: ObstacleProblem, model, result, ell: float):
         else:
             min_clear = term.signed(inner, all_idx).amin(-1)
         clear = clear & ~endpoint_inside
-        error = manifold_error(fld, path)
+        error = manifold_error(fld, path, limits)
         support = support_distance(model, path, ell)
     if bool(endpoint_inside.any()):
         warnings.warn(f"obstacles: {int(endpoint_inside.sum())} of {b} queries start or end "
@@ -768,6 +776,7 @@ def apply(problem: ObstacleProblem, model, result, ell: float):
     return replace(result, path=path, length=path_length(path), manifold_error=error,
                    support_distance=support,
                    extrapolation=support > result.settings.support_radius,
+                   at_limit=path_at_limit(limits, path),
                    unconstrained=path0, clear=clear, min_clearance=min_clear,
                    endpoint_inside=endpoint_inside, obstacle_iterations=iters,
                    obstacle_points=problem.points, obstacle_mask=problem.mask)

@@ -20,6 +20,15 @@ random pose) the closest point of the learnt manifold often lies beyond them, wh
 extrapolates. ``bound`` holds the projection to the data's support: the path from the start
 is cut at its last waypoint within ``bound`` × the training states' spacing (their median
 nearest-neighbour distance) of a training state, and that waypoint is the projection.
+
+**Joint limits.** For a model with limits the projection is the closest point of the learnt
+manifold *within the limits*: where the path reaches a bound it continues along it (the set of
+optima of a skill that saturates a limit runs along the face). Every move of the iteration is a
+box step, the end's step and the interior's spreading hold the coordinates on a bound whose
+descent presses outwards, and the err_M step holds all coordinates on a bound
+(:func:`.geodesic.face_frames`). A projection on a bound is a fixed point of the same iteration
+(its pull is zero, so its bound coordinates stay held), which keeps projection idempotent there.
+``ProjectionResult.at_limit`` flags the projections that lie on a limit.
 """
 from __future__ import annotations
 
@@ -32,9 +41,13 @@ from scipy.spatial import cKDTree
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
+from ..manifold.limits import JointLimits
 from .frames import TangentField, tangent_frames
-from .geodesic import (length_step, manifold_step, straight_line, support_distance,
+from .geodesic import (_bounded_rows, _pick, bounded_manifold_step, face_frames, length_step,
+                       manifold_step,
+                       neighbours_along, segment_mask, straight_line, support_distance,
                        waypoint_support)
+
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
 
@@ -95,6 +108,8 @@ class ProjectionResult:
         settings: the settings used.
         bounded: (B,) bool, the path was cut at the data's support (``settings.bound``); None
             without a bound.
+        at_limit: (B,) bool, the projection lies on a joint limit of the model (all False for
+            a model without limits; projections always lie within them).
     """
 
     q: torch.Tensor
@@ -107,6 +122,7 @@ class ProjectionResult:
     extrapolation: torch.Tensor
     settings: ProjectionSettings = field(default_factory=ProjectionSettings)
     bounded: torch.Tensor | None = None
+    at_limit: torch.Tensor | None = None
 
 
 def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
@@ -157,11 +173,19 @@ def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
-                  settings: ProjectionSettings):
+                  settings: ProjectionSettings, limits: JointLimits | None = None,
+                  release: bool = True):
     """The iteration of the module docstring.
 
     Args:
-        target: (B, D) the states to project; start: (B, D) on-manifold starts.
+        target: (B, D) the states to project; start: (B, D) on-manifold starts (inside the
+            limits, when there are limits).
+        limits: optional joint limits (see the module docstring); queries whose path touches
+            no bound take exactly the unbounded steps.
+        release: the active-set strategy at the bounds: True, a waypoint on a bound leaves it
+            when its pull points back into the box (:func:`.geodesic.face_frames`; a waypoint
+            that comes straight back is held from then on); False, a coordinate that reaches a
+            bound stays on it.
 
     Returns:
         ((B, T, D) paths whose last waypoint is the projection, (B,) converged, (B,) iterations).
@@ -174,34 +198,102 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
     idx = torch.arange(b, device=target.device)
     work, goal, tol_w = path, target, tol * scale
+    stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
     for _ in range(settings.max_iter):
         end = work[:, -1]
-        u_end = tangent_frames(field, end)[..., :field.d]                # (B, D, d)
-        pull = matvec(u_end, rmatvec(u_end, goal - end))
-        work = torch.cat([work[:, :-1], (end + settings.step * pull)[:, None]], 1)
-        moved = row_dot(pull, pull).sqrt() * settings.step
+        rows = None if limits is None else _bounded_rows(limits, work)
+        # a waypoint on a bound is released when its pull points back into the box — unless
+        # it was released before and came straight back to the bound (the pull and the err_M
+        # step disagree: the closest point is on the bound), which would repeat forever
+        if rows is not None and bool(rows.any()):
+            side0 = limits.side(work)
+            along_end = stuck[:, -1:]
+            frames_end, end_mask = face_frames(field, limits, end[:, None],
+                                               (goal - end)[:, None] if release else None,
+                                               along_end)
+            u_end = frames_end[:, 0]
+            released = torch.zeros_like(stuck)
+            released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
+        else:
+            u_end = tangent_frames(field, end)
+        u_end = u_end[..., :field.d]                                     # (B, D, d)
+        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+        if limits is not None:
+            pull = limits.move(end, pull)
+        work = torch.cat([work[:, :-1], (end + pull)[:, None]], 1)
+        moved = row_dot(pull, pull).sqrt()
         if t > 2:
-            frames = tangent_frames(field, work[:, 1:-1])
+            inner = work[:, 1:-1]
+            if rows is not None and bool(rows.any()):
+                lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
+                frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
+                                                 neighbours_along(limits, work) | stuck[:, 1:-1])
+                released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
+            else:
+                frames = tangent_frames(field, inner)
             move = length_step(work, frames[..., :field.d])
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            if limits is not None:
+                move = limits.move(inner, move)
+            work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
         frames = tangent_frames(field, work[:, 1:])
-        fix = manifold_step(field, work, frames)
+        # a kink segment is measured: it ties the end on a bound to the path's leaf
+        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
+        if limits is not None:
+            fix = limits.move(work[:, 1:], fix)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        if rows is not None and bool(rows.any()):
+            back = (limits.side(work) == side0) & (side0 != 0)
+            stuck = (stuck | released) & back
         iterations[idx] += 1
         path[idx] = work
         done = moved <= tol_w
         if bool(done.any()):             # converged queries leave the batch
             converged[idx[done]] = True
             idx, work, goal, tol_w = idx[~done], work[~done], goal[~done], tol_w[~done]
+            stuck = stuck[~done]
             if idx.numel() == 0:
                 break
     return path, converged, iterations
 
 
+def _project_bounded(field: TangentField, target: torch.Tensor, start: torch.Tensor,
+                     settings: ProjectionSettings, limits: JointLimits | None):
+    """:func:`project_paths` with both active-set strategies, the closer result per query.
+
+    A bounded projection is a local search over a set with corners: from the same start,
+    releasing bound coordinates can find an interior closest point that holding them misses,
+    and holding them keeps a projection on the bound that releasing lets wander along the
+    learnt field's smooth continuation. Both run (only the queries whose path touched a bound
+    run twice); per query the converged result closer to the target wins (the released one on
+    ties). A projection is a fixed point of the strategy that found it, and at distance 0
+    nothing is closer, so projecting it again returns it.
+
+    Returns:
+        ((B, T, D) paths, (B,) converged, (B,) iterations).
+    """
+    path, converged, iterations = project_paths(field, target, start, settings, limits, True)
+    if limits is None:
+        return path, converged, iterations
+    touched = limits.at(path).flatten(1).any(-1)
+    if not bool(touched.any()):
+        return path, converged, iterations
+    idx = touched.nonzero().squeeze(-1)
+    p2, c2, it2 = project_paths(field, target[idx], start[idx], settings, limits, False)
+    d1 = (path[idx, -1] - target[idx]).norm(dim=-1)
+    d2 = (p2[:, -1] - target[idx]).norm(dim=-1)
+    tie = 1e-12 * (1.0 + d1)
+    better = (c2 & ~converged[idx]) | ((c2 == converged[idx]) & (d2 < d1 - tie))
+    path, converged, iterations = path.clone(), converged.clone(), iterations.clone()
+    take = idx[better]
+    path[take], converged[take] = p2[better], c2[better]
+    iterations[idx] = iterations[idx] + it2
+    return path, converged, iterations
+
+
 def _consistent_anchor(model, field_, q, start, path, converged, iterations, settings,
-                       rounds: int = 3):
+                       rounds: int = 3, limits: JointLimits | None = None):
     """Re-project from the projection's own nearest training state where it is not the start.
 
     The learnt tangent field is not exactly integrable, so paths from different training states
@@ -219,11 +311,57 @@ def _consistent_anchor(model, field_, q, start, path, converged, iterations, set
         if not bool(moved.any()):
             break
         idx = moved.nonzero().squeeze(-1)
-        p2, c2, it2 = project_paths(field_, q[idx], own[idx], settings)
+        p2, c2, it2 = _project_bounded(field_, q[idx], own[idx], settings, limits)
         start, path = start.clone(), path.clone()
         converged, iterations = converged.clone(), iterations + 0
         start[idx], path[idx], converged[idx] = own[idx], p2, c2
         iterations[idx] = iterations[idx] + it2
+    return start, path, converged, iterations
+
+
+def _from_anchors(model, field_, q, settings, limits):
+    """Projections from the nearest training states, made anchor-consistent:
+    (start, path, converged, iterations)."""
+    start = nearest_anchor(model, q)
+    if limits is not None:               # training states, within the limits up to rounding
+        start = limits.check("model.anchors", start)
+    path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
+    return _consistent_anchor(model, field_, q, start, path, converged, iterations, settings,
+                              limits=limits)
+
+
+def _settle(model, field_, start, path, converged, iterations, settings, limits,
+            rounds: int = 3):
+    """Replace bounded projections that are not fixed points of projection by their own
+    projection, until they are.
+
+    Near a kink of the set of optima the path from a training state is a local search whose
+    route depends on the target: the projection p of q may be reached only on the route that
+    aims at q, and projecting p itself can then end elsewhere. Where the projection of p (from
+    p's anchor) converges to another point p', p' replaces p — it is a point the projection
+    maps onto itself — for up to ``rounds`` rounds. Only queries whose path touched a bound are
+    checked, so unbounded projections are unchanged.
+
+    Returns:
+        (start, path, converged, iterations), updated.
+    """
+    for _ in range(rounds):
+        touched = limits.at(path).flatten(1).any(-1) & converged
+        if not bool(touched.any()):
+            break
+        idx = touched.nonzero().squeeze(-1)
+        end = path[idx, -1]
+        s2, p2, c2, it2 = _from_anchors(model, field_, end, settings, limits)
+        tol = settings.tol if settings.tol is not None else DEFAULT_TOL[end.dtype]
+        moved = (p2[:, -1] - end).abs().amax(-1) > tol
+        take = moved & c2
+        iterations = iterations.clone()
+        iterations[idx] = iterations[idx] + it2
+        if not bool(take.any()):
+            break
+        rows = idx[take]
+        start, path = start.clone(), path.clone()
+        start[rows], path[rows] = s2[take], p2[take]
     return start, path, converged, iterations
 
 
@@ -240,26 +378,33 @@ def projection(model: TangentSpaceModel, q, start=None, *,
             from that one (:func:`_consistent_anchor`), which makes projection idempotent.
         settings: :class:`ProjectionSettings`; keyword overrides replace fields.
 
+    With joint limits on the model the projection and its path lie within them (see the module
+    docstring); ``q`` itself may lie outside (a perturbed state), a given ``start`` may not.
+
     Returns:
         :class:`ProjectionResult`.
 
     Raises:
-        ValueError: wrong shapes or dimension, NaN/Inf, mismatched dtypes, bad settings.
+        ValueError: wrong shapes or dimension, NaN/Inf, mismatched dtypes, bad settings, a
+            ``start`` outside the model's joint limits.
     """
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
     settings = replace(settings or ProjectionSettings(), **overrides)
     q = check_states("q", q, model.dim)
+    limits = JointLimits.of(model, q)
     with torch.no_grad():
         field_ = TangentField(model, q.dtype, q.device)
         if start is None:
-            start = nearest_anchor(model, q)
-            path, converged, iterations = project_paths(field_, q, start, settings)
-            start, path, converged, iterations = _consistent_anchor(
-                model, field_, q, start, path, converged, iterations, settings)
+            start, path, converged, iterations = _from_anchors(model, field_, q, settings, limits)
+            if limits is not None:
+                start, path, converged, iterations = _settle(
+                    model, field_, start, path, converged, iterations, settings, limits)
         else:
             start = check_states("start", start, model.dim, like=q, like_name="q")
-            path, converged, iterations = project_paths(field_, q, start, settings)
+            if limits is not None:
+                limits.check("start", start)
+            path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None
         if settings.bound is not None:
             path, bounded = hold_to_support(model, path, settings.bound)
@@ -271,7 +416,9 @@ def projection(model: TangentSpaceModel, q, start=None, *,
                             iterations=iterations, start=start, path=path,
                             support_distance=support,
                             extrapolation=support > settings.support_radius, settings=settings,
-                            bounded=bounded)
+                            bounded=bounded,
+                            at_limit=(limits.at(out).any(-1) if limits is not None
+                                      else torch.zeros_like(converged)))
 
 
 def project(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:

@@ -47,7 +47,7 @@ import torch
 from .._checks import FLOAT_DTYPES, as_float_tensor, check_finite
 from .._ops import row_dot
 from .frames import TangentField, tangent_bases, tangent_frames
-from .geodesic import (bounded_manifold_step, length_step, manifold_error, manifold_step,
+from .steps import (bounded_manifold_step, length_step, manifold_error, manifold_step,
                        path_at_limit, straight_line, support_distance)
 from .trajectory import path_length
 

@@ -43,10 +43,8 @@ from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .frames import TangentField, tangent_frames
-from .geodesic import (_bounded_rows, _pick, bounded_manifold_step, face_frames, length_step,
-                       manifold_step,
-                       neighbours_along, segment_mask, straight_line, support_distance,
-                       waypoint_support)
+from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
+                    neighbours_along, straight_line, support_distance, waypoint_support)
 
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}

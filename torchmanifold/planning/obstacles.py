@@ -21,10 +21,10 @@ paper's 𝒪 = ∅), or when no waypoint moves by more than tol × the mean segm
 Two kinds of obstacles (``obstacle_mode``):
 
 - ``"points"`` (the paper's): obstacle points O in state space, (M, D) for all queries or
-  (B, M, D) per query. Task-space shapes (:class:`Sphere`, :class:`Box`) are turned into such
-  points by sampling the solid (its surface and interior) and mapping every sample onto the
-  manifold with :func:`manifold_ik` (Gauss–Newton on ||task(q) − x||² over tangent moves from the
-  nearest training state, kept on the manifold) — the "no-go patch" M ∩ O.
+  (B, M, D) per query. Task-space shapes (:class:`Sphere`, :class:`Box`, :mod:`.shapes`)
+  become such points by sampling the solid (its surface and interior) and mapping every sample
+  onto the manifold with :func:`manifold_ik` (:mod:`.ik`: Gauss–Newton on ||task(q) − x||² over
+  tangent moves from the nearest training state, kept on the manifold) — the "no-go patch" M ∩ O.
 - ``"fk"`` (beyond the paper): the shapes' signed distance to the robot's points (the task point,
   e.g. the tip, or several link origins) through forward kinematics. The obstacle term is the
   Gauss–Newton move, restricted to the tangent space, that brings the violation
@@ -40,163 +40,20 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
+from typing import Callable
 
 import torch
 
-from .._checks import FLOAT_DTYPES, as_float_tensor, check_finite
+from .._checks import FLOAT_DTYPES, check_finite
 from .._ops import row_dot
-from .frames import TangentField, tangent_bases, tangent_frames
-from .steps import (bounded_manifold_step, length_step, manifold_error, manifold_step,
-                       path_at_limit, straight_line, support_distance)
+from .frames import TangentField, tangent_frames
+from .ik import (ManifoldIKResult, _task_points, link_points,  # noqa: F401  (re-exported)
+                 manifold_ik, task_jacobian)
+from .shapes import Box, Sphere, _as_shapes  # noqa: F401  (re-exported)
+from .steps import bounded_manifold_step, manifold_error, path_at_limit, support_distance
 from .trajectory import path_length
 
 MODES = ("points", "fk")
-
-
-# ---------------------------------------------------------------------------- shapes
-def _tensor(name: str, value, dtype=torch.float64, device=None) -> torch.Tensor:
-    """A shape's numbers as a finite float tensor of the solver's dtype and device."""
-    return check_finite(name, as_float_tensor(name, value, dtype=dtype, device=device).detach())
-
-
-@dataclass(frozen=True, eq=False)
-class Sphere:
-    """A ball in task space (a disc for a 2-D task).
-
-    Attributes:
-        center: (m,) for every query, or (B, m) one per query.
-        radius: a number, or (B,) one per query; > 0.
-    """
-
-    center: object
-    radius: object
-
-    def __post_init__(self):
-        c = _tensor("center", self.center)
-        r = _tensor("radius", self.radius)
-        if c.dim() not in (1, 2) or c.shape[-1] < 1:
-            raise ValueError(f"center: expected shape (m,) or (B, m), got {tuple(c.shape)}")
-        if r.dim() > 1 or not bool((r > 0).all()):
-            raise ValueError(f"radius: expected a positive number or (B,) positive numbers, "
-                             f"got {self.radius!r}")
-
-    @property
-    def dim(self) -> int:
-        """m, the task dimension."""
-        return _tensor("center", self.center).shape[-1]
-
-    def tensors(self, dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
-        """((Bs, m) centres, (Bs,) radii), Bs = 1 or B."""
-        c = _tensor("center", self.center, dtype, device).reshape(-1, self.dim)
-        r = _tensor("radius", self.radius, dtype, device).reshape(-1)
-        return c, r
-
-    def batch(self) -> int:
-        c, r = self.tensors(torch.float64, None)
-        return max(c.shape[0], r.shape[0])
-
-    def signed_distance(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
-        """x: (b, P, m) -> (b, P), negative inside; idx: (b,) the queries of per-query shapes."""
-        c, r = _select(self.tensors(x.dtype, x.device), idx)
-        return (x - c[:, None]).norm(dim=-1) - r[:, None]
-
-    def sample(self, n: int, generator: torch.Generator | None = None,
-               surface_fraction: float = 0.5) -> torch.Tensor:
-        """n points of the solid: a share on the surface, the rest uniform inside.
-
-        Returns:
-            (Bs, n, m) float64.
-        """
-        c, r = self.tensors(torch.float64, None)
-        bs, m = max(c.shape[0], r.shape[0]), self.dim
-        u = torch.randn(bs, n, m, generator=generator, dtype=torch.float64)
-        u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        ns = int(round(surface_fraction * n))
-        rad = torch.rand(bs, n, 1, generator=generator, dtype=torch.float64) ** (1.0 / m)
-        rad[:, :ns] = 1.0
-        return c[:, None] + r[:, None, None] * rad * u
-
-
-@dataclass(frozen=True, eq=False)
-class Box:
-    """An axis-aligned box in task space (a rectangle for a 2-D task).
-
-    Attributes:
-        center: (m,) or (B, m); half_extents: (m,) or (B, m), > 0.
-    """
-
-    center: object
-    half_extents: object
-
-    def __post_init__(self):
-        c = _tensor("center", self.center)
-        h = _tensor("half_extents", self.half_extents)
-        if c.dim() not in (1, 2):
-            raise ValueError(f"center: expected shape (m,) or (B, m), got {tuple(c.shape)}")
-        if h.shape[-1] != c.shape[-1] or h.dim() > 2 or not bool((h > 0).all()):
-            raise ValueError(f"half_extents: expected {c.shape[-1]} positive numbers (or (B, "
-                             f"{c.shape[-1]})) like center, got {self.half_extents!r}")
-
-    @property
-    def dim(self) -> int:
-        return _tensor("center", self.center).shape[-1]
-
-    def tensors(self, dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
-        """((Bs, m) centres, (Bs, m) half extents)."""
-        c = _tensor("center", self.center, dtype, device).reshape(-1, self.dim)
-        h = _tensor("half_extents", self.half_extents, dtype, device).reshape(-1, self.dim)
-        return c, h
-
-    def batch(self) -> int:
-        c, h = self.tensors(torch.float64, None)
-        return max(c.shape[0], h.shape[0])
-
-    def signed_distance(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
-        """x: (b, P, m) -> (b, P), negative inside (exact box distance); idx as for Sphere."""
-        c, h = _select(self.tensors(x.dtype, x.device), idx)
-        q = (x - c[:, None]).abs() - h[:, None]
-        outside = q.clamp_min(0.0).norm(dim=-1)
-        inside = q.amax(-1).clamp_max(0.0)
-        return outside + inside
-
-    def sample(self, n: int, generator: torch.Generator | None = None,
-               surface_fraction: float = 0.5) -> torch.Tensor:
-        """n points of the solid (a share on the faces, face chosen by area). (Bs, n, m)."""
-        c, h = self.tensors(torch.float64, None)
-        bs, m = max(c.shape[0], h.shape[0]), self.dim
-        u = 2.0 * torch.rand(bs, n, m, generator=generator, dtype=torch.float64) - 1.0
-        ns = int(round(surface_fraction * n))
-        if ns:
-            hh = h.expand(bs, m)
-            area = torch.stack([torch.prod(torch.cat([hh[:, :k], hh[:, k + 1:]], 1), 1)
-                                for k in range(m)], 1) if m > 1 else torch.ones(bs, 1,
-                                                                              dtype=torch.float64)
-            face = torch.multinomial(area, ns, replacement=True, generator=generator)  # (Bs, ns)
-            sign = torch.where(torch.rand(bs, ns, generator=generator) < 0.5, -1.0, 1.0)
-            sel = torch.nn.functional.one_hot(face, m).to(torch.bool)
-            u[:, :ns] = torch.where(sel, sign[..., None].to(u), u[:, :ns])
-        return c[:, None] + h[:, None] * u
-
-
-SHAPES = (Sphere, Box)
-
-
-def _select(tensors, idx):
-    """Per-query shape tensors (rows > 1) at the queries idx; shared ones (1 row) as they are."""
-    if idx is None:
-        return tensors
-    return tuple(t[idx] if t.shape[0] > 1 else t for t in tensors)
-
-
-def _as_shapes(obstacles) -> list | None:
-    """A shape or a sequence of shapes as a list; None for anything else."""
-    if isinstance(obstacles, SHAPES):
-        return [obstacles]
-    if isinstance(obstacles, (list, tuple)) and obstacles and all(isinstance(o, SHAPES)
-                                                                  for o in obstacles):
-        return list(obstacles)
-    return None
 
 
 # ---------------------------------------------------------------------------- settings / result
@@ -276,123 +133,6 @@ class ObstacleSettings:
                              f"got {self.rest_length!r}")
         if not (isinstance(self.margin, (int, float)) and self.margin >= 0):
             raise ValueError(f"margin: expected a non-negative number, got {self.margin!r}")
-
-
-# ---------------------------------------------------------------------------- task maps
-def _task_points(task: Callable, q: torch.Tensor) -> torch.Tensor:
-    """task(q) as robot points: (S, D) -> (S, P, m)."""
-    x = task(q)
-    return x[:, None] if x.dim() == 2 else x
-
-
-def task_jacobian(task: Callable, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The task point and its Jacobian by autograd, one backward pass per task coordinate.
-
-    Args:
-        task: (S, D) -> (S, m), differentiable; q: (S, D).
-
-    Returns:
-        ((S, m) task points, (S, m, D) Jacobians).
-    """
-    with torch.enable_grad():
-        q = q.detach().requires_grad_(True)
-        x = task(q)
-        rows = [torch.autograd.grad(x[:, k].sum(), q, retain_graph=k + 1 < x.shape[1])[0]
-                for k in range(x.shape[1])]
-    return x.detach(), torch.stack(rows, 1)
-
-
-def link_points(robot, links: Sequence[str], dims: Sequence[int] | None = None) -> Callable:
-    """A robot-points map for fk mode: the origins of named link frames.
-
-    Args:
-        robot: a :class:`torchmanifold.Robot`; links: link names (see ``robot.link_names``).
-        dims: the task coordinates kept, e.g. (0, 1) for a planar arm; default all three.
-
-    Returns:
-        points(q): (S, D) -> (S, P, m) with P = len(links).
-    """
-    links = list(links)
-    dims = list(dims) if dims is not None else [0, 1, 2]
-
-    def points(q):
-        frames = robot.link_frames(q, links)
-        return torch.stack([frames[n][:, :3, 3][:, dims] for n in links], 1)
-
-    return points
-
-
-# ---------------------------------------------------------------------------- manifold IK
-@dataclass
-class ManifoldIKResult:
-    """q (S, D) on-manifold states; residual (S,) ||task(q) − x||; ok (S,) residual <= tol."""
-
-    q: torch.Tensor
-    residual: torch.Tensor
-    ok: torch.Tensor
-
-
-def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int = 40,
-                tol: float = 1e-6, num_points: int = 4, damping: float = 1e-6) -> ManifoldIKResult:
-    """States on the learnt manifold whose task points reach the targets (fast inverse kinematics).
-
-    From the training state whose task point is nearest each target, the end of a short
-    on-manifold path takes Gauss–Newton steps on ||task(q) − x||² restricted to tangent moves
-    (capped at ℓ), the path's interior is respread and a Gauss–Newton step on err_M pulls the path
-    (end included) back onto the manifold — the path trick of :mod:`.projection`.
-
-    Args:
-        model: a TangentSpaceModel or TangentField; task: (S, D) -> (S, m), differentiable.
-        targets: (S, m) task points.
-        tol: converged when the residual is below tol (task units).
-
-    Returns:
-        :class:`ManifoldIKResult`.
-    """
-    fld = TangentField.of(model, targets)
-    anchors = fld.model.anchors.to(targets)
-    xa = task(anchors)
-    near = torch.cdist(targets, xa).argmin(-1)
-    start = anchors[near]
-    ell = fld.model.mean_edge_length
-    ell = ell if math.isfinite(ell) and ell > 0 else 1.0
-    t = max(3, num_points)
-    path = straight_line(start, start, t)
-    res = torch.full(targets.shape[:1], math.inf, dtype=targets.dtype, device=targets.device)
-    d = fld.d
-    eye = torch.eye(d, dtype=targets.dtype, device=targets.device)
-    idx = torch.arange(len(targets), device=targets.device)
-    work, goal = path, targets
-    for _ in range(max_iter):
-        end = work[:, -1]
-        x, jac = task_jacobian(task, end)
-        r = goal - x
-        res[idx] = r.norm(dim=-1)
-        done = res[idx] <= tol
-        if bool(done.any()):
-            path[idx] = work
-            keep = ~done
-            idx, work, goal, r, jac, end = idx[keep], work[keep], goal[keep], r[keep], jac[keep], end[keep]
-            if idx.numel() == 0:
-                break
-        u = tangent_bases(fld, end)                                      # (S, D, d)
-        a_mat = jac @ u                                                  # (S, m, d)
-        normal = a_mat.transpose(-1, -2) @ a_mat
-        normal = normal + damping * (1 + normal.diagonal(dim1=-2, dim2=-1).mean(-1))[:, None, None] * eye
-        a = torch.linalg.solve(normal, (a_mat.transpose(-1, -2) @ r[..., None]))[..., 0]
-        step = (u @ a[..., None])[..., 0]
-        size = step.norm(dim=-1, keepdim=True)
-        step = step * (ell / size.clamp_min(ell))
-        work = torch.cat([work[:, :-1], (end + step)[:, None]], 1)
-        frames = tangent_frames(fld, work[:, 1:-1])
-        work = torch.cat([work[:, :1], work[:, 1:-1] + length_step(work, frames[..., :d]),
-                          work[:, -1:]], 1)
-        fix = manifold_step(fld, work, tangent_frames(fld, work[:, 1:]))
-        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
-        path[idx] = work
-    q = path[:, -1]
-    res = (task(q) - targets).norm(dim=-1)
-    return ManifoldIKResult(q=q, residual=res, ok=res <= max(tol, 1e3 * tol))
 
 
 def shape_points(model, task: Callable, shapes: list, batch: int, settings: ObstacleSettings,

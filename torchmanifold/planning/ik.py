@@ -1,0 +1,131 @@
+"""Task maps and manifold inverse kinematics: states on the learnt manifold whose task points
+reach given targets (how task-space obstacle samples become state-space obstacle points)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import torch
+
+from .frames import TangentField, tangent_bases, tangent_frames
+from .steps import length_step, manifold_step, straight_line
+
+
+def _task_points(task: Callable, q: torch.Tensor) -> torch.Tensor:
+    """task(q) as robot points: (S, D) -> (S, P, m)."""
+    x = task(q)
+    return x[:, None] if x.dim() == 2 else x
+
+
+def task_jacobian(task: Callable, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The task point and its Jacobian by autograd, one backward pass per task coordinate.
+
+    Args:
+        task: (S, D) -> (S, m), differentiable; q: (S, D).
+
+    Returns:
+        ((S, m) task points, (S, m, D) Jacobians).
+    """
+    with torch.enable_grad():
+        q = q.detach().requires_grad_(True)
+        x = task(q)
+        rows = [torch.autograd.grad(x[:, k].sum(), q, retain_graph=k + 1 < x.shape[1])[0]
+                for k in range(x.shape[1])]
+    return x.detach(), torch.stack(rows, 1)
+
+
+def link_points(robot, links: Sequence[str], dims: Sequence[int] | None = None) -> Callable:
+    """A robot-points map for fk mode: the origins of named link frames.
+
+    Args:
+        robot: a :class:`torchmanifold.Robot`; links: link names (see ``robot.link_names``).
+        dims: the task coordinates kept, e.g. (0, 1) for a planar arm; default all three.
+
+    Returns:
+        points(q): (S, D) -> (S, P, m) with P = len(links).
+    """
+    links = list(links)
+    dims = list(dims) if dims is not None else [0, 1, 2]
+
+    def points(q):
+        frames = robot.link_frames(q, links)
+        return torch.stack([frames[n][:, :3, 3][:, dims] for n in links], 1)
+
+    return points
+
+
+# ---------------------------------------------------------------------------- manifold IK
+@dataclass
+class ManifoldIKResult:
+    """q (S, D) on-manifold states; residual (S,) ||task(q) − x||; ok (S,) residual <= tol."""
+
+    q: torch.Tensor
+    residual: torch.Tensor
+    ok: torch.Tensor
+
+
+def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int = 40,
+                tol: float = 1e-6, num_points: int = 4, damping: float = 1e-6) -> ManifoldIKResult:
+    """States on the learnt manifold whose task points reach the targets (fast inverse kinematics).
+
+    From the training state whose task point is nearest each target, the end of a short
+    on-manifold path takes Gauss–Newton steps on ||task(q) − x||² restricted to tangent moves
+    (capped at ℓ), the path's interior is respread and a Gauss–Newton step on err_M pulls the path
+    (end included) back onto the manifold — the path trick of :mod:`.projection`.
+
+    Args:
+        model: a TangentSpaceModel or TangentField; task: (S, D) -> (S, m), differentiable.
+        targets: (S, m) task points.
+        tol: converged when the residual is below tol (task units).
+
+    Returns:
+        :class:`ManifoldIKResult`.
+    """
+    fld = TangentField.of(model, targets)
+    anchors = fld.model.anchors.to(targets)
+    xa = task(anchors)
+    near = torch.cdist(targets, xa).argmin(-1)
+    start = anchors[near]
+    ell = fld.model.mean_edge_length
+    ell = ell if math.isfinite(ell) and ell > 0 else 1.0
+    t = max(3, num_points)
+    path = straight_line(start, start, t)
+    res = torch.full(targets.shape[:1], math.inf, dtype=targets.dtype, device=targets.device)
+    d = fld.d
+    eye = torch.eye(d, dtype=targets.dtype, device=targets.device)
+    idx = torch.arange(len(targets), device=targets.device)
+    work, goal = path, targets
+    for _ in range(max_iter):
+        end = work[:, -1]
+        x, jac = task_jacobian(task, end)
+        r = goal - x
+        res[idx] = r.norm(dim=-1)
+        done = res[idx] <= tol
+        if bool(done.any()):
+            path[idx] = work
+            keep = ~done
+            idx, work, goal, r, jac, end = idx[keep], work[keep], goal[keep], r[keep], jac[keep], end[keep]
+            if idx.numel() == 0:
+                break
+        u = tangent_bases(fld, end)                                      # (S, D, d)
+        a_mat = jac @ u                                                  # (S, m, d)
+        normal = a_mat.transpose(-1, -2) @ a_mat
+        normal = normal + damping * (1 + normal.diagonal(dim1=-2, dim2=-1).mean(-1))[:, None, None] * eye
+        a = torch.linalg.solve(normal, (a_mat.transpose(-1, -2) @ r[..., None]))[..., 0]
+        step = (u @ a[..., None])[..., 0]
+        size = step.norm(dim=-1, keepdim=True)
+        step = step * (ell / size.clamp_min(ell))
+        work = torch.cat([work[:, :-1], (end + step)[:, None]], 1)
+        frames = tangent_frames(fld, work[:, 1:-1])
+        work = torch.cat([work[:, :1], work[:, 1:-1] + length_step(work, frames[..., :d]),
+                          work[:, -1:]], 1)
+        fix = manifold_step(fld, work, tangent_frames(fld, work[:, 1:]))
+        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
+        path[idx] = work
+    q = path[:, -1]
+    res = (task(q) - targets).norm(dim=-1)
+    return ManifoldIKResult(q=q, residual=res, ok=res <= max(tol, 1e3 * tol))
+
+
+__all__ = ["ManifoldIKResult", "link_points", "manifold_ik", "task_jacobian"]

@@ -11,7 +11,7 @@ Public API (DESIGN §3)::
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
-from .planning import (DemonstrationPlanner, GeodesicResult, GeodesicSettings, ProjectionResult,
+from .planning import (ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult, GeodesicSettings, ProjectionResult,
                        ProjectionSettings, Trajectory, centre_distance, geodesic,
                        manifold_distance, path_length, project, projection, resample_path,
                        time_parameterise)
@@ -25,7 +25,7 @@ from .skills import (DemonstrationSkill, OracleSettings, Skill, SkillData, avail
 __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
-           "neighbourhood_graph", "select_dimension", "GeodesicResult", "GeodesicSettings",
+           "neighbourhood_graph", "select_dimension", "ConstrainedGeodesicResult", "GeodesicResult", "GeodesicSettings",
            "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",

@@ -23,6 +23,7 @@ Everything is batched over queries; the only Python loops are over iterations.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, replace
 
@@ -113,8 +114,40 @@ class GeodesicResult:
         at_limit: (B,) bool, some waypoint lies on a joint limit of the model (every waypoint
             lies within them; all False for a model without limits).
 
-    With ``obstacles`` (Algorithm 2, :mod:`.obstacles`) ``path`` is the constrained path and:
+    The obstacle fields of :class:`ConstrainedGeodesicResult` read as None here.
+    """
 
+    path: torch.Tensor
+    length: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    manifold_error: torch.Tensor
+    support_distance: torch.Tensor
+    extrapolation: torch.Tensor
+    initial: torch.Tensor
+    settings: GeodesicSettings = field(default_factory=GeodesicSettings)
+    at_limit: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.path.shape[0]
+
+    def __getattr__(self, name: str):
+        # callers written before the constrained result type test `res.unconstrained is None`
+        if name in OBSTACLE_FIELDS:
+            return None
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+OBSTACLE_FIELDS = ("unconstrained", "clear", "min_clearance", "endpoint_inside",
+                   "obstacle_iterations", "obstacle_points", "obstacle_mask")
+
+
+@dataclass
+class ConstrainedGeodesicResult(GeodesicResult):
+    """Paths planned around obstacles (Algorithm 2, :mod:`.obstacles`), per query: the fields of
+    :class:`GeodesicResult` for the constrained ``path``, and
+
+    Attributes:
         unconstrained: (B, T, D) the geodesic before the obstacles were taken into account.
         clear: (B,) bool, every interior waypoint clears the obstacles (points: no obstacle
             point within βℓ; fk: every robot point at least ``margin`` outside every shape) and
@@ -129,16 +162,6 @@ class GeodesicResult:
             the ones in use (points mode), else None.
     """
 
-    path: torch.Tensor
-    length: torch.Tensor
-    converged: torch.Tensor
-    iterations: torch.Tensor
-    manifold_error: torch.Tensor
-    support_distance: torch.Tensor
-    extrapolation: torch.Tensor
-    initial: torch.Tensor
-    settings: GeodesicSettings = field(default_factory=GeodesicSettings)
-    at_limit: torch.Tensor | None = None
     unconstrained: torch.Tensor | None = None
     clear: torch.Tensor | None = None
     min_clearance: torch.Tensor | None = None
@@ -146,9 +169,6 @@ class GeodesicResult:
     obstacle_iterations: torch.Tensor | None = None
     obstacle_points: torch.Tensor | None = None
     obstacle_mask: torch.Tensor | None = None
-
-    def __len__(self) -> int:
-        return self.path.shape[0]
 
 
 # ---------------------------------------------------------------------------- phases
@@ -308,7 +328,7 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
 
     Returns:
-        A :class:`GeodesicResult` with ``path`` (B, T, D), ``length``, ``converged``,
+        A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with ``path`` (B, T, D), ``length``, ``converged``,
         ``iterations``, ``manifold_error`` and the ``extrapolation`` flag, per query. A query whose
         start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
 
@@ -366,10 +386,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
                             extrapolation=support > settings.support_radius, initial=initial,
                             settings=settings, at_limit=path_at_limit(limits, path))
     if obstacles is not None:
-        result = _obstacles.apply(problem, model, result, ell, limits)
+        base = {f.name: getattr(result, f.name) for f in dataclasses.fields(GeodesicResult)}
+        result = ConstrainedGeodesicResult(**(base | _obstacles.apply(problem, model, result,
+                                                                      ell, limits)))
     return result
 
 
-__all__ = ["GeodesicResult", "GeodesicSettings", "algorithm1", "block_tridiagonal", "geodesic",
-           "length_step", "manifold_error", "manifold_step", "optimise_path", "segment_residuals",
-           "residual_jacobian", "straight_line", "support_distance"]
+__all__ = ["ConstrainedGeodesicResult", "GeodesicResult", "GeodesicSettings", "OBSTACLE_FIELDS",
+           "algorithm1", "block_tridiagonal", "geodesic", "length_step", "manifold_error",
+           "manifold_step", "optimise_path", "residual_jacobian", "segment_residuals",
+           "straight_line", "support_distance"]

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import torch
@@ -470,10 +470,11 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
             path's dtype, or None.
 
     Returns:
-        A GeodesicResult with the constrained ``path`` and its ``length``, ``manifold_error``,
-        ``support_distance``, ``extrapolation``, and ``unconstrained`` (B, T, D), ``clear`` (B,)
-        bool, ``min_clearance`` (B,), ``endpoint_inside`` (B,) bool, ``obstacle_iterations``
-        (B,), ``obstacle_points`` (B, M, D) or None.
+        The fields of a :class:`~.geodesic.ConstrainedGeodesicResult` that Algorithm 2 sets: the
+        constrained ``path`` and its ``length``, ``manifold_error``, ``support_distance``,
+        ``extrapolation``, ``at_limit``, and ``unconstrained`` (B, T, D), ``clear`` (B,) bool,
+        ``min_clearance`` (B,), ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,),
+        ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
     """
     settings = problem.settings
     path0 = result.path
@@ -513,13 +514,13 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
         warnings.warn(f"obstacles: {int(endpoint_inside.sum())} of {b} queries start or end "
                       f"inside an obstacle; their fixed endpoints cannot be cleared (see "
                       f"result.endpoint_inside)", stacklevel=3)
-    return replace(result, path=path, length=path_length(path), manifold_error=error,
-                   support_distance=support,
-                   extrapolation=support > result.settings.support_radius,
-                   at_limit=path_at_limit(limits, path),
-                   unconstrained=path0, clear=clear, min_clearance=min_clear,
-                   endpoint_inside=endpoint_inside, obstacle_iterations=iters,
-                   obstacle_points=problem.points, obstacle_mask=problem.mask)
+    return dict(path=path, length=path_length(path), manifold_error=error,
+                support_distance=support,
+                extrapolation=support > result.settings.support_radius,
+                at_limit=path_at_limit(limits, path),
+                unconstrained=path0, clear=clear, min_clearance=min_clear,
+                endpoint_inside=endpoint_inside, obstacle_iterations=iters,
+                obstacle_points=problem.points, obstacle_mask=problem.mask)
 
 
 __all__ = ["Box", "ManifoldIKResult", "ObstacleProblem", "ObstacleSettings", "Sphere", "apply",

@@ -35,6 +35,7 @@ from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from . import obstacles as _obstacles
+from .batch import ActiveBatch
 from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
     FaceSegments, _bounded_rows, _clip, _moved, _pick, bounded_manifold_step, face_frames,
@@ -258,7 +259,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     iterations = torch.zeros(b, dtype=torch.long, device=path.device)
     path = path.clone()
     field = TangentField.of(model, path)
-    idx = torch.arange(b, device=path.device)     # the queries still iterating
+    batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
     for _ in range(settings.max_iter):
         limit = None
@@ -283,14 +284,14 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
             work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        iterations[idx] += 1
+        iterations[batch.idx] += 1
         steps = work[:, 1:] - work[:, :-1]
         done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
-        path[idx] = work
+        path[batch.idx] = work
         if bool(done.any()):             # converged queries leave the batch
-            active[idx[done]] = False
-            idx, work = idx[~done], work[~done]
-            if idx.numel() == 0:
+            active[batch.idx[done]] = False
+            (work,) = batch.leave(done, work)
+            if batch.empty:
                 break
     return path, ~active, iterations
 

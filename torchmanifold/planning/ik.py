@@ -8,6 +8,7 @@ from typing import Callable, Sequence
 
 import torch
 
+from .batch import ActiveBatch
 from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import length_step, manifold_step, straight_line
 
@@ -94,19 +95,18 @@ def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int =
     res = torch.full(targets.shape[:1], math.inf, dtype=targets.dtype, device=targets.device)
     d = fld.d
     eye = torch.eye(d, dtype=targets.dtype, device=targets.device)
-    idx = torch.arange(len(targets), device=targets.device)
+    batch = ActiveBatch(len(targets), targets.device)
     work, goal = path, targets
     for _ in range(max_iter):
         end = work[:, -1]
         x, jac = task_jacobian(task, end)
         r = goal - x
-        res[idx] = r.norm(dim=-1)
-        done = res[idx] <= tol
+        res[batch.idx] = r.norm(dim=-1)
+        done = res[batch.idx] <= tol
         if bool(done.any()):
-            path[idx] = work
-            keep = ~done
-            idx, work, goal, r, jac, end = idx[keep], work[keep], goal[keep], r[keep], jac[keep], end[keep]
-            if idx.numel() == 0:
+            path[batch.idx] = work
+            work, goal, r, jac, end = batch.leave(done, work, goal, r, jac, end)
+            if batch.empty:
                 break
         u = tangent_bases(fld, end)                                      # (S, D, d)
         a_mat = jac @ u                                                  # (S, m, d)
@@ -122,7 +122,7 @@ def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int =
                           work[:, -1:]], 1)
         fix = manifold_step(fld, work, tangent_frames(fld, work[:, 1:]))
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
-        path[idx] = work
+        path[batch.idx] = work
     q = path[:, -1]
     res = (task(q) - targets).norm(dim=-1)
     return ManifoldIKResult(q=q, residual=res, ok=res <= max(tol, 1e3 * tol))

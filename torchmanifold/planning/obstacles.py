@@ -46,6 +46,7 @@ import torch
 
 from .._checks import FLOAT_DTYPES, check_finite
 from .._ops import row_dot
+from .batch import ActiveBatch
 from .frames import TangentField, tangent_frames
 from .ik import (ManifoldIKResult, _task_points, link_points,  # noqa: F401  (re-exported)
                  manifold_ik, task_jacobian)
@@ -293,26 +294,26 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
     iterations = torch.zeros(b, dtype=torch.long, device=dev)
     stopped = torch.zeros(b, dtype=torch.bool, device=dev)
     clear = torch.zeros(b, dtype=torch.bool, device=dev)
-    idx = torch.arange(b, device=dev)
+    batch = ActiveBatch(b, dev)
     work = path
     d = field.d
     fixed_rest = settings.rest_length
     for it in range(settings.max_iter + 1):
         inner = work[:, 1:-1]
-        is_clear = (term.clearance(_checked(work), idx) >= 0).all(-1)
-        clear[idx] = is_clear
+        is_clear = (term.clearance(_checked(work), batch.idx) >= 0).all(-1)
+        clear[batch.idx] = is_clear
         if it == settings.max_iter or bool(is_clear.all()):
             break
         if bool(is_clear.any()):          # clear queries leave the batch (the paper's 𝒪 = ∅)
             keep = ~is_clear
-            idx, work = idx[keep], work[keep]
+            (work,) = batch.leave(~keep, work)
             inner = work[:, 1:-1]
         delta = work[:, 1:] - work[:, :-1]
         spacing = row_dot(delta, delta).sqrt().mean(-1)                 # (b,)
         frames = tangent_frames(field, inner)
         bases = frames[..., :d]
         rest = spacing if fixed_rest is None else torch.full_like(spacing, fixed_rest)
-        push = _project(bases, term.force(inner, idx, bases, ell[idx]))
+        push = _project(bases, term.force(inner, batch.idx, bases, ell[batch.idx]))
         if settings.sideways:            # drop the obstacle term's share along the path
             along = _project(bases, work[:, 2:] - work[:, :-2])
             along = along / row_dot(along, along).sqrt().clamp_min(torch.finfo(work.dtype).tiny)[..., None]
@@ -342,13 +343,13 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
                 fix = limits.move(work[:, 1:-1], fix)
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
             total = total + fix
-        iterations[idx] += 1
-        path[idx] = work
+        iterations[batch.idx] += 1
+        path[batch.idx] = work
         small = row_dot(total, total).amax(-1).sqrt() <= settings.tol * spacing
         if bool(small.any()):
-            stopped[idx[small]] = True
-            idx, work = idx[~small], work[~small]
-            if idx.numel() == 0:
+            stopped[batch.idx[small]] = True
+            (work,) = batch.leave(small, work)
+            if batch.empty:
                 break
     return path, clear, stopped, iterations
 

@@ -42,6 +42,7 @@ from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
+from .batch import ActiveBatch
 from .frames import TangentField, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
@@ -194,7 +195,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     path = straight_line(start, start, t)                # every waypoint at the start
     converged = torch.zeros(b, dtype=torch.bool, device=target.device)
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
-    idx = torch.arange(b, device=target.device)
+    batch = ActiveBatch(b, target.device)
     work, goal, tol_w = path, target, tol * scale
     stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
     for _ in range(settings.max_iter):
@@ -244,14 +245,13 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         if rows is not None and bool(rows.any()):
             back = (limits.side(work) == side0) & (side0 != 0)
             stuck = (stuck | released) & back
-        iterations[idx] += 1
-        path[idx] = work
+        iterations[batch.idx] += 1
+        path[batch.idx] = work
         done = moved <= tol_w
         if bool(done.any()):             # converged queries leave the batch
-            converged[idx[done]] = True
-            idx, work, goal, tol_w = idx[~done], work[~done], goal[~done], tol_w[~done]
-            stuck = stuck[~done]
-            if idx.numel() == 0:
+            converged[batch.idx[done]] = True
+            work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
+            if batch.empty:
                 break
     return path, converged, iterations
 

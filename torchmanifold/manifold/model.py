@@ -16,6 +16,24 @@ FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 
 
+def theta_rows(theta: torch.Tensor) -> torch.Tensor:
+    """Θ (D, d, K) as the (K, D d) matrix that maps features to H: :func:`tangent_of_features`."""
+    dim, d, k = theta.shape
+    return theta.permute(2, 0, 1).reshape(k, dim * d)
+
+
+def tangent_of_features(f: torch.Tensor, rows: torch.Tensor, dim: int, d: int) -> torch.Tensor:
+    """H_θ from RBF features, the model's one formula: H[b, a, j] = Σ_k Θ[a, j, k] f[b, k].
+
+    Args:
+        f: (S, K) features; rows: (K, D d) :func:`theta_rows` of Θ; dim, d: D and d.
+
+    Returns:
+        (S, D, d).
+    """
+    return (f @ rows).reshape(-1, dim, d)
+
+
 class CheckpointError(ValueError):
     """A checkpoint file that cannot be read or is not a compatible TangentSpaceModel."""
 
@@ -137,7 +155,7 @@ class TangentSpaceModel(nn.Module):
         Returns:
             (B, D, d) tangent basis, in x's dtype.
         """
-        return torch.einsum("kaj,bj->bka", self.theta.to(x), self.features(x))
+        return tangent_of_features(self.features(x), theta_rows(self.theta.to(x)), self.dim, self.d)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Tangent basis H_θ(x).

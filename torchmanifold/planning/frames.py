@@ -9,15 +9,16 @@ from __future__ import annotations
 import torch
 
 from .._ops import row_dot
-from ..manifold.model import TangentSpaceModel
+from ..manifold.model import TangentSpaceModel, tangent_of_features, theta_rows
 from ..manifold.rbf import rbf_features
 
 
 class TangentField:
     """H_θ of a model with its tensors cast once to the solver's dtype and device.
 
-    The solvers evaluate H_θ tens of times per query; this keeps the casts out of the loop and
-    forms H from the features with one matmul.
+    The solvers evaluate H_θ tens of times per query; this keeps the casts out of the loop. The
+    maths is the model's own (:func:`~torchmanifold.manifold.rbf.rbf_features` and
+    :func:`~torchmanifold.manifold.model.tangent_of_features`), so a field and its model agree.
 
     Args:
         model: the fitted model; dtype, device: those of the solver's states.
@@ -28,7 +29,7 @@ class TangentField:
         self.dim, self.d, self.num_kernels = theta.shape
         self.model = model
         self.theta = theta
-        self.theta_rows = theta.permute(2, 0, 1).reshape(self.num_kernels, -1)   # (K, D d)
+        self.theta_rows = theta_rows(theta)                                     # (K, D d)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
         self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
 
@@ -48,7 +49,7 @@ class TangentField:
 
     def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
         """H from features. f: (S, K) -> (S, D, d)."""
-        return (f @ self.theta_rows).reshape(-1, self.dim, self.d)
+        return tangent_of_features(f, self.theta_rows, self.dim, self.d)
 
     def tangent(self, x: torch.Tensor) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d)."""

@@ -11,10 +11,10 @@ Public API (DESIGN §3)::
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
-from .planning import (ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult, GeodesicSettings, ProjectionResult,
-                       ProjectionSettings, Trajectory, centre_distance, geodesic,
-                       manifold_distance, path_length, project, projection, resample_path,
-                       time_parameterise)
+from .planning import (ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult,
+                       GeodesicSettings, ProjectionResult, ProjectionSettings, Trajectory,
+                       centre_distance, geodesic, manifold_distance, path_length, project,
+                       projection, resample_path, time_parameterise)
 from .baselines import QuinticController, QuinticSettings, quintic
 from .control import (ControllerSettings, ManifoldController, Perturbation, RolloutResult,
                       RolloutSettings, rollout)
@@ -25,7 +25,8 @@ from .skills import (DemonstrationSkill, OracleSettings, Skill, SkillData, avail
 __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
-           "neighbourhood_graph", "select_dimension", "ConstrainedGeodesicResult", "GeodesicResult", "GeodesicSettings",
+           "neighbourhood_graph", "select_dimension", "ConstrainedGeodesicResult",
+           "GeodesicResult", "GeodesicSettings",
            "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",

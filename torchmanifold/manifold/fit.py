@@ -327,6 +327,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         raise ValueError(f"lam: expected a positive number, got {lam!r}")
     started = time.perf_counter()
     data_states, graph = prepare_graph(data, neighbours=neighbours, space=space, radius=radius)
+    lower, upper = data_limits(data, lower, upper, data_states)     # checked before the fit
     meta = dict(meta or {})
     check_sizes(data_states.shape[0], data_states.shape[1], 1 if d == "auto" else d, num_kernels)
     # the fit runs in float64 whatever the data's dtype: in float32 the smoothness matrix (a
@@ -359,7 +360,6 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                        "space": space},
                 settings=asdict(settings), fit=asdict(history))
     dtype = data_states.dtype
-    lower, upper = data_limits(data, lower, upper, data_states)
     return TangentSpaceModel(centres.to(dtype), sigma.to(dtype), d, data_states,
                              theta=theta[history.best].to(dtype),
                              mean_edge_length=graph.mean_length, meta=meta, lower=lower, upper=upper)

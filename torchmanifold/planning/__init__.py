@@ -5,7 +5,7 @@ from .projection import (ProjectionResult, ProjectionSettings, centre_distance, 
                          project, projection)
 from .trajectory import Trajectory, path_length, resample_path, time_parameterise
 
-__all__ = ["ConstrainedGeodesicResult", "DemonstrationPlanner", "Generation", "GenerationSettings", "GeodesicResult",
-           "GeodesicSettings", "geodesic", "ProjectionResult", "ProjectionSettings",
-           "centre_distance", "manifold_distance", "project", "projection", "Trajectory",
-           "path_length", "resample_path", "time_parameterise"]
+__all__ = ["ConstrainedGeodesicResult", "DemonstrationPlanner", "Generation", "GenerationSettings",
+           "GeodesicResult", "GeodesicSettings", "geodesic", "ProjectionResult",
+           "ProjectionSettings", "centre_distance", "manifold_distance", "project", "projection",
+           "Trajectory", "path_length", "resample_path", "time_parameterise"]

@@ -329,9 +329,9 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
 
     Returns:
-        A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with ``path`` (B, T, D), ``length``, ``converged``,
-        ``iterations``, ``manifold_error`` and the ``extrapolation`` flag, per query. A query whose
-        start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
+        A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with
+        ``path`` (B, T, D), ``length``, ``converged``, ``iterations``, ``manifold_error``, the
+        ``extrapolation`` and ``at_limit`` flags, per query. A query whose start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
 
     With joint limits on the model (``model.lower``/``model.upper``) every waypoint of the
     initial and the optimised path stays within them (:func:`optimise_path`), and

@@ -14,7 +14,8 @@ measured:
 - projection of ``states`` training states plus N(0, noise²) joint noise (as
   :mod:`.projection_accuracy`): ``proj_outside`` projected states outside the limits,
   ``proj_at_limit`` flagged at a limit, ``idempotence`` the largest move when the projections
-  are projected again (rad), ``rmse_vs_oracle`` against the oracle's optimum for each
+  are projected again (rad; ``idempotence_converged`` over those that converged both times),
+  ``rmse_vs_oracle`` against the oracle's optimum for each
   projection's task point (scored: oracle solved, not extrapolation, task point inside the
   data's task box);
 - geodesics between ``queries`` pairs of training states (T = 20, both initialisations):
@@ -129,6 +130,9 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
            "proj_at_limit": int(proj.at_limit.sum()) if proj.at_limit is not None else 0,
            "proj_converged": float(proj.converged.double().mean()),
            "idempotence": float((again.q - proj.q).abs().max()),
+           # over the projections that converged, both times (the others are flagged)
+           "idempotence_converged": float((again.q - proj.q)[proj.converged & again.converged]
+                                          .abs().max()),
            "proj_time_s": timer.seconds}
     if oracle:
         (row["rmse_vs_oracle"], row["scored"], row["median_error"],
@@ -167,7 +171,8 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
 
 
 COLUMNS = ["skill", "bounded", "train_points", "at_limit_fraction", "proj_outside",
-           "proj_max_violation", "proj_at_limit", "idempotence", "rmse_vs_oracle",
+           "proj_max_violation", "proj_at_limit", "idempotence", "idempotence_converged",
+           "rmse_vs_oracle",
            "median_error", "max_error", "scored",
            "geo_outside", "geo_straight_outside", "geo_at_limit", "geo_rmse_vs_oracle",
            "obs_points_outside", "obs_fk_outside"]
@@ -189,7 +194,8 @@ def main(quick: bool = False, out=None, log=print) -> list[dict]:
                f"with limits: {wide['proj_outside']} projections, {wide['geo_outside']} + "
                f"{wide['geo_straight_outside']} geodesic waypoints, {wide['obs_points_outside']} + "
                f"{wide['obs_fk_outside']} obstacle-path waypoints outside the limits; "
-               f"idempotence {wide['idempotence']:.2e} rad",
+               f"idempotence {wide['idempotence']:.2e} rad ({wide['idempotence_converged']:.2e} "
+               f"over the projections that converged)",
                f"projection RMSE vs oracle: {wide['rmse_vs_oracle']:.4g} (limits active) / "
                f"{far['rmse_vs_oracle']:.4g} (off the limits) = {ratio:.2f}; median "
                f"{wide['median_error']:.3g} / {far['median_error']:.3g} = {median_ratio:.2f}"]

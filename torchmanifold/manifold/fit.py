@@ -28,6 +28,7 @@ from .model import TangentSpaceModel
 from .objective import build_problem
 from .problem import (INITS, FitHistory, FitProblem, FitSettings, check_sizes, initial_theta,
                       prepare_graph, states_of)
+from .limits import data_limits
 from .rbf import init_features
 from .solvers import SOLVERS, get_solver, register_solver
 
@@ -112,7 +113,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                  tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
                  graph: NeighbourGraph | None = None, trainer=None,
                  trainer_kwargs: dict | None = None, module=None,
-                 meta: dict | None = None) -> TangentSpaceModel:
+                 meta: dict | None = None, lower=None, upper=None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 
     Args:
@@ -141,6 +142,9 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         module: with a trainer, a factory ``module(problem, theta0, settings)`` of the
             LightningModule (default :class:`lightning.ManifoldFitModule`).
         meta: metadata stored in the model (robot, skill, ...).
+        lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
+            when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)
+            says when training states lie at a limit.
 
     Returns:
         The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit itself always runs in
@@ -150,11 +154,14 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     """
     get_solver(solver)                           # an unknown name fails before any work
     started = time.perf_counter()
+    # limits checked before the fit; they reach the model through model_kwargs
+    lower, upper = data_limits(data, lower, upper, states_of(data)[0])
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                            max_iter=max_iter, tol=tol, solver=solver, seed=seed, init=init,
                            neighbours=neighbours, space=space, radius=radius,
                            batch_size=batch_size, lr=lr)
-    problem = prepare_fit(data, settings, graph=graph)
+    problem = prepare_fit(data, settings, graph=graph,
+                          model_kwargs={"lower": lower, "upper": upper})
     theta, history, settings = run_solver(problem, trainer=trainer, trainer_kwargs=trainer_kwargs,
                                           module=module)
     history.seconds = time.perf_counter() - started

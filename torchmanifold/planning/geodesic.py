@@ -23,15 +23,25 @@ Everything is batched over queries; the only Python loops are over iterations.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, replace
 
 import torch
 
 from .._checks import check_states
-from .._ops import matvec, nearest, rmatvec, row_dot
+from .._linalg import block_tridiagonal, solve_block_tridiagonal  # noqa: F401  (re-exported)
+from .._ops import matvec, rmatvec, row_dot
+from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
+from . import obstacles as _obstacles
+from .batch import ActiveBatch
+from .frames import TangentField, tangent_bases, tangent_frames
+from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
+    FaceSegments, _bounded_rows, _clip, _moved, _pick, bounded_manifold_step, face_frames,
+    length_step, manifold_error, manifold_step, neighbours_along, path_at_limit,
+    residual_jacobian, segment_mask, segment_residuals, straight_line, support_distance,
+    waypoint_support)
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")
@@ -102,9 +112,43 @@ class GeodesicResult:
             data's support, where the model is not to be trusted.
         initial: (B, T, D) the initial path (Algorithm 1 or the straight line).
         settings: the settings used.
+        at_limit: (B,) bool, some waypoint lies on a joint limit of the model (every waypoint
+            lies within them; all False for a model without limits).
 
-    With ``obstacles`` (Algorithm 2, :mod:`.obstacles`) ``path`` is the constrained path and:
+    The obstacle fields of :class:`ConstrainedGeodesicResult` read as None here.
+    """
 
+    path: torch.Tensor
+    length: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    manifold_error: torch.Tensor
+    support_distance: torch.Tensor
+    extrapolation: torch.Tensor
+    initial: torch.Tensor
+    settings: GeodesicSettings = field(default_factory=GeodesicSettings)
+    at_limit: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.path.shape[0]
+
+    def __getattr__(self, name: str):
+        # callers written before the constrained result type test `res.unconstrained is None`
+        if name in OBSTACLE_FIELDS:
+            return None
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+OBSTACLE_FIELDS = ("unconstrained", "clear", "min_clearance", "endpoint_inside",
+                   "obstacle_iterations", "obstacle_points", "obstacle_mask")
+
+
+@dataclass
+class ConstrainedGeodesicResult(GeodesicResult):
+    """Paths planned around obstacles (Algorithm 2, :mod:`.obstacles`), per query: the fields of
+    :class:`GeodesicResult` for the constrained ``path``, and
+
+    Attributes:
         unconstrained: (B, T, D) the geodesic before the obstacles were taken into account.
         clear: (B,) bool, every interior waypoint clears the obstacles (points: no obstacle
             point within βℓ; fk: every robot point at least ``margin`` outside every shape) and
@@ -119,15 +163,6 @@ class GeodesicResult:
             the ones in use (points mode), else None.
     """
 
-    path: torch.Tensor
-    length: torch.Tensor
-    converged: torch.Tensor
-    iterations: torch.Tensor
-    manifold_error: torch.Tensor
-    support_distance: torch.Tensor
-    extrapolation: torch.Tensor
-    initial: torch.Tensor
-    settings: GeodesicSettings = field(default_factory=GeodesicSettings)
     unconstrained: torch.Tensor | None = None
     clear: torch.Tensor | None = None
     min_clearance: torch.Tensor | None = None
@@ -136,322 +171,20 @@ class GeodesicResult:
     obstacle_points: torch.Tensor | None = None
     obstacle_mask: torch.Tensor | None = None
 
-    def __len__(self) -> int:
-        return self.path.shape[0]
-
-
-# ---------------------------------------------------------------------------- linear algebra
-def block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
-    """A dense symmetric block-tridiagonal matrix, its blocks written through strided views.
-
-    Args:
-        diag: (B, n, k, k) diagonal blocks; upper: (B, n−1, k, k) blocks (i, i+1).
-
-    Returns:
-        (B, n k, n k) with blocks (i+1, i) = upper_iᵀ.
-    """
-    b, n, k, _ = diag.shape
-    nk = n * k
-    m = diag.new_zeros(b, nk, nk)
-    strides = (nk * nk, k * (nk + 1), nk, 1)        # block i starts at element (i k, i k)
-    m.as_strided((b, n, k, k), strides).copy_(diag)
-    if n > 1:
-        m.as_strided((b, n - 1, k, k), strides, k).copy_(upper)
-        m.as_strided((b, n - 1, k, k), strides, k * nk).copy_(upper.transpose(-1, -2))
-    return m
-
-
-BLOCK_ELIMINATION_BATCH = 64   # from this many systems on, eliminate block by block
-
-
-def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor,
-                            ridge: float = 0.0, method: str = "auto") -> torch.Tensor:
-    """Solve symmetric positive (semi)definite block-tridiagonal systems, one per batch entry.
-
-    ``"dense"``: a Cholesky factorisation of the assembled matrix — a handful of operations,
-    the fastest for a few systems, but LAPACK factorises one system at a time, which dominates
-    for thousands. ``"blocks"``: block elimination (the block Thomas algorithm), each step a few
-    batched operations on the (B, k, k) blocks of all systems at once, with the k × k inverses by
-    Gauss–Jordan as batched vector operations — a loop over the n blocks instead of over B
-    systems. ``"auto"`` picks by batch size.
-
-    Args:
-        diag: (B, n, k, k); upper: (B, n−1, k, k); rhs: (B, n, k).
-        ridge: added to the diagonal, relative to its mean (a Levenberg–Marquardt damping).
-        method: ``"auto"``, ``"dense"`` or ``"blocks"``.
-
-    Returns:
-        (B, n, k); zeros for a system that is not positive definite (or not finite).
-    """
-    b, n, k, _ = diag.shape
-    if ridge > 0:
-        scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(torch.finfo(diag.dtype).tiny)
-        eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
-        diag = diag + (ridge * scale)[:, None, None, None] * eye
-    if method == "auto":
-        method = "dense" if b < BLOCK_ELIMINATION_BATCH else "blocks"
-    if method == "blocks":
-        x, ok = _block_thomas(diag, upper, rhs)
-        ok = ok & torch.isfinite(x).flatten(1).all(-1)
-        return torch.where(ok[:, None, None], x, torch.zeros_like(x))
-    if method != "dense":
-        raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
-    chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
-    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
-    return x * (info == 0)[:, None, None].to(x.dtype)
-
-
-def _small_inverse(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Inverses of symmetric (B, k, k) matrices by Gauss–Jordan without pivoting (stable for
-    positive definite ones), k steps of batched vector operations; closed forms for k <= 2.
-
-    Returns:
-        ((B, k, k) inverses, (B,) bool: every pivot was positive, i.e. a was positive definite).
-    """
-    k = a.shape[-1]
-    if k == 1:
-        return 1.0 / a, a[:, 0, 0] > 0
-    if k == 2:
-        p, q, r = a[:, 0, 0], a[:, 0, 1], a[:, 1, 1]
-        det = p * r - q * q
-        inv = torch.stack([torch.stack([r, -q], -1), torch.stack([-q, p], -1)], -2) / det[:, None, None]
-        return inv, (p > 0) & (det > 0)
-    eye = torch.eye(k, dtype=a.dtype, device=a.device).expand_as(a)
-    aug = torch.cat([a, eye], -1)                                       # (B, k, 2k)
-    ok = torch.ones(a.shape[0], dtype=torch.bool, device=a.device)
-    for p in range(k):
-        pivot = aug[:, p, p:p + 1]
-        ok = ok & (pivot[:, 0] > 0)
-        row = aug[:, p] / pivot                                         # (B, 2k)
-        aug = aug - aug[:, :, p:p + 1] * row[:, None, :]
-        aug[:, p] = row
-    return aug[..., k:], ok
-
-
-def _block_thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
-    """Block Thomas elimination for :func:`solve_block_tridiagonal`: S_0 = D_0,
-    S_i = D_i − U_{i−1}ᵀ S_{i−1}⁻¹ U_{i−1}, then back substitution.
-
-    Returns:
-        ((B, n, k) solutions, (B,) bool: every S_i was positive definite).
-    """
-    n = diag.shape[1]
-    inverses, ys = [], []
-    inv, ok = _small_inverse(diag[:, 0])
-    y = rhs[:, 0]
-    inverses.append(inv)
-    ys.append(y)
-    for i in range(1, n):
-        c = upper[:, i - 1]
-        w = inv @ c                                                      # S⁻¹ U
-        inv, ok_i = _small_inverse(diag[:, i] - c.transpose(-1, -2) @ w)
-        ok = ok & ok_i
-        y = rhs[:, i] - rmatvec(w, y)
-        inverses.append(inv)
-        ys.append(y)
-    xs = [matvec(inverses[-1], ys[-1])]
-    for i in range(n - 2, -1, -1):
-        xs.append(matvec(inverses[i], ys[i] - matvec(upper[:, i], xs[-1])))
-    return torch.stack(xs[::-1], 1), ok
-
-
-def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
-    """The tangential moves of the interior waypoints that minimise err_length exactly.
-
-    min_a Σ_s ||Δ_s + U_{s+1} a_{s+1} − U_s a_s||² (U of the endpoints = 0) is a quadratic with
-    the block-tridiagonal Hessian 2·[2I on the diagonal, −U_iᵀU_{i+1} beside it], positive
-    definite like a discrete Laplacian with fixed ends.
-
-    Args:
-        path: (B, T, D), T >= 3; bases: (B, T−2, D, d) orthonormal tangent bases U_i at the
-            interior waypoints.
-
-    Returns:
-        (B, T−2, D) moves U_i a_i.
-    """
-    b, n, d = path.shape[0], path.shape[1] - 2, bases.shape[-1]
-    u = bases
-    delta = path[:, 1:] - path[:, :-1]                                   # (B, T−1, D)
-    rhs = rmatvec(u, delta[:, 1:] - delta[:, :-1])                       # (B, n, d)
-    eye = torch.eye(d, dtype=path.dtype, device=path.device)
-    diag = (2.0 * eye).expand(b, n, d, d)
-    upper = -(u[:, :-1].transpose(-1, -2) @ u[:, 1:])
-    return matvec(u, solve_block_tridiagonal(diag, upper, rhs))
-
-
-def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """R x = z by back substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
-    d = r.shape[-1]
-    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
-    x: list = [None] * d
-    for i in reversed(range(d)):
-        acc = z[..., i]
-        for k in range(i + 1, d):
-            acc = acc - rr[..., i, k] * x[k]
-        x[i] = acc / rr[..., i, i]
-    return torch.stack(x, -1)
-
-
-def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Rᵀ y = z by forward substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
-    d = r.shape[-1]
-    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
-    y: list = [None] * d
-    for i in range(d):
-        acc = z[..., i]
-        for k in range(i):
-            acc = acc - rr[..., k, i] * y[k]
-        y[i] = acc / rr[..., i, i]
-    return torch.stack(y, -1)
-
-
-@dataclass
-class _Segments:
-    """err_M's pieces for every segment s of a batch of paths, flattened to S = B(T−1) rows.
-
-    delta (S, D) segment Δ_s; mids (S, D) midpoints; f (S, K) features; u (S, D, d) orthonormal
-    tangent basis and r_tri (S, d, d) with H = U R; eps (S, d) with H ε = PΔ; resid (S, D)
-    r_s = (I − P)Δ_s.
-    """
-
-    delta: torch.Tensor
-    mids: torch.Tensor
-    f: torch.Tensor
-    u: torch.Tensor
-    r_tri: torch.Tensor
-    eps: torch.Tensor
-    resid: torch.Tensor
-
-
-def _segments(field: TangentField, path: torch.Tensor) -> _Segments:
-    dim = path.shape[-1]
-    delta = (path[:, 1:] - path[:, :-1]).reshape(-1, dim)
-    mids = (0.5 * (path[:, 1:] + path[:, :-1])).reshape(-1, dim)
-    f = field.features(mids)
-    h = field.tangent_of_features(f)                                     # (S, D, d)
-    u = orthonormalise(h)
-    r_tri = u.transpose(-1, -2) @ h                                      # (S, d, d) upper
-    coef = rmatvec(u, delta)                                             # UᵀΔ
-    resid = delta - matvec(u, coef)
-    return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
-
-
-def segment_residuals(model, path: torch.Tensor) -> torch.Tensor:
-    """The part of each segment outside the tangent space at its midpoint (err_M's residuals).
-
-    Args:
-        path: (B, T, D).
-
-    Returns:
-        (B, T−1, D) residuals r_s = (I − P(q̄_s))Δ_s, Δ_s = q_{s+1} − q_s, q̄_s its midpoint.
-    """
-    seg = _segments(TangentField.of(model, path), path)
-    return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
-
-
-def manifold_error(model, path: torch.Tensor) -> torch.Tensor:
-    """The share of a path's segments off the learnt tangent spaces:
-    sqrt(Σ ||(I − P(q̄))Δ||² / Σ ||Δ||²) over its segments; 0 for a path of one point.
-    (B, T, D) -> (B,)."""
-    r = segment_residuals(model, path)
-    seg2 = (path[:, 1:] - path[:, :-1]).pow(2).sum((1, 2))
-    return torch.where(seg2 > 0, (r.pow(2).sum((1, 2)) / seg2.clamp_min(
-        torch.finfo(path.dtype).tiny)).sqrt(), torch.zeros_like(seg2))
-
-
-def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor):
-    """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
-
-    Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
-    moves Δ by +v and the midpoint by v/2:
-
-        ∂r_s/∂b_before = −N_s V − ½ dP[V]Δ_s,   ∂r_s/∂b_after = N_s V − ½ dP[V]Δ_s,
-
-    with N = I − P and the turn of the projection as the midpoint moves by w, in closed form:
-    H = U R, P = H G⁻¹Hᵀ, dH[w] = Σ_k Θ_k ∂f_k/∂q̄·w with ∂f_k/∂q̄ = −f_k (q̄ − μ_k)/σ², and
-
-        dP[w]Δ = N dH[w] ε + U R⁻ᵀ dH[w]ᵀ r      (ε: H ε = PΔ; r = NΔ).
-
-    The turn matters: with the projectors held fixed the Gauss–Newton step can raise err_M on a
-    curved manifold. Both blocks are computed together, σ = −1 (before) and +1 (after):
-    σN(V − ½σ dH ε) − ½ U R⁻ᵀ dHᵀ r.
-
-    Args:
-        path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the moving waypoints: the
-            n = T−2 interior ones, or n = T−1 when the last waypoint moves too (a free end).
-
-    Returns:
-        ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
-        (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks of fixed waypoints are 0.
-    """
-    field = TangentField.of(model, path)
-    b, t, dim = path.shape
-    c = v.shape[-1]
-    seg = _segments(field, path)
-    s_rows = seg.delta.shape[0]
-    zero = v.new_zeros(b, 1, dim, c)
-    moving = torch.cat([zero, v] + ([zero] if v.shape[1] == t - 2 else []), 1)   # (B, T, D, c)
-    rows = torch.cat([moving[:, :-1].reshape(-1, dim, c),              # waypoint s of segment s
-                      moving[:, 1:].reshape(-1, dim, c)],               # waypoint s+1
-                     -1).transpose(1, 2)                                 # (S, 2c, D)
-    sigma = torch.cat([rows.new_full((c,), -1.0), rows.new_ones(c)])[None, :, None]
-    # dH along each direction w (the midpoint moves by w)
-    along = matvec(rows, seg.mids)                                       # (S, 2c) q̄·w
-    proj = along[:, :, None] - rows @ field.centres.T                    # (S, 2c, K) (q̄ − μ)·w
-    coef = -seg.f[:, None, :] * proj / (field.sigma * field.sigma)
-    dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
-        s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
-    u = seg.u[:, None]                                                   # (S, 1, D, d)
-    y = rows - 0.5 * sigma * matvec(dh, seg.eps[:, None, :])             # V − ½σ dH ε
-    half_turn = 0.5 * _solve_upper_transposed(seg.r_tri, rmatvec(dh, seg.resid[:, None, :]))
-    blocks = sigma * y - matvec(u, sigma * rmatvec(u, y) + half_turn)    # (S, 2c, D)
-    shape = (b, t - 1, c, dim)
-    before = blocks[:, :c].reshape(shape).transpose(-1, -2)
-    after = blocks[:, c:].reshape(shape).transpose(-1, -2)
-    return seg.resid.reshape(b, t - 1, dim), before, after
-
-
-def manifold_step(model, path: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-    """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the moving waypoints.
-
-    r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
-    equations are block tridiagonal: C_{j}ᵀC_{j} + A_{j+1}ᵀA_{j+1} on the diagonal (segment j
-    ends at moving waypoint j, segment j+1 starts there), A_{j+1}ᵀC_{j+1} beside it, right-hand
-    side −(C_jᵀr_j + A_{j+1}ᵀr_{j+1}).
-
-    Args:
-        path: (B, T, D), T >= 3; frames: (B, n, D, D) at the moving waypoints: the n = T−2
-            interior ones, or n = T−1 with the last waypoint free (projection).
-
-    Returns:
-        (B, n, D) moves V_i b_i.
-    """
-    d = model.d
-    b, n = path.shape[0], frames.shape[1]
-    v = frames[..., d:]                                                  # (B, n, D, c)
-    r, before, after = residual_jacobian(model, path, v)
-    if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
-        before = torch.cat([before, before.new_zeros(b, 1, *before.shape[2:])], 1)
-        r_next = torch.cat([r, r.new_zeros(b, 1, r.shape[-1])], 1)
-    else:
-        r_next = r
-    a_next, c_here = before[:, 1:n + 1], after[:, :n]                    # (B, n, D, c) each
-    diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
-    upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:n]
-    rhs = -(rmatvec(c_here, r[:, :n]) + rmatvec(a_next, r_next[:, 1:n + 1]))   # (B, n, c)
-    step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
-    return matvec(v, step)
-
 
 # ---------------------------------------------------------------------------- phases
 def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
-               num_points: int, max_steps: int) -> torch.Tensor:
+               num_points: int, max_steps: int, limits: JointLimits | None = None
+               ) -> torch.Tensor:
     """The initial path of Algorithm 1, batched.
 
     Both ends take geodesic steps towards each other — ℓ times the direction to the other end
     projected onto the tangent space (at most a third of the gap, so they never cross) — until
     they are within ℓ, stop getting closer, or max_steps is reached; the two grown halves are
-    joined and resampled to T waypoints by arc length. (The paper's recursion grows each half
+    joined and resampled to T waypoints by arc length. With joint limits every step is a box
+    step (:meth:`JointLimits.step`) and an end on a bound grows along the face (the tangent
+    space with the bound coordinates held, :func:`face_frames`), so the grown ends, and the
+    resampled path between them, stay within the limits. (The paper's recursion grows each half
     towards the midpoint of the gap; the midpoint lies on the segment joining the two ends, so the
     projected step directions are the same.)
 
@@ -474,36 +207,31 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
             break
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
-        u = tangent_bases(field, torch.stack([left, right], 1))              # (B, 2, D, d)
+        ends = torch.stack([left, right], 1)
+        if limits is not None and bool(limits.at(ends).any()):
+            # an end on a bound grows along the face: the learnt field continues past the bound,
+            # and the set of optima runs along it
+            u = face_frames(field, limits, ends)[0][..., :field.d]
+        else:
+            u = tangent_bases(field, ends)                               # (B, 2, D, d)
         dirs = torch.stack([unit, -unit], 1)
         steps = matvec(u, rmatvec(u, dirs))                              # (B, 2, D)
         size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
         steps = steps * (size * active)[:, None, None]
-        left, right = left + steps[:, 0], right + steps[:, 1]
+        if limits is None:
+            left, right = left + steps[:, 0], right + steps[:, 1]
+        else:
+            steps = limits.move(torch.stack([left, right], 1), steps)
+            left, right = left + steps[:, 0], right + steps[:, 1]
         lefts.append(left)
         rights.append(right)
     polyline = torch.cat([torch.stack(lefts, 1), torch.stack(rights[::-1], 1)], 1)
     return resample_path(polyline, num_points)
 
 
-def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> torch.Tensor:
-    """(B, D), (B, D) -> (B, T, D) evenly spaced points on the segment."""
-    frac = torch.linspace(0.0, 1.0, num_points, dtype=start.dtype, device=start.device)
-    path = start[:, None] + frac[None, :, None] * (goal - start)[:, None]
-    path[:, -1] = goal
-    return path
-
-
-def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:
-    """Scale each waypoint's move (B, n, D) to at most limit (B,) (None: unchanged)."""
-    if limit is None:
-        return move
-    size = row_dot(move, move).sqrt().clamp_min(torch.finfo(move.dtype).tiny)
-    return move * (limit[:, None] / size).clamp(max=1.0)[..., None]
-
-
 def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
-                  trust: float | None = None, length_steps: bool = True
+                  trust: float | None = None, length_steps: bool = True,
+                  limits: JointLimits | None = None
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The two-step optimisation of §IV-A4 from an initial path; endpoints stay fixed.
 
@@ -516,6 +244,11 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             waypoints along it across the tube (:mod:`.demonstration`'s graph paths).
         length_steps: take the err_length steps (False: only the err_M steps, which move the
             path onto the learnt tangent spaces without shortening it).
+        limits: optional joint limits (the path must start inside them): every move is a box
+            step, the length step of a waypoint on a bound runs along the face its descent
+            presses on and the err_M step holds its bound coordinates (:func:`face_frames`),
+            and segments along a face are measured against the face's tangent space. Queries
+            with no waypoint on a bound take exactly the unbounded steps.
 
     Returns:
         ((B, T, D) paths, (B,) converged, (B,) iterations).
@@ -526,7 +259,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     iterations = torch.zeros(b, dtype=torch.long, device=path.device)
     path = path.clone()
     field = TangentField.of(model, path)
-    idx = torch.arange(b, device=path.device)     # the queries still iterating
+    batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
     for _ in range(settings.max_iter):
         limit = None
@@ -535,24 +268,30 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
-        frames = tangent_frames(field, work[:, 1:-1])
+        rows = None if limits is None else _bounded_rows(limits, work)
+        if rows is not None and bool(rows.any()):
+            inner = work[:, 1:-1]
+            lap = work[:, 2:] - 2.0 * inner + work[:, :-2]      # the length step's descent
+            frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
+        else:
+            frames = tangent_frames(field, work[:, 1:-1])
         moved = work.new_zeros(work.shape[0])
         if length_steps:
             move = _clip(length_step(work, frames[..., :field.d]), limit)
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            work, move = _moved(work, move, limits)
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            fix = _clip(manifold_step(field, work, frames), limit)
-            work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)
+            fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
+            work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        iterations[idx] += 1
+        iterations[batch.idx] += 1
         steps = work[:, 1:] - work[:, :-1]
         done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
-        path[idx] = work
+        path[batch.idx] = work
         if bool(done.any()):             # converged queries leave the batch
-            active[idx[done]] = False
-            idx, work = idx[~done], work[~done]
-            if idx.numel() == 0:
+            active[batch.idx[done]] = False
+            (work,) = batch.leave(done, work)
+            if batch.empty:
                 break
     return path, ~active, iterations
 
@@ -567,18 +306,6 @@ def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> floa
         raise ValueError("step_length: the model has no mean neighbour distance "
                          "(mean_edge_length); pass step_length=ℓ explicitly")
     return ell
-
-
-def waypoint_support(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
-    """(B, T, D) -> (B, T) each waypoint's distance to its nearest anchor, in units of ℓ."""
-    b, t, dim = path.shape
-    dist, _ = nearest(path.reshape(b * t, dim), model.anchors.to(path))
-    return dist.reshape(b, t) / ell
-
-
-def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
-    """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
-    return waypoint_support(model, path, ell).amax(-1)
 
 
 def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
@@ -602,13 +329,18 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
 
     Returns:
-        A :class:`GeodesicResult` with ``path`` (B, T, D), ``length``, ``converged``,
-        ``iterations``, ``manifold_error`` and the ``extrapolation`` flag, per query. A query whose
-        start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
+        A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with
+        ``path`` (B, T, D), ``length``, ``converged``, ``iterations``, ``manifold_error``, the
+        ``extrapolation`` and ``at_limit`` flags, per query. A query whose start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
+
+    With joint limits on the model (``model.lower``/``model.upper``) every waypoint of the
+    initial and the optimised path stays within them (:func:`optimise_path`), and
+    ``at_limit`` flags the paths that touch one.
 
     Raises:
         ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
-            num_points < 2, or a setting out of range.
+            num_points < 2, a setting out of range, or a start or goal outside the model's
+            joint limits.
     """
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
@@ -619,10 +351,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     dim = model.dim
     start = check_states("start", start, dim)
     goal = check_states("goal", goal, dim, like=start)
+    limits = JointLimits.of(model, start)
+    if limits is not None:
+        limits.check("start", start)
+        limits.check("goal", goal)
     ell = step_length_of(model, settings)
     t = settings.num_points
     if obstacles is not None:
-        from . import obstacles as _obstacles
         problem = _obstacles.prepare(model, obstacles, start, mode=obstacle_mode, task=task,
                                      settings=obstacle_settings)
     elif obstacle_mode is not None or task is not None or obstacle_settings is not None:
@@ -631,13 +366,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)
         if settings.init == "algorithm1":
-            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps)
+            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps, limits)
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
         initial[trivial] = start[trivial, None].expand(-1, t, -1)
         if t > 2:
-            path, converged, iterations = optimise_path(field, initial, settings)
+            path, converged, iterations = optimise_path(field, initial, settings, limits=limits)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
@@ -645,17 +380,20 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         path[trivial] = initial[trivial]
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
-        error = manifold_error(field, path)
+        error = manifold_error(field, path, limits)
         support = support_distance(model, path, ell)
     result = GeodesicResult(path=path, length=path_length(path), converged=converged,
                             iterations=iterations, manifold_error=error, support_distance=support,
                             extrapolation=support > settings.support_radius, initial=initial,
-                            settings=settings)
+                            settings=settings, at_limit=path_at_limit(limits, path))
     if obstacles is not None:
-        result = _obstacles.apply(problem, model, result, ell)
+        base = {f.name: getattr(result, f.name) for f in dataclasses.fields(GeodesicResult)}
+        result = ConstrainedGeodesicResult(**(base | _obstacles.apply(problem, model, result,
+                                                                      ell, limits)))
     return result
 
 
-__all__ = ["GeodesicResult", "GeodesicSettings", "algorithm1", "block_tridiagonal", "geodesic",
-           "length_step", "manifold_error", "manifold_step", "optimise_path", "segment_residuals",
-           "residual_jacobian", "straight_line", "support_distance"]
+__all__ = ["ConstrainedGeodesicResult", "GeodesicResult", "GeodesicSettings", "OBSTACLE_FIELDS",
+           "algorithm1", "block_tridiagonal", "geodesic", "length_step", "manifold_error",
+           "manifold_step", "optimise_path", "residual_jacobian", "segment_residuals",
+           "straight_line", "support_distance"]

@@ -11,9 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
-from scipy.spatial import cKDTree
-from scipy.sparse.csgraph import connected_components
 
 from .._checks import check_matrix
 
@@ -45,6 +42,8 @@ class NeighbourGraph:
 def _components(n: int, pairs: np.ndarray) -> int:
     if len(pairs) == 0:
         return n
+    from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
+    from scipy.sparse.csgraph import connected_components
     adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(adj, directed=False)[0]
 
@@ -107,6 +106,7 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
         raise ValueError(f"growth: expected a factor > 1, got {growth}")
 
     temporal = _trajectory_pairs(t)
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
     tree = cKDTree(x)
 
     if radius is None:

@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order
-from scipy.spatial import cKDTree
 
 from .rbf import rbf_features
 
@@ -32,6 +29,7 @@ def local_frames(states: torch.Tensor, d: int, k: int | None = None) -> torch.Te
     n = states.shape[0]
     k = min(n, k or max(2 * d + 2, 6))
     pts = states.detach().cpu().double().numpy()
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
     _, idx = cKDTree(pts).query(pts, k=k)
     nbrs = states[torch.as_tensor(idx.reshape(n, k), device=states.device)]    # (N, k, D)
     centred = nbrs - nbrs.mean(1, keepdim=True)
@@ -52,6 +50,8 @@ def align_frames(frames: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     """
     n = frames.shape[0]
     e = edges.detach().cpu().numpy()
+    from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
+    from scipy.sparse.csgraph import breadth_first_order
     adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     order, parent = breadth_first_order(adj, 0, directed=False, return_predecessors=True)
     depth = np.zeros(n, dtype=np.int64)

@@ -55,8 +55,6 @@ from functools import cached_property
 
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from .._checks import check_states
 from .._ops import nearest, row_dot
@@ -240,6 +238,7 @@ class DemonstrationPlanner:
         traj = self._traj.numpy()
         w = np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * st.cross_weight)
         n = len(q)
+        from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
         return coo_matrix((np.concatenate([w, w]),
                            (np.concatenate([e[:, 0], e[:, 1]]),
                             np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
@@ -277,6 +276,7 @@ class DemonstrationPlanner:
         i = nearest(start, anchors)[1].cpu().numpy()
         j = nearest(goal, anchors)[1].cpu().numpy()
         targets, inverse = np.unique(j, return_inverse=True)
+        from scipy.sparse.csgraph import dijkstra  # scipy only when used: a lighter import torchmanifold
         _, pred = dijkstra(self._adjacency, directed=False, indices=targets,
                            return_predecessors=True)                    # (G, N) trees to goals
         rows = inverse.reshape(-1)

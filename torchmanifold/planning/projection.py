@@ -36,7 +36,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import torch
-from scipy.spatial import cKDTree
 
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
@@ -143,6 +142,7 @@ def anchor_spacing(model: TangentSpaceModel) -> float:
     cached = getattr(model, "_anchor_spacing_cache", None)
     if cached is None or cached[0] != key:
         points = anchors.cpu().double().numpy()
+        from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
         dist = cKDTree(points).query(points, k=2)[0][:, 1]          # the nearest other state
         cached = (key, float(torch.from_numpy(dist).median()))      # the lower middle one
         object.__setattr__(model, "_anchor_spacing_cache", cached)

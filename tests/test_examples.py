@@ -56,7 +56,13 @@ def test_library_tour(tmp_path):
     assert lines["cleared"].startswith("cleared tensor([True]) tensor([True])")
     assert "rollout reached tensor([True, True, True, True])" in lines["rollout"]
     assert (tmp_path / "model.pt").is_file()                 # written where it ran
-    assert any((tmp_path / "data").iterdir())                # the cache it was given
+
+
+def test_own_robot(tmp_path):
+    out = run_example("own_robot.py", tmp_path)
+    assert "path (1, 20, 4) converged True" in out
+    assert "same cost True" in out
+    assert any((tmp_path / "data").iterdir())                # a robot not shipped: cached here
 
 
 def test_examples_write_nothing_into_the_repository():

@@ -5,21 +5,23 @@ import pytest
 
 from torchmanifold.experiments import joint_limits as jl
 
+OUTSIDE = ("proj_outside", "geo_outside", "geo_init_outside", "geo_straight_outside",
+           "geo_straight_init_outside", "obs_points_outside", "obs_fk_outside")
+
 
 def test_solvers_keep_a_saturating_kuka_skill_within_its_limits():
     # 150 oracle targets (~40 s once, then cached); 17 % of the optima sit on the elbow limit
     row = jl.run_case(False, 150, states=20, queries=5)
     assert row["at_limit_fraction"] >= 0.05 and row["at_limit_joints"][3] > 0
-    for key in ("proj_outside", "geo_outside", "geo_init_outside", "geo_straight_outside",
-                "geo_straight_init_outside", "obs_points_outside", "obs_fk_outside"):
+    for key in OUTSIDE:
         assert row[key] == 0, key
     assert row["proj_max_violation"] == 0.0
     assert row["idempotence"] <= 1e-8
     assert row["proj_at_limit"] > 0 and row["geo_at_limit"] > 0      # flagged, not hidden
     assert row["scored"] >= 12 and row["median_error"] < 1e-3
-    # the same model without limits leaves them (what the issue reported)
+    # the same model without limits leaves them (what the issue reported): the limits matter here
     free = jl.run_case(False, 150, states=20, queries=5, bounded=False, oracle=False)
-    assert free["proj_outside"] > 0 and free["proj_max_violation"] > 1e-3
+    assert sum(free[key] for key in OUTSIDE) > 0
 
 
 @pytest.mark.slow

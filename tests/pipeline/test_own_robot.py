@@ -25,7 +25,7 @@ from torchmanifold.skills.config import skill_from_config
 
 from .conftest import REPO, compose_config
 
-PLANAR4 = REPO / "tests" / "data" / "planar4.urdf"
+PLANAR4 = REPO / "examples" / "planar4.urdf"
 ROBOT_YAML = """\
 name: planar4
 urdf: {urdf}

@@ -24,7 +24,7 @@ from torchmanifold.skills.kuka import KUKA_TRAY, tray_costs, workspace_sampler
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"
-PLANAR4 = REPO / "tests" / "data" / "planar4.urdf"     # a robot the package does not ship
+PLANAR4 = REPO / "examples" / "planar4.urdf"     # a robot the package does not ship
 
 
 # ------------------------------------------------------------------ the Python builders as they

@@ -128,8 +128,8 @@ def avoid_ball(swing_model, skill: NaoWalk, swing: torch.Tensor, centres: torch.
     ell = swing_model.mean_edge_length
     base = geodesic(swing_model, swing[:, 0], swing[:, -1], num_points=swing.shape[1], max_iter=0,
                     init="straight")
-    res = apply(problem, swing_model, replace(base, path=swing), ell)
-    return res.path, res.clear
+    res = apply(problem, swing_model, replace(base, path=swing), ell)     # the constrained fields
+    return res["path"], res["clear"]
 
 
 def clearance(skill: NaoWalk, path: torch.Tensor, centres: torch.Tensor,

@@ -110,9 +110,9 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = tm.fit_manifold(data, d=d, num_kernels=kernels, seed=0,
-                                lower=lower if bounded else None,
-                                upper=upper if bounded else None)
+        model = tm.fit_manifold(data, d=d, num_kernels=kernels, seed=0)  # data carry the limits
+    if not bounded:
+        model.set_limits(None, None)        # the same field, planned on without the limits
     box = (data.x.min(0).values, data.x.max(0).values)
     g = torch.Generator().manual_seed(seed)
     idx = torch.randint(0, len(data), (states,), generator=g)

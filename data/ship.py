@@ -31,7 +31,19 @@ SHIPPED = {
     "nao_walk_left": lambda s, d: s.steps(25, seed=0, cache_dir=d, progress=True),
     "nao_walk_right": lambda s, d: s.steps(25, seed=0, cache_dir=d, progress=True),
     "nao_balance": lambda s, d: s.dataset(500, seed=0, cache_dir=d),
+    # the joint-limits study's two KUKA skills (experiments/joint_limits.py)
+    "kuka_min_norm_wide": lambda s, d: s.dataset(300, seed=0, cache_dir=d),
+    "kuka_min_norm_far": lambda s, d: s.dataset(300, seed=0, cache_dir=d),
 }
+
+
+def load(name: str):
+    """The skill of a shipped stream: the registry's, or the joint-limits study's."""
+    if name.startswith("kuka_min_norm_"):
+        from torchmanifold.experiments.joint_limits import min_norm_skill
+
+        return min_norm_skill(far=name.endswith("_far"))
+    return tm.load_skill(name)
 
 
 def main(names) -> None:
@@ -39,7 +51,7 @@ def main(names) -> None:
     for name in names or SHIPPED:
         if name not in SHIPPED:
             raise SystemExit(f"unknown shipped dataset {name!r}; known: {', '.join(SHIPPED)}")
-        skill = tm.load_skill(name)
+        skill = load(name)
         t0 = time.perf_counter()
         SHIPPED[name](skill, out)
         print(f"{name}: {time.perf_counter() - t0:.1f} s", flush=True)

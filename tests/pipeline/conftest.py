@@ -52,3 +52,11 @@ def arm3_checkpoint(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("arm3_model")
     summary = run(compose_config("train", SMALL_TRAIN + ["logger=none"], output_dir=out))
     return Path(summary["checkpoint"])
+
+
+def png_drawn(path: Path) -> bool:
+    """The file decodes as an image with something drawn on it (not one flat colour)."""
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(path)
+    return img.ndim == 3 and min(img.shape[:2]) > 100 and float(img[..., :3].std()) > 0.01

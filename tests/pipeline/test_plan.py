@@ -18,7 +18,7 @@ import torchmanifold as tm
 from torchmanifold.pipeline import PipelineConfigError, geodesic_figure
 from torchmanifold.pipeline.plan import build_queries, query_spec, run
 
-from .conftest import REPO, SMALL_TRAIN, compose_config
+from .conftest import REPO, SMALL_TRAIN, compose_config, png_drawn
 
 SKILL = "arm3_min_norm"
 
@@ -38,6 +38,7 @@ def _points(line) -> np.ndarray:
     """(n, 2) or (n, 3) vertices of a drawn line."""
     data = line.get_data_3d() if hasattr(line, "get_data_3d") else line.get_data()
     return np.stack(data, 1).astype(float)
+
 
 
 def _no_temporary_files(out: Path):
@@ -68,7 +69,7 @@ def test_random_plan_writes_consistent_files(random_plan, arm3_checkpoint):
     out, summary = random_plan
     for name in ("paths.npz", "summary.json", "paths.png"):
         assert (out / name).is_file(), name
-    assert (out / "paths.png").stat().st_size > 20_000
+    assert png_drawn(out / "paths.png")
     assert _no_temporary_files(out)
     a, s = _load(out)
     b, t, dim, m = 5, 12, 3, 2
@@ -364,7 +365,7 @@ def test_obstacle_from_config_is_cleared(arm3_checkpoint, tmp_path, mode):
     assert dist(a["task_path"][0]).min() >= radius                   # and now goes round
     np.testing.assert_array_equal(a["path"][:, 0], a["start"])
     np.testing.assert_array_equal(a["path"][:, -1], a["goal"])
-    assert bool(a["clear"].all()) and (out / "paths.png").stat().st_size > 0
+    assert bool(a["clear"].all()) and png_drawn(out / "paths.png")
 
 
 def test_obstacle_of_the_wrong_task_dimension_is_named(arm3_checkpoint, tmp_path):

@@ -15,10 +15,12 @@ from torchmanifold.pipeline import PipelineConfigError, resolve_skill, run, tang
 from torchmanifold.pipeline.config import resolve
 from torchmanifold.pipeline.heldout import split_edges
 
-from .conftest import compose_config
+from .conftest import compose_config, png_drawn
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"
+
+
 
 
 def _compose(overrides=(), output_dir=None):
@@ -193,7 +195,7 @@ def test_run_writes_tensorboard_events_and_figure(small_run):
     out, s = small_run
     events = list((out / "tensorboard").glob("events.out.tfevents*"))
     assert events
-    assert Path(s["figure"]).is_file() and Path(s["figure"]).stat().st_size > 10_000
+    assert png_drawn(Path(s["figure"]))
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     acc = EventAccumulator(str(out / "tensorboard"), size_guidance={"scalars": 0})

@@ -1,5 +1,6 @@
 """The dataset cache (torchmanifold.skills.cache) and the chunked generation (skills.generate):
 keys that see every change, resumable bit-identical streams, one progress bar, shipped data."""
+import importlib.util
 import os
 from pathlib import Path
 
@@ -267,8 +268,11 @@ needs_shipped = pytest.mark.skipif(SHIPPED_DIR is None, reason="TORCHMANIFOLD_SH
 
 
 def _skill_of(stem: str):
-    name = stem.rsplit("_", 2)[0]
-    return tm.load_skill(name)
+    """The skill of a shipped file, as data/ship.py makes it."""
+    spec = importlib.util.spec_from_file_location("ship", REPO / "data" / "ship.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    return ship.load(stem.rsplit("_", 2)[0])
 
 
 @needs_shipped

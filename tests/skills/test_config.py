@@ -100,12 +100,19 @@ def test_config_skill_equals_the_python_builder(name):
             assert torch.equal(skill.initial, old.initial)
 
 
-@pytest.mark.parametrize("name, n", [("arm3_weighted", 12), ("kuka_tray", 4)])
-def test_config_skill_dataset_equals_the_python_builder(name, n):
-    new = tm.load_skill(name).dataset(n=n, seed=2, cache_dir=False, progress=False)
-    old = OLD[name]().dataset(n=n, seed=2, cache_dir=False, progress=False)
-    for f in ("q", "x", "cost"):
-        torch.testing.assert_close(getattr(new, f), getattr(old, f), rtol=0, atol=1e-12)
+@pytest.mark.parametrize("name, n", [("arm3_weighted", 12), ("kuka_tray", 3)])
+def test_config_skill_data_equal_the_python_builder(name, n):
+    new, old = tm.load_skill(name), OLD[name]()
+    # the dataset cache's key (robot, cost, task and sampler fingerprinted by evaluation, oracle,
+    # chunking) is the same, so both builders read and write the same data files ...
+    assert new._key("random", 2, new.chunk_size) == old._key("random", 2, old.chunk_size)
+    # ... and the oracle gives both the same optima for the same targets and starts
+    x = new.sample(n, torch.Generator().manual_seed(2))
+    a = new.solve(x, generator=torch.Generator().manual_seed(2), warn_ties=False)
+    b = old.solve(x, generator=torch.Generator().manual_seed(2), warn_ties=False)
+    assert torch.equal(a.ok, b.ok) and bool(a.ok.all())
+    for f in ("q", "cost"):
+        torch.testing.assert_close(getattr(a, f), getattr(b, f), rtol=0, atol=1e-12)
 
 
 def test_pool_skill_solutions_equal_the_python_builder():

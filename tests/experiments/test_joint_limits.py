@@ -22,12 +22,23 @@ def test_solvers_keep_a_saturating_kuka_skill_within_its_limits():
     assert free["proj_outside"] > 0 and free["proj_max_violation"] > 1e-3
 
 
+def test_piecewise_model_on_the_saturating_skill():
+    # the same 150 cached targets: one model off the limits, one on the elbow's face
+    row = jl.run_piecewise(150, states=20)
+    assert row["faces"] == 1 and row["proj_face"] > 0 and row["proj_fallback"] == 0
+    assert row["proj_outside"] == 0 and row["proj_max_violation"] == 0.0
+    assert row["idempotence"] <= 1e-8
+    assert row["scored"] >= 12 and row["median_error"] < 1e-3
+
+
 @pytest.mark.slow
 def test_quick_experiment_writes_its_rows(tmp_path):
     rows = jl.main(quick=True, out=tmp_path)
     saved = json.loads((tmp_path / "joint_limits.json").read_text())
     assert [r["skill"] for r in saved] == [r["skill"] for r in rows] == [
-        "kuka_min_norm_wide", "kuka_min_norm_wide", "kuka_min_norm_far"]
-    wide, far = saved[0], saved[2]
+        "kuka_min_norm_wide", "kuka_min_norm_wide", "kuka_min_norm_far", "kuka_min_norm_wide"]
+    assert [r["model"] for r in saved] == ["one", "one, no limits", "one", "piecewise"]
+    wide, far, piece = saved[0], saved[2], saved[3]
+    assert piece["proj_outside"] == 0 and piece["idempotence"] <= 1e-8
     assert wide["proj_outside"] == wide["geo_outside"] == wide["obs_points_outside"] == 0
     assert far["at_limit_fraction"] == 0.0 and wide["at_limit_fraction"] >= 0.05

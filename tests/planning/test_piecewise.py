@@ -1,4 +1,4 @@
-"""Piecewise manifolds (interior piece + face pieces) on a planted kink with a known closest point.
+"""Piecewise manifolds (interior + face pieces) on a planted kink with a known closest point.
 
 The planted set is the plane z = x up to the bound z <= 1, continued along the bound:
 {(x, y, min(x, 1))}, x ∈ [−1, 2], y ∈ [−1, 1] — two half-planes meeting at a kink, the shape of

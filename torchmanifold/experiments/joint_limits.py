@@ -22,7 +22,19 @@ measured:
   waypoints outside the limits, paths flagged at a limit, waypoint RMSE against the oracle;
 - obstacle paths (points mode: the geodesic's middle waypoint as an obstacle point; fk mode: a
   task-space sphere at its task point): waypoints outside the limits;
-- the same model *without* limits for comparison (``bounded`` False): what the issue reported.
+- the same model *without* limits for comparison (``bounded`` False): what the issue reported;
+- a piecewise model (:mod:`torchmanifold.planning.piecewise`: one model fitted on the training
+  states off the limits, one on the states at the elbow's bound) on the same projections.
+
+Measured (300 training states, 100 projections, noise 0.1 rad; CPU): 15.7 % of the training
+states at the elbow's +120° limit. One model: 0 states outside the limits, projection RMSE vs
+oracle 5.05e-4 (median 2.07e-4) against 2.19e-4 (median 4.73e-5) on the reference skill — a ratio
+of 2.31 (median 4.4); idempotence 3.1e-13 over the 99 converged projections. The kink degrades
+the single smooth field everywhere, not only near it: fitted on the interior states alone, its
+error away from the kink falls to the reference's. The piecewise model: RMSE 2.35e-4 (median
+6.7e-5), ratio 1.08 (median 1.4), 0 outside, idempotence 1.6e-14 on all 100; 11 projections
+come from the face model; 9.7 s vs 8.8 s for one model (single run, shared CPU). Without limits
+10 projections leave them (by up to 0.198 rad).
 
     python -m torchmanifold.experiments.joint_limits [--quick]
 
@@ -245,8 +257,9 @@ def main(quick: bool = False, out=None, log=print) -> list[dict]:
                f"{far['rmse_vs_oracle']:.4g} (off the limits) = {ratio:.2f}; median "
                f"{wide['median_error']:.3g} / {far['median_error']:.3g} = {median_ratio:.2f}",
                f"piecewise model (interior + {piece['faces']} face): projection RMSE vs oracle "
-               f"{piece['rmse_vs_oracle']:.4g} = {piece['rmse_ratio_to_far']:.2f} x off the limits; "
-               f"median {piece['median_error']:.3g}; {piece['proj_outside']} outside the limits; "
+               f"{piece['rmse_vs_oracle']:.4g} = {piece['rmse_ratio_to_far']:.2f} x off the "
+               f"limits; median {piece['median_error']:.3g}; {piece['proj_outside']} outside "
+               f"the limits; "
                f"idempotence {piece['idempotence']:.2e} rad; {piece['proj_time_s']:.1f} s vs "
                f"{wide['proj_time_s']:.1f} s (one model) for {piece['states']} states"]
     report(NAME, rows, COLUMNS, results_dir(out), verdict=verdict, log=log)

@@ -11,7 +11,8 @@ import torch
 from hydra.errors import HydraException
 
 import torchmanifold as tm
-from torchmanifold.pipeline import PipelineConfigError, resolve_skill, run, tangent_figure
+from torchmanifold.pipeline import (PipelineConfigError, format_summary, resolve_skill, run,
+                                    tangent_figure)
 from torchmanifold.pipeline.config import resolve
 from torchmanifold.pipeline.heldout import split_edges
 
@@ -207,6 +208,13 @@ def test_run_writes_tensorboard_events_and_figure(small_run):
     assert len(acc.Scalars("train/objective_best")) == s["iterations"]
     assert "tangent_field" in tags["images"]
     assert abs(acc.Scalars("eval/heldout_error")[-1].value - s["heldout_error"]) < 1e-6
+    # the states at a joint limit: counted on the training states, in the summary and TensorBoard
+    model = tm.TangentSpaceModel.load(s["checkpoint"])
+    q, lo, hi = model.anchors.double(), model.lower.double(), model.upper.double()
+    at = ((q - lo).abs() <= 1e-6) | ((hi - q).abs() <= 1e-6)
+    assert s["at_limit"] == int(at.any(1).sum())
+    assert acc.Scalars("eval/states_at_limit")[-1].value == s["at_limit"]
+    assert f"{s['at_limit']} of {s['points']} states at a limit" in format_summary(s)
 
 
 def test_demonstration_skill_trains_as_the_lfd_experiments_fit(tmp_path):
@@ -221,6 +229,7 @@ def test_demonstration_skill_trains_as_the_lfd_experiments_fit(tmp_path):
         (None, "pick_place", 500, 1, 5)
     assert summary["heldout"]["kind"] == "between" and summary["heldout"]["points"] == 5 * 99
     assert 0 <= summary["heldout_error"] < 0.05
+    assert summary["at_limit"] is None                      # no robot, no limits
     model = tm.TangentSpaceModel.load(summary["checkpoint"])
     assert model.meta["robot_config"] is None
     assert model.meta["skill_config"]["source"] == "pick_place"

@@ -168,14 +168,19 @@ def run(cfg: DictConfig) -> dict:
         "checkpoint": str(ckpt_path), "figure": None,
         "log_dir": next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None),
         "dimension": model.meta.get("dimension"),
+        # states at a joint limit: where the set of optima has a boundary (None: no robot)
+        "at_limit": data.meta.get("at_limit"),
+        "at_limit_joints": dict(data.meta.get("at_limit_joints") or {}),
     }
 
     # ---------------------------------------------------------------- outputs (rank 0)
     if trainer.is_global_zero:
         model.save(ckpt_path)
         metrics = {"final_error": history.error, "heldout_error": heldout_err}
-        tblog.log_eval(loggers, {"heldout_error": heldout_err, "final_error": history.error},
-                       step=history.iterations)
+        scalars = dict(metrics)
+        if summary["at_limit"] is not None:
+            scalars["states_at_limit"] = float(summary["at_limit"])
+        tblog.log_eval(loggers, scalars, step=history.iterations)
         if cfg.eval.figure:
             context = heldout.states if heldout.kind == "pool" else None
             names = list(getattr(getattr(skill, "robot", None), "joint_names", []) or [])
@@ -217,6 +222,13 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
                 f"{summary['best_restart']}, objective {summary['objective']:.4e}"),
         ("final error", f"{summary['final_error']:.3e}  (training pairs off the tangent spaces)"),
         ("held-out error", f"{summary['heldout_error']:.3e}  ({held['description']})"),
+    ]
+    if summary.get("at_limit") is not None:
+        joints = ", ".join(f"{j}: {c}" for j, c in summary.get("at_limit_joints", {}).items())
+        rows.append(("joint limits", f"{summary['at_limit']} of {summary['points']} states at a "
+                                     f"limit" + (f" ({joints}; the learnt field is one-sided "
+                                                 f"there)" if joints else "")))
+    rows += [
         ("time", f"{summary.get('seconds', float('nan')):.1f} s  (data "
                  f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s)"),
         ("checkpoint", summary["checkpoint"]),

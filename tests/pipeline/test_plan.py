@@ -76,7 +76,7 @@ def test_random_plan_writes_consistent_files(random_plan, arm3_checkpoint):
     shapes = {"path": (b, t, dim), "initial": (b, t, dim), "start": (b, dim), "goal": (b, dim),
               "task_path": (b, t, m), "start_target": (b, m), "goal_target": (b, m),
               "length": (b,), "converged": (b,), "iterations": (b,), "manifold_error": (b,),
-              "support_distance": (b,), "extrapolation": (b,), "duration": (b,),
+              "support_distance": (b,), "extrapolation": (b,), "at_limit": (b,), "duration": (b,),
               "times": (b, 9), "traj_states": (b, 9, dim), "traj_velocities": (b, 9, dim)}
     for key, shape in shapes.items():
         assert a[key].shape == shape, key
@@ -106,6 +106,9 @@ def test_random_plan_writes_consistent_files(random_plan, arm3_checkpoint):
         ("arm3", SKILL, "random", t, dim, 2)
     assert s["converged"] == int(a["converged"].sum()) and s["converged_fraction"] == 1.0
     assert s["extrapolated"] == int(a["extrapolation"].sum())
+    on_limit = ((a["path"] <= tm.load_robot("arm3").lower.numpy() + 1e-9)
+                | (a["path"] >= tm.load_robot("arm3").upper.numpy() - 1e-9)).any((1, 2))
+    assert np.array_equal(a["at_limit"], on_limit) and s["at_limit"] == int(on_limit.sum())
     assert math.isclose(s["length_mean"], float(a["length"].mean()), rel_tol=1e-12)
     assert math.isclose(s["length_median"], float(np.median(a["length"])), rel_tol=1e-12)
     assert s["iterations_max"] == int(a["iterations"].max())

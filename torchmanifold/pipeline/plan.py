@@ -30,6 +30,7 @@ iterations          (B,) int      optimisation iterations
 manifold_error      (B,)          share of the path's segments off the tangent spaces
 support_distance    (B,)          largest distance of a waypoint to the data, in units of ℓ
 extrapolation       (B,) bool     support_distance > geodesic.support_radius
+at_limit            (B,) bool     some waypoint lies on a joint limit
 duration            (B,)          seconds (only with ``duration`` set)
 times               (B, S)        sample times of the time parameterisation
 traj_states,        (B, S, D)     reference states and velocities at those times
@@ -546,7 +547,7 @@ def run(cfg: DictConfig) -> dict:
               "task_path": task_path, "length": result.length, "converged": result.converged,
               "iterations": result.iterations, "manifold_error": result.manifold_error,
               "support_distance": result.support_distance,
-              "extrapolation": result.extrapolation}
+              "extrapolation": result.extrapolation, "at_limit": result.at_limit}
     for key in ("start_target", "goal_target"):
         if key in queries:
             arrays[key] = queries[key]
@@ -573,6 +574,7 @@ def run(cfg: DictConfig) -> dict:
         "K": model.num_kernels, "converged": int(result.converged.sum()),
         "converged_fraction": float(result.converged.double().mean()),
         "extrapolated": int(result.extrapolation.sum()),
+        "at_limit": int(result.at_limit.sum()),
         "length_mean": statistics.fmean(lengths), "length_median": statistics.median(lengths),
         "length_min": min(lengths), "length_max": max(lengths),
         "manifold_error_mean": float(result.manifold_error.mean()),
@@ -652,7 +654,8 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
                   f"d={summary['d']}, K={summary['K']})"),
         ("queries", f"{summary['queries']} (mode={summary['mode']}), T={summary['num_points']}"),
         ("converged", f"{summary['converged']} of {summary['queries']}  "
-                      f"({summary['extrapolated']} flagged as extrapolation)"),
+                      f"({summary['extrapolated']} flagged as extrapolation, "
+                      f"{summary['at_limit']} touch a joint limit)"),
         ("length", f"mean {summary['length_mean']:.4g}, median {summary['length_median']:.4g} "
                    f"(min {summary['length_min']:.4g}, max {summary['length_max']:.4g})"),
         ("manifold error", f"mean {summary['manifold_error_mean']:.2e}, max "

@@ -8,30 +8,13 @@ from torch import nn
 
 from .._checks import FLOAT_DTYPES, check_finite, check_matrix
 from .._files import atomic_file
+from .field import tangent_of_features, theta_rows
 from .limits import check_limits
 from .rbf import rbf_features
 
 FORMAT_VERSION = 2
 #: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded)
 READABLE_VERSIONS = (1, 2)
-
-
-def theta_rows(theta: torch.Tensor) -> torch.Tensor:
-    """Θ (D, d, K) as the (K, D d) matrix that maps features to H: :func:`tangent_of_features`."""
-    dim, d, k = theta.shape
-    return theta.permute(2, 0, 1).reshape(k, dim * d)
-
-
-def tangent_of_features(f: torch.Tensor, rows: torch.Tensor, dim: int, d: int) -> torch.Tensor:
-    """H_θ from RBF features, the model's one formula: H[b, a, j] = Σ_k Θ[a, j, k] f[b, k].
-
-    Args:
-        f: (S, K) features; rows: (K, D d) :func:`theta_rows` of Θ; dim, d: D and d.
-
-    Returns:
-        (S, D, d).
-    """
-    return (f @ rows).reshape(-1, dim, d)
 
 
 class CheckpointError(ValueError):

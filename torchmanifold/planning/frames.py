@@ -9,7 +9,8 @@ from __future__ import annotations
 import torch
 
 from .._ops import row_dot
-from ..manifold.model import TangentSpaceModel, tangent_of_features, theta_rows
+from ..manifold.field import tangent_of_features, theta_rows
+from ..manifold.model import TangentSpaceModel
 from ..manifold.rbf import rbf_features
 
 
@@ -18,7 +19,7 @@ class TangentField:
 
     The solvers evaluate H_θ tens of times per query; this keeps the casts out of the loop. The
     maths is the model's own (:func:`~torchmanifold.manifold.rbf.rbf_features` and
-    :func:`~torchmanifold.manifold.model.tangent_of_features`), so a field and its model agree.
+    :func:`~torchmanifold.manifold.field.tangent_of_features`), so a field and its model agree.
 
     Args:
         model: the fitted model; dtype, device: those of the solver's states.

@@ -1,6 +1,8 @@
 """Constrained geodesics (Algorithm 2, tm.geodesic(..., obstacles=...)): a planted plane with an
 obstacle point on the path, fixed endpoints, batched against one-by-one, both task-space modes on
 arm3_weighted, and the errors and flags of bad input."""
+import copy
+
 import pytest
 import torch
 
@@ -130,6 +132,22 @@ def test_manifold_ik_matches_the_task_and_stays_near_the_oracle(arm3):
     assert float((skill.task(sol.q) - x).norm(dim=-1).max()) < 1e-5
     oracle = skill.solve(x)
     assert float((sol.q - oracle.q).pow(2).mean().sqrt()) < 0.05
+
+
+def test_manifold_ik_stays_within_the_joint_limits(arm3):
+    """Limits just around the training states: targets beyond them are reached only as far as
+    the limits allow (flagged at_limit), where the same field without limits leaves them."""
+    skill, model, *_ = arm3
+    lo, hi = model.anchors.min(0).values - 0.01, model.anchors.max(0).values + 0.01
+    tight = copy.deepcopy(model).set_limits(lo, hi)
+    free = copy.deepcopy(model).set_limits(None, None)
+    x = torch.tensor([[0.3, 0.5], [0.95, 0.2], [-0.9, 0.3], [0.0, 0.99], [0.5, 0.05]],
+                     dtype=torch.float64)
+    inside = lambda q: bool(((q >= lo) & (q <= hi)).all())  # noqa: E731
+    bounded, unbounded = manifold_ik(tight, skill.task, x), manifold_ik(free, skill.task, x)
+    assert inside(bounded.q) and not inside(unbounded.q)
+    assert bool(bounded.at_limit.any()) and not bool(unbounded.at_limit.any())
+    assert bool(bounded.ok[0]) and float(bounded.residual[0]) < 1e-5    # inside: reached
 
 
 def test_bad_input_names_the_argument(arm3):

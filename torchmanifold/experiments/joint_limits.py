@@ -47,6 +47,7 @@ import dataclasses
 
 import torch
 
+from ..skills.config import build_targets
 from ._common import Timer, report, results_dir, setup_threads
 
 NAME = "joint_limits"
@@ -57,20 +58,11 @@ FAR = 0.55
 
 def box_sampler(min_reach: float = 0.0):
     """Uniform targets in :data:`BOX`, at least ``min_reach`` from the shoulder: a sampler
-    (n, generator) -> (n, 3)."""
-    lo = torch.tensor(BOX[0], dtype=torch.float64)
-    hi = torch.tensor(BOX[1], dtype=torch.float64)
-    shoulder = torch.tensor(SHOULDER, dtype=torch.float64)
-
-    def sample(n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        out, count = [], 0
-        while count < n:
-            x = lo + torch.rand(2 * n + 8, 3, generator=generator, dtype=torch.float64) * (hi - lo)
-            x = x[(x - shoulder).norm(dim=1) >= min_reach]
-            out.append(x)
-            count += len(x)
-        return torch.cat(out)[:n]
-    return sample
+    (n, generator) -> (n, 3) (the skill configs' ``box`` targets)."""
+    spec = {"type": "box", "low": list(BOX[0]), "high": list(BOX[1]), "centre": list(SHOULDER)}
+    if min_reach > 0:
+        spec["min_distance"] = min_reach
+    return build_targets(spec, 3)[0]
 
 
 def min_norm_skill(far: bool = False):

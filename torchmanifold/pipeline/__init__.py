@@ -19,7 +19,7 @@ PipelineConfigError`` costs neither Lightning nor matplotlib. Importing the pack
 :func:`~.logging.quiet_lightning`'s filter: a pipeline run's console shows the library's lines,
 not Lightning's accelerator banners and tips.
 """
-from importlib import import_module
+from .._lazy import lazy_names
 
 from .logging import quiet_lightning
 
@@ -32,13 +32,4 @@ __all__ = ["PipelineConfigError", "resolve", "resolve_skill", "run", "format_sum
            "geodesic_figure"]
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, globals(), __all__)

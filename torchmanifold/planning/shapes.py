@@ -14,8 +14,21 @@ def _tensor(name: str, value, dtype=torch.float64, device=None) -> torch.Tensor:
     return check_finite(name, as_float_tensor(name, value, dtype=dtype, device=device).detach())
 
 
+class _Shape:
+    """What every task-space shape has: a ``center`` (m,) or (B, m) and :meth:`tensors`."""
+
+    @property
+    def dim(self) -> int:
+        """m, the task dimension."""
+        return _tensor("center", self.center).shape[-1]
+
+    def batch(self) -> int:
+        """Bs: 1 for one shape, B for per-query shapes."""
+        return max(t.shape[0] for t in self.tensors(torch.float64, None))
+
+
 @dataclass(frozen=True, eq=False)
-class Sphere:
+class Sphere(_Shape):
     """A ball in task space (a disc for a 2-D task).
 
     Attributes:
@@ -35,20 +48,11 @@ class Sphere:
             raise ValueError(f"radius: expected a positive number or (B,) positive numbers, "
                              f"got {self.radius!r}")
 
-    @property
-    def dim(self) -> int:
-        """m, the task dimension."""
-        return _tensor("center", self.center).shape[-1]
-
     def tensors(self, dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
         """((Bs, m) centres, (Bs,) radii), Bs = 1 or B."""
         c = _tensor("center", self.center, dtype, device).reshape(-1, self.dim)
         r = _tensor("radius", self.radius, dtype, device).reshape(-1)
         return c, r
-
-    def batch(self) -> int:
-        c, r = self.tensors(torch.float64, None)
-        return max(c.shape[0], r.shape[0])
 
     def signed_distance(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
         """x: (b, P, m) -> (b, P), negative inside; idx: (b,) the queries of per-query shapes."""
@@ -73,7 +77,7 @@ class Sphere:
 
 
 @dataclass(frozen=True, eq=False)
-class Box:
+class Box(_Shape):
     """An axis-aligned box in task space (a rectangle for a 2-D task).
 
     Attributes:
@@ -92,19 +96,11 @@ class Box:
             raise ValueError(f"half_extents: expected {c.shape[-1]} positive numbers (or (B, "
                              f"{c.shape[-1]})) like center, got {self.half_extents!r}")
 
-    @property
-    def dim(self) -> int:
-        return _tensor("center", self.center).shape[-1]
-
     def tensors(self, dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
         """((Bs, m) centres, (Bs, m) half extents)."""
         c = _tensor("center", self.center, dtype, device).reshape(-1, self.dim)
         h = _tensor("half_extents", self.half_extents, dtype, device).reshape(-1, self.dim)
         return c, h
-
-    def batch(self) -> int:
-        c, h = self.tensors(torch.float64, None)
-        return max(c.shape[0], h.shape[0])
 
     def signed_distance(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
         """x: (b, P, m) -> (b, P), negative inside (exact box distance); idx as for Sphere."""

@@ -101,8 +101,9 @@ class Skill:
         pool: optional (P, m) fixed target set (a grid): datasets are subsets of its solutions.
         cache: whether :meth:`dataset` caches to disk.
         chunk_size: targets per chunk of oracle work (part of the cache key).
-        spec: the plain config dict the skill was built from (:mod:`.config`), or None; the
-            dataset cache keys on it too.
+        spec: the plain config dict the skill was built from (:mod:`.config`), or None; kept
+            as ``skill.spec`` for inspection (the cache key sees the cost, task and targets it
+            describes by evaluating them).
     """
 
     def __init__(self, robot, cost: Callable, sampler: Callable | None = None, *,
@@ -290,8 +291,9 @@ class Skill:
         size, chunk = len(self.pool), self.chunk_size
         num = -(-size // chunk)
 
-        rows, made = run_stream(lambda c: self.chunk_rows("pool", 0, c), files=self._files("pool", 0, chunk, cache_dir),
-                                num_chunks=num, refresh=refresh, progress=progress, total=size,
+        rows, made = run_stream(lambda c: self.chunk_rows("pool", 0, c),
+                                files=self._files("pool", 0, chunk, cache_dir), num_chunks=num,
+                                refresh=refresh, progress=progress, total=size,
                                 desc=f"oracle {self.name}", what="pool targets", workers=workers)
         ok = rows["ok"]
         q = rows["q"][ok]

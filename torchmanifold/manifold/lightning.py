@@ -5,7 +5,9 @@ solver's own steps, so that a training pipeline gets Lightning's loop, loggers, 
 strategies while fitting exactly what :func:`fit.fit_manifold` fits without a trainer:
 
 - ``"als"``: manual optimisation; each epoch is one :func:`solvers.als.als_update` on the full
-  problem, and the fit stops by ALS's own rule (no restart left active).
+  problem, and the fit stops by ALS's own rule (no restart left active). Under DDP each device
+  holds its share of the edges and every sum over edges is all-reduced (:mod:`.shard`), so Θ
+  and every decision of the loop are the same on every device.
 - ``"autograd"``: automatic optimisation over minibatches of edges; each step is
   :func:`solvers.autograd.batch_loss` and Adam, each epoch ends with
   :func:`solvers.autograd.full_objective`, and the fit stops by
@@ -30,6 +32,7 @@ from torch.utils.data import DataLoader, TensorDataset
 
 from .objective import TangentProblem
 from .problem import FitHistory, FitProblem, FitSettings
+from .shard import distributed_shard, shard_problem
 from .solvers import als as als_solver
 from .solvers import autograd as ag
 from .solvers.als import ALSState
@@ -190,7 +193,13 @@ class ManifoldFitModule(L.LightningModule):
 
     def on_fit_start(self) -> None:
         if self.mode == "als":
-            self._als = als_solver.als_start(self.theta.detach(), self.problem, self.settings.lam)
+            # under DDP this device's share of the edges, its sums all-reduced (one built
+            # problem: its cached feature table serves every epoch)
+            shard = distributed_shard() if self.trainer.world_size > 1 else None
+            self._als_problem = (self.problem if shard is None
+                                 else shard_problem(self.problem, shard))
+            self._als = als_solver.als_start(self.theta.detach(), self._als_problem,
+                                             self.settings.lam)
             self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
                                           device=self._als.total.device)
             with torch.no_grad():
@@ -200,7 +209,7 @@ class ManifoldFitModule(L.LightningModule):
         if self.mode == "als":
             with torch.no_grad():
                 self._als, self._als_active = als_solver.als_update(
-                    self._als, self._als_active, self.problem, self.settings.lam,
+                    self._als, self._als_active, self._als_problem, self.settings.lam,
                     self.settings.tol, int(self.epochs_run) + 1)
                 self.phi.copy_(self._als.theta)
             return None

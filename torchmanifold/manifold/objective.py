@@ -14,17 +14,25 @@ All functions are batched over R independent restarts: Θ has shape (R, D, d, K)
 Inside the solvers the per-edge quantities (H_e, ε_e, their d × d systems) are kept with the edge
 index last, so each step is a few GEMMs and whole-array operations (:mod:`.edgewise`) rather than
 thousands of tiny batched matrix calls; the public functions keep the (R, E, ...) layout.
+
+A problem may hold only a share of the edges (``problem.shard``, :mod:`.shard`): every sum over
+edges is then this share's partial sum followed by ``shard.reduce``, and the terms that are not
+sums over edges are added by the lead share only. Without a shard nothing changes (not a bit).
 """
 from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import torch
 
 from . import edgewise
 from .rbf import rbf_features
+
+if TYPE_CHECKING:
+    from .shard import EdgeShard
 
 
 EDGE_BLOCK = 4096
@@ -47,12 +55,26 @@ class TangentProblem:
         smooth: (K, K) PSD matrix S with Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F = Σ_rows θᵀ S θ,
             scaled by E / (number of edge pairs).
         scale: Σ_e ||Δ_e||², for the normalised error.
+        shard: None (all edges here), or how this process's share of the edges combines its
+            partial sums with the other shares' (:class:`.shard.EdgeShard`); ``deltas`` and
+            ``features`` then hold the share's edges, ``smooth`` and ``scale`` are the whole
+            problem's.
     """
 
     deltas: torch.Tensor
     features: torch.Tensor
     smooth: torch.Tensor
     scale: float
+    shard: "EdgeShard | None" = None
+
+    def total(self, partial: torch.Tensor) -> torch.Tensor:
+        """A sum over this problem's edges made the sum over all edges (identity unsharded)."""
+        return partial if self.shard is None else self.shard.reduce(partial)
+
+    @property
+    def lead(self) -> bool:
+        """Whether this share adds the terms that are not sums over edges (True unsharded)."""
+        return self.shard is None or self.shard.lead
 
     @property
     def num_edges(self) -> int:
@@ -162,7 +184,8 @@ def _add_diagonal(m: torch.Tensor, value) -> torch.Tensor:
     return out
 
 
-def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, lam: float):
+def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, lam: float,
+           reduce=None):
     """Alignment factors ε_e = (HᵀH + λI)⁻¹ HᵀΔ_e (Eq. 4–6 with the ε regulariser).
 
     Args:
@@ -170,6 +193,8 @@ def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, la
         features: (E, K) features at the pair midpoints.
         deltas: (E, D).
         lam: λ.
+        reduce: for a share of the edges, the sum over shares of the (R,) data term
+            (:meth:`TangentProblem.total`); None: these are all the edges.
 
     Returns:
         ((R, E, d) ε, (R,) data term Σ_e ||H_e ε_e − Δ_e||²).
@@ -181,6 +206,8 @@ def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, la
     # ||Hε − Δ||² = εᵀHᵀHε − 2εᵀHᵀΔ + ||Δ||², reusing the Gram terms
     quad = (eps[:, :, None, :] * hth * eps[:, None, :, :]).sum((1, 2))
     data = (quad - 2.0 * (eps * htd).sum(1)).sum(-1) + deltas.pow(2).sum()
+    if reduce is not None:
+        data = reduce(data)
     return eps.transpose(1, 2), data.clamp_min(0.0)
 
 
@@ -232,6 +259,7 @@ def kron_gram(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
         else:
             rows = (eps[:, blk, :, None] * fb[None, :, None, :]).reshape(r, fb.shape[0], d * k)
             out = out + rows.transpose(1, 2) @ rows
+    out = problem.total(out)                      # one reduction of the (smaller) moment table
     if moments:
         return out.reshape(r, -1)[:, flat].view(r, d * k, d * k)
     return out
@@ -264,7 +292,7 @@ def theta_step(problem: TangentProblem, eps: torch.Tensor, lam: float) -> torch.
     # a tiny ridge keeps the solve defined when some kernel sees no data
     jitter = 1e-12 * normal.diagonal(dim1=1, dim2=2).sum(-1).clamp_min(1.0)
     normal = normal + jitter[:, None, None] * torch.eye(d * k, dtype=f.dtype, device=f.device)
-    sol = torch.linalg.solve(normal, _eps_times_deltas(eps, problem))     # (R, dK, D)
+    sol = torch.linalg.solve(normal, problem.total(_eps_times_deltas(eps, problem)))  # (R, dK, D)
     return sol.reshape(r, d, k, -1).permute(0, 3, 1, 2).contiguous()
 
 
@@ -275,7 +303,7 @@ def _sym_pow(m: torch.Tensor, power: float) -> torch.Tensor:
     return (v * w.pow(power)[..., None, :]) @ v.transpose(-1, -2)
 
 
-def rebalance(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor):
+def rebalance(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor, reduce=None):
     """The exact minimiser of the objective over the gauge H → HA, ε → A⁻¹ε.
 
     The data term Σ||Hε − Δ||² does not change under any invertible (d × d) A, while Eq. 2 becomes
@@ -288,11 +316,14 @@ def rebalance(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor):
         theta: (R, D, d, K).
         eps: (R, E, d).
         smooth: (K, K).
+        reduce: for a share of the edges, the sum over shares of C_ε (None: all edges here).
 
     Returns:
         (theta A (R, D, d, K), A⁻¹ ε (R, E, d)).
     """
     c_eps = eps.transpose(1, 2) @ eps                                    # (R, d, d)
+    if reduce is not None:
+        c_eps = reduce(c_eps)
     c_theta = torch.einsum("rkaj,jl,rkbl->rab", theta, smooth, theta)
     ridge = 1e-12 * c_theta.diagonal(dim1=1, dim2=2).sum(-1).clamp_min(1e-300)
     c_theta = c_theta + ridge[:, None, None] * torch.eye(c_theta.shape[-1], dtype=theta.dtype,
@@ -308,7 +339,7 @@ def rebalance(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor):
 
 
 def regulariser(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor, lam: float,
-                smooth_weight: float = 1.0) -> torch.Tensor:
+                smooth_weight: float = 1.0, reduce=None) -> torch.Tensor:
     """Eq. 2: λ Σ||ε||² + λ Σ_{e,e'} ||H(x̄_e) − H(x̄_e')||²_F.
 
     Args:
@@ -316,12 +347,16 @@ def regulariser(theta: torch.Tensor, eps: torch.Tensor, smooth: torch.Tensor, la
         eps: (R, E, d).
         smooth: (K, K) smoothness matrix.
         smooth_weight: scale of the smoothness term (E'/E for a minibatch of E' edges).
+        reduce: for a share of the edges, the sum over shares of Σ||ε||² (None: all edges).
 
     Returns:
         (R,) regulariser.
     """
     smooth_term = torch.einsum("rkaj,jl,rkal->r", theta, smooth, theta)
-    return lam * eps.pow(2).sum((1, 2)) + lam * smooth_weight * smooth_term
+    eps_term = eps.pow(2).sum((1, 2))
+    if reduce is not None:
+        eps_term = reduce(eps_term)
+    return lam * eps_term + lam * smooth_weight * smooth_term
 
 
 def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem, lam: float,
@@ -377,18 +412,22 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
         b = (w_t[:, :, None, :] * eps_t[:, None, :, blk]).reshape(r * dim * d, -1)
         return _long_matmul(b, f[blk]).reshape(r, dim, dk)
 
+    # sharded: the lead share adds the terms that are not sums over edges, then one reduction
     grad = theta.reshape(r, dim, dk) @ reg                                # (R, D, dK), ½∇f
+    if not problem.lead:
+        grad = torch.zeros_like(grad)
     for blk in blocks:
         grad = grad + times_g(resid_t[..., blk], blk)
+    grad = problem.total(grad)
 
     def apply(v):                       # S v for v (R, D, dK)
-        out = v @ block
+        out = v @ block if problem.lead else torch.zeros_like(v)
         for blk in blocks:
             a = tangents_t(v.reshape(r, dim, d, k), f[blk])               # V as a field: (R, D, d, B)
             w = (a * eps_t[:, None, :, blk]).sum(2)                       # V g_e: (R, D, B)
             c = (u_t[..., blk] * w[:, :, None]).sum(1)                    # Uᵀ V g_e: (R, d, B)
             out = out - times_g((u_t[..., blk] * c[:, None]).sum(2), blk)  # P_e V g_e g_eᵀ
-        return out
+        return problem.total(out)
 
     def precondition(v):
         return v @ block_inv

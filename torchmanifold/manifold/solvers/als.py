@@ -7,6 +7,11 @@ the objective, the paper's Θ-step / E-step alternation runs instead. The one st
 iteration, or, from the 10th iteration on, when it is more than 20 % above the best restart's;
 the fit ends when no restart is left. :func:`fit` runs it as a plain loop; the Lightning module
 (:mod:`..lightning`) runs the very same :func:`start` / :func:`als_update` once per epoch.
+
+Across processes (DDP) each process holds a share of the edges (:mod:`..shard`): its problem's
+``shard`` all-reduces every sum over edges, so Θ, the objectives, and with them every decision
+of the loop (which step to keep, the damping, which restarts stop) are the same on every
+process; ε (R, E_r, d) is the share's own. Unsharded, nothing changes.
 """
 from __future__ import annotations
 
@@ -46,9 +51,10 @@ def als_start(theta0: torch.Tensor, problem: TangentProblem, lam: float) -> ALSS
 
 def _balanced(theta: torch.Tensor, problem: TangentProblem, lam: float):
     """E-step, gauge step and objective at Θ: (Θ, ε, total (R,), data (R,))."""
-    eps, data = e_step(theta, problem.features, problem.deltas, lam)
-    theta, eps = rebalance(theta, eps, problem.smooth)
-    return theta, eps, data + regulariser(theta, eps, problem.smooth, lam), data
+    reduce = None if problem.shard is None else problem.shard.reduce
+    eps, data = e_step(theta, problem.features, problem.deltas, lam, reduce=reduce)
+    theta, eps = rebalance(theta, eps, problem.smooth, reduce=reduce)
+    return theta, eps, data + regulariser(theta, eps, problem.smooth, lam, reduce=reduce), data
 
 
 def _keep(take: torch.Tensor, a, b):

@@ -1,5 +1,6 @@
-# Data-parallel fitting on two CPU processes (useful with model.solver=autograd: each process
-# takes its share of the edges; with "als" every process does the same full alternation).
+# Data-parallel fitting on two CPU processes (gloo): each process holds its share of the neighbour
+# pairs. With model.solver=als (the default) every sum over pairs is all-reduced, so both fit the
+# one-process Θ (to rounding); with autograd each takes its share of the minibatches.
 defaults:
   - default
 

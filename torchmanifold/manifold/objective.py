@@ -24,15 +24,12 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import torch
 
 from . import edgewise
 from .rbf import rbf_features
-
-if TYPE_CHECKING:
-    from .shard import EdgeShard
+from .shard import EdgeShard
 
 
 EDGE_BLOCK = 4096
@@ -65,7 +62,7 @@ class TangentProblem:
     features: torch.Tensor
     smooth: torch.Tensor
     scale: float
-    shard: "EdgeShard | None" = None
+    shard: EdgeShard | None = None
 
     def total(self, partial: torch.Tensor) -> torch.Tensor:
         """A sum over this problem's edges made the sum over all edges (identity unsharded)."""

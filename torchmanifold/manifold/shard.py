@@ -20,8 +20,6 @@ from typing import Callable
 
 import torch
 
-from .objective import TangentProblem
-
 
 @dataclass(frozen=True)
 class EdgeShard:
@@ -56,16 +54,16 @@ def shard_bounds(num_edges: int, world: int) -> list[tuple[int, int]]:
     return list(zip(cuts[:-1], cuts[1:]))
 
 
-def shard_problem(problem: TangentProblem, shard: EdgeShard) -> TangentProblem:
+def shard_problem(problem, shard: EdgeShard):
     """This share's part of a (whole) fitting problem: its edges' Δ and features, the whole
     smoothness matrix and scale, and the shard that combines the partial sums.
 
     Args:
-        problem: the whole problem (E edges).
+        problem: the whole :class:`.objective.TangentProblem` (E edges).
         shard: the share (``rank`` of ``world``).
 
     Returns:
-        a :class:`TangentProblem` of E_r ≈ E / world edges with ``shard`` set.
+        a :class:`.objective.TangentProblem` of E_r ≈ E / world edges with ``shard`` set.
     """
     if problem.shard is not None:
         raise ValueError("problem: expected a whole problem, got one already sharded")

@@ -32,7 +32,10 @@ data:
   seed: 0                # seed of the targets (or of the pool subsample) and the oracle's starts
   cache_dir: ${oc.env:TORCHMANIFOLD_DATA,data}
   progress: true         # the oracle's progress bar
-  workers: 1             # oracle chunks solved at once in worker processes (same data as 1)
+  workers: 1             # oracle chunks solved at once in worker processes (same data as 1);
+                         # with engine=ray the chunks in flight (1: one per Ray CPU)
+  engine: local          # local (this machine) or ray (pip install 'torchmanifold[ray]')
+  ray_address: null      # engine=ray: an existing cluster's address (null: a local Ray)
   refresh: false         # regenerate the dataset, replacing a cached file made with another key
   reach_check: 16        # probe this many targets with the oracle first: < 50 % reachable is an
                          # error naming the share (skills given by config; 0: no probe)

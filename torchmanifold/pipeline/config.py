@@ -365,3 +365,21 @@ def model_config(model: DictConfig) -> ModelConfig:
                        init=init,
                        batch_size=_positive_int("model.batch_size", model.batch_size),
                        lr=_positive_float("model.lr", model.lr))
+
+
+def data_engine(data: DictConfig | dict | None) -> dict:
+    """Check where ``cfg.data`` says the oracle's chunks run and return the keyword arguments of
+    :meth:`Skill.dataset` for it: ``workers`` (a positive integer), ``engine`` (``"local"`` or
+    ``"ray"``) and ``ray_address`` (None, or an address with ``engine: ray``)."""
+    from ..skills.generate import ENGINES
+
+    data = data or {}
+    workers = _positive_int("data.workers", data.get("workers", 1))
+    engine = data.get("engine", "local")
+    if engine not in ENGINES:
+        raise PipelineConfigError(f"data.engine: expected one of {ENGINES}, got {engine!r}")
+    address = data.get("ray_address")
+    if address is not None and (engine != "ray" or not isinstance(address, str) or not address):
+        raise PipelineConfigError(f"data.ray_address: expected null, or a cluster address with "
+                                  f"data.engine=ray, got {address!r} with engine={engine!r}")
+    return {"workers": workers, "engine": engine, "ray_address": address}

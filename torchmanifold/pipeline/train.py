@@ -32,7 +32,7 @@ from ..manifold.dimension import DimensionChoice
 from ..manifold.fit import fit_manifold
 from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, model_config, resolve
+from .config import PipelineConfigError, check_model_sizes, data_engine, model_config, resolve
 from .heldout import make_heldout
 from .viz import tangent_figure
 
@@ -75,6 +75,7 @@ def run(cfg: DictConfig) -> dict:
     """
     started = time.perf_counter()
     mcfg = model_config(cfg.model)
+    data_engine(cfg.get("data"))              # bad data.workers / engine before any work
     res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
     skill = res.skill
     demos = res.kind == "demonstrations"
@@ -103,7 +104,7 @@ def run(cfg: DictConfig) -> dict:
         data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed),
                              cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress),
                              refresh=bool(cfg.data.get("refresh", False)),
-                             workers=int(cfg.data.get("workers", 1)))
+                             **data_engine(cfg.data))
         states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
     data_seconds = time.perf_counter() - t0
     train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,

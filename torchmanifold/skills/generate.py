@@ -14,6 +14,7 @@ step) and a boolean ``ok`` (rows,) column.
 from __future__ import annotations
 
 import hashlib
+import math
 from typing import Callable
 
 import torch
@@ -39,6 +40,8 @@ def concat_rows(parts: list[dict]) -> dict:
     return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
+ENGINES = ("local", "ray")
+
 _WORK: Callable[[int], dict] | None = None
 
 
@@ -53,33 +56,106 @@ def _call_worker(c: int) -> tuple[int, dict]:
     return c, _WORK(c)
 
 
-def _workers(solve_chunk, workers: int):
-    """A pool of forked worker processes for ``workers`` > 1, else None."""
+def _ray_call(fn, c: int) -> tuple[int, dict]:
+    """One chunk in a Ray worker (one thread: Ray gives each task one CPU)."""
+    torch.set_num_threads(1)
+    return c, fn(c)
+
+
+class _Serial:
+    """Chunks computed one by one in this process."""
+
+    window = 1
+
+    def __init__(self, solve_chunk):
+        self.solve_chunk = solve_chunk
+
+    def submit(self, c: int):
+        from concurrent.futures import Future
+
+        fut = Future()
+        fut.set_result((c, self.solve_chunk(c)))
+        return fut
+
+    def close(self) -> None:
+        pass
+
+
+class _Pool:
+    """A pool of ``workers`` forked processes, each started once with the chunk function (a
+    closure over the skill: inherited by fork, never pickled; the robot's kinematic chain comes
+    built) and one torch thread."""
+
+    def __init__(self, solve_chunk, workers: int):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        if "fork" not in mp.get_all_start_methods():
+            raise ValueError("workers: parallel generation needs the 'fork' start method (Linux, "
+                             "macOS); use workers=1 or engine='ray' here")
+        # fork (not spawn/forkserver): a worker starts in ~0.05 s with torch, the skill and
+        # its chain already in memory; spawn re-imports torch and re-pickles the skill
+        self.window = workers
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),
+                                        initializer=_init_worker, initargs=(solve_chunk,))
+
+    def submit(self, c: int):
+        return self.pool.submit(_call_worker, c)
+
+    def close(self) -> None:
+        self.pool.shutdown(cancel_futures=True)
+
+
+class _Ray:
+    """Chunks as Ray tasks: on the Ray already initialised in this process (a local
+    ``ray.init()`` or a cluster's), else on one started here — a local one, or the cluster at
+    ``address``. The chunk function is put into Ray's object store once and shared by all tasks.
+    ``workers`` > 1: that many chunks in flight; 1: as many as the cluster has CPUs."""
+
+    def __init__(self, solve_chunk, workers: int, address: str | None):
+        from .._extras import require
+
+        ray = require("ray", "data generation on Ray (engine='ray')")
+        if not ray.is_initialized():
+            ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                     configure_logging=False)
+        elif address is not None:
+            current = ray.get_runtime_context().gcs_address
+            if address not in ("auto", current) and not current.endswith(address):
+                raise ValueError(f"ray_address: Ray is already connected to {current} in this "
+                                 f"process, not {address!r}; call ray.shutdown() first")
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.window = workers if workers > 1 else max(1, cpus)
+        self.fn = ray.put(solve_chunk)
+        self.task = ray.remote(num_cpus=1)(_ray_call)
+        self.ray = ray
+        self.refs: list = []
+
+    def submit(self, c: int):
+        ref = self.task.remote(self.fn, c)
+        self.refs.append(ref)
+        return ref.future()
+
+    def close(self) -> None:
+        for ref in self.refs:            # chunks no longer needed (enough rows, or an error)
+            try:
+                self.ray.cancel(ref)
+            except Exception:            # noqa: BLE001 - finished or gone: nothing to cancel
+                pass
+
+
+def _engine(solve_chunk, workers: int, engine: str, address: str | None):
+    """Where the chunks run: this process, a pool of forked workers, or Ray."""
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers: expected a positive integer, got {workers!r}")
-    if workers == 1:
-        return None
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    if "fork" not in mp.get_all_start_methods():
-        raise ValueError("workers: parallel generation needs the 'fork' start method (Linux, "
-                         "macOS); use workers=1 here")
-    # fork: the chunk function (a closure over the skill and its cost) is inherited, not pickled
-    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),
-                               initializer=_init_worker, initargs=(solve_chunk,))
-
-
-def _compute(solve_chunk, todo: list[int], pool):
-    """Yield (c, rows) for the chunks in ``todo``, in the order they finish."""
-    if pool is None or len(todo) < 2:
-        for c in todo:
-            yield c, solve_chunk(c)
-        return
-    from concurrent.futures import as_completed
-
-    for fut in as_completed([pool.submit(_call_worker, c) for c in todo]):
-        yield fut.result()
+    if engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    if address is not None and (engine != "ray" or not isinstance(address, str) or not address):
+        raise ValueError(f"ray_address: expected None, or a non-empty cluster address with "
+                         f"engine='ray', got {address!r} with engine={engine!r}")
+    if engine == "ray":
+        return _Ray(solve_chunk, workers, address)
+    return _Serial(solve_chunk) if workers == 1 else _Pool(solve_chunk, workers)
 
 
 def _show(bar, extra: list[dict], rows: int, solved: int, open_stream: bool) -> None:
@@ -106,8 +182,14 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
                need: int | None = None, num_chunks: int | None = None, refresh: bool = False,
                progress: bool = False, total: int | None = None, desc: str = "oracle",
                unit: str = "target", what: str = "sampled targets",
-               workers: int = 1) -> tuple[dict, int]:
+               workers: int = 1, engine: str = "local",
+               ray_address: str | None = None) -> tuple[dict, int]:
     """Run (or resume, or just read) a stream until it holds enough solved rows.
+
+    Chunks run as soon as a worker is free (no step waits for the slowest chunk of a batch)
+    and are taken in chunk order; an open stream keeps only as many chunks in flight as its
+    solved fraction so far says it still needs, so parallel workers rarely compute a chunk that
+    one worker would not have. Whatever runs them, the rows are the same to the bit.
 
     Args:
         solve_chunk: c -> the rows of chunk c (a dict of tensors with an ``ok`` column); it must
@@ -120,8 +202,13 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
             an ETA.
         total: the bar's total for a closed stream (its number of rows; default: ``need``).
         desc, unit, what: the bar's label, its unit, and what a row is (for errors).
-        workers: chunks computed at once in worker processes (forked, one thread each); the
-            data are bit-identical to one worker's, since chunks are independent.
+        workers: chunks computed at once: with ``engine="local"`` in forked worker processes
+            (one torch thread each; 1: in this process); with ``"ray"`` the chunks in flight
+            (1: as many as the Ray cluster has CPUs).
+        engine: ``"local"`` (this machine) or ``"ray"`` (Ray tasks: a Ray already initialised
+            in this process, else one started here; needs the ``ray`` extra).
+        ray_address: with ``engine="ray"``, the address of an existing Ray cluster to connect
+            to when Ray is not yet initialised here (None: a local Ray).
 
     Returns:
         (the stream's rows, the number of chunks computed by this call).
@@ -129,7 +216,7 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     Raises:
         ValueError: the solved fraction is below :data:`MIN_SUCCESS`, or more than
             :data:`MAX_TRIES_PER_ROW` rows per wanted row were tried (the reachable fraction is
-            reported).
+            reported); bad ``workers``, ``engine`` or ``ray_address``.
         CacheMismatchError: a stored file was made with another key.
     """
     if (need is None) == (num_chunks is None):
@@ -149,41 +236,65 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     bar = _bar(progress, total, solved if need is not None else rows, desc, unit) \
         if total is not None else None
     made = 0
-    pool = _workers(solve_chunk, workers)
+    runner = _engine(solve_chunk, workers, engine, ray_address)
+    ready: dict[int, dict] = {}           # finished chunks not yet taken (they wait for c < them)
+    running: dict = {}                    # future -> chunk index
+    nxt = done                            # the next chunk index to start
+
+    def wanted() -> int:
+        """Chunks to keep in flight: the window for a closed stream; for an open one at most
+        the chunks that the solved rows per chunk so far say are still needed."""
+        if need is None or not solved:
+            return runner.window
+        pending = sum(int(p["ok"].sum()) for p in ready.values())
+        still = need - solved - pending
+        return min(runner.window, math.ceil(still * done / solved)) if still > 0 else 0
+
     try:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
         while not enough():
-            # the next batch of chunk indices (one per worker): finished parts are read, the
-            # others computed — each written the moment it is done
-            batch = list(range(done, done + max(1, workers) if need is not None
-                               else min(done + max(1, workers), num_chunks)))
-            ready = {c: files.load_part(c) if files is not None else None for c in batch}
-            todo = [c for c in batch if ready[c] is None]
-            for c, rows_c in _compute(solve_chunk, todo, pool):
-                made += 1
-                if files is not None:
-                    files.save_part(c, rows_c)
-                ready[c] = rows_c
-                _show(bar, [ready[k] for k in batch if ready[k] is not None], rows, solved,
-                      need is not None)
-            for c in batch:
-                rows_c = ready[c]
+            while len(running) < wanted() and (need is not None or nxt < num_chunks):
+                part = files.load_part(nxt) if files is not None else None
+                if part is not None:      # finished by an interrupted run
+                    ready[nxt] = part
+                else:
+                    running[runner.submit(nxt)] = nxt
+                nxt += 1
+            if done not in ready:
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    c, rows_c = fut.result()
+                    del running[fut]
+                    made += 1
+                    if files is not None:
+                        files.save_part(c, rows_c)
+                    ready[c] = rows_c
+                _show(bar, list(ready.values()), rows, solved, need is not None)
+            while done in ready and not enough():       # take the chunks in order
+                rows_c = ready.pop(done)
                 parts.append(rows_c)
                 done += 1
                 rows += len(rows_c["ok"])
                 solved += int(rows_c["ok"].sum())
-            _show(bar, [], rows, solved, need is not None)
-            if need is not None and not enough():
+            _show(bar, list(ready.values()), rows, solved, need is not None)
+            if need is not None and rows and not enough():
                 fraction = solved / rows
                 if fraction < MIN_SUCCESS or rows > MAX_TRIES_PER_ROW * need:
                     raise ValueError(
                         f"{desc}: the oracle solved only {solved} of {rows} {what} (reachable "
                         f"fraction {fraction:.1%}); the sampler draws unreachable targets, or the "
                         f"oracle's settings are too strict for them")
+        # chunks that finished beyond the last one needed are kept too (the stream's next
+        # chunks, in order), as one worker would have kept a batch
+        while done in ready:
+            rows_c = ready.pop(done)
+            parts.append(rows_c)
+            done += 1
     finally:
         if bar is not None:
             bar.close()
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        runner.close()
     out = concat_rows(parts)
     if files is not None and done > base:
         files.save(done, out)

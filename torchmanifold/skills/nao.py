@@ -305,7 +305,8 @@ class NaoWalk(Skill):
                 "tie": (sw.tie | sh.tie).reshape(chunk, t).any(1), "ok": good}
 
     def steps(self, n_steps: int, seed: int = 0, cache_dir=None, progress: bool = False,
-              refresh: bool = False, workers: int = 1) -> tuple[StepPlan, SkillData, SkillData]:
+              refresh: bool = False, workers: int = 1, engine: str = "local",
+              ray_address: str | None = None) -> tuple[StepPlan, SkillData, SkillData]:
         """Solve both phases of ``n_steps`` random steps; steps with a failed pose are replaced.
 
         The steps come in chunks of :data:`STEP_CHUNK` steps whose draws depend on (seed, chunk)
@@ -314,8 +315,8 @@ class NaoWalk(Skill):
         progress bar.
 
         Args:
-            n_steps: S steps; seed: the stream; cache_dir, progress, refresh, workers: as
-                :meth:`Skill.dataset`.
+            n_steps: S steps; seed: the stream; cache_dir, progress, refresh, workers, engine,
+                ray_address: as :meth:`Skill.dataset`.
 
         Returns:
             (plan (S steps), swing data (S·10 poses), shift data (S·10 poses)); each SkillData's
@@ -333,7 +334,7 @@ class NaoWalk(Skill):
         rows, made = run_stream(lambda c: self.step_rows(seed, c), files=files, need=n_steps,
                                 refresh=refresh, progress=progress, unit="step",
                                 desc=f"oracle {swing.name} steps", what="random steps",
-                                workers=workers)
+                                workers=workers, engine=engine, ray_address=ray_address)
         idx = rows["ok"].nonzero().squeeze(-1)[:n_steps]
         tried = int(idx[-1]) + 1
         plan = plan_of(rows["start"][idx], rows["goal"][idx], rows["apex"][idx], self.swing,
@@ -356,13 +357,14 @@ class NaoWalk(Skill):
         return plan, sw, sh
 
     def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
-                refresh: bool = False, workers: int = 1) -> SkillData:
+                refresh: bool = False, workers: int = 1, engine: str = "local",
+                ray_address: str | None = None) -> SkillData:
         """n poses of this phase from ⌈n / 10⌉ random steps (trajectory id = step); the first
         steps of the :meth:`steps` stream."""
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
         _, sw, sh = self.steps(-(-n // POINTS_PER_PHASE), seed, cache_dir, progress, refresh,
-                               workers)
+                               workers, engine, ray_address)
         data = sw if self.phase == "swing" else sh
         return self.with_limits(data.subset(torch.arange(n)))
 

@@ -274,14 +274,15 @@ class Skill:
                           f"is not one smooth manifold", stacklevel=3)
 
     def pool_dataset(self, cache_dir=None, progress: bool = True, refresh: bool = False,
-                     workers: int = 1) -> SkillData:
+                     workers: int = 1, engine: str = "local",
+                     ray_address: str | None = None) -> SkillData:
         """The oracle's solutions for the whole target pool (failures discarded).
 
         Args:
             cache_dir: cache folder (default ``$TORCHMANIFOLD_DATA`` or ``data/``), or False.
             progress: one progress bar while the oracle works.
             refresh: regenerate, replacing a cached file (even one made with another key).
-            workers: chunks solved at once in worker processes (same data as one worker).
+            workers, engine, ray_address: where the chunks are solved, as :meth:`dataset`.
 
         Returns:
             SkillData of the P' <= P solved pool targets, in pool order.
@@ -294,7 +295,8 @@ class Skill:
         rows, made = run_stream(lambda c: self.chunk_rows("pool", 0, c),
                                 files=self._files("pool", 0, chunk, cache_dir), num_chunks=num,
                                 refresh=refresh, progress=progress, total=size,
-                                desc=f"oracle {self.name}", what="pool targets", workers=workers)
+                                desc=f"oracle {self.name}", what="pool targets", workers=workers,
+                                engine=engine, ray_address=ray_address)
         ok = rows["ok"]
         q = rows["q"][ok]
         data = SkillData(q=q, x=rows["x"][ok], traj=torch.arange(q.shape[0]),
@@ -306,7 +308,8 @@ class Skill:
         return self.with_limits(data)
 
     def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
-                refresh: bool = False, workers: int = 1) -> SkillData:
+                refresh: bool = False, workers: int = 1, engine: str = "local",
+                ray_address: str | None = None) -> SkillData:
         """n example solutions: random targets solved by the oracle, failures discarded and
         replaced, or n points of the pool's solutions (a random subsample, as in §V-A1).
 
@@ -322,7 +325,12 @@ class Skill:
             progress: one progress bar while the oracle works.
             refresh: regenerate, replacing a cached file (even one made with another key).
             workers: chunks solved at once in worker processes (forked, one thread each); the
-                data are bit-identical to one worker's.
+                data are bit-identical to one worker's. With ``engine="ray"``: chunks in flight
+                (1: one per CPU of the Ray cluster).
+            engine: ``"local"`` (this machine) or ``"ray"`` (Ray tasks, the ``ray`` extra: the
+                Ray initialised in this process, else a local one or the cluster at
+                ``ray_address``); the data are bit-identical either way.
+            ray_address: an existing Ray cluster's address (``engine="ray"``; None: local).
 
         Returns:
             SkillData with N = n points, the robot's limits and ``meta["at_limit"]``.
@@ -335,7 +343,7 @@ class Skill:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
         if self.pool is not None:
             full = self.pool_dataset(cache_dir=cache_dir, progress=progress, refresh=refresh,
-                                     workers=workers)
+                                     workers=workers, engine=engine, ray_address=ray_address)
             if n > len(full):
                 raise ValueError(f"n: the {self.name} pool has {len(full)} solved targets, "
                                  f"asked for {n}")
@@ -347,7 +355,8 @@ class Skill:
         chunk = self.chunk_size
         rows, made = run_stream(lambda c: self.chunk_rows("random", seed, c), files=self._files("random", seed, chunk, cache_dir),
                                 need=n, refresh=refresh, progress=progress,
-                                desc=f"oracle {self.name}", workers=workers)
+                                desc=f"oracle {self.name}", workers=workers, engine=engine,
+                                ray_address=ray_address)
         ok = rows["ok"]
         idx = ok.nonzero().squeeze(-1)[:n]
         tried = int(idx[-1]) + 1                        # rows of the stream the n points used

@@ -3,12 +3,15 @@ targets one by one from the same number of random starts (a conventional per-tar
 and dataset generation with 2 worker processes against 1 (same chunks, bit-identical data).
 
 Prints tables and writes bench/results/oracle.json and oracle_workers.json.
-Usage: python bench/bench_oracle.py [--quick] [--workers-only]
+Usage: python bench/bench_oracle.py [--quick] [--workers-only] [--workers N] [--ray]
+(the 1- vs 2-worker ratio alone: python bench/bench_oracle.py --workers-only; with --ray also
+engine=ray on a local Ray)
 """
 from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import numpy as np
 import torch
@@ -80,32 +83,76 @@ def main(quick: bool = False):
     print("wrote", write("oracle", rows))
 
 
-def bench_workers(quick: bool = False, workers: int = 2):
-    """One uncached dataset generated with 1 worker and with ``workers`` worker processes."""
+def _cpu_seconds() -> float:
+    """CPU seconds used so far by this process and its finished children."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
+    """One uncached dataset generated with 1 worker and with ``workers`` worker processes (and,
+    with ``ray``, as Ray tasks on a local Ray of ``workers`` CPUs), on the same chunks: wall
+    times, their ratio, and the CPU seconds each used (equal CPU and a ratio below the worker
+    count mean the cores were shared with other load, not that the workers did extra work)."""
+    import os
+
+    cases = [("arm3_weighted", 256, 64), ("kuka_tray", 128, 32)]   # 4 chunks each
+    if quick:
+        cases = [("arm3_weighted", 64, 16), ("kuka_tray", 32, 8)]
+    engines = [("local", workers)]
+    if ray:
+        import ray as ray_module
+
+        t0 = time.perf_counter()
+        ray_module.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                        configure_logging=False)
+        print(f"ray.init (local, {workers} CPUs): {time.perf_counter() - t0:.1f} s (not counted)")
+        engines.append(("ray", workers))
     rows = []
-    for name, n in [("arm3_weighted", 128), ("kuka_tray", 64)]:
+    load0 = os.getloadavg()[0]
+    for name, n, chunk in cases:
         skill = tm.load_skill(name)
-        skill.chunk_size = 16 if quick else 32            # several chunks per dataset either way
-        n = n // 4 if quick else n
+        skill.chunk_size = chunk
+        skill.chunk_rows("random", 0, 0)          # warm caches, as a worker inherits them
+        c0 = _cpu_seconds()
         one, t_one = timed(lambda: skill.dataset(n, seed=0, cache_dir=False, progress=False))
-        many, t_many = timed(lambda: skill.dataset(n, seed=0, cache_dir=False, progress=False,
-                                                   workers=workers))
-        rows.append({"skill": name, "points": n, "chunk": skill.chunk_size,
-                     "chunks": -(-n // skill.chunk_size), "workers": workers,
-                     "one_worker_s": t_one, "workers_s": t_many, "speedup": t_one / t_many,
-                     "bit_identical": bool(torch.equal(one.q, many.q)
-                                           and torch.equal(one.x, many.x))})
+        cpu_one = _cpu_seconds() - c0
+        for engine, w in engines:
+            c0 = _cpu_seconds()
+            many, t_many = timed(lambda: skill.dataset(n, seed=0, cache_dir=False,
+                                                       progress=False, workers=w,
+                                                       engine=engine))
+            rows.append({"skill": name, "points": n, "chunk": chunk,
+                         "chunks": -(-round(n / one.meta["success_rate"]) // chunk),
+                         "engine": engine, "workers": w, "one_worker_s": t_one,
+                         "workers_s": t_many, "speedup": t_one / t_many,
+                         "cpu_one_s": cpu_one,
+                         "cpu_workers_s": (_cpu_seconds() - c0) if engine == "local" else None,
+                         "bit_identical": bool(torch.equal(one.q, many.q)
+                                               and torch.equal(one.x, many.x)
+                                               and torch.equal(one.cost, many.cost))})
+    load1 = os.getloadavg()[0]
     print(table(rows, list(rows[0])))
-    print(f"speedup = time with 1 worker / time with {workers} worker processes "
-          f"(os.cpu_count() = {__import__('os').cpu_count()})")
+    print(f"speedup = wall time with 1 worker / with {workers} (os.cpu_count() = "
+          f"{os.cpu_count()}; 1-min load average {load0:.1f} before, {load1:.1f} after: a load "
+          f"above 0 means other processes shared the cores). cpu_*_s: CPU seconds of this "
+          f"process and its workers (ray's workers are not counted).")
+    for r in rows:
+        r.update(load_before=load0, load_after=load1, cpu_count=os.cpu_count())
     print("wrote", write("oracle_workers", rows))
+    if ray:
+        ray_module.shutdown()
 
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
     p.add_argument("--workers-only", action="store_true")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--ray", action="store_true", help="also time engine=ray on a local Ray")
     args = p.parse_args()
     if not args.workers_only:
         main(args.quick)
-    bench_workers(args.quick)
+    bench_workers(args.quick, args.workers, args.ray)

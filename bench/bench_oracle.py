@@ -98,7 +98,7 @@ def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
     count mean the cores were shared with other load, not that the workers did extra work)."""
     import os
 
-    cases = [("arm3_weighted", 256, 64), ("kuka_tray", 128, 32)]   # 4 chunks each
+    cases = [("arm3_weighted", 256, 64), ("kuka_tray", 96, 32)]    # 4 chunks each (kuka: ~80 % solved)
     if quick:
         cases = [("arm3_weighted", 64, 16), ("kuka_tray", 32, 8)]
     engines = [("local", workers)]

@@ -91,6 +91,15 @@ def _cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _warm() -> int:
+    """A Ray task that loads torchmanifold in its worker (and holds it a moment, so that each
+    warm-up task lands on its own worker)."""
+    import torchmanifold  # noqa: F401
+
+    time.sleep(0.5)
+    return 0
+
+
 def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
     """One uncached dataset generated with 1 worker and with ``workers`` worker processes (and,
     with ``ray``, as Ray tasks on a local Ray of ``workers`` CPUs), on the same chunks: wall
@@ -108,7 +117,10 @@ def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
         t0 = time.perf_counter()
         ray_module.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
                         configure_logging=False)
-        print(f"ray.init (local, {workers} CPUs): {time.perf_counter() - t0:.1f} s (not counted)")
+        # start its worker processes (each imports torch) before timing: a cluster's are warm
+        ray_module.get([ray_module.remote(num_cpus=1)(_warm).remote() for _ in range(workers)])
+        print(f"ray.init (local, {workers} CPUs) and worker start: "
+              f"{time.perf_counter() - t0:.1f} s (not counted)")
         engines.append(("ray", workers))
     rows = []
     load0 = os.getloadavg()[0]

@@ -102,8 +102,9 @@ def _oracle_rmse(skill, q: torch.Tensor, box, seed: int, extra_keep=None
 
 def run_case(far: bool, train_points: int, states: int, queries: int, bounded: bool = True,
              d: int = 3, kernels: int = 20, noise: float = 0.1, seed: int = 0,
-             oracle: bool = True) -> dict:
-    """One skill and model: the row of the module docstring."""
+             oracle: bool = True, faces="auto") -> dict:
+    """One skill and model: the row of the module docstring (``faces``: as
+    :func:`~torchmanifold.fit_manifold`; False: one smooth field)."""
     import torchmanifold as tm
     from torchmanifold.manifold.limits import at_limit
 
@@ -119,7 +120,7 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
         warnings.simplefilter("ignore")
         model = tm.fit_manifold(fit_data, d=d, num_kernels=kernels, seed=0,
                                 lower=lower if bounded else None,
-                                upper=upper if bounded else None)
+                                upper=upper if bounded else None, faces=faces)
     box = (data.x.min(0).values, data.x.max(0).values)
     g = torch.Generator().manual_seed(seed)
     idx = torch.randint(0, len(data), (states,), generator=g)
@@ -127,7 +128,8 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
     with Timer() as timer:
         proj = tm.projection(model, q)
     again = tm.projection(model, proj.q)
-    row = {"skill": skill.name, "model": "one" if bounded else "one, no limits",
+    label = ("piecewise" if model.piecewise else "one field") if bounded else "one, no limits"
+    row = {"skill": skill.name, "model": label, "faces": len(model.meta.get("pieces", [1])) - 1,
            "bounded": bounded, "train_points": train_points, "d": d,
            "kernels": kernels, "at_limit_states": int(at.any(-1).sum()),
            "at_limit_fraction": float(at.any(-1).double().mean()),
@@ -178,47 +180,7 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
     return row
 
 
-def run_piecewise(train_points: int, states: int, d: int = 3, kernels: int = 20,
-                  noise: float = 0.1, seed: int = 0) -> dict:
-    """The saturating skill with a piecewise model (:mod:`torchmanifold.planning.piecewise`:
-    one model off the limits, one per face): the projection columns of :func:`run_case` on the
-    same training and perturbed states."""
-    from torchmanifold.manifold.limits import at_limit, limit_violation
-    from torchmanifold.planning.piecewise import fit_piecewise, project_piecewise
-
-    skill = min_norm_skill(False)
-    lower, upper = skill.robot.lower.double(), skill.robot.upper.double()
-    data = skill.dataset(train_points, seed=0, progress=False)
-    at = at_limit(data.q, lower, upper)
-    pm = fit_piecewise(data, d, kernels, seed=0, lower=lower, upper=upper)
-    box = (data.x.min(0).values, data.x.max(0).values)
-    g = torch.Generator().manual_seed(seed)
-    idx = torch.randint(0, len(data), (states,), generator=g)
-    q = data.q[idx] + noise * torch.randn(states, data.q.shape[1], generator=g, dtype=torch.float64)
-    with Timer() as timer:
-        proj = project_piecewise(pm, q)
-    again = project_piecewise(pm, proj.q)
-    both = proj.converged & again.converged
-    row = {"skill": skill.name, "model": "piecewise", "bounded": True,
-           "train_points": train_points, "d": d, "kernels": kernels,
-           "at_limit_states": int(at.any(-1).sum()),
-           "at_limit_fraction": float(at.any(-1).double().mean()),
-           "at_limit_joints": at.sum(0).tolist(), "faces": len(pm.faces),
-           "states": states, "noise": noise,
-           "proj_outside": int(_outside(proj.q, lower, upper).sum()),
-           "proj_max_violation": float(limit_violation(proj.q, lower, upper).max()),
-           "proj_at_limit": int(at_limit(proj.q, lower, upper).any(-1).sum()),
-           "proj_face": int((proj.piece >= 0).sum()), "proj_fallback": int(proj.fallback.sum()),
-           "proj_converged": float(proj.converged.double().mean()),
-           "idempotence": float((again.q - proj.q).abs().max()),
-           "idempotence_converged": float((again.q - proj.q)[both].abs().max()),
-           "proj_time_s": timer.seconds}
-    (row["rmse_vs_oracle"], row["scored"], row["median_error"],
-     row["max_error"]) = _oracle_rmse(skill, proj.q, box, seed + 1)
-    return row
-
-
-COLUMNS = ["skill", "model", "train_points", "at_limit_fraction", "proj_outside",
+COLUMNS = ["skill", "model", "faces", "train_points", "at_limit_fraction", "proj_outside",
            "proj_max_violation", "proj_at_limit", "idempotence", "idempotence_converged",
            "rmse_vs_oracle",
            "median_error", "max_error", "scored",
@@ -230,10 +192,10 @@ def main(quick: bool = False, out=None, log=print) -> list[dict]:
     setup_threads()
     n, states, queries = (150, 40, 10) if quick else (300, 100, 50)
     rows = [run_case(False, n, states, queries, bounded=True),
+            run_case(False, n, states, queries, bounded=True, faces=False),
             run_case(False, n, states, queries, bounded=False),
-            run_case(True, n, states, queries, bounded=True),
-            run_piecewise(n, states)]
-    wide, far, piece = rows[0], rows[2], rows[3]
+            run_case(True, n, states, queries, bounded=True)]
+    wide, one, far = rows[0], rows[1], rows[3]
     ratio = wide["rmse_vs_oracle"] / far["rmse_vs_oracle"]
     median_ratio = wide["median_error"] / far["median_error"]
     for r in rows:
@@ -248,12 +210,12 @@ def main(quick: bool = False, out=None, log=print) -> list[dict]:
                f"projection RMSE vs oracle: {wide['rmse_vs_oracle']:.4g} (limits active) / "
                f"{far['rmse_vs_oracle']:.4g} (off the limits) = {ratio:.2f}; median "
                f"{wide['median_error']:.3g} / {far['median_error']:.3g} = {median_ratio:.2f}",
-               f"piecewise model (interior + {piece['faces']} face): projection RMSE vs oracle "
-               f"{piece['rmse_vs_oracle']:.4g} = {piece['rmse_ratio_to_far']:.2f} x off the "
-               f"limits; median {piece['median_error']:.3g}; {piece['proj_outside']} outside "
-               f"the limits; "
-               f"idempotence {piece['idempotence']:.2e} rad; {piece['proj_time_s']:.1f} s vs "
-               f"{wide['proj_time_s']:.1f} s (one model) for {piece['states']} states"]
+               f"one smooth field (faces=False): projection RMSE vs oracle "
+               f"{one['rmse_vs_oracle']:.4g} = {one['rmse_ratio_to_far']:.2f} x off the limits; "
+               f"median {one['median_error']:.3g}; {one['proj_outside']} outside the limits; "
+               f"idempotence {one['idempotence']:.2e} rad; projection {wide['proj_time_s']:.1f} s "
+               f"(default, {wide['faces']} face piece) vs {one['proj_time_s']:.1f} s (one field) "
+               f"for {wide['states']} states"]
     report(NAME, rows, COLUMNS, results_dir(out), verdict=verdict, log=log)
     return rows
 

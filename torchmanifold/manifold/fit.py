@@ -29,6 +29,7 @@ from .objective import build_problem
 from .problem import (INITS, FitHistory, FitProblem, FitSettings, check_sizes, initial_theta,
                       prepare_graph, states_of)
 from .limits import data_limits
+from .pieces import FaceSplit, combine_pieces, face_split
 from .rbf import init_features
 from .solvers import SOLVERS, get_solver, register_solver
 
@@ -113,7 +114,8 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                  tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
                  graph: NeighbourGraph | None = None, trainer=None,
                  trainer_kwargs: dict | None = None, module=None,
-                 meta: dict | None = None, lower=None, upper=None) -> TangentSpaceModel:
+                 meta: dict | None = None, lower=None, upper=None,
+                 faces="auto") -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
 
     Args:
@@ -145,21 +147,46 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
             when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)
             says when training states lie at a limit.
+        faces: ``"auto"`` (default): where training states saturate joint limits, every limit
+            pattern ("face") held by at least K + 1 of them gets a piece of the field of its own,
+            fitted on those states, and the rest of the field is fitted on the others
+            (:mod:`.pieces`: the set of optima has a kink at the limit that one smooth field
+            rounds off); no face with enough states, fewer than K + 1 states off the faces, or
+            no limits: one field, as ``False``.
+            ``False``: one smooth field over all states.
 
     Returns:
         The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit itself always runs in
         float64); ``model.meta["fit"]`` holds the history, ``model.meta["settings"]`` the
         settings and ``model.meta["dimension"]`` the cross-validation table when d was
-        ``"auto"``.
+        ``"auto"``; a piecewise model's ``meta["pieces"]`` lists its faces and each piece's
+        fit.
     """
     get_solver(solver)                           # an unknown name fails before any work
+    if faces not in ("auto", False):
+        raise ValueError(f"faces: expected 'auto' or False, got {faces!r}")
     started = time.perf_counter()
     # limits checked before the fit; they reach the model through model_kwargs
-    lower, upper = data_limits(data, lower, upper, states_of(data)[0])
+    q = states_of(data)[0]
+    lower, upper = data_limits(data, lower, upper, q)
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                            max_iter=max_iter, tol=tol, solver=solver, seed=seed, init=init,
                            neighbours=neighbours, space=space, radius=radius,
                            batch_size=batch_size, lr=lr)
+    if faces == "auto" and lower is not None:
+        split = face_split(q, lower, upper, min_states=num_kernels + 1)
+        # a piece off the limits needs enough states too; else the faces are the manifold
+        if split.faces and split.interior.numel() > num_kernels:
+            return _fit_pieces(data, split, settings, graph=graph, trainer=trainer,
+                               trainer_kwargs=trainer_kwargs, module=module, meta=meta,
+                               lower=lower, upper=upper, started=started)
+    return _fit_one(data, settings, graph=graph, trainer=trainer, trainer_kwargs=trainer_kwargs,
+                    module=module, meta=meta, lower=lower, upper=upper, started=started)
+
+
+def _fit_one(data, settings: FitSettings, *, graph, trainer, trainer_kwargs, module, meta,
+             lower, upper, started: float) -> TangentSpaceModel:
+    """One smooth field: :func:`prepare_fit`, the solver, the best restart."""
     problem = prepare_fit(data, settings, graph=graph,
                           model_kwargs={"lower": lower, "upper": upper})
     theta, history, settings = run_solver(problem, trainer=trainer, trainer_kwargs=trainer_kwargs,
@@ -170,9 +197,68 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         meta["dimension"] = problem.dimension
     g = problem.graph
     meta.update(graph={"mode": g.mode, "size": g.size, "edges": int(g.edges.shape[0]),
-                       "space": space},
+                       "space": settings.space},
                 settings=asdict(settings), fit=asdict(history))
     return problem.model(theta[history.best], meta)
+
+
+def _subset(data, index: torch.Tensor):
+    return data.subset(index) if hasattr(data, "subset") else states_of(data)[0][index]
+
+
+def _restrict_graph(graph: NeighbourGraph, index: torch.Tensor, q: torch.Tensor
+                    ) -> NeighbourGraph:
+    """The edges of ``graph`` between the states at ``index`` (N',), renumbered 0..N'−1."""
+    new = torch.full((graph.num_points,), -1, dtype=torch.long)
+    new[index] = torch.arange(index.numel())
+    edges = new[graph.edges]
+    edges = edges[(edges >= 0).all(-1)]
+    if edges.shape[0] == 0:
+        raise ValueError("graph: no edges among the states of a piece of a piecewise fit")
+    local = q[index].to(torch.float64)
+    length = float((local[edges[:, 0]] - local[edges[:, 1]]).norm(dim=-1).mean())
+    return dataclasses.replace(graph, edges=edges, num_points=int(index.numel()),
+                               mean_length=length)
+
+
+def _fit_pieces(data, split: FaceSplit, settings: FitSettings, *, graph, trainer,
+                trainer_kwargs, module, meta, lower, upper, started: float) -> TangentSpaceModel:
+    """A piecewise field (:mod:`.pieces`): the interior piece and one piece per face, each
+    fitted by :func:`_fit_one` on its own states with the same settings, combined into one model.
+
+    d = "auto" is chosen once on all states (as for one field), then every piece uses it. A
+    trainer runs the interior piece's fit (the largest share of the pipeline's epochs); the
+    faces are fitted by the solver's own loop, which gives the same Θ (a Trainer runs one fit).
+    A given graph is cut to each piece's states (the edges within it).
+    """
+    q = states_of(data)[0]
+    dimension = None
+    if settings.d == "auto":
+        full = prepare_fit(data, settings, graph=graph)
+        settings, dimension = full.settings, full.dimension
+    fits = []
+    for p, index in enumerate([split.interior, *split.faces]):
+        sub_graph = None if graph is None else _restrict_graph(graph, index, q)
+        fits.append(_fit_one(_subset(data, index), settings, graph=sub_graph,
+                             trainer=trainer if p == 0 else None,
+                             trainer_kwargs=trainer_kwargs if p == 0 else None,
+                             module=module if p == 0 else None, meta=None, lower=lower,
+                             upper=upper, started=time.perf_counter()))
+    inner = fits[0]
+    meta = dict(meta or {})
+    if dimension is not None:
+        meta["dimension"] = dimension
+    names = (getattr(data, "meta", None) or {}).get("joint_names")
+    meta.update(graph=inner.meta["graph"], settings=inner.meta["settings"],
+                fit=dict(inner.meta["fit"], seconds=time.perf_counter() - started),
+                pieces=[{"piece": "interior", "states": int(split.interior.numel()),
+                         "fit": inner.meta["fit"]}]
+                + [{"piece": f"face {p}", "sides": split.sides[p].tolist(),
+                    "joints": {(names[j] if names else str(j)): int(v)
+                               for j, v in enumerate(split.sides[p].tolist()) if v},
+                    "states": int(index.numel()), "fit": m.meta["fit"]}
+                   for p, (index, m) in enumerate(zip(split.faces, fits[1:]))])
+    return combine_pieces(inner, fits[1:], split.sides, anchors=q.to(inner.anchors), meta=meta)
 
 
 __all__ = ["FitHistory", "FitProblem", "FitSettings", "INITS", "SOLVERS", "check_sizes",

@@ -10,6 +10,7 @@ from .._checks import FLOAT_DTYPES, check_finite, check_matrix
 from .._files import atomic_file
 from .field import tangent_of_features, theta_rows
 from .limits import check_limits
+from .pieces import PieceLayout, check_layout, piece_mask
 from .rbf import rbf_features
 
 FORMAT_VERSION = 2
@@ -33,7 +34,8 @@ class TangentSpaceModel(nn.Module):
 
     Args:
         centres: (K, D) RBF centres μ.
-        sigma: RBF bandwidth σ (scalar).
+        sigma: RBF bandwidth σ: a scalar, or (K,) one per kernel (a piecewise model's pieces
+            keep their own).
         d: manifold dimension, 1 <= d < D.
         anchors: (N, D) training states (projection and planning start from them).
         theta: optional (D, d, K) initial parameters; zeros otherwise.
@@ -41,11 +43,14 @@ class TangentSpaceModel(nn.Module):
         meta: plain metadata saved with the model (robot, skill, fitting settings...).
         lower, upper: optional (D,) joint limits of the state space (both or neither); the
             planners keep every state within them. None: unbounded.
+        kernel_piece, piece_sides: optional (K,) piece of each kernel and (F, D) limit pattern
+            of each face: a piecewise field (:mod:`.pieces`; needs the limits). None: one piece.
     """
 
     def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,
                  theta: torch.Tensor | None = None, mean_edge_length: float = float("nan"),
-                 meta: dict | None = None, lower=None, upper=None):
+                 meta: dict | None = None, lower=None, upper=None, kernel_piece=None,
+                 piece_sides=None):
         super().__init__()
         centres = check_matrix("centres", centres)
         num_kernels, dim = centres.shape
@@ -53,8 +58,9 @@ class TangentSpaceModel(nn.Module):
             raise ValueError(f"d: expected an integer with 1 <= d < D = {dim}, got {d!r}")
         anchors = check_matrix("anchors", anchors, cols=dim).to(centres.dtype)
         sigma = torch.as_tensor(sigma, dtype=centres.dtype)
-        if sigma.dim() != 0 or not bool(sigma > 0):
-            raise ValueError(f"sigma: expected a positive scalar, got {sigma}")
+        if sigma.shape not in ((), (num_kernels,)) or not bool((sigma > 0).all()):
+            raise ValueError(f"sigma: expected a positive scalar or (K,) = ({num_kernels},) "
+                             f"positive values, got {sigma}")
         if theta is None:
             theta = torch.zeros(dim, d, num_kernels, dtype=centres.dtype)
         if tuple(theta.shape) != (dim, d, num_kernels):
@@ -69,6 +75,9 @@ class TangentSpaceModel(nn.Module):
         # model have the same state_dict keys
         self.register_buffer("lower", lower, persistent=False)
         self.register_buffer("upper", upper, persistent=False)
+        self.register_buffer("kernel_piece", None, persistent=False)
+        self.register_buffer("piece_sides", None, persistent=False)
+        self.set_pieces(kernel_piece, piece_sides)
         self.d = d
         self.mean_edge_length = float(mean_edge_length)
         self.meta = dict(meta or {})
@@ -83,14 +92,46 @@ class TangentSpaceModel(nn.Module):
         """Replace the joint limits ((D,) each, or both None); returns the model."""
         lower, upper = check_limits(lower, upper, self.dim, dtype=self.centres.dtype,
                                     device=self.centres.device)
+        if lower is None and getattr(self, "kernel_piece", None) is not None:
+            raise ValueError("lower, upper: a piecewise model needs joint limits")
         self.lower, self.upper = lower, upper
         return self
 
+    @property
+    def layout(self) -> PieceLayout | None:
+        """The piece layout of a piecewise model (:mod:`.pieces`), None for one piece."""
+        if self.kernel_piece is None:
+            return None
+        return PieceLayout(self.kernel_piece, self.piece_sides)
+
+    @property
+    def piecewise(self) -> bool:
+        """Whether the field has face pieces (:mod:`.pieces`)."""
+        return self.kernel_piece is not None
+
+    def set_pieces(self, kernel_piece, piece_sides) -> "TangentSpaceModel":
+        """Replace the piece layout ((K,) and (F, D), or both None); returns the model."""
+        layout = check_layout(kernel_piece, piece_sides, self.centres.shape[0],
+                              self.centres.shape[1], device=self.centres.device)
+        if layout is not None and self.lower is None:
+            raise ValueError("kernel_piece: a piecewise model needs joint limits (lower, upper)")
+        self.kernel_piece = None if layout is None else layout.kernel_piece
+        self.piece_sides = None if layout is None else layout.sides
+        return self
+
     def get_extra_state(self) -> dict:
-        """d, ℓ, meta and the limits, saved in the ``state_dict`` beside the tensors."""
+        """d, ℓ, meta, the limits and the piece layout, saved in the ``state_dict`` beside the
+        tensors."""
         return {"d": self.d, "mean_edge_length": self.mean_edge_length, "meta": self.meta,
                 "lower": None if self.lower is None else self.lower.detach().cpu(),
-                "upper": None if self.upper is None else self.upper.detach().cpu()}
+                "upper": None if self.upper is None else self.upper.detach().cpu(),
+                **self._piece_state()}
+
+    def _piece_state(self) -> dict:
+        if self.kernel_piece is None:
+            return {}
+        return {"kernel_piece": self.kernel_piece.detach().cpu(),
+                "piece_sides": self.piece_sides.detach().cpu()}
 
     def set_extra_state(self, state) -> None:
         """Restore :meth:`get_extra_state`; d must match Θ's shape."""
@@ -103,7 +144,9 @@ class TangentSpaceModel(nn.Module):
         self.d = int(state["d"])
         self.mean_edge_length = float(state.get("mean_edge_length", float("nan")))
         self.meta = dict(state.get("meta") or {})
+        self.set_pieces(None, None)
         self.set_limits(state.get("lower"), state.get("upper"))
+        self.set_pieces(state.get("kernel_piece"), state.get("piece_sides"))
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -126,8 +169,12 @@ class TangentSpaceModel(nn.Module):
         return check_finite("x", x)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """RBF features. x: (B, D) -> (B, K); unchecked, for solvers."""
-        return rbf_features(x, self.centres.to(x), self.sigma.to(x))
+        """RBF features, masked to x's piece in a piecewise model. x: (B, D) -> (B, K);
+        unchecked, for solvers."""
+        f = rbf_features(x, self.centres.to(x), self.sigma.to(x))
+        if self.kernel_piece is not None:
+            f = f * piece_mask(x, self.layout, self.lower.to(x), self.upper.to(x))
+        return f
 
     def tangent(self, x: torch.Tensor) -> torch.Tensor:
         """H_θ(x) without input checks (solvers call this in their inner loops).
@@ -181,6 +228,7 @@ class TangentSpaceModel(nn.Module):
             "meta": self.meta,
             "lower": None if self.lower is None else self.lower.detach().cpu(),
             "upper": None if self.upper is None else self.upper.detach().cpu(),
+            **self._piece_state(),
             "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()
                            if isinstance(v, torch.Tensor)},
         }
@@ -206,7 +254,8 @@ class TangentSpaceModel(nn.Module):
             model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
                         theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
                         meta=ckpt.get("meta"), lower=ckpt.get("lower"),
-                        upper=ckpt.get("upper"))
+                        upper=ckpt.get("upper"), kernel_piece=ckpt.get("kernel_piece"),
+                        piece_sides=ckpt.get("piece_sides"))
         except (KeyError, TypeError) as exc:
             raise CheckpointError(f"checkpoint: missing or malformed entry ({exc})") from None
         except ValueError as exc:
@@ -231,5 +280,8 @@ class TangentSpaceModel(nn.Module):
         return cls.from_checkpoint(ckpt).to(map_location)
 
     def extra_repr(self) -> str:
-        return (f"D={self.dim}, d={self.d}, K={self.num_kernels}, sigma={float(self.sigma):.4g}, "
-                f"anchors={self.anchors.shape[0]}, bounded={self.bounded}")
+        sigma = (f"{float(self.sigma):.4g}" if self.sigma.dim() == 0
+                 else f"{float(self.sigma.min()):.4g}..{float(self.sigma.max()):.4g}")
+        return (f"D={self.dim}, d={self.d}, K={self.num_kernels}, sigma={sigma}, "
+                f"anchors={self.anchors.shape[0]}, bounded={self.bounded}"
+                + (f", faces={self.piece_sides.shape[0]}" if self.piecewise else ""))

@@ -11,6 +11,7 @@ import torch
 from .._ops import row_dot
 from ..manifold.field import tangent_of_features, theta_rows
 from ..manifold.model import TangentSpaceModel
+from ..manifold.pieces import piece_mask
 from ..manifold.rbf import rbf_features
 
 
@@ -33,6 +34,11 @@ class TangentField:
         self.theta_rows = theta_rows(theta)                                     # (K, D d)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
         self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
+        # a piecewise model (manifold.pieces): the features are masked to each state's piece
+        self.layout = model.layout
+        if self.layout is not None:
+            self.lower = model.lower.to(dtype=dtype, device=device)
+            self.upper = model.upper.to(dtype=dtype, device=device)
 
     @classmethod
     def of(cls, model, like: torch.Tensor) -> "TangentField":
@@ -45,8 +51,12 @@ class TangentField:
         return cls(model, like.dtype, like.device)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """RBF features (:func:`rbf_features`). x: (S, D) -> (S, K)."""
-        return rbf_features(x, self.centres, self.sigma)
+        """RBF features (:func:`rbf_features`), masked to x's piece in a piecewise model
+        (:func:`~torchmanifold.manifold.pieces.piece_mask`). x: (S, D) -> (S, K)."""
+        f = rbf_features(x, self.centres, self.sigma)
+        if self.layout is not None:
+            f = f * piece_mask(x, self.layout, self.lower, self.upper)
+        return f
 
     def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
         """H from features. f: (S, K) -> (S, D, d)."""

@@ -363,6 +363,39 @@ def _settle(model, field_, start, path, converged, iterations, settings, limits,
     return start, path, converged, iterations
 
 
+def _prefer_interior(model, field_, q, start, path, converged, iterations, settings, limits):
+    """A piecewise model (:mod:`~torchmanifold.manifold.pieces`): where the projection ended
+    on a bound, project again from the nearest training state *off* the limits, and keep that
+    projection where it converged strictly inside them.
+
+    A face piece is fitted on its own states only and continues along the bound past the kink
+    where it meets the interior piece; a path that starts on the face cannot leave it (the
+    face's tangent spaces lie in the bound). The interior piece ends at the kink, so a
+    projection onto it that converged inside the limits is a closest point of the union there,
+    and the face is used where the interior's path runs into the bound and on along it.
+
+    Returns:
+        (start, path, converged, iterations), updated.
+    """
+    inner = model.kernel_piece is not None
+    off = ~limits.at(model.anchors.to(q)).any(-1) if inner else None
+    ended = limits.at(path[:, -1]).any(-1)
+    if not inner or not bool(ended.any()) or not bool(off.any()):
+        return start, path, converged, iterations
+    idx = ended.nonzero().squeeze(-1)
+    anchors = model.anchors.to(q)[off]
+    s2 = anchors[nearest(q[idx], anchors)[1]]
+    p2, c2, it2 = _project_bounded(field_, q[idx], s2, settings, limits)
+    take = c2 & ~limits.at(p2[:, -1]).any(-1)
+    iterations = iterations.clone()
+    iterations[idx] = iterations[idx] + it2
+    if bool(take.any()):
+        rows = idx[take]
+        start, path, converged = start.clone(), path.clone(), converged.clone()
+        start[rows], path[rows], converged[rows] = s2[take], p2[take], True
+    return start, path, converged, iterations
+
+
 def projection(model: TangentSpaceModel, q, start=None, *,
                settings: ProjectionSettings | None = None, **overrides) -> ProjectionResult:
     """Project states onto the learnt manifold (§IV-C), with per-query convergence.
@@ -398,6 +431,8 @@ def projection(model: TangentSpaceModel, q, start=None, *,
             if limits is not None:
                 start, path, converged, iterations = _settle(
                     model, field_, start, path, converged, iterations, settings, limits)
+                start, path, converged, iterations = _prefer_interior(
+                    model, field_, q, start, path, converged, iterations, settings, limits)
         else:
             start = check_states("start", start, model.dim, like=q, like_name="q")
             if limits is not None:

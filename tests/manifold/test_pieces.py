@@ -10,8 +10,8 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.manifold.pieces import (check_layout, combine_pieces, face_split, piece_mask,
-                                           piece_of)
+from torchmanifold.manifold.fit import combine_pieces
+from torchmanifold.manifold.pieces import check_layout, face_split, piece_mask, piece_of
 
 LOWER = torch.tensor([-10.0, -10.0, -10.0], dtype=torch.float64)
 UPPER = torch.tensor([10.0, 10.0, 1.0], dtype=torch.float64)

@@ -106,56 +106,6 @@ def layout_of_pieces(kernels: list[int], sides: torch.Tensor) -> PieceLayout:
     return PieceLayout(piece, sides.to(torch.int8))
 
 
-def combine_pieces(interior, faces: list, sides: torch.Tensor, anchors: torch.Tensor | None = None,
-                   meta: dict | None = None):
-    """One piecewise :class:`~.model.TangentSpaceModel` of separately fitted pieces.
-
-    Args:
-        interior: the model of the states off the limits (with the limits).
-        faces: F models, face p fitted on the states with limit pattern ``sides[p]``.
-        sides: (F, D) int8 limit patterns.
-        anchors: (N, D) training states of the whole model (default: all pieces' anchors).
-        meta: the combined model's metadata (default: the interior's).
-
-    Returns:
-        A model with K = Σ K_p kernels; its field is piece p's wherever a state's limit pattern
-        is face p's, the interior's elsewhere.
-
-    Raises:
-        ValueError: pieces of different D, d or dtype, or without the same limits.
-    """
-    from .model import TangentSpaceModel
-
-    pieces = [interior, *faces]
-    if not faces:
-        raise ValueError("faces: expected at least one face model")
-    if interior.lower is None:
-        raise ValueError("interior: expected a model with joint limits")
-    for p, m in enumerate(faces):
-        if (m.dim, m.d, m.theta.dtype) != (interior.dim, interior.d, interior.theta.dtype):
-            raise ValueError(f"faces[{p}]: expected D = {interior.dim}, d = {interior.d}, "
-                             f"{interior.theta.dtype}, got D = {m.dim}, d = {m.d}, "
-                             f"{m.theta.dtype}")
-        if m.lower is None or not (torch.equal(m.lower, interior.lower)
-                                   and torch.equal(m.upper, interior.upper)):
-            raise ValueError(f"faces[{p}]: expected the interior model's joint limits")
-    centres = torch.cat([m.centres for m in pieces])
-    sigma = torch.cat([m.sigma.expand(m.num_kernels) for m in pieces])
-    theta = torch.cat([m.theta.detach() for m in pieces], -1)
-    layout = layout_of_pieces([m.num_kernels for m in pieces], sides)
-    if anchors is None:
-        anchors = torch.cat([m.anchors for m in pieces])
-    counts = torch.tensor([float(m.anchors.shape[0]) for m in pieces])
-    lengths = torch.tensor([m.mean_edge_length for m in pieces])
-    edge = float((counts * lengths).sum() / counts.sum())      # ℓ over all training states
-    return TangentSpaceModel(centres, sigma, interior.d, anchors, theta=theta,
-                             mean_edge_length=edge,
-                             meta=dict(interior.meta if meta is None else meta),
-                             lower=interior.lower, upper=interior.upper,
-                             kernel_piece=layout.kernel_piece, piece_sides=layout.sides)
-
-
-
 @dataclass(frozen=True)
 class FaceSplit:
     """Training states sorted into the pieces of a piecewise fit.
@@ -203,5 +153,5 @@ def face_split(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, min_st
     return FaceSplit(interior.nonzero().squeeze(-1), faces, sides_t)
 
 
-__all__ = ["INTERIOR", "FaceSplit", "PieceLayout", "check_layout", "combine_pieces", "face_split",
+__all__ = ["INTERIOR", "FaceSplit", "PieceLayout", "check_layout", "face_split",
            "layout_of_pieces", "piece_mask", "piece_of"]

@@ -56,7 +56,7 @@ def test_the_fit_finds_the_face(fitted):
     assert model.num_kernels == 20 and model.kernel_piece.tolist() == [-1] * 10 + [0] * 10
     pieces = model.meta["pieces"]
     assert [p["states"] for p in pieces] == [q.shape[0] - on_face, on_face]
-    assert pieces[1]["sides"] == [0, 0, 1] and pieces[1]["joints"] == {"2": 1}
+    assert pieces[1]["sides"] == [0, 0, 1] and pieces[1]["joints"] == {"q2": 1}
     assert torch.equal(model.anchors, q)             # every training state, in order
     assert torch.equal(model.upper, UPPER)
 

@@ -289,3 +289,24 @@ def test_nao_training_runs(tmp_path, skill):
     summary = run(cfg)
     model = tm.TangentSpaceModel.load(summary["checkpoint"])
     assert model.dim == 11 and model.d == 4 and summary["points"] == 40
+
+
+def test_summary_names_the_face_pieces():
+    from torchmanifold.pipeline.train import _named_piece
+
+    pieces = [{"piece": "interior", "states": 250, "fit": {}},
+              {"piece": "face 0", "sides": [0, 0, 0, 1], "joints": {"q3": 1}, "states": 50,
+               "fit": {}}]
+    named = [_named_piece(p, ["a", "b", "c", "elbow"]) for p in pieces]
+    assert named[1] == {"piece": "face 0", "states": 50, "joints": {"elbow": 1}}
+    s = {"skill": "s", "robot": "r", "points": 300, "D": 4, "d": 2, "K": 10,
+         "graph": {"mode": "knn", "size": 6, "edges": 900}, "train_edges": 800,
+         "heldout": {"description": "pool"}, "iterations": 5, "converged": True,
+         "best_restart": 0, "objective": 1.0, "final_error": 1e-3, "heldout_error": 2e-3,
+         "at_limit": 50, "at_limit_joints": {"elbow": 50}, "pieces": named,
+         "data_seconds": 1.0, "fit_seconds": 1.0, "checkpoint": "m.pt"}
+    text = format_summary(s)
+    assert "50 of 300 states at a limit (elbow: 50; a piece of the field for each of 1 face(s): " \
+           "elbow at upper (50 states))" in text
+    s["pieces"] = []
+    assert "the learnt field is one-sided there" in format_summary(s)

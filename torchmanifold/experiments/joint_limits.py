@@ -22,19 +22,16 @@ measured:
   waypoints outside the limits, paths flagged at a limit, waypoint RMSE against the oracle;
 - obstacle paths (points mode: the geodesic's middle waypoint as an obstacle point; fk mode: a
   task-space sphere at its task point): waypoints outside the limits;
-- the same model *without* limits for comparison (``bounded`` False): what the issue reported;
-- a piecewise model (:mod:`torchmanifold.planning.piecewise`: one model fitted on the training
-  states off the limits, one on the states at the elbow's bound) on the same projections.
+- the default fit (``faces="auto"``: a piece of the field for the elbow's face,
+  :mod:`torchmanifold.manifold.pieces`), one smooth field across the kink (``faces=False``), and
+  the same model *without* limits (``bounded`` False: what the issue reported).
 
 Measured (300 training states, 100 projections, noise 0.1 rad; CPU): 15.7 % of the training
-states at the elbow's +120° limit. One model: 0 states outside the limits, projection RMSE vs
-oracle 5.05e-4 (median 2.07e-4) against 2.19e-4 (median 4.73e-5) on the reference skill — a ratio
-of 2.31 (median 4.4); idempotence 3.1e-13 over the 99 converged projections. The kink degrades
-the single smooth field everywhere, not only near it: fitted on the interior states alone, its
-error away from the kink falls to the reference's. The piecewise model: RMSE 2.35e-4 (median
-6.7e-5), ratio 1.08 (median 1.4), 0 outside, idempotence 1.6e-14 on all 100; 11 projections
-come from the face model; 9.7 s vs 8.8 s for one model (single run, shared CPU). Without limits
-10 projections leave them (by up to 0.198 rad).
+states at the elbow's +120° limit. The default (piecewise) model: 0 states outside the limits,
+projection RMSE vs oracle 2.12e-4 (median 6.4e-5) against 2.19e-4 (median 4.7e-5) on the
+reference skill — a ratio of 0.97; idempotence 1.6e-14. One smooth field: RMSE 5.05e-4, ratio
+2.31 (median 4.4) — the kink degrades the single field everywhere, not only near it. Without
+limits projections leave them (by up to 0.2 rad).
 
     python -m torchmanifold.experiments.joint_limits [--quick]
 

@@ -302,7 +302,7 @@ def _fit_pieces(data, split: FaceSplit, settings: FitSettings, *, graph, trainer
                 pieces=[{"piece": "interior", "states": int(split.interior.numel()),
                          "fit": inner.meta["fit"]}]
                 + [{"piece": f"face {p}", "sides": split.sides[p].tolist(),
-                    "joints": {(names[j] if names else str(j)): int(v)
+                    "joints": {(names[j] if names else f"q{j}"): int(v)
                                for j, v in enumerate(split.sides[p].tolist()) if v},
                     "states": int(index.numel()), "fit": m.meta["fit"]}
                    for p, (index, m) in enumerate(zip(split.faces, fits[1:]))])

@@ -171,6 +171,9 @@ def run(cfg: DictConfig) -> dict:
         # states at a joint limit: where the set of optima has a boundary (None: no robot)
         "at_limit": data.meta.get("at_limit"),
         "at_limit_joints": dict(data.meta.get("at_limit_joints") or {}),
+        # a piecewise field (manifold.pieces): the states of each face fitted apart
+        "pieces": [_named_piece(p, getattr(getattr(skill, "robot", None), "joint_names", None))
+                   for p in model.meta.get("pieces", [])],
     }
 
     # ---------------------------------------------------------------- outputs (rank 0)
@@ -208,6 +211,13 @@ def _save_figure(fig, path: Path) -> None:
         fig.savefig(fh, format="png")
 
 
+def _named_piece(piece: dict, names) -> dict:
+    """A piece of ``model.meta["pieces"]`` for the summary, its joints ``q<i>`` named."""
+    joints = {(names[int(j[1:])] if names and j[1:].isdigit() else j): v
+              for j, v in piece.get("joints", {}).items()}
+    return {"piece": piece["piece"], "states": piece["states"], "joints": joints}
+
+
 def format_summary(summary: dict, markdown: bool = False) -> str:
     """A short, human-readable summary of :func:`run`'s result."""
     g = summary["graph"]
@@ -225,9 +235,13 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     ]
     if summary.get("at_limit") is not None:
         joints = ", ".join(f"{j}: {c}" for j, c in summary.get("at_limit_joints", {}).items())
+        faces = [p for p in summary.get("pieces", []) if p["piece"] != "interior"]
+        note = (f"; a piece of the field for each of {len(faces)} face(s): " + ", ".join(
+            "/".join(f"{j} at {'upper' if v > 0 else 'lower'}" for j, v in p["joints"].items())
+            + f" ({p['states']} states)" for p in faces)) if faces else \
+            "; the learnt field is one-sided there"
         rows.append(("joint limits", f"{summary['at_limit']} of {summary['points']} states at a "
-                                     f"limit" + (f" ({joints}; the learnt field is one-sided "
-                                                 f"there)" if joints else "")))
+                                     f"limit" + (f" ({joints}{note})" if joints else "")))
     rows += [
         ("time", f"{summary.get('seconds', float('nan')):.1f} s  (data "
                  f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s)"),

@@ -206,8 +206,9 @@ def _subset(data, index: torch.Tensor):
     return data.subset(index) if hasattr(data, "subset") else states_of(data)[0][index]
 
 
-def combine_pieces(interior, faces: list, sides: torch.Tensor, anchors: torch.Tensor | None = None,
-                   meta: dict | None = None):
+def combine_pieces(interior, faces: list, sides: torch.Tensor,
+                   anchors: torch.Tensor | None = None,
+                   meta: dict | None = None) -> TangentSpaceModel:
     """One piecewise :class:`~.model.TangentSpaceModel` of separately fitted pieces.
 
     Args:
@@ -251,7 +252,6 @@ def combine_pieces(interior, faces: list, sides: torch.Tensor, anchors: torch.Te
                              meta=dict(interior.meta if meta is None else meta),
                              lower=interior.lower, upper=interior.upper,
                              kernel_piece=layout.kernel_piece, piece_sides=layout.sides)
-
 
 
 def _restrict_graph(graph: NeighbourGraph, index: torch.Tensor, q: torch.Tensor

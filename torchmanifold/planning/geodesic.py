@@ -35,7 +35,7 @@ from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from . import obstacles as _obstacles
-from .batch import ActiveBatch
+from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
     FaceSegments, _bounded_rows, _clip, _moved, _pick, bounded_manifold_step, face_frames,
@@ -208,7 +208,7 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
         ends = torch.stack([left, right], 1)
-        if limits is not None and bool(limits.at(ends).any()):
+        if limits is not None and any_rows(limits.at(ends)):
             # an end on a bound grows along the face: the learnt field continues past the bound,
             # and the set of optima runs along it
             u = face_frames(field, limits, ends)[0][..., :field.d]
@@ -269,7 +269,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
         rows = None if limits is None else _bounded_rows(limits, work)
-        if rows is not None and bool(rows.any()):
+        if any_rows(rows):
             inner = work[:, 1:-1]
             lap = work[:, 2:] - 2.0 * inner + work[:, :-2]      # the length step's descent
             frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
@@ -289,7 +289,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
         path[batch.idx] = work
         if bool(done.any()):             # converged queries leave the batch
-            active[batch.idx[done]] = False
+            active[batch.idx] = ~done    # (the rows still iterating are all active)
             (work,) = batch.leave(done, work)
             if batch.empty:
                 break

@@ -41,7 +41,7 @@ from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
-from .batch import ActiveBatch
+from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
@@ -204,7 +204,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         # a waypoint on a bound is released when its pull points back into the box — unless
         # it was released before and came straight back to the bound (the pull and the err_M
         # step disagree: the closest point is on the bound), which would repeat forever
-        if rows is not None and bool(rows.any()):
+        if any_rows(rows):
             side0 = limits.side(work)
             along_end = stuck[:, -1:]
             frames_end, end_mask = face_frames(field, limits, end[:, None],
@@ -223,7 +223,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         moved = row_dot(pull, pull).sqrt()
         if t > 2:
             inner = work[:, 1:-1]
-            if rows is not None and bool(rows.any()):
+            if any_rows(rows):
                 lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
                 frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
                                                  neighbours_along(limits, work) | stuck[:, 1:-1])
@@ -242,14 +242,14 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             fix = limits.move(work[:, 1:], fix)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        if rows is not None and bool(rows.any()):
+        if any_rows(rows):
             back = (limits.side(work) == side0) & (side0 != 0)
             stuck = (stuck | released) & back
         iterations[batch.idx] += 1
         path[batch.idx] = work
         done = moved <= tol_w
         if bool(done.any()):             # converged queries leave the batch
-            converged[batch.idx[done]] = True
+            converged[batch.idx] = done  # (the rows still iterating are all unconverged)
             work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
             if batch.empty:
                 break

@@ -24,6 +24,7 @@ from .._linalg import _solve_upper, _solve_upper_transposed, solve_block_tridiag
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
+from .batch import any_rows
 from .frames import TangentField, householder_frame, orthonormalise, tangent_frames
 
 
@@ -116,7 +117,7 @@ def segment_mask(limits: JointLimits | None, path: torch.Tensor,
         return None
     side = limits.side(path)
     touch = (side[:, 1:] != 0) | (side[:, :-1] != 0)
-    if not bool(touch.any()):
+    if not any_rows(touch):
         return None
     along = (side[:, 1:] == side[:, :-1]) & (side[:, 1:] != 0)
     kink = ((side[:, 1:] != side[:, :-1]) & touch).any(-1)
@@ -316,7 +317,7 @@ def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path:
     """
     n = frames.shape[1]
     rows = None if limits is None else _bounded_rows(limits, path)
-    if rows is None or not bool(rows.any()):
+    if not any_rows(rows):
         return manifold_step(field, path, frames)
     fix = manifold_step(field, path, frames)
     moving = path[:, 1:1 + n]

@@ -10,9 +10,26 @@ from __future__ import annotations
 import torch
 
 
+_ONES: dict = {}
+
+
+def ones(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A cached (n,) vector of ones (read only): allocating it costs more than the product it
+    serves on the solvers' short rows."""
+    key = (n, dtype, device)
+    v = _ONES.get(key)
+    if v is None:
+        if len(_ONES) > 256:
+            _ONES.clear()
+        with torch.inference_mode(False):    # a normal tensor, usable under autograd later
+            v = _ONES[key] = torch.ones(n, dtype=dtype, device=device)
+    return v
+
+
 def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,) (broadcasting)."""
-    return (a * b) @ torch.ones(a.shape[-1], dtype=a.dtype, device=a.device)
+    prod = a * b
+    return prod @ ones(prod.shape[-1], prod.dtype, prod.device)
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:

@@ -47,7 +47,12 @@ from .._ops import row_dot
 from ..manifold.limits import SOLVER_ATOL, box_step, check_limits, limit_side
 from ..manifold.model import TangentSpaceModel
 from ..planning import geodesic, projection, time_parameterise
+from ..planning.batch import branches_on_data
 from ..planning.frames import TangentField, orthonormalise
+
+
+#: below this many trials the tangent bases come from one LAPACK QR call
+QR_TRIALS = 64
 
 
 @dataclass(frozen=True)
@@ -176,6 +181,8 @@ class ManifoldController:
             lower = upper = None
         self.lower, self.upper = check_limits(lower, upper, self.dim)
         self._field: TangentField | None = None
+        self._limits_cast = None
+        self._returning_any = False     # whether self.returning has a True (kept on the host)
         self.traj = None
 
     # ------------------------------------------------------------------ helpers
@@ -187,7 +194,9 @@ class ManifoldController:
 
     def tangent_basis(self, q: torch.Tensor) -> torch.Tensor:
         """Orthonormal tangent bases at the states. q: (B, D) -> (B, D, d)."""
-        return orthonormalise(self._field_for(q).tangent(q))
+        h = self._field_for(q).tangent(q)
+        # LAPACK's QR is one call for a few trials; Gram–Schmidt as batched ops for many
+        return torch.linalg.qr(h)[0] if h.shape[0] < QR_TRIALS else orthonormalise(h)
 
     def _plan(self, start: torch.Tensor, goal: torch.Tensor):
         res = geodesic(self.model, start, goal, num_points=self.settings.num_points,
@@ -230,6 +239,7 @@ class ManifoldController:
         like = dict(dtype=start.dtype, device=start.device)
         self.t0 = torch.full((b,), float(t), **like)
         self.returning = torch.zeros(b, dtype=torch.bool, device=start.device)
+        self._returning_any = False
         self.target = torch.full_like(start, math.nan)
         self.pending = torch.full_like(res.path, math.nan)
         self.last_tracked = start.clone()
@@ -263,28 +273,36 @@ class ManifoldController:
         """
         if self.traj is None:
             raise RuntimeError("step: call reset(start, goal) first")
-        q = check_states("q", q, self.dim)
-        if q.shape[0] != self.goal.shape[0] or q.dtype != self.goal.dtype:
-            raise ValueError(f"q: expected {self.goal.shape[0]} states of dtype "
-                             f"{self.goal.dtype}, got {tuple(q.shape)} {q.dtype}")
+        goal = self.goal
+        if not isinstance(q, torch.Tensor) or q.shape != goal.shape or q.dtype != goal.dtype \
+                or q.device != goal.device:      # (the finiteness check is in 2.)
+            q = check_states("q", q, self.dim)
+            if q.shape != goal.shape or q.dtype != goal.dtype or q.device != goal.device:
+                raise ValueError(f"q: expected {goal.shape[0]} states of dtype {goal.dtype} on "
+                                 f"{goal.device}, got {tuple(q.shape)} {q.dtype} on {q.device}")
         s, t = self.settings, float(t)
         cap = math.inf if dt is None else 1.0 / dt
         # 1. trials back at their projection start their new plans
-        if bool(self.returning.any()):
+        if self._returning_any:
             back = self.returning & ((self.target - q).norm(dim=-1) <= s.return_tol * self.scale)
             if bool(back.any()):
                 idx = back.nonzero().squeeze(-1)
                 self._set_rows(idx, self.pending[idx], self._remaining(t), t)
                 self.returning = self.returning & ~back
+                self._returning_any = bool(self.returning.any())
         ref, vel = self.reference(t)
         e = ref - q
-        # 2. perturbation: project, replan, maybe return first
-        trig = ~self.returning & (e.norm(dim=-1) > s.replan_error * self.scale)
-        if bool(trig.any()):
-            idx = trig.nonzero().squeeze(-1)
-            self._perturbed(idx, q, t)
-            ref, vel = self.reference(t)
-            e = ref - q
+        # 2. perturbation: project, replan, maybe return first; the one host read of a step,
+        # which also catches a NaN/Inf state (its error is not <= the threshold)
+        off = ~(row_dot(e, e) <= (s.replan_error * self.scale) ** 2)
+        if bool(off.any()):
+            check_states("q", q, self.dim)
+            trig = off & ~self.returning
+            if bool(trig.any()):
+                idx = trig.nonzero().squeeze(-1)
+                self._perturbed(idx, q, t)
+                ref, vel = self.reference(t)
+                e = ref - q
         # 3. feedback split at the current state
         u_basis = self.tangent_basis(q)                                        # (B, D, d)
         e_t = (u_basis @ (u_basis.transpose(-1, -2) @ e[..., None])).squeeze(-1)
@@ -292,7 +310,7 @@ class ManifoldController:
         delta = row_dot(e_n, e_n).sqrt()
         k_m = (s.normal_gain * (1.0 + delta / self.scale)).clamp_max(cap)[:, None]
         u = s.feedforward * vel + min(s.tangent_gain, cap) * e_t + k_m * e_n
-        if bool(self.returning.any()):
+        if self._returning_any:
             r = self.target - q
             dist = row_dot(r, r).sqrt()
             k_r = (s.normal_gain * (1.0 + dist / self.scale)).clamp_max(cap)[:, None]
@@ -302,24 +320,40 @@ class ManifoldController:
             u = u * (s.max_speed / speed.clamp_min(s.max_speed))
         if self.lower is not None:
             u = self._within_limits(q, ref, u, dt)
-        tracking = ~self.returning
-        self.last_tracked = torch.where(tracking[:, None], q, self.last_tracked)
+        if self._returning_any:
+            self.last_tracked = torch.where(self.returning[:, None], self.last_tracked, q)
+        else:
+            self.last_tracked = q.detach().clone()
         return u
 
     def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,
                        dt: float | None) -> torch.Tensor:
         """The command as a box step (with dt), and the trials at a limit flagged."""
-        lower, upper = self.lower.to(q), self.upper.to(q)
+        lower, upper, inside_lo, inside_hi = self._limits_for(q)
         atol = SOLVER_ATOL[q.dtype]
+        new = q if dt is None else q + dt * u
+        if branches_on_data(q):          # the usual step, well inside the box: nothing to do
+            x = torch.stack([q, ref, new])
+            if bool(((x > inside_lo) & (x < inside_hi)).all()):
+                return u
         at = (limit_side(q, lower, upper, atol) != 0).any(-1) | \
             (limit_side(ref, lower, upper, atol) != 0).any(-1)
         if dt is not None:
             moved, _ = box_step(q, dt * u, lower, upper, atol)
-            limited = ((moved - q) != dt * u).any(-1)
+            limited = (moved != new).any(-1)     # box_step leaves a free step bit for bit
             u = torch.where(limited[:, None], (moved - q) / dt, u)
             at = at | limited
         self.at_limit = self.at_limit | at
         return u
+
+    def _limits_for(self, q: torch.Tensor):
+        """(lower, upper, lower + atol, upper − atol) in q's dtype and device, cast once."""
+        cached = self._limits_cast
+        if cached is None or cached[0].dtype != q.dtype or cached[0].device != q.device:
+            lower, upper = self.lower.to(q), self.upper.to(q)
+            atol = SOLVER_ATOL[q.dtype]
+            cached = self._limits_cast = (lower, upper, lower + atol, upper - atol)
+        return cached
 
     def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:
         """Project the perturbed trials' states, plan from the projections to the goals."""
@@ -341,6 +375,7 @@ class ManifoldController:
         if bool(far.any()):
             f = idx[far]
             self.returning[f] = True
+            self._returning_any = True
             self.target[f] = proj.q[far]
             self.pending[f] = plan.path[far]
         if bool((~far).any()):

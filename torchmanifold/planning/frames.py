@@ -11,7 +11,6 @@ import torch
 from .._ops import row_dot
 from ..manifold.field import tangent_of_features, theta_rows
 from ..manifold.model import TangentSpaceModel
-from ..manifold.rbf import rbf_features
 
 
 class TangentField:
@@ -33,6 +32,10 @@ class TangentField:
         self.theta_rows = theta_rows(theta)                                     # (K, D d)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
         self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
+        # the constant parts of rbf_features, computed once (the same operations, so the
+        # features agree with the model's bit for bit)
+        self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
+        self._two_var = 2.0 * self.sigma * self.sigma
 
     @classmethod
     def of(cls, model, like: torch.Tensor) -> "TangentField":
@@ -46,7 +49,9 @@ class TangentField:
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features (:func:`rbf_features`). x: (S, D) -> (S, K)."""
-        return rbf_features(x, self.centres, self.sigma)
+        sq = (torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
+              + row_dot(x, x)[:, None]).clamp_min(0.0)                  # squared_distances
+        return torch.exp(-sq / self._two_var)
 
     def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
         """H from features. f: (S, K) -> (S, D, d)."""

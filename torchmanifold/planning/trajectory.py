@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .._paths import (check_path, cumulative_length, locate, path_length, resample_path,
+from .._paths import (check_path, cumulative_length, path_length, resample_path,
                       segment_lengths)
 
 
@@ -41,6 +41,26 @@ class Trajectory:
         """(B,) arc length."""
         return self.cumulative[:, -1]
 
+    def _table(self):
+        """Per-segment constants of :meth:`at`, computed once per trajectory (a controller asks
+        for the reference every control period): ((B, T−2) inner arc lengths, (B, T−1, 3D+2)
+        rows [start point, chord, unit chord, start arc length, length], (5, 2) the timing
+        law's monomial coefficients, (B, 2) [arc length, arc length / duration])."""
+        table = self.__dict__.get("_at_table")
+        if table is None:
+            path, cum = self.path, self.cumulative
+            p0, chord = path[:, :-1], path[:, 1:] - path[:, :-1]
+            seg = (cum[:, 1:] - cum[:, :-1]).clamp_min(torch.finfo(path.dtype).tiny)
+            unit = chord / chord.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(path.dtype).tiny)
+            rows = torch.cat([p0, chord, unit, cum[:, :-1, None], seg[..., None]], -1)
+            # σ = 10τ³ − 15τ⁴ + 6τ⁵ and dσ/dτ = 30τ² − 60τ³ + 30τ⁴ on the powers τ … τ⁵
+            law = torch.tensor([[0.0, 0.0], [0.0, 30.0], [10.0, -60.0], [-15.0, 30.0],
+                                [6.0, 0.0]], dtype=path.dtype, device=path.device)
+            scale = torch.stack([self.length, self.length / self.duration], -1)
+            table = (cum[:, 1:-1].contiguous(), rows, law, scale, 1.0 / self.duration)
+            self.__dict__["_at_table"] = table
+        return table
+
     def at(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """Reference state and velocity at time t (held at the ends outside [0, duration]).
 
@@ -58,18 +78,17 @@ class Trajectory:
         if t.dim() != 2 or t.shape[0] != self.path.shape[0]:
             raise ValueError(f"t: expected a scalar, (B,) or (B, S) times with B = "
                              f"{self.path.shape[0]}, got shape {tuple(t.shape)}")
-        duration = self.duration[:, None]
-        tau = t / duration
-        sigma, dsigma = minimum_jerk(tau)
-        inside = ((tau > 0) & (tau < 1)).to(t.dtype)
-        s = sigma * self.length[:, None]                                  # (B, S)
-        w, p0, p1 = locate(self.path, self.cumulative, s)
-        chord = p1 - p0
-        states = p0 + w[..., None] * chord
-        # velocity = unit tangent of the segment at s × ds/dt
-        unit = chord / chord.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(t.dtype).tiny)
-        speed = dsigma * self.length[:, None] / duration * inside
-        return states, unit * speed[..., None]
+        inner, rows, law, scale, inv_duration = self._table()
+        tau = (t * inv_duration[:, None]).clamp(0.0, 1.0)
+        # (σ L, dσ/dτ L / duration) for all times in one product (dσ/dτ = 0 at both ends)
+        timing = (tau[..., None].expand(*tau.shape, 5).cumprod(-1) @ law) * scale[:, None]
+        s, speed = timing.unbind(-1)                                    # (B, S) each
+        idx = torch.searchsorted(inner, s.contiguous(), right=True)      # the segment at s
+        dim = self.path.shape[-1]
+        row = rows.gather(1, idx[..., None].expand(-1, -1, 3 * dim + 2))  # (B, S, 3D+2)
+        p0, chord, unit, start, seg = row.split([dim, dim, dim, 1, 1], -1)
+        w = ((s[..., None] - start) / seg).clamp(0.0, 1.0)
+        return p0 + w * chord, unit * speed[..., None]
 
     def sample(self, num_samples: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """States and velocities at evenly spaced times.

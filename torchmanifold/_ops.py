@@ -1,9 +1,10 @@
 """Small batched linear-algebra operations shared by the model and the solvers.
 
 On the CPU a reduction over a short last axis (2 … 11 entries here) runs several times slower as
-``sum`` or ``norm`` than as a product with a vector of ones, and a batched product of tiny
-matrices (``bmm``) slower than a broadcast product reduced that way; the solvers call these tens
-of times per iteration on tens of thousands of rows.
+``sum`` or ``norm`` than as a product with a vector of ones (its cached ones, :func:`ones`);
+products of stacks of tiny matrices with vectors are batched matmuls, which with torch 2.13 beat
+a broadcast product reduced that way by 1.5–2× (measured at 19 … 20 000 rows); the solvers
+call these tens of times per iteration on tens of thousands of rows.
 """
 from __future__ import annotations
 
@@ -33,13 +34,16 @@ def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p)."""
-    return row_dot(m, v[..., None, :])
+    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p) (broadcasting).
+
+    A batched matmul: with torch 2.13 it beats the broadcast product reduced by
+    :func:`row_dot` at every batch size the solvers use (bench/bench_geodesic.py)."""
+    return (m @ v[..., None])[..., 0]
 
 
 def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """mᵀ v: (..., p, q), (..., p) -> (..., q)."""
-    return row_dot(m.transpose(-1, -2), v[..., None, :])
+    """mᵀ v: (..., p, q), (..., p) -> (..., q) (broadcasting)."""
+    return (v[..., None, :] @ m)[..., 0, :]
 
 
 def squared_distances(x: torch.Tensor, points: torch.Tensor) -> torch.Tensor:

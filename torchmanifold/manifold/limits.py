@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from .._checks import FLOAT_DTYPES
+from .._device import branches_on_data
 
 #: a training state within this distance (rad) of a bound counts as at the limit
 DATA_ATOL = 1e-6
@@ -172,6 +173,13 @@ class JointLimits:
         """The move of :meth:`step` (q + move is the stepped state), ``move`` itself — bit for
         bit — for the states it leaves unchanged, so that unbounded queries take exactly the
         unbounded steps."""
+        if branches_on_data(q):
+            # the usual case, every state and its target well inside the box: the box step
+            # leaves the move as it is (a host read, free on the CPU only)
+            lo, hi = self.lower + self.atol, self.upper - self.atol
+            target = q + move
+            if bool(((q > lo) & (q < hi) & (target > lo) & (target < hi)).all()):
+                return move
         new = self.step(q, move)[0]
         return torch.where((new == q + move).all(-1, keepdim=True), move, new - q)
 

@@ -51,16 +51,16 @@ class TangentSpaceModel(nn.Module):
         num_kernels, dim = centres.shape
         if not isinstance(d, int) or not 1 <= d < dim:
             raise ValueError(f"d: expected an integer with 1 <= d < D = {dim}, got {d!r}")
-        anchors = check_matrix("anchors", anchors, cols=dim).to(centres.dtype)
-        sigma = torch.as_tensor(sigma, dtype=centres.dtype)
+        anchors = check_matrix("anchors", anchors, cols=dim).to(centres)
+        sigma = torch.as_tensor(sigma, dtype=centres.dtype, device=centres.device)
         if sigma.dim() != 0 or not bool(sigma > 0):
             raise ValueError(f"sigma: expected a positive scalar, got {sigma}")
         if theta is None:
-            theta = torch.zeros(dim, d, num_kernels, dtype=centres.dtype)
+            theta = torch.zeros(dim, d, num_kernels, dtype=centres.dtype, device=centres.device)
         if tuple(theta.shape) != (dim, d, num_kernels):
             raise ValueError(f"theta: expected shape (D, d, K) = {(dim, d, num_kernels)}, "
                              f"got {tuple(theta.shape)}")
-        self.theta = nn.Parameter(theta.detach().clone().to(centres.dtype))
+        self.theta = nn.Parameter(theta.detach().clone().to(centres))
         self.register_buffer("centres", centres.detach().clone())
         self.register_buffer("sigma", sigma.detach().clone())
         self.register_buffer("anchors", anchors.detach().clone())
@@ -72,6 +72,9 @@ class TangentSpaceModel(nn.Module):
         self.d = d
         self.mean_edge_length = float(mean_edge_length)
         self.meta = dict(meta or {})
+        #: forward's NaN/Inf check of x: None checks where it costs no host sync (not on
+        #: CUDA, where it would stall every call), True always, False never
+        self.validate_finite: bool | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -123,7 +126,9 @@ class TangentSpaceModel(nn.Module):
         if x.dim() != 2 or x.shape[1] != self.dim:
             raise ValueError(f"x: expected shape (B, {self.dim}) for a model of a D={self.dim} "
                              f"state space, got {tuple(x.shape)}")
-        return check_finite("x", x)
+        if self.validate_finite or (self.validate_finite is None and not x.is_cuda):
+            check_finite("x", x)
+        return x
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features. x: (B, D) -> (B, K); unchecked, for solvers."""

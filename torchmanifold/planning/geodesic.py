@@ -370,14 +370,14 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
-        initial[trivial] = start[trivial, None].expand(-1, t, -1)
+        initial = torch.where(trivial[:, None, None], start[:, None], initial)
         if t > 2:
             path, converged, iterations = optimise_path(field, initial, settings, limits=limits)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
             iterations = torch.zeros(start.shape[0], dtype=torch.long, device=start.device)
-        path[trivial] = initial[trivial]
+        path = torch.where(trivial[:, None, None], initial, path)
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)

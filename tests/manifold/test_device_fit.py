@@ -41,3 +41,22 @@ def test_fit_on_device_equals_the_cpu_fit(device):
     assert model.theta.device.type == device.type
     torch.testing.assert_close(model.theta.detach().cpu(), ref.theta.detach(), atol=1e-7,
                                rtol=1e-6)
+
+
+def test_on_device_neighbour_search_equals_the_tree():
+    from torchmanifold.manifold.graph import knn
+
+    x = _cylinder(300)
+    tree = knn(x, 7, method="tree")
+    search = knn(x, 7, method="search", chunk_bytes=8 * 300 * 50)     # in chunks of 50 rows
+    assert (tree == search).all()
+    assert (tree[:, 0] == torch.arange(300)).all()
+
+
+def test_graph_of_device_points_equals_the_cpu_graph(device):
+    from torchmanifold.manifold.graph import neighbourhood_graph
+
+    x = _cylinder(200)
+    ref = neighbourhood_graph(x, k=6)
+    got = neighbourhood_graph(x.to(device), k=6)
+    assert got.size == ref.size and (got.edges.cpu() == ref.edges).all()

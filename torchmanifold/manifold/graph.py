@@ -63,6 +63,43 @@ def _trajectory_pairs(traj: np.ndarray | None) -> np.ndarray:
     return np.stack([idx[same], idx[same] + 1], axis=1).astype(np.int64)
 
 
+def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,
+        method: str = "auto") -> torch.Tensor:
+    """The k nearest points of every point, itself first, on the points' device.
+
+    On the CPU a k-d tree (scipy's cKDTree, O(N log N)); on an accelerator a brute-force search
+    in row chunks (a (chunk, N) distance table of at most ``chunk_bytes``, ``topk`` per row),
+    which keeps the set-up of fitting on the device of its data. Ties between equally distant
+    points may be broken differently by the two.
+
+    Args:
+        points: (N, D); k: neighbours per point, 1 <= k <= N (the point itself included).
+        method: ``"auto"`` (by device), ``"tree"`` or ``"search"``.
+
+    Returns:
+        (N, k) int64 indices, nearest first, on the points' device.
+    """
+    n = points.shape[0]
+    if method not in ("auto", "tree", "search"):
+        raise ValueError(f"method: expected 'auto', 'tree' or 'search', got {method!r}")
+    if method == "tree" or (method == "auto" and points.device.type == "cpu"):
+        from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
+        pts = points.detach().cpu().double().numpy()
+        idx = cKDTree(pts).query(pts, k=k)[1].reshape(n, k)
+        return torch.as_tensor(idx, dtype=torch.int64)
+    x = points.detach()
+    sq = (x * x).sum(-1)
+    rows = max(1, chunk_bytes // (max(n, 1) * x.element_size()))
+    out = []
+    for lo in range(0, n, rows):
+        part = x[lo:lo + rows]
+        dist = (sq[lo:lo + rows, None] + sq[None] - 2.0 * part @ x.T).clamp_min(0.0)
+        dist[torch.arange(part.shape[0], device=x.device), torch.arange(lo, lo + part.shape[0],
+                                                                          device=x.device)] = -1.0
+        out.append(dist.topk(k, dim=1, largest=False).indices)     # itself (-1) first
+    return torch.cat(out)
+
+
 def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None = None,
                         traj=None, max_k: int = 50, growth: float = 1.25,
                         max_radius: float | None = None) -> NeighbourGraph:
@@ -87,7 +124,8 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
             components.
         ValueError: on bad input (shapes, NaN, fewer than 2 points, k < 1).
     """
-    x = check_matrix("points", points, min_rows=2, dtype=torch.float64).cpu().numpy()
+    on_device = check_matrix("points", points, min_rows=2, dtype=torch.float64)
+    x = on_device.cpu().numpy()
     n = len(x)
     s = x if states is None else check_matrix("states", states, min_rows=n,
                                               dtype=torch.float64).cpu().numpy()
@@ -113,7 +151,10 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
         size = int(min(k, n - 1))
         limit = int(min(max_k, n - 1))
         while True:
-            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+            if on_device.device.type == "cpu":
+                _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+            else:                                   # the search on the data's device
+                nbr = knn(on_device, size + 1).cpu().numpy()
             pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
             pairs = _unique_pairs(np.concatenate([pairs, temporal]))
             comps = _components(n, pairs)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from .graph import knn
+
 from .rbf import rbf_features
 
 
@@ -28,10 +30,8 @@ def local_frames(states: torch.Tensor, d: int, k: int | None = None) -> torch.Te
     """
     n = states.shape[0]
     k = min(n, k or max(2 * d + 2, 6))
-    pts = states.detach().cpu().double().numpy()
-    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
-    _, idx = cKDTree(pts).query(pts, k=k)
-    nbrs = states[torch.as_tensor(idx.reshape(n, k), device=states.device)]    # (N, k, D)
+    idx = knn(states, k)                          # a k-d tree on the CPU, on-device search else
+    nbrs = states[idx.to(states.device)]                                       # (N, k, D)
     centred = nbrs - nbrs.mean(1, keepdim=True)
     _, _, vh = torch.linalg.svd(centred, full_matrices=False)
     return vh[:, :d, :].transpose(1, 2).contiguous()

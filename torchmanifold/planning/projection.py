@@ -39,6 +39,7 @@ import torch
 
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
+from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
@@ -132,8 +133,9 @@ def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
 def anchor_spacing(model: TangentSpaceModel) -> float:
     """The training states' spacing: the median distance from each to its nearest other one.
 
-    A k-d tree query (O(N log N)), cached on the model for its current anchors, so that a
-    bounded projection in a control loop does not search the anchors again every step.
+    A k-d tree query (O(N log N)) on the CPU, a search on the anchors' device elsewhere
+    (:func:`~torchmanifold.manifold.graph.knn`), cached on the model for its current anchors,
+    so that a bounded projection in a control loop does not search the anchors again every step.
     """
     anchors = model.anchors.detach()
     if anchors.shape[0] < 2:
@@ -141,10 +143,9 @@ def anchor_spacing(model: TangentSpaceModel) -> float:
     key = (anchors.data_ptr(), anchors._version, tuple(anchors.shape))
     cached = getattr(model, "_anchor_spacing_cache", None)
     if cached is None or cached[0] != key:
-        points = anchors.cpu().double().numpy()
-        from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
-        dist = cKDTree(points).query(points, k=2)[0][:, 1]          # the nearest other state
-        cached = (key, float(torch.from_numpy(dist).median()))      # the lower middle one
+        nearest_other = knn(anchors, 2)[:, 1].to(anchors.device)   # a k-d tree on the CPU
+        dist = (anchors.double() - anchors.double()[nearest_other]).norm(dim=-1)
+        cached = (key, float(dist.median()))                        # the lower middle one
         object.__setattr__(model, "_anchor_spacing_cache", cached)
     return cached[1]
 

@@ -17,6 +17,7 @@ Usage: python bench/bench_device.py [--quick] [--float32]
 from __future__ import annotations
 
 import argparse
+import copy
 import platform
 import statistics
 import time
@@ -73,28 +74,28 @@ def solver_cases(model, dtype):
     obstacle = torch.tensor([[0.0, 0.0, 1.0]], dtype=dtype)           # the cap's pole
 
     def geodesic(device, b):
-        m = model.to(device)
+        m = copy.deepcopy(model).to(device)
         s, g, _ = (t.to(device, dtype) for t in queries(model, b, 0))
         return lambda: tm.geodesic(m, s, g, num_points=20)
 
     def obstacles(device, b):
-        m = model.to(device)
+        m = copy.deepcopy(model).to(device)
         s, g, _ = (t.to(device, dtype) for t in queries(model, b, 1))
         pts = obstacle.to(device)
         return lambda: tm.geodesic(m, s, g, num_points=20, obstacles=pts)
 
     def projection(device, b):
-        m = model.to(device)
+        m = copy.deepcopy(model).to(device)
         _, _, q = (t.to(device, dtype) for t in queries(model, b, 2))
         return lambda: tm.projection(m, q)
 
     def bounded(device, b):
-        m = model.to(device)
+        m = copy.deepcopy(model).to(device)
         _, _, q = (t.to(device, dtype) for t in queries(model, b, 3))
         return lambda: tm.projection(m, q, bound=2.0)
 
     def control(device, b):
-        m = model.to(device)
+        m = copy.deepcopy(model).to(device)
         s, g, _ = (t.to(device, dtype) for t in queries(model, b, 4))
         ctl = ManifoldController(m)
         ctl.reset(s, g)

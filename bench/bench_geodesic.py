@@ -1,7 +1,8 @@
 """Planning time of ``tm.geodesic``.
 
 1. Batching: one call for B = 1, 16, 256, 1024 arm3_min_norm queries (T = 20) against a loop of
-   B single-query calls on the same queries (the loop is timed on up to 1024 queries).
+   B single-query calls on the same queries, in interleaved rounds (medians of the times and of
+   the rounds' ratios, with their range).
 2. Planning against the oracle (the paper's comparison, §V-B4 and Table II): the time of one
    geodesic of T = 20 waypoints, planned alone, against the oracle's time to solve the same
    T waypoints (their task points, in one batched call) — for arm3_min_norm, arm3_weighted and
@@ -43,22 +44,35 @@ def fitted(skill_name: str, d: int | None = None):
 
 
 def batching(quick: bool):
+    """Per B: rounds of (one batched call, a loop of B single calls) on the same queries,
+    interleaved so that both see the same machine load; the median of the rounds' times and
+    of their ratios (the machine is shared, so single timings are noisy)."""
     skill, pool, model = fitted("arm3_min_norm")
     sizes = [1, 16, 256] if quick else [1, 16, 256, 1024]
     start, goal = on_manifold_queries(pool, max(sizes), seed=0)
     tm.geodesic(model, start[:4], goal[:4])                               # warm up
     rows = []
     for b in sizes:
-        res, t_batch = timed(lambda: tm.geodesic(model, start[:b], goal[:b]), repeat=3)
+        rounds = 3 if (quick or b >= 256) else 5
+        t_batch, t_loop, ratios = [], [], []
+        for _ in range(rounds):
+            res, tb = timed(lambda: tm.geodesic(model, start[:b], goal[:b]))
 
-        def loop(b=b):
-            for i in range(b):
-                tm.geodesic(model, start[i:i + 1], goal[i:i + 1])
-        _, t_loop = timed(loop, repeat=1 if b > 16 else 3)
-        rows.append({"B": b, "batched_s": t_batch, "loop_s": t_loop,
-                     "per_query_batched_ms": 1e3 * t_batch / b, "per_query_loop_ms": 1e3 * t_loop / b,
-                     "speedup": t_loop / t_batch, "converged": float(res.converged.float().mean()),
+            def loop(b=b):
+                for i in range(b):
+                    tm.geodesic(model, start[i:i + 1], goal[i:i + 1])
+            _, tl = timed(loop)
+            t_batch.append(tb)
+            t_loop.append(tl)
+            ratios.append(tl / tb)
+        tb, tl = statistics.median(t_batch), statistics.median(t_loop)
+        rows.append({"B": b, "rounds": rounds, "batched_s": tb, "loop_s": tl,
+                     "per_query_batched_ms": 1e3 * tb / b, "per_query_loop_ms": 1e3 * tl / b,
+                     "speedup": statistics.median(ratios),
+                     "speedup_min": min(ratios), "speedup_max": max(ratios),
+                     "converged": float(res.converged.float().mean()),
                      "mean_iterations": float(res.iterations.float().mean())})
+        print(table(rows[-1:], list(rows[-1])), flush=True)
     return rows
 
 
@@ -84,8 +98,11 @@ def against_oracle(quick: bool):
     return rows
 
 
-def main(quick: bool = False):
+def main(quick: bool = False, only_batching: bool = False):
     rows_b = batching(quick)
+    if only_batching:
+        print("saved", write("geodesic_batching", {"batching": rows_b}))
+        return
     print(table(rows_b, list(rows_b[0])))
     rows_o = against_oracle(quick)
     print(table(rows_o, list(rows_o[0])))
@@ -95,4 +112,6 @@ def main(quick: bool = False):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
-    main(parser.parse_args().quick)
+    parser.add_argument("--batching", action="store_true", help="only the batching table")
+    args = parser.parse_args()
+    main(args.quick, args.batching)

@@ -6,13 +6,14 @@ operations that read a tensor on the host are counted: the count may grow by at 
 extra iteration (its convergence check). The sync-free paths must give the CPU's results. The
 ``device`` fixture runs the same queries on CUDA when there is a GPU.
 """
+import copy
+
 import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.batch import sync_free
 
-from .conftest import cylinder_points, plane_model, unit_sphere_cap
+from .conftest import plane_model
 
 
 def _queries(model, n, seed=0):
@@ -127,3 +128,47 @@ def test_plane_geodesic_on_every_device(device):
         None, :, None] * (goal - start)[:, None]
     torch.testing.assert_close(res.path, line, atol=1e-8, rtol=0)
     assert res.converged.all()
+
+
+def test_controller_step_reads_the_host_once(host_syncs, sphere_model):
+    """A tracking step: one host read (the perturbation check, which also catches NaN)."""
+    from torchmanifold.control import ManifoldController
+
+    model = _bounded_sphere(sphere_model)
+    start, goal = _queries(model, 4, seed=2)
+    ctl = ManifoldController(model)
+    ctl.reset(start, goal)
+    q = ctl.reference(0.3)[0]
+    ref_u = ctl.step(q, 0.3, 1e-3)
+    with host_syncs() as s:
+        for k in range(5):
+            u = ctl.step(q, 0.3, 1e-3)
+    assert s.total <= 5, s.counts
+    torch.testing.assert_close(u, ref_u, atol=1e-12, rtol=0)
+    with pytest.raises(ValueError, match="q"):
+        ctl.step(torch.full_like(q, float("nan")), 0.3, 1e-3)
+
+
+def test_plane_projection_on_every_device(device):
+    """A planted case: the projection onto a plane through the origin is the orthogonal one."""
+    model, a = plane_model()
+    g = torch.Generator().manual_seed(1)
+    q = torch.randn(6, 3, generator=g, dtype=torch.float64)
+    res = tm.projection(model.to(device), q.to(device))
+    assert res.q.device.type == device.type
+    torch.testing.assert_close(res.q.cpu(), q @ a @ a.T, atol=1e-8, rtol=0)
+    bounded = tm.projection(model.to(device), q.to(device), bound=2.0)
+    assert bounded.q.device.type == device.type
+
+
+def test_sphere_solvers_on_cuda_equal_the_cpu(device, sphere_model):
+    """The same queries on every device give the CPU's results (dtype tolerance)."""
+    start, goal = _queries(sphere_model, 8, seed=5)
+    ref = tm.geodesic(sphere_model, start, goal)
+    moved = copy.deepcopy(sphere_model).to(device)     # (the fixture stays on the CPU)
+    got = tm.geodesic(moved, start.to(device), goal.to(device))
+    torch.testing.assert_close(got.path.cpu(), ref.path, atol=1e-7, rtol=0)
+    assert (got.converged.cpu() == ref.converged).all()
+    q = start * 1.1
+    torch.testing.assert_close(tm.project(moved, q.to(device)).cpu(),
+                               tm.project(sphere_model, q), atol=1e-7, rtol=0)

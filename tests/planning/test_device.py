@@ -172,3 +172,17 @@ def test_sphere_solvers_on_cuda_equal_the_cpu(device, sphere_model):
     q = start * 1.1
     torch.testing.assert_close(tm.project(moved, q.to(device)).cpu(),
                                tm.project(sphere_model, q), atol=1e-7, rtol=0)
+
+
+def test_rollout_steps_read_the_host_once(host_syncs, sphere_model):
+    from torchmanifold.control import ManifoldController, rollout
+
+    model = _bounded_sphere(sphere_model)
+    start, goal = _queries(model, 3, seed=6)
+    counts = []
+    for dt in (0.05, 0.02):                          # 20 and 50 steps
+        with host_syncs() as s:
+            res = rollout(ManifoldController(model), start, goal, dt=dt)
+        counts.append(s.total)
+    assert counts[1] - counts[0] <= 30, counts
+    assert res.reached.all()

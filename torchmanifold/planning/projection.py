@@ -43,7 +43,7 @@ from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
-from .frames import TangentField, tangent_frames
+from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
 
@@ -214,8 +214,8 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             u_end = frames_end[:, 0]
             released = torch.zeros_like(stuck)
             released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
-        else:
-            u_end = tangent_frames(field, end)
+        else:                            # (the tangent part only: Gram–Schmidt, not a full frame)
+            u_end = tangent_bases(field, end)
         u_end = u_end[..., :field.d]                                     # (B, D, d)
         pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
         if limits is not None:
@@ -230,7 +230,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
                                                  neighbours_along(limits, work) | stuck[:, 1:-1])
                 released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
             else:
-                frames = tangent_frames(field, inner)
+                frames = tangent_bases(field, inner)
             move = length_step(work, frames[..., :field.d])
             if limits is not None:
                 move = limits.move(inner, move)

@@ -1,0 +1,122 @@
+"""This checkout's solvers against another checkout's (the baseline, e.g. main before a change),
+in one process, on the same inputs, in interleaved rounds.
+
+The baseline's package is copied to a temporary folder under the name ``torchmanifold_base``
+(its internal references renamed), so that both import side by side. Each round times, for
+both packages: ``tm.geodesic`` on B = 1024 arm3_min_norm queries (T = 20) and a loop of single
+calls on the first ``--singles`` of them (their per-query time, scaled to 1024: the batching
+ratio), ``tm.projection`` of 10 000 perturbed states (per state), and one
+``ManifoldController.step`` for one robot (median of 300 steps). The machine is shared: each
+number is the median over the rounds, and the before/after ratios are medians of the rounds'
+ratios. Prints a table, writes bench/results/before_after.json.
+
+Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import re
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from common import table, write
+
+
+def baseline_package(checkout: Path, into: Path):
+    """Copy checkout/torchmanifold to into/torchmanifold_base, renamed, and import it (its
+    shipped datasets are read from the checkout's data/shipped)."""
+    import os
+    os.environ.setdefault("TORCHMANIFOLD_SHIPPED", str(checkout / "data" / "shipped"))
+    dst = into / "torchmanifold_base"
+    shutil.copytree(checkout / "torchmanifold", dst,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    for f in dst.rglob("*.py"):
+        f.write_text(re.sub(r"\btorchmanifold\b", "torchmanifold_base", f.read_text()))
+    sys.path.insert(0, str(into))
+    return importlib.import_module("torchmanifold_base")
+
+
+def setup(tm, n_proj: int):
+    skill = tm.load_skill("arm3_min_norm")
+    data = skill.dataset(100, seed=0, progress=False)
+    pool = skill.pool_dataset(progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    g = torch.Generator().manual_seed(0)
+    i = torch.randint(0, len(pool), (1024,), generator=g)
+    j = (i + 1 + torch.randint(0, len(pool) - 1, (1024,), generator=g)) % len(pool)
+    idx = torch.randint(0, len(pool), (n_proj,), generator=g)
+    q = pool.q[idx] + 0.2 * torch.randn(n_proj, 3, generator=g, dtype=torch.float64)
+    from importlib import import_module
+    ctl = import_module(tm.__name__ + ".control").ManifoldController(model, skill=skill)
+    ctl.reset(data.q[:1], data.q[1:2])
+    tm.geodesic(model, pool.q[i[:4]], pool.q[j[:4]])                     # warm up
+    return {"tm": tm, "model": model, "start": pool.q[i], "goal": pool.q[j], "q": q, "ctl": ctl}
+
+
+def clock(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def one_round(s, singles: int) -> dict:
+    tm, model, start, goal = s["tm"], s["model"], s["start"], s["goal"]
+    batched = clock(lambda: tm.geodesic(model, start, goal))
+
+    def loop():
+        for k in range(singles):
+            tm.geodesic(model, start[k:k + 1], goal[k:k + 1])
+    single = clock(loop) / singles
+    proj = clock(lambda: tm.projection(model, s["q"])) / len(s["q"])
+    ctl, steps = s["ctl"], 300
+    refs = [ctl.reference(k / steps)[0] for k in range(steps)]
+    per = []
+    for k, r in enumerate(refs):
+        t0 = time.perf_counter()
+        ctl.step(r, k / steps, 1.0 / steps)
+        per.append(time.perf_counter() - t0)
+    return {"batched_1024_s": batched, "single_ms": 1e3 * single,
+            "batching_ratio": 1024 * single / batched, "projection_us_per_state": 1e6 * proj,
+            "control_step_us": 1e6 * statistics.median(per)}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", required=True, type=Path,
+                        help="a checkout whose torchmanifold/ is the baseline")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--singles", type=int, default=128)
+    parser.add_argument("--projection-states", type=int, default=10_000)
+    args = parser.parse_args()
+    import torchmanifold as tm_new
+    with tempfile.TemporaryDirectory() as tmp:
+        tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
+        both = {"baseline": setup(tm_base, args.projection_states),
+                "this": setup(tm_new, args.projection_states)}
+        rounds = {"baseline": [], "this": []}
+        for r in range(args.rounds):
+            for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
+                rounds[name].append(one_round(both[name], args.singles))
+    keys = list(rounds["this"][0])
+    rows = []
+    for name in ("baseline", "this"):
+        rows.append({"code": name, **{k: statistics.median(x[k] for x in rounds[name])
+                                      for k in keys}})
+    ratio = {"code": "baseline / this"}
+    for k in keys:
+        ratio[k] = statistics.median(b[k] / t[k] for b, t in zip(rounds["baseline"],
+                                                                  rounds["this"]))
+    rows.append(ratio)
+    print(table(rows, ["code", *keys]))
+    print("saved", write("before_after", {"baseline": str(args.baseline), "rows": rows,
+                                          "rounds": rounds}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,28 +1,49 @@
 """Small batched linear-algebra operations shared by the model and the solvers.
 
 On the CPU a reduction over a short last axis (2 … 11 entries here) runs several times slower as
-``sum`` or ``norm`` than as a product with a vector of ones, and a batched product of tiny
-matrices (``bmm``) slower than a broadcast product reduced that way; the solvers call these tens
-of times per iteration on tens of thousands of rows.
+``sum`` or ``norm`` than as a product with a vector of ones (its cached ones, :func:`ones`);
+products of stacks of tiny matrices with vectors are batched matmuls, which with torch 2.13 beat
+a broadcast product reduced that way by 1.5–2× (measured at 19 … 20 000 rows); the solvers
+call these tens of times per iteration on tens of thousands of rows.
 """
 from __future__ import annotations
 
 import torch
 
 
+_ONES: dict = {}
+
+
+def ones(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A cached (n,) vector of ones (read only): allocating it costs more than the product it
+    serves on the solvers' short rows."""
+    key = (n, dtype, device)
+    v = _ONES.get(key)
+    if v is None:
+        if len(_ONES) > 256:
+            _ONES.clear()
+        with torch.inference_mode(False):    # a normal tensor, usable under autograd later
+            v = _ONES[key] = torch.ones(n, dtype=dtype, device=device)
+    return v
+
+
 def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,) (broadcasting)."""
-    return (a * b) @ torch.ones(a.shape[-1], dtype=a.dtype, device=a.device)
+    prod = a * b
+    return prod @ ones(prod.shape[-1], prod.dtype, prod.device)
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p)."""
-    return row_dot(m, v[..., None, :])
+    """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p) (broadcasting).
+
+    A batched matmul: with torch 2.13 it beats the broadcast product reduced by
+    :func:`row_dot` at every batch size the solvers use (bench/bench_geodesic.py)."""
+    return (m @ v[..., None])[..., 0]
 
 
 def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """mᵀ v: (..., p, q), (..., p) -> (..., q)."""
-    return row_dot(m.transpose(-1, -2), v[..., None, :])
+    """mᵀ v: (..., p, q), (..., p) -> (..., q) (broadcasting)."""
+    return (v[..., None, :] @ m)[..., 0, :]
 
 
 def squared_distances(x: torch.Tensor, points: torch.Tensor) -> torch.Tensor:

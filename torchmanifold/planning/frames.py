@@ -12,7 +12,6 @@ from .._ops import row_dot
 from ..manifold.field import tangent_of_features, theta_rows
 from ..manifold.model import TangentSpaceModel
 from ..manifold.pieces import piece_mask
-from ..manifold.rbf import rbf_features
 
 
 class TangentField:
@@ -34,6 +33,10 @@ class TangentField:
         self.theta_rows = theta_rows(theta)                                     # (K, D d)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
         self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
+        # the constant parts of rbf_features, computed once (the same operations, so the
+        # features agree with the model's bit for bit)
+        self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
+        self._two_var = 2.0 * self.sigma * self.sigma
         # a piecewise model (manifold.pieces): the features are masked to each state's piece
         self.layout = model.layout
         if self.layout is not None:
@@ -53,7 +56,9 @@ class TangentField:
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features (:func:`rbf_features`), masked to x's piece in a piecewise model
         (:func:`~torchmanifold.manifold.pieces.piece_mask`). x: (S, D) -> (S, K)."""
-        f = rbf_features(x, self.centres, self.sigma)
+        sq = (torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
+              + row_dot(x, x)[:, None]).clamp_min(0.0)                  # squared_distances
+        f = torch.exp(-sq / self._two_var)
         if self.layout is not None:
             f = f * piece_mask(x, self.layout, self.lower, self.upper)
         return f

@@ -39,10 +39,11 @@ import torch
 
 from .._checks import check_states
 from .._ops import matvec, nearest, rmatvec, row_dot
+from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
-from .batch import ActiveBatch
-from .frames import TangentField, tangent_frames
+from .batch import ActiveBatch, any_rows
+from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
 
@@ -132,8 +133,9 @@ def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
 def anchor_spacing(model: TangentSpaceModel) -> float:
     """The training states' spacing: the median distance from each to its nearest other one.
 
-    A k-d tree query (O(N log N)), cached on the model for its current anchors, so that a
-    bounded projection in a control loop does not search the anchors again every step.
+    A k-d tree query (O(N log N)) on the CPU, a search on the anchors' device elsewhere
+    (:func:`~torchmanifold.manifold.graph.knn`), cached on the model for its current anchors,
+    so that a bounded projection in a control loop does not search the anchors again every step.
     """
     anchors = model.anchors.detach()
     if anchors.shape[0] < 2:
@@ -141,10 +143,9 @@ def anchor_spacing(model: TangentSpaceModel) -> float:
     key = (anchors.data_ptr(), anchors._version, tuple(anchors.shape))
     cached = getattr(model, "_anchor_spacing_cache", None)
     if cached is None or cached[0] != key:
-        points = anchors.cpu().double().numpy()
-        from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
-        dist = cKDTree(points).query(points, k=2)[0][:, 1]          # the nearest other state
-        cached = (key, float(torch.from_numpy(dist).median()))      # the lower middle one
+        nearest_other = knn(anchors, 2)[:, 1].to(anchors.device)   # a k-d tree on the CPU
+        dist = (anchors.double() - anchors.double()[nearest_other]).norm(dim=-1)
+        cached = (key, float(dist.median()))                        # the lower middle one
         object.__setattr__(model, "_anchor_spacing_cache", cached)
     return cached[1]
 
@@ -204,7 +205,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         # a waypoint on a bound is released when its pull points back into the box — unless
         # it was released before and came straight back to the bound (the pull and the err_M
         # step disagree: the closest point is on the bound), which would repeat forever
-        if rows is not None and bool(rows.any()):
+        if any_rows(rows):
             side0 = limits.side(work)
             along_end = stuck[:, -1:]
             frames_end, end_mask = face_frames(field, limits, end[:, None],
@@ -213,8 +214,8 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             u_end = frames_end[:, 0]
             released = torch.zeros_like(stuck)
             released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
-        else:
-            u_end = tangent_frames(field, end)
+        else:                            # (the tangent part only: Gram–Schmidt, not a full frame)
+            u_end = tangent_bases(field, end)
         u_end = u_end[..., :field.d]                                     # (B, D, d)
         pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
         if limits is not None:
@@ -223,13 +224,13 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         moved = row_dot(pull, pull).sqrt()
         if t > 2:
             inner = work[:, 1:-1]
-            if rows is not None and bool(rows.any()):
+            if any_rows(rows):
                 lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
                 frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
                                                  neighbours_along(limits, work) | stuck[:, 1:-1])
                 released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
             else:
-                frames = tangent_frames(field, inner)
+                frames = tangent_bases(field, inner)
             move = length_step(work, frames[..., :field.d])
             if limits is not None:
                 move = limits.move(inner, move)
@@ -242,14 +243,14 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             fix = limits.move(work[:, 1:], fix)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        if rows is not None and bool(rows.any()):
+        if any_rows(rows):
             back = (limits.side(work) == side0) & (side0 != 0)
             stuck = (stuck | released) & back
         iterations[batch.idx] += 1
         path[batch.idx] = work
         done = moved <= tol_w
         if bool(done.any()):             # converged queries leave the batch
-            converged[batch.idx[done]] = True
+            converged[batch.idx] = done  # (the rows still iterating are all unconverged)
             work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
             if batch.empty:
                 break

@@ -72,6 +72,25 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
     return x * (info == 0)[:, None, None].to(x.dtype)
 
 
+class _Cached:
+    """A small constant tensor per (dtype, device), made once."""
+
+    def __init__(self, values):
+        self.values = values
+        self.cache: dict = {}
+
+    def get(self, dtype, device):
+        key = (dtype, device)
+        v = self.cache.get(key)
+        if v is None:
+            with torch.inference_mode(False):
+                v = self.cache[key] = torch.tensor(self.values, dtype=dtype, device=device)
+        return v
+
+
+_ADJ_SIGN = _Cached([[1.0, -1.0], [-1.0, 1.0]])
+
+
 def _small_inverse(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Inverses of symmetric (B, k, k) matrices by Gauss–Jordan without pivoting (stable for
     positive definite ones), k steps of batched vector operations; closed forms for k <= 2.
@@ -85,7 +104,8 @@ def _small_inverse(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     if k == 2:
         p, q, r = a[:, 0, 0], a[:, 0, 1], a[:, 1, 1]
         det = p * r - q * q
-        inv = torch.stack([torch.stack([r, -q], -1), torch.stack([-q, p], -1)], -2) / det[:, None, None]
+        # the adjugate [[r, −q], [−q, p]] as one flip and one product with ±1 (exact)
+        inv = a.flip((-2, -1)) * _ADJ_SIGN.get(a.dtype, a.device) / det[:, None, None]
         return inv, (p > 0) & (det > 0)
     eye = torch.eye(k, dtype=a.dtype, device=a.device).expand_as(a)
     aug = torch.cat([a, eye], -1)                                       # (B, k, 2k)
@@ -103,27 +123,63 @@ def _block_thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
     """Block Thomas elimination for :func:`solve_block_tridiagonal`: S_0 = D_0,
     S_i = D_i − U_{i−1}ᵀ S_{i−1}⁻¹ U_{i−1}, then back substitution.
 
+    The loop runs over the n blocks with a few operations on the (B, k, k) blocks of all
+    systems each, so its cost is the count of operations per step: the blocks are split once
+    (``unbind``), positive definiteness is checked once after the loop, and 1 × 1 blocks
+    (k = 1) run as scalars (the same products, bit for bit).
+
     Returns:
         ((B, n, k) solutions, (B,) bool: every S_i was positive definite).
     """
+    if diag.shape[-1] == 1:
+        x, ok = _thomas(diag[..., 0, 0], upper[..., 0, 0], rhs[..., 0])
+        return x[..., None], ok
     n = diag.shape[1]
-    inverses, ys = [], []
-    inv, ok = _small_inverse(diag[:, 0])
-    y = rhs[:, 0]
-    inverses.append(inv)
-    ys.append(y)
+    diags, uppers, rhss = diag.unbind(1), upper.unbind(1), rhs.unbind(1)
+    inv, ok = _small_inverse(diags[0])
+    oks = [ok]
+    y = rhss[0]
+    inverses, ys = [inv], [y]
     for i in range(1, n):
-        c = upper[:, i - 1]
+        c = uppers[i - 1]
         w = inv @ c                                                      # S⁻¹ U
-        inv, ok_i = _small_inverse(diag[:, i] - c.transpose(-1, -2) @ w)
-        ok = ok & ok_i
-        y = rhs[:, i] - rmatvec(w, y)
+        inv, ok_i = _small_inverse(diags[i] - c.transpose(-1, -2) @ w)
+        oks.append(ok_i)
+        y = rhss[i] - rmatvec(w, y)
         inverses.append(inv)
         ys.append(y)
     xs = [matvec(inverses[-1], ys[-1])]
     for i in range(n - 2, -1, -1):
-        xs.append(matvec(inverses[i], ys[i] - matvec(upper[:, i], xs[-1])))
-    return torch.stack(xs[::-1], 1), ok
+        xs.append(matvec(inverses[i], ys[i] - matvec(uppers[i], xs[-1])))
+    return torch.stack(xs[::-1], 1), torch.stack(oks, 1).all(1)
+
+
+def _thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
+    """The Thomas algorithm for tridiagonal systems (the blocks of :func:`_block_thomas` when
+    k = 1). diag: (B, n); upper: (B, n−1); rhs: (B, n).
+
+    Returns:
+        ((B, n) solutions, (B,) bool: every pivot was positive).
+    """
+    n = diag.shape[1]
+    diags, uppers, rhss = diag.unbind(1), upper.unbind(1), rhs.unbind(1)
+    pivots = [diags[0]]
+    inv = 1.0 / diags[0]
+    y = rhss[0]
+    inverses, ys = [inv], [y]
+    for i in range(1, n):
+        c = uppers[i - 1]
+        w = inv * c
+        s = diags[i] - c * w
+        pivots.append(s)
+        inv = 1.0 / s
+        y = rhss[i] - y * w
+        inverses.append(inv)
+        ys.append(y)
+    xs = [inverses[-1] * ys[-1]]
+    for i in range(n - 2, -1, -1):
+        xs.append(inverses[i] * (ys[i] - uppers[i] * xs[-1]))
+    return torch.stack(xs[::-1], 1), (torch.stack(pivots, 1) > 0).all(1)
 
 
 def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

@@ -179,35 +179,52 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor,
         ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
         (B, T−1, D, c) ∂r_s/∂b of the waypoint after it); blocks of fixed waypoints are 0.
     """
+    b, t, dim = path.shape
+    c = v.shape[-1]
+    resid, blocks = _jacobian_blocks(model, path, v, seg_mask)
+    shape = (b, t - 1, c, dim)
+    before = blocks[:, :, :c].reshape(shape).transpose(-1, -2)
+    after = blocks[:, :, c:].reshape(shape).transpose(-1, -2)
+    return resid, before, after
+
+
+def _jacobian_blocks(model, path: torch.Tensor, v: torch.Tensor,
+                     seg_mask: "FaceSegments | None" = None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`residual_jacobian`'s residuals and blocks, the blocks as rows: ((B, T−1, D)
+    residuals, (B, T−1, 2c, D) [∂r_s/∂b_beforeᵀ; ∂r_s/∂b_afterᵀ])."""
     field = TangentField.of(model, path)
     b, t, dim = path.shape
     c = v.shape[-1]
     seg = _segments(field, path, seg_mask)
     s_rows = seg.delta.shape[0]
-    zero = v.new_zeros(b, 1, dim, c)
-    moving = torch.cat([zero, v] + ([zero] if v.shape[1] == t - 2 else []), 1)   # (B, T, D, c)
-    rows = torch.cat([moving[:, :-1].reshape(-1, dim, c),              # waypoint s of segment s
-                      moving[:, 1:].reshape(-1, dim, c)],               # waypoint s+1
-                     -1).transpose(1, 2)                                 # (S, 2c, D)
+    # per segment s the moving directions of waypoint s, then of waypoint s+1 (0 when fixed)
+    vt = v.transpose(-1, -2)                                             # (B, n, c, D)
+    rows = v.new_zeros(b, t - 1, 2 * c, dim)
+    rows[:, 1:, :c] = vt[:, :t - 2]
+    rows[:, :v.shape[1], c:] = vt
+    rows = rows.reshape(s_rows, 2 * c, dim)                              # (S, 2c, D)
     sigma = torch.cat([rows.new_full((c,), -1.0), rows.new_ones(c)])[None, :, None]
     # dH along each direction w (the midpoint moves by w)
     along = matvec(rows, seg.mids)                                       # (S, 2c) q̄·w
-    proj = along[:, :, None] - rows @ field.centres.T                    # (S, 2c, K) (q̄ − μ)·w
-    coef = -seg.f[:, None, :] * proj / (field.sigma * field.sigma)
+    # (q̄ − μ)·w as one (S 2c, D) × (D, K) product (a broadcast batched one copies the centres)
+    # ∂f_k/∂q̄·w = f_k (μ_k − q̄)·w / σ², in place on the fresh product
+    coef = (rows.reshape(-1, dim) @ field.centres.T).reshape(s_rows, 2 * c, -1)   # (S, 2c, K)
+    coef.sub_(along[:, :, None]).mul_((seg.f / (field.sigma * field.sigma))[:, None, :])
     dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
         s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
     if seg_mask is not None:
         dh = dh * seg_mask.rows.reshape(s_rows, 1, dim, 1)
-    u = seg.u[:, None]                                                   # (S, 1, D, d)
-    y = rows - 0.5 * sigma * matvec(dh, seg.eps[:, None, :])             # V − ½σ dH ε
+    u = seg.u                                                            # (S, D, d)
+    dh_eps = (dh.reshape(s_rows, 2 * c * dim, field.d) @ seg.eps[:, :, None]).reshape(
+        s_rows, 2 * c, dim)                                              # dH ε
+    y = rows - 0.5 * sigma * dh_eps                                      # V − ½σ dH ε
     half_turn = 0.5 * _solve_upper_transposed(seg.r_tri, rmatvec(dh, seg.resid[:, None, :]))
-    blocks = sigma * y - matvec(u, sigma * rmatvec(u, y) + half_turn)    # (S, 2c, D)
-    shape = (b, t - 1, c, dim)
+    # Uᵀ y and U z as (S, 2c, ·) products with U itself (a broadcast U would be copied 2c times)
+    blocks = sigma * y - (sigma * (y @ u) + half_turn) @ u.transpose(-1, -2)   # (S, 2c, D)
     if seg_mask is not None:
         blocks = blocks * seg_mask.weight.reshape(s_rows, 1, 1)
-    before = blocks[:, :c].reshape(shape).transpose(-1, -2)
-    after = blocks[:, c:].reshape(shape).transpose(-1, -2)
-    return seg.resid.reshape(b, t - 1, dim), before, after
+    return seg.resid.reshape(b, t - 1, dim), blocks.reshape(b, t - 1, 2 * c, dim)
 
 
 def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
@@ -239,19 +256,21 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
     b, n = path.shape[0], frames.shape[1]
     v = frames[..., d:]                                                  # (B, n, D, c)
     moves = v if mask is None else v * mask[..., None]
-    r, before, after = residual_jacobian(model, path, moves, seg_mask)
+    c = v.shape[-1]
+    r, blocks = _jacobian_blocks(model, path, moves, seg_mask)          # (B, T−1, 2c, D)
+    # every product of the normal equations from two per segment: the Gram matrix of its
+    # blocks [AᵀA, AᵀC; CᵀA, CᵀC] and [Aᵀr; Cᵀr] (A: before, C: after)
+    gram = blocks @ blocks.transpose(-1, -2)                             # (B, T−1, 2c, 2c)
+    proj = matvec(blocks, r)                                             # (B, T−1, 2c)
     if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
-        before = torch.cat([before, before.new_zeros(b, 1, *before.shape[2:])], 1)
-        r_next = torch.cat([r, r.new_zeros(b, 1, r.shape[-1])], 1)
-    else:
-        r_next = r
-    a_next, c_here = before[:, 1:n + 1], after[:, :n]                    # (B, n, D, c) each
-    diag = c_here.transpose(-1, -2) @ c_here + a_next.transpose(-1, -2) @ a_next
+        gram = torch.cat([gram, gram.new_zeros(b, 1, 2 * c, 2 * c)], 1)
+        proj = torch.cat([proj, proj.new_zeros(b, 1, 2 * c)], 1)
+    diag = gram[:, :n, c:, c:] + gram[:, 1:n + 1, :c, :c]                # CᵀC + A_nextᵀA_next
     if mask is not None:                 # ||(I − M) V b||²: the held directions
         held = v * (1.0 - mask)[..., None]
         diag = diag + held.transpose(-1, -2) @ held
-    upper = a_next[:, :-1].transpose(-1, -2) @ after[:, 1:n]
-    rhs = -(rmatvec(c_here, r[:, :n]) + rmatvec(a_next, r_next[:, 1:n + 1]))   # (B, n, c)
+    upper = gram[:, 1:n, :c, c:]                                         # A_{j+1}ᵀC_{j+1}
+    rhs = -(proj[:, :n, c:] + proj[:, 1:n + 1, :c])                      # (B, n, c)
     step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
     return matvec(moves, step)
 

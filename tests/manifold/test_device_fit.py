@@ -34,8 +34,12 @@ def test_forward_checks_finiteness_unless_told_not_to():
     assert torch.isnan(model(bad)).all()
 
 
-def test_fit_on_device_equals_the_cpu_fit(device):
+def test_fit_on_device_equals_the_cpu_fit(device, monkeypatch):
+    from torchmanifold.manifold import rbf
+
     x = _cylinder()
+    if device.type != "cpu":             # device data gets the torch k-means: so does the CPU's
+        monkeypatch.setattr(rbf, "CPU_KMEANS", "torch")
     ref = tm.fit_manifold(x, d=2, num_kernels=10, seed=0)
     model = tm.fit_manifold(x.to(device), d=2, num_kernels=10, seed=0)
     assert model.theta.device.type == device.type

@@ -6,9 +6,17 @@ between kernels covered.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
-from .._ops import squared_distances
+from .._ops import row_dot, squared_distances
+
+
+#: the k-means of CPU data: "sklearn" (scikit-learn's, the default, so that fits made before the
+#: torch k-means existed do not change) or "torch" (:func:`torch_kmeans`, what data on any other
+#: device gets)
+CPU_KMEANS = "sklearn"
 
 
 def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Tensor:
@@ -22,11 +30,88 @@ def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Te
     Returns:
         (K, D) centres, same dtype and device as ``x``.
     """
+    if x.device.type != "cpu" or CPU_KMEANS == "torch":   # on the data's device, no host copy
+        return torch_kmeans(x.detach(), num_kernels, seed=seed)
     from sklearn.cluster import KMeans      # here, not at import: sklearn takes ~1 s to import
 
     km = KMeans(n_clusters=num_kernels, n_init=10, random_state=seed)
     km.fit(x.detach().cpu().double().numpy())
     return torch.as_tensor(km.cluster_centers_, dtype=x.dtype, device=x.device)
+
+
+def torch_kmeans(x: torch.Tensor, num_kernels: int, seed: int = 0, n_init: int = 10,
+                 max_iter: int = 300, tol: float = 1e-4) -> torch.Tensor:
+    """K-means on the device of x (what :func:`kmeans_centres` runs off the CPU).
+
+    scikit-learn's algorithm in torch: greedy k-means++ starts (2 + ⌊ln K⌋ candidates per
+    centre, drawn in proportion to the squared distance to the nearest chosen centre), then
+    Lloyd iterations until no label changes or the centres move by at most tol × the data's
+    mean per-coordinate variance (summed squared moves); the n_init runs iterate together as
+    one batch and the run of least inertia wins. A cluster that empties keeps its centre. The
+    uniform draws come from a CPU ``torch.Generator`` seeded with ``seed`` and move to x's
+    device once, so every device gets the same centres (up to rounding). Each iteration reads
+    the host once (its convergence check). The draws differ from scikit-learn's, so the centres
+    do too; the objective is comparable.
+
+    Args:
+        x: (N, D) data, N >= num_kernels; float32 or float64, any device.
+        num_kernels: K.
+        seed: seed of the generator.
+        n_init: independent starts.
+        max_iter: Lloyd iterations at most.
+        tol: relative tolerance on the centres' moves.
+
+    Returns:
+        (K, D) centres, same dtype and device as x.
+    """
+    n, dim = x.shape
+    k = num_kernels
+    if not 1 <= k <= n:
+        raise ValueError(f"num_kernels: expected 1 <= num_kernels <= N = {n}, got {k}")
+    sq_x = row_dot(x, x)                                                   # (N,)
+    trials = 2 + int(math.log(k))
+    # every draw up front, on the CPU, moved once: the same centres on every device
+    g = torch.Generator().manual_seed(seed)
+    first = torch.randint(0, n, (n_init,), generator=g).to(x.device)
+    draws = torch.rand(n_init, k - 1, trials, generator=g, dtype=torch.float64).to(x)
+
+    def sq_dist(c):                     # (I, C, D) -> (I, N, C), one (N, D) × (D, I C) product
+        i, m = c.shape[:2]
+        part = (x @ c.reshape(i * m, dim).T).reshape(n, i, m).transpose(0, 1)
+        return (row_dot(c, c)[:, None, :] - 2.0 * part + sq_x[None, :, None]).clamp_min(0.0)
+
+    # greedy k-means++ (scikit-learn's _kmeans_plusplus), the n_init starts at once
+    centres = [x[first]]                                                   # [(I, D)]
+    closest = sq_dist(x[first][:, None])[..., 0]                           # (I, N)
+    for j in range(k - 1):
+        pot = closest.sum(-1, keepdim=True)                                # (I, 1)
+        r = draws[:, j] * pot                                              # (I, trials)
+        cand = torch.searchsorted(closest.cumsum(-1), r).clamp_max(n - 1)  # (I, trials)
+        dist = torch.minimum(closest[:, None, :],
+                             sq_dist(x[cand]).transpose(1, 2))             # (I, trials, N)
+        best = dist.sum(-1).argmin(-1)                                     # (I,)
+        rows = torch.arange(n_init, device=x.device)
+        centres.append(x[cand[rows, best]])
+        closest = dist[rows, best]
+    c = torch.stack(centres, 1)                                            # (I, K, D)
+    # Lloyd iterations
+    limit = tol * x.var(0, correction=0).mean()
+    labels = None
+    for _ in range(max_iter):
+        prev, labels = labels, sq_dist(c).argmin(-1)                       # (I, N)
+        onehot = torch.nn.functional.one_hot(labels, k).to(x.dtype)        # (I, N, K)
+        counts = onehot.sum(1)                                             # (I, K)
+        sums = onehot.transpose(1, 2) @ x                                  # (I, K, D)
+        new = torch.where(counts[..., None] > 0, sums / counts.clamp_min(1)[..., None], c)
+        shift = (new - c).pow(2).sum((1, 2))                               # (I,)
+        c = new
+        done = shift <= limit            # or, as scikit-learn's strict test, no label changed
+        if prev is not None:
+            done = done | (labels == prev).all(-1)
+        if bool(done.all()):             # the iteration's one host read
+            break
+    inertia = sq_dist(c).amin(-1).sum(-1)                                  # (I,)
+    return c[inertia.argmin()]
 
 
 def bandwidth(centres: torch.Tensor) -> torch.Tensor:

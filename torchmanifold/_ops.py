@@ -58,6 +58,15 @@ def nearest(x: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.
     ||x||² is added after the minimum (it does not change which point is nearest), which saves
     one pass over the (B, N) table.
     """
-    part = torch.addmm(row_dot(points, points), x, points.T, alpha=-2.0)          # (B, N)
-    best, idx = part.min(-1)
+    p_sq = row_dot(points, points)
+    rows = max(1, NEAREST_CHUNK // max(1, points.shape[0]))
+    if x.shape[0] <= rows:
+        best, idx = torch.addmm(p_sq, x, points.T, alpha=-2.0).min(-1)          # (B, N) table
+    else:                                # tables of ~NEAREST_CHUNK entries: they stay in cache
+        parts = [torch.addmm(p_sq, xc, points.T, alpha=-2.0).min(-1) for xc in x.split(rows)]
+        best, idx = torch.cat([b for b, _ in parts]), torch.cat([i for _, i in parts])
     return (best + row_dot(x, x)).clamp_min(0.0).sqrt(), idx
+
+
+#: entries of the (rows, N) distance table :func:`nearest` builds at a time
+NEAREST_CHUNK = 1 << 16

@@ -66,6 +66,16 @@ from .projection import nearest_anchor, projection
 from .trajectory import path_length, resample_path
 
 METHODS = ("walk", "graph")
+#: what the walk and the graph search run in for CPU inputs: "numpy" (the default: ~1 µs per
+#: operation against torch's 3–5 µs on the few dozen states of a batch, see bench_device) or
+#: "torch" (what inputs on any other device get: the same steps on their device, one host read
+#: per iteration)
+CPU_ENGINE = "numpy"
+
+
+def _on_torch(x: torch.Tensor) -> bool:
+    """Whether the walk and the graph search run in torch for inputs like x."""
+    return x.device.type != "cpu" or CPU_ENGINE == "torch"
 ORIENT_WINDOW = 3
 HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
 
@@ -227,17 +237,22 @@ class DemonstrationPlanner:
                               .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
 
     @cached_property
-    def _adjacency(self):
-        """(N, N) sparse link lengths of the replay graph (temporal links along each
-        demonstration, knn or radius links between them × ``cross_weight``); built on first
-        use — the walk never needs it."""
+    def _links(self) -> tuple[np.ndarray, np.ndarray]:
+        """The replay graph's links: ((E, 2) node pairs, (E,) lengths) — temporal links along
+        each demonstration, knn or radius links between them × ``cross_weight``; built on
+        first use (the walk never needs it)."""
         q, st = self._anchors, self.settings
         graph = neighbourhood_graph(q, k=st.neighbours, radius=st.radius, traj=self._traj)
         e = graph.edges.numpy()
         w = np.linalg.norm(q.numpy()[e[:, 1]] - q.numpy()[e[:, 0]], axis=1)
         traj = self._traj.numpy()
-        w = np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * st.cross_weight)
-        n = len(q)
+        return e, np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * st.cross_weight)
+
+    @cached_property
+    def _adjacency(self):
+        """(N, N) sparse link lengths of the replay graph (:attr:`_links`, both ways)."""
+        e, w = self._links
+        n = len(self._anchors)
         from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
         return coo_matrix((np.concatenate([w, w]),
                            (np.concatenate([e[:, 0], e[:, 1]]),
@@ -273,6 +288,10 @@ class DemonstrationPlanner:
         """Initial paths through the training data, resampled: (B, D), (B, D) -> (B, T, D)
         with the exact ends."""
         anchors = self._anchors.to(start)
+        if _on_torch(start):
+            idx = self._graph_nodes_torch(nearest(start, anchors)[1], nearest(goal, anchors)[1])
+            polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
+            return resample_path(polyline, self.settings.num_points)
         i = nearest(start, anchors)[1].cpu().numpy()
         j = nearest(goal, anchors)[1].cpu().numpy()
         targets, inverse = np.unique(j, return_inverse=True)
@@ -293,6 +312,120 @@ class DemonstrationPlanner:
         idx = torch.as_tensor(np.stack(nodes, 1), device=start.device)   # (B, L), padded by repeats
         polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
         return resample_path(polyline, self.settings.num_points)
+
+    def _links_on(self, device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The links both ways on a device, cached: ((2E,) from, (2E,) to, (2E,) lengths)."""
+        cache = self.__dict__.setdefault("_links_cache", {})
+        key = str(device)
+        if key not in cache:
+            e, w = self._links
+            e = torch.as_tensor(e, dtype=torch.long, device=device)
+            w = torch.as_tensor(w, dtype=torch.float64, device=device)
+            cache[key] = (torch.cat([e[:, 0], e[:, 1]]), torch.cat([e[:, 1], e[:, 0]]),
+                          torch.cat([w, w]))
+        return cache[key]
+
+    def _graph_nodes_torch(self, i: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
+        """The graph search of :meth:`graph_paths` on the device of i: shortest-path trees to
+        the goal nodes by Bellman–Ford relaxation over all links at once (a scatter-min per
+        round, one host read per round: did any distance fall), then every query's walk down
+        its tree. Each distance is its predecessor's plus the link, as in Dijkstra, so the
+        trees equal scipy's (up to exact ties).
+
+        Args:
+            i, j: (B,) start and goal nodes.
+
+        Returns:
+            (B, L) the nodes from i to j, padded by repeating j.
+        """
+        src, dst, w = self._links_on(i.device)
+        n = len(self._anchors)
+        targets, rows = torch.unique(j, return_inverse=True)                  # (G,), (B,)
+        g = targets.shape[0]
+        dist = torch.full((g, n), math.inf, dtype=torch.float64, device=i.device)
+        dist[torch.arange(g, device=i.device), targets] = 0.0
+        index = dst.expand(g, -1)
+        for _ in range(n):
+            new = dist.scatter_reduce(1, index, dist[:, src] + w, "amin")
+            if bool((new == dist).all()):       # the round's one host read
+                break
+            dist = new
+        # the predecessor of each node: the link its distance came through (the least such
+        # node on an exact tie); none for the goal nodes and unreachable ones
+        tight = (dist[:, src] + w == dist[:, dst]) & torch.isfinite(dist[:, dst])
+        pred = torch.full((g, n), n, dtype=torch.long, device=i.device).scatter_reduce(
+            1, index, torch.where(tight, src.expand(g, -1), n), "amin")
+        pred[torch.arange(g, device=i.device), targets] = n
+        nodes = [i]
+        current = i
+        for _ in range(n):
+            nxt = pred[rows, current]
+            moving = nxt < n
+            if not bool(moving.any()):          # the step's one host read
+                break
+            current = torch.where(moving, nxt, current)
+            nodes.append(current)
+        return torch.stack(nodes, 1)
+
+    def _walk_tables_on(self, device) -> tuple[torch.Tensor, ...]:
+        """:attr:`_walk_tables` and the demonstration ids as float64 / long tensors on a
+        device, cached."""
+        cache = self.__dict__.setdefault("_tables_cache", {})
+        key = str(device)
+        if key not in cache:
+            cache[key] = tuple(torch.as_tensor(t, dtype=torch.float64, device=device)
+                               for t in self._walk_tables) + (
+                torch.as_tensor(self._demo_ids, dtype=torch.long, device=device),)
+        return cache[key]
+
+    def _walk_torch(self, start: torch.Tensor, goal: torch.Tensor, cap: int, h_len: float,
+                    ell: float) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """The walk's loop (:meth:`walk`) in torch on the device of start, in float64 like the
+        numpy loop, its steps exactly those; every branch on the data is taken for all rows
+        (exact), so an iteration reads the host once (is any walk still going).
+
+        Returns:
+            ((B, k + 1, D) float64 points, (B,) long end step (cap + 1: still going), k).
+        """
+        feat_w, theta, search_w, a_sq, table, demos = self._walk_tables_on(start.device)
+        dim = start.shape[1]
+        tiny = torch.finfo(torch.float64).tiny
+        q = start.detach().double()
+        goal = goal.detach().double()
+        points = [q]
+        prev = row_dot(goal - q, goal - q)
+        ell2, join2 = ell * ell, (self.settings.join_radius * ell) ** 2
+        active = prev > ell2
+        end = torch.where(active, cap + 1, 0)
+        j = (q @ search_w + a_sq).argmin(-1)
+        u, shift, demo = table[j, dim:2 * dim], table[j, 2 * dim:], demos[j]
+        step_prev = torch.zeros_like(q)
+        demo_prev = demo
+        k = 0
+        for k in range(1, cap + 1):
+            h = torch.exp(q @ feat_w + shift) @ theta                        # ∝ H(q), (B, D)
+            along = row_dot(h, u)
+            back = row_dot(h, step_prev)
+            head_on = row_dot(u, step_prev) < -HEAD_ON * row_dot(step_prev, step_prev).sqrt()
+            along = torch.where((demo != demo_prev) & (along * back < 0) & head_on, back, along)
+            h = h * torch.copysign(h_len / row_dot(h, h).clamp_min(tiny).sqrt(), along)[:, None]
+            p = q + h
+            j = (p @ search_w + a_sq).argmin(-1)
+            row = table[j]
+            a, u, shift = row[:, :dim], row[:, dim:2 * dim], row[:, 2 * dim:]
+            demo_prev, demo = demo, demos[j]
+            p = a + u * row_dot(p - a, u)[:, None]                         # §IV-C from a
+            step_prev = p - q
+            q = torch.where(active[:, None], p, q)
+            points.append(q)
+            rem = row_dot(goal - q, goal - q)
+            stop = active & ((rem <= ell2) | ((rem > prev) & (rem <= join2)))
+            end = torch.where(stop, k, end)
+            active = active & ~stop
+            prev = rem
+            if not bool(active.any()):          # the iteration's one host read
+                break
+        return torch.stack(points, 1), end, k
 
     def walk(self, start: torch.Tensor, target: torch.Tensor
              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -323,6 +456,9 @@ class DemonstrationPlanner:
         h_len = st.step * ell
         b = start.shape[0]
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
+        if _on_torch(start):
+            points, end, k = self._walk_torch(start, target, cap, h_len, ell)
+            return self._joined(points.to(start), end, k, cap, target)
         # the loop runs ~100 steps on a few dozen states, where per-operation overhead is all
         # the cost: it runs in numpy (~1 µs per operation against torch's ~3–5 µs) on the
         # learnt field written out as a few fused operations
@@ -377,19 +513,26 @@ class DemonstrationPlanner:
                     if not active.any():
                         break
             prev = rem
-        converged = torch.as_tensor(end <= cap, device=start.device)
         points = torch.as_tensor(np.stack(points, 1)).to(start)              # (B, k + 1, D)
+        return self._joined(points, torch.as_tensor(end, device=start.device), k, cap, target)
+
+    def _joined(self, points: torch.Tensor, end: torch.Tensor, k: int, cap: int,
+                target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The walks (B, k + 1, D) joined to their targets where they arrived (end <= cap)
+        and resampled: ((B, T, D), (B,) converged, (B,) steps)."""
+        converged = end <= cap
         q = points[:, -1]
-        last = torch.as_tensor(np.minimum(end, k), device=start.device)
+        last = end.clamp_max(k)
         steps = last.clone()
         # join the converged walks to their targets; pad every walk by repeating its end
         points = torch.cat([points, q[:, None]], 1)
         last = last + converged.long()
-        points[converged, last[converged]] = target[converged]           # the exact target
-        pick = torch.minimum(torch.arange(points.shape[1], device=start.device)[None],
-                             last[:, None])                                 # (B, L)
-        polyline = points.gather(1, pick[..., None].expand(-1, -1, start.shape[1]))
-        return resample_path(polyline, st.num_points), converged, steps
+        slot = torch.arange(points.shape[1], device=points.device)[None]          # (1, L)
+        points = torch.where(((slot == last[:, None]) & converged[:, None])[..., None],
+                             target[:, None], points)                    # the exact target
+        pick = torch.minimum(slot, last[:, None])                                # (B, L)
+        polyline = points.gather(1, pick[..., None].expand(-1, -1, points.shape[-1]))
+        return resample_path(polyline, self.settings.num_points), converged, steps
 
     def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
         """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:

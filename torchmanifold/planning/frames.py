@@ -37,6 +37,7 @@ class TangentField:
         # features agree with the model's bit for bit)
         self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
         self._two_var = 2.0 * self.sigma * self.sigma
+        self._neg_two_var = -self._two_var          # −sq / t = sq / (−t), exactly
         # a piecewise model (manifold.pieces): the features are masked to each state's piece
         self.layout = model.layout
         if self.layout is not None:
@@ -56,9 +57,13 @@ class TangentField:
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features (:func:`rbf_features`), masked to x's piece in a piecewise model
         (:func:`~torchmanifold.manifold.pieces.piece_mask`). x: (S, D) -> (S, K)."""
-        sq = (torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
-              + row_dot(x, x)[:, None]).clamp_min(0.0)                  # squared_distances
-        f = torch.exp(-sq / self._two_var)
+        if x.requires_grad and torch.is_grad_enabled():
+            sq = (torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
+                  + row_dot(x, x)[:, None]).clamp_min(0.0)              # squared_distances
+            f = torch.exp(-sq / self._two_var)
+        else:                            # the same operations in place on the fresh table
+            f = torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
+            f.add_(row_dot(x, x)[:, None]).clamp_min_(0.0).div_(self._neg_two_var).exp_()
         if self.layout is not None:
             f = f * piece_mask(x, self.layout, self.lower, self.upper)
         return f

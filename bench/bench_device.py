@@ -3,8 +3,10 @@
 Solvers (a model fitted to a unit-sphere cap, D = 3, d = 2, K = 25, float64 unless --float32):
 ``tm.geodesic`` (T = 20), ``tm.geodesic`` around obstacle points (Algorithm 2, points mode),
 ``tm.projection`` (from the nearest training states, and with ``bound=2``), one
-``ManifoldController.step`` for B trials, and ``tm.fit_manifold`` of N sphere points (K = 25,
-2 restarts). Sizes: B = 1, 64, 1024, 16 384 queries; N = 1e3, 1e4, 1e5 points (``--quick``: B up
+``ManifoldController.step`` for B trials, ``DemonstrationPlanner.from_start`` (walk and graph, a
+d = 1 model of three planar spiral demonstrations; numpy/scipy on the CPU, torch on CUDA), the
+torch k-means (``manifold.rbf.torch_kmeans``, K = 25, what device data gets) and
+``tm.fit_manifold`` of N sphere points (K = 25, 2 restarts). Sizes: B = 1, 64, 1024, 16 384 queries; N = 1e3, 1e4, 1e5 points (``--quick``: B up
 to 1024, N = 1e3, fewer repeats, for a CPU-only smoke run).
 
 Each row holds the median time over the repeats on each device (CUDA timed between
@@ -114,6 +116,42 @@ def fit_case(dtype):
     return fit
 
 
+def kmeans_case(dtype):
+    from torchmanifold.manifold.rbf import torch_kmeans
+
+    def kmeans(device, n):
+        x = sphere_cap(n, seed=8).to(device, dtype)
+        return lambda: torch_kmeans(x, 25, seed=0)
+    return kmeans
+
+
+def demonstrations(dtype):
+    """Three demonstrations of a planar spiral (d = 1), their model and data (q, traj)."""
+    from types import SimpleNamespace
+    s = torch.linspace(0.0, 1.0, 100, dtype=torch.float64)
+    demos = []
+    for k, scale in enumerate((0.97, 1.0, 1.03)):
+        r, a = scale * (1.0 + s), 3.0 * s + 0.02 * k
+        demos.append(torch.stack([r * a.cos(), r * a.sin()], 1))
+    q = torch.cat(demos)
+    traj = torch.arange(3).repeat_interleave(100)
+    model = tm.fit_manifold(q, d=1, num_kernels=10, seed=0).to(dtype=dtype)
+    return model, SimpleNamespace(q=q, traj=traj), demos
+
+
+def demonstration_case(dtype, method):
+    from torchmanifold.planning.demonstration import DemonstrationPlanner
+    model, data, demos = demonstrations(dtype)
+
+    def plan(device, b):
+        planner = DemonstrationPlanner(copy.deepcopy(model).to(device), data, method=method)
+        g = torch.Generator().manual_seed(9)
+        starts = demos[1][0] + 0.01 * torch.randn(b, 2, generator=g, dtype=torch.float64)
+        starts, goal = starts.to(device, dtype), demos[1][-1].to(device, dtype)
+        return lambda: planner.from_start(starts, goal)
+    return plan
+
+
 def run_row(name, size_key, size, make, devices, repeat):
     row = {"solver": name, size_key: size}
     for dev in ("cpu", "cuda"):
@@ -146,6 +184,16 @@ def main(quick: bool = False, float32: bool = False):
                 repeat *= 20                       # a control step is short: more repeats
             rows.append(run_row(name, "B", b, make, devices, repeat))
             print(table(rows[-1:], list(rows[-1])), flush=True)
+    for method in ("walk", "graph"):             # CPU: numpy/scipy; CUDA: the torch engine
+        make = demonstration_case(dtype, method)
+        for b in sizes:
+            rows.append(run_row(f"demonstration_{method}", "B", b, make, devices,
+                                3 if quick else 5))
+            print(table(rows[-1:], list(rows[-1])), flush=True)
+    for n in points:
+        rows.append(run_row("kmeans_torch", "N", n, kmeans_case(dtype), devices,
+                            1 if n >= 10_000 or quick else 3))
+        print(table(rows[-1:], list(rows[-1])), flush=True)
     for n in points:
         rows.append(run_row("fit_manifold", "N", n, fit_case(dtype), devices,
                             1 if n >= 10_000 or quick else 3))

@@ -111,7 +111,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
                  space: str = "auto", radius: float | None = None, max_iter: int = 300,
                  tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
-                 graph: NeighbourGraph | None = None, trainer=None,
+                 optimizer: str = "lbfgs", graph: NeighbourGraph | None = None, trainer=None,
                  trainer_kwargs: dict | None = None, module=None,
                  meta: dict | None = None, lower=None, upper=None) -> TangentSpaceModel:
     """Learn the tangent-space model of the manifold the data lies on.
@@ -124,16 +124,19 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         seed: seed of k-means and of the random restarts.
         lam: λ of Eq. 2.
         restarts: random restarts (the best is kept).
-        solver: a registered solver: ``"als"`` (closed-form alternation), ``"autograd"``
-            (minibatch alternation with Adam), or one added by :func:`register_solver`.
+        solver: a registered solver: ``"als"`` (closed-form alternation with Newton steps),
+            ``"autograd"`` (closed-form E-steps, an autograd Θ-step: ``optimizer``), or one
+            added by :func:`register_solver`.
         neighbours: initial k of the neighbourhood graph (grown until connected).
         space: where neighbours are sought: ``"auto"``, ``"task"`` or ``"state"``.
         radius: use a radius graph instead of knn.
         max_iter: ALS iterations / autograd epochs at most.
-        tol: the solver's convergence tolerance (relative objective decrease).
+        tol: the solver's convergence tolerance: ALS, the relative objective decrease of an
+            iteration; autograd, the relative decrease a Gauss–Newton step still predicts.
         init: ``"pca"``: the first restart starts from aligned local PCA frames, the others from
             random Θ; ``"random"``: all from random Θ.
-        batch_size, lr: autograd minibatch size and Adam learning rate.
+        batch_size, lr: autograd minibatch size and Adam learning rate (``optimizer="adam"``).
+        optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch) or ``"adam"`` (minibatches).
         graph: a neighbourhood graph of the states to use instead of building one.
         trainer: a ``lightning.Trainer``: the solver's iterations then run under ``trainer.fit``
             (its loggers and callbacks see every epoch); the result is the same Θ.
@@ -159,7 +162,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                            max_iter=max_iter, tol=tol, solver=solver, seed=seed, init=init,
                            neighbours=neighbours, space=space, radius=radius,
-                           batch_size=batch_size, lr=lr)
+                           batch_size=batch_size, lr=lr, optimizer=optimizer)
     problem = prepare_fit(data, settings, graph=graph,
                           model_kwargs={"lower": lower, "upper": upper})
     theta, history, settings = run_solver(problem, trainer=trainer, trainer_kwargs=trainer_kwargs,

@@ -35,8 +35,9 @@ class FitSettings:
         tol: ALS: converged when no restart's objective fell by more than tol (relative) over an
             iteration. ALS ends in a slow linear tail; past 1e-3 the held-out tangent accuracy of
             kuka_tray and arm3_min_norm models no longer changes (median sine to ±5e-5 over 6
-            seeds) while 1e-4 takes about 50 % more iterations. Autograd: converged when over the
-            last ``patience`` epochs no restart's best objective fell by more than tol per epoch.
+            seeds) while 1e-4 takes about 50 % more iterations. Autograd: a restart has settled
+            when the relative decrease a Gauss–Newton step predicts is at most tol
+            (:func:`solvers.autograd.stationarity`), about its relative excess over the minimum.
         solver: a name in the solver registry (``"als"``, ``"autograd"``, or one registered).
         seed: seed for k-means and the random initial Θ (and the autograd shuffle).
         init: ``"pca"`` (the first restart starts from aligned local PCA frames,
@@ -46,7 +47,10 @@ class FitSettings:
         radius: a radius graph from this radius instead of knn (None: knn).
         batch_size: edges per minibatch (autograd).
         lr: Adam learning rate (autograd).
-        patience: epochs over which autograd's tolerance is averaged.
+        patience: unused since the autograd solver's stopping rule is stationarity (kept so
+            that configs naming it still load).
+        optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch, strong Wolfe) or ``"adam"``
+            (minibatches of ``batch_size`` edges, for data that does not fit in memory).
         gauge_step: autograd: the closed-form gauge step after each epoch.
         precondition: autograd: Adam on Θ in whitened feature coordinates.
     """
@@ -68,6 +72,7 @@ class FitSettings:
     patience: int = 5
     gauge_step: bool = True
     precondition: bool = True
+    optimizer: str = "lbfgs"
 
     def check(self) -> None:
         """Reject settings no solver can use (sizes against the data: :func:`check_sizes`)."""
@@ -86,6 +91,8 @@ class FitSettings:
             raise ValueError(f"tol: expected a number >= 0, got {self.tol!r}")
         if not isinstance(self.patience, int) or self.patience < 1:
             raise ValueError(f"patience: expected a positive integer, got {self.patience!r}")
+        if self.optimizer not in ("lbfgs", "adam"):
+            raise ValueError(f"optimizer: expected 'lbfgs' or 'adam', got {self.optimizer!r}")
 
 
 @dataclass
@@ -99,6 +106,8 @@ class FitHistory:
         converged: whether the solver's stopping rule was met before max_iter.
         error: the kept model's normalised data error Σ||Hε − Δ||² / Σ||Δ||².
         seconds: wall time.
+        stationarity: the kept restart's last stationarity measure, for solvers that have one
+            (autograd: :func:`solvers.autograd.stationarity`), else None.
     """
 
     objective: list[list[float]] = field(default_factory=list)
@@ -107,6 +116,7 @@ class FitHistory:
     converged: bool = False
     error: float = float("nan")
     seconds: float = 0.0
+    stationarity: float | None = None
 
 
 @dataclass

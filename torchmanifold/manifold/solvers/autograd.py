@@ -1,29 +1,59 @@
-"""The ``"autograd"`` solver: the alternation in minibatches, for data too large for one solve.
+"""The ``"autograd"`` solver: the alternation with an autograd Θ-step (§III-C).
 
-For each minibatch of neighbour pairs (edges) a closed-form E-step gives the alignment factors ε
-of its edges for the current Θ (held fixed); the batch's share of the objective,
-Σ_batch ||H_Θ(x̄)ε − Δ||² + λΣ||ε||² + λ(|batch|/E)·smoothness, is then differentiated in Θ and
-Adam takes one step. At the end of each epoch the closed-form gauge step
-(:func:`objective.rebalance`, an exact minimiser over a flat direction of the objective) is
-applied and the full objective evaluated.
+Every evaluation keeps the paper's alternation: the E-step gives the alignment factors ε of every
+edge in closed form for the current Θ (held fixed), and the objective at that ε,
 
-Adam runs on Θ in whitened feature coordinates Φ (Θ = Φ W, :func:`whitening`): RBF features
-overlap so much (FᵀF has a condition number near 1e7 on typical data) that plain Adam on Θ makes
-little progress, while whitened it matches ALS.
+    f(Θ) = Σ_e ||H_Θ(x̄_e) ε_e − Δ_e||² + λ Σ_e ||ε_e||² + λ · smoothness(Θ),
 
-The one stopping rule (:func:`converged`): over the last ``patience`` epochs no restart's best
-objective so far fell by more than ``tol`` (relative) per epoch on average. :func:`fit` is the
-plain loop; the Lightning module (:mod:`..lightning`) runs the same batches, the same losses and
-the same epoch end under ``trainer.fit`` (and, under DDP, each device takes its share of the
-edges), so both give the same Θ.
+is differentiated in Θ by autograd. Since ε minimises the objective for this Θ, that gradient is
+the gradient of the reduced (variable-projection) objective min_ε L(Θ, ε) itself, so a
+full-batch quasi-Newton method on Θ converges on it. The Θ-step (``optimizer``):
+
+- ``"lbfgs"`` (default): ``torch.optim.LBFGS`` with a strong-Wolfe line search on the full batch,
+  :data:`LBFGS_STEPS` iterations per epoch;
+- ``"adam"``: Adam on minibatches of edges (each batch's E-step, its share of the objective), for
+  data that does not fit in memory.
+
+After each epoch the closed-form gauge step (:func:`objective.rebalance`, an exact minimiser over
+a direction the data term cannot see) is applied. Θ is optimised in whitened feature coordinates
+Φ (Θ = Φ W, :func:`whitening`): RBF features overlap so much (FᵀF has a condition number near
+1e7 on typical data) that a first-order method on Θ itself makes little progress.
+
+Convergence is stationarity, not a plateau (:func:`stationarity`): after each epoch the relative
+decrease that a Gauss–Newton step on the reduced objective predicts, (½ ∇fᵀ S⁻¹ ∇f) / f with S the
+Gauss–Newton Hessian (solved by preconditioned CG, :func:`objective.newton_step`). A restart has
+settled when that is at most ``tol`` — or, from :data:`DROP_FROM` epochs on, when its objective is
+more than 20 % above the best restart's, so it cannot be the one kept (ALS's rule); settled
+restarts leave the Θ-step, and the fit has converged when none is left. A run that ends at
+``max_iter`` reports ``converged=False`` with the measure's last value
+(:attr:`FitHistory.stationarity`).
+
+:func:`fit` is the plain loop; the Lightning module (:class:`..lightning.AutogradFitModule`) runs
+the same closure, optimiser and epoch end under ``trainer.fit``, so both give the same Θ.
 """
 from __future__ import annotations
+
+import math
 
 import torch
 from torch.utils.data import DataLoader, TensorDataset, default_collate
 
-from ..objective import TangentProblem, e_step, rebalance, regulariser, tangents
+from .. import edgewise
+from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, newton_step, rebalance,
+                         regulariser, tangents_t)
 from ..problem import FitHistory, FitProblem, FitSettings
+
+OPTIMIZERS = ("lbfgs", "adam")
+#: L-BFGS iterations (each one line search) per epoch, between two gauge steps
+LBFGS_STEPS = 20
+#: L-BFGS memory: the reduced objective is ill-conditioned along the valley where Hε ≈ Δ, and a
+#: long memory is what lets the quasi-Newton model see it (20 pairs took about twice the
+#: evaluations of 100 on kuka_tray)
+LBFGS_HISTORY = 100
+#: restarts more than this far above the best are dropped (like ALS's), from this epoch on
+DROP_MARGIN, DROP_FROM = 0.2, 2
+#: the stationarity measure is taken once an epoch lowers the objective by at most this × tol
+MEASURE_WITHIN = 10.0
 
 
 class EdgeIndices(TensorDataset):
@@ -97,28 +127,6 @@ def coordinates(problem: TangentProblem, precondition: bool = True):
     return eye, eye, problem.features, problem.smooth
 
 
-def batch_loss(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
-               smooth: torch.Tensor, lam: float, idx: torch.Tensor, num_edges: int) -> torch.Tensor:
-    """The batch's share of the objective, differentiable in Φ, with ε from a closed-form E-step
-    on the batch held fixed: Σ_batch ||H(x̄)ε − Δ||² + λΣ_batch||ε||² + λ(|batch|/E)·smoothness.
-
-    Args:
-        phi: (R, D, d, K) Θ in the coordinates of ``features`` and ``smooth``.
-        features: (E, K); deltas: (E, D); smooth: (K, K); lam: λ.
-        idx: (B,) edge indices; num_edges: E.
-
-    Returns:
-        (R,) loss of each restart.
-    """
-    f, delta = features[idx], deltas[idx]
-    with torch.no_grad():
-        eps, _ = e_step(phi.detach(), f, delta, lam)                    # (R, B, d)
-    h = tangents(phi, f)                                                # (R, B, D, d)
-    resid = (h * eps[:, :, None, :]).sum(-1) - delta                    # (R, B, D)
-    weight = idx.shape[0] / num_edges
-    return resid.pow(2).sum((1, 2)) + regulariser(phi, eps, smooth, lam, weight)
-
-
 def full_objective(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
                    smooth: torch.Tensor, lam: float, gauge_step: bool = True):
     """The epoch's end: full E-step on all edges, the gauge step, and the objective there.
@@ -138,25 +146,79 @@ def full_objective(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tens
     return phi, total, data
 
 
-def converged(objective: torch.Tensor, tol: float, patience: int) -> bool:
-    """The stopping rule after n epochs.
+def projected_loss(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
+                   smooth: torch.Tensor, lam: float, smooth_weight: float = 1.0) -> torch.Tensor:
+    """The objective at the closed-form E-step's ε, differentiable in Φ (the reduced objective's
+    gradient, ε being optimal for Φ).
 
     Args:
-        objective: (R, n) objective of every restart after each epoch.
-        tol: relative decrease per epoch below which a restart has settled.
-        patience: epochs over which the decrease is averaged.
+        phi: (R, D, d, K) Θ in the coordinates of ``features`` and ``smooth``.
+        features: (E', K) and deltas: (E', D) of the edges taken (all, a batch, a rank's share).
+        smooth: (K, K); lam: λ.
+        smooth_weight: the share of the smoothness term these edges carry (E'/E).
 
     Returns:
-        True when every restart's best objective so far fell by at most tol·patience (relative)
-        over the last ``patience`` epochs (or is non-finite: it has nothing left to converge).
+        (R,) Σ_e ||H ε_e − Δ_e||² + λΣ||ε_e||² + λ·smooth_weight·smoothness.
     """
-    n = objective.shape[1]
-    if n <= patience:
-        return False
-    best = torch.cummin(objective.nan_to_num(nan=float("inf")), dim=1).values
-    before, now = best[:, -1 - patience], best[:, -1]
-    done = ((before - now) <= tol * patience * before.abs()) | ~torch.isfinite(now)
-    return bool(done.all())
+    deltas_t = deltas.T
+    h_t = tangents_t(phi, features)                                         # (R, D, d, E')
+    with torch.no_grad():      # the E-step (objective.e_step) on this very H: one GEMM less
+        h0 = h_t.detach()
+        htd = (h0 * deltas_t[None, :, None, :]).sum(1)                     # (R, d, E')
+        eps_t = edgewise.spd_solve(_add_diagonal(_hth_t(h0), lam), htd)    # (R, d, E')
+    resid = (h_t * eps_t[:, None]).sum(2) - deltas_t                        # (R, D, E')
+    return resid.pow(2).sum((1, 2)) + regulariser(phi, eps_t.transpose(1, 2), smooth, lam,
+                                                  smooth_weight)
+
+
+def batch_loss(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
+               smooth: torch.Tensor, lam: float, idx: torch.Tensor, num_edges: int) -> torch.Tensor:
+    """:func:`projected_loss` of the minibatch ``idx`` (B,) of the E edges (features (E, K),
+    deltas (E, D)), its smoothness share |batch|/E: (R,) differentiable in Φ (R, D, d, K)."""
+    return projected_loss(phi, features[idx], deltas[idx], smooth, lam, idx.shape[0] / num_edges)
+
+
+def stationarity(theta: torch.Tensor, problem: TangentProblem, lam: float,
+                 cg_iter: int = 20) -> torch.Tensor:
+    """The relative decrease a Gauss–Newton step on the reduced objective predicts at Θ.
+
+    With ε from the E-step at Θ, the gradient g of f(Θ) = min_ε L(Θ, ε) is ∂L/∂Θ (autograd), and
+    the Gauss–Newton step δ solves S δ = −g (S the Schur complement of the Gauss–Newton Hessian,
+    :func:`objective.newton_step`, CG to a 1e-3 relative residual); the quadratic model then
+    predicts the decrease −½ gᵀδ. Zero exactly at a stationary point; near a minimum about the
+    objective's relative excess over it.
+
+    Args:
+        theta: (R, D, d, K) Θ (in the problem's own coordinates).
+        problem: the fitting data; lam: λ.
+        cg_iter: CG iterations at most.
+
+    Returns:
+        (R,) predicted decrease / objective (NaN where the objective is not finite).
+    """
+    theta = theta.detach()
+    with torch.no_grad():
+        eps, _ = e_step(theta, problem.features, problem.deltas, lam)
+        step = newton_step(theta, eps, problem, lam, torch.full((theta.shape[0],), 1e-10,
+                           dtype=theta.dtype, device=theta.device), cg_iter=cg_iter,
+                           cg_tol=1e-3) - theta
+    var = theta.clone().requires_grad_(True)
+    total = projected_loss(var, problem.features, problem.deltas, problem.smooth, lam)
+    (grad,) = torch.autograd.grad(total.sum(), var)
+    decrease = -0.5 * (grad * step).flatten(1).sum(1)
+    out = decrease.clamp_min(0.0) / total.detach()
+    return torch.where(torch.isfinite(total.detach()), out, torch.full_like(out, math.nan))
+
+
+def settled(total: torch.Tensor, measure: torch.Tensor, tol: float, epoch: int) -> torch.Tensor:
+    """(R,) bool: restarts needing no more Θ-steps after ``epoch`` (1-based) epochs — stationary
+    (measure ≤ tol), not finite, or (from :data:`DROP_FROM` on) over 20 % above the best."""
+    finite = torch.isfinite(total)
+    best = total.nan_to_num(nan=math.inf).min()
+    done = (measure <= tol) | ~finite            # NaN (not measured yet) is not <= tol
+    if epoch >= DROP_FROM:
+        done = done | (total > (1.0 + DROP_MARGIN) * best)
+    return done
 
 
 def argmin(values: torch.Tensor) -> int:
@@ -164,45 +226,119 @@ def argmin(values: torch.Tensor) -> int:
     return int(torch.argmin(values.nan_to_num(nan=float("inf"))))
 
 
+def make_optimizer(params, settings: FitSettings) -> torch.optim.Optimizer:
+    """The Θ-step's optimiser over ``params``: L-BFGS (strong Wolfe, :data:`LBFGS_STEPS` per
+    step, no early exit of its own: stopping is :func:`settled`'s) or Adam."""
+    if settings.optimizer == "adam":
+        return torch.optim.Adam(params, lr=settings.lr)
+    if settings.optimizer != "lbfgs":
+        raise ValueError(f"optimizer: expected one of {OPTIMIZERS}, got {settings.optimizer!r}")
+    return torch.optim.LBFGS(params, lr=1.0, max_iter=LBFGS_STEPS, history_size=LBFGS_HISTORY,
+                             tolerance_grad=0.0, tolerance_change=0.0,
+                             line_search_fn="strong_wolfe")
+
+
+def epoch_end(theta: torch.Tensor, problem: TangentProblem, settings: FitSettings,
+              active: torch.Tensor, previous: torch.Tensor, measure: torch.Tensor, last: bool):
+    """The gauge step and the stationarity measure after an epoch.
+
+    The measure (a Gauss–Newton solve) is taken for the active restarts whose objective fell by
+    at most :data:`MEASURE_WITHIN` · tol (relative) over the epoch, and for all active ones after
+    the last epoch: a restart still falling faster is not near stationary, and its measure can
+    wait (it never declares convergence early, only later).
+
+    Args:
+        theta: (R, D, d, K) Θ; problem: the fitting data; settings: λ, tol, gauge_step;
+        active: (R,) bool, the restarts the epoch stepped; previous: (R,) their objective before
+        it (NaN: none); measure: (R,) the last stationarity of every restart (NaN: none yet);
+        last: whether this is the last epoch.
+
+    Returns:
+        ((R, D, d, K) balanced Θ, (R,) objective, (R,) data term, (R,) stationarity).
+    """
+    balanced, total, data = full_objective(theta, problem.features, problem.deltas,
+                                           problem.smooth, settings.lam, settings.gauge_step)
+    fell = (previous - total) / total.abs()
+    due = active & (torch.tensor(last) | ~(fell > MEASURE_WITHIN * settings.tol))
+    measure = measure.clone()
+    idx = due.nonzero().squeeze(-1)
+    if idx.numel():
+        measure[idx] = stationarity(balanced[idx], problem, settings.lam)
+    return balanced, total, data, measure
+
+
+def active_loss(phi: torch.Tensor, active: torch.Tensor, features: torch.Tensor,
+                deltas: torch.Tensor, smooth: torch.Tensor, lam: float,
+                smooth_weight: float = 1.0) -> torch.Tensor:
+    """Σ over the active restarts ((R,) bool) of :func:`projected_loss`: a scalar, differentiable
+    in Φ (R, D, d, K), whose gradient is zero for the others (restarts are independent)."""
+    idx = active.nonzero().squeeze(-1)
+    return projected_loss(phi[idx], features, deltas, smooth, lam, smooth_weight).sum()
+
+
 def fit(problem: FitProblem, settings: FitSettings) -> tuple[torch.Tensor, FitHistory]:
-    """Fit Θ of every restart by minibatch E-steps and Adam on whitened Θ, from the problem's Θ0.
+    """Fit Θ of every restart from the problem's Θ0: closed-form E-steps, an autograd Θ-step.
 
     Args:
         problem: the prepared fit (:func:`fit.prepare_fit`).
-        settings: λ, tol, patience, max_iter (epochs), batch_size, lr, seed (of the shuffle),
-            gauge_step, precondition.
+        settings: λ, tol, max_iter (epochs), optimizer, batch_size and lr (Adam), seed (of the
+            shuffle), gauge_step, precondition.
 
     Returns:
         ((R, D, d, K) final Θ, history).
     """
     obj = problem.objective
-    w, w_inv, f_white, s_white = coordinates(obj, settings.precondition)
-    phi = torch.nn.Parameter((problem.theta0.detach().to(f_white.dtype) @ w_inv).contiguous())
-    optimiser = torch.optim.Adam([phi], lr=settings.lr)
-    loader = edge_loader(obj.num_edges, settings.batch_size, settings.seed)
-    totals, history = [], FitHistory()
-    data = None
-    for _ in range(settings.max_iter):
-        for (idx,) in loader:
-            optimiser.zero_grad()
-            batch_loss(phi, f_white, obj.deltas, s_white, settings.lam, idx,
-                       obj.num_edges).sum().backward()     # restarts are independent
-            optimiser.step()
-        balanced, total, data = full_objective(phi, f_white, obj.deltas, s_white, settings.lam,
-                                               settings.gauge_step)
+    w, w_inv = coordinates(obj, settings.precondition)[:2]
+    # the optimiser steps Φ, Θ = Φ W (what the Lightning module's parametrisation computes)
+    phi = torch.nn.Parameter((problem.theta0.detach().to(w.dtype) @ w_inv).contiguous())
+    optimiser = make_optimizer([phi], settings)
+    active = torch.ones(phi.shape[0], dtype=torch.bool, device=phi.device)
+    loader = (edge_loader(obj.num_edges, settings.batch_size, settings.seed)
+              if settings.optimizer == "adam" else None)
+
+    def closure():
+        optimiser.zero_grad()
+        loss = active_loss(phi @ w, active, obj.features, obj.deltas, obj.smooth, settings.lam)
+        loss.backward()
+        return loss
+
+    measure = torch.full((phi.shape[0],), math.nan, dtype=phi.dtype, device=phi.device)
+    previous = measure.clone()
+    history = FitHistory()
+    totals = []
+    for epoch in range(1, settings.max_iter + 1):
+        if loader is None:
+            optimiser.step(closure)
+        else:
+            for (idx,) in loader:
+                optimiser.zero_grad()
+                active_loss(phi @ w, active, obj.features[idx], obj.deltas[idx], obj.smooth,
+                            settings.lam, idx.shape[0] / obj.num_edges).backward()
+                optimiser.step()
+        balanced, total, data, measure = epoch_end(phi.detach() @ w, obj, settings, active,
+                                                   previous, measure,
+                                                   epoch == settings.max_iter)
         with torch.no_grad():
-            phi.copy_(balanced)
+            phi.copy_(balanced @ w_inv)
         totals.append(total)
-        if converged(torch.stack(totals, 1), settings.tol, settings.patience):
+        previous = total
+        still = active & ~settled(total, measure, settings.tol, epoch)
+        if not bool(still.any()):
             history.converged = True
             break
+        if not torch.equal(still, active):       # another function now: a fresh L-BFGS memory
+            optimiser.state.clear()
+        active = still
     objective = torch.stack(totals, 1)
     history.objective = objective.cpu().tolist()
     history.iterations = objective.shape[1]
     history.best = argmin(objective[:, -1])
     history.error = float(data[history.best]) / obj.scale
+    history.stationarity = float(measure[history.best])
     return (phi.detach() @ w).to(problem.theta0.dtype), history
 
 
-__all__ = ["EdgeIndices", "edge_loader", "whitening", "coordinates", "batch_loss",
-           "full_objective", "converged", "argmin", "fit"]
+__all__ = ["OPTIMIZERS", "LBFGS_STEPS", "LBFGS_HISTORY", "EdgeIndices", "edge_loader",
+           "whitening", "coordinates", "projected_loss", "batch_loss", "full_objective",
+           "stationarity", "settled", "argmin", "make_optimizer", "epoch_end", "active_loss",
+           "fit"]

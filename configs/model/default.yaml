@@ -9,18 +9,20 @@ restarts: 3            # restarts, the best is kept
 init: pca              # "pca": the first restart from aligned local PCA frames, the others random; "random"
 neighbours: 6          # initial k of the neighbourhood graph (grown until connected)
 space: auto            # neighbours in "task" space, "state" space, or "auto"
-solver: als            # a registered solver: "als" (one closed-form alternation per epoch) or "autograd" (minibatch Adam)
+solver: als            # a registered solver: "als" (closed-form alternation, Newton steps) or "autograd" (closed-form E-step, autograd Θ-step: module.optimizer)
 max_iter: 300          # epochs at most
-tol: 1.0e-3            # stop when no restart's objective fell by more than tol (relative)
-batch_size: 512        # autograd: edges per minibatch
-lr: 0.02               # autograd: Adam learning rate
+tol: 1.0e-3            # als: stop when no restart's objective fell by more than tol (relative); autograd: when a Gauss–Newton step predicts at most tol (relative)
+batch_size: 512        # autograd with module.optimizer=adam: edges per minibatch
+lr: 0.02               # autograd with module.optimizer=adam: Adam learning rate
 
 # the LightningModule that runs the solver's iterations under trainer.fit; tm.fit_manifold
 # builds the problem, Θ0 and the settings (prepare_fit) and hands them to it
 module:
-  _target_: torchmanifold.manifold.lightning.ManifoldFitModule
+  # fit_module: ManifoldFitModule for "als", AutogradFitModule for "autograd"
+  _target_: torchmanifold.manifold.lightning.fit_module
   _partial_: true
   # autograd options, the same defaults as tm.fit_manifold's (FitSettings)
+  optimizer: lbfgs     # the Θ-step: "lbfgs" (full batch, strong Wolfe) or "adam" (minibatches)
   gauge_step: true     # closed-form gauge step after each epoch
-  precondition: true   # Adam on Θ in whitened feature coordinates
-  patience: 5          # epochs over which the tolerance is averaged
+  precondition: true   # the Θ-step in whitened feature coordinates
+  patience: 5          # unused (kept for configs that name it)

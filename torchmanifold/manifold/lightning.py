@@ -6,14 +6,14 @@ strategies while fitting exactly what :func:`fit.fit_manifold` fits without a tr
 
 - ``"als"``: manual optimisation; each epoch is one :func:`solvers.als.als_update` on the full
   problem, and the fit stops by ALS's own rule (no restart left active).
-- ``"autograd"``: automatic optimisation over minibatches of edges; each step is
-  :func:`solvers.autograd.batch_loss` and Adam, each epoch ends with
-  :func:`solvers.autograd.full_objective`, and the fit stops by
-  :func:`solvers.autograd.converged`. Under DDP each device sees its share of the edges, the
+- ``"autograd"``: :class:`AutogradFitModule`, an ordinary LightningModule that owns the
+  restarts' :class:`TangentSpaceModel` and lets Lightning's automatic optimisation step them
+  (L-BFGS with a closure on the full batch, or Adam on minibatches), with the gauge step and the
+  stationarity test at each epoch's end. Under DDP each device takes its share of the edges, the
   gradients are all-reduced, and the epoch-end work is done on every device with rank 0's result
   broadcast, so that Θ, the history and the stopping decision are bit-identical everywhere.
 
-Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch.
+:func:`fit_module` picks the module for a solver. Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch.
 :func:`fit_with_trainer` is what ``fit_manifold(..., trainer=...)`` calls.
 """
 from __future__ import annotations
@@ -23,11 +23,15 @@ import dataclasses
 import logging
 import warnings
 
+import copy
+
 import lightning as L
 import torch
 from torch import nn
+from torch.nn.utils import parametrize
 from torch.utils.data import DataLoader, TensorDataset
 
+from .model import TangentSpaceModel
 from .objective import TangentProblem
 from .problem import FitHistory, FitProblem, FitSettings
 from .solvers import als as als_solver
@@ -36,6 +40,8 @@ from .solvers.als import ALSState
 from .solvers.autograd import EdgeIndices, whitening  # noqa: F401  (re-exported)
 
 MODES = ("autograd", "als")
+#: the solver :class:`ManifoldFitModule` runs (autograd: :class:`AutogradFitModule`)
+ALS_MODES = ("als",)
 
 # Lightning's hints that do not apply to a one-batch, optimiser-free (ALS) loop on CPU
 IGNORED_WARNINGS = (".*does not have many workers.*", ".*configure_optimizers` returned `None`.*",
@@ -80,8 +86,9 @@ class EdgeDataModule(L.LightningDataModule):
     @classmethod
     def for_settings(cls, problem: TangentProblem, settings: FitSettings) -> "EdgeDataModule":
         """The data module matching a problem and its settings."""
-        return cls(problem.num_edges, settings.batch_size, settings.seed,
-                   single_batch=settings.solver == "als")
+        full = settings.solver == "als" or (settings.solver == "autograd"
+                                            and settings.optimizer == "lbfgs")
+        return cls(problem.num_edges, settings.batch_size, settings.seed, single_batch=full)
 
 
 class ManifoldFitModule(L.LightningModule):
@@ -91,17 +98,17 @@ class ManifoldFitModule(L.LightningModule):
     buffers (they move with the module), and so is the history of the objective, so that it
     survives a ``ddp_spawn`` round trip.
 
-    The only parameter is ``phi`` (R, D, d, K): Θ in the solver's coordinates (whitened features
-    for autograd, :func:`solvers.autograd.whitening`; Θ itself for ALS); the property ``theta``
-    (R, D, d, K) is Θ = Φ W, differentiable in Φ.
+    The only parameter is ``phi`` (R, D, d, K), Θ itself (W = I); the property ``theta``
+    (R, D, d, K) is Θ = Φ W. The ``"autograd"`` solver has its own module,
+    :class:`AutogradFitModule`.
 
     Args:
         problem: the prepared :class:`FitProblem` (then ``theta0`` and ``settings`` default to
             its own), or the objective's :class:`TangentProblem` (E edges, D dims, K kernels).
         theta0: (R, D, d, K) initial Θ.
-        settings: the fit's settings; ``solver`` picks the mode (``"als"`` or ``"autograd"``).
-        gauge_step, precondition, patience: override the settings' autograd options (None:
-            the settings').
+        settings: the fit's settings; ``solver`` must be ``"als"``.
+        gauge_step, precondition, patience: accepted for :func:`fit_module`'s common options
+            (ALS does not use them).
     """
 
     def __init__(self, problem: FitProblem | TangentProblem, theta0: torch.Tensor | None = None,
@@ -118,9 +125,10 @@ class ManifoldFitModule(L.LightningModule):
         overrides = {k: v for k, v in dict(gauge_step=gauge_step, precondition=precondition,
                                            patience=patience).items() if v is not None}
         settings = dataclasses.replace(settings, **overrides)
-        if settings.solver not in MODES:
-            raise ValueError(f"settings.solver: expected one of {MODES} under Lightning, got "
-                             f"{settings.solver!r}")
+        if settings.solver not in ALS_MODES:
+            raise ValueError(f"settings.solver: expected one of {ALS_MODES} for "
+                             f"ManifoldFitModule (autograd: AutogradFitModule, or fit_module "
+                             f"for either), got {settings.solver!r}")
         if not isinstance(settings.patience, int) or settings.patience < 1:
             raise ValueError(f"patience: expected a positive integer, got {settings.patience!r}")
         dim, k = problem.deltas.shape[1], problem.features.shape[1]
@@ -168,25 +176,9 @@ class ManifoldFitModule(L.LightningModule):
     def num_edges(self) -> int:
         return self.deltas.shape[0]
 
-    def full_objective(self):
-        """:func:`solvers.autograd.full_objective` at the current Φ.
-
-        Returns:
-            ((R, D, d, K) gauge-balanced Φ, (R,) objective, (R,) data term Σ||Hε − Δ||²).
-        """
-        return ag.full_objective(self.phi, self.features_white, self.deltas, self.smooth_white,
-                                 self.settings.lam, self.gauge_step)
-
-    def batch_loss(self, idx: torch.Tensor) -> torch.Tensor:
-        """:func:`solvers.autograd.batch_loss` of the edges ``idx`` (B,): (R,) differentiable."""
-        return ag.batch_loss(self.phi, self.features_white, self.deltas, self.smooth_white,
-                             self.settings.lam, idx, self.num_edges)
-
     # ------------------------------------------------------------------ Lightning hooks
     def configure_optimizers(self):
-        if self.mode == "als":
-            return None
-        return torch.optim.Adam([self.phi], lr=self.settings.lr)
+        return None
 
     def on_fit_start(self) -> None:
         if self.mode == "als":
@@ -204,20 +196,9 @@ class ManifoldFitModule(L.LightningModule):
                     self.settings.tol, int(self.epochs_run) + 1)
                 self.phi.copy_(self._als.theta)
             return None
-        (idx,) = batch
-        return self.batch_loss(idx).sum()      # restarts are independent: minimise their sum
 
     def on_train_epoch_end(self) -> None:
-        if self.mode == "als":
-            total, data = self._als.total, self._als.data
-        else:
-            phi, total, data = self.full_objective()
-            if self.trainer.world_size > 1:
-                # every device computed the same; rank 0's result makes it the same to the last
-                # bit, so that the history, the logs and the stopping decision agree everywhere
-                phi, total, data = self._from_rank_zero(phi, total, data)
-            with torch.no_grad():
-                self.phi.copy_(phi)
+        total, data = self._als.total, self._als.data
         epoch = int(self.epochs_run)
         if epoch >= self.objective_history.shape[1]:      # more epochs than settings.max_iter
             grown = torch.full_like(self.objective_history, float("nan"))
@@ -245,21 +226,9 @@ class ManifoldFitModule(L.LightningModule):
             self.objective_history = torch.empty_like(incoming, device=device)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
-    def _from_rank_zero(self, phi: torch.Tensor, total: torch.Tensor, data: torch.Tensor):
-        """(Φ, total, data) of rank 0, with one broadcast."""
-        packed = torch.cat([phi.reshape(-1), total, data])
-        if torch.distributed.is_available() and torch.distributed.is_initialized():
-            torch.distributed.broadcast(packed, src=0)
-        else:                                    # other strategies: their own broadcast
-            packed = self.trainer.strategy.broadcast(packed, 0).to(phi.device)
-        r = total.shape[0]
-        return packed[:phi.numel()].view_as(phi), packed[-2 * r:-r], packed[-r:]
-
     def _converged(self, n: int) -> bool:
         """The solver's own stopping rule after n recorded epochs."""
-        if self.mode == "als":                   # als.iterate's rule: no restart left active
-            return not bool(self._als_active.any())
-        return ag.converged(self.objective_history[:, :n], self.settings.tol, self.patience)
+        return not bool(self._als_active.any())  # als.iterate's rule: no restart left active
 
     # ------------------------------------------------------------------ results
     def fitted_theta(self) -> torch.Tensor:
@@ -278,6 +247,283 @@ class ManifoldFitModule(L.LightningModule):
         err = float(self.final_data[best]) / self.scale if n > 0 else float("nan")
         return FitHistory(objective=obj.tolist(), best=best, iterations=n,
                           converged=bool(self.converged), error=err)
+
+
+class Whitened(nn.Module):
+    """The parametrisation Θ = Φ W of a model's ``theta`` (``torch.nn.utils.parametrize``): the
+    optimiser steps Φ, whitened feature coordinates (:func:`solvers.autograd.whitening`), while
+    the model computes with Θ as always; assigning ``model.theta = Θ`` stores Φ = Θ W⁻¹.
+
+    Args:
+        white: (K, K) W; white_inv: (K, K) W⁻¹.
+    """
+
+    def __init__(self, white: torch.Tensor, white_inv: torch.Tensor):
+        super().__init__()
+        self.register_buffer("white", white.detach().clone())
+        self.register_buffer("white_inv", white_inv.detach().clone())
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        """(D, d, K) Φ -> (D, d, K) Θ = Φ W."""
+        return phi @ self.white
+
+    def right_inverse(self, theta: torch.Tensor) -> torch.Tensor:
+        """(D, d, K) Θ -> (D, d, K) Φ = Θ W⁻¹."""
+        return theta @ self.white_inv
+
+
+class AutogradFitModule(L.LightningModule):
+    """The ``"autograd"`` solver as an ordinary LightningModule: it owns one
+    :class:`TangentSpaceModel` per restart (``self.models``) and Lightning's optimiser loop steps
+    them (automatic optimisation).
+
+    Each training step is one step of the solver's optimiser (:func:`solvers.autograd.fit`'s):
+    with ``optimizer="lbfgs"`` one L-BFGS step of :data:`solvers.autograd.LBFGS_STEPS`
+    strong-Wolfe iterations on the full batch, whose closure Lightning builds from
+    :meth:`training_step` (every evaluation a closed-form E-step and the objective there); with
+    ``"adam"`` one Adam step per minibatch of edges. Each epoch ends with the closed-form gauge
+    step, the stationarity measure and the stopping rule (:func:`solvers.autograd.settled`), and
+    logs ``train/objective_restart{r}``, ``train/objective_best``, ``train/error`` and
+    ``train/stationarity``. So a user's callbacks, loggers and checkpointing see a model like any
+    other, and the result is the Θ that :func:`solvers.autograd.fit` computes.
+
+    Under DDP each rank takes its share of the edges (a contiguous slice of the full batch for
+    L-BFGS, the DistributedSampler's share of each minibatch for Adam) and Lightning all-reduces
+    the gradients. For L-BFGS the loss each rank returns is scaled so that the all-reduced
+    gradient and the loss value the line search sees are those of the whole objective (the value
+    summed over ranks), so every rank takes the same steps; the epoch end is computed on every
+    rank and rank 0's result broadcast.
+
+    The optimiser steps Θ in whitened coordinates (``precondition``): each model's ``theta`` is
+    then parametrised as Φ W (:class:`Whitened`); :meth:`fitted_models` returns plain models.
+
+    Args:
+        problem: the prepared :class:`FitProblem` (its features, Θ0 and settings).
+        theta0: (R, D, d, K) initial Θ (default: the problem's).
+        settings: the fit's settings (default: the problem's); ``solver`` must be
+            ``"autograd"``.
+        models: instead of ``theta0``, the R :class:`TangentSpaceModel` (or one) to fit, in
+            place, from their current Θ (a user's own models; their centres and bandwidth must
+            be the problem's).
+        gauge_step, precondition, patience, optimizer: override the settings' (None: the
+            settings').
+    """
+
+    def __init__(self, problem: FitProblem, theta0: torch.Tensor | None = None,
+                 settings: FitSettings | None = None, *, models=None,
+                 gauge_step: bool | None = None, precondition: bool | None = None,
+                 patience: int | None = None, optimizer: str | None = None):
+        super().__init__()
+        if not isinstance(problem, FitProblem):
+            raise ValueError(f"problem: expected a FitProblem (fit.prepare_fit), got "
+                             f"{type(problem).__name__}")
+        settings = problem.settings if settings is None else settings
+        overrides = {k: v for k, v in dict(gauge_step=gauge_step, precondition=precondition,
+                                           patience=patience, optimizer=optimizer).items()
+                     if v is not None}
+        settings = dataclasses.replace(settings, **overrides)
+        settings.check()
+        if settings.solver != "autograd":
+            raise ValueError(f"settings.solver: expected 'autograd' for AutogradFitModule, got "
+                             f"{settings.solver!r}")
+        obj = problem.objective
+        dim, k = obj.deltas.shape[1], obj.features.shape[1]
+        dtype = obj.features.dtype
+        if models is not None:
+            models = [models] if isinstance(models, TangentSpaceModel) else list(models)
+            for m in models:
+                if not isinstance(m, TangentSpaceModel) or m.dim != dim or m.num_kernels != k \
+                        or m.d != settings.d:
+                    raise ValueError(f"models: expected TangentSpaceModels of D={dim}, "
+                                     f"d={settings.d}, K={k}")
+                if not torch.allclose(m.centres.to(problem.centres), problem.centres):
+                    raise ValueError("models: their RBF centres are not the problem's")
+            theta0 = torch.stack([m.theta.detach() for m in models]).to(dtype)
+        else:
+            theta0 = problem.theta0 if theta0 is None else theta0
+            if (not isinstance(theta0, torch.Tensor) or theta0.dim() != 4
+                    or tuple(theta0.shape[1:]) != (dim, settings.d, k)):
+                raise ValueError(f"theta0: expected shape (R, D, d, K) = (R, {dim}, "
+                                 f"{settings.d}, {k}), got {tuple(getattr(theta0, 'shape', ()))}")
+            models = [TangentSpaceModel(problem.centres, problem.sigma, settings.d,
+                                        problem.states, theta=t.to(dtype),
+                                        mean_edge_length=problem.graph.mean_length,
+                                        **problem.model_kwargs) for t in theta0]
+        self.settings = settings
+        self.scale = float(obj.scale)
+        self.models = nn.ModuleList(m.to(dtype) for m in models)
+        self.register_buffer("features", obj.features.detach().clone())
+        self.register_buffer("deltas", obj.deltas.detach().clone())
+        self.register_buffer("smooth", obj.smooth.detach().clone())
+        if settings.precondition:
+            w, w_inv = ag.coordinates(obj, True)[:2]
+            for m, t in zip(self.models, theta0):
+                parametrize.register_parametrization(m, "theta", Whitened(w, w_inv))
+                with torch.no_grad():
+                    m.theta = t.to(dtype)       # Φ = Θ0 W⁻¹, as the plain loop starts
+        r = theta0.shape[0]
+        nan = torch.full((r,), float("nan"), dtype=dtype)
+        self.register_buffer("objective_history",
+                             torch.full((r, max(settings.max_iter, 1)), float("nan"), dtype=dtype))
+        self.register_buffer("final_data", nan.clone())
+        self.register_buffer("measure", nan.clone())
+        self.register_buffer("previous", nan.clone())
+        self.register_buffer("active", torch.ones(r, dtype=torch.bool))
+        self.register_buffer("epochs_run", torch.zeros((), dtype=torch.long))
+        self.register_buffer("converged", torch.zeros((), dtype=torch.bool))
+        self.save_hyperparameters({"settings": dataclasses.asdict(settings)})
+
+    # ------------------------------------------------------------------ the objective
+    @property
+    def theta(self) -> torch.Tensor:
+        """(R, D, d, K) Θ of every restart, differentiable in the models' parameters."""
+        return torch.stack([m.theta for m in self.models])
+
+    @property
+    def problem(self) -> TangentProblem:
+        """The fitting problem on the module's device."""
+        return TangentProblem(self.deltas, self.features, self.smooth, self.scale)
+
+    @property
+    def num_edges(self) -> int:
+        return self.deltas.shape[0]
+
+    def share(self) -> slice:
+        """This rank's contiguous share of the E edges (all of them on one process)."""
+        world = self.trainer.world_size if self._trainer is not None else 1
+        rank = self.trainer.global_rank if self._trainer is not None else 0
+        bounds = torch.linspace(0, self.num_edges, world + 1).round().long().tolist()
+        return slice(bounds[rank], bounds[rank + 1])
+
+    def loss(self, idx=None) -> torch.Tensor:
+        """The active restarts' objective at the closed-form E-step on the edges ``idx`` ((B,)
+        indices or a slice; None: all), their smoothness share |idx|/E: a differentiable
+        scalar (:func:`solvers.autograd.active_loss`)."""
+        f, delta = (self.features, self.deltas) if idx is None else (self.features[idx],
+                                                                     self.deltas[idx])
+        return ag.active_loss(self.theta, self.active, f, delta, self.smooth, self.settings.lam,
+                              f.shape[0] / self.num_edges)
+
+    # ------------------------------------------------------------------ Lightning hooks
+    def configure_optimizers(self):
+        return ag.make_optimizer(self.parameters(), self.settings)
+
+    def training_step(self, batch, batch_idx):
+        if self.settings.optimizer == "adam":
+            (idx,) = batch
+            return self.loss(idx)
+        share = self.share()
+        world = self.trainer.world_size
+        local = self.loss(None if world == 1 else share)
+        if world == 1:
+            return local
+        # DDP averages the gradients: scale by the world size so that they sum, and report the
+        # summed value, so the line search sees the whole objective and its gradient on every rank
+        total = local.detach().clone()
+        torch.distributed.all_reduce(total)
+        return world * local + (total - world * local.detach())
+
+    def on_train_epoch_end(self) -> None:
+        epoch = int(self.epochs_run) + 1
+        limit = self.trainer.max_epochs
+        last = epoch >= (limit if limit is not None and limit > 0 else self.settings.max_iter)
+        with torch.no_grad():
+            theta, total, data, measure = ag.epoch_end(self.theta.detach(), self.problem,
+                                                       self.settings, self.active,
+                                                       self.previous, self.measure, last)
+            if self.trainer.world_size > 1:
+                theta, total, data, measure = self._from_rank_zero(theta, total, data, measure)
+            for m, t in zip(self.models, theta):
+                m.theta = t                     # through the parametrisation: Φ = Θ W⁻¹
+        if epoch > self.objective_history.shape[1]:      # more epochs than settings.max_iter
+            grown = torch.full_like(self.objective_history, float("nan"))
+            self.objective_history = torch.cat([self.objective_history, grown], dim=1)
+        self.objective_history[:, epoch - 1] = total
+        self.final_data.copy_(data)
+        self.measure.copy_(measure)
+        self.previous.copy_(total)
+        self.epochs_run += 1
+        best = ag.argmin(total)
+        values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
+        values["train/objective_best"] = float(total[best])
+        values["train/error"] = float(data[best]) / self.scale
+        if torch.isfinite(measure[best]):
+            values["train/stationarity"] = float(measure[best])
+        self.log_dict(values, sync_dist=self.trainer.world_size > 1)
+        still = self.active & ~ag.settled(total, measure, self.settings.tol, epoch)
+        if not bool(still.any()):
+            self.converged.fill_(True)
+            self.trainer.should_stop = True
+        elif not torch.equal(still, self.active):  # another function: a fresh L-BFGS memory
+            self.optimizers().optimizer.state.clear()
+        self.active.copy_(still if bool(still.any()) else self.active)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # the history may have grown in another process (ddp_spawn): take the incoming size
+        key = prefix + "objective_history"
+        incoming = state_dict.get(key)
+        if incoming is not None and incoming.shape != self.objective_history.shape:
+            device = self.objective_history.device
+            self.objective_history = torch.empty_like(incoming, device=device)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def _from_rank_zero(self, *tensors: torch.Tensor) -> list[torch.Tensor]:
+        """The tensors as rank 0 holds them, with one broadcast."""
+        packed = torch.cat([t.reshape(-1) for t in tensors])
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.broadcast(packed, src=0)
+        else:                                    # other strategies: their own broadcast
+            packed = self.trainer.strategy.broadcast(packed, 0).to(packed.device)
+        out, at = [], 0
+        for t in tensors:
+            out.append(packed[at:at + t.numel()].view_as(t))
+            at += t.numel()
+        return out
+
+    # ------------------------------------------------------------------ results
+    def fitted_theta(self) -> torch.Tensor:
+        """(R, D, d, K) Θ of every restart, detached."""
+        return self.theta.detach().clone()
+
+    def best_theta(self) -> torch.Tensor:
+        """(D, d, K) Θ of the restart with the smallest final objective."""
+        return self.fitted_theta()[self.history().best]
+
+    def fitted_models(self) -> list[TangentSpaceModel]:
+        """Plain copies of the R models (the whitening parametrisation removed)."""
+        out = []
+        for m in self.models:
+            m = copy.deepcopy(m)
+            if parametrize.is_parametrized(m, "theta"):
+                parametrize.remove_parametrizations(m, "theta", leave_parametrized=True)
+            out.append(m)
+        return out
+
+    def history(self) -> FitHistory:
+        """What fitting did, as a :class:`FitHistory` (``seconds`` left 0)."""
+        n = int(self.epochs_run)
+        obj = self.objective_history[:, :n].cpu()
+        best = ag.argmin(obj[:, -1]) if n > 0 else 0
+        err = float(self.final_data[best]) / self.scale if n > 0 else float("nan")
+        measure = float(self.measure[best]) if n > 0 else None
+        return FitHistory(objective=obj.tolist(), best=best, iterations=n,
+                          converged=bool(self.converged), error=err, stationarity=measure)
+
+
+def fit_module(problem: FitProblem, theta0: torch.Tensor | None = None,
+               settings: FitSettings | None = None, **options) -> L.LightningModule:
+    """The library's LightningModule for a fit: :class:`AutogradFitModule` for
+    ``settings.solver == "autograd"``, else :class:`ManifoldFitModule` (ALS).
+
+    ``options`` (gauge_step, precondition, patience, optimizer) are the autograd module's; the
+    ALS module ignores those it does not take. This is the default module of
+    :func:`fit_with_trainer` and of ``configs/model/default.yaml``.
+    """
+    solver = (problem.settings if settings is None else settings).solver
+    if solver == "autograd":
+        return AutogradFitModule(problem, theta0, settings, **options)
+    options.pop("optimizer", None)
+    return ManifoldFitModule(problem, theta0, settings, **options)
 
 
 @contextlib.contextmanager
@@ -324,7 +570,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
             ``max_epochs``, which then wins).
         trainer: a ``lightning.Trainer`` (a pipeline's, with its loggers and callbacks); None:
             :func:`default_trainer` with ``trainer_kwargs``.
-        module: a factory ``module(problem, theta0, settings) -> ManifoldFitModule`` (e.g. a
+        module: a factory ``module(problem, theta0, settings) -> LightningModule`` (e.g. a
             Hydra partial), called with the :class:`FitProblem`, its Θ0 and the settings; None:
             :class:`ManifoldFitModule`.
 
@@ -346,7 +592,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
         raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
     elif trainer.max_epochs is not None and trainer.max_epochs > 0:
         settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
-    factory = ManifoldFitModule if module is None else module
+    factory = fit_module if module is None else module
     fitted = factory(problem, problem.theta0, settings)
     data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
     was_deterministic = torch.are_deterministic_algorithms_enabled()
@@ -364,5 +610,5 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-__all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "quiet", "default_trainer",
-           "fit_with_trainer", "whitening"]
+__all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "AutogradFitModule", "Whitened",
+           "fit_module", "quiet", "default_trainer", "fit_with_trainer", "whitening"]

@@ -202,9 +202,10 @@ def stationarity(theta: torch.Tensor, problem: TangentProblem, lam: float,
         step = newton_step(theta, eps, problem, lam, torch.full((theta.shape[0],), 1e-10,
                            dtype=theta.dtype, device=theta.device), cg_iter=cg_iter,
                            cg_tol=1e-3) - theta
-    var = theta.clone().requires_grad_(True)
-    total = projected_loss(var, problem.features, problem.deltas, problem.smooth, lam)
-    (grad,) = torch.autograd.grad(total.sum(), var)
+    with torch.enable_grad():                    # callers may hold no_grad
+        var = theta.clone().requires_grad_(True)
+        total = projected_loss(var, problem.features, problem.deltas, problem.smooth, lam)
+        (grad,) = torch.autograd.grad(total.sum(), var)
     decrease = -0.5 * (grad * step).flatten(1).sum(1)
     out = decrease.clamp_min(0.0) / total.detach()
     return torch.where(torch.isfinite(total.detach()), out, torch.full_like(out, math.nan))

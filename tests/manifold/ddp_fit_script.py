@@ -27,6 +27,10 @@ def planted_plane(n: int, seed: int = 0):
     return x, normal / normal.norm()
 
 
+#: the fit's arguments (the test fits the same on one process): full-batch L-BFGS
+FIT = dict(solver="autograd", max_iter=80, seed=0)
+
+
 def main(out: str, strategy: str = "ddp") -> None:
     torch.set_num_threads(1)
     from lightning.pytorch.utilities import rank_zero_only
@@ -34,8 +38,7 @@ def main(out: str, strategy: str = "ddp") -> None:
     from torchmanifold.manifold import fit_manifold
 
     x, normal = planted_plane(100)
-    model = fit_manifold(x, d=2, num_kernels=6, solver="autograd", max_iter=80, seed=0,
-                         batch_size=128,
+    model = fit_manifold(x, d=2, num_kernels=6, **FIT,
                          trainer_kwargs={"accelerator": "cpu", "devices": 2,
                                          "strategy": strategy})
     theta = model.theta.detach()
@@ -50,6 +53,7 @@ def main(out: str, strategy: str = "ddp") -> None:
         result = {"median_sine": float(sines.median()), "max_sine": float(sines.max()),
                   "theta_norm": float(theta.norm()), "theta": theta.flatten().tolist(),
                   "epochs": fit["iterations"], "best": fit["best"], "error": fit["error"],
+                  "converged": fit["converged"], "stationarity": fit["stationarity"],
                   "final_objective": [row[-1] for row in fit["objective"]],
                   "strategy": strategy}
     tmp = out + ".tmp"

@@ -309,6 +309,15 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     # the other process trained the very same Θ
     other = json.loads((tmp_path / "ddp.json.rank1").read_text())
     assert other["theta"] == result["theta"]
+    # and it is the Θ of one process (full batches: each rank's share of the edges, the
+    # gradients and the line search's values summed over ranks)
+    sys.path.insert(0, str(script.parent))
+    from ddp_fit_script import FIT, planted_plane
+
+    one = fit_manifold(planted_plane(100)[0], d=2, num_kernels=6, **FIT)
+    theta = torch.tensor(result["theta"], dtype=torch.float64).view_as(one.theta)
+    assert result["epochs"] == one.meta["fit"]["iterations"] and result["converged"]
+    torch.testing.assert_close(theta, one.theta, rtol=0, atol=1e-6)
 
 
 @pytest.mark.slow

@@ -272,6 +272,18 @@ class Whitened(nn.Module):
         return theta @ self.white_inv
 
 
+def set_theta(model: TangentSpaceModel, theta: torch.Tensor) -> None:
+    """Set a model's Θ (D, d, K) in place, through its :class:`Whitened` parametrisation if it
+    has one (Φ = Θ W⁻¹). In place (``copy_``), not by assignment: the parameter stays the tensor
+    that the optimiser and DDP's gradient hooks hold."""
+    with torch.no_grad():
+        if parametrize.is_parametrized(model, "theta"):
+            plist = model.parametrizations.theta
+            plist.original.copy_(plist[0].right_inverse(theta))
+        else:
+            model.theta.copy_(theta)
+
+
 class AutogradFitModule(L.LightningModule):
     """The ``"autograd"`` solver as an ordinary LightningModule: it owns one
     :class:`TangentSpaceModel` per restart (``self.models``) and Lightning's optimiser loop steps
@@ -359,8 +371,7 @@ class AutogradFitModule(L.LightningModule):
             w, w_inv = ag.coordinates(obj, True)[:2]
             for m, t in zip(self.models, theta0):
                 parametrize.register_parametrization(m, "theta", Whitened(w, w_inv))
-                with torch.no_grad():
-                    m.theta = t.to(dtype)       # Φ = Θ0 W⁻¹, as the plain loop starts
+                set_theta(m, t.to(dtype))       # Φ = Θ0 W⁻¹, as the plain loop starts
         r = theta0.shape[0]
         nan = torch.full((r,), float("nan"), dtype=dtype)
         self.register_buffer("objective_history",
@@ -421,7 +432,8 @@ class AutogradFitModule(L.LightningModule):
         # summed value, so the line search sees the whole objective and its gradient on every rank
         total = local.detach().clone()
         torch.distributed.all_reduce(total)
-        return world * local + (total - world * local.detach())
+        scaled = world * local
+        return (scaled - scaled.detach()) + total    # x − x is exactly 0: the value is the sum
 
     def on_train_epoch_end(self) -> None:
         epoch = int(self.epochs_run) + 1
@@ -434,7 +446,7 @@ class AutogradFitModule(L.LightningModule):
             if self.trainer.world_size > 1:
                 theta, total, data, measure = self._from_rank_zero(theta, total, data, measure)
             for m, t in zip(self.models, theta):
-                m.theta = t                     # through the parametrisation: Φ = Θ W⁻¹
+                set_theta(m, t)
         if epoch > self.objective_history.shape[1]:      # more epochs than settings.max_iter
             grown = torch.full_like(self.objective_history, float("nan"))
             self.objective_history = torch.cat([self.objective_history, grown], dim=1)
@@ -466,6 +478,7 @@ class AutogradFitModule(L.LightningModule):
             device = self.objective_history.device
             self.objective_history = torch.empty_like(incoming, device=device)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
 
     def _from_rank_zero(self, *tensors: torch.Tensor) -> list[torch.Tensor]:
         """The tensors as rank 0 holds them, with one broadcast."""
@@ -611,4 +624,5 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
 
 
 __all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "AutogradFitModule", "Whitened",
-           "fit_module", "quiet", "default_trainer", "fit_with_trainer", "whitening"]
+           "set_theta", "fit_module", "quiet", "default_trainer", "fit_with_trainer", "whitening"]
+

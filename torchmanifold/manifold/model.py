@@ -10,11 +10,14 @@ from .._checks import FLOAT_DTYPES, check_finite, check_matrix
 from .._files import atomic_file
 from .field import tangent_of_features, theta_rows
 from .limits import check_limits
-from .rbf import rbf_features
+from .rbf import RBFFeatures
 
-FORMAT_VERSION = 2
-#: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded)
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded;
+#: 2: the RBF buffers as ``centres``/``sigma`` before the :class:`RBFFeatures` layer)
+READABLE_VERSIONS = (1, 2, 3)
+#: state-dict keys of the RBF buffers before the RBF layer (format 2 and older), and now
+LEGACY_RBF_KEYS = {"centres": "rbf.centres", "sigma": "rbf.sigma"}
 
 
 class CheckpointError(ValueError):
@@ -25,8 +28,9 @@ class TangentSpaceModel(nn.Module):
     """H_θ(x) = [Θ¹f(x) … Θᴰf(x)]ᵀ ∈ R^{D×d}: a linear model on K RBF features.
 
     Row k of H_θ(x) is Θ^k f(x) with Θ^k a (d, K) matrix; the columns of H_θ(x) span the tangent
-    space at x. Only Θ is a parameter; the RBF centres, the bandwidth, the training states and the
-    joint limits are buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ
+    space at x. The features f are the RBF layer ``self.rbf`` (:class:`RBFFeatures`). Only Θ is
+    a parameter; the RBF centres, the bandwidth, the training states and the joint limits are
+    buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ
     and to the input. ``d``, ℓ, ``meta`` and the limits travel in the ``state_dict`` as its extra
     state, so ``load_state_dict`` into a fresh model of the same shapes restores a model that
     plans.
@@ -61,8 +65,7 @@ class TangentSpaceModel(nn.Module):
             raise ValueError(f"theta: expected shape (D, d, K) = {(dim, d, num_kernels)}, "
                              f"got {tuple(theta.shape)}")
         self.theta = nn.Parameter(theta.detach().clone().to(centres.dtype))
-        self.register_buffer("centres", centres.detach().clone())
-        self.register_buffer("sigma", sigma.detach().clone())
+        self.rbf = RBFFeatures(centres, sigma)
         self.register_buffer("anchors", anchors.detach().clone())
         lower, upper = check_limits(lower, upper, dim, dtype=centres.dtype, device=centres.device)
         # not persistent: they travel in the extra state, so that a bounded and an unbounded
@@ -105,7 +108,24 @@ class TangentSpaceModel(nn.Module):
         self.meta = dict(state.get("meta") or {})
         self.set_limits(state.get("lower"), state.get("upper"))
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # state dicts from before the RBF layer (format 2) name its buffers centres / sigma
+        for old, new in LEGACY_RBF_KEYS.items():
+            if prefix + old in state_dict and prefix + new not in state_dict:
+                state_dict[prefix + new] = state_dict.pop(prefix + old)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     # ------------------------------------------------------------------ sizes
+    @property
+    def centres(self) -> torch.Tensor:
+        """(K, D) RBF centres μ (the RBF layer's buffer)."""
+        return self.rbf.centres
+
+    @property
+    def sigma(self) -> torch.Tensor:
+        """() RBF bandwidth σ (the RBF layer's buffer)."""
+        return self.rbf.sigma
+
     @property
     def dim(self) -> int:
         """D, the state dimension."""
@@ -127,7 +147,7 @@ class TangentSpaceModel(nn.Module):
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features. x: (B, D) -> (B, K); unchecked, for solvers."""
-        return rbf_features(x, self.centres.to(x), self.sigma.to(x))
+        return self.rbf(x)
 
     def tangent(self, x: torch.Tensor) -> torch.Tensor:
         """H_θ(x) without input checks (solvers call this in their inner loops).
@@ -202,8 +222,11 @@ class TangentSpaceModel(nn.Module):
             raise CheckpointError(f"checkpoint: format version {version!r} is not supported "
                                   f"(this torchmanifold reads versions {READABLE_VERSIONS})")
         try:
-            sd = ckpt["state_dict"]
-            model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
+            sd = dict(ckpt["state_dict"])
+            for old, new in LEGACY_RBF_KEYS.items():    # format 2 and older
+                if old in sd and new not in sd:
+                    sd[new] = sd.pop(old)
+            model = cls(sd["rbf.centres"], sd["rbf.sigma"], int(ckpt["d"]), sd["anchors"],
                         theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
                         meta=ckpt.get("meta"), lower=ckpt.get("lower"),
                         upper=ckpt.get("upper"))

@@ -7,6 +7,7 @@ between kernels covered.
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 from .._ops import squared_distances
 
@@ -59,10 +60,45 @@ def rbf_features(x: torch.Tensor, centres: torch.Tensor, sigma: torch.Tensor) ->
     return torch.exp(-squared_distances(x, centres) / (2.0 * sigma * sigma))
 
 
+class RBFFeatures(nn.Module):
+    """The RBF layer f(x) = [f¹(x) … f^K(x)] of the tangent-space model (§III-C).
+
+    The centres and the bandwidth are buffers, not parameters (the paper fixes them by k-means
+    before fitting Θ), so ``.to(device, dtype)`` moves them and the optimiser leaves them alone.
+    The maths is :func:`rbf_features`, which the solvers' feature tables call too.
+
+    Args:
+        centres: (K, D) centres μ.
+        sigma: () or scalar bandwidth σ > 0.
+    """
+
+    def __init__(self, centres: torch.Tensor, sigma):
+        super().__init__()
+        if not isinstance(centres, torch.Tensor) or centres.dim() != 2:
+            raise ValueError("centres: expected a (K, D) tensor")
+        sigma = torch.as_tensor(sigma, dtype=centres.dtype, device=centres.device)
+        if sigma.dim() != 0 or not bool(sigma > 0):
+            raise ValueError(f"sigma: expected a positive scalar, got {sigma}")
+        self.register_buffer("centres", centres.detach().clone())
+        self.register_buffer("sigma", sigma.detach().clone())
+
+    @property
+    def num_kernels(self) -> int:
+        """K."""
+        return self.centres.shape[0]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Features of x. x: (B, D) -> (B, K), in x's dtype and on its device."""
+        return rbf_features(x, self.centres.to(x), self.sigma.to(x))
+
+    def extra_repr(self) -> str:
+        return f"K={self.num_kernels}, D={self.centres.shape[1]}, sigma={float(self.sigma):.4g}"
+
+
 def init_features(states: torch.Tensor, num_kernels: int, seed: int = 0):
     """k-means centres and their bandwidth for the states. Returns ((K, D) centres, () σ)."""
     centres = kmeans_centres(states, num_kernels, seed=seed)
     return centres, bandwidth(centres)
 
 
-__all__ = ["kmeans_centres", "bandwidth", "rbf_features", "init_features"]
+__all__ = ["RBFFeatures", "kmeans_centres", "bandwidth", "rbf_features", "init_features"]

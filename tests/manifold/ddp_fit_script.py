@@ -1,4 +1,4 @@
-"""Fit a planted plane with the autograd solver on two CPU processes (DDP) and, on rank 0, write
+"""Fit a planted sphere cap with the autograd solver on two CPU processes (DDP) and, on rank 0, write
 the result as JSON to the path given on the command line.
 
 Usage: ``python ddp_fit_script.py OUT.json [strategy]`` (strategy ``ddp`` by default, or
@@ -18,17 +18,21 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 
-def planted_plane(n: int, seed: int = 0):
-    """(n, 3) points on z = 0.3x − 0.2y and the plane's unit normal (3,)."""
+def planted_cap(n: int, seed: int = 0):
+    """(n, 3) points of the unit sphere's cap of polar angle < 60° and their unit normals (n, 3)
+    (curved: its fit has one best Θ, which a plane's, with a flat valley of optima, lacks)."""
+    import math
+
     g = torch.Generator().manual_seed(seed)
-    xy = torch.rand(n, 2, generator=g, dtype=torch.float64) * 2 - 1
-    x = torch.cat([xy, (0.3 * xy[:, 0] - 0.2 * xy[:, 1])[:, None]], 1)
-    normal = torch.tensor([0.3, -0.2, -1.0], dtype=torch.float64)
-    return x, normal / normal.norm()
+    c = 1 - torch.rand(n, generator=g, dtype=torch.float64) * (1 - math.cos(math.pi / 3))
+    s = (1 - c ** 2).clamp_min(0).sqrt()
+    phi = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
+    x = torch.stack([s * phi.cos(), s * phi.sin(), c], 1)
+    return x, x.clone()
 
 
 #: the fit's arguments (the test fits the same on one process): full-batch L-BFGS
-FIT = dict(solver="autograd", max_iter=80, seed=0)
+FIT = dict(solver="autograd", max_iter=80, seed=0, tol=1e-8)
 
 
 def main(out: str, strategy: str = "ddp") -> None:
@@ -37,7 +41,7 @@ def main(out: str, strategy: str = "ddp") -> None:
 
     from torchmanifold.manifold import fit_manifold
 
-    x, normal = planted_plane(100)
+    x, normal = planted_cap(100)
     model = fit_manifold(x, d=2, num_kernels=6, **FIT,
                          trainer_kwargs={"accelerator": "cpu", "devices": 2,
                                          "strategy": strategy})
@@ -48,7 +52,7 @@ def main(out: str, strategy: str = "ddp") -> None:
         result = {"theta_norm": float(theta.norm()), "theta": theta.flatten().tolist()}
     else:
         with torch.no_grad():
-            sines = (normal @ model.orthonormal_basis(x)).norm(dim=-1)
+            sines = (normal[:, None, :] @ model.orthonormal_basis(x)).squeeze(1).norm(dim=-1)
         fit = model.meta["fit"]
         result = {"median_sine": float(sines.median()), "max_sine": float(sines.max()),
                   "theta_norm": float(theta.norm()), "theta": theta.flatten().tolist(),

@@ -2,7 +2,7 @@
 
 Planted cases (known tangent planes): a tilted plane z = 0.3x − 0.2y, a cylinder patch and a
 sphere cap (polar angle < 60°: a whole sphere has no smooth global 2-frame, hairy ball). Both
-solvers, ALS and autograd (minibatch E-step + Adam), must find the true planes and agree with
+solvers, ALS and autograd (closed-form E-step, L-BFGS or Adam Θ-step), must find the true planes and agree with
 each other; the history is recorded per restart; each solver gives the same Θ whether it runs as
 a plain loop or under ``trainer.fit``; and a two-process CPU DDP run fits the plane.
 """
@@ -19,6 +19,7 @@ import torch
 
 from torchmanifold.manifold import fit_manifold
 from torchmanifold.manifold import lightning as tml
+from torchmanifold.manifold.model import TangentSpaceModel
 from torchmanifold.manifold.fit import FitSettings, prepare_fit, run_solver
 from torchmanifold.manifold.solvers import als, autograd
 
@@ -138,36 +139,44 @@ def _fit_quietly(module, problem, settings, max_epochs):
 # ---------------------------------------------------------------------- the history
 def test_history_per_restart_and_logged_metrics():
     x, _ = cylinder(150)
-    problem, settings = problem_of(x, num_kernels=8, max_iter=30, tol=0.0, solver="autograd",
-                                   batch_size=128)
-    module = tml.ManifoldFitModule(problem)
-    trainer = _fit_quietly(module, problem, settings, max_epochs=30)
+    problem, settings = problem_of(x, num_kernels=8, max_iter=4, tol=0.0, solver="autograd")
+    module = tml.AutogradFitModule(problem)
+    trainer = _fit_quietly(module, problem, settings, max_epochs=4)
     hist = module.history()
     obj = torch.tensor(hist.objective, dtype=torch.float64)
-    assert obj.shape == (3, 30) and hist.iterations == 30 and not hist.converged
+    assert obj.shape == (3, 4) and hist.iterations == 4 and not hist.converged
     assert torch.isfinite(obj).all()
     assert hist.best == int(obj[:, -1].argmin())
-    assert obj[:, -1].max() < 0.05 * obj[:, 0].min()          # it did learn
+    assert obj[:, -1].min() < 0.5 * obj[:, 0].min()           # it went on learning
     # the history's last entry is the objective at the returned Θ (with the ε it was balanced
     # with; a fresh E-step and gauge step there can only lower it, and only a little)
-    _, total, data = module.full_objective()
-    assert (total <= obj[:, -1] * (1 + 1e-12)).all()
-    torch.testing.assert_close(total, obj[:, -1], rtol=1e-3, atol=0)
-    assert hist.error == pytest.approx(float(data[hist.best]) / problem.objective.scale, rel=1e-3)
-    # the kept Θ, evaluated afresh by ALS's E-step, has the smallest objective of all restarts
     fresh = als.als_start(module.fitted_theta(), problem.objective, settings.lam).total
+    assert (fresh <= obj[:, -1] * (1 + 1e-12)).all()
+    torch.testing.assert_close(fresh, obj[:, -1], rtol=1e-3, atol=0)
     best = als.als_start(module.best_theta()[None], problem.objective, settings.lam).total
     torch.testing.assert_close(best[0], fresh.min(), rtol=1e-12, atol=0)
-    torch.testing.assert_close(best[0], obj[:, -1].min(), rtol=1e-3, atol=0)
+    # the stationarity of the kept restart is recorded and positive (tol = 0: never settled)
+    assert hist.stationarity is not None and hist.stationarity > 0
     # what train.py sees through Lightning's logging
     metrics = trainer.callback_metrics
     for r in range(3):
         assert float(metrics[f"train/objective_restart{r}"]) == pytest.approx(float(obj[r, -1]))
     assert float(metrics["train/objective_best"]) == pytest.approx(float(obj[:, -1].min()))
     assert float(metrics["train/error"]) == pytest.approx(hist.error)
+    assert float(metrics["train/stationarity"]) == pytest.approx(hist.stationarity)
+    # the module's models are TangentSpaceModels; the plain copies compute the same field
+    plain = module.fitted_models()
+    assert all(isinstance(m, TangentSpaceModel) for m in module.models)
+    assert all(type(m) is TangentSpaceModel for m in plain)
+    with torch.no_grad():
+        for m, theta in zip(plain, module.fitted_theta()):
+            assert list(dict(m.named_parameters())) == ["theta"]
+            torch.testing.assert_close(m.theta, theta, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("solver, extra", [("als", {}), ("autograd", {"batch_size": 100})])
+@pytest.mark.parametrize("solver, extra", [("als", {}), ("autograd", {}),
+                                           ("autograd", {"optimizer": "adam", "batch_size": 100})],
+                         ids=["als", "autograd-lbfgs", "autograd-adam"])
 def test_each_solver_gives_the_same_theta_plain_and_under_lightning(solver, extra):
     """One stopping rule per solver, one result, whichever entry point."""
     x, _ = sphere_cap(150)
@@ -175,7 +184,8 @@ def test_each_solver_gives_the_same_theta_plain_and_under_lightning(solver, extr
     theta_ref, ref = run_solver(problem)[:2]
     theta, hist = run_solver(problem, trainer_kwargs={})[:2]
     obj = torch.tensor(hist.objective, dtype=torch.float64)
-    assert obj.shape == (3, hist.iterations) and hist.iterations > 5
+    assert obj.shape == (3, hist.iterations) and hist.iterations >= 3
+    assert hist.stationarity == ref.stationarity
     if solver == "als":
         assert (obj[:, 1:] <= obj[:, :-1] * (1 + 1e-12)).all()     # non-increasing
     assert hist.iterations == ref.iterations and hist.converged == ref.converged
@@ -196,14 +206,14 @@ def test_history_grows_past_max_iter():
     # a pipeline's own Trainer may run more epochs than settings.max_iter
     x, _ = plane(60)
     problem, settings = problem_of(x, num_kernels=4, restarts=2, max_iter=2, tol=0.0,
-                                   solver="autograd")
-    module = tml.ManifoldFitModule(problem)
+                                   solver="autograd", optimizer="adam")
+    module = tml.AutogradFitModule(problem)
     _fit_quietly(module, problem, settings, max_epochs=5)
     hist = module.history()
     assert hist.iterations == 5 and len(hist.objective[0]) == 5
     assert all(math.isfinite(v) for row in hist.objective for v in row)
     # and a state dict of the grown module loads into a fresh one (the ddp_spawn round trip)
-    fresh = tml.ManifoldFitModule(problem)
+    fresh = tml.AutogradFitModule(problem)
     fresh.load_state_dict(module.state_dict())
     assert fresh.history() == hist
     # the trainer's max_epochs wins over settings.max_iter
@@ -213,28 +223,71 @@ def test_history_grows_past_max_iter():
     assert hist3.iterations == 4
 
 
-def test_stops_at_tolerance():
-    x, _ = plane(80)
-    problem, settings = problem_of(x, num_kernels=6, max_iter=200, tol=1e-2, solver="autograd")
+def test_stops_at_stationarity_not_at_a_plateau():
+    x, _ = sphere_cap(150)
+    problem, settings = problem_of(x, num_kernels=8, max_iter=200, tol=1e-4, solver="autograd")
     _, hist = autograd.fit(problem, settings)
-    assert hist.converged and 5 < hist.iterations < 200
+    assert hist.converged and 2 <= hist.iterations < 200
     assert len(hist.objective[0]) == hist.iterations
-    # the rule: over the last `patience` epochs every restart's best fell by <= tol·patience
-    obj = torch.tensor(hist.objective, dtype=torch.float64)
-    p = settings.patience
-    assert bool((obj[:, -1 - p] - obj[:, -1] <= settings.tol * p * obj[:, -1 - p]).all())
-    assert not autograd.converged(obj[:, :-1], settings.tol, p)       # not one epoch earlier
+    assert 0 <= hist.stationarity <= settings.tol
+    # the measure means what it says: the kept restart is within a few tol (relative) of the
+    # minimum that ALS reaches when run far past its own tolerance
+    deep = als.iterate(problem.objective, problem.theta0, replace(settings, tol=1e-12,
+                                                                 max_iter=2000))[1]
+    f_min = min(row[-1] for row in deep.objective)
+    f_ag = hist.objective[hist.best][-1]
+    assert (f_ag - f_min) / f_min < 10 * settings.tol
+    # one epoch fewer: not converged, and the measure then is above the tolerance
+    short = replace(settings, max_iter=hist.iterations - 1)
+    _, cut_short = autograd.fit(problem, short)
+    assert not cut_short.converged and cut_short.iterations == hist.iterations - 1
+    assert cut_short.stationarity > settings.tol
+    # far from a minimum (Θ0) the measure is large
+    rel = autograd.stationarity(problem.theta0, problem.objective, settings.lam)
+    assert (rel > 10 * settings.tol).all()
 
 
-def test_gauge_step_speeds_up_autograd():
+def test_stationarity_is_the_gauss_newton_decrease():
+    """On a problem where the Gauss–Newton model is exact to first order, the predicted decrease
+    of the measure agrees with the decrease a full (undamped) Newton step achieves."""
+    x, _ = cylinder(120)
+    problem, settings = problem_of(x, num_kernels=6, max_iter=3, tol=0.0, solver="autograd")
+    theta, _ = autograd.fit(problem, settings)     # near, not at, the minimum
+    obj = problem.objective
+    start = als.als_start(theta, obj, settings.lam)
+    rel = autograd.stationarity(start.theta, obj, settings.lam)
+    step = als.newton_step(start.theta, start.eps, obj, settings.lam,
+                           torch.full_like(start.total, 1e-10), cg_iter=50, cg_tol=1e-8)
+    after = als._balanced(step, obj, settings.lam)[2]
+    achieved = (start.total - after) / start.total
+    # the kept restart: a positive predicted decrease, matched by the step to within a factor 2
+    r = int(start.total.argmin())
+    assert rel[r] > 0 and 0.5 * rel[r] < achieved[r] < 2.0 * rel[r]
+
+
+def test_gauge_step_speeds_up_adam():
     # measured at 40 epochs: 0.179 with the gauge step, 0.521 without
     x, _ = sphere_cap(150)
-    problem, settings = problem_of(x, num_kernels=8, max_iter=40, tol=0.0, solver="autograd")
+    problem, settings = problem_of(x, num_kernels=8, max_iter=40, tol=0.0, solver="autograd",
+                                   optimizer="adam")
     finals = {}
     for gauge in (True, False):
         _, hist = autograd.fit(problem, replace(settings, gauge_step=gauge))
         finals[gauge] = min(row[-1] for row in hist.objective)
     assert finals[True] < 0.6 * finals[False]
+
+
+def test_lbfgs_reaches_als_objective():
+    """The full-batch Θ-step reaches ALS's objective where minibatch Adam stalls."""
+    x, _ = sphere_cap(150)
+    problem, settings = problem_of(x, num_kernels=8, solver="autograd")
+    _, h_als = als.fit(problem, settings)
+    _, h_lbfgs = autograd.fit(problem, settings)
+    _, h_adam = autograd.fit(problem, replace(settings, optimizer="adam", max_iter=40))
+    best = {n: h.objective[h.best][-1] for n, h in (("als", h_als), ("lbfgs", h_lbfgs),
+                                                   ("adam", h_adam))}
+    assert h_lbfgs.converged and best["lbfgs"] <= 1.01 * best["als"]
+    assert not h_adam.converged and best["adam"] > best["lbfgs"]
 
 
 def test_restores_global_determinism_flag():
@@ -269,28 +322,57 @@ def test_module_rejects_bad_input():
     x, _ = plane(60)
     problem, settings = problem_of(x, num_kernels=4, restarts=2, solver="autograd")
     with pytest.raises(ValueError, match="theta0"):
-        tml.ManifoldFitModule(problem.objective, problem.theta0[:, :, :1], settings)
+        tml.AutogradFitModule(problem, problem.theta0[:, :, :1])
     with pytest.raises(ValueError, match="solver"):
-        tml.ManifoldFitModule(problem, settings=replace(settings, solver="sgd"))
+        tml.AutogradFitModule(problem, settings=replace(settings, solver="als"))
+    with pytest.raises(ValueError, match="optimizer"):
+        tml.AutogradFitModule(problem, optimizer="sgd")
     with pytest.raises(ValueError, match="problem"):
-        tml.ManifoldFitModule(problem.objective)
+        tml.AutogradFitModule(problem.objective)
+    with pytest.raises(ValueError, match="solver"):
+        tml.ManifoldFitModule(problem)                # the ALS module runs ALS only
+    assert isinstance(tml.fit_module(problem), tml.AutogradFitModule)
+    als_problem = prepare_fit(x, replace(settings, solver="als"))
+    assert isinstance(tml.fit_module(als_problem, optimizer="lbfgs"), tml.ManifoldFitModule)
+    wrong = prepare_fit(x, replace(settings, d=1))
+    with pytest.raises(ValueError, match="models"):
+        tml.AutogradFitModule(problem, models=wrong.model(wrong.theta0[0]))
 
 
 def test_whitening_leaves_the_model_unchanged():
     x, _ = cylinder(100)
     problem, settings = problem_of(x, num_kernels=8, solver="autograd")
-    plain = tml.ManifoldFitModule(problem, precondition=False)
-    white = tml.ManifoldFitModule(problem)
+    plain = tml.AutogradFitModule(problem, precondition=False)
+    white = tml.AutogradFitModule(problem)
     torch.testing.assert_close(white.theta.detach(), problem.theta0, rtol=1e-7, atol=1e-9)
+    torch.testing.assert_close(plain.theta.detach(), problem.theta0, rtol=0, atol=0)
     idx = torch.arange(0, problem.objective.num_edges, 3)
-    torch.testing.assert_close(white.batch_loss(idx), plain.batch_loss(idx), rtol=1e-7, atol=0)
-    torch.testing.assert_close(white.full_objective()[1], plain.full_objective()[1],
-                               rtol=1e-7, atol=0)
-    # whitened: the features' second moment is the identity but for the ridge's damping of its
-    # tiniest directions
-    f = white.features_white
+    torch.testing.assert_close(white.loss(idx), plain.loss(idx), rtol=1e-7, atol=0)
+    # the optimiser steps Φ (whitened), the model computes with Θ = Φ W
+    names = [n for n, _ in white.named_parameters()]
+    assert names == [f"models.{r}.parametrizations.theta.original" for r in range(3)]
+    w = white.models[0].parametrizations.theta[0].white
+    f = problem.objective.features @ w
     moments = torch.linalg.eigvalsh(f.T @ f / f.shape[0])
     assert moments.max() < 1 + 1e-9 and (moments > 0.99).sum() >= 6
+    # set_theta goes through the parametrisation in place
+    param = white.models[0].parametrizations.theta.original
+    tml.set_theta(white.models[0], problem.theta0[1])
+    assert white.models[0].parametrizations.theta.original is param
+    torch.testing.assert_close(white.models[0].theta.detach(), problem.theta0[1], rtol=1e-7,
+                               atol=1e-9)
+
+
+def test_users_models_are_fitted_in_place():
+    x, _ = sphere_cap(120)
+    problem, settings = problem_of(x, num_kernels=8, restarts=1, solver="autograd")
+    model = problem.model(problem.theta0[0])
+    module = tml.AutogradFitModule(problem, models=model, precondition=False)
+    assert module.models[0] is model
+    _fit_quietly(module, problem, settings, max_epochs=settings.max_iter)
+    theta_ref, hist_ref = autograd.fit(problem, replace(settings, precondition=False))
+    assert module.history().converged and module.history().iterations == hist_ref.iterations
+    torch.testing.assert_close(model.theta.detach(), theta_ref[0], rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------- DDP
@@ -302,7 +384,7 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
                           cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(out.read_text())
-    assert result["median_sine"] < 1e-3 and result["max_sine"] < 1e-2
+    assert result["median_sine"] < 1e-2 and result["max_sine"] < 5e-2
     assert result["epochs"] > 0 and result["theta_norm"] > 0
     assert result["best"] == min(range(len(result["final_objective"])),
                                  key=result["final_objective"].__getitem__)
@@ -312,12 +394,15 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     # and it is the Θ of one process (full batches: each rank's share of the edges, the
     # gradients and the line search's values summed over ranks)
     sys.path.insert(0, str(script.parent))
-    from ddp_fit_script import FIT, planted_plane
+    from ddp_fit_script import FIT, planted_cap
 
-    one = fit_manifold(planted_plane(100)[0], d=2, num_kernels=6, **FIT)
+    one = fit_manifold(planted_cap(100)[0], d=2, num_kernels=6, **FIT)
     theta = torch.tensor(result["theta"], dtype=torch.float64).view_as(one.theta)
     assert result["epochs"] == one.meta["fit"]["iterations"] and result["converged"]
-    torch.testing.assert_close(theta, one.theta, rtol=0, atol=1e-6)
+    assert result["best"] == one.meta["fit"]["best"]
+    # to 1e-6 relative (measured 2.4e-7: the two sum the edges in another order)
+    torch.testing.assert_close(theta, one.theta.detach(), rtol=0,
+                               atol=1e-6 * float(one.theta.abs().max()))
 
 
 @pytest.mark.slow
@@ -330,5 +415,5 @@ def test_two_process_ddp_spawn_returns_the_trained_theta(tmp_path):
                           env=env, cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(out.read_text())
-    assert result["median_sine"] < 1e-3 and result["epochs"] > 0
+    assert result["median_sine"] < 1e-2 and result["epochs"] > 0
     assert len(result["final_objective"]) == 3

@@ -4,6 +4,8 @@
 - ``dimension/heldout_error``, ``dimension/train_error`` per d (step = d) and the table as text,
   when d was chosen by cross-validation;
 - ``eval/heldout_error``, ``eval/final_error``;
+- ``fit/converged`` (1 or 0), ``fit/stationarity`` (the solver's last stationarity measure, when
+  it has one) and the convergence line as text (``fit/convergence``);
 - the run's config as hyperparameters (HPARAMS tab, with the final errors as its metrics);
 - the tangent-field figure and a summary as text.
 
@@ -106,6 +108,19 @@ def log_eval(loggers, metrics: dict[str, float], step: int = 0) -> None:
     """Scalars under ``eval/`` (held-out error, final error...)."""
     for lg in tensorboard_loggers(loggers):
         lg.log_metrics({f"eval/{k}": v for k, v in metrics.items()}, step=step)
+
+
+def log_convergence(loggers, converged: bool, stationarity: float | None, text: str,
+                    step: int = 0) -> None:
+    """Whether the fit converged (``fit/converged``), the stationarity measure's last value
+    (``fit/stationarity``, when the solver has one) and the console's line as text."""
+    for lg in tensorboard_loggers(loggers):
+        values = {"fit/converged": float(bool(converged))}
+        if stationarity is not None:
+            values["fit/stationarity"] = float(stationarity)
+        lg.log_metrics(values, step=step)
+    for w in _writers(loggers):
+        w.add_text("fit/convergence", text, global_step=step)
 
 
 def config_params(cfg: DictConfig) -> dict:

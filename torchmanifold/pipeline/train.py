@@ -66,7 +66,8 @@ def run(cfg: DictConfig) -> dict:
     Returns:
         A summary dict: robot, skill, points (N), D, d, K, graph (mode, size, edges),
         train_edges, final_error, heldout_error, heldout (its kind and size), iterations,
-        converged, best_restart, objective, fit_seconds, seconds, checkpoint, figure, log_dir,
+        converged, stationarity (the solver's last stationarity measure, or None), tol,
+        convergence (the line the console shows), best_restart, objective, fit_seconds, seconds, checkpoint, figure, log_dir,
         dimension (the d-selection table, or None).
 
     Raises:
@@ -140,6 +141,11 @@ def run(cfg: DictConfig) -> dict:
                          trainer=trainer, module=hydra.utils.instantiate(cfg.model.module),
                          meta=meta)
     history = FitHistory(**model.meta["fit"])
+    convergence = convergence_text(history, mcfg.tol, mcfg.solver)
+    if history.converged:
+        _info("fit: %s", convergence)
+    elif rank_zero_only.rank == 0:
+        log.warning("fit: %s", convergence)
     d = model.d
     if model.meta.get("dimension") is not None:
         choice = DimensionChoice.from_dict(model.meta["dimension"])
@@ -162,6 +168,7 @@ def run(cfg: DictConfig) -> dict:
                     "points": heldout.num_points,
                     "description": heldout.description},
         "iterations": history.iterations, "converged": history.converged,
+        "stationarity": history.stationarity, "tol": mcfg.tol, "convergence": convergence,
         "best_restart": history.best,
         "objective": history.objective[history.best][-1] if history.objective else float("nan"),
         "fit_seconds": history.seconds, "data_seconds": data_seconds,
@@ -178,6 +185,8 @@ def run(cfg: DictConfig) -> dict:
         model.save(ckpt_path)
         metrics = {"final_error": history.error, "heldout_error": heldout_err}
         scalars = dict(metrics)
+        tblog.log_convergence(loggers, history.converged, history.stationarity, convergence,
+                              step=history.iterations)
         if summary["at_limit"] is not None:
             scalars["states_at_limit"] = float(summary["at_limit"])
         tblog.log_eval(loggers, scalars, step=history.iterations)
@@ -202,6 +211,28 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
+def convergence_text(history: FitHistory, tol: float, solver: str) -> str:
+    """One line saying whether the fit converged, by which test, and the measure's last value.
+
+    Args:
+        history: the fit's history (``stationarity`` None for solvers without that measure).
+        tol: the tolerance it ran with; solver: its name.
+    """
+    if history.stationarity is None:
+        test = f"{solver}'s rule: relative objective decrease of an iteration <= tol {tol:.1e}"
+        if history.converged:
+            return f"converged after {history.iterations} epochs ({test})"
+        return (f"NOT converged: stopped at max_iter = {history.iterations} epochs before "
+                f"{test}")
+    value = f"stationarity {history.stationarity:.3e}"
+    if history.converged:
+        return (f"converged after {history.iterations} epochs: {value} <= tol {tol:.1e} "
+                f"(the relative decrease a Gauss–Newton step still predicts)")
+    return (f"NOT converged: stopped at max_iter = {history.iterations} epochs with {value} "
+            f"> tol {tol:.1e} (the relative decrease a Gauss–Newton step still predicts; "
+            f"raise model.max_iter)")
+
+
 def _save_figure(fig, path: Path) -> None:
     """Write a PNG atomically (a temporary file renamed into place)."""
     with atomic_file(path) as fh:
@@ -220,6 +251,7 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
                   f"for training)"),
         ("fit", f"{summary['iterations']} epochs, converged={summary['converged']}, best restart "
                 f"{summary['best_restart']}, objective {summary['objective']:.4e}"),
+        ("convergence", summary.get("convergence") or ""),
         ("final error", f"{summary['final_error']:.3e}  (training pairs off the tangent spaces)"),
         ("held-out error", f"{summary['heldout_error']:.3e}  ({held['description']})"),
     ]
@@ -240,4 +272,4 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     return tblog.summary_text(rows, markdown)
 
 
-__all__ = ["run", "format_summary", "FIGURE_NAME"]
+__all__ = ["run", "format_summary", "convergence_text", "FIGURE_NAME"]

@@ -23,8 +23,6 @@ import dataclasses
 import logging
 import warnings
 
-import copy
-
 import lightning as L
 import torch
 from torch import nn
@@ -504,13 +502,11 @@ class AutogradFitModule(L.LightningModule):
 
     def fitted_models(self) -> list[TangentSpaceModel]:
         """Plain copies of the R models (the whitening parametrisation removed)."""
-        out = []
-        for m in self.models:
-            m = copy.deepcopy(m)
-            if parametrize.is_parametrized(m, "theta"):
-                parametrize.remove_parametrizations(m, "theta", leave_parametrized=True)
-            out.append(m)
-        return out
+        # rebuilt, not deep-copied: removing a parametrisation from a copy would change the
+        # class the copy shares with the original
+        return [TangentSpaceModel(m.centres, m.sigma, m.d, m.anchors, theta=m.theta.detach(),
+                                  mean_edge_length=m.mean_edge_length, meta=m.meta,
+                                  lower=m.lower, upper=m.upper) for m in self.models]
 
     def history(self) -> FitHistory:
         """What fitting did, as a :class:`FitHistory` (``seconds`` left 0)."""

@@ -23,8 +23,17 @@
    of 3 interleaved runs each, and the full cross-validation it replaced (d = 1 … D−1, three
    random restarts to convergence), with the d each chooses.
 
+8. The two solvers side by side (``--only solvers``): ALS against autograd (closed-form E-step,
+   full-batch L-BFGS Θ-step) on arm3_min_norm and arm3_weighted (100 states, d = 2, K = 10) and
+   kuka_tray (500 states, d = 3, K = 20), seed 0, 3 restarts: the kept restart's objective, the
+   training error, the held-out tangent error (10 % of the neighbour pairs kept out of training,
+   seed 0: the pipeline's ``eval.heldout=edges``), whether the solver's test says converged (and
+   autograd's stationarity), and ``fit_manifold``'s wall time (best of 3, interleaved), with the
+   ratios autograd / ALS.
+
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
-[--only dimension] [--nao] (--only: table 7 alone, written to bench/results/fit_dimension.json).
+[--only dimension|solvers] [--nao] (--only: table 7 alone, written to
+bench/results/fit_dimension.json, or table 8 alone, bench/results/fit_solvers.json).
 """
 from __future__ import annotations
 
@@ -129,7 +138,53 @@ def dimension_rows(quick: bool = False, nao: bool = False) -> list[dict]:
     return rows
 
 
+SOLVER_CASES = [("arm3_min_norm", 100, 2, 10), ("arm3_weighted", 100, 2, 10),
+                ("kuka_tray", 500, 3, 20)]
+
+
+def solver_rows(repeat: int = 3) -> list[dict]:
+    """Table 8: ALS and autograd on the same data, graph, features and Θ0 (see the docstring)."""
+    from torchmanifold.manifold.dimension import heldout_error
+    from torchmanifold.pipeline.heldout import split_edges
+
+    rows = []
+    for name, n, d, k in SOLVER_CASES:
+        data = tm.load_skill(name).dataset(n, seed=0)
+        states, graph = prepare_graph(data)
+        train_graph, held = split_edges(graph, 0.1, seed=0)
+        best_t, models = {"als": float("inf"), "autograd": float("inf")}, {}
+        for _ in range(repeat):                  # interleaved, so that load changes hit both
+            for solver in ("als", "autograd"):
+                model, t = timed(lambda: tm.fit_manifold(data, d=d, num_kernels=k, seed=0,
+                                                         solver=solver, graph=train_graph))
+                best_t[solver] = min(best_t[solver], t)
+                models[solver] = model
+        for solver, model in models.items():
+            fit = model.meta["fit"]
+            rows.append({"data": name, "N": n, "d": d, "K": k, "solver": solver,
+                         "objective": fit["objective"][fit["best"]][-1],
+                         "train_error": fit["error"],
+                         "heldout_error": heldout_error(model, states.to(model.centres), held),
+                         "fit_s": best_t[solver], "iterations": fit["iterations"],
+                         "converged": fit["converged"], "stationarity": fit.get("stationarity")})
+        als_row, ag_row = rows[-2], rows[-1]
+        for key in ("objective", "train_error", "heldout_error", "fit_s"):
+            ag_row[f"{key}_ratio"] = ag_row[key] / als_row[key]
+    print(table(rows, ["data", "N", "d", "K", "solver", "objective", "train_error",
+                       "heldout_error", "fit_s", "iterations", "converged", "stationarity"]))
+    print(table([r for r in rows if r["solver"] == "autograd"],
+                ["data", "objective_ratio", "train_error_ratio", "heldout_error_ratio",
+                 "fit_s_ratio"]))
+    print("ratios = autograd / ALS; fit_s = fit_manifold wall time, best of", repeat,
+          "(graph, k-means, Θ0 and the solver)")
+    return rows
+
+
 def main(quick: bool = False, only: str | None = None, nao: bool = False):
+    if only == "solvers":
+        rows = solver_rows()
+        print("wrote", write("fit_solvers", {"solvers": rows}))
+        return
     if only == "dimension":
         rows = dimension_rows(quick, nao)
         print("wrote", write("fit_dimension", {"dimension": rows}))
@@ -253,15 +308,17 @@ def main(quick: bool = False, only: str | None = None, nao: bool = False):
     print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
                             "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
     rows_dim = dimension_rows(quick, nao)
+    rows_solvers = solver_rows(1 if quick else 3)
     print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
                                 "theta_step": rows_step, "init": rows_init,
-                                "e_step": rows_estep, "dimension": rows_dim}))
+                                "e_step": rows_estep, "dimension": rows_dim,
+                                "solvers": rows_solvers}))
 
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--only", choices=["dimension"], default=None)
+    p.add_argument("--only", choices=["dimension", "solvers"], default=None)
     p.add_argument("--nao", action="store_true", help="table 7 also on the NAO walking phases")
     args = p.parse_args()
     main(args.quick, args.only, args.nao)

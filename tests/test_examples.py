@@ -65,6 +65,19 @@ def test_own_robot(tmp_path):
     assert any((tmp_path / "data").iterdir())                # a robot not shipped: cached here
 
 
+def test_own_lightning_module(tmp_path):
+    """A user's own LightningModule holding a TangentSpaceModel, fitted by the library's
+    AutogradFitModule under a standard Trainer with a logger and a checkpoint callback."""
+    out = run_example("own_lightning_module.py", tmp_path)
+    lines = {line.split(" ", 1)[0]: line for line in out.splitlines()}
+    assert "converged True" in lines["fit"]
+    assert float(lines["fit"].rsplit(" ", 1)[1]) <= 1e-3          # its stationarity <= tol
+    assert float(lines["heldout"].split()[1]) < 1e-4
+    assert lines["restored"] == "restored True"
+    assert (tmp_path / "model.pt").is_file() and any((tmp_path / "checkpoints").iterdir())
+    assert list((tmp_path / "logs").rglob("metrics.csv"))        # the user's logger saw epochs
+
+
 def test_examples_write_nothing_into_the_repository():
     proc = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--",
                            "examples", "model.pt"], cwd=REPO, capture_output=True, text=True)

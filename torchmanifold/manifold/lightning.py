@@ -413,6 +413,12 @@ class AutogradFitModule(L.LightningModule):
         return ag.active_loss(self.theta, self.active, f, delta, self.smooth, self.settings.lam,
                               f.shape[0] / self.num_edges)
 
+    def edges_dataloader(self) -> DataLoader:
+        """The batches this module trains on (one per epoch for L-BFGS, minibatches of edge
+        indices for Adam): ``trainer.fit(module, train_dataloaders=module.edges_dataloader())``
+        (:class:`EdgeDataModule` gives the same)."""
+        return EdgeDataModule.for_settings(self.problem, self.settings).train_dataloader()
+
     # ------------------------------------------------------------------ Lightning hooks
     def configure_optimizers(self):
         return ag.make_optimizer(self.parameters(), self.settings)

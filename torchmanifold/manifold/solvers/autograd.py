@@ -50,8 +50,10 @@ LBFGS_STEPS = 20
 #: long memory is what lets the quasi-Newton model see it (20 pairs took about twice the
 #: evaluations of 100 on kuka_tray)
 LBFGS_HISTORY = 100
-#: restarts more than this far above the best are dropped (like ALS's), from this epoch on
-DROP_MARGIN, DROP_FROM = 0.2, 2
+#: restarts more than this far above the best are dropped (like ALS's), from this epoch on (on
+#: kuka_tray from epoch 2 the PCA-started restart, 20 % above another after 40 L-BFGS
+#: iterations, was dropped and would have been the best: 0.645 against the kept 0.818)
+DROP_MARGIN, DROP_FROM = 0.2, 5
 #: the stationarity measure is taken once an epoch lowers the objective by at most this × tol
 MEASURE_WITHIN = 10.0
 

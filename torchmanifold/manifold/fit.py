@@ -143,7 +143,8 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         trainer_kwargs: instead of ``trainer``, arguments of a quiet default Trainer (for
             example ``{"devices": 2, "strategy": "ddp"}``).
         module: with a trainer, a factory ``module(problem, theta0, settings)`` of the
-            LightningModule (default :class:`lightning.ManifoldFitModule`).
+            LightningModule (default :func:`lightning.fit_module`: ManifoldFitModule for ALS,
+            AutogradFitModule for autograd).
         meta: metadata stored in the model (robot, skill, ...).
         lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
             when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)

@@ -587,7 +587,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
             :func:`default_trainer` with ``trainer_kwargs``.
         module: a factory ``module(problem, theta0, settings) -> LightningModule`` (e.g. a
             Hydra partial), called with the :class:`FitProblem`, its Θ0 and the settings; None:
-            :class:`ManifoldFitModule`.
+            :func:`fit_module` (the solver's module).
 
     Returns:
         ((R, D, d, K) final Θ of every restart, on Θ0's device; history; the settings the module

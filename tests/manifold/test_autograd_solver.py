@@ -417,3 +417,20 @@ def test_two_process_ddp_spawn_returns_the_trained_theta(tmp_path):
     result = json.loads(out.read_text())
     assert result["median_sine"] < 1e-2 and result["epochs"] > 0
     assert len(result["final_objective"]) == 3
+
+
+def test_module_pickles_with_its_whitened_models():
+    """ddp_spawn pickles the module; torch cannot pickle parametrised modules as they are."""
+    import pickle
+
+    x, _ = cylinder(80)
+    problem, _ = problem_of(x, num_kernels=6, solver="autograd")
+    module = tml.AutogradFitModule(problem)
+    tml.set_theta(module.models[0], problem.theta0[1])
+    back = pickle.loads(pickle.dumps(module))
+    assert [n for n, _ in back.named_parameters()] == [n for n, _ in module.named_parameters()]
+    torch.testing.assert_close(back.theta, module.theta, rtol=0, atol=0)
+    orig = module.models[0].parametrizations.theta.original
+    torch.testing.assert_close(back.models[0].parametrizations.theta.original, orig, rtol=0,
+                               atol=0)
+    assert module.models[0].theta.shape == problem.theta0.shape[1:]    # the original unchanged

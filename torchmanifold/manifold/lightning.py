@@ -5,7 +5,9 @@ solver's own steps, so that a training pipeline gets Lightning's loop, loggers, 
 strategies while fitting exactly what :func:`fit.fit_manifold` fits without a trainer:
 
 - ``"als"``: manual optimisation; each epoch is one :func:`solvers.als.als_update` on the full
-  problem, and the fit stops by ALS's own rule (no restart left active).
+  problem, and the fit stops by ALS's own rule (no restart left active). Under DDP each device
+  holds its share of the edges and every sum over edges is all-reduced (:mod:`.shard`), so Θ
+  and every decision of the loop are the same on every device.
 - ``"autograd"``: :class:`AutogradFitModule`, an ordinary LightningModule that owns the
   restarts' :class:`TangentSpaceModel` and lets Lightning's automatic optimisation step them
   (L-BFGS with a closure on the full batch, or Adam on minibatches), with the gauge step and the
@@ -13,7 +15,8 @@ strategies while fitting exactly what :func:`fit.fit_manifold` fits without a tr
   gradients are all-reduced, and the epoch-end work is done on every device with rank 0's result
   broadcast, so that Θ, the history and the stopping decision are bit-identical everywhere.
 
-:func:`fit_module` picks the module for a solver. Both log ``train/objective_restart{r}``, ``train/objective_best`` and ``train/error`` each epoch.
+:func:`fit_module` picks the module for a solver. Both log ``train/objective_restart{r}``,
+``train/objective_best`` and ``train/error`` each epoch.
 :func:`fit_with_trainer` is what ``fit_manifold(..., trainer=...)`` calls.
 """
 from __future__ import annotations
@@ -32,6 +35,7 @@ from torch.utils.data import DataLoader, TensorDataset
 from .model import TangentSpaceModel
 from .objective import TangentProblem
 from .problem import FitHistory, FitProblem, FitSettings
+from .shard import distributed_shard, shard_problem
 from .solvers import als as als_solver
 from .solvers import autograd as ag
 from .solvers.als import ALSState
@@ -180,7 +184,13 @@ class ManifoldFitModule(L.LightningModule):
 
     def on_fit_start(self) -> None:
         if self.mode == "als":
-            self._als = als_solver.als_start(self.theta.detach(), self.problem, self.settings.lam)
+            # under DDP this device's share of the edges, its sums all-reduced (one built
+            # problem: its cached feature table serves every epoch)
+            shard = distributed_shard() if self.trainer.world_size > 1 else None
+            self._als_problem = (self.problem if shard is None
+                                 else shard_problem(self.problem, shard))
+            self._als = als_solver.als_start(self.theta.detach(), self._als_problem,
+                                             self.settings.lam)
             self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
                                           device=self._als.total.device)
             with torch.no_grad():
@@ -190,7 +200,7 @@ class ManifoldFitModule(L.LightningModule):
         if self.mode == "als":
             with torch.no_grad():
                 self._als, self._als_active = als_solver.als_update(
-                    self._als, self._als_active, self.problem, self.settings.lam,
+                    self._als, self._als_active, self._als_problem, self.settings.lam,
                     self.settings.tol, int(self.epochs_run) + 1)
                 self.phi.copy_(self._als.theta)
             return None

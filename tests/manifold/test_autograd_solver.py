@@ -154,7 +154,7 @@ def test_history_per_restart_and_logged_metrics():
     assert (fresh <= obj[:, -1] * (1 + 1e-12)).all()
     torch.testing.assert_close(fresh, obj[:, -1], rtol=1e-3, atol=0)
     best = als.als_start(module.best_theta()[None], problem.objective, settings.lam).total
-    torch.testing.assert_close(best[0], fresh.min(), rtol=1e-12, atol=0)
+    torch.testing.assert_close(best[0], fresh.min(), rtol=1e-10, atol=0)   # 1 vs 3 batched
     # the stationarity of the kept restart is recorded and positive (tol = 0: never settled)
     assert hist.stationarity is not None and hist.stationarity > 0
     # what train.py sees through Lightning's logging
@@ -400,9 +400,13 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     theta = torch.tensor(result["theta"], dtype=torch.float64).view_as(one.theta)
     assert result["epochs"] == one.meta["fit"]["iterations"] and result["converged"]
     assert result["best"] == one.meta["fit"]["best"]
-    # to 1e-6 relative (measured 2.4e-7: the two sum the edges in another order)
+    # the objective to 1e-10; Θ to 1e-5 of its size (measured 2.4e-7 and 2e-6 on two versions
+    # of the sums: the two processes sum the edges in another order, and the cap's optimum is
+    # nearly flat along some Θ; train.py on arm3 agrees to 1e-6, test_train_autograd.py)
+    assert result["final_objective"][result["best"]] == pytest.approx(
+        one.meta["fit"]["objective"][one.meta["fit"]["best"]][-1], rel=1e-10)
     torch.testing.assert_close(theta, one.theta.detach(), rtol=0,
-                               atol=1e-6 * float(one.theta.abs().max()))
+                               atol=1e-5 * float(one.theta.abs().max()))
 
 
 @pytest.mark.slow

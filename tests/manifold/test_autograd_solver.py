@@ -402,7 +402,7 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     assert result["best"] == one.meta["fit"]["best"]
     # the objective to 1e-10; Θ to 1e-5 of its size (measured 2.4e-7 and 2e-6 on two versions
     # of the sums: the two processes sum the edges in another order, and the cap's optimum is
-    # nearly flat along some Θ; train.py on arm3 agrees to 1e-6, test_train_autograd.py)
+    # nearly flat along some Θ; train.py on arm3: test_train_autograd.py)
     assert result["final_objective"][result["best"]] == pytest.approx(
         one.meta["fit"]["objective"][one.meta["fit"]["best"]][-1], rel=1e-10)
     torch.testing.assert_close(theta, one.theta.detach(), rtol=0,

@@ -63,19 +63,33 @@ def test_short_autograd_run_reports_not_converged(tmp_path, caplog):
 
 @pytest.mark.slow
 def test_ddp_train_py_equals_one_process(tmp_path):
-    """``python train.py model.solver=autograd trainer=ddp`` on 2 CPU processes trains the Θ
-    that one process trains, to 1e-6 (full batches: L-BFGS)."""
+    """``python train.py model.solver=autograd trainer=ddp`` on 2 CPU processes fits what one
+    process fits (full batches: L-BFGS): the same epochs, restart and convergence, the objective
+    to 1e-5 and the tangent spaces to 1e-4. Θ itself agrees only to about 1e-3 of its size
+    (measured 7e-4; 1e-5 even at tol = 1e-9): some kernels see few pairs, so the objective is
+    nearly flat along some Θ, and the two stop at different points of that flat set (the
+    processes sum the pairs in another order)."""
+    from torchmanifold.manifold.evaluation import subspace_sine
+
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg")
     common = AUTOGRAD + ["logger=none", "eval.figure=false"]
-    thetas = {}
+    models = {}
     for name, extra in (("ddp", ["trainer=ddp"]), ("one", [])):
         out = tmp_path / name
         proc = subprocess.run([sys.executable, str(REPO / "train.py"), *common, *extra,
                                f"hydra.run.dir={out}"], cwd=REPO, env=env, timeout=600,
                               capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        model = tm.TangentSpaceModel.load(out / "checkpoints" / "model.pt")
-        assert model.meta["fit"]["converged"]
-        thetas[name] = model.theta.detach()
-    torch.testing.assert_close(thetas["ddp"], thetas["one"], rtol=0, atol=1e-6)
+        models[name] = tm.TangentSpaceModel.load(out / "checkpoints" / "model.pt")
+    a, b = models["ddp"], models["one"]
+    fa, fb = a.meta["fit"], b.meta["fit"]
+    assert fa["converged"] and fb["converged"]
+    assert (fa["iterations"], fa["best"]) == (fb["iterations"], fb["best"])
+    assert fa["objective"][fa["best"]][-1] == pytest.approx(fb["objective"][fb["best"]][-1],
+                                                            rel=1e-5)
+    with torch.no_grad():
+        sines = subspace_sine(a.orthonormal_basis(a.anchors), b(a.anchors))
+        rel = float((a.theta - b.theta).norm() / b.theta.norm())
+    assert float(sines.max()) < 1e-4
+    assert rel < 1e-2

@@ -112,7 +112,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
                  restarts: int = 3, solver: str = "als", neighbours: int = 6,
                  space: str = "auto", radius: float | None = None, max_iter: int = 300,
                  tol: float = 1e-3, init: str = "pca", batch_size: int = 512, lr: float = 0.02,
-                 graph: NeighbourGraph | None = None, trainer=None,
+                 optimizer: str = "lbfgs", graph: NeighbourGraph | None = None, trainer=None,
                  trainer_kwargs: dict | None = None, module=None,
                  meta: dict | None = None, lower=None, upper=None,
                  faces="auto") -> TangentSpaceModel:
@@ -126,23 +126,27 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         seed: seed of k-means and of the random restarts.
         lam: λ of Eq. 2.
         restarts: random restarts (the best is kept).
-        solver: a registered solver: ``"als"`` (closed-form alternation), ``"autograd"``
-            (minibatch alternation with Adam), or one added by :func:`register_solver`.
+        solver: a registered solver: ``"als"`` (closed-form alternation with Newton steps),
+            ``"autograd"`` (closed-form E-steps, an autograd Θ-step: ``optimizer``), or one
+            added by :func:`register_solver`.
         neighbours: initial k of the neighbourhood graph (grown until connected).
         space: where neighbours are sought: ``"auto"``, ``"task"`` or ``"state"``.
         radius: use a radius graph instead of knn.
         max_iter: ALS iterations / autograd epochs at most.
-        tol: the solver's convergence tolerance (relative objective decrease).
+        tol: the solver's convergence tolerance: ALS, the relative objective decrease of an
+            iteration; autograd, the relative decrease a Gauss–Newton step still predicts.
         init: ``"pca"``: the first restart starts from aligned local PCA frames, the others from
             random Θ; ``"random"``: all from random Θ.
-        batch_size, lr: autograd minibatch size and Adam learning rate.
+        batch_size, lr: autograd minibatch size and Adam learning rate (``optimizer="adam"``).
+        optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch) or ``"adam"`` (minibatches).
         graph: a neighbourhood graph of the states to use instead of building one.
         trainer: a ``lightning.Trainer``: the solver's iterations then run under ``trainer.fit``
             (its loggers and callbacks see every epoch); the result is the same Θ.
         trainer_kwargs: instead of ``trainer``, arguments of a quiet default Trainer (for
             example ``{"devices": 2, "strategy": "ddp"}``).
         module: with a trainer, a factory ``module(problem, theta0, settings)`` of the
-            LightningModule (default :class:`lightning.ManifoldFitModule`).
+            LightningModule (default :func:`lightning.fit_module`: ManifoldFitModule for ALS,
+            AutogradFitModule for autograd).
         meta: metadata stored in the model (robot, skill, ...).
         lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
             when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)
@@ -172,7 +176,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
     settings = FitSettings(d=d, num_kernels=num_kernels, lam=lam, restarts=restarts,
                            max_iter=max_iter, tol=tol, solver=solver, seed=seed, init=init,
                            neighbours=neighbours, space=space, radius=radius,
-                           batch_size=batch_size, lr=lr)
+                           batch_size=batch_size, lr=lr, optimizer=optimizer)
     if faces == "auto" and lower is not None:
         split = face_split(q, lower, upper, min_states=num_kernels + 1)
         # a piece off the limits needs enough states too; else the faces are the manifold

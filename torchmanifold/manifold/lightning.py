@@ -643,23 +643,24 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     Raises:
         RuntimeError: the trainer ran no epoch (its limits).
     """
-    trainer_kwargs = dict(trainer_kwargs or {})
-    own = trainer is None                # our quiet default: silence Lightning's chatter too
-    if trainer is None:
-        epochs = trainer_kwargs.pop("max_epochs", None)
-        if epochs is not None and epochs > 0:
-            settings = dataclasses.replace(settings, max_iter=int(epochs))
-        trainer = default_trainer(settings.max_iter, **trainer_kwargs)
-    elif trainer_kwargs:
-        raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
-    elif trainer.max_epochs is not None and trainer.max_epochs > 0:
-        settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
-    factory = fit_module if module is None else module
-    fitted = factory(problem, problem.theta0, settings)
-    data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
+    # a Trainer(deterministic=...) sets torch's global flag when it is built: restore the caller's
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
     try:
+        trainer_kwargs = dict(trainer_kwargs or {})
+        own = trainer is None                # our quiet default: silence Lightning's chatter too
+        if trainer is None:
+            epochs = trainer_kwargs.pop("max_epochs", None)
+            if epochs is not None and epochs > 0:
+                settings = dataclasses.replace(settings, max_iter=int(epochs))
+            trainer = default_trainer(settings.max_iter, **trainer_kwargs)
+        elif trainer_kwargs:
+            raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
+        elif trainer.max_epochs is not None and trainer.max_epochs > 0:
+            settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
+        factory = fit_module if module is None else module
+        fitted = factory(problem, problem.theta0, settings)
+        data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
         with quiet() if own else warnings.catch_warnings():
             for pattern in IGNORED_WARNINGS:
                 warnings.filterwarnings("ignore", message=pattern)

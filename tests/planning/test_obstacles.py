@@ -99,8 +99,20 @@ def test_arm3_task_space_modes_clear_a_sphere(arm3, mode):
     res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, obstacle_mode=mode,
                       task=skill)
     task = skill.task(res.path.reshape(-1, 3)).reshape(4, 20, 2)
-    assert bool((sphere.signed_distance(task) > 0).all())
-    assert bool(res.clear.all())
+    # fk mode checks every link: a query whose start or goal has a link within the margin of
+    # the sphere is flagged (its fixed endpoint cannot be cleared), the others are clear
+    ok = ~res.endpoint_inside
+    assert int(ok.sum()) >= 3
+    assert bool((sphere.signed_distance(task)[ok] > 0).all())
+    assert bool(res.clear[ok].all()) and not bool(res.clear[~ok].any())
+    if mode == "fk" and bool((~ok).any()):
+        from torchmanifold.planning.links import link_chain
+        chain = link_chain(skill, start[:1])
+        ends = torch.cat([start[~ok], goal[~ok]])
+        a, b = chain(ends)[:, :-1], chain(ends)[:, 1:]
+        i = (~ok).nonzero()[:, 0].repeat(2)
+        sd = Sphere(sphere.center[i], sphere.radius[i]).segment_distance(a, b)[0]
+        assert bool((sd.amin(-1).reshape(2, -1).amin(0) < ObstacleSettings().margin).all())
     assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
     assert float(res.manifold_error.max()) < 0.1
     if mode == "points":
@@ -111,7 +123,7 @@ def test_arm3_task_space_modes_clear_a_sphere(arm3, mode):
         inside = sphere.signed_distance(skill.task(pts).reshape(4, -1, 2)[:, :5])
         assert bool((inside <= 1e-3).all())
     else:
-        assert bool((res.min_clearance >= ObstacleSettings().margin - 1e-9).all())
+        assert bool((res.min_clearance[ok] >= ObstacleSettings().margin - 1e-9).all())
 
 
 def test_fk_mode_with_link_points_and_a_box(arm3):

@@ -1,6 +1,7 @@
 """The learnt tangent-space model H_θ of a skill manifold (§III-A/C)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -15,6 +16,20 @@ from .rbf import rbf_features
 FORMAT_VERSION = 2
 #: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded)
 READABLE_VERSIONS = (1, 2)
+
+
+def _mean_nearest(x: torch.Tensor, fallback: float) -> float:
+    """(N, D) states -> their mean distance to the nearest other (distinct) state; chunked so
+    that N² distances are never held at once; ``fallback`` for fewer than two distinct states."""
+    x = x.detach().to(torch.float64)
+    best = []
+    for i in range(0, len(x), 1024):
+        dist = torch.cdist(x[i:i + 1024], x, compute_mode="donot_use_mm_for_euclid_dist")
+        dist = torch.where(dist > 0, dist, torch.full_like(dist, math.inf))
+        best.append(dist.amin(1))
+    best = torch.cat(best) if best else x.new_zeros(0)
+    best = best[torch.isfinite(best)]
+    return float(best.mean()) if len(best) else float(fallback)
 
 
 class CheckpointError(ValueError):
@@ -41,11 +56,15 @@ class TangentSpaceModel(nn.Module):
         meta: plain metadata saved with the model (robot, skill, fitting settings...).
         lower, upper: optional (D,) joint limits of the state space (both or neither); the
             planners keep every state within them. None: unbounded.
+        nearest_distance: the training states' mean nearest-neighbour distance in state space
+            (the default obstacle clearance of :func:`torchmanifold.geodesic`); None/NaN: computed
+            from ``anchors`` when first needed (:attr:`mean_nearest_distance`).
     """
 
     def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,
                  theta: torch.Tensor | None = None, mean_edge_length: float = float("nan"),
-                 meta: dict | None = None, lower=None, upper=None):
+                 meta: dict | None = None, lower=None, upper=None,
+                 nearest_distance: float | None = None):
         super().__init__()
         centres = check_matrix("centres", centres)
         num_kernels, dim = centres.shape
@@ -72,8 +91,22 @@ class TangentSpaceModel(nn.Module):
         self.d = d
         self.mean_edge_length = float(mean_edge_length)
         self.meta = dict(meta or {})
+        self._nearest = float("nan") if nearest_distance is None else float(nearest_distance)
 
     # ------------------------------------------------------------------ state
+    @property
+    def mean_nearest_distance(self) -> float:
+        """The training states' mean nearest-neighbour distance in state space (the anchors',
+        duplicates skipped): the default obstacle clearance of the points mode.
+
+        Stored with the model (extra state and checkpoint); a model saved before it was stored
+        computes it from its anchors on first use — the same number, since the anchors are the
+        training states. A model with a single anchor falls back to ℓ (``mean_edge_length``).
+        """
+        if not math.isfinite(self._nearest):
+            self._nearest = _mean_nearest(self.anchors, self.mean_edge_length)
+        return self._nearest
+
     @property
     def bounded(self) -> bool:
         """Whether the model has joint limits."""
@@ -89,6 +122,7 @@ class TangentSpaceModel(nn.Module):
     def get_extra_state(self) -> dict:
         """d, ℓ, meta and the limits, saved in the ``state_dict`` beside the tensors."""
         return {"d": self.d, "mean_edge_length": self.mean_edge_length, "meta": self.meta,
+                "nearest_distance": self.mean_nearest_distance,
                 "lower": None if self.lower is None else self.lower.detach().cpu(),
                 "upper": None if self.upper is None else self.upper.detach().cpu()}
 
@@ -103,6 +137,8 @@ class TangentSpaceModel(nn.Module):
         self.d = int(state["d"])
         self.mean_edge_length = float(state.get("mean_edge_length", float("nan")))
         self.meta = dict(state.get("meta") or {})
+        # older state dicts lack it: recomputed from the anchors when first needed
+        self._nearest = float(state.get("nearest_distance", float("nan")))
         self.set_limits(state.get("lower"), state.get("upper"))
 
     # ------------------------------------------------------------------ sizes
@@ -178,6 +214,7 @@ class TangentSpaceModel(nn.Module):
             "dim": self.dim,
             "num_kernels": self.num_kernels,
             "mean_edge_length": self.mean_edge_length,
+            "nearest_distance": self.mean_nearest_distance,
             "meta": self.meta,
             "lower": None if self.lower is None else self.lower.detach().cpu(),
             "upper": None if self.upper is None else self.upper.detach().cpu(),
@@ -206,7 +243,8 @@ class TangentSpaceModel(nn.Module):
             model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
                         theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
                         meta=ckpt.get("meta"), lower=ckpt.get("lower"),
-                        upper=ckpt.get("upper"))
+                        upper=ckpt.get("upper"),
+                        nearest_distance=ckpt.get("nearest_distance"))
         except (KeyError, TypeError) as exc:
             raise CheckpointError(f"checkpoint: missing or malformed entry ({exc})") from None
         except ValueError as exc:

@@ -140,7 +140,8 @@ class GeodesicResult:
 
 
 OBSTACLE_FIELDS = ("unconstrained", "clear", "min_clearance", "endpoint_inside",
-                   "obstacle_iterations", "obstacle_points", "obstacle_mask")
+                   "obstacle_iterations", "obstacle_points", "obstacle_mask", "clearance",
+                   "task_clearance", "smooth_iterations")
 
 
 @dataclass
@@ -150,15 +151,21 @@ class ConstrainedGeodesicResult(GeodesicResult):
 
     Attributes:
         unconstrained: (B, T, D) the geodesic before the obstacles were taken into account.
-        clear: (B,) bool, every interior waypoint clears the obstacles (points: no obstacle
-            point within βℓ; fk: every robot point at least ``margin`` outside every shape) and
-            neither endpoint is inside one.
-        min_clearance: (B,) the smallest distance of an interior waypoint to an obstacle point
-            (points, state units) or the smallest signed distance of a robot point to a shape
-            (fk, task units).
-        endpoint_inside: (B,) bool, the start or goal lies in an obstacle (points: within ℓ of
-            an obstacle point; fk: inside a shape) — flagged, never cleared.
+        clear: (B,) bool, the whole continuous path clears the obstacles by the clearance
+            (points: every segment at least r from every obstacle point, and with task-space
+            shapes the task point of the path outside them; fk: every link capsule of every
+            pose along the path at least the margin outside every shape) and neither endpoint
+            is inside one (:mod:`.clearance`).
+        min_clearance: (B,) the smallest distance of the continuous path to an obstacle point
+            (points, state units) or the smallest signed distance of the robot to a shape over
+            the path (fk, task units).
+        clearance: (B,) the clearance asked for (r, or the margin).
+        task_clearance: (B,) points mode with shapes: the smallest signed task-space distance
+            of the path's task point to a shape; else None.
+        endpoint_inside: (B,) bool, the start or goal lies in an obstacle (points: within r of
+            an obstacle point; fk: closer than the margin to a shape) — flagged, never cleared.
         obstacle_iterations: (B,) Algorithm 2 iterations.
+        smooth_iterations: (B,) accepted steps of the detour smoothing (:mod:`.detours`).
         obstacle_points, obstacle_mask: (B, M, D) state-space obstacle points and (B, M) bool
             the ones in use (points mode), else None.
     """
@@ -170,6 +177,9 @@ class ConstrainedGeodesicResult(GeodesicResult):
     obstacle_iterations: torch.Tensor | None = None
     obstacle_points: torch.Tensor | None = None
     obstacle_mask: torch.Tensor | None = None
+    clearance: torch.Tensor | None = None
+    task_clearance: torch.Tensor | None = None
+    smooth_iterations: torch.Tensor | None = None
 
 
 # ---------------------------------------------------------------------------- phases
@@ -311,6 +321,7 @@ def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> floa
 def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
              settings: GeodesicSettings | None = None, obstacles=None,
              obstacle_mode: str | None = None, task=None, obstacle_settings=None,
+             clearance: float | None = None, link_points="auto", link_radius=0.0,
              **overrides) -> GeodesicResult:
     """Geodesic paths on the learnt manifold between start and goal states (§IV-A).
 
@@ -327,6 +338,13 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
             kinematics); default points for tensors, fk for shapes.
         task: for shapes: the Skill (or a map (S, D) -> (S, m), or (S, P, m) robot points).
         obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
+        clearance: the distance the whole continuous path keeps from the obstacles, whatever
+            ``num_points``: points mode, state units (default: the model's
+            ``mean_nearest_distance``, the training states' mean nearest-neighbour distance);
+            fk mode, task units (default ``obstacle_settings.margin``).
+        link_points: fk mode with ``task=skill``: ``"auto"`` (capsules along all links of a
+            shipped robot), ``"all"``, ``"tip"`` or a list of link names (:func:`.obstacles.prepare`).
+        link_radius: the links' capsule radius, a number or one per link (task units).
 
     Returns:
         A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with
@@ -359,9 +377,12 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
     t = settings.num_points
     if obstacles is not None:
         problem = _obstacles.prepare(model, obstacles, start, mode=obstacle_mode, task=task,
-                                     settings=obstacle_settings)
-    elif obstacle_mode is not None or task is not None or obstacle_settings is not None:
-        raise ValueError("obstacles: obstacle_mode, task and obstacle_settings need obstacles")
+                                     settings=obstacle_settings, clearance=clearance,
+                                     link_points=link_points, link_radius=link_radius)
+    elif obstacle_mode is not None or task is not None or obstacle_settings is not None \
+            or clearance is not None:
+        raise ValueError("obstacles: obstacle_mode, task, obstacle_settings and clearance need "
+                         "obstacles")
 
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)

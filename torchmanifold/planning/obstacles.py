@@ -14,9 +14,20 @@ paper's spring system, per iteration and for all queries at once:
 4. a Gauss–Newton step on err_M (:func:`.geodesic.manifold_step`) keeps the waypoints on the
    learnt manifold; the endpoints never move.
 
-A query stops when every interior waypoint is clear of the obstacles (no obstacle point within
-ℓ, the clearance — the repulsion reaches further, βℓ, since it fades to zero at its range: the
-paper's 𝒪 = ∅), or when no waypoint moves by more than tol × the mean segment length.
+**The clearance** is a distance the caller gives (``clearance=`` of :func:`torchmanifold.geodesic`,
+or :attr:`ObstacleSettings.clearance`), independent of the number of waypoints: in points mode a
+state-space distance r (default: the training states' mean nearest-neighbour distance,
+``model.mean_nearest_distance``, stored with the model); in fk mode the task-space margin. The
+repulsion reaches βr (it fades to 0 at its range, so clearing needs the range beyond the
+clearance). It is checked on the **continuous path** (:mod:`.clearance`): every segment's exact
+distance to every obstacle point; in fk mode the link capsules of every pose sampled along every
+segment. A query stops when the whole path is clear (the paper's 𝒪 = ∅) or when no waypoint
+moves by more than tol × the mean segment length.
+
+5. **smooth detours** (:mod:`.detours`): the cleared path is then smoothed on the manifold with
+   the clearance as a constraint (err_length plus a discrete acceleration, a one-sided penalty
+   and steps accepted only while the path stays clear), which removes the kinks the spring
+   system leaves; ``smooth_iter=0`` skips it.
 
 Two kinds of obstacles (``obstacle_mode``):
 
@@ -25,14 +36,16 @@ Two kinds of obstacles (``obstacle_mode``):
   become such points by sampling the solid (its surface and interior) and mapping every sample
   onto the manifold with :func:`manifold_ik` (:mod:`.ik`: Gauss–Newton on ||task(q) − x||² over
   tangent moves from the nearest training state, kept on the manifold) — the "no-go patch" M ∩ O.
-- ``"fk"`` (beyond the paper): the shapes' signed distance to the robot's points (the task point,
-  e.g. the tip, or several link origins) through forward kinematics. The obstacle term is the
+  With shapes the path is clear only when, besides, the task point of the continuous path stays
+  outside every shape (the samples alone leave gaps between them).
+- ``"fk"`` (beyond the paper): the shapes' signed distance to the robot through forward
+  kinematics — for a Skill of a shipped robot the capsules along all its links
+  (``link_points="all"``, :mod:`.links`), else the task map's points. The obstacle term is the
   Gauss–Newton move, restricted to the tangent space, that brings the violation
-  v(q) = Σ_p max(0, margin − sd_p(q)) to zero (its gradient by autograd), capped at ℓ per step;
-  a waypoint is clear when every robot point is at least ``margin`` outside every shape.
+  v(q) = Σ_p max(0, β margin − sd_p(q)) to zero (its gradient by autograd), capped at ℓ per step.
 
-Endpoints inside an obstacle (points: within βℓ of an obstacle point; fk: a robot point inside a
-shape) are **flagged, not rejected** (``endpoint_inside``): in a batch the other queries are still
+Endpoints inside an obstacle (points: within r of an obstacle point; fk: a robot point closer
+than the margin to a shape) are **flagged, not rejected** (``endpoint_inside``): in a batch the other queries are still
 planned, and such a query ends with ``clear`` False — its fixed endpoints cannot be moved out.
 """
 from __future__ import annotations
@@ -47,58 +60,69 @@ import torch
 from .._checks import FLOAT_DTYPES, check_finite
 from .._ops import row_dot
 from .batch import ActiveBatch
+from .clearance import FKTerm, PointTerm, Terms, is_clear, required_of, term_list
+from .detours import smooth_detours
 from .frames import TangentField, tangent_frames
 from .ik import (ManifoldIKResult, _task_points, link_points,  # noqa: F401  (re-exported)
                  manifold_ik, task_jacobian)
+from .links import LinkChain, link_chain, task_dims
 from .shapes import Box, Sphere, _as_shapes  # noqa: F401  (re-exported)
 from .steps import bounded_manifold_step, manifold_error, path_at_limit, support_distance
 from .trajectory import path_length
 
 MODES = ("points", "fk")
+LINK_POINTS = ("auto", "all", "tip")
 
 
 # ---------------------------------------------------------------------------- settings / result
 @dataclass(frozen=True)
 class ObstacleSettings:
-    """Settings of the constrained geodesic (Algorithm 2).
+    """Settings of the constrained geodesic (Algorithm 2 and the smoothing after it).
 
     Attributes:
-        beta: β > 1: the obstacle term acts within βℓ of an obstacle point (points mode) or
-            within β × margin of a shape (fk mode), and a waypoint is clear at ℓ (margin) —
-            the term fades to 0 at its range, so clearing needs the range beyond the clearance.
-            A range that covers an obstacle's whole patch (β ≈ 4 with ℓ the path's spacing)
-            also pushes waypoints deep inside it, where nearby points alone balance out.
+        beta: β > 1: the obstacle term acts within βr of an obstacle point (points mode) or
+            within β × margin of a shape (fk mode), and a path is clear at r (margin) — the
+            term fades to 0 at its range, so clearing needs the range beyond the clearance.
         step: γ, the step along the projected mean force, in (0, 1].
-        max_iter: iterations at most.
-        smoothing: w >= 0, the curvature-smoothing step (0: none).
+        max_iter: Algorithm 2 iterations at most.
+        smoothing: w >= 0, Algorithm 2's curvature-smoothing step (0: none).
         tol: a query stops when no waypoint moves by more than tol × its mean segment length.
-        length: ℓ of Algorithm 2 (state units): ``"spacing"`` (default), each query's
-            unconstrained mean segment length; None, the model's mean neighbour distance (the
-            paper's, a coarse unit for paths much finer than the data: 0.42 rad for
-            arm3_weighted against 0.08 rad between waypoints); or a number.
+        clearance: points mode: the clearance r (state units) the continuous path keeps from
+            every obstacle point; None: the ``clearance`` argument of the call, else the
+            model's ``mean_nearest_distance`` (the training states' mean nearest-neighbour
+            distance). Independent of the number of waypoints.
+        length: deprecated: a number is taken as ``clearance`` (with a DeprecationWarning);
+            ``"spacing"`` gives the old behaviour, each query's unconstrained mean segment
+            length as r (a clearance that shrinks as T grows).
         rest_length: L of the springs: None, each path's current mean segment length (the springs
             then keep the waypoints evenly spaced without pulling the path back through the
             obstacle); a number: a fixed L (the paper uses ℓ).
-        margin: fk mode: the clearance (task units) every robot point keeps from every shape.
+        margin: fk mode: the clearance (task units) the robot keeps from every shape (also the
+            ``clearance`` argument of the call in fk mode).
         retraction_steps: Gauss–Newton steps on err_M after each update.
         sideways: keep only the obstacle term's part across the path (within the tangent
             space). Its part along the path only bunches the waypoints up on either side of an
             obstacle — one long segment across it — against the springs; the paper keeps it.
         one_side: with ``sideways``, flip the pushes that point against the sum of a query's
-            pushes, so that the whole path goes round the obstacle on one side; without it the
-            waypoints either side of an obstacle's centre are pushed to opposite sides and the
-            path zigzags across it.
+            pushes, so that the whole path goes round the obstacle on one side.
         num_samples: task-space shapes in points mode: samples per shape (its surface and
             interior) mapped onto the manifold.
         seed: seed of those samples.
+        smooth_iter: iterations of the detour smoothing (:mod:`.detours`) at most; 0: none.
+        smooth_acceleration: w, the weight of the discrete acceleration against err_length.
+        smooth_penalty: μ, the weight of the clearance penalty.
+        smooth_buffer: η, the penalty starts at (1 + η) × the clearance.
+        resolution: fk mode: a robot point moves at most resolution / 2 between two poses
+            checked along a segment (task units); None: max(margin, 1e-3) / 2.
     """
 
-    beta: float = 4.0
+    beta: float = 2.0
     step: float = 0.5
     max_iter: int = 300
     smoothing: float = 0.3
     tol: float = 1e-6
-    length: float | str | None = "spacing"
+    clearance: float | None = None
+    length: float | str | None = None
     rest_length: float | None = None
     margin: float = 0.01
     retraction_steps: int = 1
@@ -106,14 +130,19 @@ class ObstacleSettings:
     one_side: bool = True
     num_samples: int = 200
     seed: int = 0
+    smooth_iter: int = 100
+    smooth_acceleration: float = 0.05
+    smooth_penalty: float = 100.0
+    smooth_buffer: float = 0.05
+    resolution: float | None = None
 
     def __post_init__(self):
         if not (isinstance(self.beta, (int, float)) and self.beta > 1 and math.isfinite(self.beta)):
-            raise ValueError(f"beta: expected a number > 1 (the obstacle range is βℓ, β ∈ (1, ∞)), "
+            raise ValueError(f"beta: expected a number > 1 (the obstacle range is βr, β ∈ (1, ∞)), "
                              f"got {self.beta!r}")
         if not (isinstance(self.step, (int, float)) and 0 < self.step <= 1):
             raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
-        for name in ("max_iter", "retraction_steps", "num_samples", "seed"):
+        for name in ("max_iter", "retraction_steps", "num_samples", "seed", "smooth_iter"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
@@ -123,6 +152,11 @@ class ObstacleSettings:
             raise ValueError(f"smoothing: expected 0 <= smoothing <= 1, got {self.smoothing!r}")
         if not (isinstance(self.tol, (int, float)) and self.tol > 0):
             raise ValueError(f"tol: expected a positive number, got {self.tol!r}")
+        for name in ("clearance", "resolution"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and value > 0
+                                          and math.isfinite(value)):
+                raise ValueError(f"{name}: expected None or a positive number, got {value!r}")
         if self.length is not None and self.length != "spacing" and not (
                 isinstance(self.length, (int, float)) and self.length > 0
                 and math.isfinite(self.length)):
@@ -132,8 +166,12 @@ class ObstacleSettings:
                                                  and self.rest_length > 0):
             raise ValueError(f"rest_length: expected None or a positive number, "
                              f"got {self.rest_length!r}")
-        if not (isinstance(self.margin, (int, float)) and self.margin >= 0):
-            raise ValueError(f"margin: expected a non-negative number, got {self.margin!r}")
+        for name in ("margin", "smooth_acceleration", "smooth_penalty", "smooth_buffer"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
+        if self.smooth_iter > 0 and self.smooth_penalty <= 0:
+            raise ValueError("smooth_penalty: expected a positive number when smooth_iter > 0")
 
 
 def shape_points(model, task: Callable, shapes: list, batch: int, settings: ObstacleSettings,
@@ -154,73 +192,7 @@ def shape_points(model, task: Callable, shapes: list, batch: int, settings: Obst
     return sol.q.reshape(b, m_pts, -1), sol.ok.reshape(b, m_pts), x
 
 
-# ---------------------------------------------------------------------------- the solver
-class _PointObstacles:
-    """The points-mode obstacle term of Algorithm 2."""
-
-    def __init__(self, points: torch.Tensor, mask: torch.Tensor, unit: torch.Tensor, beta: float):
-        self.points, self.mask = points, mask                           # (B, M, D), (B, M)
-        self.unit, self.radius = unit, beta * unit                       # ℓ, βℓ: (B,)
-
-    def distances(self, x: torch.Tensor, idx: torch.Tensor):
-        """x (b, n, D) -> ((b, n, M, D) x − o, (b, n, M) distances; masked points at inf)."""
-        diff = x[:, :, None, :] - self.points[idx][:, None]
-        dist = diff.norm(dim=-1)
-        dist = torch.where(self.mask[idx][:, None], dist, torch.full_like(dist, math.inf))
-        return diff, dist
-
-    def clearance(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-        """(b, n, D) -> (b, n) the distance to the nearest obstacle point minus ℓ."""
-        return self.distances(x, idx)[1].amin(-1) - self.unit[idx, None]
-
-    def force(self, x: torch.Tensor, idx: torch.Tensor, bases: torch.Tensor, ell: torch.Tensor):
-        """The mean repulsion of the points within βℓ: (b, n, D) (not yet projected)."""
-        diff, dist = self.distances(x, idx)
-        r = self.radius[idx, None, None]
-        push = (r - dist).clamp_min(0.0)                                 # βℓ − ||q − o||, in range
-        inrange = (push > 0).to(x.dtype)
-        unit = diff / dist.clamp_min(torch.finfo(x.dtype).tiny)[..., None]
-        total = (push[..., None] * unit).sum(-2)
-        return total / inrange.sum(-1).clamp_min(1.0)[..., None]
-
-
-class _FKObstacles:
-    """The fk-mode obstacle term: signed distance of the robot's points to task-space shapes."""
-
-    def __init__(self, shapes: list, task: Callable, margin: float, beta: float):
-        self.shapes, self.task, self.margin, self.range = shapes, task, margin, beta * margin
-
-    def signed(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-        """(b, n, D) -> (b, n) the smallest signed distance of a robot point to a shape."""
-        b, n, dim = x.shape
-        pts = _task_points(self.task, x.reshape(b * n, dim))             # (b n, P, m)
-        pts = pts.reshape(b, n * pts.shape[1], -1)
-        sd = torch.stack([s.signed_distance(pts, idx) for s in self.shapes], 0).amin(0)
-        return sd.reshape(b, n, -1).amin(-1)
-
-    def clearance(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-        return self.signed(x, idx) - self.margin
-
-    def force(self, x: torch.Tensor, idx: torch.Tensor, bases: torch.Tensor, ell: torch.Tensor):
-        """The tangent Gauss–Newton move that zeroes Σ_p max(0, β margin − sd_p), capped at ℓ."""
-        b, n, dim = x.shape
-        with torch.enable_grad():
-            q = x.detach().requires_grad_(True)
-            pts = _task_points(self.task, q.reshape(b * n, dim))
-            pts = pts.reshape(b, n * pts.shape[1], -1)
-            sd = torch.stack([s.signed_distance(pts, idx) for s in self.shapes], 0)    # (k, b, n P)
-            viol = (self.range - sd).clamp_min(0.0)
-            viol = viol.reshape(viol.shape[0], b, n, -1).sum((0, -1))            # (b, n)
-            grad = torch.autograd.grad(viol.sum(), q)[0]
-        g_t = (bases @ (bases.transpose(-1, -2) @ grad[..., None]))[..., 0]      # (b, n, D)
-        g2 = row_dot(g_t, g_t)
-        move = -(viol / g2.clamp_min(torch.finfo(x.dtype).tiny))[..., None] * g_t
-        move = torch.where((g2 > 0)[..., None], move, torch.zeros_like(move))
-        size = move.norm(dim=-1, keepdim=True)
-        cap = ell[:, None, None]
-        return move * (cap / torch.maximum(size, cap))
-
-
+# ---------------------------------------------------------------------------- Algorithm 2
 def _spring_force(path: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
     """The mean spring force on each interior waypoint from its two neighbours.
 
@@ -267,26 +239,20 @@ def _default_side(bases: torch.Tensor, along: torch.Tensor) -> torch.Tensor:
     return torch.where((row_dot(best, ref.expand_as(best)) < 0)[..., None], -best, best)
 
 
-def _checked(path: torch.Tensor) -> torch.Tensor:
-    """The states a clear path keeps out of the obstacles: the interior waypoints and the
-    midpoints of all segments, so that no segment jumps across an obstacle. (b, T, D) ->
-    (b, 2T − 3, D)."""
-    return torch.cat([path[:, 1:-1], 0.5 * (path[:, 1:] + path[:, :-1])], 1)
-
-
 def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
           settings: ObstacleSettings, limits=None):
     """Algorithm 2 from initial paths; endpoints stay fixed; batched over queries.
 
     Args:
         field: the model's tangent field; path: (B, T, D) initial (unconstrained) paths, T >= 3.
-        term: the obstacle term (points or fk); ell: (B,) ℓ per query.
+        term: the obstacle term (:mod:`.clearance`); ell: (B,) the cap of fk mode's moves.
         limits: optional :class:`~torchmanifold.manifold.limits.JointLimits` (the path inside
             them): the force and smoothing moves are box steps, and the err_M step holds the
             coordinates on a bound (:func:`.geodesic.face_frames`), so no waypoint leaves them.
 
     Returns:
-        ((B, T, D) paths, (B,) bool clear, (B,) bool converged (stopped by tol), (B,) iterations).
+        ((B, T, D) paths, (B,) bool clear (the continuous path, :func:`.clearance.is_clear`),
+        (B,) bool converged (stopped by tol), (B,) iterations).
     """
     b = path.shape[0]
     path = path.clone()
@@ -300,13 +266,12 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
     fixed_rest = settings.rest_length
     for it in range(settings.max_iter + 1):
         inner = work[:, 1:-1]
-        is_clear = (term.clearance(_checked(work), batch.idx) >= 0).all(-1)
-        clear[batch.idx] = is_clear
-        if it == settings.max_iter or bool(is_clear.all()):
+        now_clear = is_clear(term, work, batch.idx)
+        clear[batch.idx] = now_clear
+        if it == settings.max_iter or bool(now_clear.all()):
             break
-        if bool(is_clear.any()):          # clear queries leave the batch (the paper's 𝒪 = ∅)
-            keep = ~is_clear
-            (work,) = batch.leave(~keep, work)
+        if bool(now_clear.any()):        # clear queries leave the batch (the paper's 𝒪 = ∅)
+            (work,) = batch.leave(now_clear, work)
             inner = work[:, 1:-1]
         delta = work[:, 1:] - work[:, :-1]
         spacing = row_dot(delta, delta).sqrt().mean(-1)                 # (b,)
@@ -366,8 +331,11 @@ class ObstacleProblem:
             dropped).
         task_samples: (B, M, m) the task-space samples the points were mapped from, or None.
         shapes: the task-space shapes, or None.
-        task: the robot-points map of fk mode (or of the points' mapping), or None.
+        task: the robot-points map of fk mode (a :class:`~.links.LinkChain` for all links), or
+            the task point map of points mode's shapes, or None.
         settings: :class:`ObstacleSettings`.
+        clearance: the clearance asked for: r (state units, points) or the margin (task units,
+            fk); None for the deprecated ``length="spacing"`` (per query, the path's spacing).
     """
 
     mode: str
@@ -377,6 +345,7 @@ class ObstacleProblem:
     shapes: list | None
     task: Callable | None
     settings: ObstacleSettings
+    clearance: float | None = None
 
 
 def _task_of(task):
@@ -390,8 +359,60 @@ def _task_of(task):
                      f"got {type(task).__name__}")
 
 
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+            value > 0 and math.isfinite(value)):
+        raise ValueError(f"{name}: expected a positive number, got {value!r}")
+    return float(value)
+
+
+def _points_clearance(model, settings: ObstacleSettings, clearance) -> float | None:
+    """r of points mode: the argument, the settings', the deprecated ``length``, the model's."""
+    if clearance is not None:
+        return _positive("clearance", clearance)
+    if settings.clearance is not None:
+        return float(settings.clearance)
+    if settings.length is not None:
+        warnings.warn("ObstacleSettings.length is deprecated: give the clearance (clearance= "
+                      "or ObstacleSettings.clearance) as a state-space distance", DeprecationWarning,
+                      stacklevel=4)
+        return None if settings.length == "spacing" else float(settings.length)
+    r = model.mean_nearest_distance
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError("clearance: the model records no nearest-neighbour distance; pass "
+                         "clearance=r")
+    return r
+
+
+def _robot_map(task, fn, mode: str, link_points, link_radius, start: torch.Tensor, model):
+    """fk mode's robot map: every link of a Skill's robot (``"all"``/``"auto"``), its task
+    point (``"tip"``), the named links, or the task map given."""
+    if mode != "fk":
+        return fn
+    is_skill = hasattr(task, "task") and hasattr(task, "robot")
+    if isinstance(link_points, str):
+        if link_points not in LINK_POINTS:
+            raise ValueError(f"link_points: expected one of {LINK_POINTS} or a list of link "
+                             f"names, got {link_points!r}")
+        if link_points == "tip":
+            return fn
+        probe = model.anchors[:3].to(start)
+        chain = link_chain(task, probe, link_radius) if is_skill else None
+        if chain is None and link_points == "all":
+            raise ValueError("link_points: 'all' needs task=<a Skill whose task point is its "
+                             "robot's tip position>; give a robot-points map as task instead")
+        return fn if chain is None else chain
+    if not is_skill:
+        raise ValueError("link_points: named links need task=<a Skill> (its robot)")
+    dims = task_dims(task, model.anchors[:3].to(start))
+    if dims is None:
+        raise ValueError("link_points: the skill's task point is not its robot's tip position")
+    return LinkChain(task.robot, list(link_points), dims, link_radius)
+
+
 def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, task=None,
-            settings: ObstacleSettings | None = None) -> ObstacleProblem:
+            settings: ObstacleSettings | None = None, clearance: float | None = None,
+            link_points="auto", link_radius=0.0) -> ObstacleProblem:
     """Check the ``obstacles`` of a geodesic call early, before anything is planned.
 
     Args:
@@ -402,9 +423,18 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
             shapes.
         task: for shapes: a Skill or a map (S, D) -> (S, m) (the task point) or (S, P, m)
             (several robot points, fk mode; e.g. :func:`link_points`).
+        clearance: points mode: r in state units (default ``settings.clearance``, else the
+            model's ``mean_nearest_distance``); fk mode: the margin in task units (default
+            ``settings.margin``).
+        link_points: fk mode with a Skill: ``"auto"`` (default: capsules along all links of the
+            skill's robot when its task point is the tip position — the shipped arm3 and KUKA
+            skills — else the task point), ``"all"`` (those capsules, or an error), ``"tip"``
+            (the task point only) or a list of link names (a chain, base to tip).
+        link_radius: the links' capsule radius (task units): a number or one per link.
 
     Raises:
-        ValueError: naming ``obstacles``, ``obstacle_mode``, ``task`` or the setting at fault.
+        ValueError: naming ``obstacles``, ``obstacle_mode``, ``task``, ``clearance``,
+            ``link_points``, ``link_radius`` or the setting at fault.
     """
     settings = settings or ObstacleSettings()
     if not isinstance(settings, ObstacleSettings):
@@ -435,7 +465,8 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         check_finite("obstacles", pts)
         pts = pts.to(dtype=start.dtype, device=start.device).expand(b, -1, -1)
         mask = torch.ones(pts.shape[:2], dtype=torch.bool, device=start.device)
-        return ObstacleProblem("points", pts, mask, None, None, fn, settings)
+        return ObstacleProblem("points", pts, mask, None, None, fn, settings,
+                               _points_clearance(model, settings, clearance))
     mode = mode or "fk"
     if fn is None:
         raise ValueError("task: task-space obstacles (Sphere/Box) need the task map — pass "
@@ -453,17 +484,46 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         if probe.shape[1] != 1:
             raise ValueError("task: points mode maps task samples onto the manifold with the "
                              "task point; give a task map (S, D) -> (S, m)")
+        r = _points_clearance(model, settings, clearance)
         points, mask, samples = shape_points(model, fn, shapes, b, settings, start.dtype,
                                              start.device)
         if not bool(mask.any(-1).all()):
             raise ValueError("obstacles: no sample of a query's shapes could be mapped onto the "
                              "learnt manifold (the shapes lie outside the skill's reach)")
-        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings)
-    return ObstacleProblem("fk", None, None, None, shapes, fn, settings)
+        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings, r)
+    margin = settings.margin if clearance is None else _positive("clearance", clearance)
+    robot = _robot_map(task, fn, mode, link_points, link_radius, start, model)
+    return ObstacleProblem("fk", None, None, None, shapes, robot, settings, float(margin))
+
+
+def _terms(problem: ObstacleProblem, path0: torch.Tensor, ell: float):
+    """The obstacle term(s) of a problem, the per-query clearance r (B,) and the cap of fk
+    mode's moves (B,)."""
+    settings = problem.settings
+    b = path0.shape[0]
+    like = dict(dtype=path0.dtype, device=path0.device)
+    if problem.mode == "points":
+        if problem.clearance is None:            # deprecated length="spacing"
+            delta = path0[:, 1:] - path0[:, :-1]
+            r = row_dot(delta, delta).sqrt().mean(-1)
+            r = torch.where(r > 0, r, torch.full_like(r, ell))
+        else:
+            r = torch.full((b,), problem.clearance, **like)
+        term = PointTerm(problem.points, problem.mask, r, settings.beta)
+        if problem.shapes is not None:           # the task point outside the shapes, too
+            task = FKTerm(problem.shapes, problem.task, 0.0, settings.beta, settings.margin or 1e-2)
+            task.set_resolution(path0, settings.resolution or max(settings.margin, 1e-3) / 2)
+            term = Terms([term, task])
+        return term, r, r
+    margin = problem.clearance
+    term = FKTerm(problem.shapes, problem.task, margin, settings.beta, max(margin, 1e-3))
+    term.set_resolution(path0, settings.resolution or max(margin, 1e-3) / 2)
+    return term, torch.full((b,), margin, **like), torch.full((b,), ell, **like)
 
 
 def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
-    """Bend the unconstrained paths of ``result`` around the obstacles (Algorithm 2).
+    """Bend the unconstrained paths of ``result`` around the obstacles (Algorithm 2), then
+    smooth the detours subject to the clearance (:mod:`.detours`).
 
     Args:
         problem: from :func:`prepare`; model: the TangentSpaceModel; result: the unconstrained
@@ -474,40 +534,43 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
         The fields of a :class:`~.geodesic.ConstrainedGeodesicResult` that Algorithm 2 sets: the
         constrained ``path`` and its ``length``, ``manifold_error``, ``support_distance``,
         ``extrapolation``, ``at_limit``, and ``unconstrained`` (B, T, D), ``clear`` (B,) bool,
-        ``min_clearance`` (B,), ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,),
-        ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
+        ``min_clearance`` (B,), ``clearance`` (B,), ``task_clearance`` (B,) or None,
+        ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,), ``smooth_iterations``
+        (B,), ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
     """
     settings = problem.settings
     path0 = result.path
     b, t, dim = path0.shape
     fld = TangentField(model, path0.dtype, path0.device)
-    delta = path0[:, 1:] - path0[:, :-1]
-    if settings.length == "spacing":
-        unit = row_dot(delta, delta).sqrt().mean(-1)
-        unit = torch.where(unit > 0, unit, torch.full_like(unit, ell))
-    else:
-        unit = torch.full((b,), float(settings.length or ell), dtype=path0.dtype,
-                          device=path0.device)
     all_idx = torch.arange(b, device=path0.device)
-    if problem.mode == "points":
-        term = _PointObstacles(problem.points, problem.mask, unit, settings.beta)
-        ends = torch.stack([path0[:, 0], path0[:, -1]], 1)
-        endpoint_inside = (term.distances(ends, all_idx)[1].amin(-1) < unit[:, None]).any(-1)
-    else:
-        term = _FKObstacles(problem.shapes, problem.task, settings.margin, settings.beta)
-        ends = torch.stack([path0[:, 0], path0[:, -1]], 1)
-        endpoint_inside = (term.signed(ends, all_idx) < 0).any(-1)
     with torch.no_grad():
+        term, required, cap = _terms(problem, path0, ell)
+        ends = torch.stack([path0[:, 0], path0[:, -1]], 1)
+        endpoint_inside = torch.zeros(b, dtype=torch.bool, device=path0.device)
+        for tm_ in term_list(term):
+            req = required_of(tm_, all_idx, path0)
+            endpoint_inside |= (tm_.state_clearance(ends, all_idx) < req[:, None]).any(-1)
+        smooth_iters = torch.zeros(b, dtype=torch.long, device=path0.device)
         if t > 2:
-            path, clear, _, iters = avoid(fld, path0, term, unit, settings, limits)
+            path, clear, _, iters = avoid(fld, path0, term, cap, settings, limits)
+            moved = iters > 0
+            if settings.smooth_iter > 0 and t > 3 and bool(moved.any()):
+                sel = moved.nonzero().squeeze(-1)
+                sub_term = _subset(term, sel)
+                smoothed, acc = smooth_detours(
+                    fld, path[sel], sub_term, path_length(path0[sel]),
+                    acceleration=settings.smooth_acceleration, penalty=settings.smooth_penalty,
+                    buffer=settings.smooth_buffer, max_iter=settings.smooth_iter, limits=limits,
+                    retraction_steps=settings.retraction_steps)
+                path[sel] = smoothed
+                smooth_iters[sel] = acc
+            clear = is_clear(term, path, all_idx)
         else:
             path, iters = path0.clone(), torch.zeros(b, dtype=torch.long, device=path0.device)
-            clear = torch.ones(b, dtype=torch.bool, device=path0.device)
-        inner = _checked(path)
-        if problem.mode == "points":
-            min_clear = term.distances(inner, all_idx)[1].amin((-1, -2))
-        else:
-            min_clear = term.signed(inner, all_idx).amin(-1)
+            clear = is_clear(term, path, all_idx)
+        terms = term_list(term)
+        min_clear = terms[0].path_clearance(path, all_idx)
+        task_clear = terms[1].path_clearance(path, all_idx) if len(terms) > 1 else None
         clear = clear & ~endpoint_inside
         error = manifold_error(fld, path, limits)
         support = support_distance(model, path, ell)
@@ -519,10 +582,44 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
                 support_distance=support,
                 extrapolation=support > result.settings.support_radius,
                 at_limit=path_at_limit(limits, path),
-                unconstrained=path0, clear=clear, min_clearance=min_clear,
-                endpoint_inside=endpoint_inside, obstacle_iterations=iters,
+                unconstrained=path0, clear=clear, min_clearance=min_clear, clearance=required,
+                task_clearance=task_clear, endpoint_inside=endpoint_inside,
+                obstacle_iterations=iters, smooth_iterations=smooth_iters,
                 obstacle_points=problem.points, obstacle_mask=problem.mask)
 
 
-__all__ = ["Box", "ManifoldIKResult", "ObstacleProblem", "ObstacleSettings", "Sphere", "apply",
-           "avoid", "link_points", "manifold_ik", "prepare", "shape_points", "task_jacobian"]
+def _subset(term, sel: torch.Tensor):
+    """The term restricted to the queries sel (their per-query tensors; shapes index by the
+    queries' original numbers, so per-query shapes are taken at sel)."""
+    if isinstance(term, Terms):
+        return Terms([_subset(t, sel) for t in term.terms])
+    if isinstance(term, PointTerm):
+        out = PointTerm(term.points[sel], term.mask[sel], term.required[sel], 1.0 + 1e-9)
+        out.radius, out.scale = term.radius[sel], term.scale[sel]
+        return out
+    return _SelectedFK(term, sel)
+
+
+class _SelectedFK:
+    """An FKTerm seen through a subset of its queries (idx of the subset -> the original)."""
+
+    def __init__(self, term: FKTerm, sel: torch.Tensor):
+        self._term, self._sel = term, sel
+        self.kind, self.margin = term.kind, term.margin
+
+    @property
+    def required(self):
+        return None
+
+    def __getattr__(self, name):
+        fn = getattr(self._term, name)
+        if name in ("signed", "state_clearance", "path_clearance", "rows", "force"):
+            def call(x, idx, *args):
+                return fn(x, self._sel[idx], *args)
+            return call
+        return fn
+
+
+__all__ = ["Box", "LinkChain", "ManifoldIKResult", "ObstacleProblem", "ObstacleSettings",
+           "Sphere", "apply", "avoid", "link_points", "manifold_ik", "prepare", "shape_points",
+           "task_jacobian"]

@@ -34,10 +34,25 @@ solver); the projection and the geodesic run only at a perturbation, for the tri
 limit further out are dropped and the rest is shortened so that q + dt·u stays within the
 limits. ``at_limit`` (B,) flags the trials whose command was limited, whose state or reference
 lay on a limit, at any step since :meth:`~ManifoldController.reset`.
+
+**Obstacles, also moving ones** (beyond the paper): ``obstacles=`` takes what
+:func:`torchmanifold.geodesic` takes (state-space points, or task-space Sphere/Box shapes with
+``obstacle_options={"task": skill, ...}``), or a callable ``obstacles(t)`` returning them at time
+t, and :meth:`~ManifoldController.update_obstacles` replaces them between steps. Every plan
+(at reset, after a perturbation, and replans) avoids the obstacles of its time with the
+clearance inflated by ``obstacle_inflation`` (a margin for the tracking error). Every
+``obstacle_check_every`` steps the rest of each trial's plan — from the current state along the
+reference to the goal — is checked against the current obstacles on the continuous path
+(:func:`torchmanifold.planning.obstacles.path_clearance`); where it comes closer than the
+clearance × (1 + obstacle_inflation) / 2, the trial replans from its current state to the goal
+for the remaining time (``obstacle_replans`` counts them). :meth:`~ManifoldController.clearance_at`
+gives the robot's clearance at a state and time (what :func:`~torchmanifold.control.rollout`
+records).
 """
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 
 import torch
@@ -70,6 +85,9 @@ class ControllerSettings:
         max_speed: optional limit on each trial's ||u|| (rad/s); None: none.
         projection_start: ``"last_tracked"`` (the state before the perturbation, §IV-C1) or
             ``"nearest"`` (the nearest training state).
+        obstacle_inflation: >= 1: plans keep this multiple of the obstacle clearance.
+        obstacle_check_every: the rest of the plan is checked against the obstacles every this
+            many control steps.
     """
 
     duration: float = 1.0
@@ -84,6 +102,8 @@ class ControllerSettings:
     min_duration: float = 0.1
     max_speed: float | None = None
     projection_start: str = "last_tracked"
+    obstacle_inflation: float = 1.5
+    obstacle_check_every: int = 1
 
     def __post_init__(self):
         for name in ("duration", "replan_error", "return_distance", "return_tol", "min_duration"):
@@ -101,6 +121,13 @@ class ControllerSettings:
                              f"got {self.distance_scale!r}")
         if self.max_speed is not None and not self.max_speed > 0:
             raise ValueError(f"max_speed: expected a positive number or None, got {self.max_speed!r}")
+        if not (isinstance(self.obstacle_inflation, (int, float))
+                and math.isfinite(self.obstacle_inflation) and self.obstacle_inflation >= 1):
+            raise ValueError(f"obstacle_inflation: expected a number >= 1, "
+                             f"got {self.obstacle_inflation!r}")
+        if not isinstance(self.obstacle_check_every, int) or self.obstacle_check_every < 1:
+            raise ValueError(f"obstacle_check_every: expected a positive integer, "
+                             f"got {self.obstacle_check_every!r}")
         if self.projection_start not in ("last_tracked", "nearest"):
             raise ValueError(f"projection_start: expected 'last_tracked' or 'nearest', "
                              f"got {self.projection_start!r}")
@@ -141,18 +168,25 @@ class ManifoldController:
         settings: :class:`ControllerSettings`; keyword overrides replace fields.
         skill, robot: optional; checked against the model (D, and the names in ``model.meta``).
         geodesic_settings, projection_settings: optional keyword dicts for the solvers.
+        obstacles: optional obstacles (see the module docstring): what ``tm.geodesic`` takes,
+            or a callable t -> obstacles (moving obstacles).
+        obstacle_options: keyword arguments of the obstacle planning and checks:
+            ``obstacle_mode``, ``task``, ``obstacle_settings``, ``clearance``, ``link_points``,
+            ``link_radius`` (as for ``tm.geodesic``).
 
     Use ``reset(start, goal)`` to plan, then ``step(q, t, dt)`` once per control period.
     Per trial it records ``replans`` (B,), and of the last perturbation ``event_time`` (B,),
     ``event_state`` (B, D), ``projection`` (B, D), ``projection_distance`` (B,),
-    ``replanned_path`` (B, T, D) (NaN where none); ``initial_path`` (B, T, D) is the first plan.
+    ``replanned_path`` (B, T, D) (NaN where none); ``initial_path`` (B, T, D) is the first plan;
+    ``obstacle_replans`` (B,) the replans for obstacles.
     """
 
     name = "manifold"
 
     def __init__(self, model: TangentSpaceModel, settings: ControllerSettings | None = None, *,
                  skill=None, robot=None, geodesic_settings: dict | None = None,
-                 projection_settings: dict | None = None, **overrides):
+                 projection_settings: dict | None = None, obstacles=None,
+                 obstacle_options: dict | None = None, **overrides):
         check_model_for(model, skill, robot)
         self.model = model
         self.robot = robot if robot is not None else (skill.robot if skill is not None else None)
@@ -177,6 +211,7 @@ class ManifoldController:
         self.lower, self.upper = check_limits(lower, upper, self.dim)
         self._field: TangentField | None = None
         self.traj = None
+        self._init_obstacles(obstacles, obstacle_options)
 
     # ------------------------------------------------------------------ helpers
     def _field_for(self, x: torch.Tensor) -> TangentField:
@@ -189,9 +224,10 @@ class ManifoldController:
         """Orthonormal tangent bases at the states. q: (B, D) -> (B, D, d)."""
         return orthonormalise(self._field_for(q).tangent(q))
 
-    def _plan(self, start: torch.Tensor, goal: torch.Tensor):
+    def _plan(self, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor | None = None,
+              t: float | None = None):
         res = geodesic(self.model, start, goal, num_points=self.settings.num_points,
-                       **self.geodesic_settings)
+                       **self.geodesic_settings, **self._obstacle_kwargs(idx, t))
         return res
 
     def _set_rows(self, idx: torch.Tensor, path: torch.Tensor, duration: float, t: float):
@@ -223,7 +259,8 @@ class ManifoldController:
         self.goal = goal.clone()
         self.start_time = float(t)
         self.end_time = float(t) + s.duration
-        res = self._plan(start, goal)
+        self._obstacle_time = float(t)
+        res = self._plan(start, goal, None, float(t))
         self.plan_result = res
         self.initial_path = res.path.clone()
         self.traj = time_parameterise(res.path, s.duration)
@@ -243,6 +280,8 @@ class ManifoldController:
         self.replanned_path = torch.full_like(res.path, math.nan)
         self.at_limit = res.at_limit.clone() if res.at_limit is not None else \
             torch.zeros(b, dtype=torch.bool, device=start.device)
+        self.obstacle_replans = torch.zeros(b, dtype=torch.long, device=start.device)
+        self._steps = 0
 
     def reference(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, D) reference states and velocities of the current plans at time t."""
@@ -276,6 +315,9 @@ class ManifoldController:
                 idx = back.nonzero().squeeze(-1)
                 self._set_rows(idx, self.pending[idx], self._remaining(t), t)
                 self.returning = self.returning & ~back
+        # 1b. obstacles: replan the trials whose remaining plan stopped being clear
+        if self._obstacles is not None:
+            self._check_obstacles(q, t)
         ref, vel = self.reference(t)
         e = ref - q
         # 2. perturbation: project, replan, maybe return first
@@ -326,7 +368,7 @@ class ManifoldController:
         s = self.settings
         start = self.last_tracked[idx] if s.projection_start == "last_tracked" else None
         proj = projection(self.model, q[idx], start, **self.projection_settings)
-        plan = self._plan(proj.q, self.goal[idx])
+        plan = self._plan(proj.q, self.goal[idx], idx, t)
         self.replans[idx] += 1
         self.event_time[idx] = t
         self.event_state[idx] = q[idx]
@@ -345,6 +387,133 @@ class ManifoldController:
             self.pending[f] = plan.path[far]
         if bool((~far).any()):
             self._set_rows(idx[~far], plan.path[~far], self._remaining(t), t)
+
+    # ------------------------------------------------------------------ obstacles
+    def _init_obstacles(self, obstacles, options) -> None:
+        allowed = {"obstacle_mode", "task", "obstacle_settings", "clearance", "link_points",
+                   "link_radius"}
+        options = dict(options or {})
+        bad = sorted(set(options) - allowed)
+        if bad:
+            raise ValueError(f"obstacle_options: unknown keys {bad}; expected some of "
+                             f"{sorted(allowed)}")
+        if obstacles is None and options:
+            raise ValueError("obstacle_options: given without obstacles")
+        self._obstacles = obstacles
+        self._obstacle_options = options
+        self._obstacle_time = 0.0
+
+    @property
+    def has_obstacles(self) -> bool:
+        """Whether the controller plans around obstacles."""
+        return self._obstacles is not None
+
+    def update_obstacles(self, obstacles) -> None:
+        """Replace the obstacles (what ``tm.geodesic`` takes, or a callable t -> obstacles);
+        the next step checks the plans against them."""
+        if obstacles is None:
+            raise ValueError("obstacles: expected obstacles (give a far-away one to clear them)")
+        self._obstacles = obstacles
+
+    def obstacles_at(self, t: float):
+        """The obstacles at time t (the callable's value, or the current ones)."""
+        obs = self._obstacles
+        return obs(float(t)) if callable(obs) and not isinstance(obs, torch.Tensor) else obs
+
+    def _options(self, inflate: float) -> dict:
+        from ..planning.obstacles import ObstacleSettings
+        opts = dict(self._obstacle_options)
+        settings = opts.pop("obstacle_settings", None) or ObstacleSettings()
+        mode = opts.pop("obstacle_mode", None)
+        clearance = opts.pop("clearance", None)
+        if clearance is None:
+            shapes = not isinstance(self.obstacles_at(self._obstacle_time), torch.Tensor)
+            fk = mode == "fk" or (mode is None and shapes)
+            clearance = settings.margin if fk else self.model.mean_nearest_distance
+        return dict(obstacle_mode=mode, obstacle_settings=settings,
+                    clearance=float(clearance) * inflate, **opts)
+
+    def _obstacle_kwargs(self, idx: torch.Tensor | None, t: float | None) -> dict:
+        if self._obstacles is None:
+            return {}
+        obs = self.obstacles_at(self._obstacle_time if t is None else t)
+        return dict(obstacles=_select_obstacles(obs, idx), **self._options(
+            self.settings.obstacle_inflation))
+
+    def required_clearance(self) -> float:
+        """The clearance asked for (before ``obstacle_inflation``)."""
+        return float(self._options(1.0)["clearance"])
+
+    def clearance_at(self, q: torch.Tensor, t: float) -> torch.Tensor:
+        """(B, D) states at time t -> (B,) their clearance from the obstacles of time t
+        (points: state units; fk: the robot's task-space distance; all links for a skill)."""
+        from ..planning.obstacles import path_clearance
+        kw = self._obstacle_kwargs(None, t)
+        obs = kw.pop("obstacles")
+        return path_clearance(self.model, q[:, None], obs, mode=kw.pop("obstacle_mode"),
+                              settings=kw.pop("obstacle_settings"), clearance=kw.pop("clearance"),
+                              **kw)[1]
+
+    def _remaining_path(self, q: torch.Tensor, t: float) -> torch.Tensor:
+        """(B, T, D): the current state, then the reference from t to the plan's end."""
+        n = self.settings.num_points
+        end = self.t0 + self.traj.duration
+        frac = torch.linspace(0.0, 1.0, n, dtype=q.dtype, device=q.device)
+        times = (t - self.t0)[:, None] + frac[None] * (end - t).clamp_min(0.0)[:, None]
+        ref = self.traj.at(times)[0]
+        return torch.cat([q[:, None], ref], 1)
+
+    def _check_obstacles(self, q: torch.Tensor, t: float) -> None:
+        """Replan, from their current states, the trials whose rest of the plan is no longer
+        clear of the obstacles of time t (returning trials are left to their return)."""
+        from ..planning.obstacles import path_clearance
+        self._steps += 1
+        self._obstacle_time = t
+        if (self._steps - 1) % self.settings.obstacle_check_every:
+            return
+        s = self.settings
+        kw = self._obstacle_kwargs(None, t)
+        obs = kw.pop("obstacles")
+        trigger = kw.pop("clearance") * (1.0 + s.obstacle_inflation) / (2.0 * s.obstacle_inflation)
+        _, low, _ = path_clearance(self.model, self._remaining_path(q, t), obs,
+                                   mode=kw.pop("obstacle_mode"),
+                                   settings=kw.pop("obstacle_settings"), clearance=trigger, **kw)
+        bad = (low < trigger) & ~self.returning
+        if not bool(bad.any()):
+            return
+        idx = bad.nonzero().squeeze(-1)
+        with warnings.catch_warnings():   # a start inside the inflated clearance is expected
+            warnings.simplefilter("ignore", UserWarning)
+            plan = self._plan(q[idx], self.goal[idx], idx, t)
+        self.obstacle_replans[idx] += 1
+        self.replanned_path[idx] = plan.path
+        if plan.at_limit is not None:
+            self.at_limit[idx] = self.at_limit[idx] | plan.at_limit
+        self._set_rows(idx, plan.path, self._remaining(t), t)
+
+
+def _select_obstacles(obs, idx: torch.Tensor | None):
+    """The obstacles of the trials idx: (B, M, D) points and per-trial shapes are indexed."""
+    if idx is None:
+        return obs
+    from ..planning.shapes import Box, Sphere, _as_shapes
+    if isinstance(obs, torch.Tensor):
+        return obs[idx.to(obs.device)] if obs.dim() == 3 and obs.shape[0] > 1 else obs
+    shapes = _as_shapes(obs)
+    if shapes is None:
+        return obs
+    out = []
+    for sh in shapes:
+        if sh.batch() == 1:
+            out.append(sh)
+            continue
+        c, v = sh.tensors(torch.float64, None)
+        i = idx.to(c.device)
+        if isinstance(sh, Sphere):
+            out.append(Sphere(c[i], v[i] if v.shape[0] > 1 else v[0]))
+        else:
+            out.append(Box(c[i] if c.shape[0] > 1 else c[0], v[i] if v.shape[0] > 1 else v[0]))
+    return out
 
 
 __all__ = ["ControllerSettings", "ManifoldController", "check_model_for"]

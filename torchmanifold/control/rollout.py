@@ -24,6 +24,12 @@ limit stops at it (a hard joint stop, :func:`torchmanifold.manifold.limits.box_s
 trial is flagged (``clamped``); ``at_limit`` flags the trials with some state on a limit. A
 :class:`~torchmanifold.control.ManifoldController` keeps its own commands within the limits, so
 its trials are never clamped.
+
+**Obstacles.** With a controller that plans around obstacles (``controller.has_obstacles``, e.g.
+a :class:`~torchmanifold.control.ManifoldController` given ``obstacles=``, moving or not), the
+robot's clearance from the obstacles of each time — every link for a skill's robot in fk mode —
+is recorded at every executed state (``clearance`` (B, S), ``min_clearance`` (B,)), beside the
+clearance asked for (``required_clearance``).
 """
 from __future__ import annotations
 
@@ -115,6 +121,9 @@ class RolloutResult:
         at_limit: (B,) bool, some executed state lies on a joint limit.
         clamped: (B,) bool, some integration step was stopped at a limit (the controller
             commanded past it).
+        clearance: (B, S) the robot's clearance from the obstacles at each recorded state and
+            its time (None without obstacles); min_clearance: (B,) its minimum;
+            required_clearance: the clearance the controller was asked to keep (a number).
     """
 
     times: torch.Tensor
@@ -131,6 +140,9 @@ class RolloutResult:
     settings: RolloutSettings = field(default_factory=RolloutSettings)
     at_limit: torch.Tensor | None = None
     clamped: torch.Tensor | None = None
+    clearance: torch.Tensor | None = None
+    min_clearance: torch.Tensor | None = None
+    required_clearance: float | None = None
 
 
 def random_offsets(size: float, anchors, lower: torch.Tensor, upper: torch.Tensor,
@@ -264,6 +276,10 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
     states[:, 0] = q
     push_rate = None
     pushed = torch.full_like(start, math.nan)
+    watch = bool(getattr(controller, "has_obstacles", False))
+    clearance = start.new_full((b, steps + 1), math.nan) if watch else None
+    if watch:
+        clearance[:, 0] = controller.clearance_at(q, 0.0)
     for k in range(steps):
         t = k * dt
         if k == p_index:
@@ -290,6 +306,8 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
         else:
             q = q + dt * u
         states[:, k + 1] = q
+        if watch:
+            clearance[:, k + 1] = controller.clearance_at(q, (k + 1) * dt)
         if k + 1 == r_index and r_index > p_index:
             pushed = q.clone()
     times = torch.arange(steps + 1, dtype=start.dtype, device=start.device) * dt
@@ -300,7 +318,10 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
                          method=getattr(controller, "name", type(controller).__name__),
                          settings=settings,
                          at_limit=(limit_side(states, lo, hi, atol) != 0).flatten(1).any(-1),
-                         clamped=clamped)
+                         clamped=clamped, clearance=clearance,
+                         min_clearance=None if clearance is None else clearance.amin(-1),
+                         required_clearance=(controller.required_clearance() if watch
+                                             else None))
 
 
 __all__ = ["Perturbation", "RolloutResult", "RolloutSettings", "random_offsets", "rollout"]

@@ -234,11 +234,17 @@ def required_of(term, idx: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return req[idx]
 
 
-def is_clear(term, path: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """(b, T, D) -> (b,) bool: every term's continuous clearance at least its requirement."""
+def is_clear(term, path: torch.Tensor, idx: torch.Tensor, poses: bool = True) -> torch.Tensor:
+    """(b, T, D) -> (b,) bool: every term's continuous clearance at least its requirement
+    (``poses=False``: fk terms only at the waypoints' poses — Algorithm 2's cheaper test, whose
+    forces act on the waypoints; the smoothing then clears the poses between them)."""
     ok = torch.ones(path.shape[0], dtype=torch.bool, device=path.device)
     for t in term_list(term):
-        ok = ok & (t.path_clearance(path, idx) >= required_of(t, idx, path))
+        if poses or t.kind == "points":
+            low = t.path_clearance(path, idx)
+        else:
+            low = t.state_clearance(path, idx).amin(-1)
+        ok = ok & (low >= required_of(t, idx, path))
     return ok
 
 

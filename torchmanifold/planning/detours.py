@@ -20,7 +20,8 @@ err_M step that keeps the waypoints on the learnt manifold (:func:`.steps.bounde
 A step is accepted when it lowers F and, for a path that was clear, keeps the whole continuous
 path clear (:func:`.clearance.is_clear`) — so a clear path stays clear, and the clearance acts as
 a hard constraint; otherwise the damping grows and the step is retried (and a step that left the
-clearance doubles that query's μ). A query stops when a step gains less than tol relative, its
+clearance doubles that query's μ; a path not yet clear that has converged gets a ten times
+stiffer μ and goes on). A query stops when a step gains less than tol relative, its
 moves vanish, or the damping runs away.
 """
 from __future__ import annotations
@@ -175,7 +176,15 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
             obj.mu[stiff] = obj.mu[stiff] * 2.0
             value[stiff] = obj.value(path[stiff], stiff, [_take(r, stiff) for r in rows])
         still = row_dot(move, move).amax(-1).sqrt() <= 1e-6 * seg   # nothing left to gain
-        done[live] = (ok & (gain < tol)) | (lam[live] > 1e8) | (obj.mu[live] > 1e12) | still
+        stuck = (ok & (gain < tol)) | (lam[live] > 1e8) | still
+        # a path not yet clear that has converged: the penalty is too soft to clear it
+        retry = stuck & ~clear[live] & (obj.mu[live] < 1e8)
+        if bool(retry.any()):
+            again = live[retry]
+            obj.mu[again] = obj.mu[again] * 10.0
+            lam[again] = 1e-3
+            value[again] = obj.value(path[again], again, [_take(r, again) for r in rows])
+        done[live] = (stuck & ~retry) | (obj.mu[live] > 1e12)
     return path, accepted
 
 

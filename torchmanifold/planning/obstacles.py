@@ -240,7 +240,7 @@ def _default_side(bases: torch.Tensor, along: torch.Tensor) -> torch.Tensor:
 
 
 def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
-          settings: ObstacleSettings, limits=None):
+          settings: ObstacleSettings, limits=None, inside: torch.Tensor | None = None):
     """Algorithm 2 from initial paths; endpoints stay fixed; batched over queries.
 
     Args:
@@ -249,10 +249,13 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
         limits: optional :class:`~torchmanifold.manifold.limits.JointLimits` (the path inside
             them): the force and smoothing moves are box steps, and the err_M step holds the
             coordinates on a bound (:func:`.geodesic.face_frames`), so no waypoint leaves them.
+        inside: optional (B,) bool, the query's start or goal lies in an obstacle: it stops
+            once the path between its second and last-but-one waypoints is clear.
 
     Returns:
-        ((B, T, D) paths, (B,) bool clear (the continuous path, :func:`.clearance.is_clear`),
-        (B,) bool converged (stopped by tol), (B,) iterations).
+        ((B, T, D) paths, (B,) bool clear (the continuous path, :func:`.clearance.is_clear`;
+        in fk mode with the smoothing after it, the waypoints' poses), (B,) bool converged
+        (stopped by tol), (B,) iterations).
     """
     b = path.shape[0]
     path = path.clone()
@@ -266,7 +269,10 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
     fixed_rest = settings.rest_length
     for it in range(settings.max_iter + 1):
         inner = work[:, 1:-1]
-        now_clear = is_clear(term, work, batch.idx)
+        now_clear = is_clear(term, work, batch.idx, poses=settings.smooth_iter == 0)
+        if inside is not None and work.shape[1] > 3 and bool(inside[batch.idx].any()):
+            core = is_clear(term, work[:, 1:-1], batch.idx, poses=settings.smooth_iter == 0)
+            now_clear = torch.where(inside[batch.idx], core, now_clear)
         clear[batch.idx] = now_clear
         if it == settings.max_iter or bool(now_clear.all()):
             break
@@ -552,8 +558,9 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
             endpoint_inside |= (tm_.state_clearance(ends, all_idx) < req[:, None]).any(-1)
         smooth_iters = torch.zeros(b, dtype=torch.long, device=path0.device)
         if t > 2:
-            path, clear, _, iters = avoid(fld, path0, term, cap, settings, limits)
-            moved = iters > 0
+            path, clear, _, iters = avoid(fld, path0, term, cap, settings, limits,
+                                          endpoint_inside)
+            moved = (iters > 0) | ~is_clear(term, path, all_idx)
             if settings.smooth_iter > 0 and t > 3 and bool(moved.any()):
                 sel = moved.nonzero().squeeze(-1)
                 sub_term = _subset(term, sel)
@@ -586,6 +593,37 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
                 task_clearance=task_clear, endpoint_inside=endpoint_inside,
                 obstacle_iterations=iters, smooth_iterations=smooth_iters,
                 obstacle_points=problem.points, obstacle_mask=problem.mask)
+
+
+def path_clearance(model, path: torch.Tensor, obstacles, *, mode: str | None = None, task=None,
+                   settings: ObstacleSettings | None = None, clearance: float | None = None,
+                   link_points="auto", link_radius=0.0, problem: ObstacleProblem | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Check given paths against obstacles on the continuous path (as ``res.clear`` does).
+
+    Args:
+        model: the TangentSpaceModel; path: (B, T, D) paths (T >= 1; a single state is a path
+            of one pose); obstacles, mode, task, settings, clearance, link_points, link_radius:
+            as for :func:`torchmanifold.geodesic`; problem: an already prepared
+            :class:`ObstacleProblem` (then the others are not used).
+
+    Returns:
+        ((B,) bool clear, (B,) the smallest clearance over the path (points: state units; fk:
+        task units), (B,) the clearance asked for).
+    """
+    if path.dim() != 3:
+        raise ValueError(f"path: expected (B, T, D) paths, got shape {tuple(path.shape)}")
+    if path.shape[1] == 1:
+        path = path.expand(-1, 2, -1)
+    if problem is None:
+        problem = prepare(model, obstacles, path[:, 0], mode=mode, task=task, settings=settings,
+                          clearance=clearance, link_points=link_points, link_radius=link_radius)
+    ell = model.mean_edge_length
+    idx = torch.arange(path.shape[0], device=path.device)
+    with torch.no_grad():
+        term, required, _ = _terms(problem, path, ell if math.isfinite(ell) else 1.0)
+        clear = is_clear(term, path, idx)
+        return clear, term_list(term)[0].path_clearance(path, idx), required
 
 
 def _subset(term, sel: torch.Tensor):
@@ -621,5 +659,6 @@ class _SelectedFK:
 
 
 __all__ = ["Box", "LinkChain", "ManifoldIKResult", "ObstacleProblem", "ObstacleSettings",
-           "Sphere", "apply", "avoid", "link_points", "manifold_ik", "prepare", "shape_points",
+           "Sphere", "apply", "avoid", "link_points", "manifold_ik", "path_clearance", "prepare",
+           "shape_points",
            "task_jacobian"]

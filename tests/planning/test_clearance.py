@@ -1,0 +1,272 @@
+"""Executable obstacle paths (issue 17): an explicit clearance, checked on the continuous path and
+on every link, smooth detours, joint limits — the done-when criteria on arm3_weighted (100
+training states, d = 2, K = 10; 20 queries whose unconstrained geodesic runs through an obstacle
+point placed at its middle waypoint) and the pieces they rest on."""
+import copy
+import math
+
+import pytest
+import torch
+
+import torchmanifold as tm
+from torchmanifold.experiments.geodesic_accuracy import waypoint_rmse
+from torchmanifold.planning.links import link_chain
+from torchmanifold.planning.obstacles import ObstacleSettings, Sphere, path_clearance
+from torchmanifold.planning.shapes import Box, segment_point_distance
+
+from .conftest import plane_model
+
+
+def sharpest_turn(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, X) -> (B,) the largest angle between consecutive segments, degrees."""
+    d = path[:, 1:] - path[:, :-1]
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (d[:, 1:].norm(dim=-1) * d[:, :-1].norm(dim=-1))
+    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0))).amax(-1)
+
+
+# ---------------------------------------------------------------------------- pieces
+def test_segment_distances_are_exact():
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(2, 6, 5, 3, generator=g, dtype=torch.float64)
+    o = torch.randn(6, 5, 3, generator=g, dtype=torch.float64)
+    dist, t = segment_point_distance(a, b, o)
+    tau = torch.linspace(0, 1, 4001, dtype=torch.float64)
+    dense = a[..., None, :] + tau[:, None] * (b - a)[..., None, :]
+    brute = (dense - o[..., None, :]).norm(dim=-1)
+    assert torch.allclose(dist, brute.amin(-1), atol=1e-6)
+    assert bool((dist <= brute.amin(-1) + 1e-12).all()) and bool(((t >= 0) & (t <= 1)).all())
+    for shape in (Sphere(torch.tensor([0.1, -0.2, 0.3]), 0.4),
+                  Box(torch.tensor([0.1, -0.2, 0.3]), torch.tensor([0.3, 0.2, 0.5]))):
+        sd, _ = shape.segment_distance(a, b)
+        brute = shape.signed_distance(dense.reshape(6, -1, 3)).reshape(6, 5, -1).amin(-1)
+        assert bool((sd <= brute + 1e-9).all()) and float((brute - sd).max()) < 1e-3
+
+
+def test_default_clearance_is_stored_with_the_model_and_old_checkpoints_recompute_it(tmp_path):
+    x = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 0.0, 0.0]],
+                     dtype=torch.float64)
+    model, _ = plane_model()
+    model = tm.TangentSpaceModel(model.centres, model.sigma, 2, x, theta=model.theta,
+                                 mean_edge_length=0.5)
+    # nearest others: 1, 1, 2 (the duplicate is skipped), 2
+    assert model.mean_nearest_distance == pytest.approx(1.5)
+    path = model.save(tmp_path / "m.pt")
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["nearest_distance"] == pytest.approx(1.5)
+    assert tm.TangentSpaceModel.load(path).mean_nearest_distance == pytest.approx(1.5)
+    del ckpt["nearest_distance"]                      # a checkpoint written before it was stored
+    torch.save(ckpt, tmp_path / "old.pt")
+    old = tm.TangentSpaceModel.load(tmp_path / "old.pt")
+    assert math.isnan(old._nearest) and old.mean_nearest_distance == pytest.approx(1.5)
+    fresh = copy.deepcopy(model)
+    fresh.load_state_dict(model.state_dict())
+    assert fresh.mean_nearest_distance == pytest.approx(1.5)
+
+
+def test_a_segment_across_a_point_is_not_clear_although_its_waypoints_are():
+    model, a = plane_model()
+    start = (a @ torch.tensor([-1.0, 0.0], dtype=torch.float64))[None]
+    goal = (a @ torch.tensor([1.0, 0.0], dtype=torch.float64))[None]
+    path = torch.stack([start, goal], 1)                        # one segment, two far waypoints
+    mid = 0.5 * (start + goal)
+    clear, low, req = path_clearance(model, path, mid, clearance=0.1)
+    assert not bool(clear) and float(low) < 1e-12 and float(req) == pytest.approx(0.1)
+    off = mid + 0.3 * torch.linalg.qr(a, mode="complete")[0][:, 2]         # off the plane
+    clear, low, _ = path_clearance(model, path, off, clearance=0.1)
+    assert bool(clear) and float(low) == pytest.approx(0.3)
+
+
+def test_sample_draws_on_the_shape_device_and_is_the_same_everywhere():
+    s = Sphere(torch.tensor([0.1, 0.2, 0.3]), 0.5)
+    one = s.sample(7, torch.Generator().manual_seed(3))
+    two = s.sample(7, torch.Generator().manual_seed(3))
+    assert one.device == s.device and torch.equal(one, two)
+    assert bool((s.signed_distance(one) <= 1e-9).all())
+    if torch.cuda.is_available():
+        c = Sphere(torch.tensor([0.1, 0.2, 0.3], device="cuda"), 0.5)
+        on = c.sample(7, torch.Generator().manual_seed(3))
+        assert on.device.type == "cuda" and torch.allclose(on.cpu(), one)
+        b = Box(torch.zeros(3, device="cuda"), torch.ones(3, device="cuda"))
+        assert b.sample(5, torch.Generator().manual_seed(0)).device.type == "cuda"
+
+
+def test_clearance_and_link_arguments_are_checked():
+    model, a = plane_model()
+    start = (a @ torch.tensor([-1.0, 0.0], dtype=torch.float64))[None]
+    goal = (a @ torch.tensor([1.0, 0.0], dtype=torch.float64))[None]
+    pts = 0.5 * (start + goal)
+    for bad in (-1.0, 0.0, float("nan"), "far"):
+        with pytest.raises(ValueError, match="clearance"):
+            tm.geodesic(model, start, goal, obstacles=pts, clearance=bad)
+    with pytest.raises(ValueError, match="clearance"):
+        tm.geodesic(model, start, goal, clearance=0.1)          # without obstacles
+    with pytest.raises(ValueError, match="clearance"):
+        ObstacleSettings(clearance=-0.1)
+    skill = tm.load_skill("arm3_weighted")
+    sphere = Sphere([0.5, 0.5], 0.05)
+    q = torch.zeros(1, 3, dtype=torch.float64) + 0.3
+    arm = tm.fit_manifold(skill.dataset(100, seed=0, progress=False), d=2, num_kernels=10, seed=0)
+    with pytest.raises(ValueError, match="link_points"):
+        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill, link_points="elbow")
+    with pytest.raises(ValueError, match="link_radius"):
+        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill, link_radius=[0.1, 0.2])
+    with pytest.raises(ValueError, match="link_points"):
+        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill.task, link_points="all")
+
+
+def test_margin_is_the_fk_clearance():
+    """``ObstacleSettings.margin`` (older code) and ``clearance=`` give the same fk plan."""
+    skill = tm.load_skill("arm3_weighted")
+    arm = tm.fit_manifold(skill.dataset(100, seed=0, progress=False), d=2, num_kernels=10, seed=0)
+    q = arm.anchors[[3, 40]]
+    free = tm.geodesic(arm, q[:1], q[1:], num_points=12)
+    x = skill.task(free.path[0])
+    sphere = Sphere(x[6], 0.04)
+    one = tm.geodesic(arm, q[:1], q[1:], num_points=12, obstacles=sphere, task=skill,
+                      obstacle_settings=ObstacleSettings(margin=0.02))
+    two = tm.geodesic(arm, q[:1], q[1:], num_points=12, obstacles=sphere, task=skill,
+                      clearance=0.02)
+    assert torch.equal(one.path, two.path) and float(one.clearance) == pytest.approx(0.02)
+
+
+# ---------------------------------------------------------------------------- the study
+def blocked_study(skill, model, data, n=20, seed=1):
+    """n training-state pairs with geodesics longer than 4 r; the obstacle point: waypoint 10."""
+    g = torch.Generator().manual_seed(seed)
+    i = torch.randint(0, len(data), (4 * n,), generator=g)
+    j = torch.randint(0, len(data), (4 * n,), generator=g)
+    free = tm.geodesic(model, data.q[i], data.q[j], num_points=20)
+    keep = (free.length > 4 * model.mean_nearest_distance) & free.converged
+    idx = keep.nonzero()[:n, 0]
+    assert len(idx) == n
+    start, goal = data.q[i][idx], data.q[j][idx]
+    return start, goal, free.path[idx][:, 10:11]
+
+
+@pytest.fixture(scope="module")
+def arm3_study():
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    start, goal, point = blocked_study(skill, model, data)
+    runs = {}
+    for t in (20, 80):
+        free = tm.geodesic(model, start, goal, num_points=t)
+        res = tm.geodesic(model, start, goal, num_points=t, obstacles=point)
+        runs[t] = (free, res)
+    return skill, model, start, goal, point, runs
+
+
+def test_study_clears_the_whole_continuous_path_by_the_default_clearance(arm3_study):
+    skill, model, start, goal, point, runs = arm3_study
+    free, res = runs[20]
+    r = model.mean_nearest_distance
+    assert torch.allclose(res.clearance, torch.full_like(res.clearance, r))
+    # every unconstrained path runs through its point
+    assert bool((path_clearance(model, free.path, point)[1] < 1e-9).all())
+    # the continuous path, measured independently: 64 points on every segment
+    tau = torch.linspace(0, 1, 65, dtype=torch.float64)
+    dense = res.path[:, :-1, None] + tau[:, None] * (res.path[:, 1:] - res.path[:, :-1])[:, :, None]
+    dist = (dense - point[:, :, None]).norm(dim=-1).flatten(1).amin(-1)
+    ok = dist >= r * (1 - 1e-9)
+    assert int(ok.sum()) >= 19 and bool((res.clear == ok).all())
+    assert torch.allclose(res.min_clearance, dist, atol=1e-4 * r)
+    assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
+
+
+def test_study_waypoints_stay_on_the_learnt_manifold(arm3_study):
+    skill, model, start, goal, point, runs = arm3_study
+    free, res = runs[20]
+    g = torch.Generator().manual_seed(0)
+    rmse = waypoint_rmse(skill, res.path, g)[0]
+    base = waypoint_rmse(skill, free.path, g)[0]
+    assert float(rmse.nanmean()) <= 2 * float(base.nanmean()) + 1e-3
+    assert float(res.manifold_error.max()) < 0.05
+
+
+def test_study_clearance_does_not_depend_on_the_number_of_waypoints(arm3_study):
+    *_, runs = arm3_study
+    low20, low80 = runs[20][1].min_clearance, runs[80][1].min_clearance
+    assert bool(runs[80][1].clear.sum() >= 19)
+    ratio = low80 / low20
+    assert float((ratio - 1).abs().max()) <= 0.10, ratio
+
+
+def test_study_detours_are_smooth_and_short(arm3_study):
+    skill, model, start, goal, point, runs = arm3_study
+    free, res = runs[20]
+    task = skill.task(res.path.reshape(-1, 3)).reshape(len(start), 20, 2)
+    assert float(sharpest_turn(res.path).max()) <= 30.0
+    assert float(sharpest_turn(task).max()) <= 30.0
+    ratio = res.length / free.length
+    assert bool((ratio >= 1).all()) and float(ratio.median()) < 1.1
+    assert bool((res.smooth_iterations > 0).all())
+
+
+def test_constrained_waypoints_keep_the_joint_limits(arm3_study):
+    """Limits that cut into the detours: every constrained waypoint stays within them."""
+    skill, model, start, goal, point, runs = arm3_study
+    _, res = runs[20]
+    ends = torch.cat([start, goal])
+    lo = torch.minimum(ends.min(0).values, res.unconstrained.flatten(0, 1).min(0).values)
+    hi = torch.maximum(ends.max(0).values, res.unconstrained.flatten(0, 1).max(0).values)
+    bounded = copy.deepcopy(model).set_limits(lo - 1e-3, hi + 1e-3)
+    out = tm.geodesic(bounded, start, goal, num_points=20, obstacles=point)
+    # the same detours without limits leave that box
+    assert bool(((res.path < lo - 1e-3) | (res.path > hi + 1e-3)).any())
+    assert bool(((out.path >= lo - 1e-3) & (out.path <= hi + 1e-3)).all())
+    assert bool(out.at_limit.any())
+    assert int(out.clear.sum()) >= 15
+
+
+# ---------------------------------------------------------------------------- fk, all links
+def test_fk_all_links_a_link_across_a_sphere_is_not_clear_and_then_planned_clear():
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    start, goal = data.q[[3]], data.q[[57]]
+    free = tm.geodesic(model, start, goal, num_points=20)
+    chain = link_chain(skill, start)
+    pts = chain(free.path[0])                                   # (T, P, 2) base ... tip
+    # a disc on the middle link (link2 -> link3) of the middle pose, off the tip's path
+    centre = 0.5 * (pts[10, 1] + pts[10, 2])
+    tip_path = skill.task(free.path[0])
+    radius = 0.5 * float((tip_path - centre).norm(dim=-1).min())
+    sphere = Sphere(centre, min(radius, 0.05))
+    tip_clear, tip_low, _ = path_clearance(model, free.path, sphere, task=skill, link_points="tip")
+    all_clear, all_low, _ = path_clearance(model, free.path, sphere, task=skill)
+    assert bool(tip_clear) and float(tip_low) > 0.01            # the tip keeps its margin
+    assert not bool(all_clear) and float(all_low) < 0           # a link crosses the disc
+    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, task=skill)
+    assert bool(res.clear) and float(res.min_clearance) >= 0.01
+    again, low, _ = path_clearance(model, res.path, sphere, task=skill)
+    assert bool(again) and float(low) >= 0.01
+    # the capsules checked by dense poses: every link of 200 poses per segment keeps 0.01 − ε
+    tau = torch.linspace(0, 1, 201, dtype=torch.float64)
+    dense = (res.path[0, :-1, None] + tau[:, None] * (res.path[0, 1:] - res.path[0, :-1])[:, None])
+    p = chain(dense.reshape(-1, 3))
+    sd = sphere.segment_distance(p[None, :, :-1].flatten(1, 2), p[None, :, 1:].flatten(1, 2))[0]
+    assert float(sd.min()) >= 0.01 - 2e-3
+    task = skill.task(res.path[0])
+    assert float(sharpest_turn(res.path).max()) <= 30 and float(sharpest_turn(task[None]).max()) <= 30
+
+
+def test_points_mode_with_shapes_keeps_the_task_point_out_of_the_sphere():
+    """Sparse samples leave gaps a path could pass through in task space: clear means the task
+    point of the whole continuous path stays outside the sphere too."""
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    start, goal = data.q[[3, 8]], data.q[[57, 61]]
+    free = tm.geodesic(model, start, goal, num_points=20)
+    x = skill.task(free.path.reshape(-1, 3)).reshape(2, 20, 2)
+    sphere = Sphere(x[:, 10], torch.tensor([0.05, 0.05], dtype=torch.float64))
+    settings = ObstacleSettings(num_samples=6)
+    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere,
+                      obstacle_mode="points", task=skill, obstacle_settings=settings,
+                      clearance=0.01)
+    tau = torch.linspace(0, 1, 101, dtype=torch.float64)
+    dense = res.path[:, :-1, None] + tau[:, None] * (res.path[:, 1:] - res.path[:, :-1])[:, :, None]
+    sd = sphere.signed_distance(skill.task(dense.reshape(-1, 3)).reshape(2, -1, 2))
+    assert bool(res.clear.all())
+    assert bool((sd.amin(-1) >= -1e-4).all()) and bool((res.task_clearance >= -1e-4).all())

@@ -145,6 +145,7 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
         diag = h.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(torch.finfo(p.dtype).tiny)
         step = torch.linalg.solve(h + (lam[live] * diag)[:, None, None] * eye, -g[..., None])[..., 0]
         move = (bases @ step.reshape(len(live), t - 2, d, 1))[..., 0]   # (b, n, D)
+        move = torch.where(torch.isfinite(move), move, torch.zeros_like(move))
         seg = (p[:, 1:] - p[:, :-1]).norm(dim=-1).mean(-1)
         size = row_dot(move, move).sqrt().clamp_min(torch.finfo(p.dtype).tiny)
         move = move * (0.5 * seg[:, None] / size).clamp(max=1.0)[..., None]
@@ -154,6 +155,7 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
         cand = torch.cat([p[:, :1], inner + move, p[:, -1:]], 1)
         for _ in range(retraction_steps):
             fix = bounded_manifold_step(field, limits, cand, tangent_frames(field, cand[:, 1:-1]))
+            fix = torch.where(torch.isfinite(fix).all(-1, keepdim=True), fix, torch.zeros_like(fix))
             if limits is not None:
                 fix = limits.move(cand[:, 1:-1], fix)
             cand = torch.cat([cand[:, :1], cand[:, 1:-1] + fix, cand[:, -1:]], 1)

@@ -215,6 +215,13 @@ def _curvature_move(path: torch.Tensor) -> torch.Tensor:
     return 0.5 * (lap - lap.mean(1, keepdim=True))
 
 
+def finite_moves(move: torch.Tensor) -> torch.Tensor:
+    """(…, D) moves with the non-finite ones set to 0: the err_M step of a waypoint with
+    coordinates held on several joint limits can come out NaN (no normal direction left within
+    the face); that waypoint then skips the step instead of poisoning the path."""
+    return torch.where(torch.isfinite(move).all(-1, keepdim=True), move, torch.zeros_like(move))
+
+
 def _project(bases: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """U Uᵀ v: (…, D, d), (…, D) -> (…, D)."""
     return (bases @ (bases.transpose(-1, -2) @ v[..., None]))[..., 0]
@@ -309,7 +316,8 @@ def avoid(field: TangentField, path: torch.Tensor, term, ell: torch.Tensor,
         work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
         total = move
         for _ in range(settings.retraction_steps):
-            fix = bounded_manifold_step(field, limits, work, tangent_frames(field, work[:, 1:-1]))
+            fix = finite_moves(bounded_manifold_step(field, limits, work,
+                                                     tangent_frames(field, work[:, 1:-1])))
             if limits is not None:
                 fix = limits.move(work[:, 1:-1], fix)
             work = torch.cat([work[:, :1], work[:, 1:-1] + fix, work[:, -1:]], 1)

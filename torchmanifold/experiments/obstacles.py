@@ -29,6 +29,20 @@ time_s — seconds per query of one batched constrained call (mapping included) 
 ``unconstrained_time_s`` of the unconstrained call. For the points kind ``ik_rmse`` is the RMSE
 of 60 mapped obstacle points against the oracle's solutions of their task samples.
 
+Executable paths (issue 17), per row: ``blocked`` — the share of unconstrained paths that are not
+clear under the same check (continuous path; fk: every link); ``success_rate`` — the share of
+constrained paths clear by it (``res.clear``); ``min_clearance_ratio`` — the smallest (and
+``median_clearance_ratio`` the median) continuous clearance over the requested one;
+``turn_joint_max`` / ``turn_task_max`` — the sharpest turn (degrees) of any constrained path in
+joint and task space at T = 20 (``free_turn_*`` of the unconstrained ones); ``length_ratio`` —
+median constrained / unconstrained length; ``limit_violations`` — waypoints outside the model's
+joint limits; ``time_ratio`` — constrained / unconstrained planning time. Two more rows:
+``point`` (arm3_weighted, the issue's protocol: 20 training-state pairs, one obstacle point at
+the middle waypoint of each geodesic, the default clearance, T = 20 and T = 80:
+``clearance_T80_ratio``) and ``moving`` (a ball moving into the middle of the path during a
+rollout of the ManifoldController, fk mode with all links: ``min_clearance_ratio`` over the
+whole rollout, ``reached``).
+
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
@@ -37,6 +51,7 @@ constrained, the obstacle points in joint space and the spheres in task space).
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import asdict, dataclass
 
 import torch
@@ -136,6 +151,138 @@ def _sub(paths: torch.Tensor, stride: int) -> torch.Tensor:
     return paths[:, keep]
 
 
+def sharpest_turn(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, X) -> (B,) the largest angle between consecutive segments (degrees)."""
+    d = path[:, 1:] - path[:, :-1]
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (d[:, 1:].norm(dim=-1) * d[:, :-1].norm(dim=-1)
+                                            ).clamp_min(1e-300)
+    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0))).amax(-1)
+
+
+def _limit_violations(model, path: torch.Tensor) -> int:
+    if model.lower is None:
+        return 0
+    lo, hi = model.lower.to(path), model.upper.to(path)
+    return int(((path < lo - 1e-9) | (path > hi + 1e-9)).any(-1).sum())
+
+
+def executable(model, skill, free, res, kind, sphere, t_free, t_con) -> dict:
+    """The issue-17 measures of one batch of constrained paths (see the module docstring)."""
+    from ..planning.obstacles import path_clearance
+
+    b, t, dim = res.path.shape
+    mode = "points" if kind == "point" else kind
+    if kind == "point":
+        blocked = ~path_clearance(model, free.path, res.obstacle_points)[0]
+    else:
+        blocked = ~path_clearance(model, free.path, sphere, mode=mode, task=skill)[0]
+    task = skill.task(res.path.reshape(-1, dim)).reshape(b, t, -1)
+    free_task = skill.task(free.path.reshape(-1, dim)).reshape(b, t, -1)
+    ratio = res.min_clearance / res.clearance
+    ok = ~res.endpoint_inside
+    return {
+        "blocked": float(blocked.double().mean()),
+        "success_rate": float(res.clear.double().mean()),
+        "requested_clearance": float(res.clearance[0]),
+        "min_clearance_ratio": float(ratio.min()),
+        "median_clearance_ratio": float(ratio.median()),
+        "turn_joint_max": float(sharpest_turn(res.path).max()),
+        "turn_joint_median": float(sharpest_turn(res.path).median()),
+        "turn_task_max": float(sharpest_turn(task).max()),
+        "free_turn_joint_max": float(sharpest_turn(free.path).max()),
+        "free_turn_task_max": float(sharpest_turn(free_task).max()),
+        "length_ratio": float((res.length / free.length).median()),
+        "length_ratio_max": float((res.length / free.length).max()),
+        "limit_violations": _limit_violations(model, res.path),
+        "time_ratio": t_con / t_free,
+        # queries whose fixed start or goal lies within the clearance (fk: some link) cannot
+        # be cleared; the measures over the others:
+        "endpoint_inside": int(res.endpoint_inside.sum()),
+        "success_rate_free_ends": float(res.clear[ok].double().mean()) if bool(ok.any()) else math.nan,
+        "min_clearance_ratio_free_ends": float(ratio[ok].min()) if bool(ok.any()) else math.nan,
+        "turn_joint_max_free_ends": float(sharpest_turn(res.path[ok]).max()) if bool(ok.any()) else math.nan,
+        "turn_task_max_free_ends": float(sharpest_turn(task[ok]).max()) if bool(ok.any()) else math.nan,
+    }
+
+
+def point_study(log=print) -> dict:
+    """The issue's protocol on arm3_weighted (see the module docstring)."""
+    import torchmanifold as tm
+
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    g = torch.Generator().manual_seed(1)
+    i = torch.randint(0, 100, (80,), generator=g)
+    j = torch.randint(0, 100, (80,), generator=g)
+    free = tm.geodesic(model, data.q[i], data.q[j], num_points=T)
+    keep = ((free.length > 4 * model.mean_nearest_distance) & free.converged).nonzero()[:20, 0]
+    start, goal = data.q[i][keep], data.q[j][keep]
+    with Timer() as t0:
+        free = tm.geodesic(model, start, goal, num_points=T)
+    point = free.path[:, T // 2:T // 2 + 1]
+    with Timer() as t1:
+        res = tm.geodesic(model, start, goal, num_points=T, obstacles=point)
+    res80 = tm.geodesic(model, start, goal, num_points=80, obstacles=point)
+    g = torch.Generator().manual_seed(0)
+    rmse = waypoint_rmse(skill, res.path, g)[0]
+    free_rmse = waypoint_rmse(skill, free.path, g)[0]
+    row = {"skill": "arm3_weighted", "obstacle": "point", "queries": len(start)}
+    row |= executable(model, skill, free, res, "point", None, t0.seconds, t1.seconds)
+    row |= {"clearance_T80_ratio_max": float((res80.min_clearance / res.min_clearance - 1)
+                                             .abs().max() + 1),
+            "success_rate_T80": float(res80.clear.double().mean()),
+            "rmse": float(rmse.nanmean()), "unconstrained_rmse": float(free_rmse.nanmean()),
+            "time_s": t1.seconds / len(start), "unconstrained_time_s": t0.seconds / len(start),
+            "endpoints_fixed": bool(torch.equal(res.path[:, 0], start)
+                                    and torch.equal(res.path[:, -1], goal)),
+            "settings": {"T": T, "d": 2, "K": 10, "train_points": 100}}
+    log(f"arm3_weighted point: clear {row['success_rate']:.2f}, clearance ratio "
+        f"{row['min_clearance_ratio']:.3f}, turns {row['turn_joint_max']:.1f}/"
+        f"{row['turn_task_max']:.1f} deg, T80 ratio {row['clearance_T80_ratio_max']:.3f}")
+    return row
+
+
+def moving_study(log=print, dt: float = 0.004) -> dict:
+    """A ball moving into the path during a rollout (see the module docstring)."""
+    import torchmanifold as tm
+    from ..control import ManifoldController, rollout
+    from ..planning.obstacles import Sphere
+
+    skill = tm.load_skill("arm3_weighted")
+    data = skill.dataset(100, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
+    inner = (skill.task(data.q).norm(dim=1) < 0.85).nonzero().squeeze(1)
+    start, goal = data.q[inner[[1, 15]]], data.q[inner[[40, 45]]]
+    free = tm.geodesic(model, start, goal, num_points=T)
+    x = skill.task(free.path.reshape(-1, 3)).reshape(len(start), T, 2)
+    mid = x[:, T // 2]
+    d = x[:, T // 2 + 2] - x[:, T // 2 - 2]
+    n = torch.stack([-d[:, 1], d[:, 0]], 1)
+    n = n / n.norm(dim=1, keepdim=True)
+    n = torch.where(((n * mid).sum(-1) < 0)[:, None], -n, n)
+    far = mid + 0.35 * n
+
+    def obstacles(t):
+        a = min(max((t - 0.05) / 0.3, 0.0), 1.0)
+        return Sphere(far + a * (mid - far), 0.05)
+
+    ctl = ManifoldController(model, skill=skill, obstacles=obstacles,
+                             obstacle_options=dict(task=skill))
+    with Timer() as t1:
+        res = rollout(ctl, start, goal, dt=dt, settle=0.2)
+    row = {"skill": "arm3_weighted", "obstacle": "moving", "queries": len(start),
+           "success_rate": float(res.reached.double().mean()),
+           "requested_clearance": res.required_clearance,
+           "min_clearance_ratio": float(res.min_clearance.min() / res.required_clearance),
+           "replans_mean": float(ctl.obstacle_replans.double().mean()),
+           "final_error_max": float(res.final_error.max()), "time_s": t1.seconds / len(start),
+           "settings": {"dt": dt, "duration": ctl.settings.duration, "radius": 0.05}}
+    log(f"arm3_weighted moving: reached {row['success_rate']:.2f}, min clearance ratio "
+        f"{row['min_clearance_ratio']:.3f}, replans {row['replans_mean']:.1f}")
+    return row
+
+
 def run_skill(setup: Setup, log=print):
     import torchmanifold as tm
     from ..planning.obstacles import Sphere
@@ -166,7 +313,7 @@ def run_skill(setup: Setup, log=print):
         fixed = bool(torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal))
         row = {
             "skill": setup.name, "obstacle": kind, "queries": b,
-            "success_rate": float((sd > 0).all(-1).double().mean()),
+            "task_waypoint_success_rate": float((sd > 0).all(-1).double().mean()),
             "dense_success_rate": float((sd_dense > 0).all(-1).double().mean()),
             "clear_rate": float(res.clear.double().mean()),
             "min_clearance": float(sd.amin()),
@@ -190,6 +337,7 @@ def run_skill(setup: Setup, log=print):
             "settings": asdict(settings) | {"T": T, "d": setup.d, "K": setup.kernels,
                                             "train_points": setup.train_points},
         }
+        row |= executable(model, skill, free, res, kind, sphere, t0.seconds, t1.seconds)
         if kind == "points":
             pts = res.obstacle_points[res.obstacle_mask]
             xs = skill.task(pts)
@@ -207,9 +355,10 @@ def run_skill(setup: Setup, log=print):
     return rows, samples, model, sphere
 
 
-COLUMNS = ["skill", "obstacle", "queries", "success_rate", "dense_success_rate", "clear_rate",
-           "min_clearance", "length_overhead", "rmse", "unconstrained_rmse", "rmse_ratio",
-           "time_s", "unconstrained_time_s"]
+COLUMNS = ["skill", "obstacle", "queries", "blocked", "endpoint_inside", "success_rate",
+           "min_clearance_ratio", "turn_joint_max", "turn_task_max", "turn_joint_max_free_ends",
+           "turn_task_max_free_ends", "length_ratio", "limit_violations", "rmse",
+           "unconstrained_rmse", "time_s", "time_ratio"]
 
 
 def main(quick: bool = False, skills=None, out=None) -> list[dict]:
@@ -234,6 +383,8 @@ def main(quick: bool = False, skills=None, out=None) -> list[dict]:
         figures[f"{NAME}_{name}.png"] = obstacle_figure(
             model, res, task, free_task, shapes=[sphere], max_paths=5,
             title=f"{name}: constrained geodesics around spheres (points mode, Algorithm 2)")
+    rows.append(point_study())
+    rows.append(moving_study(dt=0.01 if quick else 0.004))
     report(NAME, rows, COLUMNS, out, figures)
     return rows
 

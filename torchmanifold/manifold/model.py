@@ -1,6 +1,7 @@
 """The learnt tangent-space model H_θ of a skill manifold (§III-A/C)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -11,11 +12,28 @@ from .._files import atomic_file
 from .field import tangent_of_features, theta_rows
 from .limits import check_limits
 from .pieces import PieceLayout, check_layout, piece_mask
-from .rbf import rbf_features
+from .rbf import RBFFeatures
 
-FORMAT_VERSION = 2
-#: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded)
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: versions :meth:`TangentSpaceModel.from_checkpoint` reads (1: before joint limits, unbounded;
+#: 2: the RBF buffers as ``centres``/``sigma`` before the :class:`RBFFeatures` layer)
+READABLE_VERSIONS = (1, 2, 3)
+#: state-dict keys of the RBF buffers before the RBF layer (format 2 and older), and now
+LEGACY_RBF_KEYS = {"centres": "rbf.centres", "sigma": "rbf.sigma"}
+
+
+def _mean_nearest(x: torch.Tensor, fallback: float) -> float:
+    """(N, D) states -> their mean distance to the nearest other (distinct) state; chunked so
+    that N² distances are never held at once; ``fallback`` for fewer than two distinct states."""
+    x = x.detach().to(torch.float64)
+    best = []
+    for i in range(0, len(x), 1024):
+        dist = torch.cdist(x[i:i + 1024], x, compute_mode="donot_use_mm_for_euclid_dist")
+        dist = torch.where(dist > 0, dist, torch.full_like(dist, math.inf))
+        best.append(dist.amin(1))
+    best = torch.cat(best) if best else x.new_zeros(0)
+    best = best[torch.isfinite(best)]
+    return float(best.mean()) if len(best) else float(fallback)
 
 
 class CheckpointError(ValueError):
@@ -26,8 +44,9 @@ class TangentSpaceModel(nn.Module):
     """H_θ(x) = [Θ¹f(x) … Θᴰf(x)]ᵀ ∈ R^{D×d}: a linear model on K RBF features.
 
     Row k of H_θ(x) is Θ^k f(x) with Θ^k a (d, K) matrix; the columns of H_θ(x) span the tangent
-    space at x. Only Θ is a parameter; the RBF centres, the bandwidth, the training states and the
-    joint limits are buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ
+    space at x. The features f are the RBF layer ``self.rbf`` (:class:`RBFFeatures`). Only Θ is
+    a parameter; the RBF centres, the bandwidth, the training states and the joint limits are
+    buffers, so ``.to(device, dtype)`` moves everything and gradients flow to Θ
     and to the input. ``d``, ℓ, ``meta`` and the limits travel in the ``state_dict`` as its extra
     state, so ``load_state_dict`` into a fresh model of the same shapes restores a model that
     plans.
@@ -45,12 +64,15 @@ class TangentSpaceModel(nn.Module):
             planners keep every state within them. None: unbounded.
         kernel_piece, piece_sides: optional (K,) piece of each kernel and (F, D) limit pattern
             of each face: a piecewise field (:mod:`.pieces`; needs the limits). None: one piece.
+        nearest_distance: the training states' mean nearest-neighbour distance in state space
+            (the default obstacle clearance of :func:`torchmanifold.geodesic`); None/NaN: computed
+            from ``anchors`` when first needed (:attr:`mean_nearest_distance`).
     """
 
     def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,
                  theta: torch.Tensor | None = None, mean_edge_length: float = float("nan"),
                  meta: dict | None = None, lower=None, upper=None, kernel_piece=None,
-                 piece_sides=None):
+                 piece_sides=None, nearest_distance: float | None = None):
         super().__init__()
         centres = check_matrix("centres", centres)
         num_kernels, dim = centres.shape
@@ -67,8 +89,7 @@ class TangentSpaceModel(nn.Module):
             raise ValueError(f"theta: expected shape (D, d, K) = {(dim, d, num_kernels)}, "
                              f"got {tuple(theta.shape)}")
         self.theta = nn.Parameter(theta.detach().clone().to(centres))
-        self.register_buffer("centres", centres.detach().clone())
-        self.register_buffer("sigma", sigma.detach().clone())
+        self.rbf = RBFFeatures(centres, sigma)
         self.register_buffer("anchors", anchors.detach().clone())
         lower, upper = check_limits(lower, upper, dim, dtype=centres.dtype, device=centres.device)
         # not persistent: they travel in the extra state, so that a bounded and an unbounded
@@ -84,8 +105,22 @@ class TangentSpaceModel(nn.Module):
         #: forward's NaN/Inf check of x: None checks where it costs no host sync (not on
         #: CUDA, where it would stall every call), True always, False never
         self.validate_finite: bool | None = None
+        self._nearest = float("nan") if nearest_distance is None else float(nearest_distance)
 
     # ------------------------------------------------------------------ state
+    @property
+    def mean_nearest_distance(self) -> float:
+        """The training states' mean nearest-neighbour distance in state space (the anchors',
+        duplicates skipped): the default obstacle clearance of the points mode.
+
+        Stored with the model (extra state and checkpoint); a model saved before it was stored
+        computes it from its anchors on first use — the same number, since the anchors are the
+        training states. A model with a single anchor falls back to ℓ (``mean_edge_length``).
+        """
+        if not math.isfinite(self._nearest):
+            self._nearest = _mean_nearest(self.anchors, self.mean_edge_length)
+        return self._nearest
+
     @property
     def bounded(self) -> bool:
         """Whether the model has joint limits."""
@@ -126,6 +161,7 @@ class TangentSpaceModel(nn.Module):
         """d, ℓ, meta, the limits and the piece layout, saved in the ``state_dict`` beside the
         tensors."""
         return {"d": self.d, "mean_edge_length": self.mean_edge_length, "meta": self.meta,
+                "nearest_distance": self.mean_nearest_distance,
                 "lower": None if self.lower is None else self.lower.detach().cpu(),
                 "upper": None if self.upper is None else self.upper.detach().cpu(),
                 **self._piece_state()}
@@ -147,11 +183,30 @@ class TangentSpaceModel(nn.Module):
         self.d = int(state["d"])
         self.mean_edge_length = float(state.get("mean_edge_length", float("nan")))
         self.meta = dict(state.get("meta") or {})
+        # older state dicts lack it: recomputed from the anchors when first needed
+        self._nearest = float(state.get("nearest_distance", float("nan")))
         self.set_pieces(None, None)
         self.set_limits(state.get("lower"), state.get("upper"))
         self.set_pieces(state.get("kernel_piece"), state.get("piece_sides"))
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # state dicts from before the RBF layer (format 2) name its buffers centres / sigma
+        for old, new in LEGACY_RBF_KEYS.items():
+            if prefix + old in state_dict and prefix + new not in state_dict:
+                state_dict[prefix + new] = state_dict.pop(prefix + old)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     # ------------------------------------------------------------------ sizes
+    @property
+    def centres(self) -> torch.Tensor:
+        """(K, D) RBF centres μ (the RBF layer's buffer)."""
+        return self.rbf.centres
+
+    @property
+    def sigma(self) -> torch.Tensor:
+        """() RBF bandwidth σ, or (K,) one per kernel (the RBF layer's buffer)."""
+        return self.rbf.sigma
+
     @property
     def dim(self) -> int:
         """D, the state dimension."""
@@ -176,7 +231,7 @@ class TangentSpaceModel(nn.Module):
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """RBF features, masked to x's piece in a piecewise model. x: (B, D) -> (B, K);
         unchecked, for solvers."""
-        f = rbf_features(x, self.centres.to(x), self.sigma.to(x))
+        f = self.rbf(x)
         if self.kernel_piece is not None:
             f = f * piece_mask(x, self.layout, self.lower.to(x), self.upper.to(x))
         return f
@@ -230,6 +285,7 @@ class TangentSpaceModel(nn.Module):
             "dim": self.dim,
             "num_kernels": self.num_kernels,
             "mean_edge_length": self.mean_edge_length,
+            "nearest_distance": self.mean_nearest_distance,
             "meta": self.meta,
             "lower": None if self.lower is None else self.lower.detach().cpu(),
             "upper": None if self.upper is None else self.upper.detach().cpu(),
@@ -255,12 +311,16 @@ class TangentSpaceModel(nn.Module):
             raise CheckpointError(f"checkpoint: format version {version!r} is not supported "
                                   f"(this torchmanifold reads versions {READABLE_VERSIONS})")
         try:
-            sd = ckpt["state_dict"]
-            model = cls(sd["centres"], sd["sigma"], int(ckpt["d"]), sd["anchors"],
+            sd = dict(ckpt["state_dict"])
+            for old, new in LEGACY_RBF_KEYS.items():    # format 2 and older
+                if old in sd and new not in sd:
+                    sd[new] = sd.pop(old)
+            model = cls(sd["rbf.centres"], sd["rbf.sigma"], int(ckpt["d"]), sd["anchors"],
                         theta=sd["theta"], mean_edge_length=ckpt["mean_edge_length"],
                         meta=ckpt.get("meta"), lower=ckpt.get("lower"),
                         upper=ckpt.get("upper"), kernel_piece=ckpt.get("kernel_piece"),
-                        piece_sides=ckpt.get("piece_sides"))
+                        piece_sides=ckpt.get("piece_sides"),
+                        nearest_distance=ckpt.get("nearest_distance"))
         except (KeyError, TypeError) as exc:
             raise CheckpointError(f"checkpoint: missing or malformed entry ({exc})") from None
         except ValueError as exc:

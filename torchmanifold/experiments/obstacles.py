@@ -101,38 +101,118 @@ def _room(setup: Setup, centre: torch.Tensor, radius: torch.Tensor) -> torch.Ten
     return ((centre - grown[:, None] >= lo) & (centre + grown[:, None] <= hi)).all(-1)
 
 
-def blocked_queries(skill, model, setup: Setup, n: int, g: torch.Generator):
-    """n queries whose unconstrained geodesics run through a sphere built on them.
+def endpoint_distance(skill, q: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """(S, D) states, (S, m) centres -> (S,) the smallest task distance from the centre to the
+    robot at q: to every link segment (base to tip, :func:`~torchmanifold.planning.links.link_chain`)
+    where the skill's task point is its robot's tip, else to the task point."""
+    from ..planning.links import link_chain
+
+    chain = link_chain(skill, q)
+    if chain is None:
+        return (skill.task(q) - centre).norm(dim=-1)
+    with torch.no_grad():
+        pts = chain(q)                                                   # (S, P, m)
+    a, b = pts[:, :-1], pts[:, 1:]
+    ab = b - a
+    t = (((centre[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-300)).clamp(0, 1)
+    near = a + t[..., None] * ab
+    return ((centre[:, None] - near).norm(dim=-1) - chain.radius.to(pts)).amin(-1)
+
+
+def place_sphere(setup: Setup, skill, start, goal, task, margin: float):
+    """The sphere of one batch of candidate queries, and why a candidate is skipped.
+
+    The centre is the task point of the path's middle (the mean of waypoints T/2 − 1 and T/2);
+    the radius 0.4 × the smaller task distance of the centre to the start's and the goal's task
+    points, capped at r_max and at (the smallest distance of the centre to any link of the robot
+    at the start or the goal) − 2 × margin, so that both endpoints are outside the clearance with
+    every link (a sphere that holds an endpoint within the clearance is not a planning query: the
+    fixed endpoint cannot be moved out of it).
+
+    Args:
+        start, goal: (S, D); task: (S, T, m) the unconstrained paths' task points; margin: the
+            fk clearance (task units).
 
     Returns:
-        dict: start, goal (n, D); sphere centre (n, m), radius (n,); the unconstrained result;
-        candidates tried.
+        (centre (S, m), radius (S,), endpoint (S,) bool: skipped because the endpoints leave
+        less than r_min, room (S,) bool: the grown sphere stays in the data's region).
+    """
+    t = task.shape[1]
+    centre = 0.5 * (task[:, t // 2 - 1] + task[:, t // 2])
+    ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
+    links = torch.minimum(endpoint_distance(skill, start, centre),
+                          endpoint_distance(skill, goal, centre))
+    radius = (0.4 * ends).clamp_max(setup.r_max)
+    fits = radius >= setup.r_min
+    radius = torch.minimum(radius, links - 2.0 * margin)
+    endpoint = fits & (radius < setup.r_min)
+    return centre, radius, endpoint, _room(setup, centre, radius.clamp_min(0.0))
+
+
+def points_endpoint_inside(model, skill, start, goal, sphere, settings) -> torch.Tensor:
+    """(B,) bool: points mode would flag ``endpoint_inside`` — a state-space obstacle point
+    (the sphere's samples mapped onto the manifold, exactly as ``tm.geodesic`` maps them for
+    this batch) within the clearance r of the start or the goal."""
+    from ..planning.obstacles import prepare
+
+    problem = prepare(model, sphere, start, mode="points", task=skill, settings=settings)
+    pts, mask, r = problem.points, problem.mask, problem.clearance
+    ends = torch.stack([start, goal], 1)                                 # (B, 2, D)
+    dist = torch.cdist(ends, pts).masked_fill(~mask[:, None], math.inf)  # (B, 2, M)
+    return dist.amin((1, 2)) < r
+
+
+def blocked_queries(skill, model, setup: Setup, n: int, g: torch.Generator, settings=None):
+    """n queries whose unconstrained geodesics run through a sphere built on them
+    (:func:`place_sphere`), neither endpoint within the clearance of it: in fk mode no link
+    within the margin, in points mode no mapped obstacle point within r
+    (:func:`points_endpoint_inside`, checked on the final batch since the samples depend on it).
+
+    Returns:
+        dict: start, goal (n, D); sphere centre (n, m), radius (n,); candidates tried;
+        skipped_endpoint — candidates skipped because an endpoint (some link) would be within the
+        margin of any sphere of at least r_min; skipped_points — because a mapped obstacle point
+        lies within r of an endpoint; skipped_other — too short, no room for a detour, or not
+        converged.
     """
     import torchmanifold as tm
+    from ..planning.obstacles import Sphere
 
     from .geodesic_accuracy import query_states
 
-    starts, tried = [], 0
-    have = 0
-    for _ in range(6):
-        want = max(8, 2 * (n - have))
-        s, e, _, _ = query_states(skill, "interpolation", want, g)
+    settings = settings or obstacle_settings()
+    parts, tried, skipped_endpoint, have = [], 0, 0, 0
+
+    def draw(need):
+        nonlocal tried, skipped_endpoint, have
+        s, e, _, _ = query_states(skill, "interpolation", max(8, 2 * need), g)
         tried += len(s)
         res = tm.geodesic(model, s, e, num_points=T)
         task = skill.task(res.path.reshape(-1, s.shape[1])).reshape(len(s), T, -1)
-        centre = 0.5 * (task[:, T // 2 - 1] + task[:, T // 2])
-        ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
-        radius = (0.4 * ends).clamp_max(setup.r_max)
-        keep = (radius >= setup.r_min) & _room(setup, centre, radius) & res.converged
-        starts.append((s[keep], e[keep], centre[keep], radius[keep]))
+        centre, radius, endpoint, room = place_sphere(setup, skill, s, e, task, settings.margin)
+        keep = (radius >= setup.r_min) & room & res.converged
+        skipped_endpoint += int((endpoint & res.converged).sum())
+        parts.append((s[keep], e[keep], centre[keep], radius[keep]))
         have += int(keep.sum())
-        if have >= n:
-            break
-    s, e, c, r = (torch.cat(parts)[:n] for parts in zip(*starts))
-    if len(s) < n:
-        raise RuntimeError(f"{skill.name}: only {len(s)} of {tried} candidate queries are "
-                           f"blocked with room for a detour; {n} needed")
-    return dict(start=s, goal=e, centre=c, radius=r, tried=tried)
+
+    skipped_points = 0
+    for _ in range(12):
+        if have < n:
+            draw(n - have)
+            continue
+        pool = [torch.cat(x) for x in zip(*parts)]
+        s, e, c, r = (x[:n] for x in pool)
+        bad = points_endpoint_inside(model, skill, s, e, Sphere(c, r), settings)
+        if not bool(bad.any()):
+            return dict(start=s, goal=e, centre=c, radius=r, tried=tried,
+                        skipped_endpoint=skipped_endpoint, skipped_points=skipped_points,
+                        skipped_other=tried - have - skipped_endpoint)
+        drop = torch.cat([bad, torch.zeros(len(pool[0]) - n, dtype=torch.bool)])
+        skipped_points += int(bad.sum())
+        parts = [tuple(x[~drop] for x in pool)]
+        have -= int(bad.sum())
+    raise RuntimeError(f"{skill.name}: only {have} of {tried} candidate queries are blocked "
+                       f"with room for a detour and endpoints outside the clearance; {n} needed")
 
 
 def _dense(path: torch.Tensor, per_segment: int = 4) -> torch.Tensor:
@@ -291,7 +371,8 @@ def run_skill(setup: Setup, log=print):
     data = skill.dataset(setup.train_points, seed=0, progress=False)
     model = tm.fit_manifold(data, d=setup.d, num_kernels=setup.kernels, seed=0)
     g = torch.Generator().manual_seed(7)
-    q = blocked_queries(skill, model, setup, setup.queries, g)
+    settings = obstacle_settings()
+    q = blocked_queries(skill, model, setup, setup.queries, g, settings)
     start, goal = q["start"], q["goal"]
     sphere = Sphere(q["centre"], q["radius"])
     b, dim = start.shape
@@ -299,7 +380,6 @@ def run_skill(setup: Setup, log=print):
     with Timer() as t0:
         free = tm.geodesic(model, start, goal, num_points=T)
     free_rmse = waypoint_rmse(skill, _sub(free.path, setup.rmse_stride), g)[0]
-    settings = obstacle_settings()
     rows, samples = [], {}
     for kind in KINDS:
         with Timer() as t1:
@@ -331,6 +411,8 @@ def run_skill(setup: Setup, log=print):
                 skill.task(free.path.reshape(-1, dim)).reshape(b, T, -1))[:, 1:-1] <= 0)
                 .any(-1).double().mean()),
             "endpoints_fixed": fixed, "candidates": q["tried"],
+            "skipped_endpoint": q["skipped_endpoint"],
+            "skipped_points": q["skipped_points"], "skipped_other": q["skipped_other"],
             "radius_mean": float(q["radius"].mean()),
             "rmse_waypoints": "every interior" if setup.rmse_stride == 1 else
                               f"every {setup.rmse_stride}rd interior",

@@ -8,11 +8,18 @@ Protocol, per skill (arm3_weighted: 100 training targets, d = 2, K = 10; kuka_tr
    planned between them;
 2. the obstacle: a sphere (a disc for arm3's 2-D task) centred on the task point of the path's
    midpoint (the mean of waypoints 10 and 11), radius 0.4 × the smaller task distance from the
-   centre to the start's and the goal's task points, capped at r_max (0.1 m arm3, 0.06 m kuka);
-   a candidate is kept when that radius is at least r_min (0.04 / 0.03 m) and the sphere grown
-   by 2 r stays inside the region the training data covers (so a detour exists on the learnt
-   manifold): arm3 within reach 0.97, kuka inside the workspace box grown by 0.05 m. The first
-   50 kept candidates are the queries — each unconstrained path runs through its sphere;
+   centre to the start's and the goal's task points, capped at r_max (0.1 m arm3, 0.06 m kuka)
+   and at the smallest distance of the centre to any link of the robot at the start or the
+   goal less twice the fk margin (:func:`place_sphere`) — a sphere that holds a fixed endpoint
+   within the clearance is not a planning query, the robot cannot avoid it; a candidate is kept
+   when that radius is at least r_min (0.04 / 0.03 m), the sphere grown by 2 r stays inside
+   the region the training data covers (so a detour exists on the learnt manifold: arm3 within
+   reach 0.97, kuka inside the workspace box grown by 0.05 m) and no obstacle point mapped from
+   it (points mode) lies within r of the start or the goal. The first 50 kept candidates are
+   the queries — each unconstrained path runs through its sphere; ``skipped_endpoint`` /
+   ``skipped_points`` count the candidates skipped because an endpoint's links / a mapped
+   obstacle point left no sphere of r_min outside the clearance, ``skipped_other`` those too
+   short, without room or not converged;
 3. both kinds of obstacle: ``points`` (the sphere's solid sampled, 200 samples, and mapped onto
    the manifold by :func:`~torchmanifold.planning.obstacles.manifold_ik`; Algorithm 2) and ``fk``
    (the tip's signed distance through forward kinematics), with the same settings otherwise.
@@ -46,7 +53,8 @@ whole rollout, ``reached``).
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
-constrained, the obstacle points in joint space and the spheres in task space).
+constrained, start and goal marked; the obstacle points in joint space; in task space the
+spheres drawn as spheres on 3-D axes for kuka_tray, as discs for arm3's planar task).
 """
 from __future__ import annotations
 
@@ -437,10 +445,10 @@ def run_skill(setup: Setup, log=print):
     return rows, samples, model, sphere
 
 
-COLUMNS = ["skill", "obstacle", "queries", "blocked", "endpoint_inside", "success_rate",
-           "min_clearance_ratio", "turn_joint_max", "turn_task_max", "turn_joint_max_free_ends",
-           "turn_task_max_free_ends", "length_ratio", "limit_violations", "rmse",
-           "unconstrained_rmse", "time_s", "time_ratio"]
+COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points", "blocked",
+           "endpoint_inside", "success_rate", "min_clearance_ratio", "turn_joint_max",
+           "turn_task_max", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
+           "limit_violations", "rmse", "unconstrained_rmse", "time_s", "time_ratio"]
 
 
 def main(quick: bool = False, skills=None, out=None) -> list[dict]:

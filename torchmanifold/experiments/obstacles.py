@@ -52,6 +52,21 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
+Measured with ``--quick`` (8 sphere queries per skill; 2 shared cores, 1 thread; times vary 2×
+between runs on that machine); clear = blocked → clear under the continuous all-link check,
+ratio = min clearance / requested, turns = sharpest turn joint / task (unconstrained):
+
+    row                   blocked→clear  ratio  turns (deg)              length  limits  time
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.0×
+    arm3_weighted points   8/8  →  8/8   1.039  13.6 / 20.2 ( 6.2/10.0)   1.09    0       54×
+    arm3_weighted fk       8/8  →  8/8   1.025  10.3 / 12.5 ( 6.2/10.0)   1.05    0       87×
+    kuka_tray points       8/8  →  8/8   1.035  12.9 / 15.0 ( 2.2/ 3.4)   1.10    0       158×
+    kuka_tray fk           8/8  →  8/8   1.028  10.5 / 10.1 ( 2.2/ 3.4)   1.04    0       73×
+    arm3_weighted moving   2/2 reached   1.55 over the rollout (dt = 0.01 s)
+
+Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
+(mapped points) of 32 drawn, kuka 1 of 28.
+
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
 constrained, start and goal marked; the obstacle points in joint space; in task space the
 spheres drawn as spheres on 3-D axes for kuka_tray, as discs for arm3's planar task).

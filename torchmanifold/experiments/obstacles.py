@@ -67,6 +67,21 @@ ratio = min clearance / requested, turns = sharpest turn joint / task (unconstra
 Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
 (mapped points) of 32 drawn, kuka 1 of 28.
 
+The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
+210; moving at dt = 0.004 s):
+
+    row                   blocked→clear  ratio  turns (deg)              length  limits  time
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       6.5×
+    arm3_weighted points  50/50 → 50/50  1.033  18.4 / 18.3 ( 9.2/15.9)   1.13    0       475×
+    arm3_weighted fk      50/50 → 42/50  −9.7   151 / 177   ( 9.2/15.9)   1.07    0       359×
+    kuka_tray points      50/50 → 50/50  1.034  15.9 / 37.2 ( 8.9/57.3)   1.19    0       396×
+    kuka_tray fk          50/50 → 50/50  1.016  14.2 / 62.2 ( 8.9/57.3)   1.08    0       204×
+    arm3_weighted moving  2/2 reached    1.56 over the rollout
+
+arm3 fk: 8 detours keep a link through the disc though a free path exists on the learnt
+manifold (a planner failure; the 42 clear ones turn ≤ 20.4° in joint space); KUKA's task-space
+turns come with its unconstrained geodesics (57° at worst).
+
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
 constrained, start and goal marked; the obstacle points in joint space; in task space the
 spheres drawn as spheres on 3-D axes for kuka_tray, as discs for arm3's planar task).

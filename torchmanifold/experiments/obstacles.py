@@ -8,11 +8,18 @@ Protocol, per skill (arm3_weighted: 100 training targets, d = 2, K = 10; kuka_tr
    planned between them;
 2. the obstacle: a sphere (a disc for arm3's 2-D task) centred on the task point of the path's
    midpoint (the mean of waypoints 10 and 11), radius 0.4 × the smaller task distance from the
-   centre to the start's and the goal's task points, capped at r_max (0.1 m arm3, 0.06 m kuka);
-   a candidate is kept when that radius is at least r_min (0.04 / 0.03 m) and the sphere grown
-   by 2 r stays inside the region the training data covers (so a detour exists on the learnt
-   manifold): arm3 within reach 0.97, kuka inside the workspace box grown by 0.05 m. The first
-   50 kept candidates are the queries — each unconstrained path runs through its sphere;
+   centre to the start's and the goal's task points, capped at r_max (0.1 m arm3, 0.06 m kuka)
+   and at the smallest distance of the centre to any link of the robot at the start or the
+   goal less twice the fk margin (:func:`place_sphere`) — a sphere that holds a fixed endpoint
+   within the clearance is not a planning query, the robot cannot avoid it; a candidate is kept
+   when that radius is at least r_min (0.04 / 0.03 m), the sphere grown by 2 r stays inside
+   the region the training data covers (so a detour exists on the learnt manifold: arm3 within
+   reach 0.97, kuka inside the workspace box grown by 0.05 m) and no obstacle point mapped from
+   it (points mode) lies within r of the start or the goal. The first 50 kept candidates are
+   the queries — each unconstrained path runs through its sphere; ``skipped_endpoint`` /
+   ``skipped_points`` count the candidates skipped because an endpoint's links / a mapped
+   obstacle point left no sphere of r_min outside the clearance, ``skipped_other`` those too
+   short, without room or not converged;
 3. both kinds of obstacle: ``points`` (the sphere's solid sampled, 200 samples, and mapped onto
    the manifold by :func:`~torchmanifold.planning.obstacles.manifold_ik`; Algorithm 2) and ``fk``
    (the tip's signed distance through forward kinematics), with the same settings otherwise.
@@ -45,8 +52,39 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
+Measured with ``--quick`` (8 sphere queries per skill; 2 shared cores, 1 thread; times vary 2×
+between runs on that machine); clear = blocked → clear under the continuous all-link check,
+ratio = min clearance / requested, turns = sharpest turn joint / task (unconstrained):
+
+    row                   blocked→clear  ratio  turns (deg)              length  limits  time
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.0×
+    arm3_weighted points   8/8  →  8/8   1.039  13.6 / 20.2 ( 6.2/10.0)   1.09    0       54×
+    arm3_weighted fk       8/8  →  8/8   1.025  10.3 / 12.5 ( 6.2/10.0)   1.05    0       87×
+    kuka_tray points       8/8  →  8/8   1.035  12.9 / 15.0 ( 2.2/ 3.4)   1.10    0       158×
+    kuka_tray fk           8/8  →  8/8   1.028  10.5 / 10.1 ( 2.2/ 3.4)   1.04    0       73×
+    arm3_weighted moving   2/2 reached   1.55 over the rollout (dt = 0.01 s)
+
+Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
+(mapped points) of 32 drawn, kuka 1 of 28.
+
+The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
+210; moving at dt = 0.004 s):
+
+    row                   blocked→clear  ratio  turns (deg)              length  limits  time
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       6.5×
+    arm3_weighted points  50/50 → 50/50  1.033  18.4 / 18.3 ( 9.2/15.9)   1.13    0       475×
+    arm3_weighted fk      50/50 → 42/50  −9.7   151 / 177   ( 9.2/15.9)   1.07    0       359×
+    kuka_tray points      50/50 → 50/50  1.034  15.9 / 37.2 ( 8.9/57.3)   1.19    0       396×
+    kuka_tray fk          50/50 → 50/50  1.016  14.2 / 62.2 ( 8.9/57.3)   1.08    0       204×
+    arm3_weighted moving  2/2 reached    1.56 over the rollout
+
+arm3 fk: 8 detours keep a link through the disc though a free path exists on the learnt
+manifold (a planner failure; the 42 clear ones turn ≤ 20.4° in joint space); KUKA's task-space
+turns come with its unconstrained geodesics (57° at worst).
+
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
-constrained, the obstacle points in joint space and the spheres in task space).
+constrained, start and goal marked; the obstacle points in joint space; in task space the
+spheres drawn as spheres on 3-D axes for kuka_tray, as discs for arm3's planar task).
 """
 from __future__ import annotations
 
@@ -101,38 +139,118 @@ def _room(setup: Setup, centre: torch.Tensor, radius: torch.Tensor) -> torch.Ten
     return ((centre - grown[:, None] >= lo) & (centre + grown[:, None] <= hi)).all(-1)
 
 
-def blocked_queries(skill, model, setup: Setup, n: int, g: torch.Generator):
-    """n queries whose unconstrained geodesics run through a sphere built on them.
+def endpoint_distance(skill, q: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """(S, D) states, (S, m) centres -> (S,) the smallest task distance from the centre to the
+    robot at q: to every link segment (base to tip, :func:`~torchmanifold.planning.links.link_chain`)
+    where the skill's task point is its robot's tip, else to the task point."""
+    from ..planning.links import link_chain
+
+    chain = link_chain(skill, q)
+    if chain is None:
+        return (skill.task(q) - centre).norm(dim=-1)
+    with torch.no_grad():
+        pts = chain(q)                                                   # (S, P, m)
+    a, b = pts[:, :-1], pts[:, 1:]
+    ab = b - a
+    t = (((centre[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-300)).clamp(0, 1)
+    near = a + t[..., None] * ab
+    return ((centre[:, None] - near).norm(dim=-1) - chain.radius.to(pts)).amin(-1)
+
+
+def place_sphere(setup: Setup, skill, start, goal, task, margin: float):
+    """The sphere of one batch of candidate queries, and why a candidate is skipped.
+
+    The centre is the task point of the path's middle (the mean of waypoints T/2 − 1 and T/2);
+    the radius 0.4 × the smaller task distance of the centre to the start's and the goal's task
+    points, capped at r_max and at (the smallest distance of the centre to any link of the robot
+    at the start or the goal) − 2 × margin, so that both endpoints are outside the clearance with
+    every link (a sphere that holds an endpoint within the clearance is not a planning query: the
+    fixed endpoint cannot be moved out of it).
+
+    Args:
+        start, goal: (S, D); task: (S, T, m) the unconstrained paths' task points; margin: the
+            fk clearance (task units).
 
     Returns:
-        dict: start, goal (n, D); sphere centre (n, m), radius (n,); the unconstrained result;
-        candidates tried.
+        (centre (S, m), radius (S,), endpoint (S,) bool: skipped because the endpoints leave
+        less than r_min, room (S,) bool: the grown sphere stays in the data's region).
+    """
+    t = task.shape[1]
+    centre = 0.5 * (task[:, t // 2 - 1] + task[:, t // 2])
+    ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
+    links = torch.minimum(endpoint_distance(skill, start, centre),
+                          endpoint_distance(skill, goal, centre))
+    radius = (0.4 * ends).clamp_max(setup.r_max)
+    fits = radius >= setup.r_min
+    radius = torch.minimum(radius, links - 2.0 * margin)
+    endpoint = fits & (radius < setup.r_min)
+    return centre, radius, endpoint, _room(setup, centre, radius.clamp_min(0.0))
+
+
+def points_endpoint_inside(model, skill, start, goal, sphere, settings) -> torch.Tensor:
+    """(B,) bool: points mode would flag ``endpoint_inside`` — a state-space obstacle point
+    (the sphere's samples mapped onto the manifold, exactly as ``tm.geodesic`` maps them for
+    this batch) within the clearance r of the start or the goal."""
+    from ..planning.obstacles import prepare
+
+    problem = prepare(model, sphere, start, mode="points", task=skill, settings=settings)
+    pts, mask, r = problem.points, problem.mask, problem.clearance
+    ends = torch.stack([start, goal], 1)                                 # (B, 2, D)
+    dist = torch.cdist(ends, pts).masked_fill(~mask[:, None], math.inf)  # (B, 2, M)
+    return dist.amin((1, 2)) < r
+
+
+def blocked_queries(skill, model, setup: Setup, n: int, g: torch.Generator, settings=None):
+    """n queries whose unconstrained geodesics run through a sphere built on them
+    (:func:`place_sphere`), neither endpoint within the clearance of it: in fk mode no link
+    within the margin, in points mode no mapped obstacle point within r
+    (:func:`points_endpoint_inside`, checked on the final batch since the samples depend on it).
+
+    Returns:
+        dict: start, goal (n, D); sphere centre (n, m), radius (n,); candidates tried;
+        skipped_endpoint — candidates skipped because an endpoint (some link) would be within the
+        margin of any sphere of at least r_min; skipped_points — because a mapped obstacle point
+        lies within r of an endpoint; skipped_other — too short, no room for a detour, or not
+        converged.
     """
     import torchmanifold as tm
+    from ..planning.obstacles import Sphere
 
     from .geodesic_accuracy import query_states
 
-    starts, tried = [], 0
-    have = 0
-    for _ in range(6):
-        want = max(8, 2 * (n - have))
-        s, e, _, _ = query_states(skill, "interpolation", want, g)
+    settings = settings or obstacle_settings()
+    parts, tried, skipped_endpoint, have = [], 0, 0, 0
+
+    def draw(need):
+        nonlocal tried, skipped_endpoint, have
+        s, e, _, _ = query_states(skill, "interpolation", max(8, 2 * need), g)
         tried += len(s)
         res = tm.geodesic(model, s, e, num_points=T)
         task = skill.task(res.path.reshape(-1, s.shape[1])).reshape(len(s), T, -1)
-        centre = 0.5 * (task[:, T // 2 - 1] + task[:, T // 2])
-        ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
-        radius = (0.4 * ends).clamp_max(setup.r_max)
-        keep = (radius >= setup.r_min) & _room(setup, centre, radius) & res.converged
-        starts.append((s[keep], e[keep], centre[keep], radius[keep]))
+        centre, radius, endpoint, room = place_sphere(setup, skill, s, e, task, settings.margin)
+        keep = (radius >= setup.r_min) & room & res.converged
+        skipped_endpoint += int((endpoint & res.converged).sum())
+        parts.append((s[keep], e[keep], centre[keep], radius[keep]))
         have += int(keep.sum())
-        if have >= n:
-            break
-    s, e, c, r = (torch.cat(parts)[:n] for parts in zip(*starts))
-    if len(s) < n:
-        raise RuntimeError(f"{skill.name}: only {len(s)} of {tried} candidate queries are "
-                           f"blocked with room for a detour; {n} needed")
-    return dict(start=s, goal=e, centre=c, radius=r, tried=tried)
+
+    skipped_points = 0
+    for _ in range(12):
+        if have < n:
+            draw(n - have)
+            continue
+        pool = [torch.cat(x) for x in zip(*parts)]
+        s, e, c, r = (x[:n] for x in pool)
+        bad = points_endpoint_inside(model, skill, s, e, Sphere(c, r), settings)
+        if not bool(bad.any()):
+            return dict(start=s, goal=e, centre=c, radius=r, tried=tried,
+                        skipped_endpoint=skipped_endpoint, skipped_points=skipped_points,
+                        skipped_other=tried - have - skipped_endpoint)
+        drop = torch.cat([bad, torch.zeros(len(pool[0]) - n, dtype=torch.bool)])
+        skipped_points += int(bad.sum())
+        parts = [tuple(x[~drop] for x in pool)]
+        have -= int(bad.sum())
+    raise RuntimeError(f"{skill.name}: only {have} of {tried} candidate queries are blocked "
+                       f"with room for a detour and endpoints outside the clearance; {n} needed")
 
 
 def _dense(path: torch.Tensor, per_segment: int = 4) -> torch.Tensor:
@@ -291,7 +409,8 @@ def run_skill(setup: Setup, log=print):
     data = skill.dataset(setup.train_points, seed=0, progress=False)
     model = tm.fit_manifold(data, d=setup.d, num_kernels=setup.kernels, seed=0)
     g = torch.Generator().manual_seed(7)
-    q = blocked_queries(skill, model, setup, setup.queries, g)
+    settings = obstacle_settings()
+    q = blocked_queries(skill, model, setup, setup.queries, g, settings)
     start, goal = q["start"], q["goal"]
     sphere = Sphere(q["centre"], q["radius"])
     b, dim = start.shape
@@ -299,7 +418,6 @@ def run_skill(setup: Setup, log=print):
     with Timer() as t0:
         free = tm.geodesic(model, start, goal, num_points=T)
     free_rmse = waypoint_rmse(skill, _sub(free.path, setup.rmse_stride), g)[0]
-    settings = obstacle_settings()
     rows, samples = [], {}
     for kind in KINDS:
         with Timer() as t1:
@@ -331,6 +449,8 @@ def run_skill(setup: Setup, log=print):
                 skill.task(free.path.reshape(-1, dim)).reshape(b, T, -1))[:, 1:-1] <= 0)
                 .any(-1).double().mean()),
             "endpoints_fixed": fixed, "candidates": q["tried"],
+            "skipped_endpoint": q["skipped_endpoint"],
+            "skipped_points": q["skipped_points"], "skipped_other": q["skipped_other"],
             "radius_mean": float(q["radius"].mean()),
             "rmse_waypoints": "every interior" if setup.rmse_stride == 1 else
                               f"every {setup.rmse_stride}rd interior",
@@ -355,10 +475,10 @@ def run_skill(setup: Setup, log=print):
     return rows, samples, model, sphere
 
 
-COLUMNS = ["skill", "obstacle", "queries", "blocked", "endpoint_inside", "success_rate",
-           "min_clearance_ratio", "turn_joint_max", "turn_task_max", "turn_joint_max_free_ends",
-           "turn_task_max_free_ends", "length_ratio", "limit_violations", "rmse",
-           "unconstrained_rmse", "time_s", "time_ratio"]
+COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points", "blocked",
+           "endpoint_inside", "success_rate", "min_clearance_ratio", "turn_joint_max",
+           "turn_task_max", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
+           "limit_violations", "rmse", "unconstrained_rmse", "time_s", "time_ratio"]
 
 
 def main(quick: bool = False, skills=None, out=None) -> list[dict]:

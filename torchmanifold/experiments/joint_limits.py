@@ -29,8 +29,8 @@ measured:
 Measured (300 training states, 100 projections, noise 0.1 rad; CPU): 15.7 % of the training
 states at the elbow's +120° limit. The default (piecewise) model: 0 states outside the limits,
 projection RMSE vs oracle 2.12e-4 (median 6.4e-5) against 2.19e-4 (median 4.7e-5) on the
-reference skill — a ratio of 0.97; idempotence 1.6e-14. One smooth field: RMSE 5.05e-4, ratio
-2.31 (median 4.4) — the kink degrades the single field everywhere, not only near it. Without
+reference skill — a ratio of 0.97; idempotence 1.6e-14. One smooth field: RMSE 5.06e-4, ratio
+2.32 (median 4.4) — the kink degrades the single field everywhere, not only near it. Without
 limits projections leave them (by up to 0.2 rad).
 
     python -m torchmanifold.experiments.joint_limits [--quick]

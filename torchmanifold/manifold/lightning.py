@@ -93,16 +93,44 @@ class EdgeDataModule(L.LightningDataModule):
         return cls(problem.num_edges, settings.batch_size, settings.seed, single_batch=full)
 
 
-class ManifoldFitModule(L.LightningModule):
+class _EdgeProblemModule(L.LightningModule):
+    """What both fitting modules keep: the problem's tensors as buffers (they move with the
+    module), ``problem`` and ``num_edges``, and an objective history that may grow."""
+
+    def _keep_problem(self, problem: TangentProblem) -> None:
+        self.scale = float(problem.scale)
+        self.register_buffer("features", problem.features.detach().clone())
+        self.register_buffer("deltas", problem.deltas.detach().clone())
+        self.register_buffer("smooth", problem.smooth.detach().clone())
+
+    @property
+    def problem(self) -> TangentProblem:
+        """The fitting problem on the module's device."""
+        return TangentProblem(self.deltas, self.features, self.smooth, self.scale)
+
+    @property
+    def num_edges(self) -> int:
+        return self.deltas.shape[0]
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # the history may have grown in another process (ddp_spawn): take the incoming size
+        key = prefix + "objective_history"
+        incoming = state_dict.get(key)
+        if incoming is not None and incoming.shape != self.objective_history.shape:
+            device = self.objective_history.device
+            self.objective_history = torch.empty_like(incoming, device=device)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+
+class ManifoldFitModule(_EdgeProblemModule):
     """Θ of R restarts fitted by one registered solver's iterations under ``trainer.fit``.
 
     The module receives the problem and Θ0; it does not build them. The problem's tensors are
     buffers (they move with the module), and so is the history of the objective, so that it
     survives a ``ddp_spawn`` round trip.
 
-    The only parameter is ``phi`` (R, D, d, K), Θ itself (W = I); the property ``theta``
-    (R, D, d, K) is Θ = Φ W. The ``"autograd"`` solver has its own module,
-    :class:`AutogradFitModule`.
+    The only parameter is ``phi`` (R, D, d, K), Θ itself (``theta``). The ``"autograd"`` solver
+    has its own module, :class:`AutogradFitModule`.
 
     Args:
         problem: the prepared :class:`FitProblem` (then ``theta0`` and ``settings`` default to
@@ -142,18 +170,10 @@ class ManifoldFitModule(L.LightningModule):
         self.mode = settings.solver
         self.gauge_step = settings.gauge_step
         self.patience = settings.patience
-        self.automatic_optimization = self.mode == "autograd"
-        self.scale = float(problem.scale)
+        self.automatic_optimization = False          # ALS steps Θ itself, once per epoch
         dtype = problem.features.dtype
-        self.register_buffer("features", problem.features.detach().clone())
-        self.register_buffer("deltas", problem.deltas.detach().clone())
-        self.register_buffer("smooth", problem.smooth.detach().clone())
-        w, w_inv, f_white, s_white = ag.coordinates(
-            problem, settings.precondition and self.mode == "autograd")
-        self.register_buffer("whiten", w.detach().clone())
-        self.register_buffer("features_white", f_white.detach().clone())
-        self.register_buffer("smooth_white", s_white.detach().clone())
-        self.phi = nn.Parameter((theta0.detach().to(dtype) @ w_inv).contiguous())
+        self._keep_problem(problem)
+        self.phi = nn.Parameter(theta0.detach().to(dtype).clone().contiguous())
         r = theta0.shape[0]
         nan = torch.full((r, max(settings.max_iter, 1)), float("nan"), dtype=dtype)
         self.register_buffer("objective_history", nan)
@@ -166,44 +186,33 @@ class ManifoldFitModule(L.LightningModule):
     # ------------------------------------------------------------------ helpers
     @property
     def theta(self) -> torch.Tensor:
-        """(R, D, d, K) Θ = Φ W (differentiable in Φ)."""
-        return self.phi @ self.whiten
-
-    @property
-    def problem(self) -> TangentProblem:
-        """The fitting problem on the module's device."""
-        return TangentProblem(self.deltas, self.features, self.smooth, self.scale)
-
-    @property
-    def num_edges(self) -> int:
-        return self.deltas.shape[0]
+        """(R, D, d, K) Θ."""
+        return self.phi
 
     # ------------------------------------------------------------------ Lightning hooks
     def configure_optimizers(self):
         return None
 
     def on_fit_start(self) -> None:
-        if self.mode == "als":
-            # under DDP this device's share of the edges, its sums all-reduced (one built
-            # problem: its cached feature table serves every epoch)
-            shard = distributed_shard() if self.trainer.world_size > 1 else None
-            self._als_problem = (self.problem if shard is None
-                                 else shard_problem(self.problem, shard))
-            self._als = als_solver.als_start(self.theta.detach(), self._als_problem,
-                                             self.settings.lam)
-            self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
-                                          device=self._als.total.device)
-            with torch.no_grad():
-                self.phi.copy_(self._als.theta)
+        # under DDP this device's share of the edges, its sums all-reduced (one built problem:
+        # its cached feature table serves every epoch)
+        shard = distributed_shard() if self.trainer.world_size > 1 else None
+        self._als_problem = (self.problem if shard is None
+                             else shard_problem(self.problem, shard))
+        self._als = als_solver.als_start(self.theta.detach(), self._als_problem,
+                                         self.settings.lam)
+        self._als_active = torch.ones(self._als.total.shape[0], dtype=torch.bool,
+                                      device=self._als.total.device)
+        with torch.no_grad():
+            self.phi.copy_(self._als.theta)
 
     def training_step(self, batch, batch_idx):
-        if self.mode == "als":
-            with torch.no_grad():
-                self._als, self._als_active = als_solver.als_update(
-                    self._als, self._als_active, self._als_problem, self.settings.lam,
-                    self.settings.tol, int(self.epochs_run) + 1)
-                self.phi.copy_(self._als.theta)
-            return None
+        with torch.no_grad():
+            self._als, self._als_active = als_solver.als_update(
+                self._als, self._als_active, self._als_problem, self.settings.lam,
+                self.settings.tol, int(self.epochs_run) + 1)
+            self.phi.copy_(self._als.theta)
+        return None
 
     def on_train_epoch_end(self) -> None:
         total, data = self._als.total, self._als.data
@@ -224,15 +233,6 @@ class ManifoldFitModule(L.LightningModule):
         if self._converged(epoch + 1):
             self.converged.fill_(True)
             self.trainer.should_stop = True
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # the history may have grown in another process (ddp_spawn): take the incoming size
-        key = prefix + "objective_history"
-        incoming = state_dict.get(key)
-        if incoming is not None and incoming.shape != self.objective_history.shape:
-            device = self.objective_history.device
-            self.objective_history = torch.empty_like(incoming, device=device)
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _converged(self, n: int) -> bool:
         """The solver's own stopping rule after n recorded epochs."""
@@ -292,7 +292,7 @@ def set_theta(model: TangentSpaceModel, theta: torch.Tensor) -> None:
             model.theta.copy_(theta)
 
 
-class AutogradFitModule(L.LightningModule):
+class AutogradFitModule(_EdgeProblemModule):
     """The ``"autograd"`` solver as an ordinary LightningModule: it owns one
     :class:`TangentSpaceModel` per restart (``self.models``) and Lightning's optimiser loop steps
     them (automatic optimisation).
@@ -370,11 +370,8 @@ class AutogradFitModule(L.LightningModule):
                                         mean_edge_length=problem.graph.mean_length,
                                         **problem.model_kwargs) for t in theta0]
         self.settings = settings
-        self.scale = float(obj.scale)
         self.models = nn.ModuleList(m.to(dtype) for m in models)
-        self.register_buffer("features", obj.features.detach().clone())
-        self.register_buffer("deltas", obj.deltas.detach().clone())
-        self.register_buffer("smooth", obj.smooth.detach().clone())
+        self._keep_problem(obj)
         if settings.precondition:
             w, w_inv = ag.coordinates(obj, True)[:2]
             for m, t in zip(self.models, theta0):
@@ -397,15 +394,6 @@ class AutogradFitModule(L.LightningModule):
     def theta(self) -> torch.Tensor:
         """(R, D, d, K) Θ of every restart, differentiable in the models' parameters."""
         return torch.stack([m.theta for m in self.models])
-
-    @property
-    def problem(self) -> TangentProblem:
-        """The fitting problem on the module's device."""
-        return TangentProblem(self.deltas, self.features, self.smooth, self.scale)
-
-    @property
-    def num_edges(self) -> int:
-        return self.deltas.shape[0]
 
     def share(self) -> slice:
         """This rank's contiguous share of the E edges (all of them on one process)."""
@@ -483,15 +471,6 @@ class AutogradFitModule(L.LightningModule):
         elif not torch.equal(still, self.active):  # another function: a fresh L-BFGS memory
             self.optimizers().optimizer.state.clear()
         self.active.copy_(still if bool(still.any()) else self.active)
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # the history may have grown in another process (ddp_spawn): take the incoming size
-        key = prefix + "objective_history"
-        incoming = state_dict.get(key)
-        if incoming is not None and incoming.shape != self.objective_history.shape:
-            device = self.objective_history.device
-            self.objective_history = torch.empty_like(incoming, device=device)
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
 
     def __getstate__(self):

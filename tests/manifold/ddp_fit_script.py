@@ -31,8 +31,9 @@ def planted_cap(n: int, seed: int = 0):
     return x, x.clone()
 
 
-#: the fit's arguments (the test fits the same on one process): full-batch L-BFGS
-FIT = dict(solver="autograd", max_iter=80, seed=0, tol=1e-8)
+#: the fit's arguments (the test fits the same on one process): full-batch L-BFGS, to a
+#: stationarity of 1e-6 (the nearly symmetric cap converges slowly beyond it)
+FIT = dict(solver="autograd", max_iter=80, seed=0, tol=1e-6)
 
 
 def main(out: str, strategy: str = "ddp") -> None:

@@ -21,6 +21,7 @@ from torchmanifold.manifold import fit_manifold
 from torchmanifold.manifold import lightning as tml
 from torchmanifold.manifold.model import TangentSpaceModel
 from torchmanifold.manifold.fit import FitSettings, prepare_fit, run_solver
+from torchmanifold.manifold import objective
 from torchmanifold.manifold.solvers import als, autograd
 
 REPO = Path(__file__).resolve().parents[2]
@@ -339,7 +340,7 @@ def test_module_rejects_bad_input():
         tml.AutogradFitModule(problem, models=wrong.model(wrong.theta0[0]))
 
 
-def test_whitening_leaves_the_model_unchanged():
+def test_preconditioning_leaves_the_model_unchanged():
     x, _ = cylinder(100)
     problem, settings = problem_of(x, num_kernels=8, solver="autograd")
     plain = tml.AutogradFitModule(problem, precondition=False)
@@ -348,13 +349,27 @@ def test_whitening_leaves_the_model_unchanged():
     torch.testing.assert_close(plain.theta.detach(), problem.theta0, rtol=0, atol=0)
     idx = torch.arange(0, problem.objective.num_edges, 3)
     torch.testing.assert_close(white.loss(idx), plain.loss(idx), rtol=1e-7, atol=0)
-    # the optimiser steps Φ (whitened), the model computes with Θ = Φ W
+    # the optimiser steps Φ, the model computes with Θ = Φ C
     names = [n for n, _ in white.named_parameters()]
     assert names == [f"models.{r}.parametrizations.theta.original" for r in range(3)]
-    w = white.models[0].parametrizations.theta[0].white
-    f = problem.objective.features @ w
-    moments = torch.linalg.eigvalsh(f.T @ f / f.shape[0])
-    assert moments.max() < 1 + 1e-9 and (moments > 0.99).sum() >= 6
+    # in Φ the objective's Hessian at fixed ε is the identity: C M C = I with M the
+    # fixed-ε Hessian of one row of Θ, here from autograd on the objective itself
+    obj = problem.objective
+    eps, _ = objective.e_step(problem.theta0, obj.features, obj.deltas, settings.lam)
+    c = white.models[0].parametrizations.theta[0].coords
+    dk = c.shape[0]
+
+    def row_loss(row):                         # the objective in Θ's first row, ε fixed
+        theta = problem.theta0[:1].clone()
+        theta[0, 0] = row.view(theta.shape[2:])
+        h = objective.tangents(theta, obj.features)                     # (1, E, D, d)
+        resid = (h @ eps[:1, :, :, None]).squeeze(-1) - obj.deltas
+        return resid.pow(2).sum() + objective.regulariser(theta, eps[:1], obj.smooth,
+                                                          settings.lam).sum()
+
+    hess = torch.autograd.functional.hessian(row_loss, problem.theta0[0, 0].reshape(dk))
+    torch.testing.assert_close(c @ (0.5 * hess) @ c, torch.eye(dk, dtype=c.dtype),
+                               rtol=0, atol=1e-8)
     # set_theta goes through the parametrisation in place
     param = white.models[0].parametrizations.theta.original
     tml.set_theta(white.models[0], problem.theta0[1])
@@ -400,13 +415,12 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     theta = torch.tensor(result["theta"], dtype=torch.float64).view_as(one.theta)
     assert result["epochs"] == one.meta["fit"]["iterations"] and result["converged"]
     assert result["best"] == one.meta["fit"]["best"]
-    # the objective to 1e-10; Θ to 1e-5 of its size (measured 2.4e-7 and 2e-6 on two versions
-    # of the sums: the two processes sum the edges in another order, and the cap's optimum is
-    # nearly flat along some Θ; train.py on arm3: test_train_autograd.py)
+    # the objective to 1e-10 and Θ to 1e-6 of its size (measured 6e-12 and 3.3e-8: the two
+    # processes sum the edges in another order; train.py on arm3: test_train_autograd.py)
     assert result["final_objective"][result["best"]] == pytest.approx(
         one.meta["fit"]["objective"][one.meta["fit"]["best"]][-1], rel=1e-10)
     torch.testing.assert_close(theta, one.theta.detach(), rtol=0,
-                               atol=1e-5 * float(one.theta.abs().max()))
+                               atol=1e-6 * float(one.theta.detach().abs().max()))
 
 
 @pytest.mark.slow

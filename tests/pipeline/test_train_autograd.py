@@ -61,14 +61,11 @@ def test_short_autograd_run_reports_not_converged(tmp_path, caplog):
     assert _scalars(tmp_path, "fit/stationarity")[-1] == pytest.approx(s["stationarity"], rel=1e-6)
 
 
-@pytest.mark.slow
 def test_ddp_train_py_equals_one_process(tmp_path):
     """``python train.py model.solver=autograd trainer=ddp`` on 2 CPU processes fits what one
     process fits (full batches: L-BFGS): the same epochs, restart and convergence, the objective
-    to 1e-5 and the tangent spaces to 1e-4. Θ itself agrees only to about 1e-3 of its size
-    (measured 7e-4; 1e-5 even at tol = 1e-9): some kernels see few pairs, so the objective is
-    nearly flat along some Θ, and the two stop at different points of that flat set (the
-    processes sum the pairs in another order)."""
+    to 1e-8 and Θ to 1e-6 of its size (measured 1.9e-10 and 1.7e-8: the processes sum the pairs
+    in another order)."""
     from torchmanifold.manifold.evaluation import subspace_sine
 
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
@@ -87,9 +84,9 @@ def test_ddp_train_py_equals_one_process(tmp_path):
     assert fa["converged"] and fb["converged"]
     assert (fa["iterations"], fa["best"]) == (fb["iterations"], fb["best"])
     assert fa["objective"][fa["best"]][-1] == pytest.approx(fb["objective"][fb["best"]][-1],
-                                                            rel=1e-5)
+                                                            rel=1e-8)
     with torch.no_grad():
         sines = subspace_sine(a.orthonormal_basis(a.anchors), b(a.anchors))
-        rel = float((a.theta - b.theta).norm() / b.theta.norm())
-    assert float(sines.max()) < 1e-4
-    assert rel < 1e-2
+        rel = float((a.theta - b.theta).abs().max() / b.theta.abs().max())
+    assert float(sines.max()) < 1e-6
+    assert rel < 1e-6

@@ -39,7 +39,7 @@ from .shard import distributed_shard, shard_problem
 from .solvers import als as als_solver
 from .solvers import autograd as ag
 from .solvers.als import ALSState
-from .solvers.autograd import EdgeIndices, whitening  # noqa: F401  (re-exported)
+from .solvers.autograd import EdgeIndices  # noqa: F401  (re-exported)
 
 MODES = ("autograd", "als")
 #: the solver :class:`ManifoldFitModule` runs (autograd: :class:`AutogradFitModule`)
@@ -257,32 +257,34 @@ class ManifoldFitModule(_EdgeProblemModule):
                           converged=bool(self.converged), error=err)
 
 
-class Whitened(nn.Module):
-    """The parametrisation Θ = Φ W of a model's ``theta`` (``torch.nn.utils.parametrize``): the
-    optimiser steps Φ, whitened feature coordinates (:func:`solvers.autograd.whitening`), while
-    the model computes with Θ as always; assigning ``model.theta = Θ`` stores Φ = Θ W⁻¹.
+class Preconditioned(nn.Module):
+    """The parametrisation Θ = Φ C (row by row) of a model's ``theta``
+    (``torch.nn.utils.parametrize``): the optimiser steps Φ, preconditioned coordinates
+    (:func:`solvers.autograd.kron_coordinates`), while the model computes with Θ as always;
+    assigning ``model.theta = Θ`` stores Φ = Θ C⁻¹. The module's epoch end replaces C
+    (:meth:`AutogradFitModule.on_train_epoch_end`).
 
     Args:
-        white: (K, K) W; white_inv: (K, K) W⁻¹.
+        coords: (dK, dK) C; coords_inv: (dK, dK) C⁻¹.
     """
 
-    def __init__(self, white: torch.Tensor, white_inv: torch.Tensor):
+    def __init__(self, coords: torch.Tensor, coords_inv: torch.Tensor):
         super().__init__()
-        self.register_buffer("white", white.detach().clone())
-        self.register_buffer("white_inv", white_inv.detach().clone())
+        self.register_buffer("coords", coords.detach().clone())
+        self.register_buffer("coords_inv", coords_inv.detach().clone())
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
-        """(D, d, K) Φ -> (D, d, K) Θ = Φ W."""
-        return phi @ self.white
+        """(D, d, K) Φ -> (D, d, K) Θ = Φ C."""
+        return ag.to_theta(phi, self.coords)
 
     def right_inverse(self, theta: torch.Tensor) -> torch.Tensor:
-        """(D, d, K) Θ -> (D, d, K) Φ = Θ W⁻¹."""
-        return theta @ self.white_inv
+        """(D, d, K) Θ -> (D, d, K) Φ = Θ C⁻¹."""
+        return ag.to_theta(theta, self.coords_inv)
 
 
 def set_theta(model: TangentSpaceModel, theta: torch.Tensor) -> None:
-    """Set a model's Θ (D, d, K) in place, through its :class:`Whitened` parametrisation if it
-    has one (Φ = Θ W⁻¹). In place (``copy_``), not by assignment: the parameter stays the tensor
+    """Set a model's Θ (D, d, K) in place, through its :class:`Preconditioned` parametrisation
+    if it has one (Φ = Θ C⁻¹). In place (``copy_``), not by assignment: the parameter stays the tensor
     that the optimiser and DDP's gradient hooks hold."""
     with torch.no_grad():
         if parametrize.is_parametrized(model, "theta"):
@@ -314,8 +316,9 @@ class AutogradFitModule(_EdgeProblemModule):
     summed over ranks), so every rank takes the same steps; the epoch end is computed on every
     rank and rank 0's result broadcast.
 
-    The optimiser steps Θ in whitened coordinates (``precondition``): each model's ``theta`` is
-    then parametrised as Φ W (:class:`Whitened`); :meth:`fitted_models` returns plain models.
+    The optimiser steps Θ in preconditioned coordinates (``precondition``): each model's
+    ``theta`` is then parametrised as Φ C (:class:`Preconditioned`), C taken afresh at every
+    epoch end as in the plain loop; :meth:`fitted_models` returns plain models.
 
     Args:
         problem: the prepared :class:`FitProblem` (its features, Θ0 and settings).
@@ -373,9 +376,9 @@ class AutogradFitModule(_EdgeProblemModule):
         self.models = nn.ModuleList(m.to(dtype) for m in models)
         self._keep_problem(obj)
         if settings.precondition:
-            w, w_inv = ag.coordinates(obj, True)[:2]
-            for m, t in zip(self.models, theta0):
-                parametrize.register_parametrization(m, "theta", Whitened(w, w_inv))
+            coords, coords_inv = ag.coordinates(theta0.to(dtype), obj, settings)
+            for m, t, c, c_inv in zip(self.models, theta0, coords, coords_inv):
+                parametrize.register_parametrization(m, "theta", Preconditioned(c, c_inv))
                 set_theta(m, t.to(dtype))       # Φ = Θ0 W⁻¹, as the plain loop starts
         r = theta0.shape[0]
         nan = torch.full((r,), float("nan"), dtype=dtype)
@@ -442,13 +445,21 @@ class AutogradFitModule(_EdgeProblemModule):
         limit = self.trainer.max_epochs
         last = epoch >= (limit if limit is not None and limit > 0 else self.settings.max_iter)
         with torch.no_grad():
-            theta, total, data, measure = ag.epoch_end(self.theta.detach(), self.problem,
-                                                       self.settings, self.active,
-                                                       self.previous, self.measure, last)
+            theta, total, data, measure, eps = ag.epoch_end(self.theta.detach(), self.problem,
+                                                            self.settings, self.active,
+                                                            self.previous, self.measure, last)
+            refresh = ag.refresh_due(self.settings, self.previous, total, self.active)
+            coords = (ag.kron_coordinates(theta, eps, self.problem, self.settings.lam)
+                      if refresh else ())
             if self.trainer.world_size > 1:
-                theta, total, data, measure = self._from_rank_zero(theta, total, data, measure)
-            for m, t in zip(self.models, theta):
-                set_theta(m, t)
+                theta, total, data, measure, *coords = self._from_rank_zero(theta, total, data,
+                                                                            measure, *coords)
+            for r, m in enumerate(self.models):
+                if refresh:          # new coordinates (a fresh L-BFGS memory, below), then Φ
+                    plist = m.parametrizations.theta
+                    plist[0].coords.copy_(coords[0][r])
+                    plist[0].coords_inv.copy_(coords[1][r])
+                set_theta(m, theta[r])
         if epoch > self.objective_history.shape[1]:      # more epochs than settings.max_iter
             grown = torch.full_like(self.objective_history, float("nan"))
             self.objective_history = torch.cat([self.objective_history, grown], dim=1)
@@ -468,7 +479,8 @@ class AutogradFitModule(_EdgeProblemModule):
         if not bool(still.any()):
             self.converged.fill_(True)
             self.trainer.should_stop = True
-        elif not torch.equal(still, self.active):  # another function: a fresh L-BFGS memory
+        elif refresh or not torch.equal(still, self.active):
+            # new coordinates or another function: a fresh L-BFGS memory
             self.optimizers().optimizer.state.clear()
         self.active.copy_(still if bool(still.any()) else self.active)
 
@@ -484,7 +496,7 @@ class AutogradFitModule(_EdgeProblemModule):
             if parametrize.is_parametrized(m, "theta"):
                 plist = m.parametrizations.theta
                 phi = plist.original.detach()
-                whitened.append((plist[0].white.detach(), plist[0].white_inv.detach()))
+                whitened.append((plist[0].coords.detach(), plist[0].coords_inv.detach()))
             else:
                 phi = m.theta.detach()
                 whitened.append(None)
@@ -506,7 +518,7 @@ class AutogradFitModule(_EdgeProblemModule):
         for m, w in zip(self.models, whitened or []):
             if w is not None:
                 phi = m.theta.detach().clone()
-                parametrize.register_parametrization(m, "theta", Whitened(*w))
+                parametrize.register_parametrization(m, "theta", Preconditioned(*w))
                 with torch.no_grad():
                     m.parametrizations.theta.original.copy_(phi)
 
@@ -533,7 +545,7 @@ class AutogradFitModule(_EdgeProblemModule):
         return self.fitted_theta()[self.history().best]
 
     def fitted_models(self) -> list[TangentSpaceModel]:
-        """Plain copies of the R models (the whitening parametrisation removed)."""
+        """Plain copies of the R models (the preconditioning parametrisation removed)."""
         # rebuilt, not deep-copied: removing a parametrisation from a copy would change the
         # class the copy shares with the original
         return [TangentSpaceModel(m.centres, m.sigma, m.d, m.anchors, theta=m.theta.detach(),
@@ -652,6 +664,7 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-__all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "AutogradFitModule", "Whitened",
-           "set_theta", "fit_module", "quiet", "default_trainer", "fit_with_trainer", "whitening"]
+__all__ = ["MODES", "EdgeDataModule", "ManifoldFitModule", "AutogradFitModule",
+           "Preconditioned", "set_theta", "fit_module", "quiet", "default_trainer",
+           "fit_with_trainer"]
 

@@ -15,9 +15,11 @@ full-batch quasi-Newton method on Θ converges on it. The Θ-step (``optimizer``
   data that does not fit in memory.
 
 After each epoch the closed-form gauge step (:func:`objective.rebalance`, an exact minimiser over
-a direction the data term cannot see) is applied. Θ is optimised in whitened feature coordinates
-Φ (Θ = Φ W, :func:`whitening`): RBF features overlap so much (FᵀF has a condition number near
-1e7 on typical data) that a first-order method on Θ itself makes little progress.
+a direction the data term cannot see) is applied. Θ is optimised in preconditioned coordinates
+Φ (Θ = Φ C row by row, :func:`kron_coordinates`), in which the objective's Hessian at fixed ε
+is the identity, taken afresh after every epoch: RBF features overlap so much (FᵀF has a
+condition number near 1e7 on typical data) that a quasi-Newton method on Θ itself makes little
+progress (with the features whitened alone, L-BFGS took twice the evaluations on kuka_tray).
 
 Convergence is stationarity, not a plateau (:func:`stationarity`): after each epoch the relative
 decrease that a Gauss–Newton step on the reduced objective predicts, (½ ∇fᵀ S⁻¹ ∇f) / f with S the
@@ -39,23 +41,24 @@ import torch
 from torch.utils.data import DataLoader, TensorDataset, default_collate
 
 from .. import edgewise
-from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, newton_step, rebalance,
-                         regulariser, tangents_t)
+from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, kron_gram, newton_step,
+                         rebalance, regulariser, tangents_t)
 from ..problem import FitHistory, FitProblem, FitSettings
 
 OPTIMIZERS = ("lbfgs", "adam")
 #: L-BFGS iterations (each one line search) per epoch, between two gauge steps
-LBFGS_STEPS = 20
-#: L-BFGS memory: the reduced objective is ill-conditioned along the valley where Hε ≈ Δ, and a
-#: long memory is what lets the quasi-Newton model see it (20 pairs took about twice the
-#: evaluations of 100 on kuka_tray)
-LBFGS_HISTORY = 100
+LBFGS_STEPS = 10
+#: L-BFGS memory: in the preconditioned coordinates (:func:`kron_coordinates`) 20 pairs take as
+#: few evaluations as 100 on kuka_tray, at a fifth of the two-loop recursion's cost
+LBFGS_HISTORY = 20
 #: restarts more than this far above the best are dropped (like ALS's), from this epoch on (on
 #: kuka_tray from epoch 2 the PCA-started restart, 20 % above another after 40 L-BFGS
 #: iterations, was dropped and would have been the best: 0.645 against the kept 0.818)
 DROP_MARGIN, DROP_FROM = 0.2, 5
 #: the stationarity measure is taken once an epoch lowers the objective by at most this × tol
 MEASURE_WITHIN = 10.0
+#: the coordinates are taken afresh while an epoch lowers some objective by more than this
+REFRESH_WHILE = 1e-2
 
 
 class EdgeIndices(TensorDataset):
@@ -119,14 +122,67 @@ def whitening(features: torch.Tensor, smooth: torch.Tensor, ridge: float = 1e-6)
     return sym(white), sym(white_inv), (f @ white).to(dtype), sym(s)
 
 
-def coordinates(problem: TangentProblem, precondition: bool = True):
-    """(W, W⁻¹, F W, W S W) of :func:`whitening`, or the identity and the problem's own F and S
-    when ``precondition`` is False."""
-    if precondition:
-        return whitening(problem.features, problem.smooth)
-    k = problem.features.shape[1]
-    eye = torch.eye(k, dtype=problem.features.dtype, device=problem.features.device)
-    return eye, eye, problem.features, problem.smooth
+def kron_coordinates(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
+                     lam: float):
+    """Preconditioned coordinates of Θ for the Θ-step: Θ_j = Φ_j C per row j of Θ (its dK
+    entries), with C = M^{-1/2} and M the Hessian of the objective in one row of Θ at fixed ε,
+
+        M = Σ_e (ε_e ε_eᵀ) ⊗ (f_e f_eᵀ) + λ I_d ⊗ Smooth   (dK × dK, the same for every row),
+
+    computed in float64 from the E-step's ε (the block diagonal that ALS's Newton step also
+    preconditions with, :func:`objective.newton_step`). In these coordinates the objective's
+    Hessian at fixed ε is the identity, and the reduced objective's is I minus a PSD term for
+    the valley where Hε ≈ Δ: what is left to L-BFGS is that valley. M moves with ε, so the
+    coordinates are taken afresh after every epoch (a C computed once at Θ0 took 5× the
+    evaluations on kuka_tray).
+
+    Args:
+        theta: (R, D, d, K) Θ (for the dtype and shape only).
+        eps: (R, E, d) the E-step's ε at Θ.
+        problem: the fitting data; lam: λ.
+
+    Returns:
+        ((R, dK, dK) C, (R, dK, dK) C⁻¹), both symmetric, in Θ's dtype.
+    """
+    d = theta.shape[2]
+    f = problem.features
+    eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
+    m = kron_gram(eps.to(f.dtype), problem) + lam * torch.kron(eye_d, problem.smooth)
+    lam_m, vec = torch.linalg.eigh(0.5 * (m + m.transpose(1, 2)))
+    # floor at a relative 1e-12: a kernel that sees no edge leaves a zero eigenvalue
+    lam_m = lam_m.clamp_min(lam_m.amax(-1, keepdim=True) * 1e-12 + torch.finfo(m.dtype).tiny)
+    c = (vec * lam_m.rsqrt()[:, None, :]) @ vec.transpose(1, 2)
+    c_inv = (vec * lam_m.sqrt()[:, None, :]) @ vec.transpose(1, 2)
+    sym = lambda a: (0.5 * (a + a.transpose(1, 2))).to(theta.dtype)  # noqa: E731
+    return sym(c), sym(c_inv)
+
+
+def to_theta(phi: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """Θ = Φ C row by row: Φ (R, D, d, K), C (R, dK, dK) -> (R, D, d, K) (or, unbatched,
+    (D, d, K) with (dK, dK))."""
+    flat = phi.reshape(*phi.shape[:-2], -1)
+    return (flat @ c).view(phi.shape)
+
+
+def coordinates(theta: torch.Tensor, problem: TangentProblem, settings: FitSettings,
+                eps: torch.Tensor | None = None):
+    """The Θ-step's coordinates (C, C⁻¹) at Θ (R, D, d, K), each (R, dK, dK): for L-BFGS those
+    of :func:`kron_coordinates` (ε: the E-step's at Θ, computed when not given); for Adam,
+    whose moment estimates need coordinates that stay, the whitened features I_d ⊗ W of
+    :func:`whitening` (independent of ε, which the gauge step rescales); the identity when
+    ``settings.precondition`` is False."""
+    r, _, d, k = theta.shape
+    if not settings.precondition:
+        eye = torch.eye(d * k, dtype=theta.dtype, device=theta.device)
+        return eye.expand(r, -1, -1).clone(), eye.expand(r, -1, -1).clone()
+    if settings.optimizer == "adam":
+        w, w_inv = whitening(problem.features, problem.smooth)[:2]
+        eye_d = torch.eye(d, dtype=w.dtype, device=w.device)
+        return (torch.kron(eye_d, w).expand(r, -1, -1).to(theta.dtype).clone(),
+                torch.kron(eye_d, w_inv).expand(r, -1, -1).to(theta.dtype).clone())
+    if eps is None:
+        eps = e_step(theta, problem.features, problem.deltas, settings.lam)[0]
+    return kron_coordinates(theta, eps, problem, settings.lam)
 
 
 def full_objective(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
@@ -137,7 +193,8 @@ def full_objective(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tens
         phi: (R, D, d, K); features: (E, K); deltas: (E, D); smooth: (K, K); lam: λ.
 
     Returns:
-        ((R, D, d, K) gauge-balanced Φ, (R,) objective, (R,) data term Σ||Hε − Δ||²).
+        ((R, D, d, K) gauge-balanced Φ, (R,) objective, (R,) data term Σ||Hε − Δ||², (R, E, d)
+        ε).
     """
     with torch.no_grad():
         phi = phi.detach()
@@ -145,7 +202,7 @@ def full_objective(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tens
         if gauge_step:
             phi, eps = rebalance(phi, eps, smooth)
         total = data + regulariser(phi, eps, smooth, lam)
-    return phi, total, data
+    return phi, total, data, eps
 
 
 def projected_loss(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor,
@@ -257,9 +314,10 @@ def epoch_end(theta: torch.Tensor, problem: TangentProblem, settings: FitSetting
         last: whether this is the last epoch.
 
     Returns:
-        ((R, D, d, K) balanced Θ, (R,) objective, (R,) data term, (R,) stationarity).
+        ((R, D, d, K) balanced Θ, (R,) objective, (R,) data term, (R,) stationarity,
+        (R, E, d) ε at the balanced Θ).
     """
-    balanced, total, data = full_objective(theta, problem.features, problem.deltas,
+    balanced, total, data, eps = full_objective(theta, problem.features, problem.deltas,
                                            problem.smooth, settings.lam, settings.gauge_step)
     fell = (previous - total) / total.abs()
     due = active & (torch.tensor(last) | ~(fell > MEASURE_WITHIN * settings.tol))
@@ -267,7 +325,7 @@ def epoch_end(theta: torch.Tensor, problem: TangentProblem, settings: FitSetting
     idx = due.nonzero().squeeze(-1)
     if idx.numel():
         measure[idx] = stationarity(balanced[idx], problem, settings.lam)
-    return balanced, total, data, measure
+    return balanced, total, data, measure, eps
 
 
 def active_loss(phi: torch.Tensor, active: torch.Tensor, features: torch.Tensor,
@@ -291,9 +349,10 @@ def fit(problem: FitProblem, settings: FitSettings) -> tuple[torch.Tensor, FitHi
         ((R, D, d, K) final Θ, history).
     """
     obj = problem.objective
-    w, w_inv = coordinates(obj, settings.precondition)[:2]
-    # the optimiser steps Φ, Θ = Φ W (what the Lightning module's parametrisation computes)
-    phi = torch.nn.Parameter((problem.theta0.detach().to(w.dtype) @ w_inv).contiguous())
+    theta0 = problem.theta0.detach().to(obj.features.dtype)
+    c, c_inv = coordinates(theta0, obj, settings)
+    # the optimiser steps Φ, Θ = Φ C (what the Lightning module's parametrisation computes)
+    phi = torch.nn.Parameter(to_theta(theta0, c_inv).contiguous())
     optimiser = make_optimizer([phi], settings)
     active = torch.ones(phi.shape[0], dtype=torch.bool, device=phi.device)
     loader = (edge_loader(obj.num_edges, settings.batch_size, settings.seed)
@@ -301,7 +360,8 @@ def fit(problem: FitProblem, settings: FitSettings) -> tuple[torch.Tensor, FitHi
 
     def closure():
         optimiser.zero_grad()
-        loss = active_loss(phi @ w, active, obj.features, obj.deltas, obj.smooth, settings.lam)
+        loss = active_loss(to_theta(phi, c), active, obj.features, obj.deltas, obj.smooth,
+                           settings.lam)
         loss.backward()
         return loss
 
@@ -315,14 +375,17 @@ def fit(problem: FitProblem, settings: FitSettings) -> tuple[torch.Tensor, FitHi
         else:
             for (idx,) in loader:
                 optimiser.zero_grad()
-                active_loss(phi @ w, active, obj.features[idx], obj.deltas[idx], obj.smooth,
-                            settings.lam, idx.shape[0] / obj.num_edges).backward()
+                active_loss(to_theta(phi, c), active, obj.features[idx], obj.deltas[idx],
+                            obj.smooth, settings.lam, idx.shape[0] / obj.num_edges).backward()
                 optimiser.step()
-        balanced, total, data, measure = epoch_end(phi.detach() @ w, obj, settings, active,
-                                                   previous, measure,
-                                                   epoch == settings.max_iter)
+        balanced, total, data, measure, eps = epoch_end(to_theta(phi.detach(), c), obj, settings,
+                                                        active, previous, measure,
+                                                        epoch == settings.max_iter)
+        if refresh_due(settings, previous, total, active):    # and a fresh L-BFGS memory
+            c, c_inv = kron_coordinates(balanced, eps, obj, settings.lam)
+            optimiser.state.clear()
         with torch.no_grad():
-            phi.copy_(balanced @ w_inv)
+            phi.copy_(to_theta(balanced, c_inv))
         totals.append(total)
         previous = total
         still = active & ~settled(total, measure, settings.tol, epoch)
@@ -338,10 +401,30 @@ def fit(problem: FitProblem, settings: FitSettings) -> tuple[torch.Tensor, FitHi
     history.best = argmin(objective[:, -1])
     history.error = float(data[history.best]) / obj.scale
     history.stationarity = float(measure[history.best])
-    return (phi.detach() @ w).to(problem.theta0.dtype), history
+    return to_theta(phi.detach(), c).to(problem.theta0.dtype), history
+
+
+def refresh_due(settings: FitSettings, previous: torch.Tensor, total: torch.Tensor,
+                active: torch.Tensor) -> bool:
+    """Whether the Θ-step's coordinates are taken afresh (:func:`kron_coordinates`) after an
+    epoch, with a fresh L-BFGS memory: with the full-batch L-BFGS Θ-step, while some active
+    restart's objective still fell by more than :data:`REFRESH_WHILE` (relative) over the epoch
+    (or none was measured before). Later, ε and with it C barely change, and the memory of the
+    valley is worth more than the new C (on arm3_weighted 93 evaluations against 140 for a
+    refresh after every epoch). Adam keeps the coordinates of Θ0, and with them its moments.
+
+    Args:
+        settings: the fit's settings (optimizer, precondition).
+        previous, total: (R,) objective before and after the epoch (NaN: none before).
+        active: (R,) bool, the restarts the epoch stepped.
+    """
+    if not settings.precondition or settings.optimizer != "lbfgs":
+        return False
+    fell = (previous - total) / total.abs()
+    return bool((~(fell <= REFRESH_WHILE) & active).any())
 
 
 __all__ = ["OPTIMIZERS", "LBFGS_STEPS", "LBFGS_HISTORY", "EdgeIndices", "edge_loader",
-           "whitening", "coordinates", "projected_loss", "batch_loss", "full_objective",
-           "stationarity", "settled", "argmin", "make_optimizer", "epoch_end", "active_loss",
-           "fit"]
+           "whitening", "kron_coordinates", "to_theta", "coordinates", "refresh_due",
+           "projected_loss", "batch_loss", "full_objective", "stationarity", "settled", "argmin",
+           "make_optimizer", "epoch_end", "active_loss", "fit"]

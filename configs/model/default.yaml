@@ -24,5 +24,5 @@ module:
   # autograd options, the same defaults as tm.fit_manifold's (FitSettings)
   optimizer: lbfgs     # the Θ-step: "lbfgs" (full batch, strong Wolfe) or "adam" (minibatches)
   gauge_step: true     # closed-form gauge step after each epoch
-  precondition: true   # the Θ-step in whitened feature coordinates
+  precondition: true   # the Θ-step in preconditioned coordinates (L-BFGS: Kronecker, Adam: whitened features)
   patience: 5          # unused (kept for configs that name it)

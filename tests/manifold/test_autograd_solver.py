@@ -437,7 +437,7 @@ def test_two_process_ddp_spawn_returns_the_trained_theta(tmp_path):
     assert len(result["final_objective"]) == 3
 
 
-def test_module_pickles_with_its_whitened_models():
+def test_module_pickles_with_its_preconditioned_models():
     """ddp_spawn pickles the module; torch cannot pickle parametrised modules as they are."""
     import pickle
 

@@ -487,35 +487,35 @@ class AutogradFitModule(_EdgeProblemModule):
 
     def __getstate__(self):
         # torch cannot pickle parametrised modules (ddp_spawn pickles the module): ship plain
-        # models holding Φ and the parametrisations' W, and re-register them on arrival
+        # models holding Φ and the parametrisations' C, and re-register them on arrival
         state = super().__getstate__() if hasattr(super(), "__getstate__") else dict(self.__dict__)
         state = dict(state)
         modules = dict(state["_modules"])
-        plain, whitened = [], []
+        plain, coords = [], []
         for m in self.models:
             if parametrize.is_parametrized(m, "theta"):
                 plist = m.parametrizations.theta
                 phi = plist.original.detach()
-                whitened.append((plist[0].coords.detach(), plist[0].coords_inv.detach()))
+                coords.append((plist[0].coords.detach(), plist[0].coords_inv.detach()))
             else:
                 phi = m.theta.detach()
-                whitened.append(None)
+                coords.append(None)
             plain.append(TangentSpaceModel(m.centres, m.sigma, m.d, m.anchors, theta=phi,
                                            mean_edge_length=m.mean_edge_length, meta=m.meta,
                                            lower=m.lower, upper=m.upper))
         modules["models"] = nn.ModuleList(plain)
         state["_modules"] = modules
-        state["_whitened"] = whitened
+        state["_preconditioned"] = coords
         state.pop("_pickled_models", None)
         # kept alive until the next pickling: torch.multiprocessing shares the tensors by file
         # descriptor, which must stay open until the child process has started
-        self.__dict__["_pickled_models"] = (plain, whitened)
+        self.__dict__["_pickled_models"] = (plain, coords)
         return state
 
     def __setstate__(self, state):
-        whitened = state.pop("_whitened", None)
+        coords = state.pop("_preconditioned", None)
         super().__setstate__(state)
-        for m, w in zip(self.models, whitened or []):
+        for m, w in zip(self.models, coords or []):
             if w is not None:
                 phi = m.theta.detach().clone()
                 parametrize.register_parametrization(m, "theta", Preconditioned(*w))

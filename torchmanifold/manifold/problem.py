@@ -52,7 +52,9 @@ class FitSettings:
         optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch, strong Wolfe) or ``"adam"``
             (minibatches of ``batch_size`` edges, for data that does not fit in memory).
         gauge_step: autograd: the closed-form gauge step after each epoch.
-        precondition: autograd: Adam on Θ in whitened feature coordinates.
+        precondition: autograd: the Θ-step in preconditioned coordinates (L-BFGS: the fixed-ε
+            Hessian made the identity, :func:`solvers.autograd.kron_coordinates`; Adam: whitened
+            features).
     """
 
     d: int | str

@@ -94,3 +94,49 @@ def test_smoothness_matrix_matches_pair_enumeration():
                 diff = f[star[u]] - f[star[v]]
                 brute += torch.outer(diff, diff)
     assert torch.allclose(smoothness_matrix(f, graph.edges, 25), brute, atol=1e-12)
+
+
+def _random_connected_edges(gen: torch.Generator, n: int) -> torch.Tensor:
+    """(E, 2) a random tree on n points plus extra edges, relabelled and shuffled, duplicates
+    and both directions allowed."""
+    tree = torch.stack([(torch.rand(n - 1, generator=gen) * torch.arange(1, n)).long(),
+                        torch.arange(1, n)], 1)
+    extra = torch.randint(0, n, (int(torch.randint(0, 3 * n, (1,), generator=gen)), 2),
+                          generator=gen)
+    e = torch.cat([tree, extra[extra[:, 0] != extra[:, 1]]])
+    e = torch.randperm(n, generator=gen)[e]
+    e = e[torch.randperm(len(e), generator=gen)]
+    flip = torch.rand(len(e), generator=gen) < 0.5
+    return torch.where(flip[:, None], e.flip(1), e)
+
+
+def test_breadth_first_tree_in_torch_equals_scipys():
+    from torchmanifold._device import sync_free
+    from torchmanifold.manifold.graph import breadth_first_tree
+
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(100):
+        n = int(torch.randint(2, 60, (1,), generator=gen))
+        edges = _random_connected_edges(gen, n)
+        order, parent, sizes = breadth_first_tree(edges, n)
+        with sync_free():                         # the accelerator's path, on the CPU
+            t_order, t_parent, t_sizes = breadth_first_tree(edges, n)
+        assert torch.equal(t_order, order) and torch.equal(t_parent, parent) and t_sizes == sizes
+        # a breadth-first tree: each parent one level up, and joined to its child by an edge
+        depth = torch.zeros(n, dtype=torch.long)
+        depth[order] = torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes))
+        child = order[1:]
+        assert torch.equal(depth[parent[child]], depth[child] - 1) and parent[0] == -1
+        pairs = {tuple(p) for p in edges.tolist()} | {tuple(p[::-1]) for p in edges.tolist()}
+        assert all((int(c), int(p)) in pairs for c, p in zip(child, parent[child]))
+
+
+def test_breadth_first_tree_rejects_a_disconnected_graph():
+    from torchmanifold._device import sync_free
+    from torchmanifold.manifold.graph import breadth_first_tree
+
+    edges = torch.tensor([[0, 1], [2, 3]])
+    with pytest.raises(ValueError, match="edges: expected a connected graph, 2 of the 4"):
+        breadth_first_tree(edges, 4)
+    with sync_free(), pytest.raises(ValueError, match="edges: expected a connected graph, 2 of"):
+        breadth_first_tree(edges, 4)

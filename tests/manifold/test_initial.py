@@ -45,6 +45,11 @@ def test_align_frames_makes_neighbouring_bases_agree():
     before, after = float(disagreement(scrambled).median()), float(disagreement(aligned).median())
     assert before > 1.0
     assert after < 0.15
+    # the accelerator's path (the tree built in torch) aligns them identically
+    from torchmanifold._device import sync_free
+
+    with sync_free():
+        torch.testing.assert_close(align_frames(scrambled, graph.edges), aligned, rtol=0, atol=0)
 
 
 def test_frames_theta_fits_a_plane_exactly():

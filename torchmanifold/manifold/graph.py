@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from .._checks import check_matrix
+from .._device import branches_on_data
 
 
 class GraphNotConnectedError(ValueError):
@@ -61,6 +62,78 @@ def _trajectory_pairs(traj: np.ndarray | None) -> np.ndarray:
     idx = np.arange(len(traj) - 1)
     same = traj[1:] == traj[:-1]
     return np.stack([idx[same], idx[same] + 1], axis=1).astype(np.int64)
+
+
+def breadth_first_tree(edges: torch.Tensor, num_points: int):
+    """The breadth-first spanning tree from point 0 of an undirected graph, on the edges' device.
+
+    On the CPU it is scipy's ``breadth_first_order``; elsewhere (or within
+    :func:`torchmanifold._device.sync_free`) the same tree is built level by level in torch (one
+    host read per level, its size): a point's parent is the point of the
+    last level that scipy's search would reach it from first — the earliest in the order, by
+    its out-edges (``edges[:, 0] → edges[:, 1]``) before its in-edges, then by index — so both
+    give the same order and parents.
+
+    Args:
+        edges: (E, 2) edges of a connected graph on ``num_points`` points.
+        num_points: N.
+
+    Returns:
+        ((N,) the points in breadth-first order, (N,) each point's parent (the root's: −1),
+        [the number of points at depth 0, 1, ...]), on the edges' device.
+
+    Raises:
+        ValueError: if the graph is not connected.
+    """
+    n, dev = num_points, edges.device
+    if branches_on_data(edges):
+        from scipy.sparse import coo_matrix  # scipy only when used: a lighter import
+        from scipy.sparse.csgraph import breadth_first_order
+        e = edges.detach().numpy()
+        adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        order, parent = breadth_first_order(adj, 0, directed=False, return_predecessors=True)
+        if len(order) < n:
+            raise ValueError(f"edges: expected a connected graph, {n - len(order)} of the "
+                             f"{n} points are not reached from point 0")
+        depth = np.zeros(n, dtype=np.int64)
+        for v in order[1:]:                         # BFS order: the parent is already set
+            depth[v] = depth[parent[v]] + 1
+        parent[0] = -1
+        return (torch.as_tensor(order, dtype=torch.long), torch.as_tensor(parent, dtype=torch.long),
+                np.bincount(depth).tolist())
+    m = edges.shape[0]
+    src = torch.cat([edges[:, 0], edges[:, 1]]).long()
+    dst = torch.cat([edges[:, 1], edges[:, 0]]).long()
+    out_first = torch.cat([torch.zeros(m, dtype=torch.long, device=dev),
+                           torch.ones(m, dtype=torch.long, device=dev)])
+    never = torch.iinfo(torch.long).max
+    place = torch.zeros(n, dtype=torch.long, device=dev)      # where a point sits in the order
+    order = torch.zeros(n, dtype=torch.long, device=dev)
+    parent = torch.full((n,), -1, dtype=torch.long, device=dev)
+    reached = torch.zeros(n, dtype=torch.bool, device=dev)
+    reached[0] = True
+    frontier = reached.clone()
+    sizes, placed = [1], 1
+    while placed < n:
+        # per unreached point, the first way the search reaches it: (place of the frontier
+        # point, out- before in-edge, the point's index), as one sortable key
+        key = torch.where(frontier[src] & ~reached[dst], (place[src] * 2 + out_first) * n + dst,
+                          never)
+        first = torch.full((n,), never, dtype=torch.long, device=dev)
+        first.scatter_reduce_(0, dst, key, "amin")
+        new = first < never
+        count = int(new.sum())                      # the level's one host read
+        if count == 0:
+            raise ValueError(f"edges: expected a connected graph, {n - placed} of the {n} "
+                             f"points are not reached from point 0")
+        level = torch.argsort(first)[:count]        # in the order the search reaches them
+        order[placed:placed + count] = level
+        place[level] = torch.arange(placed, placed + count, device=dev)
+        parent = torch.where(new, order[(first // (2 * n)).clamp_max(n - 1)], parent)
+        reached, frontier = reached | new, new
+        sizes.append(count)
+        placed += count
+    return order, parent, sizes
 
 
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,

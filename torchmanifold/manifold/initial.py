@@ -9,11 +9,9 @@ iterations. Fitting uses it for the first restart and random Θ for the others.
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from .graph import knn
-
+from .graph import breadth_first_tree, knn
 from .rbf import rbf_features
 
 
@@ -39,7 +37,8 @@ def local_frames(states: torch.Tensor, d: int, k: int | None = None) -> torch.Te
 
 def align_frames(frames: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     """Rotate each frame within its plane to agree with its neighbours' (orthogonal Procrustes
-    along a breadth-first spanning tree of the graph, one batched solve per tree level).
+    along a breadth-first spanning tree of the graph, one batched solve per tree level, on the
+    frames' device: :func:`graph.breadth_first_tree`).
 
     Args:
         frames: (N, D, d) orthonormal frames.
@@ -48,22 +47,16 @@ def align_frames(frames: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     Returns:
         (N, D, d) the same planes, in bases that vary smoothly along the tree.
     """
-    n = frames.shape[0]
-    e = edges.detach().cpu().numpy()
-    from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
-    from scipy.sparse.csgraph import breadth_first_order
-    adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    order, parent = breadth_first_order(adj, 0, directed=False, return_predecessors=True)
-    depth = np.zeros(n, dtype=np.int64)
-    for v in order[1:]:                               # BFS order: the parent is already set
-        depth[v] = depth[parent[v]] + 1
+    order, parent, sizes = breadth_first_tree(edges.to(frames.device), frames.shape[0])
     out = frames.clone()
-    for level in range(1, int(depth.max()) + 1 if n > 1 else 1):
-        child = torch.as_tensor(np.flatnonzero(depth == level), device=frames.device)
-        par = torch.as_tensor(parent[child.cpu().numpy()], device=frames.device)
+    start = sizes[0]
+    for count in sizes[1:]:                           # one tree level at a time
+        child = order[start:start + count]
+        par = parent[child]
         # R = argmin ||U_c R − U_p||_F over orthogonal R: R = A Bᵀ for U_cᵀ U_p = A Σ Bᵀ
         a, _, bt = torch.linalg.svd(out[child].transpose(1, 2) @ out[par])
         out[child] = out[child] @ (a @ bt)
+        start += count
     return out
 
 

@@ -45,6 +45,22 @@ def device(request):
 DEVICE_ATOL = {torch.float64: 1e-9, torch.float32: 1e-4}
 
 
+@pytest.fixture
+def on_device(device):
+    """``on_device(solve, *tensors)``: ``solve`` run on the tensors moved to the test's device,
+    its (tensor) result brought back to the CPU; off the CPU it is also checked against the
+    CPU's own result to :data:`DEVICE_ATOL` of the result's dtype."""
+    def run(solve, *tensors):
+        got = solve(*(t.to(device) for t in tensors))
+        assert got.device.type == device.type
+        got = got.cpu()
+        if device.type != "cpu":
+            torch.testing.assert_close(got, solve(*tensors), rtol=0,
+                                       atol=DEVICE_ATOL[got.dtype])
+        return got
+    return run
+
+
 class HostSyncs(torch.overrides.TorchFunctionMode):
     """Counts the operations that read a tensor's values on the host (a synchronisation and a
     device-to-host copy on an accelerator): ``bool``/``int``/``float`` of a tensor, ``item``,

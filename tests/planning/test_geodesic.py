@@ -169,13 +169,18 @@ def test_residual_jacobian_matches_autograd(sphere_model):
                 assert torch.allclose(jac[i, s, :, i, s], after[i, s, :, 0], atol=1e-12)
 
 
-def test_arm3_interpolating_geodesics_stay_on_the_oracle_manifold(arm3_data):
+def test_arm3_interpolating_geodesics_stay_on_the_oracle_manifold(arm3_data, on_device):
     skill, grid, train = arm3_data
     model = tm.fit_manifold(train, d=2, num_kernels=10, seed=0)
     g = torch.Generator().manual_seed(0)
     i, j = torch.randint(0, len(grid), (2, 6), generator=g)
     res = tm.geodesic(model, grid.q[i], grid.q[j], num_points=12)
     assert bool(res.converged.all()) and not bool(res.extrapolation.any())
+    # on the test's device (off the CPU: the CPU's paths)
+    moved = copy.deepcopy(model)
+    path = on_device(lambda a, b: tm.geodesic(moved.to(a.device), a, b, num_points=12).path,
+                     grid.q[i], grid.q[j])
+    torch.testing.assert_close(path, res.path, rtol=0, atol=1e-9)
     inner = res.path[:, 1:-1].reshape(-1, 3)
     sol = skill.solve(skill.task(inner))
     assert bool(sol.ok.all())

@@ -38,11 +38,15 @@ def _noisy(states: torch.Tensor, n: int, noise: float = 0.1) -> torch.Tensor:
     return states[i] + noise * torch.randn(n, states.shape[1], generator=g, dtype=torch.float64)
 
 
-def _check_idempotent_and_on_the_oracle(model, skill, q, min_scored: int) -> torch.Tensor:
-    """Projection converges, is idempotent, and lands on the oracle's solutions; returns the
-    RMSE against the oracle."""
+def _check_idempotent_and_on_the_oracle(model, skill, q, min_scored: int,
+                                        on_device=None) -> torch.Tensor:
+    """Projection converges, is idempotent, and lands on the oracle's solutions (with
+    ``on_device``: computed on the test's device, equal to the CPU's); returns the RMSE against
+    the oracle."""
     res = tm.projection(model, q)
     assert bool(res.converged.all())
+    if on_device is not None:        # on the test's device: off the CPU, equal to the CPU's
+        on_device(lambda x: tm.project(copy.deepcopy(model).to(x.device), x), q)
     again = tm.projection(model, res.q)
     # the anchor is the projection's own nearest training state, so re-projection stays put
     assert torch.allclose(again.q, res.q, atol=1e-10)
@@ -55,11 +59,12 @@ def _check_idempotent_and_on_the_oracle(model, skill, q, min_scored: int) -> tor
     return rmse
 
 
-def test_projection_is_idempotent_and_matches_the_oracle(arm3_data):
+def test_projection_is_idempotent_and_matches_the_oracle(arm3_data, on_device):
     skill, grid, train = arm3_data
     model = tm.fit_manifold(train, d=2, num_kernels=10, seed=0)
     q = _noisy(grid.q, 40)
-    rmse = _check_idempotent_and_on_the_oracle(model, skill, q, min_scored=35)
+    rmse = _check_idempotent_and_on_the_oracle(model, skill, q, min_scored=35,
+                                               on_device=on_device)
     # projecting brings states far closer to the oracle's manifold than they were
     before = (q - skill.solve(skill.task(q)).q).pow(2).mean().sqrt()
     assert float(rmse) < 0.1 * float(before)
@@ -112,12 +117,13 @@ def test_bad_input_is_rejected(kwargs, match):
         tm.projection(model, **args)
 
 
-def test_kuka_projection_is_idempotent_and_matches_the_oracle():
+def test_kuka_projection_is_idempotent_and_matches_the_oracle(on_device):
     # d = 3: the dimension of kuka_tray's solution set (one optimum per 3-D position)
     skill = tm.load_skill("kuka_tray")
     data = skill.dataset(100, seed=0, progress=False)
     model = tm.fit_manifold(data, d=3, num_kernels=20, seed=0)
-    _check_idempotent_and_on_the_oracle(model, skill, _noisy(data.q, 30), min_scored=25)
+    _check_idempotent_and_on_the_oracle(model, skill, _noisy(data.q, 30), min_scored=25,
+                                        on_device=on_device)
 
 
 def test_anchor_spacing_is_the_median_nearest_neighbour_distance():

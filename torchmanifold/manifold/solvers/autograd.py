@@ -17,7 +17,8 @@ full-batch quasi-Newton method on Θ converges on it. The Θ-step (``optimizer``
 After each epoch the closed-form gauge step (:func:`objective.rebalance`, an exact minimiser over
 a direction the data term cannot see) is applied. Θ is optimised in preconditioned coordinates
 Φ (Θ = Φ C row by row, :func:`kron_coordinates`), in which the objective's Hessian at fixed ε
-is the identity, taken afresh after every epoch: RBF features overlap so much (FᵀF has a
+is the identity, taken afresh while epochs still lower the objective (:func:`refresh_due`):
+RBF features overlap so much (FᵀF has a
 condition number near 1e7 on typical data) that a quasi-Newton method on Θ itself makes little
 progress (with the features whitened alone, L-BFGS took twice the evaluations on kuka_tray).
 
@@ -133,8 +134,8 @@ def kron_coordinates(theta: torch.Tensor, eps: torch.Tensor, problem: TangentPro
     preconditions with, :func:`objective.newton_step`). In these coordinates the objective's
     Hessian at fixed ε is the identity, and the reduced objective's is I minus a PSD term for
     the valley where Hε ≈ Δ: what is left to L-BFGS is that valley. M moves with ε, so the
-    coordinates are taken afresh after every epoch (a C computed once at Θ0 took 5× the
-    evaluations on kuka_tray).
+    coordinates are taken afresh after the epochs that still change it (:func:`refresh_due`; a
+    C computed once at Θ0 took 4–6× the evaluations on kuka_tray).
 
     Args:
         theta: (R, D, d, K) Θ (for the dtype and shape only).

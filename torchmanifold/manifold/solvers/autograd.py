@@ -18,9 +18,9 @@ After each epoch the closed-form gauge step (:func:`objective.rebalance`, an exa
 a direction the data term cannot see) is applied. Θ is optimised in preconditioned coordinates
 Φ (Θ = Φ C row by row, :func:`kron_coordinates`), in which the objective's Hessian at fixed ε
 is the identity, taken afresh while epochs still lower the objective (:func:`refresh_due`):
-RBF features overlap so much (FᵀF has a
-condition number near 1e7 on typical data) that a quasi-Newton method on Θ itself makes little
-progress (with the features whitened alone, L-BFGS took twice the evaluations on kuka_tray).
+RBF features overlap so much (FᵀF has a condition number near 1e7 on typical data) that a
+quasi-Newton method on Θ itself makes little progress (with the features whitened alone,
+L-BFGS took twice the evaluations on kuka_tray).
 
 Convergence is stationarity, not a plateau (:func:`stationarity`): after each epoch the relative
 decrease that a Gauss–Newton step on the reduced objective predicts, (½ ∇fᵀ S⁻¹ ∇f) / f with S the

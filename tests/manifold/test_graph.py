@@ -131,12 +131,13 @@ def test_breadth_first_tree_in_torch_equals_scipys():
         assert all((int(c), int(p)) in pairs for c, p in zip(child, parent[child]))
 
 
-def test_breadth_first_tree_rejects_a_disconnected_graph():
+def test_breadth_first_tree_spans_point_0s_component_only():
     from torchmanifold._device import sync_free
     from torchmanifold.manifold.graph import breadth_first_tree
 
-    edges = torch.tensor([[0, 1], [2, 3]])
-    with pytest.raises(ValueError, match="edges: expected a connected graph, 2 of the 4"):
-        breadth_first_tree(edges, 4)
-    with sync_free(), pytest.raises(ValueError, match="edges: expected a connected graph, 2 of"):
-        breadth_first_tree(edges, 4)
+    edges = torch.tensor([[0, 1], [2, 3], [1, 4], [3, 5]])
+    for forced in (False, True):
+        with sync_free(forced):
+            order, parent, sizes = breadth_first_tree(edges, 6)
+        assert order.tolist() == [0, 1, 4] and sizes == [1, 1, 1]
+        assert parent.tolist() == [-1, 0, -1, -1, 1, -1]

@@ -89,3 +89,16 @@ def test_pca_init_fits_the_plane_and_rejects_unknown_inits():
     assert float(normal_sine(model, xt, nt).median()) < 1e-6
     with pytest.raises(ValueError, match="init: expected"):
         tm.fit_manifold(x, d=2, num_kernels=6, init="svd")
+
+
+def test_align_frames_leaves_other_components_as_they_are():
+    from torchmanifold._device import sync_free
+
+    g = torch.Generator().manual_seed(0)
+    frames = torch.linalg.qr(torch.randn(6, 3, 2, generator=g, dtype=torch.float64)).Q
+    edges = torch.tensor([[0, 1], [2, 3], [1, 4], [3, 5]])      # {0, 1, 4} and {2, 3, 5}
+    for forced in (False, True):
+        with sync_free(forced):
+            out = align_frames(frames, edges)
+        assert torch.equal(out[[0, 2, 3, 5]], frames[[0, 2, 3, 5]])
+        assert not torch.equal(out[1], frames[1])

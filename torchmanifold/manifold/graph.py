@@ -65,7 +65,8 @@ def _trajectory_pairs(traj: np.ndarray | None) -> np.ndarray:
 
 
 def breadth_first_tree(edges: torch.Tensor, num_points: int):
-    """The breadth-first spanning tree from point 0 of an undirected graph, on the edges' device.
+    """The breadth-first tree from point 0 of an undirected graph, on the edges' device (it spans
+    point 0's component: points of other components are not in it).
 
     On the CPU it is scipy's ``breadth_first_order``; elsewhere (or within
     :func:`torchmanifold._device.sync_free`) the same tree is built level by level in torch (one
@@ -75,15 +76,13 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
     give the same order and parents.
 
     Args:
-        edges: (E, 2) edges of a connected graph on ``num_points`` points.
+        edges: (E, 2) edges of a graph on ``num_points`` points.
         num_points: N.
 
     Returns:
-        ((N,) the points in breadth-first order, (N,) each point's parent (the root's: −1),
-        [the number of points at depth 0, 1, ...]), on the edges' device.
-
-    Raises:
-        ValueError: if the graph is not connected.
+        ((R,) the R points reached, in breadth-first order, (N,) each point's parent (−1 for
+        the root and for the points not reached), [the number of points at depth 0, 1, ...]),
+        on the edges' device.
     """
     n, dev = num_points, edges.device
     if branches_on_data(edges):
@@ -92,15 +91,12 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
         e = edges.detach().numpy()
         adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
         order, parent = breadth_first_order(adj, 0, directed=False, return_predecessors=True)
-        if len(order) < n:
-            raise ValueError(f"edges: expected a connected graph, {n - len(order)} of the "
-                             f"{n} points are not reached from point 0")
         depth = np.zeros(n, dtype=np.int64)
         for v in order[1:]:                         # BFS order: the parent is already set
             depth[v] = depth[parent[v]] + 1
-        parent[0] = -1
+        parent = np.where(parent < 0, -1, parent)   # scipy marks the root and the unreached
         return (torch.as_tensor(order, dtype=torch.long), torch.as_tensor(parent, dtype=torch.long),
-                np.bincount(depth).tolist())
+                np.bincount(depth[order]).tolist())
     m = edges.shape[0]
     src = torch.cat([edges[:, 0], edges[:, 1]]).long()
     dst = torch.cat([edges[:, 1], edges[:, 0]]).long()
@@ -123,9 +119,8 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
         first.scatter_reduce_(0, dst, key, "amin")
         new = first < never
         count = int(new.sum())                      # the level's one host read
-        if count == 0:
-            raise ValueError(f"edges: expected a connected graph, {n - placed} of the {n} "
-                             f"points are not reached from point 0")
+        if count == 0:                              # the rest is another component
+            break
         level = torch.argsort(first)[:count]        # in the order the search reaches them
         order[placed:placed + count] = level
         place[level] = torch.arange(placed, placed + count, device=dev)
@@ -133,7 +128,7 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
         reached, frontier = reached | new, new
         sizes.append(count)
         placed += count
-    return order, parent, sizes
+    return order[:placed], parent, sizes
 
 
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,

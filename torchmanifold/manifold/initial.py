@@ -37,12 +37,13 @@ def local_frames(states: torch.Tensor, d: int, k: int | None = None) -> torch.Te
 
 def align_frames(frames: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     """Rotate each frame within its plane to agree with its neighbours' (orthogonal Procrustes
-    along a breadth-first spanning tree of the graph, one batched solve per tree level, on the
-    frames' device: :func:`graph.breadth_first_tree`).
+    along a breadth-first tree of the graph, one batched solve per tree level, on the frames'
+    device: :func:`graph.breadth_first_tree`). Only point 0's component is aligned: the frames
+    of points in other components are returned as they are.
 
     Args:
         frames: (N, D, d) orthonormal frames.
-        edges: (E, 2) edges of a connected graph on the N points.
+        edges: (E, 2) edges of a graph on the N points.
 
     Returns:
         (N, D, d) the same planes, in bases that vary smoothly along the tree.

@@ -6,14 +6,27 @@ Over tangential moves q_i + U_i a_i of the interior waypoints (U_i orthonormal t
 endpoints fixed) it minimises, per query,
 
     F = ½ (T−1)/L₀² Σ_s ||Δ_s||² + ½ w (T−1)³/L₀² Σ_i ||Δ²_i||²
+        + ½ w_x (T−1) Σ_i Σ_p ||n(δ_{i,p}) − n(δ_{i−1,p})||²
         + ½ μ Σ_rows ω max(0, (1 + η) r − h)² / u²
 
 — err_length (Σ||Δ||², shortest and evenly spaced), the discrete acceleration
-Δ²_i = q_{i+1} − 2q_i + q_{i−1} (which spreads every turn over several waypoints) and a one-sided
-penalty on the clearance rows of :mod:`.clearance` (every segment's distance to every obstacle
-point, or every sampled pose's link capsules to every shape) that starts a buffer η inside the
-clearance r. The scalings make F independent of T (a path of length L₀ sampled at any T gives
-the same numbers) and of the state units. Each iteration is one Levenberg–Marquardt step on
+Δ²_i = q_{i+1} − 2q_i + q_{i−1} (which spreads every turn over several waypoints), the **turn in
+task space** where the model has a task map x(q) (the skill's task point; (S, P, m) maps: every
+robot point p), and a one-sided penalty on the clearance rows of :mod:`.clearance` (every
+segment's distance to every obstacle point, or every sampled pose's link capsules to every
+shape) that starts a buffer η inside the clearance r.
+
+The task-space term acts on the task segments δ_i = x(q_{i+1}) − x(q_i) through their softened
+directions n(δ) = δ / √(||δ||² + ε²), ε = 0.1 × the path's mean task segment when the smoothing
+starts: ||n(δ_i) − n(δ_{i−1})|| = 2 sin(θ_i/2) for the task-space turn θ_i at waypoint i between
+segments longer than ε, and it counts a near-stop of the task point (a segment shorter than ε,
+where the direction is undefined) as a turn too. Joint-space smoothness alone does not bound
+it: where the task map nearly folds along the path (|J q̇| / |q̇| falls to a few per cent of its
+mean) a smooth joint-space path makes the task point turn sharply (kuka_tray: 57° on an
+unconstrained geodesic whose joint-space turns stay below 9°). Unlike a task-space acceleration
+it does not ask for an even task-space speed, which would fight err_length's even joint-space
+spacing wherever the Jacobian's gain varies along the path. The scalings make F independent of T
+(a path of length L₀ sampled at any T gives the same numbers) and of the state and task units. Each iteration is one Levenberg–Marquardt step on
 the Gauss–Newton model ((T−2)d unknowns, one dense solve per query), each waypoint's move capped
 at half the mean segment length, made a box step within the joint limits, followed by the
 err_M step that keeps the waypoints on the learnt manifold (:func:`.steps.bounded_manifold_step`).
@@ -31,7 +44,11 @@ import torch
 from .._ops import row_dot
 from .clearance import is_clear, term_list
 from .frames import TangentField, tangent_frames
+from .ik import _task_points
 from .steps import bounded_manifold_step
+
+#: ε of the task-space directions, relative to the path's mean task segment.
+SOFTENING = 0.1
 
 
 def _operators(t: int, dtype, device) -> torch.Tensor:
@@ -46,8 +63,18 @@ class _Objective:
     """F of the module docstring for a batch of paths, its value and Gauss–Newton model."""
 
     def __init__(self, term, ref_length: torch.Tensor, t: int, acceleration: float,
-                 penalty: float, buffer: float, dtype, device):
+                 penalty: float, buffer: float, dtype, device, task=None, task_turn: float = 0.0,
+                 path: torch.Tensor | None = None):
         ops = _operators(t, dtype, device)
+        self.task = task if task is not None and task_turn > 0 else None
+        self.task_weight = float(task_turn) * (t - 1)
+        if self.task is not None:                # ε per query and robot point, fixed for the run
+            with torch.no_grad():
+                x = self.points(path)                                    # (b, T, P, m)
+            seg = (x[:, 1:] - x[:, :-1]).norm(dim=-1).mean(1)            # (b, P)
+            moves = seg > 1e-9 * seg.amax(-1, keepdim=True).clamp_min(torch.finfo(dtype).tiny)
+            self.eps = (SOFTENING * seg).clamp_min(torch.finfo(dtype).tiny)
+            self.point_weight = moves.to(dtype)          # a point that never moves: no direction
         scale = (t - 1) / ref_length.clamp_min(torch.finfo(dtype).tiny) ** 2     # (B,)
         self.a_full = (scale[:, None, None] * ops[0]
                        + (acceleration * (t - 1) ** 2) * scale[:, None, None] * ops[1])
@@ -57,6 +84,66 @@ class _Objective:
 
     def rows(self, path, idx):
         return [tm.rows(path, idx) for tm in term_list(self.term)]
+
+    def points(self, path: torch.Tensor) -> torch.Tensor:
+        """(b, T, D) -> (b, T, P, m) the task map's points at every waypoint."""
+        b, t, dim = path.shape
+        x = _task_points(self.task, path.reshape(b * t, dim))
+        return x.reshape(b, t, x.shape[1], x.shape[2])
+
+    def _directions(self, x: torch.Tensor, idx):
+        """(b, T, P, m) -> ((b, T−1, P, m) n(δ), (b, T−1, P, 1) 1/√(||δ||² + ε²))."""
+        delta = x[:, 1:] - x[:, :-1]
+        inv = (row_dot(delta, delta) + self.eps[idx][:, None].pow(2)).rsqrt()[..., None]
+        return delta * inv, inv
+
+    def task_residual(self, x: torch.Tensor, idx) -> torch.Tensor:
+        """(b, T, P, m) -> (b, T−2, P, m) √ω_p (n(δ_i) − n(δ_{i−1})) at the interior waypoints."""
+        n, _ = self._directions(x, idx)
+        return (n[:, 1:] - n[:, :-1]) * self.point_weight[idx][:, None, :, None].sqrt()
+
+    def task_value(self, path, idx) -> torch.Tensor:
+        if self.task is None:
+            return path.new_zeros(path.shape[0])
+        r = self.task_residual(self.points(path), idx)
+        return 0.5 * self.task_weight * r.pow(2).sum((1, 2, 3))
+
+    def task_model(self, path, idx, bases):
+        """Gauss–Newton normal matrix and gradient of the task-space turn over the interior
+        tangent coordinates: ((b, n d, n d), (b, n d)), n = T − 2."""
+        b, t, dim = path.shape
+        d = bases.shape[-1]
+        with torch.enable_grad():                # the Jacobian, one backward pass per coordinate
+            q = path[:, 1:-1].reshape(-1, dim).detach().requires_grad_(True)
+            xi = _task_points(self.task, q)                              # (b n, P, m)
+            flat = xi.reshape(xi.shape[0], -1)
+            jac = torch.stack([torch.autograd.grad(flat[:, k].sum(), q,
+                                                   retain_graph=k + 1 < flat.shape[1])[0]
+                               for k in range(flat.shape[1])], 1)        # (b n, P m, D)
+        p, m = xi.shape[1], xi.shape[2]
+        with torch.no_grad():
+            x = self.points(path)                                        # (b, T, P, m)
+        ju = (jac.reshape(b, t - 2, p, m, dim) @ bases[:, :, None]).detach()   # (b, n, P, m, d)
+        zero = ju.new_zeros(b, 1, p, m, d)
+        ju = torch.cat([zero, ju, zero], 1)                              # endpoints fixed
+        n, inv = self._directions(x, idx)
+        eye = torch.eye(m, dtype=path.dtype, device=path.device)
+        # ∂n/∂δ = (I − n nᵀ) / s, s = √(||δ||² + ε²)                      (b, T−1, P, m, m)
+        dn = (eye - n[..., :, None] * n[..., None, :]) * inv[..., None]
+        wp = self.point_weight[idx][:, None, :, None, None].sqrt()
+        a = wp * (dn[:, 1:] @ ju[:, 2:])         # ∂r_i/∂a_{i+1} = N_i J_{i+1} U_{i+1}
+        c = wp * (dn[:, :-1] @ ju[:, :-2])       # ∂r_i/∂a_{i−1} = N_{i−1} J_{i−1} U_{i−1}
+        mid = -wp * ((dn[:, 1:] + dn[:, :-1]) @ ju[:, 1:-1])   # ∂r_i/∂a_i
+        jr = path.new_zeros(b, t - 2, p, m, t, d)
+        i = torch.arange(t - 2, device=path.device)
+        jr[:, i, :, :, i + 2] = a.permute(1, 0, 2, 3, 4)           # advanced dims come first
+        jr[:, i, :, :, i] = c.permute(1, 0, 2, 3, 4)
+        jr[:, i, :, :, i + 1] = mid.permute(1, 0, 2, 3, 4)
+        jr = jr[..., 1:-1, :].reshape(b, (t - 2) * p * m, (t - 2) * d)
+        r = self.task_residual(x, idx).reshape(b, -1)
+        h = self.task_weight * jr.transpose(1, 2) @ jr
+        g = self.task_weight * (jr.transpose(1, 2) @ r[..., None])[..., 0]
+        return h, g
 
     def _violations(self, rows, idx):
         out = []
@@ -72,7 +159,7 @@ class _Objective:
         a = self.a_full[idx]
         quad = 0.5 * torch.einsum("bij,bid,bjd->b", a, path, path)
         pen = sum(0.5 * (w * v.pow(2)).sum((1, 2)) for v, w in self._violations(rows, idx))
-        return quad + pen
+        return quad + pen + self.task_value(path, idx)
 
     def model(self, path, idx, rows, bases):
         """Gauss–Newton normal matrix and gradient over the interior tangent coordinates:
@@ -106,18 +193,25 @@ class _Objective:
             g[:, :-1] += ga
             g[:, 1:] += gb
         h = h[:, 1:-1, :, 1:-1, :].reshape(b, n * d, n * d)
-        return h, g[:, 1:-1].reshape(b, n * d)
+        g = g[:, 1:-1].reshape(b, n * d)
+        if self.task is not None:
+            ht, gt = self.task_model(path, idx, bases)
+            h, g = h + ht, g + gt
+        return h, g
 
 
 def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: torch.Tensor, *,
                    acceleration: float, penalty: float, buffer: float, max_iter: int,
-                   limits=None, retraction_steps: int = 1, tol: float = 1e-7):
+                   limits=None, retraction_steps: int = 1, tol: float = 1e-7, task=None,
+                   task_turn: float = 0.0):
     """Smooth (B, T, D) paths subject to the clearance (see the module docstring).
 
     Args:
         field: the model's tangent field; term: the obstacle term (:mod:`.clearance`);
         ref_length: (B,) L₀, the unconstrained paths' lengths; acceleration: w; penalty: μ;
         buffer: η; limits: optional joint limits (every move a box step).
+        task: optional task map (S, D) -> (S, m) or (S, P, m), differentiable: the task-space
+            turn term acts on its points; task_turn: its weight w_x (0: none).
 
     Returns:
         ((B, T, D) smoothed paths, (B,) iterations with an accepted step).
@@ -125,7 +219,8 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
     b, t, dim = path.shape
     d = field.d
     idx = torch.arange(b, device=path.device)
-    obj = _Objective(term, ref_length, t, acceleration, penalty, buffer, path.dtype, path.device)
+    obj = _Objective(term, ref_length, t, acceleration, penalty, buffer, path.dtype, path.device,
+                     task, task_turn, path)
     path = path.clone()
     rows = obj.rows(path, idx)
     value = obj.value(path, idx, rows)

@@ -112,6 +112,8 @@ class ObstacleSettings:
         smooth_acceleration: w, the weight of the discrete acceleration against err_length.
         smooth_penalty: μ, the weight of the clearance penalty.
         smooth_buffer: η, the penalty starts at (1 + η) × the clearance.
+        smooth_task_turn: w_x, the weight of the task-space turn (:mod:`.detours`) where the
+            call has a task map (``task=``: the skill's task point); 0: joint space only.
         resolution: fk mode: a robot point moves at most resolution / 2 between two poses
             checked along a segment (task units); None: max(margin, 1e-3) / 2.
     """
@@ -134,6 +136,7 @@ class ObstacleSettings:
     smooth_acceleration: float = 0.05
     smooth_penalty: float = 100.0
     smooth_buffer: float = 0.05
+    smooth_task_turn: float = 0.05
     resolution: float | None = None
 
     def __post_init__(self):
@@ -166,7 +169,8 @@ class ObstacleSettings:
                                                  and self.rest_length > 0):
             raise ValueError(f"rest_length: expected None or a positive number, "
                              f"got {self.rest_length!r}")
-        for name in ("margin", "smooth_acceleration", "smooth_penalty", "smooth_buffer"):
+        for name in ("margin", "smooth_acceleration", "smooth_penalty", "smooth_buffer",
+                     "smooth_task_turn"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
@@ -350,6 +354,8 @@ class ObstacleProblem:
         settings: :class:`ObstacleSettings`.
         clearance: the clearance asked for: r (state units, points) or the margin (task units,
             fk); None for the deprecated ``length="spacing"`` (per query, the path's spacing).
+        task_point: the call's task map (S, D) -> (S, m) (or (S, P, m)) — a Skill's task
+            point — whose turns the detour smoothing keeps small, or None.
     """
 
     mode: str
@@ -360,6 +366,7 @@ class ObstacleProblem:
     task: Callable | None
     settings: ObstacleSettings
     clearance: float | None = None
+    task_point: Callable | None = None
 
 
 def _task_of(task):
@@ -480,7 +487,7 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         pts = pts.to(dtype=start.dtype, device=start.device).expand(b, -1, -1)
         mask = torch.ones(pts.shape[:2], dtype=torch.bool, device=start.device)
         return ObstacleProblem("points", pts, mask, None, None, fn, settings,
-                               _points_clearance(model, settings, clearance))
+                               _points_clearance(model, settings, clearance), fn)
     mode = mode or "fk"
     if fn is None:
         raise ValueError("task: task-space obstacles (Sphere/Box) need the task map — pass "
@@ -504,10 +511,10 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         if not bool(mask.any(-1).all()):
             raise ValueError("obstacles: no sample of a query's shapes could be mapped onto the "
                              "learnt manifold (the shapes lie outside the skill's reach)")
-        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings, r)
+        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings, r, fn)
     margin = settings.margin if clearance is None else _positive("clearance", clearance)
     robot = _robot_map(task, fn, mode, link_points, link_radius, start, model)
-    return ObstacleProblem("fk", None, None, None, shapes, robot, settings, float(margin))
+    return ObstacleProblem("fk", None, None, None, shapes, robot, settings, float(margin), fn)
 
 
 def _terms(problem: ObstacleProblem, path0: torch.Tensor, ell: float):
@@ -576,7 +583,8 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
                     fld, path[sel], sub_term, path_length(path0[sel]),
                     acceleration=settings.smooth_acceleration, penalty=settings.smooth_penalty,
                     buffer=settings.smooth_buffer, max_iter=settings.smooth_iter, limits=limits,
-                    retraction_steps=settings.retraction_steps)
+                    retraction_steps=settings.retraction_steps, task=problem.task_point,
+                    task_turn=settings.smooth_task_turn)
                 path[sel] = smoothed
                 smooth_iters[sel] = acc
             clear = is_clear(term, path, all_idx)

@@ -73,8 +73,9 @@ class _Objective:
                 x = self.points(path)                                    # (b, T, P, m)
             seg = (x[:, 1:] - x[:, :-1]).norm(dim=-1).mean(1)            # (b, P)
             moves = seg > 1e-9 * seg.amax(-1, keepdim=True).clamp_min(torch.finfo(dtype).tiny)
-            self.eps = (SOFTENING * seg).clamp_min(torch.finfo(dtype).tiny)
-            self.point_weight = moves.to(dtype)          # a point that never moves: no direction
+            # a point that never moves has no direction: weight 0 (and any ε, kept finite)
+            self.eps = torch.where(moves, SOFTENING * seg, torch.ones_like(seg))
+            self.point_weight = moves.to(dtype)
         scale = (t - 1) / ref_length.clamp_min(torch.finfo(dtype).tiny) ** 2     # (B,)
         self.a_full = (scale[:, None, None] * ops[0]
                        + (acceleration * (t - 1) ** 2) * scale[:, None, None] * ops[1])

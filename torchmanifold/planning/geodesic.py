@@ -141,7 +141,7 @@ class GeodesicResult:
 
 OBSTACLE_FIELDS = ("unconstrained", "clear", "min_clearance", "endpoint_inside",
                    "obstacle_iterations", "obstacle_points", "obstacle_mask", "clearance",
-                   "task_clearance", "smooth_iterations")
+                   "task_clearance", "smooth_iterations", "free_graph")
 
 
 @dataclass
@@ -166,6 +166,8 @@ class ConstrainedGeodesicResult(GeodesicResult):
             an obstacle point; fk: closer than the margin to a shape) — flagged, never cleared.
         obstacle_iterations: (B,) Algorithm 2 iterations.
         smooth_iterations: (B,) accepted steps of the detour smoothing (:mod:`.detours`).
+        free_graph: (B,) bool, the path kept was planned from the free training states
+            (:mod:`.free_graph`: the direct detour did not come clear).
         obstacle_points, obstacle_mask: (B, M, D) state-space obstacle points and (B, M) bool
             the ones in use (points mode), else None.
     """
@@ -180,6 +182,7 @@ class ConstrainedGeodesicResult(GeodesicResult):
     clearance: torch.Tensor | None = None
     task_clearance: torch.Tensor | None = None
     smooth_iterations: torch.Tensor | None = None
+    free_graph: torch.Tensor | None = None
 
 
 # ---------------------------------------------------------------------------- phases

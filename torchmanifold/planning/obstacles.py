@@ -25,9 +25,15 @@ segment. A query stops when the whole path is clear (the paper's 𝒪 = ∅) or 
 moves by more than tol × the mean segment length.
 
 5. **smooth detours** (:mod:`.detours`): the cleared path is then smoothed on the manifold with
-   the clearance as a constraint (err_length plus a discrete acceleration, a one-sided penalty
-   and steps accepted only while the path stays clear), which removes the kinks the spring
-   system leaves; ``smooth_iter=0`` skips it.
+   the clearance as a constraint (err_length plus a discrete acceleration and, where the call
+   has a task map, the task point's turn; a one-sided penalty and steps accepted only while the
+   path stays clear), which removes the kinks the spring system leaves; ``smooth_iter=0``
+   skips it.
+6. **the side choice** (:mod:`.free_graph`): a query that is still not clear (Algorithm 2 went
+   round the side where, in fk mode, a link sweeps through the sphere) is planned again from
+   the shortest path over the training states whose robot is clear, taken onto the manifold
+   and relaxed by steps 1–5; the better result is kept (clear over not clear, else the larger
+   clearance); ``free_graph=False`` skips it.
 
 Two kinds of obstacles (``obstacle_mode``):
 
@@ -63,6 +69,7 @@ from .batch import ActiveBatch
 from .clearance import FKTerm, PointTerm, Terms, is_clear, required_of, term_list
 from .detours import smooth_detours
 from .frames import TangentField, tangent_frames
+from .free_graph import free_graph_paths
 from .ik import (ManifoldIKResult, _task_points, link_points,  # noqa: F401  (re-exported)
                  manifold_ik, task_jacobian)
 from .links import LinkChain, link_chain, task_dims
@@ -116,6 +123,10 @@ class ObstacleSettings:
             call has a task map (``task=``: the skill's task point); 0: joint space only.
         resolution: fk mode: a robot point moves at most resolution / 2 between two poses
             checked along a segment (task units); None: max(margin, 1e-3) / 2.
+        free_graph: a query whose detour does not come clear is planned again from the
+            shortest path over the free training states (:mod:`.free_graph`), relaxed by
+            Algorithm 2 and the smoothing; the better of the two is kept.
+        graph_neighbours: k of that graph (and of the start's and goal's links into it).
     """
 
     beta: float = 2.0
@@ -138,6 +149,8 @@ class ObstacleSettings:
     smooth_buffer: float = 0.05
     smooth_task_turn: float = 0.05
     resolution: float | None = None
+    free_graph: bool = True
+    graph_neighbours: int = 6
 
     def __post_init__(self):
         if not (isinstance(self.beta, (int, float)) and self.beta > 1 and math.isfinite(self.beta)):
@@ -145,6 +158,12 @@ class ObstacleSettings:
                              f"got {self.beta!r}")
         if not (isinstance(self.step, (int, float)) and 0 < self.step <= 1):
             raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
+        if not isinstance(self.free_graph, bool):
+            raise ValueError(f"free_graph: expected a bool, got {self.free_graph!r}")
+        if not (isinstance(self.graph_neighbours, int) and not isinstance(self.graph_neighbours, bool)
+                and self.graph_neighbours >= 1):
+            raise ValueError(f"graph_neighbours: expected a positive integer, got "
+                             f"{self.graph_neighbours!r}")
         for name in ("max_iter", "retraction_steps", "num_samples", "seed", "smooth_iter"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
@@ -557,7 +576,7 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
         ``extrapolation``, ``at_limit``, and ``unconstrained`` (B, T, D), ``clear`` (B,) bool,
         ``min_clearance`` (B,), ``clearance`` (B,), ``task_clearance`` (B,) or None,
         ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,), ``smooth_iterations``
-        (B,), ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
+        (B,), ``free_graph`` (B,) bool (the path kept came from the free graph), ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
     """
     settings = problem.settings
     path0 = result.path
@@ -572,22 +591,25 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
             req = required_of(tm_, all_idx, path0)
             endpoint_inside |= (tm_.state_clearance(ends, all_idx) < req[:, None]).any(-1)
         smooth_iters = torch.zeros(b, dtype=torch.long, device=path0.device)
+        via_graph = torch.zeros(b, dtype=torch.bool, device=path0.device)
         if t > 2:
             path, clear, _, iters = avoid(fld, path0, term, cap, settings, limits,
                                           endpoint_inside)
             moved = (iters > 0) | ~is_clear(term, path, all_idx)
             if settings.smooth_iter > 0 and t > 3 and bool(moved.any()):
                 sel = moved.nonzero().squeeze(-1)
-                sub_term = _subset(term, sel)
-                smoothed, acc = smooth_detours(
-                    fld, path[sel], sub_term, path_length(path0[sel]),
-                    acceleration=settings.smooth_acceleration, penalty=settings.smooth_penalty,
-                    buffer=settings.smooth_buffer, max_iter=settings.smooth_iter, limits=limits,
-                    retraction_steps=settings.retraction_steps, task=problem.task_point,
-                    task_turn=settings.smooth_task_turn)
-                path[sel] = smoothed
-                smooth_iters[sel] = acc
+                path[sel], smooth_iters[sel] = _smooth(fld, problem, _subset(term, sel),
+                                                       path[sel], path0[sel], limits)
             clear = is_clear(term, path, all_idx)
+            retry = ~clear & ~endpoint_inside
+            if settings.free_graph and t > 3 and bool(retry.any()):
+                sel = retry.nonzero().squeeze(-1)
+                better, cand, c_iters, c_smooth = _free_graph_detours(
+                    model, fld, problem, term, sel, path, path0, cap, limits)
+                take = sel[better]
+                path[take], iters[take], smooth_iters[take] = cand, c_iters, c_smooth
+                via_graph[take] = True
+                clear = is_clear(term, path, all_idx)
         else:
             path, iters = path0.clone(), torch.zeros(b, dtype=torch.long, device=path0.device)
             clear = is_clear(term, path, all_idx)
@@ -607,8 +629,58 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
                 at_limit=path_at_limit(limits, path),
                 unconstrained=path0, clear=clear, min_clearance=min_clear, clearance=required,
                 task_clearance=task_clear, endpoint_inside=endpoint_inside,
-                obstacle_iterations=iters, smooth_iterations=smooth_iters,
+                obstacle_iterations=iters, smooth_iterations=smooth_iters, free_graph=via_graph,
                 obstacle_points=problem.points, obstacle_mask=problem.mask)
+
+
+def _smooth(fld, problem: ObstacleProblem, term, path, path0, limits):
+    """The detour smoothing of :mod:`.detours` with the problem's settings: ((b, T, D), (b,))."""
+    st = problem.settings
+    return smooth_detours(fld, path, term, path_length(path0),
+                          acceleration=st.smooth_acceleration, penalty=st.smooth_penalty,
+                          buffer=st.smooth_buffer, max_iter=st.smooth_iter, limits=limits,
+                          retraction_steps=st.retraction_steps, task=problem.task_point,
+                          task_turn=st.smooth_task_turn)
+
+
+def _margin(term, path: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(b,) the smallest continuous clearance less its requirement over every term."""
+    return torch.stack([t.path_clearance(path, idx) - required_of(t, idx, path)
+                        for t in term_list(term)]).amin(0)
+
+
+def _free_graph_detours(model, fld, problem: ObstacleProblem, term, sel, path, path0, cap,
+                        limits, projection_steps: int = 5):
+    """Re-plan queries sel from the free graph (:mod:`.free_graph`): the shortest free path,
+    err_M steps onto the manifold, Algorithm 2, the smoothing.
+
+    Returns:
+        ((s,) bool: the new path is better than path[sel] — clear where it was not, or a larger
+        clearance; (s', T, D) those paths, (s',) their Algorithm 2 and (s',) smoothing
+        iterations), s' = better.sum().
+    """
+    st = problem.settings
+    t = path.shape[1]
+    local = torch.arange(len(sel), device=path.device)
+    sub = _subset(term, sel)
+    init, found = free_graph_paths(model, sub, path0[sel, 0], path0[sel, -1], local, t,
+                                   factor=1.0 + st.smooth_buffer, neighbours=st.graph_neighbours)
+    for _ in range(projection_steps):         # the chords between anchors onto the manifold
+        fix = finite_moves(bounded_manifold_step(fld, limits, init,
+                                                 tangent_frames(fld, init[:, 1:-1])))
+        if limits is not None:
+            fix = limits.move(init[:, 1:-1], fix)
+        init = torch.cat([init[:, :1], init[:, 1:-1] + fix, init[:, -1:]], 1)
+    cand, _, _, iters = avoid(fld, init, sub, cap[sel], st, limits)
+    smooth = torch.zeros_like(iters)
+    if st.smooth_iter > 0:
+        cand, smooth = _smooth(fld, problem, sub, cand, path0[sel], limits)
+    new_clear = is_clear(sub, cand, local)
+    old_clear = is_clear(sub, path[sel], local)
+    better = found & ((new_clear & ~old_clear) | (~old_clear & ~new_clear
+                                                  & (_margin(sub, cand, local)
+                                                     > _margin(sub, path[sel], local))))
+    return better, cand[better], iters[better], smooth[better]
 
 
 def path_clearance(model, path: torch.Tensor, obstacles, *, mode: str | None = None, task=None,

@@ -1,0 +1,153 @@
+"""Initial paths through free training states: the side choice of a detour.
+
+Algorithm 2 bends a geodesic around an obstacle on the side its forces push it to. In fk mode
+with all links that side can be wrong: the tip goes round the sphere where a link then sweeps
+through it, and no push of the waypoints brings the path across to the other side. Here the
+side is chosen globally instead: over the model's training states (its anchors, which lie on
+the learnt manifold), per query,
+
+1. a neighbour graph of the anchors in state space (:func:`~..manifold.graph.neighbourhood_graph`,
+   k nearest, grown until connected; built once per model and cached);
+2. the **free** nodes — anchors whose robot (every term of :mod:`.clearance`: all link capsules
+   in fk mode, the distance to every obstacle point in points mode) keeps (1 + η) × the
+   clearance — and the free edges, whose chord keeps it at τ = ¼, ½, ¾;
+3. the start and the goal joined to their k nearest free anchors by free chords, and the
+   shortest path between them over the free graph: Bellman–Ford relaxation over all edges of
+   all queries at once (a scatter-min per round, batched and on the path's device), the
+   predecessors read off the converged distances;
+4. the polyline start → anchors → goal resampled to T waypoints evenly by arc length.
+
+The caller (:func:`.obstacles.apply`) takes it onto the manifold by err_M steps and relaxes it
+with Algorithm 2 and the detour smoothing from there (which shortens it subject to the
+clearance), and keeps it where it ends clear and the direct detour did not.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .._paths import resample_path
+from .clearance import required_of, term_list
+
+#: Points checked on every chord (besides its ends).
+CHORD_SAMPLES = (0.25, 0.5, 0.75)
+
+
+def anchor_edges(model, k: int = 6) -> tuple[torch.Tensor, torch.Tensor]:
+    """The anchors' neighbour graph, cached on the model: ((E, 2) int64 pairs, (E,) lengths)
+    on the anchors' device."""
+    from ..manifold.graph import neighbourhood_graph
+
+    cache = model.__dict__.setdefault("_free_graph_cache", {})
+    key = (int(k), str(model.anchors.device), model.anchors.shape[0])
+    if key not in cache:
+        anchors = model.anchors.detach()
+        graph = neighbourhood_graph(anchors, k=min(k, anchors.shape[0] - 1))
+        e = graph.edges.to(anchors.device)
+        cache[key] = (e, (anchors[e[:, 1]] - anchors[e[:, 0]]).norm(dim=-1))
+    return cache[key]
+
+
+def free_states(term, x: torch.Tensor, idx: torch.Tensor, factor: float,
+                chunk: int = 512) -> torch.Tensor:
+    """(b, n, D) states -> (b, n) bool: every term's clearance at least factor × its
+    requirement (in chunks of states, to bound the (b, chunk, M, D) distance tables)."""
+    ok = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
+    for t in term_list(term):
+        req = factor * required_of(t, idx, x)[:, None]
+        parts = [t.state_clearance(x[:, lo:lo + chunk], idx) for lo in range(0, x.shape[1], chunk)]
+        ok &= torch.cat(parts, 1) >= req
+    return ok
+
+
+def _chords_free(term, a: torch.Tensor, b: torch.Tensor, idx: torch.Tensor, factor: float):
+    """(bq, E, D) chord ends (or (E, D) shared) -> (bq, E) bool: the chord's samples free."""
+    tau = torch.tensor(CHORD_SAMPLES, dtype=a.dtype, device=a.device)
+    pts = a[..., None, :] + tau[:, None] * (b - a)[..., None, :]          # (…, E, S, D)
+    if pts.dim() == 3:
+        pts = pts.expand(len(idx), -1, -1, -1)
+    bq, e, s, dim = pts.shape
+    return free_states(term, pts.reshape(bq, e * s, dim), idx, factor).reshape(bq, e, s).all(-1)
+
+
+def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor,
+                     num_points: int, *, factor: float = 1.05, neighbours: int = 6
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shortest paths over the free training states (see the module docstring).
+
+    Args:
+        model: the TangentSpaceModel; term: the obstacle term (:mod:`.clearance`) whose queries
+            ``idx`` are planned; start, goal: (b, D); idx: (b,) the queries' numbers in term;
+        num_points: T; factor: the free states keep factor × the clearance; neighbours: k of
+            the graph and of the start's and goal's links.
+
+    Returns:
+        ((b, T, D) paths with the exact ends — the straight line where none was found, (b,) bool
+        found).
+    """
+    anchors = model.anchors.to(start)
+    n, dim = anchors.shape
+    bq = start.shape[0]
+    edges, length = anchor_edges(model, neighbours)
+    edges, length = edges.to(start.device), length.to(start)
+    node_free = free_states(term, anchors.expand(bq, -1, -1), idx, factor)      # (b, N)
+    edge_free = _chords_free(term, anchors[edges[:, 0]], anchors[edges[:, 1]], idx, factor)
+    edge_free &= node_free[:, edges[:, 0]] & node_free[:, edges[:, 1]]           # (b, E)
+    # the ends' links: their k nearest free anchors by a free chord
+    k = min(neighbours, n)
+    inf = torch.tensor(math.inf, dtype=start.dtype, device=start.device)
+
+    def links(end):
+        dist = torch.cdist(end[:, None], anchors.expand(bq, -1, -1))[:, 0]      # (b, N)
+        dist = torch.where(node_free, dist, inf)
+        near = dist.topk(k, dim=1, largest=False)
+        ok = torch.isfinite(near.values)
+        ok &= _chords_free(term, end[:, None].expand(-1, k, -1), anchors[near.indices], idx,
+                           factor)
+        return near.indices, torch.where(ok, near.values, inf)
+
+    s_idx, s_len = links(start)
+    g_idx, g_len = links(goal)
+    # Bellman–Ford from the start over the free edges, both ways
+    src = torch.cat([edges[:, 0], edges[:, 1]])
+    dst = torch.cat([edges[:, 1], edges[:, 0]])
+    w = torch.where(torch.cat([edge_free, edge_free], 1), torch.cat([length, length])[None], inf)
+    dist = torch.full((bq, n), math.inf, dtype=start.dtype, device=start.device)
+    dist.scatter_reduce_(1, s_idx, s_len, reduce="amin")
+    first = dist.clone()                                                 # reached from the start
+    for _ in range(n):
+        cand = dist[:, src] + w                                          # (b, 2E)
+        new = dist.scatter_reduce(1, dst.expand(bq, -1), cand, reduce="amin")
+        if bool((new >= dist).all()):
+            break
+        dist = new
+    cand = dist[:, src] + w
+    match = torch.isfinite(cand) & (cand == dist[:, dst])
+    pred = torch.full((bq, n), -1, dtype=torch.long, device=start.device)
+    pred.scatter_reduce_(1, dst.expand(bq, -1), torch.where(match, src.expand(bq, -1),
+                                                            torch.full_like(match, -1, dtype=torch.long)),
+                         reduce="amax")
+    pred = torch.where(torch.isfinite(first) & (first <= dist), torch.full_like(pred, -1), pred)
+    total = dist.gather(1, g_idx) + g_len                                # (b, k)
+    best, pick = total.min(1)
+    found = torch.isfinite(best)
+    node = g_idx.gather(1, pick[:, None])[:, 0]                          # the goal's anchor
+    nodes = [node]
+    for _ in range(n):                                                   # walk back to the start
+        prev = pred.gather(1, node[:, None])[:, 0]
+        moving = prev >= 0
+        if not bool(moving.any()):
+            break
+        node = torch.where(moving, prev, node)
+        nodes.append(node)
+    chain = torch.stack(nodes[::-1], 1)                                  # (b, L) start side first
+    poly = torch.cat([start[:, None], anchors[chain], goal[:, None]], 1)
+    line = torch.cat([start[:, None], goal[:, None]], 1)
+    poly = torch.where(found[:, None, None], poly, line[:, :1].expand(-1, poly.shape[1], -1))
+    poly[:, -1] = goal
+    out = resample_path(poly, num_points)
+    return out, found
+
+
+__all__ = ["anchor_edges", "free_graph_paths", "free_states"]

@@ -71,20 +71,20 @@ def _chords_free(term, a: torch.Tensor, b: torch.Tensor, idx: torch.Tensor, fact
     return free_states(term, pts.reshape(bq, e * s, dim), idx, factor).reshape(bq, e, s).all(-1)
 
 
-def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor,
-                     num_points: int, *, factor: float = 1.05, neighbours: int = 6
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Shortest paths over the free training states (see the module docstring).
+def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor, *,
+                factor: float = 1.05, neighbours: int = 6
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The shortest free paths as anchor chains (steps 1–3 of the module docstring).
 
     Args:
         model: the TangentSpaceModel; term: the obstacle term (:mod:`.clearance`) whose queries
             ``idx`` are planned; start, goal: (b, D); idx: (b,) the queries' numbers in term;
-        num_points: T; factor: the free states keep factor × the clearance; neighbours: k of
-            the graph and of the start's and goal's links.
+        factor: the free states keep factor × the clearance; neighbours: k of the graph and of
+            the start's and goal's links.
 
     Returns:
-        ((b, T, D) paths with the exact ends — the straight line where none was found, (b,) bool
-        found).
+        ((b, L) anchor indices from the start's side to the goal's, padded by repeats; (b,) the
+        path's length start → anchors → goal (inf: none found); (b,) bool found).
     """
     anchors = model.anchors.to(start)
     n, dim = anchors.shape
@@ -141,7 +141,24 @@ def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: 
             break
         node = torch.where(moving, prev, node)
         nodes.append(node)
-    chain = torch.stack(nodes[::-1], 1)                                  # (b, L) start side first
+    return torch.stack(nodes[::-1], 1), best, found                      # start side first
+
+
+def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor,
+                     num_points: int, *, factor: float = 1.05, neighbours: int = 6
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shortest paths over the free training states (see the module docstring), resampled.
+
+    Args:
+        as :func:`free_chains`; num_points: T.
+
+    Returns:
+        ((b, T, D) paths with the exact ends — the straight line where none was found, (b,) bool
+        found).
+    """
+    chain, _, found = free_chains(model, term, start, goal, idx, factor=factor,
+                                  neighbours=neighbours)
+    anchors = model.anchors.to(start)
     poly = torch.cat([start[:, None], anchors[chain], goal[:, None]], 1)
     line = torch.cat([start[:, None], goal[:, None]], 1)
     poly = torch.where(found[:, None, None], poly, line[:, :1].expand(-1, poly.shape[1], -1))
@@ -150,4 +167,4 @@ def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: 
     return out, found
 
 
-__all__ = ["anchor_edges", "free_graph_paths", "free_states"]
+__all__ = ["anchor_edges", "free_chains", "free_graph_paths", "free_states"]

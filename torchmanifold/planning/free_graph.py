@@ -8,7 +8,7 @@ the learnt manifold), per query,
 
 1. a neighbour graph of the anchors in state space (:func:`~..manifold.graph.neighbourhood_graph`,
    k nearest, grown until connected; built once per model and cached);
-2. the **free** nodes — anchors whose robot (every term of :mod:`.clearance`: all link capsules
+2. the **free** nodes — anchors within the joint limits whose robot (every term of :mod:`.clearance`: all link capsules
    in fk mode, the distance to every obstacle point in points mode) keeps (1 + η) × the
    clearance — and the free edges, whose chord keeps it at τ = ¼, ½, ¾;
 3. the start and the goal joined to their k nearest free anchors by free chords, and the
@@ -72,7 +72,7 @@ def _chords_free(term, a: torch.Tensor, b: torch.Tensor, idx: torch.Tensor, fact
 
 
 def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor, *,
-                factor: float = 1.05, neighbours: int = 6
+                factor: float = 1.05, neighbours: int = 6, limits=None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The shortest free paths as anchor chains (steps 1–3 of the module docstring).
 
@@ -80,7 +80,9 @@ def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch
         model: the TangentSpaceModel; term: the obstacle term (:mod:`.clearance`) whose queries
             ``idx`` are planned; start, goal: (b, D); idx: (b,) the queries' numbers in term;
         factor: the free states keep factor × the clearance; neighbours: k of the graph and of
-            the start's and goal's links.
+            the start's and goal's links; limits: optional joint limits (their ``lower`` and
+            ``upper``): anchors outside them are not free (chords between free ones stay inside
+            the box).
 
     Returns:
         ((b, L) anchor indices from the start's side to the goal's, padded by repeats; (b,) the
@@ -92,6 +94,9 @@ def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch
     edges, length = anchor_edges(model, neighbours)
     edges, length = edges.to(start.device), length.to(start)
     node_free = free_states(term, anchors.expand(bq, -1, -1), idx, factor)      # (b, N)
+    if limits is not None:
+        inside = ((anchors >= limits.lower.to(anchors)) & (anchors <= limits.upper.to(anchors)))
+        node_free &= inside.all(-1)[None]
     edge_free = _chords_free(term, anchors[edges[:, 0]], anchors[edges[:, 1]], idx, factor)
     edge_free &= node_free[:, edges[:, 0]] & node_free[:, edges[:, 1]]           # (b, E)
     # the ends' links: their k nearest free anchors by a free chord
@@ -145,7 +150,7 @@ def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch
 
 
 def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor,
-                     num_points: int, *, factor: float = 1.05, neighbours: int = 6
+                     num_points: int, *, factor: float = 1.05, neighbours: int = 6, limits=None
                      ) -> tuple[torch.Tensor, torch.Tensor]:
     """Shortest paths over the free training states (see the module docstring), resampled.
 
@@ -157,7 +162,7 @@ def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: 
         found).
     """
     chain, _, found = free_chains(model, term, start, goal, idx, factor=factor,
-                                  neighbours=neighbours)
+                                  neighbours=neighbours, limits=limits)
     anchors = model.anchors.to(start)
     poly = torch.cat([start[:, None], anchors[chain], goal[:, None]], 1)
     line = torch.cat([start[:, None], goal[:, None]], 1)

@@ -664,7 +664,8 @@ def _free_graph_detours(model, fld, problem: ObstacleProblem, term, sel, path, p
     local = torch.arange(len(sel), device=path.device)
     sub = _subset(term, sel)
     init, found = free_graph_paths(model, sub, path0[sel, 0], path0[sel, -1], local, t,
-                                   factor=1.0 + st.smooth_buffer, neighbours=st.graph_neighbours)
+                                   factor=1.0 + st.smooth_buffer, neighbours=st.graph_neighbours,
+                                   limits=limits)
     for _ in range(projection_steps):         # the chords between anchors onto the manifold
         fix = finite_moves(bounded_manifold_step(fld, limits, init,
                                                  tangent_frames(fld, init[:, 1:-1])))

@@ -119,3 +119,17 @@ def test_obstacle_figure_draws_spheres_in_3d_and_marks_start_and_goal(tmp_path):
     save_figure(fig, out)
     assert out.is_file() and out.stat().st_size > 10_000
     assert not math.isnan(float(res.min_clearance))
+
+
+def test_sharpest_turn_skips_segments_without_a_direction():
+    """A right angle is 90°; a waypoint repeated (a zero-length segment, no direction) is no
+    turn under the study's definition, and 90° under the old one (min_segment=0)."""
+    from torchmanifold.experiments.obstacles import sharpest_turn, turn_segment_ratio
+
+    corner = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]], dtype=torch.float64)
+    assert float(sharpest_turn(corner)) == pytest.approx(90.0)
+    still = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]]], dtype=torch.float64)
+    assert float(sharpest_turn(still)) == 0.0
+    assert float(sharpest_turn(still, 0.0)) == pytest.approx(90.0)
+    assert float(turn_segment_ratio(still)) == 0.0
+    assert float(turn_segment_ratio(corner)) == pytest.approx(1.0)

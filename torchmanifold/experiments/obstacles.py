@@ -269,12 +269,39 @@ def _sub(paths: torch.Tensor, stride: int) -> torch.Tensor:
     return paths[:, keep]
 
 
-def sharpest_turn(path: torch.Tensor) -> torch.Tensor:
-    """(B, T, X) -> (B,) the largest angle between consecutive segments (degrees)."""
+#: Turns are measured where both segments exceed this fraction of the path's mean segment.
+TURN_MIN_SEGMENT = 0.01
+
+
+def sharpest_turn(path: torch.Tensor, min_segment: float = TURN_MIN_SEGMENT) -> torch.Tensor:
+    """(B, T, X) -> (B,) the largest angle between consecutive segments (degrees).
+
+    A direction is undefined on a segment of (near) zero length — a task point that stands
+    still while the joints move — so a turn counts only where both of its segments are longer
+    than ``min_segment`` × the path's mean segment (0: every waypoint, the old definition, which
+    read a zero-length segment as a 90° turn). The study reports both
+    (``turn_task_max_all_waypoints``) and the shorter segment at each path's sharpest task-space
+    turn over its mean segment (``task_segment_min_ratio``, the smallest over the queries).
+    """
     d = path[:, 1:] - path[:, :-1]
-    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (d[:, 1:].norm(dim=-1) * d[:, :-1].norm(dim=-1)
-                                            ).clamp_min(1e-300)
-    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0))).amax(-1)
+    s = d.norm(dim=-1)                                                   # (B, T−1)
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (s[:, 1:] * s[:, :-1]).clamp_min(1e-300)
+    ang = torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+    if min_segment > 0:
+        long = s > min_segment * s.mean(-1, keepdim=True)
+        ang = torch.where(long[:, 1:] & long[:, :-1], ang, torch.zeros_like(ang))
+    return ang.amax(-1)
+
+
+def turn_segment_ratio(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, X) -> (B,) the shorter segment at each path's sharpest turn (old definition) over
+    the path's mean segment: how well defined that turn's directions are."""
+    d = path[:, 1:] - path[:, :-1]
+    s = d.norm(dim=-1)
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (s[:, 1:] * s[:, :-1]).clamp_min(1e-300)
+    at = torch.acos(cos.clamp(-1.0, 1.0)).argmax(-1, keepdim=True)
+    short = torch.minimum(s[:, 1:], s[:, :-1]).gather(1, at)[:, 0]
+    return short / s.mean(-1).clamp_min(1e-300)
 
 
 def _limit_violations(model, path: torch.Tensor) -> int:
@@ -307,6 +334,9 @@ def executable(model, skill, free, res, kind, sphere, t_free, t_con) -> dict:
         "turn_joint_max": float(sharpest_turn(res.path).max()),
         "turn_joint_median": float(sharpest_turn(res.path).median()),
         "turn_task_max": float(sharpest_turn(task).max()),
+        "turn_task_max_all_waypoints": float(sharpest_turn(task, 0.0).max()),
+        "task_segment_min_ratio": float(turn_segment_ratio(task).min()),
+        "free_graph": int(res.free_graph.sum()),
         "free_turn_joint_max": float(sharpest_turn(free.path).max()),
         "free_turn_task_max": float(sharpest_turn(free_task).max()),
         "length_ratio": float((res.length / free.length).median()),
@@ -476,8 +506,8 @@ def run_skill(setup: Setup, log=print):
 
 
 COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points", "blocked",
-           "endpoint_inside", "success_rate", "min_clearance_ratio", "turn_joint_max",
-           "turn_task_max", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
+           "endpoint_inside", "success_rate", "free_graph", "min_clearance_ratio", "turn_joint_max",
+           "turn_task_max", "turn_task_max_all_waypoints", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
            "limit_violations", "rmse", "unconstrained_rmse", "time_s", "time_ratio"]
 
 

@@ -9,7 +9,10 @@ capped at 0.08 m / 0.05 m), timed as one batched call each:
 - ``points``: the sphere sampled (200 samples), mapped onto the manifold (manifold IK) and
   avoided by Algorithm 2 — ``points_map_s`` is the mapping alone;
 - ``points_given``: Algorithm 2 on the already mapped (B, M, D) state-space points;
-- ``fk``: the tip's signed distance through forward kinematics.
+- ``fk``: the robot's signed distance through forward kinematics (all links), with the
+  detour smoothing's task-space turn term and the free-graph side choice (the defaults);
+- ``fk_joint_only``: the same with ``smooth_task_turn=0, free_graph=False`` (joint-space
+  smoothing only, no side choice) — ``fk_extra_ratio`` = fk / fk_joint_only is what the two cost.
 
 Ratios are constrained time / unconstrained time (how much the obstacles cost), per B.
 Prints a table, writes bench/results/obstacles.json. Usage: python bench/bench_obstacles.py [--quick]
@@ -67,11 +70,17 @@ def main(quick: bool = False):
                                                        obstacles=given))
             res_f, t_fk = timed(lambda: tm.geodesic(model, s, e, num_points=20, obstacles=sph,
                                                     task=skill), repeat=1 if b > 16 else 2)
+            plain = ObstacleSettings(smooth_task_turn=0.0, free_graph=False)
+            res_j, t_joint = timed(lambda: tm.geodesic(model, s, e, num_points=20, obstacles=sph,
+                                                       task=skill, obstacle_settings=plain),
+                                   repeat=1 if b > 16 else 2)
             rows.append({
                 "skill": name, "B": b, "unconstrained_s": t_free, "points_s": t_points,
                 "points_map_s": t_map, "points_given_s": t_given, "fk_s": t_fk,
                 "points_ratio": t_points / t_free, "points_given_ratio": t_given / t_free,
-                "fk_ratio": t_fk / t_free,
+                "fk_ratio": t_fk / t_free, "fk_joint_only_s": t_joint,
+                "fk_extra_ratio": t_fk / t_joint,
+                "fk_joint_only_clear": float(res_j.clear.double().mean()),
                 "points_clear": float(res_p.clear.double().mean()),
                 "fk_clear": float(res_f.clear.double().mean()),
                 "points_iterations": float(res_p.obstacle_iterations.double().mean()),
@@ -79,7 +88,8 @@ def main(quick: bool = False):
             })
             print(table(rows[-1:], list(rows[-1])))
     cols = ["skill", "B", "unconstrained_s", "points_s", "points_map_s", "points_given_s", "fk_s",
-            "points_ratio", "points_given_ratio", "fk_ratio", "points_clear", "fk_clear"]
+            "points_ratio", "points_given_ratio", "fk_ratio", "fk_joint_only_s", "fk_extra_ratio",
+            "points_clear", "fk_clear", "fk_joint_only_clear"]
     print(table(rows, cols))
     print("saved", write("obstacles", rows))
 

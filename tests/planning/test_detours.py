@@ -25,7 +25,7 @@ def test_task_turn_gauss_newton_model_matches_autograd():
     residuals' Jacobian; batched, two robot points (one of them fixed, weight 0)."""
     model, a = plane_model()
 
-    def task(q):                                  # (S, 3) -> (S, 2, 2): a folding map + a fixed point
+    def task(q):                      # (S, 3) -> (S, 2, 2): a folding map and a fixed point
         c = q @ a.to(q)
         tip = torch.stack([c[:, 0], c[:, 1] ** 2 + 0.3 * torch.sin(2 * c[:, 0])], 1)
         return torch.stack([tip, torch.zeros_like(tip)], 1)
@@ -117,7 +117,8 @@ def test_kuka_detour_near_a_fold_keeps_the_tip_turn_small(kuka, mode):
     turns = {}
     for w in (0.0, ObstacleSettings().smooth_task_turn):
         res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, task=skill,
-                          obstacle_mode=mode, obstacle_settings=ObstacleSettings(smooth_task_turn=w))
+                          obstacle_mode=mode,
+                          obstacle_settings=ObstacleSettings(smooth_task_turn=w))
         assert bool(res.clear)
         assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
         assert bool(((res.path >= model.lower) & (res.path <= model.upper)).all())

@@ -55,7 +55,8 @@ def test_free_graph_paths_are_the_shortest_free_paths_batched():
         # the oracle: scipy on the same free graph, start = node n, goal = node n + 1
         ok = node_free[q]
         e = edges.numpy()
-        chord = anchors[edges[:, 0], None] + tau[:, None] * (anchors[edges[:, 1]] - anchors[edges[:, 0]])[:, None]
+        a0, a1 = anchors[edges[:, 0]], anchors[edges[:, 1]]
+        chord = a0[:, None] + tau[:, None] * (a1 - a0)[:, None]
         c_free = (torch.cdist(chord.reshape(-1, 3), pts[q]).amin(-1) >= 0.2).reshape(-1, 3).all(-1)
         keep = (ok[edges[:, 0]] & ok[edges[:, 1]] & c_free).numpy()
         rows, cols, w = list(e[keep, 0]), list(e[keep, 1]), list(length.numpy()[keep])
@@ -79,6 +80,15 @@ def test_free_graph_paths_are_the_shortest_free_paths_batched():
         # resampled onto T = 40 waypoints along that polyline (corners cut, never longer)
         assert float((paths[q, 1:] - paths[q, :-1]).norm(dim=-1).sum()) <= best * (1 + 1e-12)
     assert bool(found.any())
+    # float32 follows the input: the same chains, a float32 path
+    term32 = PointTerm(pts.float(), torch.ones(b, 6, dtype=torch.bool), r.float(), 2.0)
+    model32 = model.to(torch.float32)
+    chain32, _, found32 = free_chains(model32, term32, start.float(), goal.float(), idx,
+                                      factor=1.0)
+    paths32, _ = free_graph_paths(model32, term32, start.float(), goal.float(), idx, 40,
+                                  factor=1.0)
+    assert paths32.dtype == torch.float32 and torch.equal(found32, found)
+    assert torch.equal(chain32[found], chain[found])
 
 
 # query 42 of the full obstacle study on arm3_weighted (fk mode, all links): Algorithm 2 takes

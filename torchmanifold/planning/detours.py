@@ -26,10 +26,13 @@ mean) a smooth joint-space path makes the task point turn sharply (kuka_tray: 57
 unconstrained geodesic whose joint-space turns stay below 9°). Unlike a task-space acceleration
 it does not ask for an even task-space speed, which would fight err_length's even joint-space
 spacing wherever the Jacobian's gain varies along the path. The scalings make F independent of T
-(a path of length L₀ sampled at any T gives the same numbers) and of the state and task units. Each iteration is one Levenberg–Marquardt step on
-the Gauss–Newton model ((T−2)d unknowns, one dense solve per query), each waypoint's move capped
-at half the mean segment length, made a box step within the joint limits, followed by the
-err_M step that keeps the waypoints on the learnt manifold (:func:`.steps.bounded_manifold_step`).
+(a path of length L₀ sampled at any T gives the same numbers) and of the state and task units.
+
+Each iteration is one Levenberg–Marquardt step on the Gauss–Newton model ((T−2)d unknowns, one
+dense solve per query; the task term's Jacobian through the task map's, by autograd), each
+waypoint's move capped at half the mean segment length, made a box step within the joint
+limits, followed by the err_M step that keeps the waypoints on the learnt manifold
+(:func:`.steps.bounded_manifold_step`).
 A step is accepted when it lowers F and, for a path that was clear, keeps the whole continuous
 path clear (:func:`.clearance.is_clear`) — so a clear path stays clear, and the clearance acts as
 a hard constraint; otherwise the damping grows and the step is retried (and a step that left the

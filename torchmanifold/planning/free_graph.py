@@ -8,9 +8,10 @@ the learnt manifold), per query,
 
 1. a neighbour graph of the anchors in state space (:func:`~..manifold.graph.neighbourhood_graph`,
    k nearest, grown until connected; built once per model and cached);
-2. the **free** nodes — anchors within the joint limits whose robot (every term of :mod:`.clearance`: all link capsules
-   in fk mode, the distance to every obstacle point in points mode) keeps (1 + η) × the
-   clearance — and the free edges, whose chord keeps it at τ = ¼, ½, ¾;
+2. the **free** nodes — anchors within the joint limits whose robot (every term of
+   :mod:`.clearance`: all link capsules in fk mode, the distance to every obstacle point in
+   points mode) keeps (1 + η) × the clearance — and the free edges, whose chord keeps it at
+   τ = ¼, ½, ¾;
 3. the start and the goal joined to their k nearest free anchors by free chords, and the
    shortest path between them over the free graph: Bellman–Ford relaxation over all edges of
    all queries at once (a scatter-min per round, batched and on the path's device), the
@@ -40,7 +41,8 @@ def anchor_edges(model, k: int = 6) -> tuple[torch.Tensor, torch.Tensor]:
     from ..manifold.graph import neighbourhood_graph
 
     cache = model.__dict__.setdefault("_free_graph_cache", {})
-    key = (int(k), str(model.anchors.device), model.anchors.shape[0])
+    key = (int(k), str(model.anchors.device), model.anchors.data_ptr(), model.anchors.shape[0],
+           model.anchors.dtype)
     if key not in cache:
         anchors = model.anchors.detach()
         graph = neighbourhood_graph(anchors, k=min(k, anchors.shape[0] - 1))
@@ -130,8 +132,8 @@ def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch
     cand = dist[:, src] + w
     match = torch.isfinite(cand) & (cand == dist[:, dst])
     pred = torch.full((bq, n), -1, dtype=torch.long, device=start.device)
-    pred.scatter_reduce_(1, dst.expand(bq, -1), torch.where(match, src.expand(bq, -1),
-                                                            torch.full_like(match, -1, dtype=torch.long)),
+    none = torch.full(match.shape, -1, dtype=torch.long, device=start.device)
+    pred.scatter_reduce_(1, dst.expand(bq, -1), torch.where(match, src.expand(bq, -1), none),
                          reduce="amax")
     pred = torch.where(torch.isfinite(first) & (first <= dist), torch.full_like(pred, -1), pred)
     total = dist.gather(1, g_idx) + g_len                                # (b, k)

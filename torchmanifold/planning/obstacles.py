@@ -160,8 +160,8 @@ class ObstacleSettings:
             raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
         if not isinstance(self.free_graph, bool):
             raise ValueError(f"free_graph: expected a bool, got {self.free_graph!r}")
-        if not (isinstance(self.graph_neighbours, int) and not isinstance(self.graph_neighbours, bool)
-                and self.graph_neighbours >= 1):
+        k = self.graph_neighbours
+        if not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
             raise ValueError(f"graph_neighbours: expected a positive integer, got "
                              f"{self.graph_neighbours!r}")
         for name in ("max_iter", "retraction_steps", "num_samples", "seed", "smooth_iter"):
@@ -576,7 +576,8 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
         ``extrapolation``, ``at_limit``, and ``unconstrained`` (B, T, D), ``clear`` (B,) bool,
         ``min_clearance`` (B,), ``clearance`` (B,), ``task_clearance`` (B,) or None,
         ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,), ``smooth_iterations``
-        (B,), ``free_graph`` (B,) bool (the path kept came from the free graph), ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
+        (B,), ``free_graph`` (B,) bool (the path kept came from the free graph),
+        ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
     """
     settings = problem.settings
     path0 = result.path

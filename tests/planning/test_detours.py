@@ -95,7 +95,7 @@ def kuka():
 
 # query 42 of the full obstacle study (python -m torchmanifold.experiments.obstacles): its
 # unconstrained geodesic passes near a fold of the tip map (|J q̇| / |q̇| falls to 0.06 of its
-# 0.24 at the start) and its tip turns by 57° there, while its joint-space turns stay below 4°
+# 0.24 at the start) and its tip turns by 57° there, while its joint-space turns stay below 9°
 KUKA_START = [0.320211569092402, 0.43651426085227746, 0.19840516547673345, 1.3075467908851468,
               -0.08303930949804375, -1.609344644453479, -1.0438394394725748e-05]
 KUKA_GOAL = [0.5096284834884881, 0.9070487268686706, -0.001386792392825061,

@@ -52,35 +52,38 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
-Measured with ``--quick`` (8 sphere queries per skill; 2 shared cores, 1 thread; times vary 2×
-between runs on that machine); clear = blocked → clear under the continuous all-link check,
-ratio = min clearance / requested, turns = sharpest turn joint / task (unconstrained):
+Measured with ``--quick`` (8 sphere queries per skill; 2 cores shared by four agents, 1 thread;
+times vary 2× between runs on that machine); clear = blocked → clear under the continuous
+all-link check, ratio = min clearance / requested, turns = sharpest turn joint / task
+(unconstrained):
 
     row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.0×
-    arm3_weighted points   8/8  →  8/8   1.039  13.6 / 20.2 ( 6.2/10.0)   1.09    0       54×
-    arm3_weighted fk       8/8  →  8/8   1.025  10.3 / 12.5 ( 6.2/10.0)   1.05    0       87×
-    kuka_tray points       8/8  →  8/8   1.035  12.9 / 15.0 ( 2.2/ 3.4)   1.10    0       158×
-    kuka_tray fk           8/8  →  8/8   1.028  10.5 / 10.1 ( 2.2/ 3.4)   1.04    0       73×
-    arm3_weighted moving   2/2 reached   1.55 over the rollout (dt = 0.01 s)
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.8×
+    arm3_weighted points   8/8  →  8/8   1.036  13.1 / 15.8 ( 6.2/10.0)   1.09    0       184×
+    arm3_weighted fk       8/8  →  8/8   1.011   8.9 /  7.8 ( 6.2/10.0)   1.06    0       60×
+    kuka_tray points       8/8  →  8/8   1.039  14.8 / 13.2 ( 2.2/ 3.4)   1.10    0       296×
+    kuka_tray fk           8/8  →  8/8   1.024   9.5 /  8.7 ( 2.2/ 3.4)   1.04    0       251×
+    arm3_weighted moving   2/2 reached   1.64 over the rollout (dt = 0.01 s)
 
 Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
 (mapped points) of 32 drawn, kuka 1 of 28.
 
 The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
-210; moving at dt = 0.004 s):
+210; moving at dt = 0.004 s; 14 min on that machine):
 
     row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       6.5×
-    arm3_weighted points  50/50 → 50/50  1.033  18.4 / 18.3 ( 9.2/15.9)   1.13    0       475×
-    arm3_weighted fk      50/50 → 42/50  −9.7   151 / 177   ( 9.2/15.9)   1.07    0       359×
-    kuka_tray points      50/50 → 50/50  1.034  15.9 / 37.2 ( 8.9/57.3)   1.19    0       396×
-    kuka_tray fk          50/50 → 50/50  1.016  14.2 / 62.2 ( 8.9/57.3)   1.08    0       204×
-    arm3_weighted moving  2/2 reached    1.56 over the rollout
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       5.9×
+    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0       592×
+    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0       544×
+    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0       890×
+    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0       363×
+    arm3_weighted moving  2/2 reached    1.54 over the rollout
 
-arm3 fk: 8 detours keep a link through the disc though a free path exists on the learnt
-manifold (a planner failure; the 42 clear ones turn ≤ 20.4° in joint space); KUKA's task-space
-turns come with its unconstrained geodesics (57° at worst).
+arm3 fk: 8 of the 50 are planned from the free graph (``free_graph``; Algorithm 2 alone left a
+link through the disc); KUKA's unconstrained geodesics turn by 57° in task space near a fold of
+the tip map, its constrained paths ≤ 21.8° (the detour smoothing's task-space turn term).
+Turns count only between segments with a direction (:func:`sharpest_turn`); the old
+all-waypoint values (``turn_task_max_all_waypoints``) are the same on every row.
 
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
 constrained, start and goal marked; the obstacle points in joint space; in task space the

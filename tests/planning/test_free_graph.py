@@ -135,3 +135,18 @@ def test_free_graph_finds_the_clear_side_where_the_direct_detour_does_not():
         return float(torch.atan2(cross, (x[:-1] * x[1:]).sum(-1)).sum())
 
     assert abs(abs(winding(direct.path) - winding(res.path)) - 2 * math.pi) < 0.1
+
+
+@pytest.mark.parametrize("field, value", [("free_graph", 1), ("graph_neighbours", 0),
+                                          ("graph_neighbours", True), ("smooth_task_turn", -0.1),
+                                          ("smooth_task_turn", math.inf)])
+def test_settings_of_the_side_choice_and_the_task_turn_are_checked(field, value):
+    with pytest.raises(ValueError, match=field):
+        ObstacleSettings(**{field: value})
+
+
+def test_an_unconstrained_result_reads_free_graph_as_none():
+    model, a = plane_model()
+    start = (a @ torch.tensor([-1.0, 0.0], dtype=torch.float64))[None]
+    goal = (a @ torch.tensor([1.0, 0.0], dtype=torch.float64))[None]
+    assert tm.geodesic(model, start, goal, num_points=8).free_graph is None

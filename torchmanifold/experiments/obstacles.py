@@ -52,35 +52,38 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
-Measured with ``--quick`` (8 sphere queries per skill; 2 shared cores, 1 thread; times vary 2×
-between runs on that machine); clear = blocked → clear under the continuous all-link check,
-ratio = min clearance / requested, turns = sharpest turn joint / task (unconstrained):
+Measured with ``--quick`` (8 sphere queries per skill; 2 cores shared by four agents, 1 thread;
+times vary 2× between runs on that machine); clear = blocked → clear under the continuous
+all-link check, ratio = min clearance / requested, turns = sharpest turn joint / task
+(unconstrained):
 
     row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.0×
-    arm3_weighted points   8/8  →  8/8   1.039  13.6 / 20.2 ( 6.2/10.0)   1.09    0       54×
-    arm3_weighted fk       8/8  →  8/8   1.025  10.3 / 12.5 ( 6.2/10.0)   1.05    0       87×
-    kuka_tray points       8/8  →  8/8   1.035  12.9 / 15.0 ( 2.2/ 3.4)   1.10    0       158×
-    kuka_tray fk           8/8  →  8/8   1.028  10.5 / 10.1 ( 2.2/ 3.4)   1.04    0       73×
-    arm3_weighted moving   2/2 reached   1.55 over the rollout (dt = 0.01 s)
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.8×
+    arm3_weighted points   8/8  →  8/8   1.036  13.1 / 15.8 ( 6.2/10.0)   1.09    0       184×
+    arm3_weighted fk       8/8  →  8/8   1.011   8.9 /  7.8 ( 6.2/10.0)   1.06    0       60×
+    kuka_tray points       8/8  →  8/8   1.039  14.8 / 13.2 ( 2.2/ 3.4)   1.10    0       296×
+    kuka_tray fk           8/8  →  8/8   1.024   9.5 /  8.7 ( 2.2/ 3.4)   1.04    0       251×
+    arm3_weighted moving   2/2 reached   1.64 over the rollout (dt = 0.01 s)
 
 Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
 (mapped points) of 32 drawn, kuka 1 of 28.
 
 The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
-210; moving at dt = 0.004 s):
+210; moving at dt = 0.004 s; 14 min on that machine):
 
     row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       6.5×
-    arm3_weighted points  50/50 → 50/50  1.033  18.4 / 18.3 ( 9.2/15.9)   1.13    0       475×
-    arm3_weighted fk      50/50 → 42/50  −9.7   151 / 177   ( 9.2/15.9)   1.07    0       359×
-    kuka_tray points      50/50 → 50/50  1.034  15.9 / 37.2 ( 8.9/57.3)   1.19    0       396×
-    kuka_tray fk          50/50 → 50/50  1.016  14.2 / 62.2 ( 8.9/57.3)   1.08    0       204×
-    arm3_weighted moving  2/2 reached    1.56 over the rollout
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       5.9×
+    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0       592×
+    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0       544×
+    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0       890×
+    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0       363×
+    arm3_weighted moving  2/2 reached    1.54 over the rollout
 
-arm3 fk: 8 detours keep a link through the disc though a free path exists on the learnt
-manifold (a planner failure; the 42 clear ones turn ≤ 20.4° in joint space); KUKA's task-space
-turns come with its unconstrained geodesics (57° at worst).
+arm3 fk: 8 of the 50 are planned from the free graph (``free_graph``; Algorithm 2 alone left a
+link through the disc); KUKA's unconstrained geodesics turn by 57° in task space near a fold of
+the tip map, its constrained paths ≤ 21.8° (the detour smoothing's task-space turn term).
+Turns count only between segments with a direction (:func:`sharpest_turn`); the old
+all-waypoint values (``turn_task_max_all_waypoints``) are the same on every row.
 
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
 constrained, start and goal marked; the obstacle points in joint space; in task space the
@@ -269,12 +272,39 @@ def _sub(paths: torch.Tensor, stride: int) -> torch.Tensor:
     return paths[:, keep]
 
 
-def sharpest_turn(path: torch.Tensor) -> torch.Tensor:
-    """(B, T, X) -> (B,) the largest angle between consecutive segments (degrees)."""
+#: Turns are measured where both segments exceed this fraction of the path's mean segment.
+TURN_MIN_SEGMENT = 0.01
+
+
+def sharpest_turn(path: torch.Tensor, min_segment: float = TURN_MIN_SEGMENT) -> torch.Tensor:
+    """(B, T, X) -> (B,) the largest angle between consecutive segments (degrees).
+
+    A direction is undefined on a segment of (near) zero length — a task point that stands
+    still while the joints move — so a turn counts only where both of its segments are longer
+    than ``min_segment`` × the path's mean segment (0: every waypoint, the old definition, which
+    read a zero-length segment as a 90° turn). The study reports both
+    (``turn_task_max_all_waypoints``) and the shorter segment at each path's sharpest task-space
+    turn over its mean segment (``task_segment_min_ratio``, the smallest over the queries).
+    """
     d = path[:, 1:] - path[:, :-1]
-    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (d[:, 1:].norm(dim=-1) * d[:, :-1].norm(dim=-1)
-                                            ).clamp_min(1e-300)
-    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0))).amax(-1)
+    s = d.norm(dim=-1)                                                   # (B, T−1)
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (s[:, 1:] * s[:, :-1]).clamp_min(1e-300)
+    ang = torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+    if min_segment > 0:
+        long = s > min_segment * s.mean(-1, keepdim=True)
+        ang = torch.where(long[:, 1:] & long[:, :-1], ang, torch.zeros_like(ang))
+    return ang.amax(-1)
+
+
+def turn_segment_ratio(path: torch.Tensor) -> torch.Tensor:
+    """(B, T, X) -> (B,) the shorter segment at each path's sharpest turn (old definition) over
+    the path's mean segment: how well defined that turn's directions are."""
+    d = path[:, 1:] - path[:, :-1]
+    s = d.norm(dim=-1)
+    cos = (d[:, 1:] * d[:, :-1]).sum(-1) / (s[:, 1:] * s[:, :-1]).clamp_min(1e-300)
+    at = torch.acos(cos.clamp(-1.0, 1.0)).argmax(-1, keepdim=True)
+    short = torch.minimum(s[:, 1:], s[:, :-1]).gather(1, at)[:, 0]
+    return short / s.mean(-1).clamp_min(1e-300)
 
 
 def _limit_violations(model, path: torch.Tensor) -> int:
@@ -307,6 +337,9 @@ def executable(model, skill, free, res, kind, sphere, t_free, t_con) -> dict:
         "turn_joint_max": float(sharpest_turn(res.path).max()),
         "turn_joint_median": float(sharpest_turn(res.path).median()),
         "turn_task_max": float(sharpest_turn(task).max()),
+        "turn_task_max_all_waypoints": float(sharpest_turn(task, 0.0).max()),
+        "task_segment_min_ratio": float(turn_segment_ratio(task).min()),
+        "free_graph": int(res.free_graph.sum()),
         "free_turn_joint_max": float(sharpest_turn(free.path).max()),
         "free_turn_task_max": float(sharpest_turn(free_task).max()),
         "length_ratio": float((res.length / free.length).median()),
@@ -476,8 +509,8 @@ def run_skill(setup: Setup, log=print):
 
 
 COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points", "blocked",
-           "endpoint_inside", "success_rate", "min_clearance_ratio", "turn_joint_max",
-           "turn_task_max", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
+           "endpoint_inside", "success_rate", "free_graph", "min_clearance_ratio", "turn_joint_max",
+           "turn_task_max", "turn_task_max_all_waypoints", "free_turn_joint_max", "free_turn_task_max", "length_ratio",
            "limit_violations", "rmse", "unconstrained_rmse", "time_s", "time_ratio"]
 
 

@@ -25,9 +25,15 @@ segment. A query stops when the whole path is clear (the paper's 𝒪 = ∅) or 
 moves by more than tol × the mean segment length.
 
 5. **smooth detours** (:mod:`.detours`): the cleared path is then smoothed on the manifold with
-   the clearance as a constraint (err_length plus a discrete acceleration, a one-sided penalty
-   and steps accepted only while the path stays clear), which removes the kinks the spring
-   system leaves; ``smooth_iter=0`` skips it.
+   the clearance as a constraint (err_length plus a discrete acceleration and, where the call
+   has a task map, the task point's turn; a one-sided penalty and steps accepted only while the
+   path stays clear), which removes the kinks the spring system leaves; ``smooth_iter=0``
+   skips it.
+6. **the side choice** (:mod:`.free_graph`): a query that is still not clear (Algorithm 2 went
+   round the side where, in fk mode, a link sweeps through the sphere) is planned again from
+   the shortest path over the training states whose robot is clear, taken onto the manifold
+   and relaxed by steps 1–5; the better result is kept (clear over not clear, else the larger
+   clearance); ``free_graph=False`` skips it.
 
 Two kinds of obstacles (``obstacle_mode``):
 
@@ -63,6 +69,7 @@ from .batch import ActiveBatch
 from .clearance import FKTerm, PointTerm, Terms, is_clear, required_of, term_list
 from .detours import smooth_detours
 from .frames import TangentField, tangent_frames
+from .free_graph import free_graph_paths
 from .ik import (ManifoldIKResult, _task_points, link_points,  # noqa: F401  (re-exported)
                  manifold_ik, task_jacobian)
 from .links import LinkChain, link_chain, task_dims
@@ -112,8 +119,14 @@ class ObstacleSettings:
         smooth_acceleration: w, the weight of the discrete acceleration against err_length.
         smooth_penalty: μ, the weight of the clearance penalty.
         smooth_buffer: η, the penalty starts at (1 + η) × the clearance.
+        smooth_task_turn: w_x, the weight of the task-space turn (:mod:`.detours`) where the
+            call has a task map (``task=``: the skill's task point); 0: joint space only.
         resolution: fk mode: a robot point moves at most resolution / 2 between two poses
             checked along a segment (task units); None: max(margin, 1e-3) / 2.
+        free_graph: a query whose detour does not come clear is planned again from the
+            shortest path over the free training states (:mod:`.free_graph`), relaxed by
+            Algorithm 2 and the smoothing; the better of the two is kept.
+        graph_neighbours: k of that graph (and of the start's and goal's links into it).
     """
 
     beta: float = 2.0
@@ -134,7 +147,10 @@ class ObstacleSettings:
     smooth_acceleration: float = 0.05
     smooth_penalty: float = 100.0
     smooth_buffer: float = 0.05
+    smooth_task_turn: float = 0.05
     resolution: float | None = None
+    free_graph: bool = True
+    graph_neighbours: int = 6
 
     def __post_init__(self):
         if not (isinstance(self.beta, (int, float)) and self.beta > 1 and math.isfinite(self.beta)):
@@ -142,6 +158,12 @@ class ObstacleSettings:
                              f"got {self.beta!r}")
         if not (isinstance(self.step, (int, float)) and 0 < self.step <= 1):
             raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
+        if not isinstance(self.free_graph, bool):
+            raise ValueError(f"free_graph: expected a bool, got {self.free_graph!r}")
+        k = self.graph_neighbours
+        if not (isinstance(k, int) and not isinstance(k, bool) and k >= 1):
+            raise ValueError(f"graph_neighbours: expected a positive integer, got "
+                             f"{self.graph_neighbours!r}")
         for name in ("max_iter", "retraction_steps", "num_samples", "seed", "smooth_iter"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
@@ -166,7 +188,8 @@ class ObstacleSettings:
                                                  and self.rest_length > 0):
             raise ValueError(f"rest_length: expected None or a positive number, "
                              f"got {self.rest_length!r}")
-        for name in ("margin", "smooth_acceleration", "smooth_penalty", "smooth_buffer"):
+        for name in ("margin", "smooth_acceleration", "smooth_penalty", "smooth_buffer",
+                     "smooth_task_turn"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
@@ -350,6 +373,8 @@ class ObstacleProblem:
         settings: :class:`ObstacleSettings`.
         clearance: the clearance asked for: r (state units, points) or the margin (task units,
             fk); None for the deprecated ``length="spacing"`` (per query, the path's spacing).
+        task_point: the call's task map (S, D) -> (S, m) (or (S, P, m)) — a Skill's task
+            point — whose turns the detour smoothing keeps small, or None.
     """
 
     mode: str
@@ -360,6 +385,7 @@ class ObstacleProblem:
     task: Callable | None
     settings: ObstacleSettings
     clearance: float | None = None
+    task_point: Callable | None = None
 
 
 def _task_of(task):
@@ -480,7 +506,7 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         pts = pts.to(dtype=start.dtype, device=start.device).expand(b, -1, -1)
         mask = torch.ones(pts.shape[:2], dtype=torch.bool, device=start.device)
         return ObstacleProblem("points", pts, mask, None, None, fn, settings,
-                               _points_clearance(model, settings, clearance))
+                               _points_clearance(model, settings, clearance), fn)
     mode = mode or "fk"
     if fn is None:
         raise ValueError("task: task-space obstacles (Sphere/Box) need the task map — pass "
@@ -504,10 +530,10 @@ def prepare(model, obstacles, start: torch.Tensor, *, mode: str | None = None, t
         if not bool(mask.any(-1).all()):
             raise ValueError("obstacles: no sample of a query's shapes could be mapped onto the "
                              "learnt manifold (the shapes lie outside the skill's reach)")
-        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings, r)
+        return ObstacleProblem("points", points, mask, samples, shapes, fn, settings, r, fn)
     margin = settings.margin if clearance is None else _positive("clearance", clearance)
     robot = _robot_map(task, fn, mode, link_points, link_radius, start, model)
-    return ObstacleProblem("fk", None, None, None, shapes, robot, settings, float(margin))
+    return ObstacleProblem("fk", None, None, None, shapes, robot, settings, float(margin), fn)
 
 
 def _terms(problem: ObstacleProblem, path0: torch.Tensor, ell: float):
@@ -550,7 +576,8 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
         ``extrapolation``, ``at_limit``, and ``unconstrained`` (B, T, D), ``clear`` (B,) bool,
         ``min_clearance`` (B,), ``clearance`` (B,), ``task_clearance`` (B,) or None,
         ``endpoint_inside`` (B,) bool, ``obstacle_iterations`` (B,), ``smooth_iterations``
-        (B,), ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
+        (B,), ``free_graph`` (B,) bool (the path kept came from the free graph),
+        ``obstacle_points`` (B, M, D) or None, ``obstacle_mask``.
     """
     settings = problem.settings
     path0 = result.path
@@ -565,21 +592,25 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
             req = required_of(tm_, all_idx, path0)
             endpoint_inside |= (tm_.state_clearance(ends, all_idx) < req[:, None]).any(-1)
         smooth_iters = torch.zeros(b, dtype=torch.long, device=path0.device)
+        via_graph = torch.zeros(b, dtype=torch.bool, device=path0.device)
         if t > 2:
             path, clear, _, iters = avoid(fld, path0, term, cap, settings, limits,
                                           endpoint_inside)
             moved = (iters > 0) | ~is_clear(term, path, all_idx)
             if settings.smooth_iter > 0 and t > 3 and bool(moved.any()):
                 sel = moved.nonzero().squeeze(-1)
-                sub_term = _subset(term, sel)
-                smoothed, acc = smooth_detours(
-                    fld, path[sel], sub_term, path_length(path0[sel]),
-                    acceleration=settings.smooth_acceleration, penalty=settings.smooth_penalty,
-                    buffer=settings.smooth_buffer, max_iter=settings.smooth_iter, limits=limits,
-                    retraction_steps=settings.retraction_steps)
-                path[sel] = smoothed
-                smooth_iters[sel] = acc
+                path[sel], smooth_iters[sel] = _smooth(fld, problem, _subset(term, sel),
+                                                       path[sel], path0[sel], limits)
             clear = is_clear(term, path, all_idx)
+            retry = ~clear & ~endpoint_inside
+            if settings.free_graph and t > 3 and bool(retry.any()):
+                sel = retry.nonzero().squeeze(-1)
+                better, cand, c_iters, c_smooth = _free_graph_detours(
+                    model, fld, problem, term, sel, path, path0, cap, limits)
+                take = sel[better]
+                path[take], iters[take], smooth_iters[take] = cand, c_iters, c_smooth
+                via_graph[take] = True
+                clear = is_clear(term, path, all_idx)
         else:
             path, iters = path0.clone(), torch.zeros(b, dtype=torch.long, device=path0.device)
             clear = is_clear(term, path, all_idx)
@@ -599,8 +630,59 @@ def apply(problem: ObstacleProblem, model, result, ell: float, limits=None):
                 at_limit=path_at_limit(limits, path),
                 unconstrained=path0, clear=clear, min_clearance=min_clear, clearance=required,
                 task_clearance=task_clear, endpoint_inside=endpoint_inside,
-                obstacle_iterations=iters, smooth_iterations=smooth_iters,
+                obstacle_iterations=iters, smooth_iterations=smooth_iters, free_graph=via_graph,
                 obstacle_points=problem.points, obstacle_mask=problem.mask)
+
+
+def _smooth(fld, problem: ObstacleProblem, term, path, path0, limits):
+    """The detour smoothing of :mod:`.detours` with the problem's settings: ((b, T, D), (b,))."""
+    st = problem.settings
+    return smooth_detours(fld, path, term, path_length(path0),
+                          acceleration=st.smooth_acceleration, penalty=st.smooth_penalty,
+                          buffer=st.smooth_buffer, max_iter=st.smooth_iter, limits=limits,
+                          retraction_steps=st.retraction_steps, task=problem.task_point,
+                          task_turn=st.smooth_task_turn)
+
+
+def _margin(term, path: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(b,) the smallest continuous clearance less its requirement over every term."""
+    return torch.stack([t.path_clearance(path, idx) - required_of(t, idx, path)
+                        for t in term_list(term)]).amin(0)
+
+
+def _free_graph_detours(model, fld, problem: ObstacleProblem, term, sel, path, path0, cap,
+                        limits, projection_steps: int = 5):
+    """Re-plan queries sel from the free graph (:mod:`.free_graph`): the shortest free path,
+    err_M steps onto the manifold, Algorithm 2, the smoothing.
+
+    Returns:
+        ((s,) bool: the new path is better than path[sel] — clear where it was not, or a larger
+        clearance; (s', T, D) those paths, (s',) their Algorithm 2 and (s',) smoothing
+        iterations), s' = better.sum().
+    """
+    st = problem.settings
+    t = path.shape[1]
+    local = torch.arange(len(sel), device=path.device)
+    sub = _subset(term, sel)
+    init, found = free_graph_paths(model, sub, path0[sel, 0], path0[sel, -1], local, t,
+                                   factor=1.0 + st.smooth_buffer, neighbours=st.graph_neighbours,
+                                   limits=limits)
+    for _ in range(projection_steps):         # the chords between anchors onto the manifold
+        fix = finite_moves(bounded_manifold_step(fld, limits, init,
+                                                 tangent_frames(fld, init[:, 1:-1])))
+        if limits is not None:
+            fix = limits.move(init[:, 1:-1], fix)
+        init = torch.cat([init[:, :1], init[:, 1:-1] + fix, init[:, -1:]], 1)
+    cand, _, _, iters = avoid(fld, init, sub, cap[sel], st, limits)
+    smooth = torch.zeros_like(iters)
+    if st.smooth_iter > 0:
+        cand, smooth = _smooth(fld, problem, sub, cand, path0[sel], limits)
+    new_clear = is_clear(sub, cand, local)
+    old_clear = is_clear(sub, path[sel], local)
+    better = found & ((new_clear & ~old_clear) | (~old_clear & ~new_clear
+                                                  & (_margin(sub, cand, local)
+                                                     > _margin(sub, path[sel], local))))
+    return better, cand[better], iters[better], smooth[better]
 
 
 def path_clearance(model, path: torch.Tensor, obstacles, *, mode: str | None = None, task=None,

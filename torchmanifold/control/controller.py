@@ -218,6 +218,8 @@ class ManifoldController:
         self._limits_cast = None
         self._returning_any = False     # whether self.returning has a True (kept on the host)
         self.traj = None
+        self._t0_host: float | None = None   # the plans' common start time, when they share one
+        self._plan_inside = False
         self._init_obstacles(obstacles, obstacle_options)
 
     # ------------------------------------------------------------------ helpers
@@ -225,11 +227,27 @@ class ManifoldController:
         f = self._field
         if f is None or f.theta.dtype != x.dtype or f.theta.device != x.device:
             f = self._field = TangentField(self.model, x.dtype, x.device)
+            # exp(−||q − c_k||²/2σ²) = exp(q·c_k/σ² − ||c_k||²/2σ²) · exp(−||q||²/2σ²): with
+            # one σ the last factor is the same for every kernel, and scaling H by a positive
+            # number per state leaves its span, the tangent space, as it is; so the step's
+            # features are one affine map and an exp (shifted by the row maximum: no overflow)
+            self._affine = None if f.layout is not None or f.sigma.dim() else (
+                -0.5 * f._centre_sq / (f.sigma * f.sigma), f.centres.T / (f.sigma * f.sigma))
         return f
+
+    def _tangent(self, q: torch.Tensor) -> torch.Tensor:
+        """H_θ at the states up to a positive factor per state (the same span).
+        q: (B, D) -> (B, D, d)."""
+        f = self._field_for(q)
+        if self._affine is None:                 # a piecewise model: the masked features
+            return f.tangent(q)
+        z = torch.addmm(self._affine[0], q, self._affine[1])                  # (B, K)
+        w = (z - z.amax(-1, keepdim=True)).exp_()
+        return (w @ f.theta_rows).view(-1, f.dim, f.d)
 
     def tangent_basis(self, q: torch.Tensor) -> torch.Tensor:
         """Orthonormal tangent bases at the states. q: (B, D) -> (B, D, d)."""
-        h = self._field_for(q).tangent(q)
+        h = self._tangent(q)
         # LAPACK's QR is one call for a few trials; Gram–Schmidt as batched ops for many
         return torch.linalg.qr(h)[0] if h.shape[0] < QR_TRIALS else orthonormalise(h)
 
@@ -243,11 +261,32 @@ class ManifoldController:
         """Replace the plans of trials idx by path (n, T, D), starting at time t."""
         full = self.traj.path.clone()
         full[idx] = path
+        if idx.shape[0] == full.shape[0]:           # every trial: one start time, one duration
+            self._set_plan(time_parameterise(full, float(duration)), float(t))
+            return
         dur = self.traj.duration.clone()
         dur[idx] = duration
-        self.traj = time_parameterise(full, dur)
         self.t0 = self.t0.clone()
         self.t0[idx] = t
+        self._set_plan(time_parameterise(full, dur), None)
+
+    def _set_plan(self, traj, t0: float | None) -> None:
+        """Make traj the current plans; t0: their common start time (t0 filled with it), or
+        None where the trials' start times differ (self.t0 holds them)."""
+        self.traj = traj
+        self._t0_host = t0
+        if t0 is not None:
+            self.t0 = torch.full_like(traj.duration, t0)
+        # whether the plans lie well inside the limits (then so does every reference state, a
+        # point on a segment between two waypoints: the step's limit check skips it)
+        self._plan_inside = False
+        if self.lower is not None and branches_on_data(traj.path):
+            lower, upper, _, _ = self._limits_for(traj.path)
+            span = upper - lower
+            margin = 4.0 * SOLVER_ATOL[traj.path.dtype] + 1e-4 * torch.where(
+                torch.isfinite(span), span, torch.zeros_like(span))
+            path = traj.path
+            self._plan_inside = bool(((path > lower + margin) & (path < upper - margin)).all())
 
     def _remaining(self, t: float) -> float:
         s = self.settings
@@ -272,9 +311,8 @@ class ManifoldController:
         res = self._plan(start, goal, None, float(t))
         self.plan_result = res
         self.initial_path = res.path.clone()
-        self.traj = time_parameterise(res.path, s.duration)
+        self._set_plan(time_parameterise(res.path, float(s.duration)), float(t))
         like = dict(dtype=start.dtype, device=start.device)
-        self.t0 = torch.full((b,), float(t), **like)
         self.returning = torch.zeros(b, dtype=torch.bool, device=start.device)
         self._returning_any = False
         self.target = torch.full_like(start, math.nan)
@@ -295,8 +333,9 @@ class ManifoldController:
 
     def reference(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, D) reference states and velocities of the current plans at time t."""
-        ref, vel = self.traj.at(float(t) - self.t0)
-        return ref[:, 0], vel[:, 0]
+        if self._t0_host is not None:                 # one start time: the timing on the host
+            return self.traj.state_at(float(t) - self._t0_host)
+        return self.traj.state_at(float(t) - self.t0)
 
     def step(self, q, t: float, dt: float | None = None) -> torch.Tensor:
         """Joint velocities u for all trials at time t.
@@ -335,23 +374,28 @@ class ManifoldController:
         ref, vel = self.reference(t)
         e = ref - q
         # 2. perturbation: project, replan, maybe return first; the one host read of a step,
-        # which also catches a NaN/Inf state (its error is not <= the threshold)
-        off = ~(row_dot(e, e) <= (s.replan_error * self.scale) ** 2)
-        if bool(off.any()):
+        # which also catches a NaN/Inf state (its error is not <= the threshold; max keeps NaN)
+        radius = s.replan_error * self.scale
+        err = torch.linalg.vector_norm(e, dim=-1)                                # (B,)
+        if not float(err if err.shape[0] == 1 else err.amax()) <= radius:
             check_states("q", q, self.dim)
-            trig = off & ~self.returning
+            trig = ~(err <= radius) & ~self.returning
             if bool(trig.any()):
                 idx = trig.nonzero().squeeze(-1)
                 self._perturbed(idx, q, t)
                 ref, vel = self.reference(t)
                 e = ref - q
-        # 3. feedback split at the current state
+        # 3. feedback split at the current state: e_T = U Uᵀ e
         u_basis = self.tangent_basis(q)                                        # (B, D, d)
-        e_t = (u_basis @ (u_basis.transpose(-1, -2) @ e[..., None])).squeeze(-1)
+        e_t = torch.bmm(u_basis, torch.bmm(u_basis.transpose(1, 2), e[:, :, None]))[:, :, 0]
         e_n = e - e_t
-        delta = row_dot(e_n, e_n).sqrt()
-        k_m = (s.normal_gain * (1.0 + delta / self.scale)).clamp_max(cap)[:, None]
-        u = s.feedforward * vel + min(s.tangent_gain, cap) * e_t + k_m * e_n
+        # K_M = k_N (1 + δ/s), at most 1/dt
+        k_m = torch.linalg.vector_norm(e_n, dim=-1, keepdim=True).mul_(
+            s.normal_gain / self.scale).add_(s.normal_gain)
+        if cap < math.inf:
+            k_m = k_m.clamp_max_(cap)
+        u = torch.add(vel if s.feedforward == 1.0 else s.feedforward * vel, e_t,
+                      alpha=min(s.tangent_gain, cap)).addcmul_(k_m, e_n)
         if self._returning_any:
             r = self.target - q
             dist = row_dot(r, r).sqrt()
@@ -373,11 +417,15 @@ class ManifoldController:
         """The command as a box step (with dt), and the trials at a limit flagged."""
         lower, upper, inside_lo, inside_hi = self._limits_for(q)
         atol = SOLVER_ATOL[q.dtype]
-        new = q if dt is None else q + dt * u
+        new = q if dt is None else torch.add(q, u, alpha=dt)
         if branches_on_data(q):          # the usual step, well inside the box: nothing to do
-            x = torch.stack([q, ref, new])
-            if bool(((x > inside_lo) & (x < inside_hi)).all()):
+            # strictly inside (lower + atol, upper − atol) is within the closed box of the next
+            # floats inward; the reference is within it when the whole plan is (_set_plan)
+            x = torch.stack([q] + ([] if self._plan_inside else [ref]) + ([] if dt is None
+                                                                           else [new]))
+            if torch.equal(x.clamp(inside_lo, inside_hi), x):
                 return u
+        new = q if dt is None else q + dt * u
         at = (limit_side(q, lower, upper, atol) != 0).any(-1) | \
             (limit_side(ref, lower, upper, atol) != 0).any(-1)
         if dt is not None:
@@ -389,12 +437,15 @@ class ManifoldController:
         return u
 
     def _limits_for(self, q: torch.Tensor):
-        """(lower, upper, lower + atol, upper − atol) in q's dtype and device, cast once."""
+        """(lower, upper, and the closed box of the floats strictly inside (lower + atol,
+        upper − atol)) in q's dtype and device, cast once."""
         cached = self._limits_cast
         if cached is None or cached[0].dtype != q.dtype or cached[0].device != q.device:
             lower, upper = self.lower.to(q), self.upper.to(q)
             atol = SOLVER_ATOL[q.dtype]
-            cached = self._limits_cast = (lower, upper, lower + atol, upper - atol)
+            inf = torch.full_like(lower, math.inf)
+            cached = self._limits_cast = (lower, upper, torch.nextafter(lower + atol, inf),
+                                          torch.nextafter(upper - atol, -inf))
         return cached
 
     def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:

@@ -7,9 +7,14 @@ can ask for the reference state and velocity at any time.
 """
 from __future__ import annotations
 
+import math
+
+import bisect
 from dataclasses import dataclass
 
 import torch
+
+from .._device import branches_on_data
 
 from .._paths import (check_path, cumulative_length, path_length, resample_path,
                       segment_lengths)
@@ -26,15 +31,25 @@ def minimum_jerk(tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 class Trajectory:
     """A path with a duration: reference states and velocities at any time.
 
+    The reference at time t is the point at arc-length fraction σ(t/duration) of the polyline
+    (the minimum-jerk law), so per segment i it is a linear function of σ: q = a_i + σ b_i and
+    q̇ = b_i dσ/dt. The coefficients (a_i, b_i) and the segments' ends in σ are computed once per
+    trajectory (:meth:`_table`), so that evaluating the reference — every control period — is a
+    search for the segment and one multiply-add.
+
     Attributes:
         path: (B, T, D) waypoints.
         duration: (B,) seconds from the first waypoint to the last.
         cumulative: (B, T) arc length at each waypoint.
+        host_duration: the duration as a Python float when it is the same for every path (then
+            :meth:`state_at` of a Python float time computes the timing law on the host, with no
+            tensor operation); None otherwise.
     """
 
     path: torch.Tensor
     duration: torch.Tensor
     cumulative: torch.Tensor
+    host_duration: float | None = None
 
     @property
     def length(self) -> torch.Tensor:
@@ -42,24 +57,49 @@ class Trajectory:
         return self.cumulative[:, -1]
 
     def _table(self):
-        """Per-segment constants of :meth:`at`, computed once per trajectory (a controller asks
-        for the reference every control period): ((B, T−2) inner arc lengths, (B, T−1, 3D+2)
-        rows [start point, chord, unit chord, start arc length, length], (5, 2) the timing
-        law's monomial coefficients, (B, 2) [arc length, arc length / duration])."""
+        """Per-segment constants, computed once per trajectory: ((B, T−2) the inner waypoints'
+        arc-length fractions σ_i (the segments' ends), (B, T−1, 2D) rows [a_i, b_i] with
+        q = a_i + σ b_i on segment i, (5, 2) the timing law's monomial coefficients, (B, 1)
+        1 / duration)."""
         table = self.__dict__.get("_at_table")
         if table is None:
             path, cum = self.path, self.cumulative
-            p0, chord = path[:, :-1], path[:, 1:] - path[:, :-1]
-            seg = (cum[:, 1:] - cum[:, :-1]).clamp_min(torch.finfo(path.dtype).tiny)
-            unit = chord / chord.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(path.dtype).tiny)
-            rows = torch.cat([p0, chord, unit, cum[:, :-1, None], seg[..., None]], -1)
+            tiny = torch.finfo(path.dtype).tiny
+            length = cum[:, -1:].clamp_min(tiny)                                 # (B, 1)
+            seg = (cum[:, 1:] - cum[:, :-1]).clamp_min(tiny)                     # (B, T−1)
+            # dq/dσ on each segment: its chord over its share of the arc (0 for a repeated point)
+            slope = (path[:, 1:] - path[:, :-1]) * (length / seg)[..., None]
+            frac = cum / length                                                  # σ_i (B, T)
+            offset = path[:, :-1] - frac[:, :-1, None] * slope
+            rows = torch.cat([offset, slope], -1)
             # σ = 10τ³ − 15τ⁴ + 6τ⁵ and dσ/dτ = 30τ² − 60τ³ + 30τ⁴ on the powers τ … τ⁵
             law = torch.tensor([[0.0, 0.0], [0.0, 30.0], [10.0, -60.0], [-15.0, 30.0],
                                 [6.0, 0.0]], dtype=path.dtype, device=path.device)
-            scale = torch.stack([self.length, self.length / self.duration], -1)
-            table = (cum[:, 1:-1].contiguous(), rows, law, scale, 1.0 / self.duration)
+            table = (frac[:, 1:-1].contiguous(), rows, law, (1.0 / self.duration)[:, None])
             self.__dict__["_at_table"] = table
         return table
+
+    def _host_table(self) -> tuple[list[float], list[tuple[torch.Tensor, torch.Tensor]]]:
+        """For a one-path trajectory on the CPU, which finds its segment by bisection on the
+        host: (its inner σ_i as Python floats, per segment the (1, D) views (a_i, b_i));
+        computed once."""
+        host = self.__dict__.get("_host")
+        if host is None:
+            fractions, rows, _, _ = self._table()
+            offset, slope = rows.chunk(2, -1)
+            host = (fractions[0].tolist(),
+                    [(offset[:, i], slope[:, i]) for i in range(rows.shape[1])])
+            self.__dict__["_host"] = host
+        return host
+
+    def _evaluate(self, sigma: torch.Tensor, rate: torch.Tensor):
+        """States and velocities at arc-length fractions sigma (B, S) moving at rate dσ/dt
+        (B, S): ((B, S, D), (B, S, D))."""
+        fractions, rows, _, _ = self._table()
+        idx = torch.searchsorted(fractions, sigma, right=True)         # the segment at σ
+        row = rows.gather(1, idx[..., None].expand(-1, -1, rows.shape[-1]))
+        offset, slope = row.chunk(2, -1)
+        return torch.addcmul(offset, sigma[..., None], slope), slope * rate[..., None]
 
     def at(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """Reference state and velocity at time t (held at the ends outside [0, duration]).
@@ -70,6 +110,10 @@ class Trajectory:
         Returns:
             ((B, S, D) states, (B, S, D) velocities); S = 1 for a scalar or (B,) t.
         """
+        if isinstance(t, (int, float)) and not isinstance(t, bool) \
+                and self.host_duration is not None:
+            ref, vel = self.state_at(t)
+            return ref[:, None], vel[:, None]
         t = torch.as_tensor(t, dtype=self.path.dtype, device=self.path.device)
         if t.dim() == 0:
             t = t.expand(self.path.shape[0])
@@ -78,17 +122,38 @@ class Trajectory:
         if t.dim() != 2 or t.shape[0] != self.path.shape[0]:
             raise ValueError(f"t: expected a scalar, (B,) or (B, S) times with B = "
                              f"{self.path.shape[0]}, got shape {tuple(t.shape)}")
-        inner, rows, law, scale, inv_duration = self._table()
-        tau = (t * inv_duration[:, None]).clamp(0.0, 1.0)
-        # (σ L, dσ/dτ L / duration) for all times in one product (dσ/dτ = 0 at both ends)
-        timing = (tau[..., None].expand(*tau.shape, 5).cumprod(-1) @ law) * scale[:, None]
-        s, speed = timing.unbind(-1)                                    # (B, S) each
-        idx = torch.searchsorted(inner, s.contiguous(), right=True)      # the segment at s
-        dim = self.path.shape[-1]
-        row = rows.gather(1, idx[..., None].expand(-1, -1, 3 * dim + 2))  # (B, S, 3D+2)
-        p0, chord, unit, start, seg = row.split([dim, dim, dim, 1, 1], -1)
-        w = ((s[..., None] - start) / seg).clamp(0.0, 1.0)
-        return p0 + w * chord, unit * speed[..., None]
+        _, _, law, inv_duration = self._table()
+        tau = (t * inv_duration).clamp(0.0, 1.0)
+        # (σ, dσ/dτ) for all times in one product (dσ/dτ = 0 at both ends)
+        timing = tau[..., None].expand(*tau.shape, 5).cumprod(-1) @ law
+        sigma, rate = timing.unbind(-1)                                  # (B, S) each
+        return self._evaluate(sigma.contiguous(), rate * inv_duration)
+
+    def state_at(self, t) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reference states and velocities of all paths at one time (a controller's period).
+
+        Args:
+            t: a Python float (the same time for every path), or (B,) times.
+
+        Returns:
+            ((B, D) states, (B, D) velocities).
+        """
+        duration = self.host_duration
+        if duration is None or not isinstance(t, (int, float)) or isinstance(t, bool):
+            ref, vel = self.at(t if isinstance(t, torch.Tensor) else float(t))
+            return ref[:, 0], vel[:, 0]
+        tau = min(max(t / duration, 0.0), 1.0)                 # the timing law on the host
+        sigma = tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        rate = 30.0 * tau * tau * (1.0 - tau) ** 2 / duration
+        path = self.path
+        if path.shape[0] == 1 and branches_on_data(path):     # one path: bisect on the host
+            fractions, segments = self._host_table()
+            offset, slope = segments[bisect.bisect_right(fractions, sigma)]
+            return torch.add(offset, slope, alpha=sigma), slope * rate
+        b = path.shape[0]
+        ref, vel = self._evaluate(torch.full((b, 1), sigma, dtype=path.dtype, device=path.device),
+                                  torch.full((b, 1), rate, dtype=path.dtype, device=path.device))
+        return ref[:, 0], vel[:, 0]
 
     def sample(self, num_samples: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """States and velocities at evenly spaced times.
@@ -117,6 +182,13 @@ def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
         starting and ending at rest.
     """
     path = check_path("path", path)
+    if isinstance(duration, (int, float)) and not isinstance(duration, bool):
+        host = float(duration)       # checked on the host: no read of a tensor
+        if not (math.isfinite(host) and host > 0):
+            raise ValueError(f"duration: expected a positive scalar or ({path.shape[0]},) "
+                             f"positive seconds, got {duration!r}")
+        return Trajectory(path, torch.full((path.shape[0],), host, dtype=path.dtype,
+                                           device=path.device), cumulative_length(path), host)
     duration = torch.as_tensor(duration, dtype=path.dtype, device=path.device)
     if duration.dim() == 0:
         duration = duration.expand(path.shape[0])

@@ -6,7 +6,9 @@ those tangent steps leave a curved manifold at second order in their length. Her
 point q' is the free end of a short path of T waypoints that starts at the on-manifold start, and
 the path is kept on the manifold the way geodesics are (:mod:`.geodesic`): per iteration
 
-1. the paper's step at the end, q' ← q' + α P(q')(q − q');
+1. the paper's step at the end, q' ← q' + α P(q')(q − q') — by default with the turn of the
+   tangent space included, a Newton step (:func:`newton_pull`; ``newton=False``: the paper's
+   step alone, which converges linearly, at a rate of about curvature × distance);
 2. the interior waypoints are spread evenly along the path (the exact err_length step over
    tangential moves, both ends held);
 3. a Gauss–Newton step on err_M over normal moves of the interior waypoints *and the end*, which
@@ -43,7 +45,8 @@ from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
-from .frames import TangentField, tangent_bases, tangent_frames
+from .._linalg import _solve_upper_transposed
+from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
 
@@ -66,6 +69,10 @@ class ProjectionSettings:
         bound: None (the closest point of the learnt manifold, wherever it is), or hold the
             projection within this many training-state spacings (:func:`anchor_spacing`) of a
             training state (see the module docstring); more ``num_points`` place the cut finer.
+        newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
+            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence,
+            about half the iterations); False, the paper's step α P(q')(q − q') alone (linear
+            convergence). Both have the same fixed points.
     """
 
     num_points: int = 6
@@ -74,6 +81,7 @@ class ProjectionSettings:
     tol: float | None = None
     support_radius: float = 2.0
     bound: float | None = None
+    newton: bool = True
 
     def __post_init__(self):
         if not isinstance(self.num_points, int) or self.num_points < 2:
@@ -89,6 +97,8 @@ class ProjectionSettings:
                              f"got {self.support_radius!r}")
         if self.bound is not None and not self.bound > 0:
             raise ValueError(f"bound: expected None or a positive number, got {self.bound!r}")
+        if not isinstance(self.newton, bool):
+            raise ValueError(f"newton: expected True or False, got {self.newton!r}")
 
 
 @dataclass
@@ -172,6 +182,44 @@ def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
     return path.gather(1, keep[..., None].expand_as(path)), cut
 
 
+def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
+
+    The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
+    of curvature κ it over- or undershoots by the factor 1 ± κ·dist, so the iteration converges
+    only linearly. Along a tangential move U a, Uᵀ d[P r] = (M − I) a with r = q − x and
+    M[:, j] = R⁻ᵀ dH[u_j]ᵀ N r (H = U R, N = I − UUᵀ; the second fundamental form applied to
+    the normal part of r), so the Newton move is U a with (I − M) a = Uᵀ r. Where that system
+    is singular or its move more than twice the paper's (x near a centre of curvature, where the
+    stationary point is no minimum) the paper's move is taken. Both vanish at the same points.
+
+    Args:
+        x: (B, D) on-manifold states; q: (B, D) targets.
+
+    Returns:
+        (B, D) moves U a.
+    """
+    b, dim = x.shape
+    d = field.d
+    f = field.features(x)                                                # (B, K)
+    h = field.tangent_of_features(f)                                     # (B, D, d)
+    u = orthonormalise(h)
+    ut = u.transpose(-1, -2)                                             # (B, d, D)
+    r_tri = ut @ h                                                       # (B, d, d) upper
+    r = q - x
+    a0 = rmatvec(u, r)                                                   # Uᵀ r
+    normal = r - matvec(u, a0)                                           # N r
+    # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²
+    coef = (ut.reshape(-1, dim) @ field.centres.T).reshape(b, d, -1)     # (B, d, K) μ_k·u_j
+    coef.sub_(matvec(ut, x)[:, :, None]).mul_((f / (field.sigma * field.sigma))[:, None, :])
+    dh = field.tangent_of_features(coef.reshape(b * d, -1)).reshape(b, d, dim, d)
+    m = _solve_upper_transposed(r_tri, rmatvec(dh, normal[:, None, :]))   # (B, j, i)
+    eye = torch.eye(d, dtype=x.dtype, device=x.device)
+    a, _ = torch.linalg.solve_ex(eye - m.transpose(-1, -2), a0)
+    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
+    return matvec(u, torch.where(ok[:, None], a, a0))
+
+
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
                   settings: ProjectionSettings, limits: JointLimits | None = None,
                   release: bool = True):
@@ -214,10 +262,13 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             u_end = frames_end[:, 0]
             released = torch.zeros_like(stuck)
             released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
-        else:                            # (the tangent part only: Gram–Schmidt, not a full frame)
+            u_end = u_end[..., :field.d]                                 # (B, D, d)
+            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+        elif settings.newton:
+            pull = settings.step * newton_pull(field, end, goal)
+        else:
             u_end = tangent_bases(field, end)
-        u_end = u_end[..., :field.d]                                     # (B, D, d)
-        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
         if limits is not None:
             pull = limits.move(end, pull)
         work = torch.cat([work[:, :-1], (end + pull)[:, None]], 1)
@@ -477,5 +528,5 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
 
 
 __all__ = ["ProjectionResult", "ProjectionSettings", "anchor_spacing", "centre_distance",
-           "hold_to_support", "manifold_distance", "nearest_anchor", "project", "project_paths",
-           "projection"]
+           "hold_to_support", "manifold_distance", "nearest_anchor", "newton_pull", "project",
+           "project_paths", "projection"]

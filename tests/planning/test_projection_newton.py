@@ -1,0 +1,75 @@
+"""The projection's Newton step at the end against the paper's step (``newton=False``)."""
+import pytest
+import torch
+
+import torchmanifold as tm
+from torchmanifold.planning.frames import TangentField, tangent_bases
+from torchmanifold.planning.projection import newton_pull
+
+from .conftest import plane_model
+
+
+def _targets(model, n, seed, size=0.15):
+    g = torch.Generator().manual_seed(seed)
+    i = torch.randint(0, len(model.anchors), (n,), generator=g)
+    return model.anchors[i] + size * torch.randn(n, model.dim, generator=g, dtype=torch.float64)
+
+
+def test_one_newton_move_on_the_sphere_lands_much_closer_than_the_paper_step(sphere_model):
+    """Planted: the closest point of the unit sphere to q is q/|q|. From an on-manifold x a
+    tangential move along the learnt sphere, retracted radially, lands at the closest point to
+    second order with the turn of the tangent space, and only to first order without it."""
+    g = torch.Generator().manual_seed(2)
+    x = sphere_model.anchors[torch.randint(0, len(sphere_model.anchors), (64,), generator=g)]
+    x = x / x.norm(dim=-1, keepdim=True)
+    tangent = torch.randn(64, 3, generator=g, dtype=torch.float64)
+    tangent = tangent - (tangent * x).sum(-1, keepdim=True) * x
+    radial = 1.0 + 0.3 * (torch.rand(64, 1, generator=g, dtype=torch.float64) - 0.5)
+    q = (x + 0.1 * tangent / tangent.norm(dim=-1, keepdim=True)) * radial   # off the sphere
+    field = TangentField(sphere_model, q.dtype, q.device)
+    u = tangent_bases(field, x)
+    paper = (u @ (u.transpose(-1, -2) @ (q - x)[..., None]))[..., 0]
+    newton = newton_pull(field, x, q)
+    truth = q / q.norm(dim=-1, keepdim=True)
+
+    def miss(move):
+        y = x + move
+        return (y / y.norm(dim=-1, keepdim=True) - truth).norm(dim=-1)
+    # the learnt field is the unit sphere's only to ~1e-3, which bounds the Newton move's miss
+    assert float(miss(newton).median()) < 0.15 * float(miss(paper).median())
+    assert float(miss(newton).max()) < 0.5 * float(miss(paper).max())
+
+
+def test_on_a_plane_the_newton_move_is_the_paper_step():
+    """Planted: the tangent space of a plane does not turn, so both moves are P(q − x)."""
+    model, a = plane_model()
+    x = model.anchors[:10]
+    q = x + torch.randn(10, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    move = newton_pull(TangentField(model, q.dtype, q.device), x, q)
+    torch.testing.assert_close(move, (q - x) @ a @ a.T, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("given_start", [False, True])
+def test_newton_projection_equals_the_paper_iteration_in_fewer_iterations(sphere_model,
+                                                                         given_start):
+    q = _targets(sphere_model, 200, seed=3)
+    start = tm.projection(sphere_model, q).q if given_start else None
+    if given_start:
+        q = q + 0.1 * torch.randn(q.shape, generator=torch.Generator().manual_seed(4),
+                                  dtype=torch.float64)
+    fast = tm.projection(sphere_model, q, start)
+    slow = tm.projection(sphere_model, q, start, newton=False)
+    assert bool(fast.converged.all()) and bool(slow.converged.all())
+    torch.testing.assert_close(fast.q, slow.q, atol=1e-8, rtol=0)
+    torch.testing.assert_close(fast.path, slow.path, atol=1e-8, rtol=0)
+    assert torch.equal(fast.start, slow.start)
+    assert fast.iterations.double().mean() < 0.75 * slow.iterations.double().mean()
+    # the exact closest point of the unit sphere, to the learnt field's accuracy (worse near
+    # the cap's rim, where it extrapolates)
+    miss = (fast.q - q / q.norm(dim=-1, keepdim=True)).norm(dim=-1)
+    assert float(miss.quantile(0.9)) < 5e-3
+
+
+def test_newton_setting_is_checked():
+    with pytest.raises(ValueError, match="newton"):
+        tm.ProjectionSettings(newton=1)

@@ -208,4 +208,109 @@ def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return torch.stack(y, -1)
 
 
-__all__ = ["BLOCK_ELIMINATION_BATCH", "block_tridiagonal", "solve_block_tridiagonal"]
+def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor,
+                                 ridge: float = 0.0) -> torch.Tensor:
+    """:func:`solve_block_tridiagonal` for systems laid out with the blocks' axes first and
+    the systems last (a structure of arrays, :mod:`torchmanifold.planning.wide`).
+
+    Block Thomas elimination as in :func:`_block_thomas`, each step a few broadcast products
+    over the contiguous batch axis (instead of batched products of B tiny matrices), the k × k
+    inverses in closed form for k <= 2 and by Gauss–Jordan otherwise.
+
+    Args:
+        diag: (k, k, B, n) diagonal blocks; upper: (k, k, B, n−1) blocks (i, i+1);
+            rhs: (k, B, n).
+        ridge: added to the diagonal, relative to its mean (a Levenberg–Marquardt damping).
+
+    Returns:
+        (k, B, n); zeros for a system that is not positive definite (or not finite).
+    """
+    k, b, n = rhs.shape
+    # the blocks of step i contiguous: (n, k, k, B)
+    diags = diag.permute(3, 0, 1, 2).contiguous()
+    uppers = upper.permute(3, 0, 1, 2).contiguous()
+    rhss = rhs.permute(2, 0, 1).contiguous()
+    if ridge > 0:
+        dd = diags.diagonal(dim1=1, dim2=2)                              # (n, B, k) view
+        scale = dd.mean((0, 2)).clamp_min(torch.finfo(diag.dtype).tiny)   # (B,)
+        dd += ridge * scale[:, None]
+    if k == 1:
+        x, ok = _thomas_cols(diags[:, 0, 0].unbind(0), uppers[:, 0, 0].unbind(0),
+                             rhss[:, 0].unbind(0))
+    else:
+        x, ok = _block_thomas_cols(diags.unbind(0), uppers.unbind(0), rhss.unbind(0))
+    ok = ok & torch.isfinite(x).all(-1).all(0)
+    return torch.where(ok[:, None], x, torch.zeros_like(x))
+
+
+def _thomas_cols(diags, uppers, rhss):
+    """The Thomas algorithm (:func:`_thomas`) on lists of (B,) diagonals, off-diagonals and
+    right-hand sides, in three fused operations a step (m = c/s, s' = d − c m, y' = r − m y).
+
+    Returns:
+        ((1, B, n) solutions, (B,) bool: every pivot was positive).
+    """
+    n = len(diags)
+    pivots, ys = [diags[0]], [rhss[0]]
+    for i in range(1, n):
+        m = uppers[i - 1] / pivots[-1]
+        pivots.append(torch.addcmul(diags[i], uppers[i - 1], m, value=-1.0))
+        ys.append(torch.addcmul(rhss[i], ys[-1], m, value=-1.0))
+    xs = [ys[-1] / pivots[-1]]
+    for i in range(n - 2, -1, -1):
+        xs.append(torch.addcmul(ys[i], uppers[i], xs[-1], value=-1.0).div_(pivots[i]))
+    ok = (torch.stack(pivots) > 0).all(0)
+    return torch.stack(xs[::-1], -1)[None], ok
+
+
+def _small_inverse_cols(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`_small_inverse` for (k, k, B) matrices laid out batch last.
+
+    Returns:
+        ((k, k, B) inverses, (B,) bool: every pivot was positive).
+    """
+    k = a.shape[0]
+    if k == 2:
+        p, q, r, s = a[0, 0], a[0, 1], a[1, 0], a[1, 1]
+        det = p * s - q * r
+        inv = torch.stack([torch.stack([s, -q]), torch.stack([-r, p])]) / det
+        return inv, (p > 0) & (det > 0)
+    eye = torch.eye(k, dtype=a.dtype, device=a.device)[:, :, None].expand_as(a)
+    aug = torch.cat([a, eye], 1)                                         # (k, 2k, B)
+    ok = torch.ones(a.shape[-1], dtype=torch.bool, device=a.device)
+    for p in range(k):
+        pivot = aug[p, p]
+        ok = ok & (pivot > 0)
+        row = aug[p] / pivot                                             # (2k, B)
+        aug = aug - aug[:, p:p + 1] * row[None]
+        aug[p] = row
+    return aug[:, k:], ok
+
+
+def _block_thomas_cols(diags, uppers, rhss):
+    """:func:`_block_thomas` on lists of (k, k, B) blocks and (k, B) right-hand sides.
+
+    Returns:
+        ((k, B, n) solutions, (B,) bool: every S_i was positive definite).
+    """
+    n = len(diags)
+    inv, ok = _small_inverse_cols(diags[0])
+    y = rhss[0]
+    inverses, ys = [inv], [y]
+    for i in range(1, n):
+        c = uppers[i - 1]
+        w = (inv[:, :, None] * c[None]).sum(1)                           # S⁻¹ U
+        inv, ok_i = _small_inverse_cols(diags[i] - (c[:, :, None] * w[:, None]).sum(0))
+        ok = ok & ok_i
+        y = rhss[i] - (w * y[:, None]).sum(0)                            # r − Wᵀ y
+        inverses.append(inv)
+        ys.append(y)
+    xs = [(inverses[-1] * ys[-1][None]).sum(1)]
+    for i in range(n - 2, -1, -1):
+        z = ys[i] - (uppers[i] * xs[-1][None]).sum(1)
+        xs.append((inverses[i] * z[None]).sum(1))
+    return torch.stack(xs[::-1], -1), ok
+
+
+__all__ = ["BLOCK_ELIMINATION_BATCH", "block_tridiagonal", "solve_block_tridiagonal",
+           "solve_block_tridiagonal_cols"]

@@ -35,6 +35,7 @@ from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from . import obstacles as _obstacles
+from . import wide as _wide
 from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_bases, tangent_frames
 from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
@@ -279,19 +280,31 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
         rows = None if limits is None else _bounded_rows(limits, work)
+        cols = None                      # a wide batch's frames as rows (:mod:`.wide`)
         if any_rows(rows):
             inner = work[:, 1:-1]
             lap = work[:, 2:] - 2.0 * inner + work[:, :-2]      # the length step's descent
             frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
+        elif _wide.wide(field, work.shape[0] * (work.shape[1] - 2)):
+            cols = _wide.waypoint_frames(field, work)
         else:
             frames = tangent_frames(field, work[:, 1:-1])
         moved = work.new_zeros(work.shape[0])
         if length_steps:
-            move = _clip(length_step(work, frames[..., :field.d]), limit)
-            work, move = _moved(work, move, limits)
+            if cols is None:
+                move = length_step(work, frames[..., :field.d])
+            else:
+                move = _wide.length_step(work, cols[:field.d])
+            work, move = _moved(work, _clip(move, limit), limits)
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
+            if cols is not None and not any_rows(None if limits is None
+                                                 else _bounded_rows(limits, work)):
+                fix = _clip(_wide.manifold_step(field, work, cols[field.d:]), limit)
+            else:
+                if cols is not None:     # the length step reached a bound: the held step
+                    frames, cols = cols.permute(2, 3, 1, 0), None
+                fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
             work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[batch.idx] += 1

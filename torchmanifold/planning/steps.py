@@ -24,6 +24,7 @@ from .._linalg import _solve_upper, _solve_upper_transposed, solve_block_tridiag
 from .._ops import matvec, nearest, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
+from . import wide as _wide
 from .batch import any_rows
 from .frames import TangentField, householder_frame, orthonormalise, tangent_frames
 
@@ -138,7 +139,11 @@ def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = No
     Returns:
         (B, T−1, D) residuals r_s = (I − P(q̄_s))Δ_s, Δ_s = q_{s+1} − q_s, q̄_s its midpoint.
     """
-    seg = _segments(TangentField.of(model, path), path, segment_mask(limits, path))
+    field = TangentField.of(model, path)
+    seg_mask = segment_mask(limits, path)
+    if seg_mask is None and _wide.wide(field, path.shape[0] * (path.shape[1] - 1)):
+        return _wide.segment_residuals(field, path)
+    seg = _segments(field, path, seg_mask)
     return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
 
 

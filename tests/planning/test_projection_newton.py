@@ -73,3 +73,20 @@ def test_newton_projection_equals_the_paper_iteration_in_fewer_iterations(sphere
 def test_newton_setting_is_checked():
     with pytest.raises(ValueError, match="newton"):
         tm.ProjectionSettings(newton=1)
+
+
+def test_a_wide_batch_equals_small_batches(sphere_model):
+    """From WIDE_MIN_ROWS segments on, the iteration runs with the rows last
+    (:mod:`torchmanifold.planning.wide`): the same projections as batches below it."""
+    from torchmanifold.planning.wide import WIDE_MIN_ROWS
+
+    n = 2 * WIDE_MIN_ROWS // 5 + 1                   # > WIDE_MIN_ROWS segments of 5
+    q = _targets(sphere_model, n, seed=6)
+    whole = tm.projection(sphere_model, q)
+    parts = [tm.projection(sphere_model, q[i:i + 50]) for i in range(0, n, 50)]
+    for name in ("q", "path", "start"):
+        torch.testing.assert_close(getattr(whole, name),
+                                   torch.cat([getattr(p, name) for p in parts]),
+                                   atol=1e-10, rtol=0)
+    assert torch.equal(whole.converged, torch.cat([p.converged for p in parts]))
+    assert bool(whole.converged.all())

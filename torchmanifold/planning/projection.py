@@ -46,6 +46,7 @@ from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
 from .._linalg import _solve_upper_transposed
+from . import wide as _wide
 from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
@@ -280,16 +281,30 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
                 frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
                                                  neighbours_along(limits, work) | stuck[:, 1:-1])
                 released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
+                move = length_step(work, frames[..., :field.d])
+            elif _wide.wide(field, inner.shape[0] * inner.shape[1]):   # rows last (.wide)
+                x = inner.permute(2, 0, 1).reshape(inner.shape[-1], -1)
+                tangents = _wide.orthonormalise(_wide.tangent_rows(field, _wide.features(field, x)))
+                move = _wide.length_step(work, tangents.reshape(*tangents.shape[:2],
+                                                                *inner.shape[:2]))
             else:
-                frames = tangent_bases(field, inner)
-            move = length_step(work, frames[..., :field.d])
+                move = length_step(work, tangent_bases(field, inner))
             if limits is not None:
                 move = limits.move(inner, move)
             work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
-        frames = tangent_frames(field, work[:, 1:])
-        # a kink segment is measured: it ties the end on a bound to the path's leaf
-        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
+        moving = work[:, 1:]
+        if _wide.wide(field, moving.shape[0] * moving.shape[1]) and not any_rows(
+                None if limits is None else _bounded_rows(limits, work)):
+            # a wide batch with nothing on a bound: the unbounded step with the rows last
+            x = moving.permute(2, 0, 1).reshape(moving.shape[-1], -1)
+            normals = _wide.tangent_frames(field, x)[field.d:]                  # (c, D, S)
+            fix = _wide.manifold_step(field, work, normals.reshape(*normals.shape[:2],
+                                                                    *moving.shape[:2]))
+        else:
+            frames = tangent_frames(field, moving)
+            # a kink segment is measured: it ties the end on a bound to the path's leaf
+            fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
         if limits is not None:
             fix = limits.move(work[:, 1:], fix)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)

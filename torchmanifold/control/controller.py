@@ -230,7 +230,8 @@ class ManifoldController:
             # exp(−||q − c_k||²/2σ²) = exp(q·c_k/σ² − ||c_k||²/2σ²) · exp(−||q||²/2σ²): with
             # one σ the last factor is the same for every kernel, and scaling H by a positive
             # number per state leaves its span, the tangent space, as it is; so the step's
-            # features are one affine map and an exp (shifted by the row maximum: no overflow)
+            # features are one affine map and a softmax (the exp shifted by the row maximum,
+            # which cannot overflow, and normalised)
             self._affine = None if f.layout is not None or f.sigma.dim() else (
                 -0.5 * f._centre_sq / (f.sigma * f.sigma), f.centres.T / (f.sigma * f.sigma))
         return f
@@ -241,8 +242,7 @@ class ManifoldController:
         f = self._field_for(q)
         if self._affine is None:                 # a piecewise model: the masked features
             return f.tangent(q)
-        z = torch.addmm(self._affine[0], q, self._affine[1])                  # (B, K)
-        w = (z - z.amax(-1, keepdim=True)).exp_()
+        w = torch.softmax(torch.addmm(self._affine[0], q, self._affine[1]), -1)   # (B, K)
         return (w @ f.theta_rows).view(-1, f.dim, f.d)
 
     def tangent_basis(self, q: torch.Tensor) -> torch.Tensor:
@@ -385,9 +385,9 @@ class ManifoldController:
                 self._perturbed(idx, q, t)
                 ref, vel = self.reference(t)
                 e = ref - q
-        # 3. feedback split at the current state: e_T = U Uᵀ e
+        # 3. feedback split at the current state: e_Tᵀ = eᵀ U Uᵀ
         u_basis = self.tangent_basis(q)                                        # (B, D, d)
-        e_t = torch.bmm(u_basis, torch.bmm(u_basis.transpose(1, 2), e[:, :, None]))[:, :, 0]
+        e_t = torch.bmm(torch.bmm(e.unsqueeze(1), u_basis), u_basis.mT).squeeze(1)
         e_n = e - e_t
         # K_M = k_N (1 + δ/s), at most 1/dt
         k_m = torch.linalg.vector_norm(e_n, dim=-1, keepdim=True).mul_(

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
+from torchmanifold.manifold.limits import JointLimits
 from torchmanifold.planning.frames import TangentField, tangent_bases
 from torchmanifold.planning.projection import newton_pull
 
@@ -90,3 +91,31 @@ def test_a_wide_batch_equals_small_batches(sphere_model):
                                    atol=1e-10, rtol=0)
     assert torch.equal(whole.converged, torch.cat([p.converged for p in parts]))
     assert bool(whole.converged.all())
+
+
+def test_free_queries_do_not_depend_on_a_bounded_one_in_their_batch(sphere_model):
+    """A query whose path presses on a joint limit sends its batch through the bounded
+    iteration; the queries with nothing on a bound keep their Newton moves there, so they
+    project as in a batch of their own."""
+    a = sphere_model.anchors
+    upper = a.max(0).values + 1e-3
+    upper[0] = a[:, 0].quantile(0.8)
+    keep = (a <= upper).all(-1)
+    model = tm.TangentSpaceModel(sphere_model.centres, sphere_model.sigma, 2, a[keep],
+                                 theta=sphere_model.theta.detach(),
+                                 mean_edge_length=sphere_model.mean_edge_length,
+                                 lower=a.min(0).values - 1e-3, upper=upper)
+    free = _targets(model, 40, seed=7, size=0.05)
+    alone = tm.projection(model, free)
+    limits = JointLimits.of(model, free)
+    untouched = ~limits.at(alone.path).flatten(1).any(-1)
+    free, alone_q, alone_path = free[untouched], alone.q[untouched], alone.path[untouched]
+    assert len(free) >= 30
+    # a state of the unit sphere past the bound: its closest point lies on the bound
+    beyond = model.anchors[model.anchors[:, 0].argmax()][None].clone()
+    beyond[0, 0] = 0.75
+    beyond = beyond / beyond.norm()
+    mixed = tm.projection(model, torch.cat([free, beyond]))
+    assert bool(mixed.at_limit[-1])
+    torch.testing.assert_close(mixed.q[:-1], alone_q, atol=1e-12, rtol=0)
+    torch.testing.assert_close(mixed.path[:-1], alone_path, atol=1e-12, rtol=0)

@@ -265,6 +265,9 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
             u_end = u_end[..., :field.d]                                 # (B, D, d)
             pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+            if settings.newton:          # the queries with nothing on a bound: as unbounded
+                pull = torch.where(rows[:, None], pull,
+                                   settings.step * newton_pull(field, end, goal))
         elif settings.newton:
             pull = settings.step * newton_pull(field, end, goal)
         else:

@@ -119,3 +119,15 @@ def test_free_queries_do_not_depend_on_a_bounded_one_in_their_batch(sphere_model
     assert bool(mixed.at_limit[-1])
     torch.testing.assert_close(mixed.q[:-1], alone_q, atol=1e-12, rtol=0)
     torch.testing.assert_close(mixed.path[:-1], alone_path, atol=1e-12, rtol=0)
+
+
+def test_newton_move_of_a_wide_batch_equals_small_batches(sphere_model):
+    from torchmanifold.planning.wide import WIDE_MIN_ROWS
+
+    q = _targets(sphere_model, WIDE_MIN_ROWS + 100, seed=8)
+    x = tm.projection(sphere_model, q[:1]).start.expand(len(q), -1).contiguous()
+    field = TangentField(sphere_model, q.dtype, q.device)
+    whole = newton_pull(field, x, q)
+    parts = torch.cat([newton_pull(field, x[i:i + 100], q[i:i + 100])
+                       for i in range(0, len(q), 100)])
+    torch.testing.assert_close(whole, parts, atol=1e-13, rtol=0)

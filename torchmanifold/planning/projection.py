@@ -202,6 +202,8 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
     """
     b, dim = x.shape
     d = field.d
+    if _wide.wide(field, b):
+        return _newton_pull_rows_last(field, x, q)
     f = field.features(x)                                                # (B, K)
     h = field.tangent_of_features(f)                                     # (B, D, d)
     u = orthonormalise(h)
@@ -219,6 +221,31 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
     a, _ = torch.linalg.solve_ex(eye - m.transpose(-1, -2), a0)
     ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
     return matvec(u, torch.where(ok[:, None], a, a0))
+
+
+def _newton_pull_rows_last(field: TangentField, x: torch.Tensor, q: torch.Tensor
+                           ) -> torch.Tensor:
+    """:func:`newton_pull` for a wide batch, the rows last (:mod:`.wide`): the same maths.
+    x, q: (B, D) -> (B, D)."""
+    d = field.d
+    xt, r = x.T.contiguous(), (q - x).T.contiguous()                     # (D, B)
+    f = _wide.features(field, xt)                                        # (K, B)
+    h = _wide.tangent_rows(field, f)                                     # (d, D, B)
+    u = _wide.orthonormalise(h)
+    r_tri = (u[:, None] * h[None]).sum(2)                                # R[i, j] = u_i·h_j
+    a0 = (u * r).sum(1)                                                  # Uᵀ r (d, B)
+    normal = r - (u * a0[:, None]).sum(0)                                # N r (D, B)
+    # ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²: (K, d, B)
+    coef = (field.centres @ u.transpose(0, 1).reshape(x.shape[1], -1)).reshape(-1, d, x.shape[0])
+    coef.sub_((u * xt).sum(1)).mul_((f / _wide._sigma(field) ** 2)[:, None])
+    dh = _wide.tangent_rows(field, coef)                                 # (d_i, D, d_j, B)
+    m = _wide._solve_upper_transposed(r_tri, (dh * normal[:, None]).sum(1))   # M[i, j] (d, d, B)
+    eye = torch.eye(d, dtype=x.dtype, device=x.device)
+    a, _ = torch.linalg.solve_ex(eye - m.permute(2, 0, 1), a0.T)       # (B, d)
+    a0 = a0.T
+    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
+    a = torch.where(ok[:, None], a, a0)
+    return (u * a.T[:, None]).sum(0).T
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,

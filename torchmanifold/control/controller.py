@@ -25,8 +25,12 @@ once. Per control step, at time t and state q:
   plan at once. A replanned motion ends when the original would have (``duration`` after the
   reset), but lasts at least ``min_duration`` × ``duration``.
 
-The per-step work for B trials is one evaluation of H_θ, a Gram–Schmidt and a few products (no
-solver); the projection and the geodesic run only at a perturbation, for the trials it hit.
+The per-step work for B trials is one evaluation of H_θ's span (the features up to a common
+factor per state: one affine map and a softmax), its QR (Gram–Schmidt from 64 trials on), the
+reference from the plan's per-segment coefficients (:class:`~torchmanifold.Trajectory`) and a few
+products (no solver), with one host read (the perturbation check): for one robot about 28 tensor
+operations, whose fixed cost per call is the step's floor on a CPU. The projection and the
+geodesic run only at a perturbation, for the trials it hit.
 
 **Joint limits** (the model's, else the robot's): the plans and projections lie within them
 (the planners keep them), and with ``dt`` given the command is a box step

@@ -151,13 +151,20 @@ def test_step_equals_the_previous_computation(arm3_setup, trials):
     g = torch.Generator().manual_seed(4)
     dt = 2e-3
 
-    def compare(t, q):
-        u = ctl.step(q, t, dt)
-        torch.testing.assert_close(u, previous_step(ctl, q, t, dt), atol=1e-10, rtol=1e-10)
+    def compare(t, q, step=dt):
+        u = ctl.step(q, t, step)
+        torch.testing.assert_close(u, previous_step(ctl, q, t, step), atol=1e-10, rtol=1e-10)
 
     for t in torch.linspace(0.0, 1.05, 23).tolist():
         ref, _ = ctl.reference(t)
         compare(t, ref + 0.02 * torch.randn(ref.shape, generator=g, dtype=torch.float64))
+    # a long step: K_M = k_N (1 + δ/s) reaches its cap 1/dt for the larger errors
+    assert ctl.settings.normal_gain < 1 / 0.045 < ctl.settings.normal_gain * (1 + 0.05 / ctl.scale)
+    for t in (0.2, 0.4, 0.6):
+        ref, _ = ctl.reference(t)
+        for size in (0.001, 0.05):
+            compare(t, ref + size * torch.randn(ref.shape, generator=g, dtype=torch.float64),
+                    0.045)
     assert int(ctl.replans.sum()) == 0
     if trials > 1:                      # the trials' plans start at different times
         idx = torch.tensor([1, 3])

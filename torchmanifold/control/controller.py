@@ -381,7 +381,8 @@ class ManifoldController:
         # which also catches a NaN/Inf state (its error is not <= the threshold; max keeps NaN)
         radius = s.replan_error * self.scale
         err = torch.linalg.vector_norm(e, dim=-1)                                # (B,)
-        if not float(err if err.shape[0] == 1 else err.amax()) <= radius:
+        worst = float(err if err.shape[0] == 1 else err.amax())                 # max ||e||
+        if not worst <= radius:
             check_states("q", q, self.dim)
             trig = ~(err <= radius) & ~self.returning
             if bool(trig.any()):
@@ -389,17 +390,21 @@ class ManifoldController:
                 self._perturbed(idx, q, t)
                 ref, vel = self.reference(t)
                 e = ref - q
+                worst = math.inf
         # 3. feedback split at the current state: e_Tᵀ = eᵀ U Uᵀ
         u_basis = self.tangent_basis(q)                                        # (B, D, d)
         e_t = torch.bmm(torch.bmm(e.unsqueeze(1), u_basis), u_basis.mT).squeeze(1)
         e_n = e - e_t
         # K_M = k_N (1 + δ/s), at most 1/dt
-        k_m = torch.linalg.vector_norm(e_n, dim=-1, keepdim=True).mul_(
-            s.normal_gain / self.scale).add_(s.normal_gain)
-        if cap < math.inf:
-            k_m = k_m.clamp_max_(cap)
+        delta = torch.linalg.vector_norm(e_n, dim=-1, keepdim=True)             # (B, 1)
         u = torch.add(vel if s.feedforward == 1.0 else s.feedforward * vel, e_t,
-                      alpha=min(s.tangent_gain, cap)).addcmul_(k_m, e_n)
+                      alpha=min(s.tangent_gain, cap))
+        if s.normal_gain * (1.0 + 1.001 * worst / self.scale) <= cap:   # δ <= ||e||: below it
+            u = u.add_(e_n, alpha=s.normal_gain).addcmul_(delta, e_n,
+                                                          value=s.normal_gain / self.scale)
+        else:
+            k_m = (delta * (s.normal_gain / self.scale)).add_(s.normal_gain).clamp_max_(cap)
+            u = u.addcmul_(k_m, e_n)
         if self._returning_any:
             r = self.target - q
             dist = row_dot(r, r).sqrt()
@@ -413,7 +418,7 @@ class ManifoldController:
         if self._returning_any:
             self.last_tracked = torch.where(self.returning[:, None], self.last_tracked, q)
         else:
-            self.last_tracked = q.detach().clone()
+            self.last_tracked = q.detach().clone() if q.requires_grad else q.clone()
         return u
 
     def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,

@@ -192,3 +192,30 @@ def test_step_in_float32_equals_the_previous_computation(arm3_setup):
         q = ref + 0.02 * torch.randn(ref.shape, generator=g)
         torch.testing.assert_close(ctl.step(q, t, 2e-3), previous_step(ctl, q, t, 2e-3),
                                    atol=2e-3, rtol=1e-4)
+
+
+def test_the_host_bound_of_the_limit_check_is_safe():
+    """Where the step skips the limit check by its host bounds, its state and the next one do
+    lie strictly inside (lower + atol, upper − atol); and the bounds do skip the usual steps."""
+    model, _ = plane_model()
+    ctl = ManifoldController(model, replan_error=100.0)
+    ctl.reset(model.anchors[:1], model.anchors[7:8])
+    assert ctl._plan_inside
+    lower, upper = ctl.lower + SOLVER_ATOL[torch.float64], ctl.upper - SOLVER_ATOL[torch.float64]
+    g = torch.Generator().manual_seed(3)
+    skipped = checked = 0
+    for t in torch.linspace(0.0, 1.0, 11).tolist():
+        ref, _ = ctl.reference(t)
+        for size in (1e-3, 0.05, 0.3, 1.0):
+            for dt in (1e-3, 0.02, 0.2):
+                q = ref + size * torch.randn(ref.shape, generator=g, dtype=torch.float64)
+                q = torch.minimum(torch.maximum(q, ctl.lower), ctl.upper)
+                worst = float((ref - q).norm())
+                u = ctl.step(q, t, dt)
+                if ctl._inside_by_bounds(worst, dt):
+                    skipped += 1
+                    for x in (q, q + dt * u):
+                        assert bool(((x > lower) & (x < upper)).all())
+                else:
+                    checked += 1
+    assert skipped > 10 and checked > 10

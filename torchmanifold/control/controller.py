@@ -224,6 +224,7 @@ class ManifoldController:
         self.traj = None
         self._t0_host: float | None = None   # the plans' common start time, when they share one
         self._plan_inside = False
+        self._plan_room = (0.0, math.inf)     # (room inside the limits, top reference speed)
         self._init_obstacles(obstacles, obstacle_options)
 
     # ------------------------------------------------------------------ helpers
@@ -282,8 +283,11 @@ class ManifoldController:
         if t0 is not None:
             self.t0 = torch.full_like(traj.duration, t0)
         # whether the plans lie well inside the limits (then so does every reference state, a
-        # point on a segment between two waypoints: the step's limit check skips it)
-        self._plan_inside = False
+        # point on a segment between two waypoints: the step's limit check skips it), and by
+        # how much (on the host): the room between the waypoints and (lower + atol, upper −
+        # atol), and the top speed of the references (the segments' dq/dσ times dσ/dt <= 1.875
+        # / duration), which bound how far a step's state and its next one can be from them
+        self._plan_inside, self._plan_room = False, (0.0, math.inf)
         if self.lower is not None and branches_on_data(traj.path):
             lower, upper, _, _ = self._limits_for(traj.path)
             span = upper - lower
@@ -291,6 +295,12 @@ class ManifoldController:
                 torch.isfinite(span), span, torch.zeros_like(span))
             path = traj.path
             self._plan_inside = bool(((path > lower + margin) & (path < upper - margin)).all())
+            if self._plan_inside:
+                atol = SOLVER_ATOL[path.dtype]
+                room = torch.minimum(path - lower, upper - path).amin() - atol
+                slope = traj._table()[1][..., path.shape[-1]:]
+                speed = slope.norm(dim=-1).amax(-1) * (1.875 / traj.duration)
+                self._plan_room = (float(room), float(speed.amax()))
 
     def _remaining(self, t: float) -> float:
         s = self.settings
@@ -413,13 +423,28 @@ class ManifoldController:
         if s.max_speed is not None:
             speed = row_dot(u, u).sqrt()[:, None]
             u = u * (s.max_speed / speed.clamp_min(s.max_speed))
-        if self.lower is not None:
+        if self.lower is not None and not (dt is not None and not self._returning_any
+                                           and self._inside_by_bounds(worst, dt)):
             u = self._within_limits(q, ref, u, dt)
         if self._returning_any:
             self.last_tracked = torch.where(self.returning[:, None], self.last_tracked, q)
         else:
             self.last_tracked = q.detach().clone() if q.requires_grad else q.clone()
         return u
+
+    def _inside_by_bounds(self, worst: float, dt: float) -> bool:
+        """Whether this step's state and its next one lie strictly inside (lower + atol,
+        upper − atol), from host bounds alone (then the box step leaves the command as it is):
+        both lie within ||e|| + dt ||u|| of a reference state, with ||e|| <= worst and ||u|| <=
+        feedforward·(top reference speed) + (k_T + K_M) worst, and every reference state lies
+        at least the plan's room inside. Half of the room is kept for rounding."""
+        room, speed = self._plan_room
+        s = self.settings
+        cap = 1.0 / dt
+        k_m = min(cap, s.normal_gain * (1.0 + 1.001 * worst / self.scale))
+        reach = worst + dt * (abs(s.feedforward) * speed + (min(s.tangent_gain, cap) + k_m)
+                              * worst)
+        return reach <= 0.5 * room
 
     def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,
                        dt: float | None) -> torch.Tensor:

@@ -28,8 +28,9 @@ once. Per control step, at time t and state q:
 The per-step work for B trials is one evaluation of H_θ's span (the features up to a common
 factor per state: one affine map and a softmax), its QR (Gram–Schmidt from 64 trials on), the
 reference from the plan's per-segment coefficients (:class:`~torchmanifold.Trajectory`) and a few
-products (no solver), with one host read (the perturbation check): for one robot about 28 tensor
-operations, whose fixed cost per call is the step's floor on a CPU. The projection and the
+products (no solver), with one host read (the perturbation check, whose error bound also shows
+most steps well inside the joint limits): for one robot about 20 tensor operations, whose fixed
+cost per call is the step's floor on a CPU. The projection and the
 geodesic run only at a perturbation, for the trials it hit.
 
 **Joint limits** (the model's, else the robot's): the plans and projections lie within them

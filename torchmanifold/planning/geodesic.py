@@ -219,14 +219,19 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
         ends = torch.stack([left, right], 1)
-        if limits is not None and any_rows(limits.at(ends)):
+        if limits is not None and any_rows(_bounded_rows(limits, ends)):
             # an end on a bound grows along the face: the learnt field continues past the bound,
             # and the set of optima runs along it
             u = face_frames(field, limits, ends)[0][..., :field.d]
+            steps = matvec(u, rmatvec(u, torch.stack([unit, -unit], 1)))  # (B, 2, D)
+        elif _wide.wide(field, 2 * ends.shape[0]):
+            dim = ends.shape[-1]
+            steps = _wide.tangent_projection(field, ends.reshape(-1, dim),
+                                             torch.stack([unit, -unit], 1).reshape(-1, dim))
+            steps = steps.reshape(ends.shape)
         else:
             u = tangent_bases(field, ends)                               # (B, 2, D, d)
-        dirs = torch.stack([unit, -unit], 1)
-        steps = matvec(u, rmatvec(u, dirs))                              # (B, 2, D)
+            steps = matvec(u, rmatvec(u, torch.stack([unit, -unit], 1)))  # (B, 2, D)
         size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
         steps = steps * (size * active)[:, None, None]
         if limits is None:

@@ -95,6 +95,13 @@ def tangent_frames(field: TangentField, x: torch.Tensor) -> torch.Tensor:
     return householder_rows(tangent_rows(field, features(field, x)))
 
 
+def tangent_projection(field: TangentField, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """P(x) v, the projection onto the tangent space at x, of (S, D) states and vectors:
+    (S, D). (:func:`.frames.tangent_bases` U, then U Uᵀ v.)"""
+    u = orthonormalise(tangent_rows(field, features(field, x.T)))         # (d, D, S)
+    return (u * (u * v.T).sum(1, keepdim=True)).sum(0).T
+
+
 def waypoint_frames(field: TangentField, path: torch.Tensor) -> torch.Tensor:
     """:func:`tangent_frames` at the interior waypoints of (B, T, D) paths: (D, D, B, T−2)."""
     b, t, dim = path.shape
@@ -223,5 +230,5 @@ def length_step(path: torch.Tensor, tangents: torch.Tensor) -> torch.Tensor:
 
 
 __all__ = ["WIDE_MIN_ROWS", "features", "householder_rows", "length_step", "manifold_step",
-           "orthonormalise", "segment_residuals", "segments", "tangent_frames", "tangent_rows",
-           "waypoint_frames", "wide"]
+           "orthonormalise", "segment_residuals", "segments", "tangent_frames",
+           "tangent_projection", "tangent_rows", "waypoint_frames", "wide"]

@@ -2,18 +2,21 @@
 
 1. Batching: one call for B = 1, 16, 256, 1024 arm3_min_norm queries (T = 20) against a loop of
    B single-query calls on the same queries, in interleaved rounds (medians of the times and of
-   the rounds' ratios, with their range).
+   the rounds' ratios, with their range; the ratios in wall time and in this process's CPU
+   time, which on a shared machine leaves out the waits for a core).
 2. Planning against the oracle (the paper's comparison, §V-B4 and Table II): the time of one
    geodesic of T = 20 waypoints, planned alone, against the oracle's time to solve the same
    T waypoints (their task points, in one batched call) — for arm3_min_norm, arm3_weighted and
    kuka_tray (d = 3, its solution set's dimension, and d = 4, the paper's setting).
 
-Prints tables, writes bench/results/geodesic.json. Usage: python bench/bench_geodesic.py [--quick]
+Prints tables, writes bench/results/geodesic.json. Usage:
+python bench/bench_geodesic.py [--quick] [--batching [--rounds N]]
 """
 from __future__ import annotations
 
 import argparse
 import statistics
+import time
 
 import torch
 from common import table, timed, write
@@ -43,33 +46,45 @@ def fitted(skill_name: str, d: int | None = None):
     return skill, pool, tm.fit_manifold(data, d=d or default_d, num_kernels=k, seed=0)
 
 
-def batching(quick: bool):
+def cpu_timed(fn):
+    """(result, wall seconds, CPU seconds of this process): on a shared machine the CPU time
+    does not count the time the process waits for a core."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def batching(quick: bool, rounds_large: int = 3):
     """Per B: rounds of (one batched call, a loop of B single calls) on the same queries,
     interleaved so that both see the same machine load; the median of the rounds' times and
-    of their ratios (the machine is shared, so single timings are noisy)."""
+    of their ratios (the machine is shared, so single timings are noisy), in wall time and in
+    the process's CPU time (which leaves out the waits for a core that other jobs cause)."""
     skill, pool, model = fitted("arm3_min_norm")
     sizes = [1, 16, 256] if quick else [1, 16, 256, 1024]
     start, goal = on_manifold_queries(pool, max(sizes), seed=0)
     tm.geodesic(model, start[:4], goal[:4])                               # warm up
     rows = []
     for b in sizes:
-        rounds = 3 if (quick or b >= 256) else 5
-        t_batch, t_loop, ratios = [], [], []
+        rounds = 3 if quick else (rounds_large if b >= 256 else 5)
+        t_batch, t_loop, ratios, cpu_ratios = [], [], [], []
         for _ in range(rounds):
-            res, tb = timed(lambda: tm.geodesic(model, start[:b], goal[:b]))
+            res, tb, cb = cpu_timed(lambda: tm.geodesic(model, start[:b], goal[:b]))
 
             def loop(b=b):
                 for i in range(b):
                     tm.geodesic(model, start[i:i + 1], goal[i:i + 1])
-            _, tl = timed(loop)
+            _, tl, cl = cpu_timed(loop)
             t_batch.append(tb)
             t_loop.append(tl)
             ratios.append(tl / tb)
+            cpu_ratios.append(cl / cb)
         tb, tl = statistics.median(t_batch), statistics.median(t_loop)
         rows.append({"B": b, "rounds": rounds, "batched_s": tb, "loop_s": tl,
                      "per_query_batched_ms": 1e3 * tb / b, "per_query_loop_ms": 1e3 * tl / b,
                      "speedup": statistics.median(ratios),
                      "speedup_min": min(ratios), "speedup_max": max(ratios),
+                     "speedup_cpu": statistics.median(cpu_ratios),
+                     "speedup_cpu_min": min(cpu_ratios), "speedup_cpu_max": max(cpu_ratios),
                      "converged": float(res.converged.float().mean()),
                      "mean_iterations": float(res.iterations.float().mean())})
         print(table(rows[-1:], list(rows[-1])), flush=True)
@@ -98,8 +113,8 @@ def against_oracle(quick: bool):
     return rows
 
 
-def main(quick: bool = False, only_batching: bool = False):
-    rows_b = batching(quick)
+def main(quick: bool = False, only_batching: bool = False, rounds: int = 3):
+    rows_b = batching(quick, rounds)
     if only_batching:
         print("saved", write("geodesic_batching", {"batching": rows_b}))
         return
@@ -113,5 +128,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--batching", action="store_true", help="only the batching table")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds for B >= 256")
     args = parser.parse_args()
-    main(args.quick, args.batching)
+    main(args.quick, args.batching, args.rounds)

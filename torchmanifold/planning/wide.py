@@ -31,6 +31,25 @@ def wide(field: TangentField, rows: int) -> bool:
     return rows >= WIDE_MIN_ROWS and field.layout is None
 
 
+#: contractions over at most this many terms run as a chain of fused multiply-adds
+CHAIN_TERMS = 4
+
+
+def contract(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
+    """Σ over ``dim`` of a·b (broadcasting): over a short axis as a chain of fused
+    multiply-adds that allocates only the result (a broadcast product of the full size would
+    be a temporary as large as the inputs, and fresh memory costs page faults at this size)."""
+    n = max(a.shape[dim], b.shape[dim])
+    if n > CHAIN_TERMS:
+        return (a * b).sum(dim)
+    a, b = a.unbind(dim) if a.shape[dim] == n else [a.squeeze(dim)] * n, \
+        b.unbind(dim) if b.shape[dim] == n else [b.squeeze(dim)] * n
+    out = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:]):
+        out.addcmul_(x, y)
+    return out
+
+
 def _sigma(field: TangentField) -> torch.Tensor:
     """σ as a scalar or (K, 1), to broadcast over (K, S) features."""
     s = field.sigma
@@ -41,12 +60,15 @@ def features(field: TangentField, x: torch.Tensor) -> torch.Tensor:
     """RBF features (the model's :func:`rbf_features`). x: (D, S) -> (K, S)."""
     f = torch.addmm(field._centre_sq[:, None], field.centres, x, alpha=-2.0)     # (K, S)
     two_var = 2.0 * _sigma(field) ** 2
-    return f.add_((x * x).sum(0)).clamp_min_(0.0).div_(-two_var).exp_()
+    return f.add_(contract(x, x, 0)).clamp_min_(0.0).div_(-two_var).exp_()
 
 
-def tangent_rows(field: TangentField, f: torch.Tensor) -> torch.Tensor:
-    """H_θ's columns as rows: (K, S...) features -> (d, D, S...), H[:, j] = out[j]."""
+def tangent_rows(field: TangentField, f: torch.Tensor, scale=None) -> torch.Tensor:
+    """H_θ's columns as rows: (K, S...) features -> (d, D, S...), H[:, j] = out[j] (with
+    ``scale``, a scalar or (K,), Θ_k scale_k)."""
     theta = field.theta.permute(1, 0, 2).reshape(field.d * field.dim, -1)       # (d D, K)
+    if scale is not None:
+        theta = theta * scale
     return (theta @ f.reshape(f.shape[0], -1)).reshape(field.d, field.dim, *f.shape[1:])
 
 
@@ -58,8 +80,8 @@ def orthonormalise(h: torch.Tensor) -> torch.Tensor:
         v = h[j]
         for _ in range(2):
             for u in cols:
-                v = v - (u * v).sum(0) * u
-        cols.append(v * torch.rsqrt((v * v).sum(0).clamp_min(tiny)))
+                v = v - contract(u, v, 0) * u
+        cols.append(v * torch.rsqrt(contract(v, v, 0).clamp_min_(tiny)))
     return torch.stack(cols)
 
 
@@ -72,20 +94,20 @@ def householder_rows(h: torch.Tensor) -> torch.Tensor:
     q = None
     for k in range(d):
         x = a[k, k:]                                                     # (D−k, S)
-        norm = (x * x).sum(0).sqrt()
+        norm = contract(x, x, 0).sqrt_()
         sign = torch.where(x[0] >= 0, 1.0, -1.0).to(h.dtype)
         v = x.clone()
         v[0] += sign * norm                                              # x + sign(x₀)|x| e₁
-        v = v * torch.rsqrt((v * v).sum(0).clamp_min(tiny))
+        v = v * torch.rsqrt(contract(v, v, 0).clamp_min_(tiny))
         if k + 1 < d:                            # reflect the remaining columns
             rest = a[k + 1:, k:]
-            a[k + 1:, k:] = rest - 2.0 * (rest * v).sum(1, keepdim=True) * v
+            a[k + 1:, k:] = rest - 2.0 * contract(rest, v[None], 1)[:, None] * v
         full = torch.cat([v.new_zeros(k, s), v]) if k else v            # (D, S)
         if q is None:                            # Qᵀ = I − 2vvᵀ
             q = -2.0 * full[:, None] * full[None]
             q.diagonal(dim1=0, dim2=1).add_(1.0)
         else:                                    # Qᵀ ← H_k Qᵀ
-            q = q - 2.0 * full[:, None] * (full[:, None] * q).sum(0)
+            q.addcmul_(full[:, None], contract(full[:, None], q, 0)[None], value=-2.0)
     return q
 
 
@@ -99,7 +121,7 @@ def tangent_projection(field: TangentField, x: torch.Tensor, v: torch.Tensor) ->
     """P(x) v, the projection onto the tangent space at x, of (S, D) states and vectors:
     (S, D). (:func:`.frames.tangent_bases` U, then U Uᵀ v.)"""
     u = orthonormalise(tangent_rows(field, features(field, x.T)))         # (d, D, S)
-    return (u * (u * v.T).sum(1, keepdim=True)).sum(0).T
+    return contract(u, contract(u, v.T[None], 1)[:, None], 0).T
 
 
 def waypoint_frames(field: TangentField, path: torch.Tensor) -> torch.Tensor:
@@ -146,9 +168,9 @@ def segments(field: TangentField, p: torch.Tensor):
     f = features(field, mids)
     h = tangent_rows(field, f)                                           # (d, D, S)
     u = orthonormalise(h)
-    r_tri = (u[:, None] * h[None]).sum(2)                                # R[i, j] = u_i·h_j
-    coef = (u * delta).sum(1)                                            # UᵀΔ (d, S)
-    resid = delta - (u * coef[:, None]).sum(0)
+    r_tri = contract(u[:, None], h[None], 2)                             # R[i, j] = u_i·h_j
+    coef = contract(u, delta[None], 1)                                   # UᵀΔ (d, S)
+    resid = delta - contract(u, coef[:, None], 0)
     return delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid
 
 
@@ -182,21 +204,25 @@ def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
     w[:, 0, :, :, 1:] = vt[..., :t1 - 1]
     w[:, 1, :, :, :n] = vt
     w = w.reshape(dim, 2 * c, s_rows)                                    # (D, 2c, S)
-    # dH along each direction w (the midpoint moves by w): ∂f_k/∂q̄·w = f_k (μ_k − q̄)·w / σ²
+    # dH along each direction w (the midpoint moves by w): ∂f_k/∂q̄·w = f_k (μ_k − q̄)·w / σ²,
+    # 1/σ² folded into Θ; the big temporaries are freed as soon as they are used
     coef = (field.centres @ w.reshape(dim, -1)).reshape(-1, 2 * c, s_rows)   # (K, 2c, S) μ·w
-    coef.sub_((w * mids[:, None]).sum(0)).mul_((f / _sigma(field) ** 2)[:, None])
-    dh = tangent_rows(field, coef)                                       # (d, D, 2c, S)
-    g = (dh * eps[:, None, None]).sum(0)                                 # dH ε (D, 2c, S)
-    ht = (dh * resid[None, :, None]).sum(1)                              # dHᵀ r (d, 2c, S)
-    half_turn = 0.5 * _solve_upper_transposed(r_tri, ht)                 # (d, 2c, S)
+    coef.sub_(contract(w, mids[:, None], 0)).mul_(f[:, None])
+    del f
+    dh = tangent_rows(field, coef, scale=1.0 / field.sigma ** 2)  # (d, D, 2c, S)
+    del coef
+    g = contract(dh, eps[:, None, None], 0)                              # dH ε (D, 2c, S)
+    ht = contract(dh, resid[None, :, None], 1)                           # dHᵀ r (d, 2c, S)
+    del dh
+    half_turn = _solve_upper_transposed(r_tri, ht).mul_(0.5)             # (d, 2c, S)
     # y = σw − ½ dH ε with σ = −1 before, +1 after; blocks = y − U(Uᵀy + ½ R⁻ᵀ dHᵀ r)
-    y = g * -0.5
+    y = g.mul_(-0.5)
     y[:, :c] -= w[:, :c]
     y[:, c:] += w[:, c:]
-    a = (u[:, :, None] * y[None]).sum(1) + half_turn                     # (d, 2c, S)
-    blocks = y - (u[:, :, None] * a[:, None]).sum(0)                     # (D, 2c, S)
-    gram = (blocks[:, :, None] * blocks[:, None]).sum(0).reshape(2 * c, 2 * c, b, t1)
-    proj = (blocks * resid[:, None]).sum(0).reshape(2 * c, b, t1)
+    a = contract(u[:, :, None], y[None], 1).add_(half_turn)             # (d, 2c, S)
+    blocks = y.sub_(contract(u[:, :, None], a[:, None], 0))              # (D, 2c, S)
+    gram = contract(blocks[:, :, None], blocks[:, None], 0).reshape(2 * c, 2 * c, b, t1)
+    proj = contract(blocks, resid[:, None], 0).reshape(2 * c, b, t1)
     if n == t1:                          # a free end: no segment starts at the last waypoint
         gram = torch.cat([gram, gram.new_zeros(2 * c, 2 * c, b, 1)], -1)
         proj = torch.cat([proj, proj.new_zeros(2 * c, b, 1)], -1)
@@ -204,7 +230,7 @@ def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
     upper = gram[:c, c:, :, 1:n]
     rhs = -(proj[c:, :, :n] + proj[:c, :, 1:n + 1])
     step = solve_block_tridiagonal_cols(diag, upper, rhs, ridge=1e-9)   # (c, B, n)
-    return (normals * step[:, None]).sum(0).permute(1, 2, 0)
+    return contract(normals, step[:, None], 0).permute(1, 2, 0)
 
 
 def length_step(path: torch.Tensor, tangents: torch.Tensor) -> torch.Tensor:
@@ -221,12 +247,12 @@ def length_step(path: torch.Tensor, tangents: torch.Tensor) -> torch.Tensor:
     p = path.permute(2, 0, 1)                                            # (D, B, T)
     delta = p[:, :, 1:] - p[:, :, :-1]
     lap = delta[:, :, 1:] - delta[:, :, :-1]                             # Δ_{i+1} − Δ_i
-    rhs = (tangents * lap).sum(1)                                        # (d, B, n)
-    upper = -(tangents[:, None, :, :, :-1] * tangents[None, :, :, :, 1:]).sum(2)
+    rhs = contract(tangents, lap[None], 1)                               # (d, B, n)
+    upper = contract(tangents[:, None, :, :, :-1], tangents[None, :, :, :, 1:], 2).neg_()
     diag = torch.zeros_like(rhs[:, None]).expand(d, d, *rhs.shape[1:]).clone()
     diag.diagonal(dim1=0, dim2=1).fill_(2.0)
     step = solve_block_tridiagonal_cols(diag, upper, rhs)                 # (d, B, n)
-    return (tangents * step[:, None]).sum(0).permute(1, 2, 0)
+    return contract(tangents, step[:, None], 0).permute(1, 2, 0)
 
 
 __all__ = ["WIDE_MIN_ROWS", "features", "householder_rows", "length_step", "manifold_step",

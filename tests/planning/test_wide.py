@@ -6,6 +6,7 @@ import torchmanifold as tm
 from torchmanifold._linalg import block_tridiagonal, solve_block_tridiagonal, \
     solve_block_tridiagonal_cols
 from torchmanifold.planning import steps, wide
+from torchmanifold.planning.batch import sync_free
 from torchmanifold.planning.frames import TangentField, tangent_frames
 
 from .test_geodesic import sphere_queries
@@ -69,10 +70,14 @@ def test_block_tridiagonal_in_columns_equals_the_dense_solve(k):
     rhs = torch.randn(b, n, k, generator=g, dtype=torch.float64)
     diag[2] = -diag[2]                                   # one indefinite system
     rhs[5, 3] = float("nan")                             # one that is not finite
-    for ridge in (0.0, 1e-3):
+    # the CPU policy (numpy for k <= 2) and the accelerators' (torch throughout)
+    for ridge, policy in ((0.0, False), (1e-3, False), (0.0, True), (1e-3, True)):
         dense = solve_block_tridiagonal(diag, upper, rhs, ridge=ridge, method="dense")
-        cols = solve_block_tridiagonal_cols(diag.permute(2, 3, 0, 1), upper.permute(2, 3, 0, 1),
-                                            rhs.permute(2, 0, 1), ridge=ridge).permute(1, 2, 0)
+        with sync_free(policy):
+            cols = solve_block_tridiagonal_cols(diag.permute(2, 3, 0, 1),
+                                                upper.permute(2, 3, 0, 1),
+                                                rhs.permute(2, 0, 1), ridge=ridge)
+        cols = cols.permute(1, 2, 0)
         assert float(cols[2].abs().max()) == 0.0 and float(cols[5].abs().max()) == 0.0
         ok = torch.ones(b, dtype=torch.bool)
         ok[[2, 5]] = False

@@ -277,6 +277,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     field = TangentField.of(model, path)
     batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
+    scratch = _wide.Scratch()            # the wide err_M step's tables, reused
     for _ in range(settings.max_iter):
         limit = None
         if trust is not None:
@@ -305,7 +306,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         for _ in range(settings.retraction_steps):
             if cols is not None and not any_rows(None if limits is None
                                                  else _bounded_rows(limits, work)):
-                fix = _clip(_wide.manifold_step(field, work, cols[field.d:]), limit)
+                fix = _clip(_wide.manifold_step(field, work, cols[field.d:], scratch), limit)
             else:
                 if cols is not None:     # the length step reached a bound: the held step
                     frames, cols = cols.permute(2, 3, 1, 0), None

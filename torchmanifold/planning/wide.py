@@ -56,20 +56,51 @@ def _sigma(field: TangentField) -> torch.Tensor:
     return s[:, None] if s.dim() == 1 else s
 
 
-def features(field: TangentField, x: torch.Tensor) -> torch.Tensor:
+class Scratch:
+    """Buffers for the big per-row tables of :func:`manifold_step`, kept over the iterations
+    of one solve: allocating them afresh each iteration costs page faults (the C allocator
+    hands memory of this size back to the system when it is freed). A buffer serves any
+    request up to its size (the batch shrinks as queries converge)."""
+
+    def __init__(self):
+        self.buffers: dict = {}
+
+    def get(self, name: str, shape, like: torch.Tensor) -> torch.Tensor:
+        """A contiguous (shape) tensor of like's dtype and device (uninitialised)."""
+        numel = 1
+        for n in shape:
+            numel *= n
+        buf = self.buffers.get(name)
+        if buf is None or buf.numel() < numel or buf.dtype != like.dtype \
+                or buf.device != like.device:
+            buf = self.buffers[name] = like.new_empty(numel)
+        return buf[:numel].view(shape)
+
+
+def _out(scratch: "Scratch | None", name: str, shape, like: torch.Tensor):
+    return None if scratch is None else scratch.get(name, shape, like)
+
+
+def features(field: TangentField, x: torch.Tensor, scratch: Scratch | None = None
+             ) -> torch.Tensor:
     """RBF features (the model's :func:`rbf_features`). x: (D, S) -> (K, S)."""
-    f = torch.addmm(field._centre_sq[:, None], field.centres, x, alpha=-2.0)     # (K, S)
+    k, s = field.centres.shape[0], x.shape[-1]
+    f = torch.addmm(field._centre_sq[:, None], field.centres, x, alpha=-2.0,
+                    out=_out(scratch, "features", (k, s), x))            # (K, S)
     two_var = 2.0 * _sigma(field) ** 2
     return f.add_(contract(x, x, 0)).clamp_min_(0.0).div_(-two_var).exp_()
 
 
-def tangent_rows(field: TangentField, f: torch.Tensor, scale=None) -> torch.Tensor:
+def tangent_rows(field: TangentField, f: torch.Tensor, scale=None, out=None) -> torch.Tensor:
     """H_θ's columns as rows: (K, S...) features -> (d, D, S...), H[:, j] = out[j] (with
-    ``scale``, a scalar or (K,), Θ_k scale_k)."""
+    ``scale``, a scalar or (K,), Θ_k scale_k; ``out`` a buffer of the result's size)."""
     theta = field.theta.permute(1, 0, 2).reshape(field.d * field.dim, -1)       # (d D, K)
     if scale is not None:
         theta = theta * scale
-    return (theta @ f.reshape(f.shape[0], -1)).reshape(field.d, field.dim, *f.shape[1:])
+    flat = f.reshape(f.shape[0], -1)
+    if out is not None:
+        out = out.view(theta.shape[0], flat.shape[1])
+    return torch.mm(theta, flat, out=out).reshape(field.d, field.dim, *f.shape[1:])
 
 
 def orthonormalise(h: torch.Tensor) -> torch.Tensor:
@@ -155,7 +186,7 @@ def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return torch.stack(y)
 
 
-def segments(field: TangentField, p: torch.Tensor):
+def segments(field: TangentField, p: torch.Tensor, scratch: Scratch | None = None):
     """err_M's per-segment pieces (:func:`.steps._segments`) of paths p (D, B, T).
 
     Returns:
@@ -165,8 +196,9 @@ def segments(field: TangentField, p: torch.Tensor):
     dim = p.shape[0]
     delta = (p[:, :, 1:] - p[:, :, :-1]).reshape(dim, -1)
     mids = (0.5 * (p[:, :, 1:] + p[:, :, :-1])).reshape(dim, -1)
-    f = features(field, mids)
-    h = tangent_rows(field, f)                                           # (d, D, S)
+    f = features(field, mids, scratch)
+    h = tangent_rows(field, f, out=_out(scratch, "h", (field.d, dim, f.shape[1]), f))
+    # h: (d, D, S)
     u = orthonormalise(h)
     r_tri = contract(u[:, None], h[None], 2)                             # R[i, j] = u_i·h_j
     coef = contract(u, delta[None], 1)                                   # UᵀΔ (d, S)
@@ -181,8 +213,8 @@ def segment_residuals(field: TangentField, path: torch.Tensor) -> torch.Tensor:
     return resid.reshape(dim, b, t - 1).permute(1, 2, 0)
 
 
-def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
-                  ) -> torch.Tensor:
+def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor,
+                  scratch: Scratch | None = None) -> torch.Tensor:
     """:func:`.steps.manifold_step` without limits: a Gauss–Newton step on err_M over normal
     moves of the moving waypoints (its docstring has the maths).
 
@@ -196,7 +228,7 @@ def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
     b, t, dim = path.shape
     c, n, t1 = normals.shape[0], normals.shape[-1], t - 1
     p = path.permute(2, 0, 1).contiguous()                               # (D, B, T)
-    delta, mids, f, u, r_tri, eps, resid = segments(field, p)
+    delta, mids, f, u, r_tri, eps, resid = segments(field, p, scratch)
     s_rows = delta.shape[-1]
     # per segment s the moving directions of waypoint s, then of waypoint s+1 (0 when fixed)
     vt = normals.transpose(0, 1)                                         # (D, c, B, n)
@@ -206,10 +238,15 @@ def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
     w = w.reshape(dim, 2 * c, s_rows)                                    # (D, 2c, S)
     # dH along each direction w (the midpoint moves by w): ∂f_k/∂q̄·w = f_k (μ_k − q̄)·w / σ²,
     # 1/σ² folded into Θ; the big temporaries are freed as soon as they are used
-    coef = (field.centres @ w.reshape(dim, -1)).reshape(-1, 2 * c, s_rows)   # (K, 2c, S) μ·w
+    k = field.centres.shape[0]
+    coef = torch.mm(field.centres, w.reshape(dim, -1),
+                    out=_out(scratch, "coef", (k, 2 * c * s_rows), w)).view(k, 2 * c, s_rows)
+    # coef: (K, 2c, S) μ·w
     coef.sub_(contract(w, mids[:, None], 0)).mul_(f[:, None])
     del f
-    dh = tangent_rows(field, coef, scale=1.0 / field.sigma ** 2)  # (d, D, 2c, S)
+    dh = tangent_rows(field, coef, scale=1.0 / field.sigma ** 2,
+                      out=_out(scratch, "dh", (field.d * dim, 2 * c * s_rows), coef))
+    # dh: (d, D, 2c, S)
     del coef
     g = contract(dh, eps[:, None, None], 0)                              # dH ε (D, 2c, S)
     ht = contract(dh, resid[None, :, None], 1)                           # dHᵀ r (d, 2c, S)

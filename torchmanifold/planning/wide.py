@@ -35,19 +35,28 @@ def wide(field: TangentField, rows: int) -> bool:
 CHAIN_TERMS = 4
 
 
-def contract(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
+def contract(a: torch.Tensor, b: torch.Tensor, dim: int, out=None) -> torch.Tensor:
     """Σ over ``dim`` of a·b (broadcasting): over a short axis as a chain of fused
     multiply-adds that allocates only the result (a broadcast product of the full size would
-    be a temporary as large as the inputs, and fresh memory costs page faults at this size)."""
+    be a temporary as large as the inputs, and fresh memory costs page faults at this size);
+    ``out``: a buffer of the result's size."""
     n = max(a.shape[dim], b.shape[dim])
     if n > CHAIN_TERMS:
-        return (a * b).sum(dim)
+        return torch.sum(a * b, dim, out=out)
     a, b = a.unbind(dim) if a.shape[dim] == n else [a.squeeze(dim)] * n, \
         b.unbind(dim) if b.shape[dim] == n else [b.squeeze(dim)] * n
-    out = a[0] * b[0]
+    out = torch.mul(a[0], b[0], out=out)
     for x, y in zip(a[1:], b[1:]):
         out.addcmul_(x, y)
     return out
+
+
+def _like(scratch, name: str, a: torch.Tensor, b: torch.Tensor, dim: int):
+    """A scratch buffer for :func:`contract` (a, b, dim)'s result (None without scratch)."""
+    if scratch is None:
+        return None
+    shape = torch.broadcast_shapes(a.shape, b.shape)
+    return scratch.get(name, shape[:dim] + shape[dim + 1:], a)
 
 
 def _sigma(field: TangentField) -> torch.Tensor:
@@ -174,8 +183,9 @@ def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return torch.stack(x)
 
 
-def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Rᵀ y = z per row by forward substitution. r: (d, d, S) upper; z: (d, ..., S)."""
+def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, out=None) -> torch.Tensor:
+    """Rᵀ y = z per row by forward substitution. r: (d, d, S) upper; z: (d, ..., S); out: a
+    buffer of z's shape."""
     d = r.shape[0]
     y: list = [None] * d
     for i in range(d):
@@ -183,7 +193,7 @@ def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         for k in range(i):
             acc = acc - r[k, i] * y[k]
         y[i] = acc / r[i, i]
-    return torch.stack(y)
+    return torch.stack(y, out=out)
 
 
 def segments(field: TangentField, p: torch.Tensor, scratch: Scratch | None = None):
@@ -200,9 +210,10 @@ def segments(field: TangentField, p: torch.Tensor, scratch: Scratch | None = Non
     h = tangent_rows(field, f, out=_out(scratch, "h", (field.d, dim, f.shape[1]), f))
     # h: (d, D, S)
     u = orthonormalise(h)
-    r_tri = contract(u[:, None], h[None], 2)                             # R[i, j] = u_i·h_j
-    coef = contract(u, delta[None], 1)                                   # UᵀΔ (d, S)
-    resid = delta - contract(u, coef[:, None], 0)
+    r_tri = contract(u[:, None], h[None], 2, _like(scratch, "r_tri", u[:, None], h[None], 2))
+    coef = contract(u, delta[None], 1, _like(scratch, "u_delta", u, delta[None], 1))   # UᵀΔ
+    resid = torch.sub(delta, contract(u, coef[:, None], 0, _like(scratch, "resid", u,
+                                                                  coef[:, None], 0)))
     return delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid
 
 
@@ -242,24 +253,33 @@ def manifold_step(field: TangentField, path: torch.Tensor, normals: torch.Tensor
     coef = torch.mm(field.centres, w.reshape(dim, -1),
                     out=_out(scratch, "coef", (k, 2 * c * s_rows), w)).view(k, 2 * c, s_rows)
     # coef: (K, 2c, S) μ·w
-    coef.sub_(contract(w, mids[:, None], 0)).mul_(f[:, None])
+    coef.sub_(contract(w, mids[:, None], 0, _like(scratch, "mids_w", w, mids[:, None], 0)))
+    coef.mul_(f[:, None])
     del f
     dh = tangent_rows(field, coef, scale=1.0 / field.sigma ** 2,
                       out=_out(scratch, "dh", (field.d * dim, 2 * c * s_rows), coef))
     # dh: (d, D, 2c, S)
     del coef
-    g = contract(dh, eps[:, None, None], 0)                              # dH ε (D, 2c, S)
-    ht = contract(dh, resid[None, :, None], 1)                           # dHᵀ r (d, 2c, S)
+    g = contract(dh, eps[:, None, None], 0,                              # dH ε (D, 2c, S)
+                 _like(scratch, "g", dh, eps[:, None, None], 0))
+    ht = contract(dh, resid[None, :, None], 1,                           # dHᵀ r (d, 2c, S)
+                  _like(scratch, "ht", dh, resid[None, :, None], 1))
     del dh
-    half_turn = _solve_upper_transposed(r_tri, ht).mul_(0.5)             # (d, 2c, S)
+    half_turn = _solve_upper_transposed(r_tri, ht, _out(scratch, "half_turn", ht.shape, ht))
+    half_turn.mul_(0.5)                                                  # (d, 2c, S)
     # y = σw − ½ dH ε with σ = −1 before, +1 after; blocks = y − U(Uᵀy + ½ R⁻ᵀ dHᵀ r)
     y = g.mul_(-0.5)
     y[:, :c] -= w[:, :c]
     y[:, c:] += w[:, c:]
-    a = contract(u[:, :, None], y[None], 1).add_(half_turn)             # (d, 2c, S)
-    blocks = y.sub_(contract(u[:, :, None], a[:, None], 0))              # (D, 2c, S)
-    gram = contract(blocks[:, :, None], blocks[:, None], 0).reshape(2 * c, 2 * c, b, t1)
-    proj = contract(blocks, resid[:, None], 0).reshape(2 * c, b, t1)
+    a = contract(u[:, :, None], y[None], 1, _like(scratch, "a", u[:, :, None], y[None], 1))
+    a.add_(half_turn)                                                    # (d, 2c, S)
+    blocks = y.sub_(contract(u[:, :, None], a[:, None], 0,               # (D, 2c, S)
+                             _like(scratch, "ua", u[:, :, None], a[:, None], 0)))
+    gram = contract(blocks[:, :, None], blocks[:, None], 0,
+                    _like(scratch, "gram", blocks[:, :, None], blocks[:, None], 0))
+    gram = gram.reshape(2 * c, 2 * c, b, t1)
+    proj = contract(blocks, resid[:, None], 0, _like(scratch, "proj", blocks, resid[:, None], 0))
+    proj = proj.reshape(2 * c, b, t1)
     if n == t1:                          # a free end: no segment starts at the last waypoint
         gram = torch.cat([gram, gram.new_zeros(2 * c, 2 * c, b, 1)], -1)
         proj = torch.cat([proj, proj.new_zeros(2 * c, b, 1)], -1)

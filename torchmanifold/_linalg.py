@@ -228,6 +228,14 @@ def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: t
         (k, B, n); zeros for a system that is not positive definite (or not finite).
     """
     k, b, n = rhs.shape
+    if k <= 2 and n > 1 and branches_on_data(diag) and not diag.requires_grad \
+            and not upper.requires_grad and not rhs.requires_grad:
+        # on the CPU: numpy's overhead per operation is about half of torch's, and the
+        # recursion is ~20 operations a block on (B,) rows — the same arithmetic on the same
+        # memory, measured 2× faster at B = 1024 (the CPU policy of _device: under the
+        # accelerators' policy the torch path runs)
+        with np.errstate(all="ignore"):   # as torch: a bad system gives inf/NaN, zeroed below
+            return torch.from_numpy(_solve_np(diag.numpy(), upper.numpy(), rhs.numpy(), ridge))
     # the blocks of step i contiguous: (n, k, k, B)
     diags = diag.permute(3, 0, 1, 2).contiguous()
     uppers = upper.permute(3, 0, 1, 2).contiguous()
@@ -236,23 +244,28 @@ def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: t
         dd = diags.diagonal(dim1=1, dim2=2)                              # (n, B, k) view
         scale = dd.mean((0, 2)).clamp_min(torch.finfo(diag.dtype).tiny)   # (B,)
         dd += ridge * scale[:, None]
-    if k <= 2 and n > 1 and branches_on_data(diags) and not diags.requires_grad \
-            and not uppers.requires_grad and not rhss.requires_grad:
-        # on the CPU: numpy's overhead per operation is about half of torch's, and the
-        # recursion is ~20 operations a block on (B,) rows — the same arithmetic on the same
-        # memory (no copy), measured 2× faster at B = 1024 (the CPU policy of _device: under
-        # the accelerators' policy the torch path runs)
-        with np.errstate(all="ignore"):   # as torch: a bad system gives inf/NaN, zeroed below
-            x, ok = (_thomas_np if k == 1 else _block_thomas_2_np)(
-                diags.numpy(), uppers.numpy(), rhss.numpy())
-        x, ok = torch.from_numpy(x), torch.from_numpy(ok)
-    elif k == 1:
+    if k == 1:
         x, ok = _thomas_cols(diags[:, 0, 0].unbind(0), uppers[:, 0, 0].unbind(0),
                              rhss[:, 0].unbind(0))
     else:
         x, ok = _block_thomas_cols(diags.unbind(0), uppers.unbind(0), rhss.unbind(0))
     ok = ok & torch.isfinite(x).all(-1).all(0)
     return torch.where(ok[:, None], x, torch.zeros_like(x))
+
+
+def _solve_np(diag, upper, rhs, ridge: float):
+    """:func:`solve_block_tridiagonal_cols` in numpy for k <= 2 (same arguments, arrays)."""
+    k = rhs.shape[0]
+    diags = np.ascontiguousarray(np.moveaxis(diag, -1, 0))              # (n, k, k, B)
+    uppers = np.ascontiguousarray(np.moveaxis(upper, -1, 0))
+    rhss = np.ascontiguousarray(np.moveaxis(rhs, -1, 0))                # (n, k, B)
+    if ridge > 0:
+        dd = np.einsum("nkkb->nkb", diags)                               # a writable view
+        scale = np.maximum(dd.mean((0, 1)), np.finfo(diag.dtype).tiny)   # (B,)
+        dd += (ridge * scale).astype(diag.dtype)
+    x, ok = (_thomas_np if k == 1 else _block_thomas_2_np)(diags, uppers, rhss)
+    ok &= np.isfinite(x).all((0, 2))
+    return np.where(ok[:, None], x, np.zeros((), x.dtype))
 
 
 def _thomas_cols(diags, uppers, rhss):

@@ -7,8 +7,10 @@ system) instead.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
+from ._device import branches_on_data
 from ._ops import matvec, rmatvec
 
 
@@ -226,6 +228,14 @@ def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: t
         (k, B, n); zeros for a system that is not positive definite (or not finite).
     """
     k, b, n = rhs.shape
+    if k <= 2 and n > 1 and branches_on_data(diag) and not diag.requires_grad \
+            and not upper.requires_grad and not rhs.requires_grad:
+        # on the CPU: numpy's overhead per operation is about half of torch's, and the
+        # recursion is ~20 operations a block on (B,) rows — the same arithmetic on the same
+        # memory, measured 2× faster at B = 1024 (the CPU policy of _device: under the
+        # accelerators' policy the torch path runs)
+        with np.errstate(all="ignore"):   # as torch: a bad system gives inf/NaN, zeroed below
+            return torch.from_numpy(_solve_np(diag.numpy(), upper.numpy(), rhs.numpy(), ridge))
     # the blocks of step i contiguous: (n, k, k, B)
     diags = diag.permute(3, 0, 1, 2).contiguous()
     uppers = upper.permute(3, 0, 1, 2).contiguous()
@@ -241,6 +251,21 @@ def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: t
         x, ok = _block_thomas_cols(diags.unbind(0), uppers.unbind(0), rhss.unbind(0))
     ok = ok & torch.isfinite(x).all(-1).all(0)
     return torch.where(ok[:, None], x, torch.zeros_like(x))
+
+
+def _solve_np(diag, upper, rhs, ridge: float):
+    """:func:`solve_block_tridiagonal_cols` in numpy for k <= 2 (same arguments, arrays)."""
+    k = rhs.shape[0]
+    diags = np.ascontiguousarray(np.moveaxis(diag, -1, 0))              # (n, k, k, B)
+    uppers = np.ascontiguousarray(np.moveaxis(upper, -1, 0))
+    rhss = np.ascontiguousarray(np.moveaxis(rhs, -1, 0))                # (n, k, B)
+    if ridge > 0:
+        dd = np.einsum("nkkb->nkb", diags)                               # a writable view
+        scale = np.maximum(dd.mean((0, 1)), np.finfo(diag.dtype).tiny)   # (B,)
+        dd += (ridge * scale).astype(diag.dtype)
+    x, ok = (_thomas_np if k == 1 else _block_thomas_2_np)(diags, uppers, rhss)
+    ok &= np.isfinite(x).all((0, 2))
+    return np.where(ok[:, None], x, np.zeros((), x.dtype))
 
 
 def _thomas_cols(diags, uppers, rhss):
@@ -261,6 +286,65 @@ def _thomas_cols(diags, uppers, rhss):
         xs.append(torch.addcmul(ys[i], uppers[i], xs[-1], value=-1.0).div_(pivots[i]))
     ok = (torch.stack(pivots) > 0).all(0)
     return torch.stack(xs[::-1], -1)[None], ok
+
+
+def _thomas_np(diags, uppers, rhss):
+    """:func:`_thomas_cols` in numpy: diags (n, 1, 1, B), uppers (n−1, 1, 1, B), rhss
+    (n, 1, B) arrays -> ((1, B, n) solutions, (B,) bool: every pivot was positive)."""
+    d, u, r = diags[:, 0, 0], uppers[:, 0, 0], rhss[:, 0]
+    n = d.shape[0]
+    piv, y, x = np.empty_like(d), np.empty_like(r), np.empty_like(r)
+    piv[0], y[0] = d[0], r[0]
+    m = np.empty_like(d[0])
+    for i in range(1, n):
+        np.divide(u[i - 1], piv[i - 1], out=m)
+        np.subtract(d[i], u[i - 1] * m, out=piv[i])
+        np.subtract(r[i], m * y[i - 1], out=y[i])
+    np.divide(y[-1], piv[-1], out=x[-1])
+    for i in range(n - 2, -1, -1):
+        np.subtract(y[i], u[i] * x[i + 1], out=x[i])
+        x[i] /= piv[i]
+    return x.T[None], (piv > 0).all(0)
+
+
+def _block_thomas_2_np(diags, uppers, rhss):
+    """:func:`_block_thomas_cols` for 2 × 2 blocks in numpy, entry by entry, the Schur
+    complements S_i symmetric (their (0, 1) entry stands for both): diags (n, 2, 2, B), uppers
+    (n−1, 2, 2, B), rhss (n, 2, B) arrays -> ((2, B, n) solutions, (B,) bool: every S_i was
+    positive definite)."""
+    n = diags.shape[0]
+    i00, i01, i11 = (np.empty_like(diags[:, 0, 0]) for _ in range(3))     # S_i⁻¹
+    p00, pdet = np.empty_like(i00), np.empty_like(i00)
+    y0, y1 = np.empty_like(rhss[:, 0]), np.empty_like(rhss[:, 0])
+    s00, s01, s11 = diags[0, 0, 0], diags[0, 0, 1], diags[0, 1, 1]
+    y0[0], y1[0] = rhss[0, 0], rhss[0, 1]
+    for i in range(n):
+        if i:
+            (c00, c01), (c10, c11) = uppers[i - 1]
+            a, b, e = i00[i - 1], i01[i - 1], i11[i - 1]
+            w00, w01 = a * c00 + b * c10, a * c01 + b * c11                # S⁻¹ U
+            w10, w11 = b * c00 + e * c10, b * c01 + e * c11
+            s00 = diags[i, 0, 0] - (c00 * w00 + c10 * w10)
+            s01 = diags[i, 0, 1] - (c00 * w01 + c10 * w11)
+            s11 = diags[i, 1, 1] - (c01 * w01 + c11 * w11)
+            y0[i] = rhss[i, 0] - (w00 * y0[i - 1] + w10 * y1[i - 1])
+            y1[i] = rhss[i, 1] - (w01 * y0[i - 1] + w11 * y1[i - 1])
+        det = s00 * s11 - s01 * s01
+        p00[i], pdet[i] = s00, det
+        np.divide(s11, det, out=i00[i])
+        np.divide(s00, det, out=i11[i])
+        np.divide(s01, det, out=i01[i])
+        np.negative(i01[i], out=i01[i])
+    x0, x1 = np.empty_like(y0), np.empty_like(y1)
+    x0[-1] = i00[-1] * y0[-1] + i01[-1] * y1[-1]
+    x1[-1] = i01[-1] * y0[-1] + i11[-1] * y1[-1]
+    for i in range(n - 2, -1, -1):
+        (c00, c01), (c10, c11) = uppers[i]
+        z0 = y0[i] - (c00 * x0[i + 1] + c01 * x1[i + 1])
+        z1 = y1[i] - (c10 * x0[i + 1] + c11 * x1[i + 1])
+        x0[i] = i00[i] * z0 + i01[i] * z1
+        x1[i] = i01[i] * z0 + i11[i] * z1
+    return np.stack([x0.T, x1.T]), ((p00 > 0) & (pdet > 0)).all(0)
 
 
 def _small_inverse_cols(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -25,8 +25,13 @@ once. Per control step, at time t and state q:
   plan at once. A replanned motion ends when the original would have (``duration`` after the
   reset), but lasts at least ``min_duration`` × ``duration``.
 
-The per-step work for B trials is one evaluation of H_θ, a Gram–Schmidt and a few products (no
-solver); the projection and the geodesic run only at a perturbation, for the trials it hit.
+The per-step work for B trials is one evaluation of H_θ's span (the features up to a common
+factor per state: one affine map and a softmax), its QR (Gram–Schmidt from 64 trials on), the
+reference from the plan's per-segment coefficients (:class:`~torchmanifold.Trajectory`) and a few
+products (no solver), with one host read (the perturbation check, whose error bound also shows
+most steps well inside the joint limits): for one robot about 20 tensor operations, whose fixed
+cost per call is the step's floor on a CPU. The projection and the
+geodesic run only at a perturbation, for the trials it hit.
 
 **Joint limits** (the model's, else the robot's): the plans and projections lie within them
 (the planners keep them), and with ``dt`` given the command is a box step
@@ -218,6 +223,9 @@ class ManifoldController:
         self._limits_cast = None
         self._returning_any = False     # whether self.returning has a True (kept on the host)
         self.traj = None
+        self._t0_host: float | None = None   # the plans' common start time, when they share one
+        self._plan_inside = False
+        self._plan_room = (0.0, math.inf)     # (room inside the limits, top reference speed)
         self._init_obstacles(obstacles, obstacle_options)
 
     # ------------------------------------------------------------------ helpers
@@ -225,11 +233,27 @@ class ManifoldController:
         f = self._field
         if f is None or f.theta.dtype != x.dtype or f.theta.device != x.device:
             f = self._field = TangentField(self.model, x.dtype, x.device)
+            # exp(−||q − c_k||²/2σ²) = exp(q·c_k/σ² − ||c_k||²/2σ²) · exp(−||q||²/2σ²): with
+            # one σ the last factor is the same for every kernel, and scaling H by a positive
+            # number per state leaves its span, the tangent space, as it is; so the step's
+            # features are one affine map and a softmax (the exp shifted by the row maximum,
+            # which cannot overflow, and normalised)
+            self._affine = None if f.layout is not None or f.sigma.dim() else (
+                -0.5 * f._centre_sq / (f.sigma * f.sigma), f.centres.T / (f.sigma * f.sigma))
         return f
+
+    def _tangent(self, q: torch.Tensor) -> torch.Tensor:
+        """H_θ at the states up to a positive factor per state (the same span).
+        q: (B, D) -> (B, D, d)."""
+        f = self._field_for(q)
+        if self._affine is None:                 # a piecewise model: the masked features
+            return f.tangent(q)
+        w = torch.softmax(torch.addmm(self._affine[0], q, self._affine[1]), -1)   # (B, K)
+        return (w @ f.theta_rows).view(-1, f.dim, f.d)
 
     def tangent_basis(self, q: torch.Tensor) -> torch.Tensor:
         """Orthonormal tangent bases at the states. q: (B, D) -> (B, D, d)."""
-        h = self._field_for(q).tangent(q)
+        h = self._tangent(q)
         # LAPACK's QR is one call for a few trials; Gram–Schmidt as batched ops for many
         return torch.linalg.qr(h)[0] if h.shape[0] < QR_TRIALS else orthonormalise(h)
 
@@ -243,11 +267,41 @@ class ManifoldController:
         """Replace the plans of trials idx by path (n, T, D), starting at time t."""
         full = self.traj.path.clone()
         full[idx] = path
+        if idx.shape[0] == full.shape[0]:           # every trial: one start time, one duration
+            self._set_plan(time_parameterise(full, float(duration)), float(t))
+            return
         dur = self.traj.duration.clone()
         dur[idx] = duration
-        self.traj = time_parameterise(full, dur)
         self.t0 = self.t0.clone()
         self.t0[idx] = t
+        self._set_plan(time_parameterise(full, dur), None)
+
+    def _set_plan(self, traj, t0: float | None) -> None:
+        """Make traj the current plans; t0: their common start time (t0 filled with it), or
+        None where the trials' start times differ (self.t0 holds them)."""
+        self.traj = traj
+        self._t0_host = t0
+        if t0 is not None:
+            self.t0 = torch.full_like(traj.duration, t0)
+        # whether the plans lie well inside the limits (then so does every reference state, a
+        # point on a segment between two waypoints: the step's limit check skips it), and by
+        # how much (on the host): the room between the waypoints and (lower + atol, upper −
+        # atol), and the top speed of the references (the segments' dq/dσ times dσ/dt <= 1.875
+        # / duration), which bound how far a step's state and its next one can be from them
+        self._plan_inside, self._plan_room = False, (0.0, math.inf)
+        if self.lower is not None and branches_on_data(traj.path):
+            lower, upper, _, _ = self._limits_for(traj.path)
+            span = upper - lower
+            margin = 4.0 * SOLVER_ATOL[traj.path.dtype] + 1e-4 * torch.where(
+                torch.isfinite(span), span, torch.zeros_like(span))
+            path = traj.path
+            self._plan_inside = bool(((path > lower + margin) & (path < upper - margin)).all())
+            if self._plan_inside:
+                atol = SOLVER_ATOL[path.dtype]
+                room = torch.minimum(path - lower, upper - path).amin() - atol
+                slope = traj._table()[1][..., path.shape[-1]:]
+                speed = slope.norm(dim=-1).amax(-1) * (1.875 / traj.duration)
+                self._plan_room = (float(room), float(speed.amax()))
 
     def _remaining(self, t: float) -> float:
         s = self.settings
@@ -272,9 +326,8 @@ class ManifoldController:
         res = self._plan(start, goal, None, float(t))
         self.plan_result = res
         self.initial_path = res.path.clone()
-        self.traj = time_parameterise(res.path, s.duration)
+        self._set_plan(time_parameterise(res.path, float(s.duration)), float(t))
         like = dict(dtype=start.dtype, device=start.device)
-        self.t0 = torch.full((b,), float(t), **like)
         self.returning = torch.zeros(b, dtype=torch.bool, device=start.device)
         self._returning_any = False
         self.target = torch.full_like(start, math.nan)
@@ -295,8 +348,9 @@ class ManifoldController:
 
     def reference(self, t) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, D) reference states and velocities of the current plans at time t."""
-        ref, vel = self.traj.at(float(t) - self.t0)
-        return ref[:, 0], vel[:, 0]
+        if self._t0_host is not None:                 # one start time: the timing on the host
+            return self.traj.state_at(float(t) - self._t0_host)
+        return self.traj.state_at(float(t) - self.t0)
 
     def step(self, q, t: float, dt: float | None = None) -> torch.Tensor:
         """Joint velocities u for all trials at time t.
@@ -335,23 +389,33 @@ class ManifoldController:
         ref, vel = self.reference(t)
         e = ref - q
         # 2. perturbation: project, replan, maybe return first; the one host read of a step,
-        # which also catches a NaN/Inf state (its error is not <= the threshold)
-        off = ~(row_dot(e, e) <= (s.replan_error * self.scale) ** 2)
-        if bool(off.any()):
+        # which also catches a NaN/Inf state (its error is not <= the threshold; max keeps NaN)
+        radius = s.replan_error * self.scale
+        err = torch.linalg.vector_norm(e, dim=-1)                                # (B,)
+        worst = float(err if err.shape[0] == 1 else err.amax())                 # max ||e||
+        if not worst <= radius:
             check_states("q", q, self.dim)
-            trig = off & ~self.returning
+            trig = ~(err <= radius) & ~self.returning
             if bool(trig.any()):
                 idx = trig.nonzero().squeeze(-1)
                 self._perturbed(idx, q, t)
                 ref, vel = self.reference(t)
                 e = ref - q
-        # 3. feedback split at the current state
+                worst = math.inf
+        # 3. feedback split at the current state: e_Tᵀ = eᵀ U Uᵀ
         u_basis = self.tangent_basis(q)                                        # (B, D, d)
-        e_t = (u_basis @ (u_basis.transpose(-1, -2) @ e[..., None])).squeeze(-1)
+        e_t = torch.bmm(torch.bmm(e.unsqueeze(1), u_basis), u_basis.mT).squeeze(1)
         e_n = e - e_t
-        delta = row_dot(e_n, e_n).sqrt()
-        k_m = (s.normal_gain * (1.0 + delta / self.scale)).clamp_max(cap)[:, None]
-        u = s.feedforward * vel + min(s.tangent_gain, cap) * e_t + k_m * e_n
+        # K_M = k_N (1 + δ/s), at most 1/dt
+        delta = torch.linalg.vector_norm(e_n, dim=-1, keepdim=True)             # (B, 1)
+        u = torch.add(vel if s.feedforward == 1.0 else s.feedforward * vel, e_t,
+                      alpha=min(s.tangent_gain, cap))
+        if s.normal_gain * (1.0 + 1.001 * worst / self.scale) <= cap:   # δ <= ||e||: below it
+            u = u.add_(e_n, alpha=s.normal_gain).addcmul_(delta, e_n,
+                                                          value=s.normal_gain / self.scale)
+        else:
+            k_m = (delta * (s.normal_gain / self.scale)).add_(s.normal_gain).clamp_max_(cap)
+            u = u.addcmul_(k_m, e_n)
         if self._returning_any:
             r = self.target - q
             dist = row_dot(r, r).sqrt()
@@ -360,24 +424,43 @@ class ManifoldController:
         if s.max_speed is not None:
             speed = row_dot(u, u).sqrt()[:, None]
             u = u * (s.max_speed / speed.clamp_min(s.max_speed))
-        if self.lower is not None:
+        if self.lower is not None and not (dt is not None and not self._returning_any
+                                           and self._inside_by_bounds(worst, dt)):
             u = self._within_limits(q, ref, u, dt)
         if self._returning_any:
             self.last_tracked = torch.where(self.returning[:, None], self.last_tracked, q)
         else:
-            self.last_tracked = q.detach().clone()
+            self.last_tracked = q.detach().clone() if q.requires_grad else q.clone()
         return u
+
+    def _inside_by_bounds(self, worst: float, dt: float) -> bool:
+        """Whether this step's state and its next one lie strictly inside (lower + atol,
+        upper − atol), from host bounds alone (then the box step leaves the command as it is):
+        both lie within ||e|| + dt ||u|| of a reference state, with ||e|| <= worst and ||u|| <=
+        feedforward·(top reference speed) + (k_T + K_M) worst, and every reference state lies
+        at least the plan's room inside. Half of the room is kept for rounding."""
+        room, speed = self._plan_room
+        s = self.settings
+        cap = 1.0 / dt
+        k_m = min(cap, s.normal_gain * (1.0 + 1.001 * worst / self.scale))
+        reach = worst + dt * (abs(s.feedforward) * speed + (min(s.tangent_gain, cap) + k_m)
+                              * worst)
+        return reach <= 0.5 * room
 
     def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,
                        dt: float | None) -> torch.Tensor:
         """The command as a box step (with dt), and the trials at a limit flagged."""
         lower, upper, inside_lo, inside_hi = self._limits_for(q)
         atol = SOLVER_ATOL[q.dtype]
-        new = q if dt is None else q + dt * u
+        new = q if dt is None else torch.add(q, u, alpha=dt)
         if branches_on_data(q):          # the usual step, well inside the box: nothing to do
-            x = torch.stack([q, ref, new])
-            if bool(((x > inside_lo) & (x < inside_hi)).all()):
+            # strictly inside (lower + atol, upper − atol) is within the closed box of the next
+            # floats inward; the reference is within it when the whole plan is (_set_plan)
+            x = torch.stack([q] + ([] if self._plan_inside else [ref]) + ([] if dt is None
+                                                                           else [new]))
+            if torch.equal(x.clamp(inside_lo, inside_hi), x):
                 return u
+        new = q if dt is None else q + dt * u
         at = (limit_side(q, lower, upper, atol) != 0).any(-1) | \
             (limit_side(ref, lower, upper, atol) != 0).any(-1)
         if dt is not None:
@@ -389,12 +472,15 @@ class ManifoldController:
         return u
 
     def _limits_for(self, q: torch.Tensor):
-        """(lower, upper, lower + atol, upper − atol) in q's dtype and device, cast once."""
+        """(lower, upper, and the closed box of the floats strictly inside (lower + atol,
+        upper − atol)) in q's dtype and device, cast once."""
         cached = self._limits_cast
         if cached is None or cached[0].dtype != q.dtype or cached[0].device != q.device:
             lower, upper = self.lower.to(q), self.upper.to(q)
             atol = SOLVER_ATOL[q.dtype]
-            cached = self._limits_cast = (lower, upper, lower + atol, upper - atol)
+            inf = torch.full_like(lower, math.inf)
+            cached = self._limits_cast = (lower, upper, torch.nextafter(lower + atol, inf),
+                                          torch.nextafter(upper - atol, -inf))
         return cached
 
     def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:

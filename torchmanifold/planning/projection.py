@@ -6,7 +6,9 @@ those tangent steps leave a curved manifold at second order in their length. Her
 point q' is the free end of a short path of T waypoints that starts at the on-manifold start, and
 the path is kept on the manifold the way geodesics are (:mod:`.geodesic`): per iteration
 
-1. the paper's step at the end, q' ← q' + α P(q')(q − q');
+1. the paper's step at the end, q' ← q' + α P(q')(q − q') — by default with the turn of the
+   tangent space included, a Newton step (:func:`newton_pull`; ``newton=False``: the paper's
+   step alone, which converges linearly, at a rate of about curvature × distance);
 2. the interior waypoints are spread evenly along the path (the exact err_length step over
    tangential moves, both ends held);
 3. a Gauss–Newton step on err_M over normal moves of the interior waypoints *and the end*, which
@@ -43,7 +45,9 @@ from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
-from .frames import TangentField, tangent_bases, tangent_frames
+from .._linalg import _solve_upper_transposed
+from . import wide as _wide
+from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
 from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
                     neighbours_along, straight_line, support_distance, waypoint_support)
 
@@ -66,6 +70,10 @@ class ProjectionSettings:
         bound: None (the closest point of the learnt manifold, wherever it is), or hold the
             projection within this many training-state spacings (:func:`anchor_spacing`) of a
             training state (see the module docstring); more ``num_points`` place the cut finer.
+        newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
+            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence,
+            about half the iterations); False, the paper's step α P(q')(q − q') alone (linear
+            convergence). Both have the same fixed points.
     """
 
     num_points: int = 6
@@ -74,6 +82,7 @@ class ProjectionSettings:
     tol: float | None = None
     support_radius: float = 2.0
     bound: float | None = None
+    newton: bool = True
 
     def __post_init__(self):
         if not isinstance(self.num_points, int) or self.num_points < 2:
@@ -89,6 +98,8 @@ class ProjectionSettings:
                              f"got {self.support_radius!r}")
         if self.bound is not None and not self.bound > 0:
             raise ValueError(f"bound: expected None or a positive number, got {self.bound!r}")
+        if not isinstance(self.newton, bool):
+            raise ValueError(f"newton: expected True or False, got {self.newton!r}")
 
 
 @dataclass
@@ -172,6 +183,71 @@ def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
     return path.gather(1, keep[..., None].expand_as(path)), cut
 
 
+def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
+
+    The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
+    of curvature κ it over- or undershoots by the factor 1 ± κ·dist, so the iteration converges
+    only linearly. Along a tangential move U a, Uᵀ d[P r] = (M − I) a with r = q − x and
+    M[:, j] = R⁻ᵀ dH[u_j]ᵀ N r (H = U R, N = I − UUᵀ; the second fundamental form applied to
+    the normal part of r), so the Newton move is U a with (I − M) a = Uᵀ r. Where that system
+    is singular or its move more than twice the paper's (x near a centre of curvature, where the
+    stationary point is no minimum) the paper's move is taken. Both vanish at the same points.
+
+    Args:
+        x: (B, D) on-manifold states; q: (B, D) targets.
+
+    Returns:
+        (B, D) moves U a.
+    """
+    b, dim = x.shape
+    d = field.d
+    if _wide.wide(field, b):
+        return _newton_pull_rows_last(field, x, q)
+    f = field.features(x)                                                # (B, K)
+    h = field.tangent_of_features(f)                                     # (B, D, d)
+    u = orthonormalise(h)
+    ut = u.transpose(-1, -2)                                             # (B, d, D)
+    r_tri = ut @ h                                                       # (B, d, d) upper
+    r = q - x
+    a0 = rmatvec(u, r)                                                   # Uᵀ r
+    normal = r - matvec(u, a0)                                           # N r
+    # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²
+    coef = (ut.reshape(-1, dim) @ field.centres.T).reshape(b, d, -1)     # (B, d, K) μ_k·u_j
+    coef.sub_(matvec(ut, x)[:, :, None]).mul_((f / (field.sigma * field.sigma))[:, None, :])
+    dh = field.tangent_of_features(coef.reshape(b * d, -1)).reshape(b, d, dim, d)
+    m = _solve_upper_transposed(r_tri, rmatvec(dh, normal[:, None, :]))   # (B, j, i)
+    eye = torch.eye(d, dtype=x.dtype, device=x.device)
+    a, _ = torch.linalg.solve_ex(eye - m.transpose(-1, -2), a0)
+    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
+    return matvec(u, torch.where(ok[:, None], a, a0))
+
+
+def _newton_pull_rows_last(field: TangentField, x: torch.Tensor, q: torch.Tensor
+                           ) -> torch.Tensor:
+    """:func:`newton_pull` for a wide batch, the rows last (:mod:`.wide`): the same maths.
+    x, q: (B, D) -> (B, D)."""
+    d = field.d
+    xt, r = x.T.contiguous(), (q - x).T.contiguous()                     # (D, B)
+    f = _wide.features(field, xt)                                        # (K, B)
+    h = _wide.tangent_rows(field, f)                                     # (d, D, B)
+    u = _wide.orthonormalise(h)
+    r_tri = (u[:, None] * h[None]).sum(2)                                # R[i, j] = u_i·h_j
+    a0 = (u * r).sum(1)                                                  # Uᵀ r (d, B)
+    normal = r - (u * a0[:, None]).sum(0)                                # N r (D, B)
+    # ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²: (K, d, B)
+    coef = (field.centres @ u.transpose(0, 1).reshape(x.shape[1], -1)).reshape(-1, d, x.shape[0])
+    coef.sub_((u * xt).sum(1)).mul_((f / _wide._sigma(field) ** 2)[:, None])
+    dh = _wide.tangent_rows(field, coef)                                 # (d_i, D, d_j, B)
+    m = _wide._solve_upper_transposed(r_tri, (dh * normal[:, None]).sum(1))   # M[i, j] (d, d, B)
+    eye = torch.eye(d, dtype=x.dtype, device=x.device)
+    a, _ = torch.linalg.solve_ex(eye - m.permute(2, 0, 1), a0.T)       # (B, d)
+    a0 = a0.T
+    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
+    a = torch.where(ok[:, None], a, a0)
+    return (u * a.T[:, None]).sum(0).T
+
+
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
                   settings: ProjectionSettings, limits: JointLimits | None = None,
                   release: bool = True):
@@ -214,10 +290,16 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             u_end = frames_end[:, 0]
             released = torch.zeros_like(stuck)
             released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
-        else:                            # (the tangent part only: Gram–Schmidt, not a full frame)
+            u_end = u_end[..., :field.d]                                 # (B, D, d)
+            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+            if settings.newton:          # the queries with nothing on a bound: as unbounded
+                pull = torch.where(rows[:, None], pull,
+                                   settings.step * newton_pull(field, end, goal))
+        elif settings.newton:
+            pull = settings.step * newton_pull(field, end, goal)
+        else:
             u_end = tangent_bases(field, end)
-        u_end = u_end[..., :field.d]                                     # (B, D, d)
-        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
         if limits is not None:
             pull = limits.move(end, pull)
         work = torch.cat([work[:, :-1], (end + pull)[:, None]], 1)
@@ -229,16 +311,30 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
                 frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
                                                  neighbours_along(limits, work) | stuck[:, 1:-1])
                 released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
+                move = length_step(work, frames[..., :field.d])
+            elif _wide.wide(field, inner.shape[0] * inner.shape[1]):   # rows last (.wide)
+                x = inner.permute(2, 0, 1).reshape(inner.shape[-1], -1)
+                tangents = _wide.orthonormalise(_wide.tangent_rows(field, _wide.features(field, x)))
+                move = _wide.length_step(work, tangents.reshape(*tangents.shape[:2],
+                                                                *inner.shape[:2]))
             else:
-                frames = tangent_bases(field, inner)
-            move = length_step(work, frames[..., :field.d])
+                move = length_step(work, tangent_bases(field, inner))
             if limits is not None:
                 move = limits.move(inner, move)
             work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
-        frames = tangent_frames(field, work[:, 1:])
-        # a kink segment is measured: it ties the end on a bound to the path's leaf
-        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
+        moving = work[:, 1:]
+        if _wide.wide(field, moving.shape[0] * moving.shape[1]) and not any_rows(
+                None if limits is None else _bounded_rows(limits, work)):
+            # a wide batch with nothing on a bound: the unbounded step with the rows last
+            x = moving.permute(2, 0, 1).reshape(moving.shape[-1], -1)
+            normals = _wide.tangent_frames(field, x)[field.d:]                  # (c, D, S)
+            fix = _wide.manifold_step(field, work, normals.reshape(*normals.shape[:2],
+                                                                    *moving.shape[:2]))
+        else:
+            frames = tangent_frames(field, moving)
+            # a kink segment is measured: it ties the end on a bound to the path's leaf
+            fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
         if limits is not None:
             fix = limits.move(work[:, 1:], fix)
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
@@ -477,5 +573,5 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
 
 
 __all__ = ["ProjectionResult", "ProjectionSettings", "anchor_spacing", "centre_distance",
-           "hold_to_support", "manifold_distance", "nearest_anchor", "project", "project_paths",
-           "projection"]
+           "hold_to_support", "manifold_distance", "nearest_anchor", "newton_pull", "project",
+           "project_paths", "projection"]

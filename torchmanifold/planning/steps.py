@@ -80,13 +80,42 @@ def _segments(field: TangentField, path: torch.Tensor,
     h = field.tangent_of_features(f)                                     # (S, D, d)
     if seg_mask is not None:             # a segment along a face: its tangent space runs in it
         h = h * seg_mask.rows.reshape(-1, dim)[..., None]
-    u = orthonormalise(h)
-    r_tri = u.transpose(-1, -2) @ h                                      # (S, d, d) upper
+    if seg_mask is None:
+        u = orthonormalise(h)
+        r_tri = u.transpose(-1, -2) @ h                                  # (S, d, d) upper
+    else:
+        # with several joints held along a face, the masked H can have fewer than d
+        # independent columns: such a column is dropped (u_i = 0, R's row i the unit row:
+        # ε_i = 0 solves H ε = PΔ, and R⁻ᵀ's component i meets only u_i = 0); Gram–Schmidt
+        # made it a unit vector of rounding noise, and ε and the err_M step came out NaN
+        u, keep = _face_basis(h)
+        r_tri = u.transpose(-1, -2) @ h
+        r_tri = r_tri * keep[:, :, None] + torch.diag_embed(1.0 - keep)
     coef = rmatvec(u, delta)                                             # UᵀΔ
     resid = delta - matvec(u, coef)
     if seg_mask is not None:             # segments across a kink carry no residual
         resid = resid * seg_mask.weight.reshape(-1, 1)
     return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
+
+
+def _face_basis(h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`~.frames.orthonormalise` (the same operations) for columns that may be linearly
+    dependent: a column whose part orthogonal to the ones before is below 1e-8 of its norm
+    becomes 0. h: (S, D, d) -> ((S, D, d) orthonormal or zero columns, (S, d) 1 kept, 0 not)."""
+    tiny = torch.finfo(h.dtype).tiny
+    cols_in = h.transpose(-1, -2).contiguous()                          # (S, d, D) rows
+    cols: list[torch.Tensor] = []
+    keep: list[torch.Tensor] = []
+    for j in range(h.shape[-1]):
+        v = cols_in[..., j, :]
+        for _ in range(2):
+            for u in cols:
+                v = v - row_dot(u, v)[..., None] * u
+        vv = row_dot(v, v)
+        ok = (vv > 1e-16 * row_dot(cols_in[..., j, :], cols_in[..., j, :])).to(h.dtype)
+        cols.append(v * torch.rsqrt(vv.clamp_min(tiny))[..., None] * ok[..., None])
+        keep.append(ok)
+    return torch.stack(cols, dim=-1), torch.stack(keep, dim=-1)
 
 
 @dataclass

@@ -71,7 +71,8 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
         raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
     chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
     x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
-    return x * (info == 0)[:, None, None].to(x.dtype)
+    ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)     # (a product with 0 keeps NaN)
+    return torch.where(ok[:, None, None], x, torch.zeros_like(x))
 
 
 class _Cached:

@@ -79,6 +79,7 @@ def test_block_tridiagonal_in_columns_equals_the_dense_solve(k):
                                                 rhs.permute(2, 0, 1), ridge=ridge)
         cols = cols.permute(1, 2, 0)
         assert float(cols[2].abs().max()) == 0.0 and float(cols[5].abs().max()) == 0.0
+        assert float(dense[2].abs().max()) == 0.0 and float(dense[5].abs().max()) == 0.0
         ok = torch.ones(b, dtype=torch.bool)
         ok[[2, 5]] = False
         assert torch.allclose(cols[ok], dense[ok], atol=1e-12, rtol=0)

@@ -6,9 +6,12 @@ over a short last axis runs ~10× slower than a contiguous one, so for thousands
 err_M step, the frames and the length step are bound by those few-element inner loops. Here the
 small axes lead and the S = B(T−1) (or B(T−2)) rows trail, contiguous: every product is a
 broadcast multiply and a sum over a leading axis (a vectorised loop over S), and the features
-and their derivatives are (K, D) × (D, S) products — measured 3–5× faster per operation at
-S ≈ 20 000 (bench/bench_geodesic.py). The maths is that of :mod:`.steps` operation for
-operation, in another order of summation (results equal to rounding).
+and their derivatives are (K, D) × (D, S) products — 3–5× faster per operation at
+S ≈ 20 000 (end to end: bench/bench_geodesic.py --batching). Short contractions run as chains
+of fused multiply-adds that allocate only their result, and the err_M step keeps its big tables
+in a :class:`Scratch` over a solve's iterations: fresh memory of this size costs page faults.
+The maths is that of :mod:`.steps` operation for operation, in another order of summation
+(results equal to rounding, tests/planning/test_wide.py).
 
 Layout: a vector per row is (D, S); a basis of k vectors per row is (k, D, S) (vector j is
 [j, :, s]); paths are (D, B, T). The solvers switch here from :data:`WIDE_MIN_ROWS` rows on

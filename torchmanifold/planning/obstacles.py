@@ -239,9 +239,10 @@ def _curvature_move(path: torch.Tensor) -> torch.Tensor:
 
 
 def finite_moves(move: torch.Tensor) -> torch.Tensor:
-    """(…, D) moves with the non-finite ones set to 0: the err_M step of a waypoint with
-    coordinates held on several joint limits can come out NaN (no normal direction left within
-    the face); that waypoint then skips the step instead of poisoning the path."""
+    """(…, D) moves with the non-finite ones set to 0: a guard, so that a waypoint whose step
+    is not finite skips it instead of poisoning the path (the err_M step along a face of several
+    held joints, which once gave NaN, now drops the tangent columns that became dependent,
+    ``steps.py``; tests/planning/test_steps_faces.py)."""
     return torch.where(torch.isfinite(move).all(-1, keepdim=True), move, torch.zeros_like(move))
 
 

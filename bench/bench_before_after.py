@@ -5,10 +5,11 @@ The baseline's package is copied to a temporary folder under the name ``torchman
 (its internal references renamed), so that both import side by side. Each round times, for
 both packages: ``tm.geodesic`` on B = 1024 arm3_min_norm queries (T = 20) and a loop of single
 calls on the first ``--singles`` of them (their per-query time, scaled to 1024: the batching
-ratio), ``tm.projection`` of 10 000 perturbed states (per state), and one
-``ManifoldController.step`` for one robot (median of 300 steps). The machine is shared: each
-number is the median over the rounds, and the before/after ratios are medians of the rounds'
-ratios. Prints a table, writes bench/results/before_after.json.
+ratio), ``tm.projection`` of 10 000 perturbed states (per state; the largest difference
+between the two packages' projections is printed), and one ``ManifoldController.step`` for
+one robot (median of 300 steps) on arm3_min_norm (d = 2) and kuka_tray (500 states, d = 3 and
+4). The machine is shared: each number is the median over the rounds, and the before/after
+ratios are medians of the rounds' ratios. Prints a table, writes bench/results/before_after.json.
 
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3]
 """
@@ -52,11 +53,28 @@ def setup(tm, n_proj: int):
     j = (i + 1 + torch.randint(0, len(pool) - 1, (1024,), generator=g)) % len(pool)
     idx = torch.randint(0, len(pool), (n_proj,), generator=g)
     q = pool.q[idx] + 0.2 * torch.randn(n_proj, 3, generator=g, dtype=torch.float64)
-    from importlib import import_module
-    ctl = import_module(tm.__name__ + ".control").ManifoldController(model, skill=skill)
-    ctl.reset(data.q[:1], data.q[1:2])
     tm.geodesic(model, pool.q[i[:4]], pool.q[j[:4]])                     # warm up
-    return {"tm": tm, "model": model, "start": pool.q[i], "goal": pool.q[j], "q": q, "ctl": ctl}
+    return {"tm": tm, "model": model, "start": pool.q[i], "goal": pool.q[j], "q": q,
+            "controllers": controllers(tm, model, skill, data)}
+
+
+def controllers(tm, arm3_model, arm3_skill, arm3_data) -> list:
+    """[(label, ManifoldController reset to a plan)] for arm3_min_norm (d = 2) and kuka_tray
+    (500 states, K = 20, d = 3 and 4)."""
+    from importlib import import_module
+    control = import_module(tm.__name__ + ".control")
+
+    def reset(model, skill, data):
+        ctl = control.ManifoldController(model, skill=skill)
+        ctl.reset(data.q[:1], data.q[1:2])
+        return ctl
+    out = [("arm3_d2", reset(arm3_model, arm3_skill, arm3_data))]
+    kuka = tm.load_skill("kuka_tray")
+    data = kuka.dataset(500, seed=0, progress=False)
+    for d in (3, 4):
+        out.append((f"kuka_d{d}", reset(tm.fit_manifold(data, d=d, num_kernels=20, seed=0),
+                                        kuka, data)))
+    return out
 
 
 def clock(fn) -> float:
@@ -73,17 +91,21 @@ def one_round(s, singles: int) -> dict:
         for k in range(singles):
             tm.geodesic(model, start[k:k + 1], goal[k:k + 1])
     single = clock(loop) / singles
-    proj = clock(lambda: tm.projection(model, s["q"])) / len(s["q"])
-    ctl, steps = s["ctl"], 300
-    refs = [ctl.reference(k / steps)[0] for k in range(steps)]
-    per = []
-    for k, r in enumerate(refs):
-        t0 = time.perf_counter()
-        ctl.step(r, k / steps, 1.0 / steps)
-        per.append(time.perf_counter() - t0)
-    return {"batched_1024_s": batched, "single_ms": 1e3 * single,
-            "batching_ratio": 1024 * single / batched, "projection_us_per_state": 1e6 * proj,
-            "control_step_us": 1e6 * statistics.median(per)}
+    t0 = time.perf_counter()
+    s["last_projection"] = tm.projection(model, s["q"]).q
+    out = {"batched_1024_s": batched, "single_ms": 1e3 * single,
+           "batching_ratio": 1024 * single / batched,
+           "projection_us_per_state": 1e6 * (time.perf_counter() - t0) / len(s["q"])}
+    steps = 300
+    for label, ctl in s["controllers"]:
+        refs = [ctl.reference(k / steps)[0] for k in range(steps)]
+        per = []
+        for k, r in enumerate(refs):
+            t0 = time.perf_counter()
+            ctl.step(r, k / steps, 1.0 / steps)
+            per.append(time.perf_counter() - t0)
+        out[f"step_us_{label}"] = 1e6 * statistics.median(per)
+    return out
 
 
 def main():
@@ -103,6 +125,8 @@ def main():
         for r in range(args.rounds):
             for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
                 rounds[name].append(one_round(both[name], args.singles))
+        diff = float((both["baseline"]["last_projection"]
+                      - both["this"]["last_projection"]).abs().max())
     keys = list(rounds["this"][0])
     rows = []
     for name in ("baseline", "this"):
@@ -114,8 +138,9 @@ def main():
                                                                   rounds["this"]))
     rows.append(ratio)
     print(table(rows, ["code", *keys]))
+    print(f"projections: largest difference between the two checkouts {diff:.2e}")
     print("saved", write("before_after", {"baseline": str(args.baseline), "rows": rows,
-                                          "rounds": rounds}))
+                                          "rounds": rounds, "projection_max_difference": diff}))
 
 
 if __name__ == "__main__":

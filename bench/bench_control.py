@@ -10,14 +10,9 @@
    ``Trajectory.at``, tangent basis, the rest), the naive ``QuinticController.step``, and the
    step on which a perturbation is handled (projection + replanned geodesic).
 
-3. ``--baseline CHECKOUT``: this checkout against another one (e.g. main before a change) in
-   one process, in interleaved rounds on the same inputs: the batched projection of the 10 000
-   states of 1. (per state) and the tracking step of 2. (median), for both packages side by
-   side, with the ratios (the baseline's package is imported as in
-   ``bench/bench_before_after.py``). Prints a table, writes bench/results/control_vs_baseline.json.
+Both against another checkout, in one process: ``bench/bench_before_after.py``.
 
-Prints tables, writes bench/results/control.json. Usage:
-python bench/bench_control.py [--quick] [--baseline CHECKOUT [--rounds 5]]
+Prints tables, writes bench/results/control.json. Usage: python bench/bench_control.py [--quick]
 """
 from __future__ import annotations
 
@@ -131,82 +126,6 @@ def control_step(quick: bool):
     return rows
 
 
-def _step_models(tm):
-    """(name, d, skill, controller reset to a plan, per-step reference states) per robot."""
-    from importlib import import_module
-    control = import_module(tm.__name__ + ".control")
-    out = []
-    for name, d in (("arm3_min_norm", 2), ("kuka_tray", 3), ("kuka_tray", 4)):
-        n, k = MODELS[name]
-        skill = tm.load_skill(name)
-        data = skill.dataset(n, seed=0, progress=False)
-        model = tm.fit_manifold(data, d=d, num_kernels=k, seed=0)
-        ctl = control.ManifoldController(model, skill=skill)
-        ctl.reset(data.q[:1], data.q[1:2])
-        out.append((name, d, ctl))
-    return out
-
-
-def _setup_package(tm, n_proj: int):
-    skill = tm.load_skill("arm3_min_norm")
-    data = skill.dataset(100, seed=0, progress=False)
-    pool = skill.pool_dataset(progress=False)
-    model = tm.fit_manifold(data, d=2, num_kernels=10, seed=0)
-    g = torch.Generator().manual_seed(0)
-    idx = torch.randint(0, len(pool), (n_proj,), generator=g)
-    q = pool.q[idx] + 0.2 * torch.randn(n_proj, 3, generator=g, dtype=torch.float64)
-    tm.projection(model, q[:8])                                          # warm up
-    return {"tm": tm, "model": model, "q": q, "controllers": _step_models(tm)}
-
-
-def _round(s, steps: int) -> dict:
-    t0 = time.perf_counter()
-    res = s["tm"].projection(s["model"], s["q"])
-    out = {"projection_us_per_state": 1e6 * (time.perf_counter() - t0) / len(s["q"])}
-    s["last_projection"] = res.q
-    dt = 1.0 / steps
-    for name, d, ctl in s["controllers"]:
-        times = [i * dt for i in range(steps)]
-        refs = [ctl.reference(t)[0] for t in times]
-        _step_times(ctl, refs[0], times[:20], dt)                         # warm up
-        per = [p for t, r in zip(times, refs) for p in _step_times(ctl, r, [t], dt)]
-        out[f"step_us_{name}_d{d}"] = 1e6 * statistics.median(per)
-    return out
-
-
-def against_baseline(checkout, rounds: int, quick: bool):
-    """This checkout's projection and controller step against another checkout's, in one
-    process (interleaved rounds; medians, and the median of the rounds' ratios)."""
-    import tempfile
-    from pathlib import Path
-
-    from bench_before_after import baseline_package
-    n_proj, steps = (2000, 200) if quick else (10_000, 500)
-    with tempfile.TemporaryDirectory() as tmp:
-        base = baseline_package(Path(checkout).resolve(), Path(tmp))
-        both = {"baseline": _setup_package(base, n_proj), "this": _setup_package(tm, n_proj)}
-        rounds_out = {"baseline": [], "this": []}
-        for r in range(rounds):
-            for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
-                rounds_out[name].append(_round(both[name], steps))
-        diff = float((both["baseline"]["last_projection"]
-                      - both["this"]["last_projection"]).abs().max())
-    keys = list(rounds_out["this"][0])
-    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds_out[name]) for k in keys}}
-            for name in ("baseline", "this")]
-    ratio = {"code": "baseline / this"}
-    for k in keys:
-        ratio[k] = statistics.median(b[k] / t[k] for b, t in zip(rounds_out["baseline"],
-                                                                  rounds_out["this"]))
-    rows.append(ratio)
-    print(table(rows, ["code", *keys]))
-    print(f"projections: largest difference between the two checkouts {diff:.2e}")
-    print("saved", write("control_vs_baseline", {"baseline": str(checkout), "states": n_proj,
-                                                 "steps": steps, "rows": rows,
-                                                 "rounds": rounds_out,
-                                                 "projection_max_difference": diff}))
-
-
 def main(quick: bool = False):
     rows_p = projection_vs_oracle(quick)
     print(table(rows_p, list(rows_p[0])))
@@ -218,11 +137,4 @@ def main(quick: bool = False):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--baseline", default=None,
-                        help="a checkout whose torchmanifold/ is the baseline (mode 3)")
-    parser.add_argument("--rounds", type=int, default=5)
-    args = parser.parse_args()
-    if args.baseline is not None:
-        against_baseline(args.baseline, args.rounds, args.quick)
-    else:
-        main(args.quick)
+    main(parser.parse_args().quick)

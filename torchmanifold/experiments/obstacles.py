@@ -69,14 +69,14 @@ Candidates skipped because an endpoint would lie within the clearance: arm3 3 (l
 (mapped points) of 32 drawn, kuka 1 of 28.
 
 The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
-210; moving at dt = 0.004 s; 14 min on that machine):
+210; moving at dt = 0.004 s; 17 min, times from a run on the quiet machine):
 
     row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       5.9×
-    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0       592×
-    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0       544×
-    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0       890×
-    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0       363×
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       9.1×
+    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0       341×
+    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0       468×
+    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0       529×
+    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0       234×
     arm3_weighted moving  2/2 reached    1.54 over the rollout
 
 arm3 fk: 8 of the 50 are planned from the free graph (``free_graph``; Algorithm 2 alone left a

@@ -121,6 +121,23 @@ class _EdgeProblemModule(L.LightningModule):
             self.objective_history = torch.empty_like(incoming, device=device)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
+    def _record_epoch(self, total: torch.Tensor, data: torch.Tensor) -> dict:
+        """Store an epoch's (R,) objective and data term in the history (grown past
+        ``settings.max_iter`` when needed), count the epoch, and return the metrics both
+        modules log: ``train/objective_restart{r}``, ``train/objective_best``, ``train/error``."""
+        epoch = int(self.epochs_run)
+        if epoch >= self.objective_history.shape[1]:      # more epochs than settings.max_iter
+            grown = torch.full_like(self.objective_history, float("nan"))
+            self.objective_history = torch.cat([self.objective_history, grown], dim=1)
+        self.objective_history[:, epoch] = total
+        self.final_data.copy_(data)
+        self.epochs_run += 1
+        best = ag.argmin(total)
+        values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
+        values["train/objective_best"] = float(total[best])
+        values["train/error"] = float(data[best]) / self.scale
+        return values
+
 
 class ManifoldFitModule(_EdgeProblemModule):
     """Θ of R restarts fitted by one registered solver's iterations under ``trainer.fit``.
@@ -215,18 +232,8 @@ class ManifoldFitModule(_EdgeProblemModule):
         return None
 
     def on_train_epoch_end(self) -> None:
-        total, data = self._als.total, self._als.data
         epoch = int(self.epochs_run)
-        if epoch >= self.objective_history.shape[1]:      # more epochs than settings.max_iter
-            grown = torch.full_like(self.objective_history, float("nan"))
-            self.objective_history = torch.cat([self.objective_history, grown], dim=1)
-        self.objective_history[:, epoch] = total
-        self.final_data.copy_(data)
-        self.epochs_run += 1
-        best = ag.argmin(total)
-        values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
-        values["train/objective_best"] = float(total[best])
-        values["train/error"] = float(data[best]) / self.scale
+        values = self._record_epoch(self._als.total, self._als.data)
         # identical on every device; the sync (a mean of equal numbers, exact) keeps Lightning's
         # epoch-level metrics valid for callbacks on every rank without its warning
         self.log_dict(values, sync_dist=self.trainer.world_size > 1)
@@ -460,18 +467,10 @@ class AutogradFitModule(_EdgeProblemModule):
                     plist[0].coords.copy_(coords[0][r])
                     plist[0].coords_inv.copy_(coords[1][r])
                 set_theta(m, theta[r])
-        if epoch > self.objective_history.shape[1]:      # more epochs than settings.max_iter
-            grown = torch.full_like(self.objective_history, float("nan"))
-            self.objective_history = torch.cat([self.objective_history, grown], dim=1)
-        self.objective_history[:, epoch - 1] = total
-        self.final_data.copy_(data)
+        values = self._record_epoch(total, data)
         self.measure.copy_(measure)
         self.previous.copy_(total)
-        self.epochs_run += 1
         best = ag.argmin(total)
-        values = {f"train/objective_restart{r}": v for r, v in enumerate(total.tolist())}
-        values["train/objective_best"] = float(total[best])
-        values["train/error"] = float(data[best]) / self.scale
         if torch.isfinite(measure[best]):
             values["train/stationarity"] = float(measure[best])
         self.log_dict(values, sync_dist=self.trainer.world_size > 1)
@@ -483,7 +482,6 @@ class AutogradFitModule(_EdgeProblemModule):
             # new coordinates or another function: a fresh L-BFGS memory
             self.optimizers().optimizer.state.clear()
         self.active.copy_(still if bool(still.any()) else self.active)
-
 
     def __getstate__(self):
         # torch cannot pickle parametrised modules (ddp_spawn pickles the module): ship plain

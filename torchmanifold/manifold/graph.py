@@ -131,6 +131,53 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
     return order[:placed], parent, sizes
 
 
+def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
+                   dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """G shortest-path problems on one set of directed links at once, on their device:
+    Bellman–Ford relaxation over every link (a scatter-min per round; one host read per round:
+    did any distance fall), then each node's predecessor.
+
+    Each distance is its predecessor's plus the link, as in Dijkstra, so the trees are
+    Dijkstra's up to exact ties (the least such predecessor is taken).
+
+    Args:
+        src, dst: (L,) the links' ends.
+        weight: (L,) or (G, L) their lengths (inf: no link).
+        dist: (G, N) the initial distances: 0 (or an offset) at the sources, inf elsewhere.
+
+    Returns:
+        ((G, N) the shortest distances, (G, N) each node's predecessor: −1 where the initial
+        distance is not improved on (the sources) and for the unreachable nodes).
+    """
+    g, n = dist.shape
+    start = dist
+    index = dst.expand(g, -1)
+    for _ in range(n):
+        new = dist.scatter_reduce(1, index, dist[:, src] + weight, "amin")
+        if bool((new == dist).all()):           # the round's one host read
+            break
+        dist = new
+    tight = torch.isfinite(dist[:, dst]) & (dist[:, src] + weight == dist[:, dst])
+    pred = torch.full((g, n), n, dtype=torch.long, device=dist.device).scatter_reduce(
+        1, index, torch.where(tight, src.expand(g, -1), n), "amin")
+    source = torch.isfinite(start) & (start <= dist)
+    return dist, torch.where(source | (pred == n), -1, pred)
+
+
+def follow(pred: torch.Tensor, node: torch.Tensor) -> torch.Tensor:
+    """Walk predecessor links: (B, N) pred (−1: stop) from (B,) nodes -> (B, S) the nodes
+    visited, the first one included, padded by repeating the last (one host read per step)."""
+    nodes = [node]
+    for _ in range(pred.shape[1]):
+        prev = pred.gather(1, node[:, None])[:, 0]
+        moving = prev >= 0
+        if not bool(moving.any()):              # the step's one host read
+            break
+        node = torch.where(moving, prev, node)
+        nodes.append(node)
+    return torch.stack(nodes, 1)
+
+
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,
         method: str = "auto") -> torch.Tensor:
     """The k nearest points of every point, itself first, on the points' device.

@@ -58,7 +58,7 @@ import torch
 
 from .._checks import check_states
 from .._ops import nearest, row_dot
-from ..manifold.graph import neighbourhood_graph
+from ..manifold.graph import follow, neighbourhood_graph, shortest_paths
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField
 from .geodesic import GeodesicSettings, manifold_error, optimise_path
@@ -344,28 +344,8 @@ class DemonstrationPlanner:
         g = targets.shape[0]
         dist = torch.full((g, n), math.inf, dtype=torch.float64, device=i.device)
         dist[torch.arange(g, device=i.device), targets] = 0.0
-        index = dst.expand(g, -1)
-        for _ in range(n):
-            new = dist.scatter_reduce(1, index, dist[:, src] + w, "amin")
-            if bool((new == dist).all()):       # the round's one host read
-                break
-            dist = new
-        # the predecessor of each node: the link its distance came through (the least such
-        # node on an exact tie); none for the goal nodes and unreachable ones
-        tight = (dist[:, src] + w == dist[:, dst]) & torch.isfinite(dist[:, dst])
-        pred = torch.full((g, n), n, dtype=torch.long, device=i.device).scatter_reduce(
-            1, index, torch.where(tight, src.expand(g, -1), n), "amin")
-        pred[torch.arange(g, device=i.device), targets] = n
-        nodes = [i]
-        current = i
-        for _ in range(n):
-            nxt = pred[rows, current]
-            moving = nxt < n
-            if not bool(moving.any()):          # the step's one host read
-                break
-            current = torch.where(moving, nxt, current)
-            nodes.append(current)
-        return torch.stack(nodes, 1)
+        # the links point away from the goals, so a node's predecessor is its next step
+        return follow(shortest_paths(src, dst, w, dist)[1][rows], i)
 
     def _walk_tables_on(self, device) -> tuple[torch.Tensor, ...]:
         """:attr:`_walk_tables` and the demonstration ids as float64 / long tensors on a

@@ -13,9 +13,8 @@ the learnt manifold), per query,
    points mode) keeps (1 + η) × the clearance — and the free edges, whose chord keeps it at
    τ = ¼, ½, ¾;
 3. the start and the goal joined to their k nearest free anchors by free chords, and the
-   shortest path between them over the free graph: Bellman–Ford relaxation over all edges of
-   all queries at once (a scatter-min per round, batched and on the path's device), the
-   predecessors read off the converged distances;
+   shortest path between them over the free graph, for all queries at once
+   (:func:`~..manifold.graph.shortest_paths`: Bellman–Ford on the path's device);
 4. the polyline start → anchors → goal resampled to T waypoints evenly by arc length.
 
 The caller (:func:`.obstacles.apply`) takes it onto the manifold by err_M steps and relaxes it
@@ -29,6 +28,7 @@ import math
 import torch
 
 from .._paths import resample_path
+from ..manifold.graph import follow, shortest_paths
 from .clearance import required_of, term_list
 
 #: Points checked on every chord (besides its ends).
@@ -116,39 +116,18 @@ def free_chains(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch
 
     s_idx, s_len = links(start)
     g_idx, g_len = links(goal)
-    # Bellman–Ford from the start over the free edges, both ways
+    # shortest paths from the start's links over the free edges, both ways
     src = torch.cat([edges[:, 0], edges[:, 1]])
     dst = torch.cat([edges[:, 1], edges[:, 0]])
     w = torch.where(torch.cat([edge_free, edge_free], 1), torch.cat([length, length])[None], inf)
     dist = torch.full((bq, n), math.inf, dtype=start.dtype, device=start.device)
     dist.scatter_reduce_(1, s_idx, s_len, reduce="amin")
-    first = dist.clone()                                                 # reached from the start
-    for _ in range(n):
-        cand = dist[:, src] + w                                          # (b, 2E)
-        new = dist.scatter_reduce(1, dst.expand(bq, -1), cand, reduce="amin")
-        if bool((new >= dist).all()):
-            break
-        dist = new
-    cand = dist[:, src] + w
-    match = torch.isfinite(cand) & (cand == dist[:, dst])
-    pred = torch.full((bq, n), -1, dtype=torch.long, device=start.device)
-    none = torch.full(match.shape, -1, dtype=torch.long, device=start.device)
-    pred.scatter_reduce_(1, dst.expand(bq, -1), torch.where(match, src.expand(bq, -1), none),
-                         reduce="amax")
-    pred = torch.where(torch.isfinite(first) & (first <= dist), torch.full_like(pred, -1), pred)
+    dist, pred = shortest_paths(src, dst, w, dist)
     total = dist.gather(1, g_idx) + g_len                                # (b, k)
     best, pick = total.min(1)
     found = torch.isfinite(best)
-    node = g_idx.gather(1, pick[:, None])[:, 0]                          # the goal's anchor
-    nodes = [node]
-    for _ in range(n):                                                   # walk back to the start
-        prev = pred.gather(1, node[:, None])[:, 0]
-        moving = prev >= 0
-        if not bool(moving.any()):
-            break
-        node = torch.where(moving, prev, node)
-        nodes.append(node)
-    return torch.stack(nodes[::-1], 1), best, found                      # start side first
+    nodes = follow(pred, g_idx.gather(1, pick[:, None])[:, 0])   # from the goal's anchor back
+    return nodes.flip(1), best, found                                    # start side first
 
 
 def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor,

@@ -29,9 +29,12 @@ def readme_blocks(language: str) -> list[str]:
     return re.findall(rf"^```{language}\n(.*?)^```$", text, flags=re.S | re.M)
 
 
-def test_readme_library_block_is_the_example():
-    tour = (EXAMPLES / "library_tour.py").read_text()
-    assert tour in readme_blocks("python")
+def test_library_tour_page_shows_the_example():
+    """The tour lives on the documentation site, which includes the file itself (a snippet), so
+    the page cannot drift from what the tests run."""
+    page = (REPO / "docs" / "library-tour.md").read_text()
+    assert '--8<-- "examples/library_tour.py"' in page
+    assert '--8<-- "examples/own_lightning_module.py"' in page
 
 
 def test_every_readme_python_block_is_an_example():
@@ -47,6 +50,13 @@ def test_quickstart_is_one_block_of_the_two_commands():
     assert blocks == [("bash", 'pip install -e ".[dev]" && python train.py\npython -m pytest -q\n')]
     # the CPU-torch advice comes before the install command
     assert section.index("pip install torch==2.13.0") < section.index("```bash")
+
+
+def test_quickstart(tmp_path):
+    """The README's Python example (examples/quickstart.py)."""
+    out = run_example("quickstart.py", tmp_path)
+    assert "path (4, 20, 3) converged True" in out
+    assert "--8<-- \"examples/quickstart.py\"" in (REPO / "docs" / "getting-started.md").read_text()
 
 
 def test_library_tour(tmp_path):

@@ -34,11 +34,14 @@ nav:
 
 exclude_docs: |
   figures.py
+  griffe_same_name.py
+  hooks.py
 
 # bench/render.py replaces the <!-- bench-results --> marker of benchmarks.md with tables made
 # from bench/results/*.json
 hooks:
   - bench/render.py
+  - docs/hooks.py          # docstrings' :func:`x` roles read as code
 
 markdown_extensions:
   - admonition
@@ -62,6 +65,8 @@ plugins:
         python:
           paths: ["."]
           options:
+            extensions:
+              - docs/griffe_same_name.py:SameNameImports
             docstring_style: google
             docstring_options:
               warn_unknown_params: false

@@ -8,10 +8,12 @@ calls on the first ``--singles`` of them (their per-query time, scaled to 1024: 
 ratio), ``tm.projection`` of 10 000 perturbed states (per state; the largest difference
 between the two packages' projections is printed), and one ``ManifoldController.step`` for
 one robot (median of 300 steps) on arm3_min_norm (d = 2) and kuka_tray (500 states, d = 3 and
-4). The machine is shared: each number is the median over the rounds, and the before/after
-ratios are medians of the rounds' ratios. Prints a table, writes bench/results/before_after.json.
+4). Each number is the median over the rounds (interleaved, so that a change of load hits
+both), and the before/after ratios are medians of the rounds' ratios. ``--quick``: 1 round,
+16 single queries, 2 000 projected states. Prints a table, writes
+bench/results/before_after.json.
 
-Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3]
+Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3] [--quick]
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ import time
 from pathlib import Path
 
 import torch
-from common import table, write
+from common import git_state, section, table, write
 
 
 def baseline_package(checkout: Path, into: Path):
@@ -115,7 +117,11 @@ def main():
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--singles", type=int, default=128)
     parser.add_argument("--projection-states", type=int, default=10_000)
+    parser.add_argument("--quick", action="store_true",
+                        help="1 round, 16 single queries, 2 000 projected states")
     args = parser.parse_args()
+    if args.quick:
+        args.rounds, args.singles, args.projection_states = 1, 16, 2000
     import torchmanifold as tm_new
     with tempfile.TemporaryDirectory() as tmp:
         tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
@@ -139,8 +145,16 @@ def main():
     rows.append(ratio)
     print(table(rows, ["code", *keys]))
     print(f"projections: largest difference between the two checkouts {diff:.2e}")
-    print("saved", write("before_after", {"baseline": str(args.baseline), "rows": rows,
-                                          "rounds": rounds, "projection_max_difference": diff}))
+    sections = [
+        section("medians", rows[:2], ["code", *keys],
+                note=f"median over {args.rounds} interleaved rounds; baseline: {args.baseline}"),
+        section("ratios", rows[2:], ["code", *keys], ratio_columns=keys,
+                note="baseline / this, the median of the rounds' ratios (of a time, > 1: this "
+                     "checkout is faster); "
+                     f"projections' largest difference {diff:.2e}")]
+    print("saved", write("before_after", sections, vars(args),
+                         extra={"rounds": rounds, "projection_max_difference": diff,
+                                "baseline_commit": git_state(args.baseline.resolve())[0]}))
 
 
 if __name__ == "__main__":

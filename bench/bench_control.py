@@ -12,6 +12,8 @@
 
 Both against another checkout, in one process: ``bench/bench_before_after.py``.
 
+``--quick``: 2 000 projected states, 200 control steps, 3 perturbation trials.
+
 Prints tables, writes bench/results/control.json. Usage: python bench/bench_control.py [--quick]
 """
 from __future__ import annotations
@@ -21,7 +23,7 @@ import statistics
 import time
 
 import torch
-from common import table, timed, write
+from common import section, table, timed, write
 
 import torchmanifold as tm
 from torchmanifold.baselines import QuinticController
@@ -131,10 +133,17 @@ def main(quick: bool = False):
     print(table(rows_p, list(rows_p[0])))
     rows_c = control_step(quick)
     print(table(rows_c, list(rows_c[0])))
-    print("saved", write("control", {"projection": rows_p, "step": rows_c}))
+    sections = [
+        section("projection", rows_p, note="per-state times of one batched tm.projection, a "
+                "loop of single projections and the oracle on the same states"),
+        section("step", rows_c, note="one ManifoldController.step for one robot while "
+                "tracking (median and 99th percentile), its parts, the naive quintic step "
+                "and the step that handles a perturbation")]
+    print("saved", write("control", sections, {"quick": quick}))
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer states (2 000), steps (200) and perturbation trials")
     main(parser.parse_args().quick)

@@ -12,7 +12,9 @@ to 1024, N = 1e3, fewer repeats, for a CPU-only smoke run).
 Each row holds the median time over the repeats on each device (CUDA timed between
 ``torch.cuda.synchronize()`` calls) and the ratio cuda_s / cpu_s (< 1: CUDA is faster) with
 its inverse, the speed-up; without a GPU the CUDA columns are null and ``cuda`` reads
-"absent". Prints a table and writes bench/results/device.json (with the device names).
+"absent". Prints a table and writes bench/results/device.json (``device_float32.json`` with
+``--float32``); on a machine without CUDA the file is ``device_cpu_only.json`` (or
+``device_float32_cpu_only.json``), so that a CPU-only run never replaces a CUDA result.
 
 Usage: python bench/bench_device.py [--quick] [--float32]
 """
@@ -20,12 +22,11 @@ from __future__ import annotations
 
 import argparse
 import copy
-import platform
 import statistics
 import time
 
 import torch
-from common import table, write
+from common import section, table, write
 
 import torchmanifold as tm
 from torchmanifold.control import ManifoldController
@@ -200,12 +201,14 @@ def main(quick: bool = False, float32: bool = False):
         print(table(rows[-1:], list(rows[-1])), flush=True)
     cols = ["solver", "B", "N", "cpu_s", "cuda_s", "cuda_over_cpu", "speedup", "cuda"]
     print(table(rows, cols))
-    meta = {"cpu": platform.processor() or platform.machine(), "torch": torch.__version__,
-            "threads": torch.get_num_threads(), "dtype": str(dtype).replace("torch.", ""),
-            "cuda_device": (torch.cuda.get_device_name(0) if "cuda" in devices else None),
-            "quick": quick}
-    print("devices:", meta)
-    print("saved", write("device", {"meta": meta, "rows": rows}))
+    cuda = "cuda" in devices
+    note = ("median wall time on each device; cuda_over_cpu < 1: CUDA is faster" if cuda else
+            "no CUDA device on this machine: the CPU times alone, the CUDA columns empty")
+    name = "device" + ("_float32" if float32 else "") + ("" if cuda else "_cpu_only")
+    settings = {"quick": quick, "float32": float32, "dtype": str(dtype).replace("torch.", ""),
+                "sizes_B": sizes, "sizes_N": points}
+    print("saved", write(name, [section("solvers", rows, cols, note=note)], settings,
+                         device="cpu, cuda" if cuda else "cpu"))
     return rows
 
 

@@ -2,7 +2,7 @@
 
 1. The real case of the issue: kuka_tray, 500 points, K = 20, d = 4, D = 7 (ALS, 3 restarts).
 2. Growth with N (100, 1 000, 10 000 points) and K (10, 20, 40) on a planted 3-manifold in R^7
-   (a smooth map of a cube; the oracle would need hours for 10 000 KUKA targets): the time of one
+   (a smooth map of a cube, so that no oracle has to solve 10 000 KUKA targets): the time of one
    iteration of all 3 restarts (the iteration count depends on the data, not on N).
 3. Accuracy on arm3_min_norm (100 points, d=2, K=10): the median sine between the learnt and the
    true tangent planes (implicit differentiation of the oracle's KKT system) at the 551 held-out
@@ -31,6 +31,9 @@
    autograd's stationarity), and ``fit_manifold``'s wall time (best of 3, interleaved), with the
    ratios autograd / ALS.
 
+``--quick``: kuka_tray with 100 points, N up to 1 000 and K up to 20, 3 seeds, the 100-point
+cases of table 7, 1 timing of table 8.
+
 Prints tables, writes bench/results/fit.json. Usage: python bench/bench_fit.py [--quick]
 [--only dimension|solvers] [--nao] (--only: table 7 alone, written to
 bench/results/fit_dimension.json, or table 8 alone, bench/results/fit_solvers.json).
@@ -40,7 +43,7 @@ from __future__ import annotations
 import argparse
 
 import torch
-from common import table, timed, write
+from common import section, table, timed, write
 
 import torchmanifold as tm
 from torchmanifold.manifold import objective as obj
@@ -180,30 +183,24 @@ def solver_rows(repeat: int = 3) -> list[dict]:
     return rows
 
 
-def main(quick: bool = False, only: str | None = None, nao: bool = False):
-    if only == "solvers":
-        rows = solver_rows()
-        print("wrote", write("fit_solvers", {"solvers": rows}))
-        return
-    if only == "dimension":
-        rows = dimension_rows(quick, nao)
-        print("wrote", write("fit_dimension", {"dimension": rows}))
-        return
-    rows_real = []
-    skill = tm.load_skill("kuka_tray")
-    data = skill.dataset(500 if not quick else 100, seed=0)
-    for solver_d, k in [(4, 20)]:
-        model, t = timed(lambda: tm.fit_manifold(data, d=solver_d, num_kernels=k, seed=0), repeat=3)
-        rows_real.append({"data": "kuka_tray", "N": len(data), "D": 7, "d": solver_d, "K": k,
-                          "fit_s": t, "iterations": model.meta["fit"]["iterations"],
-                          "error": model.meta["fit"]["error"]})
-    print(table(rows_real, list(rows_real[0])))
+def real_rows(data) -> list[dict]:
+    """Table 1: kuka_tray at the paper's d = 4, K = 20 (best of 3)."""
+    rows = []
+    for d, k in [(4, 20)]:
+        model, t = timed(lambda: tm.fit_manifold(data, d=d, num_kernels=k, seed=0), repeat=3)
+        rows.append({"data": "kuka_tray", "N": len(data), "D": 7, "d": d, "K": k, "fit_s": t,
+                     "iterations": model.meta["fit"]["iterations"],
+                     "error": model.meta["fit"]["error"]})
+    print(table(rows, list(rows[0])))
+    return rows
 
-    rows_n = []
+
+def scaling_rows(quick: bool) -> list[dict]:
+    """Table 2: one ALS iteration (3 restarts) against N and K on the planted 3-manifold."""
+    rows = []
     sizes = [100, 1000, 10000] if not quick else [100, 1000]
     for n in sizes:
-        x = planted(n)
-        states, graph = prepare_graph(x)
+        states, graph = prepare_graph(planted(n))
         for k in ([10, 20, 40] if not quick else [10, 20]):
             centres, sigma = init_features(states, k, 0)
             problem, t_setup = timed(lambda: obj.build_problem(states, graph.edges, centres, sigma))
@@ -216,44 +213,47 @@ def main(quick: bool = False, only: str | None = None, nao: bool = False):
                     state = als_iteration(state, problem, 1e-3)
                 return state
             _, t = timed(iterate)
-            rows_n.append({"N": n, "K": k, "edges": problem.num_edges, "setup_s": t_setup,
-                           "s_per_iteration": t / 10})
-    print(table(rows_n, list(rows_n[0])))
-    base = {r["K"]: r["s_per_iteration"] for r in rows_n if r["N"] == sizes[0]}
-    for r in rows_n:
-        r["time_ratio_vs_smallest_N"] = r["s_per_iteration"] / base[r["K"]]
-    print("per-iteration time relative to N =", sizes[0], "(linear growth: 10x per 10x N):",
-          {(r["N"], r["K"]): round(r["time_ratio_vs_smallest_N"], 2) for r in rows_n})
+            rows.append({"N": n, "K": k, "edges": problem.num_edges, "setup_s": t_setup,
+                         "s_per_iteration": t / 10})
+    base = {r["K"]: r["s_per_iteration"] for r in rows if r["N"] == sizes[0]}
     prev = {}
-    for r in rows_n:                        # each size against the one 10x smaller
+    for r in rows:                          # each size against the smallest, and the 10x smaller
+        r["time_ratio_vs_smallest_N"] = r["s_per_iteration"] / base[r["K"]]
         if r["K"] in prev:
             r["time_ratio_vs_previous_N"] = r["s_per_iteration"] / prev[r["K"]]
         prev[r["K"]] = r["s_per_iteration"]
-    print("per-iteration time relative to the 10x smaller N:",
-          {(r["N"], r["K"]): round(r["time_ratio_vs_previous_N"], 2)
-           for r in rows_n if "time_ratio_vs_previous_N" in r})
+    print(table(rows, list(rows[-1])))
+    return rows
 
-    rows_acc = []
+
+def arm3_heldout():
+    """arm3_min_norm's 100 training states and its held-out grid states with their true
+    tangent planes (implicit differentiation of the oracle): (train, q, truth)."""
     arm = tm.load_skill("arm3_min_norm")
     grid, train = arm.pool_dataset(), arm.dataset(100, seed=0)
     used = {tuple(v) for v in train.x.tolist()}
     held = torch.tensor([i for i, v in enumerate(grid.x.tolist()) if tuple(v) not in used])
     q, x = grid.q[held], grid.x[held]
-    truth = solution_tangent(q, x, arm._cost, arm._task)
+    return train, q, solution_tangent(q, x, arm._cost, arm._task)
+
+
+def accuracy_rows(train, q, truth) -> list[dict]:
+    """Table 3: the held-out tangent sines of the model and of a local PCA."""
     model, t = timed(lambda: tm.fit_manifold(train, d=2, num_kernels=10, seed=0))
     with torch.no_grad():
         ours = subspace_sine(model(q), truth)
     pca = subspace_sine(local_pca_basis(train.q, q, d=2, k=6), truth)
-    rows_acc.append({"data": "arm3_min_norm", "heldout_points": len(held),
-                     "model_median_sine": float(ours.median()),
-                     "pca6_median_sine": float(pca.median()),
-                     "pca_over_model": float(pca.median() / ours.median()), "fit_s": t,
-                     "iterations": model.meta["fit"]["iterations"]})
-    print(table(rows_acc, list(rows_acc[0])))
+    rows = [{"data": "arm3_min_norm", "heldout_points": len(q),
+             "model_median_sine": float(ours.median()), "pca6_median_sine": float(pca.median()),
+             "pca_over_model": float(pca.median() / ours.median()), "fit_s": t,
+             "iterations": model.meta["fit"]["iterations"]}]
+    print(table(rows, list(rows[0])))
+    return rows
 
-    rows_step = []
-    x = planted(300)
-    states, graph = prepare_graph(x)
+
+def theta_step_rows() -> list[dict]:
+    """Table 4: the shared normal matrix against the Kronecker rows of Eq. 8–9."""
+    states, graph = prepare_graph(planted(300))
     centres, sigma = init_features(states, 10, 0)
     problem = obj.build_problem(states, graph.edges, centres, sigma)
     theta = obj.random_theta(3, 7, 3, 10, dtype=torch.float64, device="cpu",
@@ -265,12 +265,15 @@ def main(quick: bool = False, only: str | None = None, nao: bool = False):
     # almost no data, and there the two solves may differ harmlessly
     fit_ours = (obj.tangents(ours, problem.features) @ eps[..., None]).squeeze(-1)
     fit_kron = (obj.tangents(kron, problem.features) @ eps[..., None]).squeeze(-1)
-    rows_step.append({"edges": problem.num_edges, "dK": 30, "shared_normal_s": t_ours,
-                      "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
-                      "fit_rel_diff": float((fit_ours - fit_kron).norm() / fit_kron.norm())})
-    print(table(rows_step, list(rows_step[0])))
+    rows = [{"edges": problem.num_edges, "dK": 30, "shared_normal_s": t_ours,
+             "kronecker_rows_s": t_kron, "speedup": t_kron / t_ours,
+             "fit_rel_diff": float((fit_ours - fit_kron).norm() / fit_kron.norm())}]
+    print(table(rows, list(rows[0])))
+    return rows
 
-    rows_estep = []
+
+def e_step_rows(data) -> list[dict]:
+    """Table 6: the edgewise Cholesky E-step against one batched torch.linalg.solve."""
     states, graph = prepare_graph(data)
     centres, sigma = init_features(states, 20, 0)
     problem = obj.build_problem(states, graph.edges, centres, sigma)
@@ -279,15 +282,23 @@ def main(quick: bool = False, only: str | None = None, nao: bool = False):
     (eps, _), t_ours = timed(lambda: obj.e_step(theta, problem.features, problem.deltas, 1e-3),
                              repeat=20)
     eps_ref, t_ref = timed(lambda: e_step_batched_lapack(theta, problem, 1e-3), repeat=20)
-    rows_estep.append({"edges": problem.num_edges, "restarts": 3, "d": 4, "edgewise_s": t_ours,
-                       "batched_linalg_s": t_ref, "speedup": t_ref / t_ours,
-                       "max_rel_diff": float((eps - eps_ref).abs().max() / eps_ref.abs().max())})
-    print(table(rows_estep, list(rows_estep[0])))
-    rows_init = []
-    seeds = range(10 if not quick else 3)
+    rows = [{"edges": problem.num_edges, "restarts": 3, "d": 4, "edgewise_s": t_ours,
+             "batched_linalg_s": t_ref, "speedup": t_ref / t_ours,
+             "max_rel_diff": float((eps - eps_ref).abs().max() / eps_ref.abs().max())}]
+    print(table(rows, list(rows[0])))
+    return rows
+
+
+INIT_COLUMNS = ["init", "seeds", "poor_seeds", "arm3_median_sine_median", "arm3_median_sine_worst",
+                "kuka_fit_s_median", "kuka_fit_s_max"]
+
+
+def init_rows(train, q, truth, data, quick: bool) -> list[dict]:
+    """Table 5: random restarts against the aligned local PCA start, over seeds."""
+    rows = []
     for init in ("random", "pca"):
         objective, sines, kuka_t = [], [], []
-        for seed in seeds:
+        for seed in range(10 if not quick else 3):
             model = tm.fit_manifold(train, d=2, num_kernels=10, seed=seed, init=init)
             fit = model.meta["fit"]
             objective.append(fit["objective"][fit["best"]][-1])
@@ -296,29 +307,71 @@ def main(quick: bool = False, only: str | None = None, nao: bool = False):
             _, t = timed(lambda: tm.fit_manifold(data, d=4, num_kernels=20, seed=seed,
                                                  init=init))
             kuka_t.append(t)
-        rows_init.append({"init": init, "seeds": len(objective), "objective": objective,
-                          "sines": sines, "kuka_fit_s": kuka_t})
-    lowest = min(min(r["objective"]) for r in rows_init)
-    for r in rows_init:
+        rows.append({"init": init, "seeds": len(objective), "objective": objective,
+                     "sines": sines, "kuka_fit_s": kuka_t})
+    lowest = min(min(r["objective"]) for r in rows)
+    for r in rows:
         r["poor_seeds"] = sum(v > 2 * lowest for v in r["objective"])
         r["arm3_median_sine_worst"] = max(r["sines"])
         r["arm3_median_sine_median"] = sorted(r["sines"])[len(r["sines"]) // 2]
         r["kuka_fit_s_median"] = sorted(r["kuka_fit_s"])[len(r["kuka_fit_s"]) // 2]
         r["kuka_fit_s_max"] = max(r["kuka_fit_s"])
-    print(table(rows_init, ["init", "seeds", "poor_seeds", "arm3_median_sine_median",
-                            "arm3_median_sine_worst", "kuka_fit_s_median", "kuka_fit_s_max"]))
-    rows_dim = dimension_rows(quick, nao)
-    rows_solvers = solver_rows(1 if quick else 3)
-    print("wrote", write("fit", {"real": rows_real, "scaling": rows_n, "accuracy": rows_acc,
-                                "theta_step": rows_step, "init": rows_init,
-                                "e_step": rows_estep, "dimension": rows_dim,
-                                "solvers": rows_solvers}))
+    print(table(rows, INIT_COLUMNS))
+    return rows
+
+
+DIMENSION_COLUMNS = ["data", "N", "K", "d_auto", "d_full_cv", "auto_s", "one_fit_s", "ratio",
+                     "full_cv_s"]
+SOLVER_COLUMNS = ["data", "N", "d", "K", "solver", "objective", "train_error", "heldout_error",
+                  "fit_s", "iterations", "converged", "stationarity", "objective_ratio",
+                  "train_error_ratio", "heldout_error_ratio", "fit_s_ratio"]
+NOTES = {
+    "dimension": "ratio = fit_manifold(d='auto') time / fit_manifold(d=chosen) time, best of 3",
+    "solvers": "the *_ratio columns (autograd rows) = autograd / ALS; fit_s = fit_manifold's "
+               "wall time (graph, k-means, Θ0 and the solver)",
+}
+
+
+def main(quick: bool = False, only: str | None = None, nao: bool = False):
+    settings = {"quick": quick, "only": only, "nao": nao}
+    if only == "solvers":
+        rows = solver_rows()
+        print("wrote", write("fit_solvers", [section("solvers", rows, SOLVER_COLUMNS,
+                                                     note=NOTES["solvers"])], settings))
+        return
+    if only == "dimension":
+        rows = dimension_rows(quick, nao)
+        print("wrote", write("fit_dimension", [section("dimension", rows, DIMENSION_COLUMNS,
+                                                       note=NOTES["dimension"])], settings))
+        return
+    data = tm.load_skill("kuka_tray").dataset(500 if not quick else 100, seed=0)
+    train, q, truth = arm3_heldout()
+    sections = [
+        section("real", real_rows(data), note="kuka_tray, ALS with 3 restarts, best of 3"),
+        section("scaling", scaling_rows(quick), note="one ALS iteration (3 restarts) on a "
+                "planted 3-manifold in R^7; the time ratios against the smallest N and the 10x "
+                "smaller N (linear growth: 10 per 10x N)"),
+        section("accuracy", accuracy_rows(train, q, truth), note="median sine between the "
+                "learnt (or local-PCA) and the true tangent planes at held-out grid states"),
+        section("theta_step", theta_step_rows(), note="speedup = Kronecker rows / shared "
+                "normal matrix, same inputs"),
+        section("e_step", e_step_rows(data), note="speedup = batched torch.linalg.solve / "
+                "edgewise Cholesky, same Θ"),
+        section("init", init_rows(train, q, truth, data, quick), INIT_COLUMNS,
+                note="poor_seeds: best objective over twice the lowest seen"),
+        section("dimension", dimension_rows(quick, nao), DIMENSION_COLUMNS,
+                note=NOTES["dimension"]),
+        section("solvers", solver_rows(1 if quick else 3), SOLVER_COLUMNS,
+                note=NOTES["solvers"])]
+    print("wrote", write("fit", sections, settings))
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--only", choices=["dimension", "solvers"], default=None)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true",
+                   help="smaller data and sizes, fewer seeds and repeats")
+    p.add_argument("--only", choices=["dimension", "solvers"], default=None,
+                   help="table 7 alone (fit_dimension.json) or table 8 (fit_solvers.json)")
     p.add_argument("--nao", action="store_true", help="table 7 also on the NAO walking phases")
     args = p.parse_args()
     main(args.quick, args.only, args.nao)

@@ -3,13 +3,15 @@
 1. Batching: one call for B = 1, 16, 256, 1024 arm3_min_norm queries (T = 20) against a loop of
    B single-query calls on the same queries, in interleaved rounds (medians of the times and of
    the rounds' ratios, with their range; the ratios in wall time and in this process's CPU
-   time, which on a shared machine leaves out the waits for a core).
+   time, which leaves out the waits for a core that other processes cause).
 2. Planning against the oracle (the paper's comparison, §V-B4 and Table II): the time of one
    geodesic of T = 20 waypoints, planned alone, against the oracle's time to solve the same
    T waypoints (their task points, in one batched call) — for arm3_min_norm, arm3_weighted and
    kuka_tray (d = 3, its solution set's dimension, and d = 4, the paper's setting).
 
-Prints tables, writes bench/results/geodesic.json. Usage:
+``--quick``: B up to 256, 3 rounds each, 2 paths per skill. Prints tables, writes
+bench/results/geodesic.json (with ``--batching``, the batching table alone:
+bench/results/geodesic_batching.json). Usage:
 python bench/bench_geodesic.py [--quick] [--batching [--rounds N]]
 """
 from __future__ import annotations
@@ -19,7 +21,7 @@ import statistics
 import time
 
 import torch
-from common import table, timed, write
+from common import section, table, timed, write
 
 import torchmanifold as tm
 
@@ -47,8 +49,8 @@ def fitted(skill_name: str, d: int | None = None):
 
 
 def cpu_timed(fn):
-    """(result, wall seconds, CPU seconds of this process): on a shared machine the CPU time
-    does not count the time the process waits for a core."""
+    """(result, wall seconds, CPU seconds of this process): the CPU time does not count the
+    time the process waits for a core."""
     t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
     return out, time.perf_counter() - t0, time.process_time() - c0
@@ -56,9 +58,9 @@ def cpu_timed(fn):
 
 def batching(quick: bool, rounds_large: int = 3):
     """Per B: rounds of (one batched call, a loop of B single calls) on the same queries,
-    interleaved so that both see the same machine load; the median of the rounds' times and
-    of their ratios (the machine is shared, so single timings are noisy), in wall time and in
-    the process's CPU time (which leaves out the waits for a core that other jobs cause)."""
+    interleaved so that both see the same load; the median of the rounds' times and of their
+    ratios, in wall time and in the process's CPU time (which leaves out the waits for a core
+    that other processes cause)."""
     skill, pool, model = fitted("arm3_min_norm")
     sizes = [1, 16, 256] if quick else [1, 16, 256, 1024]
     start, goal = on_manifold_queries(pool, max(sizes), seed=0)
@@ -113,21 +115,31 @@ def against_oracle(quick: bool):
     return rows
 
 
+BATCHING_NOTE = ("speedup = loop of B single calls / one batched call, median of the rounds' "
+                 "ratios (with their range), in wall time and in this process's CPU time")
+ORACLE_NOTE = "speedup = the oracle's time for the T waypoints / one geodesic's time"
+
+
 def main(quick: bool = False, only_batching: bool = False, rounds: int = 3):
+    settings = {"quick": quick, "batching": only_batching, "rounds": rounds}
     rows_b = batching(quick, rounds)
     if only_batching:
-        print("saved", write("geodesic_batching", {"batching": rows_b}))
+        print("saved", write("geodesic_batching",
+                             [section("batching", rows_b, note=BATCHING_NOTE)], settings))
         return
     print(table(rows_b, list(rows_b[0])))
     rows_o = against_oracle(quick)
     print(table(rows_o, list(rows_o[0])))
-    print("saved", write("geodesic", {"batching": rows_b, "oracle": rows_o}))
+    print("saved", write("geodesic", [section("batching", rows_b, note=BATCHING_NOTE),
+                                      section("oracle", rows_o, note=ORACLE_NOTE)], settings))
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--batching", action="store_true", help="only the batching table")
+    parser.add_argument("--quick", action="store_true",
+                        help="B up to 256, 3 rounds, 2 paths per skill")
+    parser.add_argument("--batching", action="store_true",
+                        help="only the batching table (bench/results/geodesic_batching.json)")
     parser.add_argument("--rounds", type=int, default=3, help="rounds for B >= 256")
     args = parser.parse_args()
     main(args.quick, args.batching, args.rounds)

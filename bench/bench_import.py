@@ -4,19 +4,21 @@ first line of work.
 Every command runs in a fresh interpreter, the commands interleaved round by round (so a busy
 machine slows them alike), ``--repeat`` rounds; the table gives the median and best wall time of
 each, its difference to ``python -c "import torch"`` and the ratio, and the same for the median
-CPU time (user + system), which a machine shared with other work inflates less. The CLI commands stop at a
-config error (``model.d=-1``: the value is checked by the pipeline; ``modle.d=2``: a misspelt
+CPU time (user + system), which other load on the machine inflates less. The CLI commands stop
+at a config error (``model.d=-1``: the value is checked by the pipeline; ``modle.d=2``: a misspelt
 key, rejected by Hydra), so they time the start-up alone. They run in a temporary folder, so
 nothing is written into the repository.
 
     python bench/bench_import.py              # imports only
-    python bench/bench_import.py --cli        # also train.py / plan.py start-up (slower)
+    python bench/bench_import.py --cli        # also train.py / plan.py start-up
     python bench/bench_import.py --cli --compare /path/to/other/checkout   # before / after
+    python bench/bench_import.py --quick      # 3 rounds (1 of the CLI commands)
 
 With ``--compare`` every command also runs against another checkout of the project (its
 package on PYTHONPATH, its train.py / plan.py), interleaved with this one's in the same rounds.
 
-Writes bench/results/import.json.
+Writes bench/results/import.json; with ``--cli`` import_cli.json, with ``--compare``
+import_compare.json (import_cli_compare.json with both), so that each mode keeps its result.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import table, write
+from common import section, table, write
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -52,7 +54,7 @@ def cli(repo: Path) -> list[tuple[str, list[str]]]:
 def run_once(args: list[str], cwd: str, repo: Path = REPO) -> tuple[float, float]:
     """(wall time, CPU time) of ``python <args>`` in a fresh interpreter with ``repo``'s package
     (its exit status is not checked: the CLI commands are meant to fail). The CPU time (user +
-    system of the child) is the steadier measure on a shared machine."""
+    system of the child) is the steadier measure when other processes share the cores."""
     env = dict(os.environ, PYTHONPATH=str(repo), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg", TORCHMANIFOLD_DATA=str(Path(cwd) / "data"))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -72,7 +74,11 @@ def main() -> None:
     parser.add_argument("--cli-repeat", type=int, default=3)
     parser.add_argument("--compare", action="append", default=[], metavar="CHECKOUT",
                         help="also run every command against this checkout (repeatable)")
+    parser.add_argument("--quick", action="store_true",
+                        help="3 rounds, 1 of the CLI commands")
     args = parser.parse_args()
+    if args.quick:
+        args.repeat, args.cli_repeat = 3, 1
 
     repos = [("this", REPO)] + [(str(Path(c)), Path(c).resolve()) for c in args.compare]
     commands = []                                   # (checkout label, command label, argv, repo)
@@ -108,7 +114,12 @@ def main() -> None:
         if r["command"] == "import torchmanifold":
             print(f"{r['checkout']}: import torchmanifold costs {r['minus_torch_s']:+.2f} s wall, "
                   f"{r['cpu_minus_torch_s']:+.2f} s CPU over import torch (target: at most +1 s)")
-    print(f"wrote {write('import', rows)}")
+    name = "import" + ("_cli" if args.cli else "") + ("_compare" if args.compare else "")
+    note = ("median and best wall time of each command in a fresh interpreter, its difference "
+            "to and ratio over `import torch`, and the same for the median CPU time")
+    cols = ["checkout", "command", "runs", "median_s", "min_s", "minus_torch_s",
+            "ratio_to_torch", "cpu_s", "cpu_minus_torch_s", "cpu_ratio_to_torch"]
+    print(f"wrote {write(name, [section('startup', rows, cols, note=note)], vars(args))}")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ library runs one DMP at a time); ``graph`` (demonstration replay through the nei
 graph) for reference. Same process, same starts; best of 3. Ratios are baseline time / manifold
 time.
 
+``--quick``: three data sets (pick_place, lasa:Angle, lasa:Sshape) instead of all.
+
 Prints a table, writes bench/results/lfd.json. Usage: python bench/bench_lfd.py [--quick]
 """
 from __future__ import annotations
@@ -18,7 +20,7 @@ import argparse
 import statistics
 
 import numpy as np
-from common import table, timed, write
+from common import section, table, timed, write
 
 from torchmanifold.experiments._lfd import all_datasets, generate, prepare, queries
 
@@ -59,10 +61,14 @@ def main(quick: bool = False):
                                                / sum(r["manifold_s"] for r in rows))
     print(table(rows, list(rows[0])))
     print("ratios:", {k: round(v, 2) if isinstance(v, float) else v for k, v in summary.items()})
-    print("saved", write("lfd", {"rows": rows, "summary": summary}))
+    note = "ratios = baseline time / the manifold's time (best of 3, same starts)"
+    print("saved", write("lfd", [section("datasets", rows, note=note),
+                                 section("summary", [summary], note="medians over the data "
+                                         "sets; total_*: total time of every start")],
+                         {"quick": quick, "datasets": names}))
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="three data sets: " + ", ".join(QUICK))
     main(parser.parse_args().quick)

@@ -15,14 +15,15 @@ capped at 0.08 m / 0.05 m), timed as one batched call each:
   smoothing only, no side choice) — ``fk_extra_ratio`` = fk / fk_joint_only is what the two cost.
 
 Ratios are constrained time / unconstrained time (how much the obstacles cost), per B.
-Prints a table, writes bench/results/obstacles.json. Usage: python bench/bench_obstacles.py [--quick]
+``--quick``: B = 1 and 16 (not 64). Prints a table, writes bench/results/obstacles.json.
+Usage: python bench/bench_obstacles.py [--quick]
 """
 from __future__ import annotations
 
 import argparse
 
 import torch
-from common import table, timed, write
+from common import section, table, timed, write
 
 import torchmanifold as tm
 from torchmanifold.planning.obstacles import ObstacleSettings, Sphere, shape_points
@@ -91,10 +92,13 @@ def main(quick: bool = False):
             "points_ratio", "points_given_ratio", "fk_ratio", "fk_joint_only_s", "fk_extra_ratio",
             "points_clear", "fk_clear", "fk_joint_only_clear"]
     print(table(rows, cols))
-    print("saved", write("obstacles", rows))
+    note = ("*_ratio = constrained time / unconstrained time; fk_extra_ratio = fk / "
+            "fk_joint_only; *_clear: fraction of the paths clear of the sphere")
+    print("saved", write("obstacles", [section("planning", rows, cols, note=note)],
+                         {"quick": quick, "sizes_B": sizes}))
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="B = 1 and 16 (not 64)")
     main(parser.parse_args().quick)

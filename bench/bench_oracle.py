@@ -2,7 +2,10 @@
 targets one by one from the same number of random starts (a conventional per-target optimiser);
 and dataset generation with 2 worker processes against 1 (same chunks, bit-identical data).
 
-Prints tables and writes bench/results/oracle.json and oracle_workers.json.
+``--quick``: a quarter of the targets and smaller datasets for the worker ratio.
+
+Prints tables and writes bench/results/oracle.json and oracle_workers.json (``--workers-only``:
+oracle_workers.json alone, oracle.json is kept).
 Usage: python bench/bench_oracle.py [--quick] [--workers-only] [--workers N] [--ray]
 (the 1- vs 2-worker ratio alone: python bench/bench_oracle.py --workers-only; with --ray also
 engine=ray on a local Ray)
@@ -15,7 +18,7 @@ import time
 
 import numpy as np
 import torch
-from common import table, timed, write
+from common import section, table, timed, write
 from scipy.optimize import minimize
 
 import torchmanifold as tm
@@ -80,7 +83,9 @@ def main(quick: bool = False):
     print(table(rows, list(rows[0])))
     print("speedup = SLSQP time per target / batched oracle time per target (same starts); "
           "slsqp_cost_minus_ours_max > 0 means SLSQP ended at a worse optimum somewhere")
-    print("wrote", write("oracle", rows))
+    note = ("speedup = SLSQP time per target / the batched oracle's time per target (same "
+            "starts); slsqp_cost_minus_ours_max > 0: SLSQP ended at a worse optimum somewhere")
+    print("wrote", write("oracle", [section("targets", rows, note=note)], {"quick": quick}))
 
 
 def _cpu_seconds() -> float:
@@ -107,7 +112,7 @@ def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
     count mean the cores were shared with other load, not that the workers did extra work)."""
     import os
 
-    cases = [("arm3_weighted", 256, 64), ("kuka_tray", 96, 32)]    # 4 chunks each (kuka: ~80 % solved)
+    cases = [("arm3_weighted", 256, 64), ("kuka_tray", 96, 32)]    # about 4 chunks each
     if quick:
         cases = [("arm3_weighted", 64, 16), ("kuka_tray", 32, 8)]
     engines = [("local", workers)]
@@ -153,14 +158,18 @@ def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
           f"process and its workers (ray's workers are not counted).")
     for r in rows:
         r.update(load_before=load0, load_after=load1, cpu_count=os.cpu_count())
-    print("wrote", write("oracle_workers", rows))
+    note = (f"speedup = wall time with 1 worker / with {workers}; cpu_*_s: CPU seconds of this "
+            "process and its workers (Ray's workers are not counted)")
+    print("wrote", write("oracle_workers", [section("workers", rows, note=note)],
+                         {"quick": quick, "workers": workers, "ray": ray}))
     if ray:
         ray_module.shutdown()
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true",
+                   help="a quarter of the targets, smaller datasets for the worker ratio")
     p.add_argument("--workers-only", action="store_true")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--ray", action="store_true", help="also time engine=ray on a local Ray")

@@ -85,7 +85,9 @@ def main(quick: bool = False):
           "slsqp_cost_minus_ours_max > 0 means SLSQP ended at a worse optimum somewhere")
     note = ("speedup = SLSQP time per target / the batched oracle's time per target (same "
             "starts); slsqp_cost_minus_ours_max > 0: SLSQP ended at a worse optimum somewhere")
-    print("wrote", write("oracle", [section("targets", rows, note=note)], {"quick": quick}))
+    print("wrote", write("oracle", [section("targets", rows, note=note)], {"quick": quick},
+                         title="The oracle's time per target, batched, against scipy's SLSQP "
+                               "one target at a time"))
 
 
 def _cpu_seconds() -> float:
@@ -161,7 +163,8 @@ def bench_workers(quick: bool = False, workers: int = 2, ray: bool = False):
     note = (f"speedup = wall time with 1 worker / with {workers}; cpu_*_s: CPU seconds of this "
             "process and its workers (Ray's workers are not counted)")
     print("wrote", write("oracle_workers", [section("workers", rows, note=note)],
-                         {"quick": quick, "workers": workers, "ray": ray}))
+                         {"quick": quick, "workers": workers, "ray": ray},
+                         title=f"Dataset generation with {workers} worker processes against 1"))
     if ray:
         ray_module.shutdown()
 

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -140,16 +141,19 @@ def section(name: str, rows: list[dict], columns: list[str] | None = None,
 
 
 def write(name: str, sections: list[dict], settings: dict, *, device: str = "cpu",
-          extra: dict | None = None) -> Path:
+          extra: dict | None = None, title: str | None = None) -> Path:
     """Write ``bench/results/<name>.json``: the ``sections`` (from :func:`section`), the
     :func:`metadata` of this run and ``extra`` (data that is no table). The script's file and
-    its docstring's first sentence are recorded too. Returns the path written."""
+    the ``title`` (by default its docstring's first sentence) are recorded too. Returns the
+    path written."""
     if not isinstance(sections, list) or not all(isinstance(s, dict) and "rows" in s
                                                  for s in sections):
         raise TypeError("sections must be a list of section(...) dicts")
     main = sys.modules.get("__main__")
-    paragraph = (getattr(main, "__doc__", None) or "").strip().split("\n\n")[0]
-    title = " ".join(paragraph.split()).split(". ")[0].rstrip(".")
+    if title is None:
+        paragraph = " ".join((getattr(main, "__doc__", None) or "").strip()
+                             .split("\n\n")[0].split())
+        title = re.split(r"\.\s+(?=[A-Z])", paragraph)[0].rstrip(".")
     script = Path(getattr(main, "__file__", "") or sys.argv[0]).resolve()
     out = {"benchmark": name,
            "script": (str(script.relative_to(REPO)) if script.is_relative_to(REPO)

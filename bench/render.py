@@ -53,11 +53,12 @@ def load(results: Path = RESULTS) -> list[dict]:
 
 def is_ratio(column: str, section: dict) -> bool:
     """Whether ``column`` holds ratios: named in the section's ``ratio_columns``, or (when the
-    section names none) named like one (``*ratio*``, ``*speedup*``, ``*_over_*``)."""
+    section names none) named like one: a ``_``-separated word of it is ``ratio``, ``speedup``
+    or ``over`` (``fk_ratio``, ``speedup_cpu``, ``cuda_over_cpu``; not ``iterations``)."""
     named = section.get("ratio_columns")
     if named is not None:
         return column in named
-    return any(word in column for word in ("ratio", "speedup", "_over_"))
+    return bool({"ratio", "speedup", "over"} & set(column.lower().split("_")))
 
 
 def cell(value, ratio: bool = False) -> str:

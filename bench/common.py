@@ -97,8 +97,9 @@ def metadata(settings: dict, device: str = "cpu") -> dict:
     and 15-minute load averages when the benchmark started and when it wrote its result), the
     torch and Python versions, ``device`` (what the benchmark timed on: ``"cpu"``, or e.g.
     ``"cpu, cuda"``) with the CUDA device's name (None without one), the start date (ISO 8601,
-    UTC), the run's wall time, the git commit and whether the tree was dirty, the command line
-    and the ``settings`` (the parsed arguments)."""
+    UTC), ``duration_s`` (seconds from the script's start, when this module was imported, to
+    now: a script that writes two results gives both its start), the git commit and whether
+    the tree was dirty, the command line and the ``settings`` (the parsed arguments)."""
     commit, dirty = git_state()
     try:
         available = len(os.sched_getaffinity(0))

@@ -21,13 +21,16 @@ the generated poses that are statically stable with a 5 mm margin (swing: CoM ov
 sole, weight shift: over the hull of both soles; :mod:`torchmanifold.robots.nao`).
 
 **Blocked steps** (Figs. 22–24): a ball of radius 1.5 cm lies on the floor under the middle of
-each step (centre at the step's midpoint, 1.5 cm up). A step is blocked when a waypoint of its
-generated swing brings the swing foot's midpoint (the sole origin, as the paper plots it) within
-the 5 mm margin of the ball; its swing is then bent by Algorithm 2 in fk mode (signed distance of
-the swing foot to the ball through FK), on the swing manifold. ``obstacle_cleared_fraction``:
-share of blocked steps whose bent swing keeps every interior waypoint 5 mm clear (the ends are
-the step's fixed start and goal, on the floor next to the ball; ``obstacle_min_clearance`` is
-over the interior waypoints);
+each step (centre at the step's midpoint, one radius up); on a short step, where the fixed start
+or goal foot would lie within the margin of such a ball (no path could then keep it), the ball is
+the largest that leaves them 5 mm (plus the smoothing's buffer) clear (:func:`ball_radii`;
+``smaller_balls`` counts them; no ball on a step shorter than 1.05 cm). A step is blocked when a
+waypoint of its generated swing brings the swing foot's midpoint (the sole origin, as the paper
+plots it) within the 5 mm margin of the ball; its swing is then bent by Algorithm 2 in fk mode
+(signed distance of the swing foot to the ball through FK), on the swing manifold.
+``obstacle_cleared_fraction``: share of blocked steps that the solver reports clear (``clear``:
+the swing foot keeps 5 mm from the ball on the whole continuous path, its fixed ends included;
+``obstacle_min_clearance`` is over the interior waypoints);
 ``obstacle_no_contact_fraction``: share whose joint-space polyline between the waypoints (6
 points a segment) never enters the ball. The foot goes over the ball or round it, whichever the
 manifold's tangent space makes shorter (``obstacle_apex_after``, ``obstacle_lateral_m``).
@@ -104,22 +107,52 @@ def generate_steps(swing_model, shift_model, skill: NaoWalk, plan: StepPlan) -> 
     return {"swing": swing, "shift": shift, "ik_residual": resid}
 
 
-def ball_centres(plan: StepPlan, radius: float = BALL_RADIUS) -> torch.Tensor:
-    """(S, 3) a ball resting on the floor under the middle of each step."""
+def ball_radii(plan: StepPlan, feet: torch.Tensor | None = None, radius: float = BALL_RADIUS,
+               margin: float = CLEARANCE, buffer: float = ObstacleSettings.smooth_buffer
+               ) -> torch.Tensor:
+    """(S,) the ball of each step: ``radius``, or smaller where the step's fixed start or goal
+    foot would lie within (1 + buffer) × ``margin`` of it (0: no ball leaves them that much).
+
+    A ball resting on the floor (centre at height r over the step's midpoint) keeps a foot at
+    height z and horizontal distance h from that midpoint m' = (1 + buffer) margin clear when
+    √(h² + (r − z)²) − r >= m', i.e. r <= (h² + z² − m'²) / (2 (m' + z)). No path keeps the
+    margin from a ball closer to its fixed ends; the buffer is the detour smoothing's, so its
+    penalty can be met at the ends too.
+
+    Args:
+        plan: S steps (the balls lie under their midpoints); feet: (S, 2, 3) the swing foot at
+            each swing's fixed start and goal (default: the plan's start and goal).
+    """
+    need = (1.0 + buffer) * margin
+    mid = 0.5 * (plan.start + plan.goal)
+    feet = torch.stack([plan.start, plan.goal], 1) if feet is None else feet
+    fit = []
+    for foot in feet.unbind(1):
+        h2 = (foot[:, :2] - mid[:, :2]).pow(2).sum(-1)
+        z = foot[:, 2]
+        fit.append((h2 + z * z - need * need) / (2.0 * (need + z)))
+    return torch.minimum(*fit).clamp(0.0, radius)
+
+
+def ball_centres(plan: StepPlan, radius: float | torch.Tensor = BALL_RADIUS) -> torch.Tensor:
+    """(S, 3) a ball resting on the floor under the middle of each step (radius: a number or
+    (S,))."""
     c = 0.5 * (plan.start + plan.goal)
     c[:, 2] = radius
     return c
 
 
 def avoid_ball(swing_model, skill: NaoWalk, swing: torch.Tensor, centres: torch.Tensor,
-               radius: float = BALL_RADIUS, margin: float = CLEARANCE):
+               radius: float | torch.Tensor = BALL_RADIUS, margin: float = CLEARANCE):
     """Bend generated swings around balls with Algorithm 2 (fk mode) on the swing manifold.
 
     Args:
-        swing: (S, T, D) generated swings; centres: (S, 3) ball centres.
+        swing: (S, T, D) generated swings; centres: (S, 3) ball centres; radius: a number or
+            (S,).
 
     Returns:
-        ((S, T, D) bent swings, (S,) bool every waypoint ``margin`` clear).
+        ((S, T, D) bent swings, (S,) bool the solver's ``clear``: the foot keeps ``margin`` from
+        the ball on the whole continuous path).
     """
     settings = ObstacleSettings(margin=margin, max_iter=300)
     ball = Sphere(centres, radius)
@@ -133,12 +166,14 @@ def avoid_ball(swing_model, skill: NaoWalk, swing: torch.Tensor, centres: torch.
 
 
 def clearance(skill: NaoWalk, path: torch.Tensor, centres: torch.Tensor,
-              radius: float = BALL_RADIUS) -> torch.Tensor:
-    """(S,) the smallest distance of the swing foot to the ball surface over the waypoints."""
+              radius: float | torch.Tensor = BALL_RADIUS) -> torch.Tensor:
+    """(S,) the smallest distance of the swing foot to the ball surface over the waypoints
+    (radius: a number or (S,))."""
     s, t, dim = path.shape
     with torch.no_grad():
         x = skill.task(path.reshape(-1, dim)).reshape(s, t, 3)
-    return ((x - centres[:, None]).norm(dim=-1) - radius).amin(-1)
+    r = torch.as_tensor(radius, dtype=x.dtype).reshape(-1, 1)
+    return ((x - centres[:, None]).norm(dim=-1) - r).amin(-1)
 
 
 def stable_poses(skill: NaoWalk, swing: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
@@ -199,19 +234,23 @@ def run_leg(leg: str, steps: int, train_steps: int, d: int, kernels: int, seed: 
     err = _rmse(torch.cat([sw, sh], 1), torch.cat([ref_sw, ref_sh], 1))
     stable = stable_poses(skill, out["swing"], out["shift"])
     oracle_stable = stable_poses(skill, ref_sw, ref_sh)
-    centres = ball_centres(plan)
-    before = clearance(skill, out["swing"], centres)
-    blocked = before < CLEARANCE
+    with torch.no_grad():                # the swings' fixed ends (manifold IK of start and goal)
+        feet = skill.task(out["swing"][:, [0, -1]].reshape(-1, skill.dim)).reshape(steps, 2, 3)
+    radii = ball_radii(plan, feet)
+    centres = ball_centres(plan, radii)
+    before = clearance(skill, out["swing"], centres, radii)
+    blocked = (before < CLEARANCE) & (radii > 0)
     bent, cleared = out["swing"].clone(), torch.zeros(steps, dtype=torch.bool)
     bent_time = 0.0
     if bool(blocked.any()):
         with Timer() as bt:
-            path, clear = avoid_ball(swing_model, skill, out["swing"][blocked], centres[blocked])
+            path, clear = avoid_ball(swing_model, skill, out["swing"][blocked], centres[blocked],
+                                     radii[blocked])
         bent_time = bt.seconds / int(blocked.sum())
         bent[blocked], cleared[blocked] = path, clear
-    after = clearance(skill, bent[:, 1:-1], centres)      # the interior: the ends cannot move
+    after = clearance(skill, bent[:, 1:-1], centres, radii)    # the interior: the ends are fixed
     # between waypoints too: the joint-space polyline, 6 points per segment, never enters the ball
-    dense = clearance(skill, resample_path(bent, 6 * (t - 1) + 1), centres)
+    dense = clearance(skill, resample_path(bent, 6 * (t - 1) + 1), centres, radii)
     bent_stable = stable_poses(skill, bent[blocked], out["shift"][blocked])[:, :t]
     with torch.no_grad():
         x_bent = skill.task(bent.reshape(-1, skill.dim)).reshape(steps, t, 3)
@@ -224,7 +263,7 @@ def run_leg(leg: str, steps: int, train_steps: int, d: int, kernels: int, seed: 
         "speedup": oracle_t.seconds / gen_t.seconds,
         "stable_fraction": float(stable.double().mean()),
         "oracle_stable_fraction": float(oracle_stable.double().mean()),
-        "blocked": int(blocked.sum()),
+        "blocked": int(blocked.sum()), "smaller_balls": int((radii < BALL_RADIUS).sum()),
         **_obstacle_stats(blocked, cleared, after, dense, x_gen, x_bent, bent_stable),
         "obstacle_time_s": bent_time,
         "steps": steps, "solved_steps": int(solved.sum()),
@@ -236,7 +275,7 @@ def run_leg(leg: str, steps: int, train_steps: int, d: int, kernels: int, seed: 
                      "clearance": CLEARANCE, "stability_margin": STABILITY_MARGIN},
     }
     extra = {"skill": skill, "x_gen": x_gen, "x_bent": x_bent, "blocked": blocked,
-             "centres": centres, "swing": out["swing"], "shift": out["shift"]}
+             "centres": centres, "radii": radii, "swing": out["swing"], "shift": out["shift"]}
     log(f"{leg}: rmse {row['rmse']:.4f} rad, {row['speedup']:.1f}x faster than the oracle, "
         f"{row['stable_fraction']:.1%} stable, {row['blocked']} blocked steps, "
         f"{row['obstacle_cleared_fraction']:.1%} cleared; CV d: swing {cv_d['swing']}, "
@@ -252,7 +291,8 @@ def figures(leg: str, extra: dict) -> dict:
     figs = {f"{NAME}_{leg}.png": swing_paths_figure(
         extra["x_gen"][blocked] if bool(blocked.any()) else extra["x_gen"],
         constrained=extra["x_bent"][blocked] if bool(blocked.any()) else None,
-        balls=(extra["centres"][blocked], BALL_RADIUS) if bool(blocked.any()) else None,
+        balls=((extra["centres"][blocked], extra["radii"][blocked]) if bool(blocked.any())
+               else None),
         title=f"NAO {leg} swing foot: generated (red dashed), bent around the ball (blue)")}
     step = torch.cat([extra["swing"][0], extra["shift"][0]])
     figs[f"{NAME}_{leg}_step.png"] = skeleton_figure(

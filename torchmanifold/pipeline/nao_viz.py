@@ -118,7 +118,8 @@ def swing_paths_figure(paths, constrained=None, balls=None, title: str | None = 
     Args:
         paths: (S, T, 3) unconstrained swing foot paths (stance sole frame, m).
         constrained: optional (S, T, 3) paths bent around the balls.
-        balls: optional ((S, 3) centres, radius) of the balls the constrained paths clear.
+        balls: optional ((S, 3) centres, radius: a number or (S,)) of the balls the
+            constrained paths clear.
 
     Returns:
         The matplotlib figure.
@@ -138,9 +139,11 @@ def swing_paths_figure(paths, constrained=None, balls=None, title: str | None = 
             side.plot(p[:, 0], p[:, 2], color="tab:blue", lw=1.2)
     if balls is not None:
         centres, radius = balls
-        for c in torch.as_tensor(centres).numpy() * 100:
-            top.add_patch(Circle((c[0], c[1]), radius * 100, color="tab:red", alpha=0.25))
-            side.add_patch(Circle((c[0], c[2]), radius * 100, color="tab:red", alpha=0.25))
+        centres = torch.as_tensor(centres)
+        radii = torch.as_tensor(radius, dtype=centres.dtype).expand(len(centres)).numpy() * 100
+        for c, r in zip(centres.numpy() * 100, radii):
+            top.add_patch(Circle((c[0], c[1]), r, color="tab:red", alpha=0.25))
+            side.add_patch(Circle((c[0], c[2]), r, color="tab:red", alpha=0.25))
     top.plot([0], [0], "o", color="tab:red")
     top.set(xlabel="x (cm)", ylabel="y (cm)", title="swing foot, top view", aspect="equal")
     side.set(xlabel="x (cm)", ylabel="z (cm)", title="side view", aspect="equal")

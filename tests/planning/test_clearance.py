@@ -76,6 +76,50 @@ def test_a_segment_across_a_point_is_not_clear_although_its_waypoints_are():
     assert bool(clear) and float(low) == pytest.approx(0.3)
 
 
+def test_the_continuous_check_is_strict_at_the_margin_between_waypoints_and_at_the_ends():
+    """At the NAO ball's scale (radius 1.5 cm, margin 5 mm, the task point = the state): a
+    segment whose closest approach, between its far waypoints, is 1 µm under the clearance is
+    not clear and 1 µm over it clear — fk mode (the closest approach at a sampled pose) and
+    points mode (exact, anywhere on the segment); a fixed end 1 µm inside the margin is not
+    clear either, and the solver flags it (``endpoint_inside``, ``clear`` False)."""
+    model, _ = plane_model()
+    radius, margin, eps = 0.015, 0.005, 1e-6
+    ball = Sphere(torch.zeros(3, dtype=torch.float64), radius)
+
+    def segment(off, lo=-0.05, hi=0.05):
+        """One segment along x at distance off from the origin: (1, 2, 3)."""
+        return torch.tensor([[[lo, off, 0.0], [hi, off, 0.0]]], dtype=torch.float64)
+
+    def fk(path):
+        return path_clearance(model, path, ball, task=lambda q: q, clearance=margin)
+
+    for sign in (-1.0, 1.0):
+        path = segment(radius + margin + sign * eps)
+        ends = (path[0].norm(dim=-1) - radius).min()
+        assert float(ends) > 5 * margin                  # the waypoints are far from the ball
+        clear, low, req = fk(path)
+        assert bool(clear) == (sign > 0) and float(req) == margin
+        assert float(low) == pytest.approx(margin + sign * eps, abs=1e-12)
+        # points mode: closest approach at t = 0.3 of the segment, exact
+        r = radius + margin
+        clear, low, _ = path_clearance(model, segment(r + sign * eps, -0.03, 0.07),
+                                       torch.zeros(1, 3, dtype=torch.float64), clearance=r)
+        assert bool(clear) == (sign > 0)
+        assert float(low) == pytest.approx(r + sign * eps, abs=1e-12)
+        # a fixed end at margin ± eps from the ball, the path leading away from it
+        start = torch.tensor([radius + margin + sign * eps, 0.0, 0.0], dtype=torch.float64)
+        path = torch.stack([start, start + torch.tensor([0.05, 0.0, 0.0], dtype=torch.float64)])
+        clear, low, _ = fk(path[None])
+        assert bool(clear) == (sign > 0)
+        assert float(low) == pytest.approx(margin + sign * eps, abs=1e-12)
+    inside = start - torch.tensor([2 * eps, 0.0, 0.0], dtype=torch.float64)       # margin − eps
+    goal = inside + torch.tensor([0.05, 0.0, 0.0], dtype=torch.float64)
+    with pytest.warns(UserWarning, match="inside an obstacle"):
+        res = tm.geodesic(model, inside[None], goal[None], num_points=6, obstacles=ball,
+                          task=lambda q: q, clearance=margin)
+    assert bool(res.endpoint_inside[0]) and not bool(res.clear[0])
+
+
 def test_sample_draws_on_the_shape_device_and_is_the_same_everywhere():
     s = Sphere(torch.tensor([0.1, 0.2, 0.3]), 0.5)
     one = s.sample(7, torch.Generator().manual_seed(3))

@@ -1,5 +1,6 @@
 import json
 import math
+import types
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import torch
 from torchmanifold.experiments import nao_walk
 
 from .conftest import points
+from torchmanifold.planning.obstacles import ObstacleSettings
 from torchmanifold.skills.nao import NaoWalk, step_plans
 
 KEYS = ("leg", "rmse", "time_s", "oracle_time_s", "stable_fraction", "obstacle_cleared_fraction")
@@ -20,6 +22,47 @@ def test_ball_sits_under_the_middle_of_the_step():
     assert torch.allclose(c[:, 2], torch.full((3,), 0.02, dtype=torch.float64))
     apex = nao_walk.apex_targets(plan)
     assert torch.allclose(apex[:, 2], plan.apex)
+
+
+def test_every_ball_leaves_the_fixed_feet_the_margin():
+    """ball_radii: the 1.5 cm ball where the step's feet keep (1 + η) × 5 mm from it, else the
+    largest ball that does (then exactly that clearance), none where no ball does — so no
+    blocked step asks the solver for a clearance its fixed ends break."""
+    plan = step_plans(400, "l_sole", torch.Generator().manual_seed(3))
+    big, need = nao_walk.BALL_RADIUS, (1 + ObstacleSettings().smooth_buffer) * nao_walk.CLEARANCE
+    r = nao_walk.ball_radii(plan)
+    c = nao_walk.ball_centres(plan, r)
+
+    def gap(radius, centres):
+        return torch.stack([(f - centres).norm(dim=-1) - radius
+                            for f in (plan.start, plan.goal)]).amin(0)
+
+    ball = r > 0
+    assert bool(((r >= 0) & (r <= big)).all()) and bool((gap(r, c)[ball] >= need - 1e-12).all())
+    small = r < big
+    assert 0 < int(small.sum()) < len(r) and int((~ball).sum()) < int(small.sum())
+    assert bool((gap(big, nao_walk.ball_centres(plan))[small] < need).all())   # needed there
+    shrunk = small & ball
+    torch.testing.assert_close(gap(r, c)[shrunk], torch.full_like(r[shrunk], need))
+    length = (plan.goal - plan.start).norm(dim=-1)
+    assert bool(((r == 0) == (length <= 2 * need)).all())
+    # planted: a 2 cm step on the floor: r = (h² − m²) / (2m), h = 1 cm, m = 5.25 mm
+    two = types.SimpleNamespace(start=torch.tensor([[0.0, 0.1, 0.0]], dtype=torch.float64),
+                                goal=torch.tensor([[0.02, 0.1, 0.0]], dtype=torch.float64))
+    assert float(nao_walk.ball_radii(two)) == pytest.approx((0.01 ** 2 - need ** 2) / (2 * need))
+
+
+@pytest.mark.slow
+def test_the_full_run_clears_every_blocked_step(recwarn):
+    """The full experiment's 50 steps per leg (CV skipped): the solver reports every blocked
+    step clear, and none starts or ends inside the margin."""
+    for leg in nao_walk.LEGS:
+        row, _ = nao_walk.run_leg(leg, nao_walk.STEPS, nao_walk.TRAIN_STEPS, nao_walk.D,
+                                  nao_walk.KERNELS, log=lambda *a: None, cv=False)
+        assert row["blocked"] >= 40 and row["obstacle_cleared_fraction"] == 1.0, leg
+        assert row["obstacle_no_contact_fraction"] == 1.0
+        assert row["obstacle_min_clearance"] >= nao_walk.CLEARANCE
+    assert not [w for w in recwarn if "inside an obstacle" in str(w.message)]
 
 
 def test_quick_run_of_one_leg(tmp_path, drawn):
@@ -36,7 +79,7 @@ def test_quick_run_of_one_leg(tmp_path, drawn):
     assert row["ik_residual_max"] < 1e-3
     assert 0 < row["time_s"] and 0 < row["oracle_time_s"]
     if row["blocked"]:
-        assert row["obstacle_cleared_fraction"] >= 0.5
+        assert row["obstacle_cleared_fraction"] == 1.0
         assert row["obstacle_min_clearance"] > 0
     else:
         assert row["obstacle_cleared_fraction"] is None or math.isnan(row["obstacle_cleared_fraction"])

@@ -2,7 +2,8 @@
 
 pytorch-kinematics is imported only inside this subpackage.
 """
-from torchmanifold.robots.robot import Robot, rpy
+from torchmanifold.robots.robot import Robot
+from torchmanifold.robots.transforms import rpy
 from torchmanifold.robots.registry import available_robots, load_robot
 
 __all__ = ["Robot", "load_robot", "available_robots", "rpy"]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from .robot import relative_pose
+from .transforms import relative_pose
 
 __all__ = ["SOLES", "sole_polygon", "in_frame", "stance_com", "support_margin",
            "stability_margin", "static_stability"]

@@ -31,8 +31,6 @@ import copy
 import hashlib
 import math
 import os
-import re
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -40,185 +38,16 @@ from typing import Mapping, Sequence
 import numpy as np
 import torch
 
-from torchmanifold._checks import as_float_tensor, check_finite, check_matrix
+from torchmanifold._checks import as_float_tensor, check_matrix
+from torchmanifold.robots.transforms import _joint_motion, relative_pose
+from torchmanifold.robots.urdf import _MOVABLE, _clean_urdf_text, _parse_urdf
 
-__all__ = ["Robot", "rpy"]
-
-_TRANSMISSION = re.compile(r"<transmission\b.*?</transmission\s*>|<transmission\b[^>]*/>", re.S)
-_XML_DECL = re.compile(r"^\s*<\?xml[^>]*\?>")
-_MOVABLE = ("revolute", "continuous", "prismatic")
-_SUPPORTED = _MOVABLE + ("fixed",)
+__all__ = ["Robot"]
 
 
 # ----------------------------------------------------------------------------------------------
 # pure helpers
 # ----------------------------------------------------------------------------------------------
-
-def relative_pose(T: torch.Tensor, Tr: torch.Tensor) -> torch.Tensor:
-    """Poses T (..., B, 4, 4) expressed in the frame whose pose (in the same frame as T) is
-    Tr (B, 4, 4): Tr⁻¹ T, with the rigid inverse written out (differentiable)."""
-    Rt = Tr[:, :3, :3].transpose(-1, -2)
-    R = Rt @ T[..., :3, :3]
-    p = (Rt @ (T[..., :3, 3] - Tr[:, :3, 3]).unsqueeze(-1)).squeeze(-1)
-    top = torch.cat([R, p.unsqueeze(-1)], dim=-1)
-    bottom = torch.zeros_like(T[..., 3:, :])
-    bottom[..., 3] = 1.0
-    return torch.cat([top, bottom], dim=-2)
-
-
-def rpy(R) -> torch.Tensor:
-    """Roll, pitch, yaw of rotation matrices (ZYX convention: R = Rz(yaw) Ry(pitch) Rx(roll)).
-
-    roll = atan2(R[2,1], R[2,2]), pitch = -asin(R[2,0]), yaw = atan2(R[1,0], R[0,0]). The asin
-    argument is clamped to [-1, 1] only to absorb round-off.
-
-    Args:
-        R: (B, 3, 3) rotation matrices, float32 or float64.
-
-    Returns:
-        (B, 3) roll, pitch, yaw in radians; pitch in [-pi/2, pi/2].
-    """
-    R = as_float_tensor("R", R)
-    if R.dim() != 3 or tuple(R.shape[1:]) != (3, 3):
-        raise ValueError(f"R: expected shape (B, 3, 3), got {tuple(R.shape)}")
-    check_finite("R", R)
-    roll = torch.atan2(R[:, 2, 1], R[:, 2, 2])
-    pitch = -torch.asin(R[:, 2, 0].clamp(-1.0, 1.0))
-    yaw = torch.atan2(R[:, 1, 0], R[:, 0, 0])
-    return torch.stack([roll, pitch, yaw], dim=-1)
-
-
-def _floats(text: str | None, default, what: str) -> np.ndarray:
-    if text is None:
-        return np.asarray(default, dtype=np.float64)
-    try:
-        vals = [float(v) for v in text.split()]
-    except ValueError:
-        raise ValueError(f"urdf: {what}: expected numbers, got {text!r}") from None
-    if len(vals) != len(default):
-        raise ValueError(f"urdf: {what}: expected {len(default)} numbers, got {text!r}")
-    return np.asarray(vals, dtype=np.float64)
-
-
-def _origin_matrix(elem: ET.Element | None, what: str) -> np.ndarray:
-    """4x4 float64 transform of a URDF ``<origin xyz rpy>`` (R = Rz(y) Ry(p) Rx(r))."""
-    T = np.eye(4)
-    if elem is None:
-        return T
-    xyz = _floats(elem.get("xyz"), (0.0, 0.0, 0.0), f"{what} origin xyz")
-    r, p, y = _floats(elem.get("rpy"), (0.0, 0.0, 0.0), f"{what} origin rpy")
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    T[:3, :3] = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                 [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                 [-sp, cp * sr, cp * cr]]
-    T[:3, 3] = xyz
-    return T
-
-
-@dataclass(frozen=True)
-class _JointInfo:
-    name: str
-    type: str
-    parent: str
-    child: str
-    origin: np.ndarray          # (4, 4)
-    axis: np.ndarray            # (3,) unit
-    limits: tuple[float, float] | None
-    mimic: tuple[str, float, float] | None   # (source joint, multiplier, offset)
-
-
-@dataclass(frozen=True)
-class _LinkInfo:
-    name: str
-    origin: np.ndarray | None   # non-standard <origin> directly under <link> (pk honours it)
-    mass: float
-    com: np.ndarray             # (3,) inertial origin in the link frame
-
-
-def _parse_urdf(text: str):
-    """Parse the parts of a URDF this module needs (joints, links, masses) with float64 precision."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise ValueError(f"urdf: not well-formed XML ({exc})") from None
-    if root.tag != "robot":
-        raise ValueError(f"urdf: expected a <robot> root element, got <{root.tag}>")
-    links: dict[str, _LinkInfo] = {}
-    for el in root.findall("link"):
-        name = el.get("name")
-        if name is None:
-            raise ValueError("urdf: a <link> has no name")
-        inertial = el.find("inertial")
-        mass, com = 0.0, np.zeros(3)
-        if inertial is not None:
-            m = inertial.find("mass")
-            if m is not None:
-                try:
-                    mass = float(m.get("value", "0"))
-                except ValueError:
-                    raise ValueError(f"urdf: link {name!r}: bad mass {m.get('value')!r}") from None
-                if not (math.isfinite(mass) and mass >= 0.0):
-                    raise ValueError(f"urdf: link {name!r}: mass must be finite and >= 0, got {mass}")
-            o = inertial.find("origin")
-            if o is not None:
-                com = _floats(o.get("xyz"), (0.0, 0.0, 0.0), f"link {name!r} inertial origin xyz")
-        lo = el.find("origin")
-        links[name] = _LinkInfo(name, None if lo is None else _origin_matrix(lo, f"link {name!r}"), mass, com)
-    joints: dict[str, _JointInfo] = {}
-    for el in root.findall("joint"):
-        name, jtype = el.get("name"), el.get("type")
-        if name is None:
-            raise ValueError("urdf: a <joint> has no name")
-        if jtype not in _SUPPORTED:
-            raise ValueError(f"urdf: joint {name!r} has type {jtype!r}; supported types are {list(_SUPPORTED)}")
-        parent, child = el.find("parent"), el.find("child")
-        if parent is None or child is None or parent.get("link") is None or child.get("link") is None:
-            raise ValueError(f"urdf: joint {name!r} needs <parent link=...> and <child link=...>")
-        axis = np.array([1.0, 0.0, 0.0])  # URDF default
-        ax = el.find("axis")
-        if jtype in _MOVABLE and ax is not None:
-            axis = _floats(ax.get("xyz"), (1.0, 0.0, 0.0), f"joint {name!r} axis")
-            n = float(np.linalg.norm(axis))
-            if not n > 0.0:
-                raise ValueError(f"urdf: joint {name!r} has a zero axis")
-            axis = axis / n
-        limits = None
-        lim = el.find("limit")
-        if jtype in ("revolute", "prismatic") and lim is not None and (
-                lim.get("lower") is not None or lim.get("upper") is not None):
-            try:
-                limits = (float(lim.get("lower", "0")), float(lim.get("upper", "0")))
-            except ValueError:
-                raise ValueError(f"urdf: joint {name!r}: bad <limit>") from None
-        mimic = None
-        mi = el.find("mimic")
-        if jtype in _MOVABLE and mi is not None and mi.get("joint"):
-            mimic = (mi.get("joint"), float(mi.get("multiplier", "1")), float(mi.get("offset", "0")))
-        joints[name] = _JointInfo(name, jtype, parent.get("link"), child.get("link"),
-                                  _origin_matrix(el.find("origin"), f"joint {name!r}"), axis, limits, mimic)
-    return root.get("name"), links, joints
-
-
-def _clean_urdf_text(text: str) -> str:
-    """Drop the XML declaration (lxml rejects it in a str) and <transmission> blocks (noise)."""
-    text = _XML_DECL.sub("", text, count=1)
-    return _TRANSMISSION.sub("", text)
-
-
-def _joint_motion(jtype: str, axis, value: float) -> np.ndarray:
-    """4x4 motion of a joint held at a constant value (rotation about / translation along axis)."""
-    T = np.eye(4)
-    if jtype in ("revolute", "continuous") and value != 0.0:
-        x, y, z = axis
-        c, s = math.cos(value), math.sin(value)
-        C = 1.0 - c
-        T[:3, :3] = [[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]]
-    elif jtype == "prismatic":
-        T[:3, 3] = np.asarray(axis) * value
-    return T
-
 
 def _build_reduced_chain(names, parent, offset, joints) -> "pk.Chain":
     """A float64 pytorch-kinematics chain of the frames that move (the rest folded into offsets).

@@ -45,7 +45,7 @@ def rpy(R) -> torch.Tensor:
     return torch.stack([roll, pitch, yaw], dim=-1)
 
 
-def _joint_motion(jtype: str, axis, value: float) -> np.ndarray:
+def joint_motion(jtype: str, axis, value: float) -> np.ndarray:
     """4x4 motion of a joint held at a constant value (rotation about / translation along axis)."""
     T = np.eye(4)
     if jtype in ("revolute", "continuous") and value != 0.0:

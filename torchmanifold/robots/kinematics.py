@@ -1,0 +1,110 @@
+"""Batched kinematics over a reduced chain: link frame poses, dof axes, geometric Jacobians.
+
+The numpy description of a robot (its :class:`~torchmanifold.robots.reduction.ReducedChain`,
+lumped masses, joint map and limits) is turned once per (dtype, device) into
+:class:`KinematicTensors`; the functions here compute on those.
+
+Shapes: B batch, J active joints, R chain dofs, K reduced frames, F link frames, L point masses.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from torchmanifold.robots.mass import LumpedMasses
+from torchmanifold.robots.reduction import ReducedChain
+
+
+@dataclass
+class KinematicTensors:
+    """A robot's kinematic description at one dtype/device."""
+    chain: object               # reduced pk.Chain at this dtype/device: frame 0 = URDF root, then movers
+    sel: torch.Tensor           # (R, J) reduced-chain joint vector = q @ sel.T + const
+    const: torch.Tensor         # (R,)
+    dof_frames: torch.Tensor    # (R,) reduced frame index of each chain dof
+    dof_axes: torch.Tensor      # (R, 3) axes in their frames
+    dof_rev: torch.Tensor       # (R,) bool, revolute (else prismatic)
+    anc: torch.Tensor           # (R, K) 1 where dof r moves reduced frame k
+    anchor: torch.Tensor        # (F,) reduced frame each link frame is rigidly attached to
+    const_T: torch.Tensor       # (F, 4, 4) constant anchor -> link frame transforms
+    mass_k: torch.Tensor        # (L,) reduced frames carrying mass
+    mass_m: torch.Tensor        # (L,) lumped masses
+    mass_c: torch.Tensor        # (L, 3) lumped CoM in the reduced frame
+    lower: torch.Tensor         # (J,)
+    upper: torch.Tensor         # (J,)
+    full_sel: torch.Tensor      # (n_chain, J)
+    full_const: torch.Tensor    # (n_chain,)
+
+
+def kinematic_tensors(reduced: ReducedChain, masses: LumpedMasses, sel: np.ndarray, const: np.ndarray,
+                      lower: torch.Tensor, upper: torch.Tensor, dtype: torch.dtype,
+                      device: torch.device) -> KinematicTensors:
+    """The tensors of a robot at ``dtype``/``device`` (sel (n_chain, J), const (n_chain,): the
+    full joint map; lower, upper (J,): the limits)."""
+    kw = dict(dtype=dtype, device=device)
+    J = sel.shape[1]
+    return KinematicTensors(
+        chain=copy.deepcopy(reduced.chain).to(dtype=dtype, device=device),
+        sel=torch.tensor(reduced.sel, **kw).reshape(-1, J),
+        const=torch.tensor(reduced.const, **kw),
+        dof_frames=torch.tensor(reduced.dof_frames, dtype=torch.long, device=device),
+        dof_axes=torch.tensor(reduced.dof_axes, **kw),
+        dof_rev=torch.tensor(reduced.dof_rev, dtype=torch.bool, device=device),
+        anc=torch.tensor(reduced.anc, **kw),
+        anchor=torch.tensor(reduced.anchor, dtype=torch.long, device=device),
+        const_T=torch.tensor(reduced.const_T, **kw),
+        mass_k=torch.tensor(masses.frames, dtype=torch.long, device=device),
+        mass_m=torch.tensor(masses.masses, **kw),
+        mass_c=torch.tensor(masses.coms, **kw),
+        lower=lower.to(**kw), upper=upper.to(**kw),
+        full_sel=torch.tensor(sel, **kw), full_const=torch.tensor(const, **kw))
+
+
+def moving_frames(t: KinematicTensors, q: torch.Tensor) -> torch.Tensor:
+    """Poses of the reduced (moving) frames in the URDF-root frame: (K, B, 4, 4) for q (B, J)."""
+    th = q @ t.sel.T + t.const
+    return t.chain.forward_kinematics_tensor(th, analytical_grad=False)
+
+
+def frames_world(t: KinematicTensors, Tk: torch.Tensor, f) -> torch.Tensor:
+    """World poses of link frames f (int or (n,) index tensor): (B, 4, 4) or (n, B, 4, 4)."""
+    C = t.const_T[f]
+    return Tk[t.anchor[f]] @ (C.unsqueeze(-3) if C.dim() == 3 else C)
+
+
+def dof_geometry(t: KinematicTensors, Tk: torch.Tensor):
+    """World axes a and origins o of the chain dofs: (R, B, 3) each."""
+    Td = Tk[t.dof_frames]
+    a = (Td[..., :3, :3] @ t.dof_axes[:, None, :, None]).squeeze(-1)
+    return a, Td[..., :3, 3]
+
+
+def world_jacobian(t: KinematicTensors, a, o, p, mask) -> torch.Tensor:
+    """(B, 6, J) world-frame geometric Jacobian of point p (B, 3) moved by the dofs in mask (R,)."""
+    rev = t.dof_rev[:, None, None]
+    lin = torch.where(rev, torch.cross(a, p.unsqueeze(0) - o, dim=-1), a)
+    ang = torch.where(rev, a, torch.zeros_like(a))
+    cols = torch.cat([lin, ang], dim=-1) * mask[:, None, None]       # (R, B, 6)
+    return torch.einsum("rbk,rj->bkj", cols, t.sel)
+
+
+def com_world(t: KinematicTensors, Tk: torch.Tensor, total_mass: float):
+    """World positions of the point masses cw (L, B, 3) and the centre of mass c (B, 3)."""
+    Tm = Tk[t.mass_k]                                                    # (L, B, 4, 4)
+    cw = (Tm[..., :3, :3] @ t.mass_c[:, None, :, None]).squeeze(-1) + Tm[..., :3, 3]  # (L, B, 3)
+    c = torch.einsum("l,lbk->bk", t.mass_m, cw) / total_mass
+    return cw, c
+
+
+def com_world_jacobian(t: KinematicTensors, a, o, cw, total_mass: float) -> torch.Tensor:
+    """(B, 3, J) world-frame Jacobian of the centre of mass, from the dof axes a and origins o
+    (R, B, 3) and the point masses' world positions cw (L, B, 3)."""
+    w = t.anc[:, t.mass_k] * t.mass_m                                    # (R, L)
+    S = torch.einsum("rl,lbk->rbk", w, cw)                               # (R, B, 3)
+    msum = w.sum(dim=1)[:, None, None]                                   # (R, 1, 1)
+    rev = t.dof_rev[:, None, None]
+    lin = torch.where(rev, torch.cross(a, S - msum * o, dim=-1), msum * a) / total_mass
+    return torch.einsum("rbk,rj->bkj", lin, t.sel)

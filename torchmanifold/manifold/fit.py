@@ -102,7 +102,7 @@ def run_solver(problem: FitProblem, *, trainer=None, trainer_kwargs: dict | None
     if trainer is None and trainer_kwargs is None and module is None:
         theta, history = fit(problem, settings)
         return theta, history, settings
-    from .lightning import fit_with_trainer     # Lightning only when a trainer is asked for
+    from .lightning.trainer import fit_with_trainer     # Lightning only when a trainer is asked for
 
     return fit_with_trainer(problem, settings, trainer, trainer_kwargs=trainer_kwargs,
                             module=module)

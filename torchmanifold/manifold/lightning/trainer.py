@@ -1,0 +1,125 @@
+"""Running a fitting module under ``trainer.fit``: the module for a solver, a quiet default trainer."""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import warnings
+
+import lightning as L
+import torch
+
+from ..problem import FitHistory, FitProblem, FitSettings
+from .als import ManifoldFitModule
+from .autograd import AutogradFitModule
+from .data import EdgeDataModule
+
+MODES = ("autograd", "als")
+
+# Lightning's hints that do not apply to a one-batch, optimiser-free (ALS) loop on CPU
+IGNORED_WARNINGS = (".*does not have many workers.*", ".*configure_optimizers` returned `None`.*",
+                    r".*isinstance\(treespec, LeafSpec\).*", ".*LeafSpec.*is deprecated.*")
+
+
+def fit_module(problem: FitProblem, theta0: torch.Tensor | None = None,
+               settings: FitSettings | None = None, **options) -> L.LightningModule:
+    """The library's LightningModule for a fit: :class:`AutogradFitModule` for
+    ``settings.solver == "autograd"``, else :class:`ManifoldFitModule` (ALS).
+
+    ``options`` (gauge_step, precondition, patience, optimizer) are the autograd module's; the
+    ALS module ignores those it does not take. This is the default module of
+    :func:`fit_with_trainer` and of ``configs/model/default.yaml``.
+    """
+    solver = (problem.settings if settings is None else settings).solver
+    if solver == "autograd":
+        return AutogradFitModule(problem, theta0, settings, **options)
+    options.pop("optimizer", None)
+    return ManifoldFitModule(problem, theta0, settings, **options)
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence Lightning's set-up chatter (device banners, the few-workers hint)."""
+    loggers = [logging.getLogger(n) for n in ("lightning.pytorch.utilities.rank_zero",
+                                               "lightning.pytorch.accelerators.cuda",
+                                               "lightning.fabric.utilities.distributed")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.WARNING)
+    try:
+        with warnings.catch_warnings():
+            for pattern in IGNORED_WARNINGS:
+                warnings.filterwarnings("ignore", message=pattern)
+            yield
+    finally:
+        for lg, lvl in zip(loggers, levels):
+            lg.setLevel(lvl)
+
+
+_quiet = quiet          # the name the tests and scripts used before
+
+
+def default_trainer(max_epochs: int, **trainer_kwargs) -> L.Trainer:
+    """A quiet ``lightning.Trainer`` for fitting (CPU, one device, no logger, checkpoints, bar or
+    summary), with ``trainer_kwargs`` (accelerator, devices, strategy, ...) on top."""
+    kwargs = dict(max_epochs=max_epochs, accelerator="cpu", devices=1, logger=False,
+                  enable_checkpointing=False, enable_progress_bar=False,
+                  enable_model_summary=False, deterministic="warn")
+    kwargs.update(trainer_kwargs)
+    with quiet():
+        return L.Trainer(**kwargs)
+
+
+def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trainer | None = None,
+                     *, trainer_kwargs: dict | None = None, module=None
+                     ) -> tuple[torch.Tensor, FitHistory, FitSettings]:
+    """Run the solver ``settings.solver`` under ``trainer.fit``.
+
+    Args:
+        problem: the prepared fit.
+        settings: its settings (``max_iter``: epochs at most, unless the trainer sets
+            ``max_epochs``, which then wins).
+        trainer: a ``lightning.Trainer`` (a pipeline's, with its loggers and callbacks); None:
+            :func:`default_trainer` with ``trainer_kwargs``.
+        module: a factory ``module(problem, theta0, settings) -> LightningModule`` (e.g. a
+            Hydra partial), called with the :class:`FitProblem`, its Θ0 and the settings; None:
+            :func:`fit_module` (the solver's module).
+
+    Returns:
+        ((R, D, d, K) final Θ of every restart, on Θ0's device; history; the settings the module
+        ran with). Under DDP every process returns the same Θ.
+
+    Raises:
+        RuntimeError: the trainer ran no epoch (its limits).
+    """
+    # a Trainer(deterministic=...) sets torch's global flag when it is built: restore the caller's
+    was_deterministic = torch.are_deterministic_algorithms_enabled()
+    was_warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
+    try:
+        trainer_kwargs = dict(trainer_kwargs or {})
+        own = trainer is None                # our quiet default: silence Lightning's chatter too
+        if trainer is None:
+            epochs = trainer_kwargs.pop("max_epochs", None)
+            if epochs is not None and epochs > 0:
+                settings = dataclasses.replace(settings, max_iter=int(epochs))
+            trainer = default_trainer(settings.max_iter, **trainer_kwargs)
+        elif trainer_kwargs:
+            raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
+        elif trainer.max_epochs is not None and trainer.max_epochs > 0:
+            settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
+        factory = fit_module if module is None else module
+        fitted = factory(problem, problem.theta0, settings)
+        data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
+        with quiet() if own else warnings.catch_warnings():
+            for pattern in IGNORED_WARNINGS:
+                warnings.filterwarnings("ignore", message=pattern)
+            trainer.fit(fitted, datamodule=data)
+    finally:
+        torch.use_deterministic_algorithms(was_deterministic, warn_only=was_warn_only)
+    history = fitted.history()
+    if history.iterations == 0:
+        raise RuntimeError("trainer.fit ran no epoch; check the trainer's max_epochs / limits")
+    return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
+
+
+__all__ = ["MODES", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]

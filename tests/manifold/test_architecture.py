@@ -84,7 +84,8 @@ def test_manifold_imports_are_acyclic():
     chain = ["objective", "problem", "solvers.als", "dimension", "fit"]
     for a, b in zip(chain, chain[1:]):
         assert pos[f"torchmanifold.manifold.{a}"] < pos[f"torchmanifold.manifold.{b}"], (a, b)
-    assert "torchmanifold.manifold.fit" not in graph["torchmanifold.manifold.lightning"]
+    for name in (n for n in graph if n.startswith("torchmanifold.manifold.lightning")):
+        assert "torchmanifold.manifold.fit" not in graph[name], name
     assert "torchmanifold.manifold.dimension" not in graph["torchmanifold.manifold.solvers.als"]
 
 

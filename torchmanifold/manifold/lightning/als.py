@@ -12,13 +12,13 @@ from ..shard import distributed_shard, shard_problem
 from ..solvers import als as als_solver
 from ..solvers import autograd as ag
 from ..solvers.als import ALSState
-from .base import _EdgeProblemModule
+from .base import EdgeProblemModule
 
 #: the solver :class:`ManifoldFitModule` runs (autograd: :class:`AutogradFitModule`)
 ALS_MODES = ("als",)
 
 
-class ManifoldFitModule(_EdgeProblemModule):
+class ManifoldFitModule(EdgeProblemModule):
     """Θ of R restarts fitted by one registered solver's iterations under ``trainer.fit``.
 
     The module receives the problem and Θ0; it does not build them. The problem's tensors are

@@ -11,12 +11,12 @@ from torch.utils.data import DataLoader
 from ..model import TangentSpaceModel
 from ..problem import FitHistory, FitProblem, FitSettings
 from ..solvers import autograd as ag
-from .base import _EdgeProblemModule
+from .base import EdgeProblemModule
 from .data import EdgeDataModule
 from .parametrisation import Preconditioned, set_theta
 
 
-class AutogradFitModule(_EdgeProblemModule):
+class AutogradFitModule(EdgeProblemModule):
     """The ``"autograd"`` solver as an ordinary LightningModule: it owns one
     :class:`TangentSpaceModel` per restart (``self.models``) and Lightning's optimiser loop steps
     them (automatic optimisation).

@@ -8,7 +8,7 @@ from ..objective import TangentProblem
 from ..solvers import autograd as ag
 
 
-class _EdgeProblemModule(L.LightningModule):
+class EdgeProblemModule(L.LightningModule):
     """What both fitting modules keep: the problem's tensors as buffers (they move with the
     module), ``problem`` and ``num_edges``, and an objective history that may grow."""
 
@@ -52,3 +52,5 @@ class _EdgeProblemModule(L.LightningModule):
         values["train/objective_best"] = float(total[best])
         values["train/error"] = float(data[best]) / self.scale
         return values
+
+__all__ = ["EdgeProblemModule"]

@@ -56,8 +56,6 @@ def quiet():
             lg.setLevel(lvl)
 
 
-_quiet = quiet          # the name the tests and scripts used before
-
 
 def default_trainer(max_epochs: int, **trainer_kwargs) -> L.Trainer:
     """A quiet ``lightning.Trainer`` for fitting (CPU, one device, no logger, checkpoints, bar or
@@ -122,4 +120,4 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-__all__ = ["MODES", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]
+__all__ = ["MODES", "IGNORED_WARNINGS", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]

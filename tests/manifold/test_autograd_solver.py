@@ -21,7 +21,7 @@ from torchmanifold.manifold import fit_manifold
 from torchmanifold.manifold import lightning as tml
 from torchmanifold.manifold.model import TangentSpaceModel
 from torchmanifold.manifold.fit import FitSettings, prepare_fit, run_solver
-from torchmanifold.manifold import objective
+from torchmanifold.manifold import newton, objective
 from torchmanifold.manifold.solvers import als, autograd
 
 REPO = Path(__file__).resolve().parents[2]
@@ -257,7 +257,7 @@ def test_stationarity_is_the_gauss_newton_decrease():
     obj = problem.objective
     start = als.als_start(theta, obj, settings.lam)
     rel = autograd.stationarity(start.theta, obj, settings.lam)
-    step = als.newton_step(start.theta, start.eps, obj, settings.lam,
+    step = newton.newton_step(start.theta, start.eps, obj, settings.lam,
                            torch.full_like(start.total, 1e-10), cg_iter=50, cg_tol=1e-8)
     after = als._balanced(step, obj, settings.lam)[2]
     achieved = (start.total - after) / start.total

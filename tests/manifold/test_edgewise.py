@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from torchmanifold.manifold import edgewise
+from torchmanifold.manifold import newton
 from torchmanifold.manifold import objective as obj
 
 
@@ -84,7 +85,7 @@ def test_newton_step_and_gram_do_not_depend_on_the_edge_blocks(monkeypatch):
     eps, _ = obj.e_step(theta, problem.features, problem.deltas, 1e-3)
     damping = torch.full((3,), 1e-3, dtype=torch.float64)
     def products():   # kron_gram by moments (d = 2, R = 3) and by rows (d = 1, R = 1)
-        return (obj.newton_step(theta, eps, problem, 1e-3, damping), obj.kron_gram(eps, problem),
+        return (newton.newton_step(theta, eps, problem, 1e-3, damping), obj.kron_gram(eps, problem),
                 obj.kron_gram(eps[:1, :, :1].contiguous(), problem))
     whole = products()
     monkeypatch.setattr(obj, "EDGE_BLOCK", 7)

@@ -2,6 +2,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
+from torchmanifold.manifold import newton
 from torchmanifold.manifold import objective as obj
 from torchmanifold.manifold.evaluation import local_pca_basis, subspace_sine
 from torchmanifold.manifold.fit import prepare_graph
@@ -181,7 +182,7 @@ def test_newton_step_solves_the_schur_system():
                              generator=torch.Generator().manual_seed(1))
     eps, _ = obj.e_step(theta, problem.features, problem.deltas, lam)
     damping = torch.full((2,), 1e-3, dtype=torch.float64)
-    step = obj.newton_step(theta, eps, problem, lam, damping, cg_iter=500, cg_tol=1e-13) - theta
+    step = newton.newton_step(theta, eps, problem, lam, damping, cg_iter=500, cg_tol=1e-13) - theta
     f, e = problem.features, problem.features.shape[0]
     for r in range(2):
         h = obj.tangents(theta[r:r + 1], f)[0]                           # (E, D, d)

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from torchmanifold.manifold import FitSettings, fit_manifold, prepare_fit
+from torchmanifold.manifold import newton
 from torchmanifold.manifold import objective as obj
 from torchmanifold.manifold.shard import EdgeShard, shard_bounds, shard_problem
 from torchmanifold.manifold.solvers import als
@@ -116,14 +117,14 @@ def test_sharded_steps_equal_the_whole_steps():
     eps, _ = obj.e_step(theta, whole.features, whole.deltas, 1e-3)
     (lo, mid), (_, hi) = shard_bounds(whole.num_edges, 2)
     step_whole = obj.theta_step(whole, eps, 1e-3)
-    newton_whole = obj.newton_step(theta, eps, whole, 1e-3, torch.full((3,), 1e-3))
+    newton_whole = newton.newton_step(theta, eps, whole, 1e-3, torch.full((3,), 1e-3))
     summed = ThreadSum(2)
     out: list = [None, None]
 
     def work(rank, part):
         p = shard_problem(whole, summed.shard(rank))
         out[rank] = (obj.theta_step(p, eps[:, part], 1e-3),
-                     obj.newton_step(theta, eps[:, part], p, 1e-3, torch.full((3,), 1e-3)))
+                     newton.newton_step(theta, eps[:, part], p, 1e-3, torch.full((3,), 1e-3)))
 
     threads = [threading.Thread(target=work, args=(r, s))
                for r, s in enumerate([slice(lo, mid), slice(mid, hi)])]

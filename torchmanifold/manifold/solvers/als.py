@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ..objective import TangentProblem, e_step, newton_step, rebalance, regulariser, theta_step
+from ..newton import newton_step
+from ..objective import TangentProblem, e_step, rebalance, regulariser, theta_step
 from ..problem import FitHistory, FitProblem, FitSettings
 
 
@@ -63,7 +64,7 @@ def _keep(take: torch.Tensor, a, b):
 
 
 def als_iteration(state: ALSState, problem: TangentProblem, lam: float) -> ALSState:
-    """One iteration: a damped Newton step on Θ with ε eliminated (:func:`objective.newton_step`)
+    """One iteration: a damped Newton step on Θ with ε eliminated (:func:`newton.newton_step`)
     followed by the E-step and the closed-form gauge step (:func:`rebalance`); where it does not
     lower the objective, the paper's alternation instead — the Θ-step for the current ε, then the
     E-step and the gauge step, each an exact minimisation over some of the variables. The

@@ -24,7 +24,7 @@ L-BFGS took twice the evaluations on kuka_tray).
 
 Convergence is stationarity, not a plateau (:func:`stationarity`): after each epoch the relative
 decrease that a Gauss–Newton step on the reduced objective predicts, (½ ∇fᵀ S⁻¹ ∇f) / f with S the
-Gauss–Newton Hessian (solved by preconditioned CG, :func:`objective.newton_step`). A restart has
+Gauss–Newton Hessian (solved by preconditioned CG, :func:`newton.newton_step`). A restart has
 settled when that is at most ``tol`` — or, from :data:`DROP_FROM` epochs on, when its objective is
 more than 20 % above the best restart's, so it cannot be the one kept (ALS's rule); settled
 restarts leave the Θ-step, and the fit has converged when none is left. A run that ends at
@@ -42,8 +42,9 @@ import torch
 from torch.utils.data import DataLoader, TensorDataset, default_collate
 
 from .. import edgewise
-from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, kron_gram, newton_step,
-                         rebalance, regulariser, tangents_t)
+from ..newton import newton_step
+from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, kron_gram, rebalance,
+                         regulariser, tangents_t)
 from ..problem import FitHistory, FitProblem, FitSettings
 
 OPTIMIZERS = ("lbfgs", "adam")
@@ -131,7 +132,7 @@ def kron_coordinates(theta: torch.Tensor, eps: torch.Tensor, problem: TangentPro
         M = Σ_e (ε_e ε_eᵀ) ⊗ (f_e f_eᵀ) + λ I_d ⊗ Smooth   (dK × dK, the same for every row),
 
     computed in float64 from the E-step's ε (the block diagonal that ALS's Newton step also
-    preconditions with, :func:`objective.newton_step`). In these coordinates the objective's
+    preconditions with, :func:`newton.newton_step`). In these coordinates the objective's
     Hessian at fixed ε is the identity, and the reduced objective's is I minus a PSD term for
     the valley where Hε ≈ Δ: what is left to L-BFGS is that valley. M moves with ε, so the
     coordinates are taken afresh after the epochs that still change it (:func:`refresh_due`; a
@@ -244,7 +245,7 @@ def stationarity(theta: torch.Tensor, problem: TangentProblem, lam: float,
 
     With ε from the E-step at Θ, the gradient g of f(Θ) = min_ε L(Θ, ε) is ∂L/∂Θ (autograd), and
     the Gauss–Newton step δ solves S δ = −g (S the Schur complement of the Gauss–Newton Hessian,
-    :func:`objective.newton_step`, CG to a 1e-3 relative residual); the quadratic model then
+    :func:`newton.newton_step`, CG to a 1e-3 relative residual); the quadratic model then
     predicts the decrease −½ gᵀδ. Zero exactly at a stationary point; near a minimum about the
     objective's relative excess over it.
 

@@ -61,7 +61,7 @@ def test_kron_gram_equals_explicit_rows(k):
 def test_long_matmul_is_a_matmul(m_rows):
     b = torch.randn(m_rows, 200, dtype=torch.float64)
     m = torch.randn(200, 10, dtype=torch.float64)
-    assert torch.allclose(obj._long_matmul(b, m), b @ m, rtol=1e-12, atol=1e-12)
+    assert torch.allclose(obj.long_matmul(b, m), b @ m, rtol=1e-12, atol=1e-12)
 
 
 def test_tangents_layouts_agree():

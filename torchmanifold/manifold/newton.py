@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 
 from . import edgewise
-from .objective import TangentProblem, _add_diagonal, _hth_t, _long_matmul, edge_blocks, kron_gram, tangents_t
+from .objective import TangentProblem, add_diagonal, edge_blocks, hth_t, kron_gram, long_matmul, tangents_t
 
 
 def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem, lam: float,
@@ -38,12 +38,26 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     Returns:
         (R, D, d, K) the candidate Θ + δ.
     """
+    grad, apply, precondition = _schur_system(theta, eps, problem, lam, damping)
+    x = _conjugate_gradients(apply, precondition, grad, cg_iter, cg_tol)
+    return theta + x.reshape(theta.shape)
+
+
+def _schur_system(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem, lam: float,
+                  damping: torch.Tensor):
+    """The Newton system of :func:`newton_step`, with the shard's sums reduced.
+
+    Returns:
+        ``(grad, apply, precondition)``: grad (R, D, dK), ½∇f; ``apply(v)`` the product of the
+        damped Schur complement (S + μ·mean diag) with v (R, D, dK); ``precondition(v)`` the
+        product with the inverse of its block diagonal.
+    """
     r, dim, d, k = theta.shape
     f, smooth = problem.features, problem.smooth
     e, dk = f.shape[0], d * k
     eye_d = torch.eye(d, dtype=f.dtype, device=f.device)
     h_t = tangents_t(theta, f)                                            # (R, D, d, E)
-    chol = edgewise.cholesky(_add_diagonal(_hth_t(h_t), lam))
+    chol = edgewise.cholesky(add_diagonal(hth_t(h_t), lam))
     # P_e = H (HᵀH + λI)⁻¹ Hᵀ = U Uᵀ with U = H L⁻ᵀ: each row of H solved against L
     u_t = edgewise.solve_lower(chol[:, None], h_t)                       # (R, D, d, E)
     eps_t = eps.transpose(1, 2).contiguous()                              # (R, d, E)
@@ -56,12 +70,12 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     # triangular solves
     block_inv = torch.cholesky_inverse(torch.linalg.cholesky_ex(block)[0])
 
-    # the products run over blocks of edges (:data:`EDGE_BLOCK`)
+    # the products run over blocks of edges (:data:`objective.EDGE_BLOCK`)
     blocks = edge_blocks(e)
 
     def times_g(w_t, blk):              # Σ_{e in blk} w_e g_eᵀ for w (R, D, |blk|) -> (R, D, dK)
         b = (w_t[:, :, None, :] * eps_t[:, None, :, blk]).reshape(r * dim * d, -1)
-        return _long_matmul(b, f[blk]).reshape(r, dim, dk)
+        return long_matmul(b, f[blk]).reshape(r, dim, dk)
 
     # sharded: the lead share adds the terms that are not sums over edges, then one reduction
     grad = theta.reshape(r, dim, dk) @ reg                                # (R, D, dK), ½∇f
@@ -83,6 +97,15 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     def precondition(v):
         return v @ block_inv
 
+    return grad, apply, precondition
+
+
+def _conjugate_gradients(apply, precondition, grad: torch.Tensor, cg_iter: int,
+                         cg_tol: float) -> torch.Tensor:
+    """x (R, D, dK) with apply(x) ≈ −grad by preconditioned conjugate gradients, each restart
+    its own system; stops after ``cg_iter`` iterations or once every restart's residual is at
+    most ``cg_tol`` times its ||grad||."""
+    tiny = torch.finfo(grad.dtype).tiny
     x = torch.zeros_like(grad)
     res = -grad
     z = precondition(res)
@@ -91,16 +114,15 @@ def newton_step(theta: torch.Tensor, eps: torch.Tensor, problem: TangentProblem,
     target = cg_tol * grad.flatten(1).norm(dim=1)
     for _ in range(cg_iter):
         sd = apply(direction)
-        alpha = rz / (direction * sd).sum((1, 2)).clamp_min(torch.finfo(f.dtype).tiny)
+        alpha = rz / (direction * sd).sum((1, 2)).clamp_min(tiny)
         x = x + alpha[:, None, None] * direction
         res = res - alpha[:, None, None] * sd
         if bool((res.flatten(1).norm(dim=1) <= target).all()):
             break
         z = precondition(res)
         rz_new = (res * z).sum((1, 2))
-        direction = z + (rz_new / rz.clamp_min(torch.finfo(f.dtype).tiny))[:, None, None] * direction
+        direction = z + (rz_new / rz.clamp_min(tiny))[:, None, None] * direction
         rz = rz_new
-    return theta + x.reshape(r, dim, d, k)
-
+    return x
 
 __all__ = ["newton_step"]

@@ -157,14 +157,14 @@ def tangents_t(theta: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
     return (theta.reshape(r * dim * d, k) @ features.T).view(r, dim, d, -1)
 
 
-def _long_matmul(b: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+def long_matmul(b: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     """b @ m for b (M, E), m (E, Q) with a long inner dimension E. When M ≥ Q it is computed as
-    (mᵀbᵀ)ᵀ, which BLAS runs 1.5–2.5× faster for those shapes (measured for E = 400…20 000).
-    Returns (M, Q), possibly a transposed view."""
+    (mᵀbᵀ)ᵀ, the order BLAS runs faster for those shapes. Returns (M, Q), possibly a transposed
+    view."""
     return (m.T @ b.T).T if b.shape[0] >= m.shape[1] else b @ m
 
 
-def _hth_t(h_t: torch.Tensor) -> torch.Tensor:
+def hth_t(h_t: torch.Tensor) -> torch.Tensor:
     """HᵀH (R, d, d, E) from H (R, D, d, E), accumulated row by row of H (no (R, D, d, d, E)
     temporary)."""
     out = h_t[:, 0, :, None, :] * h_t[:, 0, None, :, :]
@@ -173,7 +173,7 @@ def _hth_t(h_t: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _add_diagonal(m: torch.Tensor, value) -> torch.Tensor:
+def add_diagonal(m: torch.Tensor, value) -> torch.Tensor:
     """m + value·I for m (R, d, d, E) (a new tensor)."""
     out = m.clone()
     idx = torch.arange(m.shape[1], device=m.device)
@@ -197,9 +197,9 @@ def e_step(theta: torch.Tensor, features: torch.Tensor, deltas: torch.Tensor, la
         ((R, E, d) ε, (R,) data term Σ_e ||H_e ε_e − Δ_e||²).
     """
     h_t = tangents_t(theta, features)                                     # (R, D, d, E)
-    hth = _hth_t(h_t)
+    hth = hth_t(h_t)
     htd = (h_t * deltas.T[None, :, None, :]).sum(1)                       # HᵀΔ: (R, d, E)
-    eps = edgewise.spd_solve(_add_diagonal(hth, lam), htd)                # (R, d, E)
+    eps = edgewise.spd_solve(add_diagonal(hth, lam), htd)                # (R, d, E)
     # ||Hε − Δ||² = εᵀHᵀHε − 2εᵀHᵀΔ + ||Δ||², reusing the Gram terms
     quad = (eps[:, :, None, :] * hth * eps[:, None, :, :]).sum((1, 2))
     data = (quad - 2.0 * (eps * htd).sum(1)).sum(-1) + deltas.pow(2).sum()
@@ -252,7 +252,7 @@ def kron_gram(eps: torch.Tensor, problem: TangentProblem) -> torch.Tensor:
         fb = f[blk]
         if moments:
             w = (eps_t[:, di, blk] * eps_t[:, dj, blk]).reshape(-1, fb.shape[0])  # (R·pairs, B)
-            out = out + _long_matmul(w, pairs[blk])
+            out = out + long_matmul(w, pairs[blk])
         else:
             rows = (eps[:, blk, :, None] * fb[None, :, None, :]).reshape(r, fb.shape[0], d * k)
             out = out + rows.transpose(1, 2) @ rows
@@ -266,7 +266,7 @@ def _eps_times_deltas(eps: torch.Tensor, problem: TangentProblem) -> torch.Tenso
     """GᵀΔ for the rows g_e = ε_e ⊗ f_e: (R, dK, D), from ε (R, E, d)."""
     r, e, d = eps.shape
     w = (eps.transpose(1, 2)[:, :, None, :] * problem.deltas_t[None, None]).reshape(-1, e)
-    out = _long_matmul(w, problem.features).reshape(r, d, -1, problem.features.shape[1])
+    out = long_matmul(w, problem.features).reshape(r, d, -1, problem.features.shape[1])
     return out.permute(0, 1, 3, 2).reshape(r, -1, out.shape[2])            # (R, d·K, D)
 
 

@@ -43,7 +43,7 @@ from torch.utils.data import DataLoader, TensorDataset, default_collate
 
 from .. import edgewise
 from ..newton import newton_step
-from ..objective import (TangentProblem, _add_diagonal, _hth_t, e_step, kron_gram, rebalance,
+from ..objective import (TangentProblem, add_diagonal, e_step, hth_t, kron_gram, rebalance,
                          regulariser, tangents_t)
 from ..problem import FitHistory, FitProblem, FitSettings
 
@@ -226,7 +226,7 @@ def projected_loss(phi: torch.Tensor, features: torch.Tensor, deltas: torch.Tens
     with torch.no_grad():      # the E-step (objective.e_step) on this very H: one GEMM less
         h0 = h_t.detach()
         htd = (h0 * deltas_t[None, :, None, :]).sum(1)                     # (R, d, E')
-        eps_t = edgewise.spd_solve(_add_diagonal(_hth_t(h0), lam), htd)    # (R, d, E')
+        eps_t = edgewise.spd_solve(add_diagonal(hth_t(h0), lam), htd)    # (R, d, E')
     resid = (h_t * eps_t[:, None]).sum(2) - deltas_t                        # (R, D, E')
     return resid.pow(2).sum((1, 2)) + regulariser(phi, eps_t.transpose(1, 2), smooth, lam,
                                                   smooth_weight)

@@ -177,6 +177,34 @@ def _ambiguous(errors: list[float], index: int, tol: float, band: float = 0.5) -
             if abs(float(errors[j]) - float(errors[j + 1]) - tol) < band * tol]
 
 
+def _fold_problems(states: torch.Tensor, edges: torch.Tensor, parts, centres, sigma):
+    """Each fold's training edges with their problem, and each fold's held-out edges (the
+    folds' problems do not depend on d: built once)."""
+    problems = []
+    for f in range(len(parts)):
+        train = edges[torch.cat([p for i, p in enumerate(parts) if i != f])]
+        problems.append((train, build_problem(states, train, centres, sigma)))
+    return problems, [edges[p] for p in parts]
+
+
+def _refine_elbow(candidates: list, errors: list[float], train_errors: list[float],
+                  elbow_tol: float, step: int) -> int | None:
+    """The settled elbow of ``errors`` (None: not settled yet), after refining the fits beside
+    gaps near the threshold while they can still move (``errors`` and ``train_errors`` are
+    updated in place)."""
+    index = settled_elbow(errors, elbow_tol)
+    while index is not None:
+        todo = {k for j in _ambiguous(errors, index, elbow_tol) for k in (j, j + 1)
+                if not candidates[k].settled}
+        if not todo:
+            break
+        for k in sorted(todo):
+            candidates[k].advance(step)
+            errors[k], train_errors[k] = candidates[k].errors()
+        index = settled_elbow(errors, elbow_tol)
+    return index
+
+
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
                      tol: float = 1e-3, folds: int = 3, dims=None,
@@ -222,12 +250,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     if features is None or features[0] is None:
         features = init_features(states, num_kernels, seed)
     centres, sigma = features
-    # the folds' problems do not depend on d: built once
-    problems = []
-    for f in range(len(parts)):
-        train = edges[torch.cat([p for i, p in enumerate(parts) if i != f])]
-        problems.append((train, build_problem(states, train, centres, sigma)))
-    tests = [edges[p] for p in parts]
+    problems, tests = _fold_problems(states, edges, parts, centres, sigma)
     step = max_iter if first_iter is None or not stop_at_elbow else first_iter
     candidates, errors, train_errors = [], [], []
     for d in dims:
@@ -241,18 +264,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         train_errors.append(train)
         if not stop_at_elbow:
             continue
-        index = settled_elbow(errors, elbow_tol)
-        while index is not None:
-            # refine the fits beside gaps near the threshold, while they can still move
-            todo = {k for j in _ambiguous(errors, index, elbow_tol) for k in (j, j + 1)
-                    if not candidates[k].settled}
-            if not todo:
-                break
-            for k in sorted(todo):
-                candidates[k].advance(step)
-                errors[k], train_errors[k] = candidates[k].errors()
-            index = settled_elbow(errors, elbow_tol)
-        if index is not None:
+        if _refine_elbow(candidates, errors, train_errors, elbow_tol, step) is not None:
             break                    # e(d) beyond this cannot move the elbow
     tried = dims[:len(errors)]
     index = elbow(errors, elbow_tol) if len(tried) == len(dims) else \

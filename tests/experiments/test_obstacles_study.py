@@ -82,7 +82,7 @@ def test_study_spheres_leave_every_endpoint_outside_the_clearance(arm3):
 
 def test_obstacle_figure_draws_spheres_in_3d_and_marks_start_and_goal(tmp_path):
     from torchmanifold.experiments._common import save_figure
-    from torchmanifold.pipeline.viz import obstacle_figure
+    from torchmanifold.pipeline.viz.obstacles import obstacle_figure
 
     from planning.conftest import plane_model          # tests/ is on sys.path (rootdir)
 

@@ -515,7 +515,7 @@ COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points",
 
 
 def main(quick: bool = False, skills=None, out=None) -> list[dict]:
-    from ..pipeline.viz import obstacle_figure
+    from ..pipeline.viz.obstacles import obstacle_figure
 
     setup_threads()
     skills = list(skills or FULL)

@@ -8,7 +8,7 @@ checkpoint, TensorBoard logs and a figure of the learnt tangent field.
 - :mod:`.heldout`: the held-out set the tangent error is measured on;
 - :mod:`.logging`: TensorBoard extras (d-selection table, held-out error, hyperparameters, figure)
   and :func:`~.logging.quiet_lightning` (the console shows the library's lines);
-- :mod:`.viz`: :func:`tangent_figure`, :func:`geodesic_figure`;
+- :mod:`.viz`: the figures (:func:`tangent_figure`, :func:`geodesic_figure`, obstacles);
 - :mod:`.callbacks`: a progress printer for the Lightning loop.
 
 ``plan.run(cfg)`` (:mod:`.plan`) is the whole of ``python plan.py``: geodesics planned with a
@@ -26,7 +26,8 @@ from .logging import quiet_lightning
 quiet_lightning()
 
 _LAZY = {"PipelineConfigError": ".config", "resolve": ".config", "resolve_skill": ".config", "run": ".train",
-         "format_summary": ".train", "tangent_figure": ".viz", "geodesic_figure": ".viz"}
+         "format_summary": ".train", "tangent_figure": ".viz.tangents",
+         "geodesic_figure": ".viz.geodesics"}
 
 __all__ = ["PipelineConfigError", "resolve", "resolve_skill", "run", "format_summary", "tangent_figure",
            "geodesic_figure"]

@@ -60,7 +60,8 @@ from ..manifold.model import CheckpointError, TangentSpaceModel
 from ..planning import GeodesicSettings, geodesic, time_parameterise
 from . import logging as tblog
 from .config import PipelineConfigError, resolve_skill
-from .viz import geodesic_figure, obstacle_figure
+from .viz.geodesics import geodesic_figure
+from .viz.obstacles import obstacle_figure
 
 log = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
 from .config import PipelineConfigError, check_model_sizes, data_engine, model_config, resolve
 from .heldout import make_heldout
-from .viz import tangent_figure
+from .viz.tangents import tangent_figure
 
 log = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from matplotlib.figure import Figure
 
-from .common import _as_numpy, _label_axes, _principal_axes
+from .common import add_axes, as_numpy, label_axes, principal_axes, state_projection
 
 
 def _surface_triangles(chart, points, max_ratio: float = 3.0):
@@ -89,9 +89,53 @@ def geodesic_figure(model, result, task_paths: torch.Tensor | None = None, *,
         The figure (one or two panels).
     """
     import numpy as np
-    from matplotlib.lines import Line2D
 
     dim, d = model.dim, model.d
+    paths, converged, extrapolation, initial, anchors = _check_inputs(
+        model, result, task_paths, anchors, task_anchors, show_initial)
+    b, t = paths.shape[:2]
+    ndim = 2 if dim == 2 else 3
+    project, names, _ = state_projection(anchors, labels)
+    where = "joint space" if dim <= 3 else "first 3 principal components of the training states"
+    cloud = as_numpy(project(anchors))                                     # (N, ndim)
+    drawn = as_numpy(project(paths.reshape(b * t, dim))).reshape(b, t, ndim)
+
+    conv = np.ones(b, bool) if converged is None else as_numpy(converged.float()) > 0.5
+    extra = np.zeros(b, bool) if extrapolation is None else as_numpy(extrapolation.float()) > 0.5
+    styles = ["--" if not c else (":" if e else "-") for c, e in zip(conv, extra)]
+    colours = _path_colours(b)
+
+    panels = 1 if task_paths is None else 2
+    fig = Figure(figsize=(6.8 * panels, 6.0), dpi=110, layout="constrained")
+    ax = add_axes(fig, ndim, 1, panels, 1)
+    # the manifold: the training states and, for d = 2, a mesh through them
+    if surface and d == 2 and ndim == 3:
+        _draw_surface(ax, anchors, cloud, task_anchors)
+    scatter_extra = {"depthshade": False} if ndim == 3 else {}
+    ax.scatter(*cloud.T, s=4, c="0.55", alpha=0.6, **scatter_extra)
+    if initial is not None:
+        init = as_numpy(project(initial.detach().double().cpu().reshape(b * t, dim)))
+        for p in init.reshape(b, t, ndim):
+            ax.plot(*p.T, color="0.4", linewidth=0.7, linestyle="--")
+    _draw_paths(ax, drawn, colours, styles, ndim)
+    label_axes(ax, names, ndim)
+    ax.set_title(f"{where}", fontsize=9)
+    ax.legend(handles=_legend_handles(conv, extra, initial is not None), loc="upper left",
+              fontsize=8)
+    if task_paths is not None:
+        _task_panel(fig, as_numpy(task_paths), task_anchors, task_labels, colours, styles)
+
+    if title is None:
+        title = (f"{b} geodesic{'s' if b != 1 else ''} on the learnt manifold "
+                 f"(D={dim}, d={d}, K={model.num_kernels}), T={t}")
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _check_inputs(model, result, task_paths, anchors, task_anchors, show_initial: bool):
+    """:func:`geodesic_figure`'s inputs checked: (B, T, D) paths and (N, D) anchors as float64
+    on the CPU, with the result's converged, extrapolation and (if shown) initial paths."""
+    dim = model.dim
     if isinstance(result, torch.Tensor):
         paths = result
         converged = extrapolation = initial = None
@@ -120,58 +164,31 @@ def geodesic_figure(model, result, task_paths: torch.Tensor | None = None, *,
         shape = (tuple(task_anchors.shape) if isinstance(task_anchors, torch.Tensor)
                  else type(task_anchors).__name__)
         raise ValueError(f"task_anchors: expected a ({anchors.shape[0]}, m) tensor, got {shape}")
-    anchors = anchors.detach().double().cpu()
-    paths = paths.detach().double().cpu()
+    return (paths.detach().double().cpu(), converged, extrapolation, initial,
+            anchors.detach().double().cpu())
 
-    ndim = 2 if dim == 2 else 3
-    if dim <= 3:
-        project = lambda x: x  # noqa: E731
-        names = list(labels) if labels is not None else [f"q{i + 1}" for i in range(dim)]
-        where = "joint space"
-    else:
-        mean, axes, share = _principal_axes(anchors, 3)
-        project = lambda x: (x - mean) @ axes  # noqa: E731
-        names = [f"PC{i + 1} ({100 * float(s):.0f} % var.)" for i, s in enumerate(share)]
-        where = "first 3 principal components of the training states"
-    cloud = _as_numpy(project(anchors))                                    # (N, ndim)
-    drawn = _as_numpy(project(paths.reshape(b * t, dim))).reshape(b, t, ndim)
 
-    conv = np.ones(b, bool) if converged is None else _as_numpy(converged.float()) > 0.5
-    extra = np.zeros(b, bool) if extrapolation is None else _as_numpy(extrapolation.float()) > 0.5
-    styles = ["--" if not c else (":" if e else "-") for c, e in zip(conv, extra)]
-    colours = _path_colours(b)
-
-    panels = 1 if task_paths is None else 2
-    fig = Figure(figsize=(6.8 * panels, 6.0), dpi=110, layout="constrained")
-    if ndim == 3:
-        from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
-
-        ax = fig.add_subplot(1, panels, 1, projection="3d")
-    else:
-        ax = fig.add_subplot(1, panels, 1)
-
-    # the manifold: the training states and, for d = 2, a mesh through them
+def _draw_surface(ax, anchors: torch.Tensor, cloud, task_anchors) -> None:
+    """A grey triangle mesh through the plotted anchors ``cloud`` (N, 3), triangulated over
+    their task points when the task space is 2-D, else, for D = 3, over their two leading
+    principal components (in D > 3 the principal plane need not be a chart of the manifold)."""
     chart = None
-    if surface and d == 2 and ndim == 3:
-        if task_anchors is not None and task_anchors.shape[1] == 2:
-            chart = _as_numpy(task_anchors)
-        elif dim == 3:         # in D > 3 the principal plane need not be a chart of the manifold
-            chart = _as_numpy((anchors - anchors.mean(0)) @ _principal_axes(anchors, 2)[1])
-    if chart is not None:
-        triangles = _surface_triangles(chart, cloud)
-        if triangles is not None:
-            ax.plot_trisurf(cloud[:, 0], cloud[:, 1], cloud[:, 2], triangles=triangles,
-                            color="0.75", alpha=0.3, edgecolor="0.55", linewidth=0.25,
-                            shade=False)
-    scatter_extra = {"depthshade": False} if ndim == 3 else {}
-    ax.scatter(*cloud.T, s=4, c="0.55", alpha=0.6, **scatter_extra)
-    if initial is not None:
-        init = _as_numpy(project(initial.detach().double().cpu().reshape(b * t, dim)))
-        for p in init.reshape(b, t, ndim):
-            ax.plot(*p.T, color="0.4", linewidth=0.7, linestyle="--")
-    _draw_paths(ax, drawn, colours, styles, ndim)
-    _label_axes(ax, names, ndim)
-    ax.set_title(f"{where}", fontsize=9)
+    if task_anchors is not None and task_anchors.shape[1] == 2:
+        chart = as_numpy(task_anchors)
+    elif anchors.shape[1] == 3:
+        chart = as_numpy((anchors - anchors.mean(0)) @ principal_axes(anchors, 2)[1])
+    if chart is None:
+        return
+    triangles = _surface_triangles(chart, cloud)
+    if triangles is not None:
+        ax.plot_trisurf(cloud[:, 0], cloud[:, 1], cloud[:, 2], triangles=triangles,
+                        color="0.75", alpha=0.3, edgecolor="0.55", linewidth=0.25,
+                        shade=False)
+
+
+def _legend_handles(conv, extra, initial: bool) -> list:
+    """The joint panel's legend: states, geodesic, and the line styles in use, start, goal."""
+    from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color="0.55", marker=".", linestyle="", label="training states"),
                Line2D([], [], color="k", linestyle="-", label="geodesic")]
@@ -179,49 +196,46 @@ def geodesic_figure(model, result, task_paths: torch.Tensor | None = None, *,
         handles.append(Line2D([], [], color="k", linestyle="--", label="not converged"))
     if (conv & extra).any():
         handles.append(Line2D([], [], color="k", linestyle=":", label="extrapolation"))
-    if initial is not None:
+    if initial:
         handles.append(Line2D([], [], color="0.4", linestyle="--", linewidth=0.7,
                               label="initial path"))
     handles += [Line2D([], [], color="w", marker="o", markeredgecolor="k", linestyle="",
                        label="start"),
                 Line2D([], [], color="w", marker="*", markersize=11, markeredgecolor="k",
                        linestyle="", label="goal")]
-    ax.legend(handles=handles, loc="upper left", fontsize=8)
+    return handles
 
-    # task space
-    if task_paths is not None:
-        task = _as_numpy(task_paths)                                       # (B, T, m)
-        m = task.shape[-1]
-        tnames = list(task_labels) if task_labels is not None else ["x", "y", "z"][:max(m, 1)]
-        tdim = 3 if m >= 3 else 2
-        if m == 1:                      # a scalar task: its value along the waypoints
-            task = np.concatenate([np.broadcast_to(np.arange(t, dtype=float)[None, :, None],
-                                                   (b, t, 1)), task], -1)
-            tnames = ["waypoint", tnames[0]]
-        task = task[..., :tdim]
-        if tdim == 3:
-            tax = fig.add_subplot(1, 2, 2, projection="3d")
-        else:
-            tax = fig.add_subplot(1, 2, 2)
-        if task_anchors is not None and m > 1:
-            ta = _as_numpy(task_anchors)[:, :tdim]
-            tax.scatter(*ta.T, s=4, c="0.55", alpha=0.6,
-                        **({"depthshade": False} if tdim == 3 else {}))
-        _draw_paths(tax, task, colours, styles, tdim)
-        tax.set_xlabel(tnames[0])
-        tax.set_ylabel(tnames[1])
-        if tdim == 3:
-            tax.set_zlabel(tnames[2])
-            tax.view_init(elev=22, azim=-60)
-        elif m > 1:
-            tax.set_aspect("equal", adjustable="datalim")
-        tax.set_title("task space", fontsize=9)
 
-    if title is None:
-        title = (f"{b} geodesic{'s' if b != 1 else ''} on the learnt manifold "
-                 f"(D={dim}, d={d}, K={model.num_kernels}), T={t}")
-    fig.suptitle(title, fontsize=10)
-    return fig
+def _task_panel(fig, task, task_anchors, task_labels, colours, styles) -> None:
+    """The right panel: the (B, T, m) numpy task paths (x, y for a 2-D task, the first three
+    coordinates in 3-D otherwise, a scalar task against the waypoint index) over the anchors'
+    task points."""
+    import numpy as np
 
+    b, t, m = task.shape
+    tnames = list(task_labels) if task_labels is not None else ["x", "y", "z"][:max(m, 1)]
+    tdim = 3 if m >= 3 else 2
+    if m == 1:                      # a scalar task: its value along the waypoints
+        task = np.concatenate([np.broadcast_to(np.arange(t, dtype=float)[None, :, None],
+                                               (b, t, 1)), task], -1)
+        tnames = ["waypoint", tnames[0]]
+    task = task[..., :tdim]
+    if tdim == 3:
+        tax = fig.add_subplot(1, 2, 2, projection="3d")
+    else:
+        tax = fig.add_subplot(1, 2, 2)
+    if task_anchors is not None and m > 1:
+        ta = as_numpy(task_anchors)[:, :tdim]
+        tax.scatter(*ta.T, s=4, c="0.55", alpha=0.6,
+                    **({"depthshade": False} if tdim == 3 else {}))
+    _draw_paths(tax, task, colours, styles, tdim)
+    tax.set_xlabel(tnames[0])
+    tax.set_ylabel(tnames[1])
+    if tdim == 3:
+        tax.set_zlabel(tnames[2])
+        tax.view_init(elev=22, azim=-60)
+    elif m > 1:
+        tax.set_aspect("equal", adjustable="datalim")
+    tax.set_title("task space", fontsize=9)
 
 __all__ = ["geodesic_figure"]

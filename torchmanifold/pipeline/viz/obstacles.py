@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from matplotlib.figure import Figure
 
-from .common import _as_numpy, _principal_axes
+from .common import as_numpy, state_projection
 
 
 def _sphere_mesh(centre, radius: float, n: int = 16):
@@ -53,12 +53,6 @@ def obstacle_figure(model, result, task_paths: torch.Tensor, task_unconstrained:
     Returns:
         The figure (two panels).
     """
-    import itertools
-
-    from matplotlib.patches import Circle, Rectangle
-
-    from ...planning.obstacles import Sphere
-
     if result.unconstrained is None:
         raise ValueError("result: expected a GeodesicResult planned with obstacles")
     m = task_paths.shape[-1]
@@ -66,68 +60,24 @@ def obstacle_figure(model, result, task_paths: torch.Tensor, task_unconstrained:
         raise ValueError(f"task_paths, task_unconstrained: expected two (B, T, 2) or (B, T, 3) "
                          f"tensors of one shape, got {tuple(task_paths.shape)} and "
                          f"{tuple(task_unconstrained.shape)}")
-    dim = model.dim
     b = min(max_paths, result.path.shape[0])
-    anchors = model.anchors.detach().double().cpu()
-    if dim <= 3:
-        project = lambda x: x  # noqa: E731
-        names = [f"q{i + 1}" for i in range(dim)]
-    else:
-        mean, axes, share = _principal_axes(anchors, 3)
-        project = lambda x: (x - mean) @ axes  # noqa: E731
-        names = [f"PC{i + 1} ({100 * float(s):.0f} %)" for i, s in enumerate(share)]
-    ndim = min(dim, 3)
     fig = Figure(figsize=(11, 5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d" if ndim == 3 else None)
-    cloud = _as_numpy(project(anchors))
-    ax.scatter(*cloud.T, s=3, color="0.75")
-    for i in range(b):
-        for p, colour in ((result.unconstrained[i], "tab:red"), (result.path[i], "tab:blue")):
-            pts = _as_numpy(project(p.detach().double().cpu()))
-            ax.plot(*pts.T, color=colour, linewidth=1.4)
-        _mark_ends(ax, pts, ndim, i == 0)
-        if result.obstacle_points is not None:
-            o = result.obstacle_points[i][result.obstacle_mask[i]].detach().double().cpu()
-            o = _as_numpy(project(o))[::2]
-            ax.scatter(*o.T, s=7, facecolors="none", edgecolors="tab:red", linewidths=0.5)
-    for k, name in enumerate(names[:ndim]):
-        getattr(ax, f"set_{'xyz'[k]}label")(name)
-    ax.set_title("joint space: unconstrained (red), constrained (blue)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    _joint_panel(fig, model, result, b)
     tx = fig.add_subplot(1, 2, 2, projection="3d" if m == 3 else None)
     for i in range(b):
-        tu = _as_numpy(task_unconstrained[i].detach().double().cpu())
-        tp = _as_numpy(task_paths[i].detach().double().cpu())
+        tu = as_numpy(task_unconstrained[i].detach().double().cpu())
+        tp = as_numpy(task_paths[i].detach().double().cpu())
         tx.plot(*tu.T, color="tab:red", linewidth=1.2)
         tx.plot(*tp.T, color="tab:blue", linewidth=1.4, marker=".", markersize=3)
         _mark_ends(tx, tp, m, i == 0)
         if task_samples is not None:
-            ts = _as_numpy(task_samples[i].detach().double().cpu())[::3]
+            ts = as_numpy(task_samples[i].detach().double().cpu())[::3]
             tx.scatter(*ts.T, s=3, color="tab:red", alpha=0.3)
     for s in shapes or []:
-        c, extent = s.tensors(torch.float64, "cpu")
-        rows = max(c.shape[0], extent.shape[0])
-        for i in range(min(rows, b) if rows > 1 else 1):
-            ci = _as_numpy(c[min(i, c.shape[0] - 1)])
-            ei = _as_numpy(extent[min(i, extent.shape[0] - 1)])
-            if isinstance(s, Sphere) and m == 3:
-                tx.plot_wireframe(*_sphere_mesh(ci, float(ei)), color="k", linewidth=0.3,
-                                  alpha=0.6)
-            elif isinstance(s, Sphere):
-                tx.add_patch(Circle((float(ci[0]), float(ci[1])), float(ei), fill=False,
-                                    color="k", linewidth=1.0))
-            elif m == 3:
-                corners = [ci + ei * sign for sign in itertools.product((-1, 1), repeat=3)]
-                for p_, q_ in itertools.combinations(corners, 2):
-                    if int(((p_ != q_)).sum()) == 1:                # an edge: one coordinate
-                        tx.plot(*zip(p_, q_), color="k", linewidth=0.8)
-            else:
-                tx.add_patch(Rectangle((float(ci[0] - ei[0]), float(ci[1] - ei[1])),
-                                       2 * float(ei[0]), 2 * float(ei[1]), fill=False,
-                                       color="k", linewidth=1.0))
+        _draw_shape(tx, s, b, m)
     if m == 3:
-        lo = _as_numpy(torch.cat([task_paths[:b], task_unconstrained[:b]], 1)
-                       .detach().double().cpu().reshape(-1, 3))
+        lo = as_numpy(torch.cat([task_paths[:b], task_unconstrained[:b]], 1)
+                      .detach().double().cpu().reshape(-1, 3))
         span = float((lo.max(0) - lo.min(0)).max()) / 2 or 1.0
         mid = (lo.max(0) + lo.min(0)) / 2
         for k in range(3):                                   # equal scales: spheres look round
@@ -143,5 +93,61 @@ def obstacle_figure(model, result, task_paths: torch.Tensor, task_unconstrained:
     fig.tight_layout()
     return fig
 
+
+def _joint_panel(fig, model, result, b: int) -> None:
+    """The left panel: the first b unconstrained (red) and constrained (blue) paths and their
+    state-space obstacle points over the training states, in joint space or principal
+    components."""
+    dim = model.dim
+    anchors = model.anchors.detach().double().cpu()
+    project, names, _ = state_projection(anchors, share="")
+    ndim = min(dim, 3)
+    ax = fig.add_subplot(1, 2, 1, projection="3d" if ndim == 3 else None)
+    cloud = as_numpy(project(anchors))
+    ax.scatter(*cloud.T, s=3, color="0.75")
+    for i in range(b):
+        for p, colour in ((result.unconstrained[i], "tab:red"), (result.path[i], "tab:blue")):
+            pts = as_numpy(project(p.detach().double().cpu()))
+            ax.plot(*pts.T, color=colour, linewidth=1.4)
+        _mark_ends(ax, pts, ndim, i == 0)
+        if result.obstacle_points is not None:
+            o = result.obstacle_points[i][result.obstacle_mask[i]].detach().double().cpu()
+            o = as_numpy(project(o))[::2]
+            ax.scatter(*o.T, s=7, facecolors="none", edgecolors="tab:red", linewidths=0.5)
+    for k, name in enumerate(names[:ndim]):
+        getattr(ax, f"set_{'xyz'[k]}label")(name)
+    ax.set_title("joint space: unconstrained (red), constrained (blue)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+
+
+def _draw_shape(tx, shape, b: int, m: int) -> None:
+    """A task-space Sphere or Box (each of its first b rows when it is per query) on the
+    m-D task axes: a wireframe sphere or the box's edges in 3-D, a disc or a rectangle in 2-D."""
+    import itertools
+
+    from matplotlib.patches import Circle, Rectangle
+
+    from ...planning.obstacles import Sphere
+
+    c, extent = shape.tensors(torch.float64, "cpu")
+    rows = max(c.shape[0], extent.shape[0])
+    for i in range(min(rows, b) if rows > 1 else 1):
+        ci = as_numpy(c[min(i, c.shape[0] - 1)])
+        ei = as_numpy(extent[min(i, extent.shape[0] - 1)])
+        if isinstance(shape, Sphere) and m == 3:
+            tx.plot_wireframe(*_sphere_mesh(ci, float(ei)), color="k", linewidth=0.3,
+                              alpha=0.6)
+        elif isinstance(shape, Sphere):
+            tx.add_patch(Circle((float(ci[0]), float(ci[1])), float(ei), fill=False,
+                                color="k", linewidth=1.0))
+        elif m == 3:
+            corners = [ci + ei * sign for sign in itertools.product((-1, 1), repeat=3)]
+            for p_, q_ in itertools.combinations(corners, 2):
+                if int(((p_ != q_)).sum()) == 1:                # an edge: one coordinate
+                    tx.plot(*zip(p_, q_), color="k", linewidth=0.8)
+        else:
+            tx.add_patch(Rectangle((float(ci[0] - ei[0]), float(ci[1] - ei[1])),
+                                   2 * float(ei[0]), 2 * float(ei[1]), fill=False,
+                                   color="k", linewidth=1.0))
 
 __all__ = ["obstacle_figure"]

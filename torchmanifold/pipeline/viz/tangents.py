@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from matplotlib.figure import Figure
 
-from .common import _label_axes, _principal_axes
+from .common import add_axes, label_axes, state_projection
 
 COLOURS = ("tab:blue", "tab:green", "tab:orange", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:olive")
@@ -43,15 +43,9 @@ def tangent_figure(model, states: torch.Tensor, *, context: torch.Tensor | None 
         basis = model.orthonormal_basis(states)                    # (N, D, d)
 
     ndim = 2 if dim == 2 else 3
-    if dim <= 3:
-        project = lambda x: x  # noqa: E731
-        vectors = basis
-        names = list(labels) if labels is not None else [f"q{i + 1}" for i in range(dim)]
-    else:
-        mean, axes, share = _principal_axes(states, 3)
-        project = lambda x: (x - mean) @ axes  # noqa: E731
-        vectors = torch.einsum("dk,nda->nka", axes, basis)         # (N, 3, d) projected tangents
-        names = [f"PC{i + 1} ({100 * float(s):.0f} % var.)" for i, s in enumerate(share)]
+    project, names, axes = state_projection(states, labels)
+    # (N, ndim, d) tangents, projected onto the principal components for D > 3
+    vectors = basis if axes is None else torch.einsum("dk,nda->nka", axes, basis)
     points = project(states)                                        # (N, ndim)
 
     if points.shape[0] > max_points:
@@ -63,20 +57,26 @@ def tangent_figure(model, states: torch.Tensor, *, context: torch.Tensor | None 
         length = 0.06 * float(span) if float(span) > 0 else 1.0
 
     fig = Figure(figsize=(7.5, 6.5), dpi=110, layout="constrained")
-    if ndim == 3:
-        from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
-
-        ax = fig.add_subplot(projection="3d")
-    else:
-        ax = fig.add_subplot()
+    ax = add_axes(fig, ndim)
     extra = {"depthshade": False} if ndim == 3 else {}
     p = points.cpu().double().numpy()
     if context is not None:
         c = project(context.detach().to(param)).cpu().double().numpy()
         ax.scatter(*c.T, s=3, c="0.7", alpha=0.5, label="other states", **extra)
     ax.scatter(*p.T, s=8, c="k", label="states", **extra)
-    v = (vectors * length).cpu().double().numpy()                    # (N, ndim, d)
-    for a in range(d):
+    _draw_tangents(ax, p, (vectors * length).cpu().double().numpy(), ndim)
+    label_axes(ax, names, ndim)
+    ax.legend(loc="upper left", fontsize=8)
+    if title is None:
+        where = "joint space" if dim <= 3 else "first 3 principal components"
+        title = f"learnt tangent field (D={dim}, d={d}, K={model.num_kernels}), {where}"
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _draw_tangents(ax, p, v, ndim: int) -> None:
+    """One arrow set per tangent direction: v (N, ndim, d) numpy at the points p (N, ndim)."""
+    for a in range(v.shape[2]):
         colour = COLOURS[a % len(COLOURS)]
         if ndim == 3:
             ax.quiver(p[:, 0], p[:, 1], p[:, 2], v[:, 0, a], v[:, 1, a], v[:, 2, a],
@@ -85,13 +85,6 @@ def tangent_figure(model, states: torch.Tensor, *, context: torch.Tensor | None 
         else:
             ax.quiver(p[:, 0], p[:, 1], v[:, 0, a], v[:, 1, a], color=colour, angles="xy",
                       scale_units="xy", scale=1.0, width=0.003, label=f"tangent {a + 1}")
-    _label_axes(ax, names, ndim)
-    ax.legend(loc="upper left", fontsize=8)
-    if title is None:
-        where = "joint space" if dim <= 3 else "first 3 principal components"
-        title = f"learnt tangent field (D={dim}, d={d}, K={model.num_kernels}), {where}"
-    fig.suptitle(title, fontsize=10)
-    return fig
 
 
 __all__ = ["tangent_figure"]

@@ -280,28 +280,9 @@ def volume_figure(vol, data, model, surface, s: Settings):
     fig = plt.figure(figsize=(15, 19))
     gs = fig.add_gridspec(4, 3, height_ratios=(1, 1, 1, 1.25), hspace=0.32, wspace=0.28)
     for r, (key, title) in enumerate(panels):
-        v = vol[key]
         for k in range(3):                     # slice normal to joint k
-            i, j = [a for a in range(3) if a != k]
-            sl = [slice(None)] * 3
-            sl[k] = mid[k]
-            img = v[tuple(sl)].numpy()         # (n, n) indexed [axis i, axis j]
             ax = fig.add_subplot(gs[r, k])
-            xi, xj = axes_t[i].numpy(), axes_t[j].numpy()
-            cf = ax.contourf(xi, xj, img.T, levels=levels, cmap="jet")
-            cs = ax.contour(xi, xj, img.T, levels=lines, colors="k", linewidths=0.6)
-            ax.clabel(cs, fontsize=6, fmt="%.3g")
-            slab = (dense[:, k] - axes_t[k][mid[k]]).abs() < 0.5 * half[k]
-            ax.scatter(dense[slab, i], dense[slab, j], s=1, color="w", alpha=0.6, lw=0)
-            near = (data.q[:, k] - axes_t[k][mid[k]]).abs() < 1.5 * half[k]
-            ax.scatter(data.q[near, i], data.q[near, j], s=16, facecolor="w",
-                       edgecolor="k", lw=0.6, label="training states near the slice")
-            if key == "centre":
-                ax.scatter(model.centres[:, i], model.centres[:, j], s=40, marker="x",
-                           color="k", lw=1.5, label="RBF centres (all, projected)")
-            ax.set_xlabel(f"{JOINTS[i]} [rad]")
-            ax.set_ylabel(f"{JOINTS[j]} [rad]")
-            ax.set_title(f"slice {JOINTS[k]} = {float(axes_t[k][mid[k]]):.2f} rad", fontsize=9)
+            cf = _slice_panel(ax, vol, key, k, mid, half, dense, data, model, levels, lines)
             if k == 0:
                 ax.text(-0.3, 0.5, title, transform=ax.transAxes, rotation=90,
                         va="center", ha="center", fontsize=11)
@@ -319,33 +300,70 @@ def volume_figure(vol, data, model, surface, s: Settings):
     azim = math.degrees(math.atan2(float(sight[1]), float(sight[0])))
     lo, hi = vol["states"].min(0).values.tolist(), vol["states"].max(0).values.tolist()
     for c, (key, title) in enumerate(panels):
-        v = vol[key].reshape(-1)
-        keep = v < s.near
-        pts = vol["states"][keep]
         ax3 = fig.add_subplot(gs[3, c], projection="3d", proj_type="ortho")
-        sc = ax3.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=v[keep], cmap="jet", vmin=0,
-                         vmax=s.near, s=9, alpha=0.8, lw=0)
-        ax3.scatter(data.q[:, 0], data.q[:, 1], data.q[:, 2], s=4, color="k")
-        if key == "centre":
-            ax3.scatter(model.centres[:, 0], model.centres[:, 1], model.centres[:, 2], s=50,
-                        marker="x", color="k", lw=1.5)
-        ax3.set_xlim(lo[0], hi[0])
-        ax3.set_ylim(lo[1], hi[1])
-        ax3.set_zlim(lo[2], hi[2])
-        ax3.set_box_aspect([b - a for a, b in zip(lo, hi)])
-        ax3.set_xlabel("q1")
-        ax3.set_ylabel("q2")
-        ax3.set_zlabel("q3")
-        ax3.tick_params(labelsize=7)
-        ax3.view_init(elev=elev, azim=azim)
-        ax3.set_title(f"{title.splitlines()[0]} < {s.near} rad: {int(keep.sum())} of {len(v)} "
-                      f"grid states\n(seen at 45° to the data's plane; black: training states)",
-                      fontsize=9, pad=26)
+        sc = _near_panel(ax3, vol, key, title, data, model, s, elev, azim, lo, hi)
     cax3 = fig.add_axes([0.92, 0.14, 0.01, 0.12])
     fig.colorbar(sc, cax=cax3, label="value [rad]")
     fig.suptitle(f"{SKILL} (Fig. 7): the naive and the manifold metric on a {s.grid}³ "
                  f"joint-space grid around the training states", fontsize=13, y=0.91)
     return fig
+
+
+def _slice_panel(ax, vol, key: str, k: int, mid, half, dense, data, model, levels, lines):
+    """One slice of the metric ``vol[key]`` normal to joint k through the grid index ``mid[k]``:
+    filled contours and labelled level lines, the true solution patch in the slab (white), the
+    training states near the slice and, for the naive metric, the RBF centres. Returns the
+    filled contour set (for the colour bar)."""
+    axes_t = vol["axes"]
+    i, j = [a for a in range(3) if a != k]
+    sl = [slice(None)] * 3
+    sl[k] = mid[k]
+    img = vol[key][tuple(sl)].numpy()      # (n, n) indexed [axis i, axis j]
+    xi, xj = axes_t[i].numpy(), axes_t[j].numpy()
+    cf = ax.contourf(xi, xj, img.T, levels=levels, cmap="jet")
+    cs = ax.contour(xi, xj, img.T, levels=lines, colors="k", linewidths=0.6)
+    ax.clabel(cs, fontsize=6, fmt="%.3g")
+    slab = (dense[:, k] - axes_t[k][mid[k]]).abs() < 0.5 * half[k]
+    ax.scatter(dense[slab, i], dense[slab, j], s=1, color="w", alpha=0.6, lw=0)
+    near = (data.q[:, k] - axes_t[k][mid[k]]).abs() < 1.5 * half[k]
+    ax.scatter(data.q[near, i], data.q[near, j], s=16, facecolor="w",
+               edgecolor="k", lw=0.6, label="training states near the slice")
+    if key == "centre":
+        ax.scatter(model.centres[:, i], model.centres[:, j], s=40, marker="x",
+                   color="k", lw=1.5, label="RBF centres (all, projected)")
+    ax.set_xlabel(f"{JOINTS[i]} [rad]")
+    ax.set_ylabel(f"{JOINTS[j]} [rad]")
+    ax.set_title(f"slice {JOINTS[k]} = {float(axes_t[k][mid[k]]):.2f} rad", fontsize=9)
+    return cf
+
+
+def _near_panel(ax3, vol, key: str, title: str, data, model, s: Settings, elev: float,
+                azim: float, lo, hi):
+    """The grid states where ``vol[key]`` is below ``s.near``, in 3-D with equal scales over
+    the grid's bounds lo, hi, with the training states (and, for the naive metric, the RBF
+    centres). Returns the scatter (for the colour bar)."""
+    v = vol[key].reshape(-1)
+    keep = v < s.near
+    pts = vol["states"][keep]
+    sc = ax3.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=v[keep], cmap="jet", vmin=0,
+                     vmax=s.near, s=9, alpha=0.8, lw=0)
+    ax3.scatter(data.q[:, 0], data.q[:, 1], data.q[:, 2], s=4, color="k")
+    if key == "centre":
+        ax3.scatter(model.centres[:, 0], model.centres[:, 1], model.centres[:, 2], s=50,
+                    marker="x", color="k", lw=1.5)
+    ax3.set_xlim(lo[0], hi[0])
+    ax3.set_ylim(lo[1], hi[1])
+    ax3.set_zlim(lo[2], hi[2])
+    ax3.set_box_aspect([b - a for a, b in zip(lo, hi)])
+    ax3.set_xlabel("q1")
+    ax3.set_ylabel("q2")
+    ax3.set_zlabel("q3")
+    ax3.tick_params(labelsize=7)
+    ax3.view_init(elev=elev, azim=azim)
+    ax3.set_title(f"{title.splitlines()[0]} < {s.near} rad: {int(keep.sum())} of {len(v)} "
+                  f"grid states\n(seen at 45° to the data's plane; black: training states)",
+                  fontsize=9, pad=26)
+    return sc
 
 
 def projections_figure(proj, pool, data, row, s: Settings):

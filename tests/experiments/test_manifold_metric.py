@@ -3,6 +3,7 @@ import json
 import numpy as np
 import torch
 
+from torchmanifold.experiments import _true_distance as truth
 from torchmanifold.experiments import manifold_metric as mm
 
 from .conftest import points
@@ -10,13 +11,13 @@ from .conftest import points
 
 def test_true_distance_of_surface_points_and_offsets(arm3_data):
     _, pool, _ = arm3_data
-    surface = mm.true_surface(pool.q, 3)
+    surface = truth.true_surface(pool.q, 3)
     points, normals, border, _ = surface
     inner = points[~border][::97]
-    dist, interior, _ = mm.true_distance(inner, surface)
+    dist, interior, _ = truth.true_distance(inner, surface)
     assert float(dist.max()) < 1e-12 and bool(interior.all())
     off = inner + 0.05 * normals[~border][::97]          # along the normal: distance 0.05
-    dist, _, _ = mm.true_distance(off, surface)
+    dist, _, _ = truth.true_distance(off, surface)
     assert torch.allclose(dist, torch.full_like(dist, 0.05), atol=2e-3)
 
 

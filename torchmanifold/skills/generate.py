@@ -221,81 +221,114 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     """
     if (need is None) == (num_chunks is None):
         raise ValueError("run_stream: give need (open stream) or num_chunks (closed stream)")
-    blob = files.load(refresh) if files is not None else None
-    parts = [blob["rows"]] if blob is not None else []
-    done = base = blob["chunks"] if blob is not None else 0
-    rows = sum(len(p["ok"]) for p in parts)
-    solved = sum(int(p["ok"].sum()) for p in parts)
-
-    def enough() -> bool:
-        return solved >= need if need is not None else done >= num_chunks
-
-    if enough():
-        return concat_rows(parts), 0
+    stream = _Stream(files, need, num_chunks, refresh)
+    if stream.enough():
+        return concat_rows(stream.parts), 0
     total = need if need is not None else total
-    bar = _bar(progress, total, solved if need is not None else rows, desc, unit) \
+    bar = _bar(progress, total, stream.solved if need is not None else stream.rows, desc, unit) \
         if total is not None else None
-    made = 0
     runner = _engine(solve_chunk, workers, engine, ray_address)
-    ready: dict[int, dict] = {}           # finished chunks not yet taken (they wait for c < them)
-    running: dict = {}                    # future -> chunk index
-    nxt = done                            # the next chunk index to start
-
-    def wanted() -> int:
-        """Chunks to keep in flight: the window for a closed stream; for an open one at most
-        the chunks that the solved rows per chunk so far say are still needed."""
-        if need is None or not solved:
-            return runner.window
-        pending = sum(int(p["ok"].sum()) for p in ready.values())
-        still = need - solved - pending
-        return min(runner.window, math.ceil(still * done / solved)) if still > 0 else 0
-
     try:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        while not enough():
-            while len(running) < wanted() and (need is not None or nxt < num_chunks):
-                part = files.load_part(nxt) if files is not None else None
-                if part is not None:      # finished by an interrupted run
-                    ready[nxt] = part
-                else:
-                    running[runner.submit(nxt)] = nxt
-                nxt += 1
-            if done not in ready:
-                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    c, rows_c = fut.result()
-                    del running[fut]
-                    made += 1
-                    if files is not None:
-                        files.save_part(c, rows_c)
-                    ready[c] = rows_c
-                _show(bar, list(ready.values()), rows, solved, need is not None)
-            while done in ready and not enough():       # take the chunks in order
-                rows_c = ready.pop(done)
-                parts.append(rows_c)
-                done += 1
-                rows += len(rows_c["ok"])
-                solved += int(rows_c["ok"].sum())
-            _show(bar, list(ready.values()), rows, solved, need is not None)
-            if need is not None and rows and not enough():
-                fraction = solved / rows
-                if fraction < MIN_SUCCESS or rows > MAX_TRIES_PER_ROW * need:
-                    raise ValueError(
-                        f"{desc}: the oracle solved only {solved} of {rows} {what} (reachable "
-                        f"fraction {fraction:.1%}); the sampler draws unreachable targets, or the "
-                        f"oracle's settings are too strict for them")
-        # chunks that finished beyond the last one needed are kept too (the stream's next
-        # chunks, in order), as one worker would have kept a batch
-        while done in ready:
-            rows_c = ready.pop(done)
-            parts.append(rows_c)
-            done += 1
+        while not stream.enough():
+            stream.start(runner)
+            if stream.done not in stream.ready:
+                stream.collect()
+                stream.show(bar)
+            stream.take()
+            stream.show(bar)
+            stream.check_reachable(desc, what)
+        stream.take_finished()
     finally:
         if bar is not None:
             bar.close()
         runner.close()
-    out = concat_rows(parts)
-    if files is not None and done > base:
-        files.save(done, out)
-    return out, made
+    out = concat_rows(stream.parts)
+    if files is not None and stream.done > stream.base:
+        files.save(stream.done, out)
+    return out, stream.made
+
+
+class _Stream:
+    """A stream's progress in one :func:`run_stream` call: the chunks taken so far (in order),
+    their row and solved counts, the chunks finished but not yet taken (they wait for every
+    chunk before them) and those running."""
+
+    def __init__(self, files: StreamFiles | None, need: int | None, num_chunks: int | None,
+                 refresh: bool):
+        self.files, self.need, self.num_chunks = files, need, num_chunks
+        blob = files.load(refresh) if files is not None else None
+        self.parts = [blob["rows"]] if blob is not None else []
+        self.done = self.base = blob["chunks"] if blob is not None else 0
+        self.rows = sum(len(p["ok"]) for p in self.parts)
+        self.solved = sum(int(p["ok"].sum()) for p in self.parts)
+        self.ready: dict[int, dict] = {}     # finished chunks not yet taken (they wait for c < them)
+        self.running: dict = {}              # future -> chunk index
+        self.next = self.done                # the next chunk index to start
+        self.made = 0                        # chunks computed by this call
+
+    def enough(self) -> bool:
+        return self.solved >= self.need if self.need is not None else self.done >= self.num_chunks
+
+    def wanted(self, window: int) -> int:
+        """Chunks to keep in flight: the window for a closed stream; for an open one at most
+        the chunks that the solved rows per chunk so far say are still needed."""
+        if self.need is None or not self.solved:
+            return window
+        pending = sum(int(p["ok"].sum()) for p in self.ready.values())
+        still = self.need - self.solved - pending
+        return min(window, math.ceil(still * self.done / self.solved)) if still > 0 else 0
+
+    def start(self, runner) -> None:
+        """Start chunks up to :meth:`wanted` (a chunk an interrupted run finished is read)."""
+        while len(self.running) < self.wanted(runner.window) and (
+                self.need is not None or self.next < self.num_chunks):
+            part = self.files.load_part(self.next) if self.files is not None else None
+            if part is not None:      # finished by an interrupted run
+                self.ready[self.next] = part
+            else:
+                self.running[runner.submit(self.next)] = self.next
+            self.next += 1
+
+    def collect(self) -> None:
+        """Wait for at least one running chunk; write and keep every finished one."""
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        finished, _ = wait(list(self.running), return_when=FIRST_COMPLETED)
+        for fut in finished:
+            c, rows_c = fut.result()
+            del self.running[fut]
+            self.made += 1
+            if self.files is not None:
+                self.files.save_part(c, rows_c)
+            self.ready[c] = rows_c
+
+    def take(self) -> None:
+        """Take the finished chunks in order, until the stream has enough."""
+        while self.done in self.ready and not self.enough():
+            rows_c = self.ready.pop(self.done)
+            self.parts.append(rows_c)
+            self.done += 1
+            self.rows += len(rows_c["ok"])
+            self.solved += int(rows_c["ok"].sum())
+
+    def take_finished(self) -> None:
+        """Keep the chunks that finished beyond the last one needed too (the stream's next
+        chunks, in order), as one worker would have kept a batch."""
+        while self.done in self.ready:
+            self.parts.append(self.ready.pop(self.done))
+            self.done += 1
+
+    def check_reachable(self, desc: str, what: str) -> None:
+        """ValueError when an open stream's solved fraction is below :data:`MIN_SUCCESS` or it
+        has tried more than :data:`MAX_TRIES_PER_ROW` rows per wanted row."""
+        if self.need is None or not self.rows or self.enough():
+            return
+        fraction = self.solved / self.rows
+        if fraction < MIN_SUCCESS or self.rows > MAX_TRIES_PER_ROW * self.need:
+            raise ValueError(
+                f"{desc}: the oracle solved only {self.solved} of {self.rows} {what} (reachable "
+                f"fraction {fraction:.1%}); the sampler draws unreachable targets, or the "
+                f"oracle's settings are too strict for them")
+
+    def show(self, bar) -> None:
+        _show(bar, list(self.ready.values()), self.rows, self.solved, self.need is not None)

@@ -263,40 +263,10 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
     tree = cKDTree(x)
 
     if radius is None:
-        size = int(min(k, n - 1))
-        limit = int(min(max_k, n - 1))
-        while True:
-            if on_device.device.type == "cpu":
-                _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
-            else:                                   # the search on the data's device
-                nbr = knn(on_device, size + 1).cpu().numpy()
-            pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
-            pairs = _unique_pairs(np.concatenate([pairs, temporal]))
-            comps = _components(n, pairs)
-            if comps == 1:
-                break
-            if size >= limit:
-                raise GraphNotConnectedError(
-                    f"neighbourhood graph: still {comps} connected components with k={size} "
-                    f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
-                    f"or learn one manifold per cluster")
-            size += 1
+        pairs, size = _grow_knn(x, on_device, tree, temporal, k, max_k)
         mode = "knn"
     else:
-        size = float(radius)
-        diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
-        limit = float(max_radius) if max_radius is not None else diameter * 1.0001
-        while True:
-            found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
-            pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
-            comps = _components(n, pairs)
-            if comps == 1:
-                break
-            if size >= limit:
-                raise GraphNotConnectedError(
-                    f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
-                    f"(max_radius={limit:.4g}); raise max_radius or use knn")
-            size = min(size * growth, limit)
+        pairs, size = _grow_radius(x, tree, temporal, float(radius), growth, max_radius)
         mode = "radius"
 
     lengths = np.linalg.norm(s[pairs[:, 1]] - s[pairs[:, 0]], axis=1)
@@ -306,3 +276,50 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
     pairs = pairs[keep]
     return NeighbourGraph(edges=torch.as_tensor(pairs, dtype=torch.int64), num_points=n,
                           mode=mode, size=size, mean_length=float(lengths[keep].mean()))
+
+
+def _grow_knn(x: np.ndarray, on_device: torch.Tensor, tree, temporal: np.ndarray, k: int,
+              max_k: int) -> tuple[np.ndarray, int]:
+    """The k-nearest-neighbour pairs (with the trajectory pairs ``temporal``) of the (N, n)
+    points x, k growing by one until the graph is connected: ((E, 2) pairs, the k used). The
+    search runs on the points' device (``on_device``; on the CPU by the KD-tree ``tree``)."""
+    n = len(x)
+    size = int(min(k, n - 1))
+    limit = int(min(max_k, n - 1))
+    while True:
+        if on_device.device.type == "cpu":
+            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+        else:                                   # the search on the data's device
+            nbr = knn(on_device, size + 1).cpu().numpy()
+        pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
+        pairs = _unique_pairs(np.concatenate([pairs, temporal]))
+        comps = _components(n, pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components with k={size} "
+                f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
+                f"or learn one manifold per cluster")
+        size += 1
+
+
+def _grow_radius(x: np.ndarray, tree, temporal: np.ndarray, radius: float, growth: float,
+                 max_radius: float | None) -> tuple[np.ndarray, float]:
+    """The pairs within a radius (with the trajectory pairs ``temporal``) of the (N, n) points x,
+    the radius growing by ``growth`` until the graph is connected: ((E, 2) pairs, the radius)."""
+    n = len(x)
+    size = radius
+    diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
+    limit = float(max_radius) if max_radius is not None else diameter * 1.0001
+    while True:
+        found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
+        pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
+        comps = _components(n, pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
+                f"(max_radius={limit:.4g}); raise max_radius or use knn")
+        size = min(size * growth, limit)

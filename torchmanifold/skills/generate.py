@@ -93,7 +93,7 @@ class _Pool:
         if "fork" not in mp.get_all_start_methods():
             raise ValueError("workers: parallel generation needs the 'fork' start method (Linux, "
                              "macOS); use workers=1 or engine='ray' here")
-        # fork (not spawn/forkserver): a worker starts in ~0.05 s with torch, the skill and
+        # fork (not spawn/forkserver): a worker starts with torch, the skill and
         # its chain already in memory; spawn re-imports torch and re-pickles the skill
         self.window = workers
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),

@@ -132,9 +132,9 @@ def test_sharded_steps_equal_the_whole_steps():
         t.start()
     for t in threads:
         t.join()
-    for step, newton in out:
+    for step, newton_part in out:
         torch.testing.assert_close(step, step_whole, rtol=1e-9, atol=1e-9)
-        torch.testing.assert_close(newton, newton_whole, rtol=1e-9, atol=1e-9)
+        torch.testing.assert_close(newton_part, newton_whole, rtol=1e-9, atol=1e-9)
 
 
 def test_shard_bounds_cover_the_edges_and_reject_empty_shares():

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from torchmanifold.manifold import edgewise
+from torchmanifold.manifold import newton
 from torchmanifold.manifold import objective as obj
 
 
@@ -60,7 +61,7 @@ def test_kron_gram_equals_explicit_rows(k):
 def test_long_matmul_is_a_matmul(m_rows):
     b = torch.randn(m_rows, 200, dtype=torch.float64)
     m = torch.randn(200, 10, dtype=torch.float64)
-    assert torch.allclose(obj._long_matmul(b, m), b @ m, rtol=1e-12, atol=1e-12)
+    assert torch.allclose(obj.long_matmul(b, m), b @ m, rtol=1e-12, atol=1e-12)
 
 
 def test_tangents_layouts_agree():
@@ -84,7 +85,7 @@ def test_newton_step_and_gram_do_not_depend_on_the_edge_blocks(monkeypatch):
     eps, _ = obj.e_step(theta, problem.features, problem.deltas, 1e-3)
     damping = torch.full((3,), 1e-3, dtype=torch.float64)
     def products():   # kron_gram by moments (d = 2, R = 3) and by rows (d = 1, R = 1)
-        return (obj.newton_step(theta, eps, problem, 1e-3, damping), obj.kron_gram(eps, problem),
+        return (newton.newton_step(theta, eps, problem, 1e-3, damping), obj.kron_gram(eps, problem),
                 obj.kron_gram(eps[:1, :, :1].contiguous(), problem))
     whole = products()
     monkeypatch.setattr(obj, "EDGE_BLOCK", 7)

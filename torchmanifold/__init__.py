@@ -12,8 +12,8 @@ Public API (DESIGN §3)::
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
 from .planning import (ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult,
-                       GeodesicSettings, ProjectionResult, ProjectionSettings, Trajectory,
-                       centre_distance, geodesic, manifold_distance, path_length, project,
+                       GeodesicSettings, Obstacles, ProjectionResult, ProjectionSettings,
+                       Trajectory, centre_distance, geodesic, manifold_distance, path_length, project,
                        projection, resample_path, time_parameterise)
 from .baselines import QuinticController, QuinticSettings, quintic
 from .control import (ControllerSettings, ManifoldController, Perturbation, RolloutResult,
@@ -26,7 +26,7 @@ __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
            "neighbourhood_graph", "select_dimension", "ConstrainedGeodesicResult",
-           "GeodesicResult", "GeodesicSettings",
+           "GeodesicResult", "GeodesicSettings", "Obstacles",
            "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",

@@ -34,7 +34,7 @@ from ..manifold.dimension import select_dimension
 from ..manifold.fit import fit_manifold, prepare_graph
 from ..manifold.rbf import init_features
 from ..planning.demonstration import DemonstrationPlanner, GenerationSettings
-from ..planning.geodesic import geodesic
+from ..planning.api import geodesic
 from ..planning.projection import projection
 from ..skills.lasa import shapes
 from ..skills.registry import load_skill

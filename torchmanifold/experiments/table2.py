@@ -44,7 +44,7 @@ import torch
 
 from ..manifold.dimension import select_dimension
 from ..manifold.fit import fit_manifold, prepare_graph
-from ..planning.geodesic import geodesic
+from ..planning.api import geodesic
 from ..planning.projection import projection
 from ..skills.nao import STABILITY_MARGIN, NaoBalance
 from ._common import Timer, report, results_dir, setup_threads

@@ -401,7 +401,7 @@ def obstacle_figure(model, result, task_paths: torch.Tensor, task_unconstrained:
 
     from ..planning.obstacles import Sphere
 
-    if result.unconstrained is None:
+    if getattr(result, "unconstrained", None) is None:
         raise ValueError("result: expected a GeodesicResult planned with obstacles")
     m = task_paths.shape[-1]
     if task_paths.dim() != 3 or m not in (2, 3) or task_unconstrained.shape != task_paths.shape:

@@ -1,11 +1,14 @@
 """Planning on a learnt manifold: geodesics, projection, manifold distance, trajectories (§IV)."""
 from .demonstration import DemonstrationPlanner, Generation, GenerationSettings
-from .geodesic import ConstrainedGeodesicResult, GeodesicResult, GeodesicSettings, geodesic
+from .geodesic import GeodesicResult, GeodesicSettings
+from .obstacles import ConstrainedGeodesicResult, Obstacles, ObstacleSettings
 from .projection import (ProjectionResult, ProjectionSettings, centre_distance, manifold_distance,
                          project, projection)
 from .trajectory import Trajectory, path_length, resample_path, time_parameterise
+from .api import geodesic  # noqa: E402  (last: the name geodesic is the function, not the module)
 
 __all__ = ["ConstrainedGeodesicResult", "DemonstrationPlanner", "Generation", "GenerationSettings",
-           "GeodesicResult", "GeodesicSettings", "geodesic", "ProjectionResult",
-           "ProjectionSettings", "centre_distance", "manifold_distance", "project", "projection",
+           "GeodesicResult", "GeodesicSettings", "geodesic", "Obstacles", "ObstacleSettings",
+           "ProjectionResult", "ProjectionSettings", "centre_distance", "manifold_distance",
+           "project", "projection",
            "Trajectory", "path_length", "resample_path", "time_parameterise"]

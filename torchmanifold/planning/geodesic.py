@@ -23,18 +23,16 @@ Everything is batched over queries; the only Python loops are over iterations.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field, replace
 
 import torch
 
-from .._checks import check_states
+from .._checks import check_finite, check_states
 from .._linalg import block_tridiagonal, solve_block_tridiagonal  # noqa: F401  (re-exported)
 from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from . import obstacles as _obstacles
 from . import wide as _wide
 from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_bases, tangent_frames
@@ -116,7 +114,8 @@ class GeodesicResult:
         at_limit: (B,) bool, some waypoint lies on a joint limit of the model (every waypoint
             lies within them; all False for a model without limits).
 
-    The obstacle fields of :class:`ConstrainedGeodesicResult` read as None here.
+    Paths planned around obstacles come as its subclass
+    :class:`~torchmanifold.planning.obstacles.ConstrainedGeodesicResult`.
     """
 
     path: torch.Tensor
@@ -132,58 +131,6 @@ class GeodesicResult:
 
     def __len__(self) -> int:
         return self.path.shape[0]
-
-    def __getattr__(self, name: str):
-        # callers written before the constrained result type test `res.unconstrained is None`
-        if name in OBSTACLE_FIELDS:
-            return None
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-
-
-OBSTACLE_FIELDS = ("unconstrained", "clear", "min_clearance", "endpoint_inside",
-                   "obstacle_iterations", "obstacle_points", "obstacle_mask", "clearance",
-                   "task_clearance", "smooth_iterations", "free_graph")
-
-
-@dataclass
-class ConstrainedGeodesicResult(GeodesicResult):
-    """Paths planned around obstacles (Algorithm 2, :mod:`.obstacles`), per query: the fields of
-    :class:`GeodesicResult` for the constrained ``path``, and
-
-    Attributes:
-        unconstrained: (B, T, D) the geodesic before the obstacles were taken into account.
-        clear: (B,) bool, the whole continuous path clears the obstacles by the clearance
-            (points: every segment at least r from every obstacle point, and with task-space
-            shapes the task point of the path outside them; fk: every link capsule of every
-            pose along the path at least the margin outside every shape) and neither endpoint
-            is inside one (:mod:`.clearance`).
-        min_clearance: (B,) the smallest distance of the continuous path to an obstacle point
-            (points, state units) or the smallest signed distance of the robot to a shape over
-            the path (fk, task units).
-        clearance: (B,) the clearance asked for (r, or the margin).
-        task_clearance: (B,) points mode with shapes: the smallest signed task-space distance
-            of the path's task point to a shape; else None.
-        endpoint_inside: (B,) bool, the start or goal lies in an obstacle (points: within r of
-            an obstacle point; fk: closer than the margin to a shape) — flagged, never cleared.
-        obstacle_iterations: (B,) Algorithm 2 iterations.
-        smooth_iterations: (B,) accepted steps of the detour smoothing (:mod:`.detours`).
-        free_graph: (B,) bool, the path kept was planned from the free training states
-            (:mod:`.free_graph`: the direct detour did not come clear).
-        obstacle_points, obstacle_mask: (B, M, D) state-space obstacle points and (B, M) bool
-            the ones in use (points mode), else None.
-    """
-
-    unconstrained: torch.Tensor | None = None
-    clear: torch.Tensor | None = None
-    min_clearance: torch.Tensor | None = None
-    endpoint_inside: torch.Tensor | None = None
-    obstacle_iterations: torch.Tensor | None = None
-    obstacle_points: torch.Tensor | None = None
-    obstacle_mask: torch.Tensor | None = None
-    clearance: torch.Tensor | None = None
-    task_clearance: torch.Tensor | None = None
-    smooth_iterations: torch.Tensor | None = None
-    free_graph: torch.Tensor | None = None
 
 
 # ---------------------------------------------------------------------------- phases
@@ -340,76 +287,83 @@ def step_length_of(model: TangentSpaceModel, settings: GeodesicSettings) -> floa
     return ell
 
 
-def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
-             settings: GeodesicSettings | None = None, obstacles=None,
-             obstacle_mode: str | None = None, task=None, obstacle_settings=None,
-             clearance: float | None = None, link_points="auto", link_radius=0.0,
-             **overrides) -> GeodesicResult:
-    """Geodesic paths on the learnt manifold between start and goal states (§IV-A).
+@dataclass(frozen=True)
+class GeodesicQuery:
+    """A checked geodesic call: what :func:`solve` plans (see :meth:`check`).
 
-    Args:
-        model: a fitted :class:`TangentSpaceModel`.
-        start: (B, D) start states (or (D,) for one query); float32 or float64, on any device.
-        goal: (B, D) goal states, same dtype and device as ``start``.
-        num_points: T waypoints including both ends (default 20).
-        settings: :class:`GeodesicSettings`; keyword overrides (``max_iter=...``) replace fields.
-        obstacles: Algorithm 2 (:mod:`.obstacles`): (M, D) state-space obstacle points for all
-            queries or (B, M, D) per query; or task-space ``Sphere``/``Box`` shapes (a list).
-        obstacle_mode: ``"points"`` (the paper's: shapes are sampled and mapped onto the
-            manifold) or ``"fk"`` (signed distance of the robot's points through forward
-            kinematics); default points for tensors, fk for shapes.
-        task: for shapes: the Skill (or a map (S, D) -> (S, m), or (S, P, m) robot points).
-        obstacle_settings: :class:`~.obstacles.ObstacleSettings` (β, γ, iterations, smoothing).
-        clearance: the distance the whole continuous path keeps from the obstacles, whatever
-            ``num_points``: points mode, state units (default: the model's
-            ``mean_nearest_distance``, the training states' mean nearest-neighbour distance);
-            fk mode, task units (default ``obstacle_settings.margin``).
-        link_points: fk mode with ``task=skill``: ``"auto"`` (capsules along all links of a
-            shipped robot), ``"all"``, ``"tip"`` or a list of link names (:func:`.obstacles.prepare`).
-        link_radius: the links' capsule radius, a number or one per link (task units).
-
-    Returns:
-        A :class:`GeodesicResult` (with obstacles a :class:`ConstrainedGeodesicResult`) with
-        ``path`` (B, T, D), ``length``, ``converged``, ``iterations``, ``manifold_error``, the
-        ``extrapolation`` and ``at_limit`` flags, per query. A query whose start equals its goal gets the trivial path (T copies, length 0, converged, 0 iterations).
-
-    With joint limits on the model (``model.lower``/``model.upper``) every waypoint of the
-    initial and the optimised path stays within them (:func:`optimise_path`), and
-    ``at_limit`` flags the paths that touch one.
-
-    Raises:
-        ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
-            num_points < 2, a setting out of range, or a start or goal outside the model's
-            joint limits.
+    Attributes:
+        start, goal: (B, D) checked states (one dtype and device); settings: the settings with
+        the call's overrides; limits: the model's joint limits in that dtype, or None; ell: ℓ;
+        initial: (B, T, D) given initial paths, or None (Algorithm 1 or the straight line).
     """
-    if not isinstance(model, TangentSpaceModel):
-        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
-    settings = settings or GeodesicSettings()
-    if num_points is not None:
-        overrides["num_points"] = num_points
-    settings = replace(settings, **overrides) if overrides else settings
-    dim = model.dim
-    start = check_states("start", start, dim)
-    goal = check_states("goal", goal, dim, like=start)
-    limits = JointLimits.of(model, start)
-    if limits is not None:
-        limits.check("start", start)
-        limits.check("goal", goal)
-    ell = step_length_of(model, settings)
-    t = settings.num_points
-    if obstacles is not None:
-        problem = _obstacles.prepare(model, obstacles, start, mode=obstacle_mode, task=task,
-                                     settings=obstacle_settings, clearance=clearance,
-                                     link_points=link_points, link_radius=link_radius)
-    elif obstacle_mode is not None or task is not None or obstacle_settings is not None \
-            or clearance is not None:
-        raise ValueError("obstacles: obstacle_mode, task, obstacle_settings and clearance need "
-                         "obstacles")
 
+    start: torch.Tensor
+    goal: torch.Tensor
+    settings: GeodesicSettings
+    limits: JointLimits | None
+    ell: float
+    initial: torch.Tensor | None = None
+
+    @classmethod
+    def check(cls, model, start, goal, num_points: int | None = None, *,
+              settings: GeodesicSettings | None = None, initial=None,
+              **overrides) -> "GeodesicQuery":
+        """Check the arguments of a geodesic call (see :func:`free_geodesic`).
+
+        Raises:
+            ValueError: naming the argument at fault.
+        """
+        if not isinstance(model, TangentSpaceModel):
+            raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+        if settings is not None and not isinstance(settings, GeodesicSettings):
+            raise ValueError(f"settings: expected a GeodesicSettings, got "
+                             f"{type(settings).__name__}")
+        settings = settings or GeodesicSettings()
+        if initial is not None and num_points is None:
+            num_points = initial.shape[1] if isinstance(initial, torch.Tensor) \
+                and initial.dim() == 3 else None
+        if num_points is not None:
+            overrides["num_points"] = num_points
+        settings = replace(settings, **overrides) if overrides else settings
+        start = check_states("start", start, model.dim)
+        goal = check_states("goal", goal, model.dim, like=start)
+        limits = JointLimits.of(model, start)
+        if limits is not None:
+            limits.check("start", start)
+            limits.check("goal", goal)
+        if initial is not None:
+            initial = _check_initial(initial, start, goal, settings.num_points)
+            if limits is not None:
+                limits.check("initial", initial.reshape(-1, model.dim))
+        return cls(start, goal, settings, limits, step_length_of(model, settings), initial)
+
+
+def _check_initial(initial, start: torch.Tensor, goal: torch.Tensor, t: int) -> torch.Tensor:
+    """initial: (B, T, D) paths from start to goal, exactly, like start."""
+    b, dim = start.shape
+    if not isinstance(initial, torch.Tensor) or initial.shape != (b, t, dim):
+        shape = tuple(initial.shape) if isinstance(initial, torch.Tensor) else type(initial).__name__
+        raise ValueError(f"initial: expected ({b}, {t}, {dim}) paths (B, T, D), got {shape}")
+    if initial.dtype != start.dtype or initial.device != start.device:
+        raise ValueError(f"initial: expected dtype {start.dtype} on {start.device} like start, "
+                         f"got {initial.dtype} on {initial.device}")
+    check_finite("initial", initial)
+    if not (torch.equal(initial[:, 0], start) and torch.equal(initial[:, -1], goal)):
+        raise ValueError("initial: its first and last waypoints must be start and goal, exactly")
+    return initial
+
+
+def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
+    """The free solver: Algorithm 1 (or the straight line, or the given initial paths), then
+    the optimisation of §IV-A4, for a checked :class:`GeodesicQuery`."""
+    start, goal, settings, limits = query.start, query.goal, query.settings, query.limits
+    t = settings.num_points
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)
-        if settings.init == "algorithm1":
-            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps, limits)
+        if query.initial is not None:
+            initial = query.initial.clone()
+        elif settings.init == "algorithm1":
+            initial = algorithm1(field, start, goal, query.ell, t, settings.max_init_steps, limits)
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
@@ -424,19 +378,50 @@ def geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = Non
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)
-        support = support_distance(model, path, ell)
-    result = GeodesicResult(path=path, length=path_length(path), converged=converged,
-                            iterations=iterations, manifold_error=error, support_distance=support,
-                            extrapolation=support > settings.support_radius, initial=initial,
-                            settings=settings, at_limit=path_at_limit(limits, path))
-    if obstacles is not None:
-        base = {f.name: getattr(result, f.name) for f in dataclasses.fields(GeodesicResult)}
-        result = ConstrainedGeodesicResult(**(base | _obstacles.apply(problem, model, result,
-                                                                      ell, limits)))
-    return result
+        support = support_distance(model, path, query.ell)
+    return GeodesicResult(path=path, length=path_length(path), converged=converged,
+                          iterations=iterations, manifold_error=error, support_distance=support,
+                          extrapolation=support > settings.support_radius, initial=initial,
+                          settings=settings, at_limit=path_at_limit(limits, path))
 
 
-__all__ = ["ConstrainedGeodesicResult", "GeodesicResult", "GeodesicSettings", "OBSTACLE_FIELDS",
-           "algorithm1", "block_tridiagonal", "geodesic", "length_step", "manifold_error",
-           "manifold_step", "optimise_path", "residual_jacobian", "segment_residuals",
+def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,
+                  settings: GeodesicSettings | None = None, initial=None,
+                  **overrides) -> GeodesicResult:
+    """Geodesic paths on the learnt manifold between start and goal states (§IV-A), without
+    obstacles (``tm.geodesic`` without ``obstacles=``).
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        start: (B, D) start states (or (D,) for one query); float32 or float64, on any device.
+        goal: (B, D) goal states, same dtype and device as ``start``.
+        num_points: T waypoints including both ends (default 20; with ``initial``, its T).
+        settings: :class:`GeodesicSettings`; keyword overrides (``max_iter=...``) replace fields.
+        initial: optional (B, T, D) initial paths from start to goal (their ends exactly start
+            and goal, inside the joint limits), optimised instead of Algorithm 1's (``init``
+            is then not used); with ``max_iter=0`` they are returned as they are.
+
+    Returns:
+        A :class:`GeodesicResult` with ``path`` (B, T, D), ``length``, ``converged``,
+        ``iterations``, ``manifold_error``, the ``extrapolation`` and ``at_limit`` flags, per
+        query. A query whose start equals its goal gets the trivial path (T copies, length 0,
+        converged, 0 iterations).
+
+    With joint limits on the model (``model.lower``/``model.upper``) every waypoint of the
+    initial and the optimised path stays within them (:func:`optimise_path`), and
+    ``at_limit`` flags the paths that touch one.
+
+    Raises:
+        ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
+            num_points < 2, a setting out of range, or a start or goal outside the model's
+            joint limits.
+    """
+    query = GeodesicQuery.check(model, start, goal, num_points, settings=settings,
+                                initial=initial, **overrides)
+    return solve(model, query)
+
+
+__all__ = ["GeodesicQuery", "GeodesicResult", "GeodesicSettings", "algorithm1",
+           "block_tridiagonal", "free_geodesic", "length_step", "manifold_error",
+           "manifold_step", "optimise_path", "residual_jacobian", "segment_residuals", "solve",
            "straight_line", "support_distance"]

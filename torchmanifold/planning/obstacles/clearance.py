@@ -27,8 +27,8 @@ from typing import Callable
 
 import torch
 
-from .._ops import row_dot
-from .ik import _task_points
+from ..._ops import row_dot
+from ..ik import _task_points
 from .shapes import segment_point_distance
 
 
@@ -248,4 +248,37 @@ def is_clear(term, path: torch.Tensor, idx: torch.Tensor, poses: bool = True) ->
     return ok
 
 
-__all__ = ["FKTerm", "PointTerm", "Rows", "Terms", "is_clear", "required_of", "term_list"]
+def subset(term, sel: torch.Tensor):
+    """The term restricted to the queries sel (their per-query tensors; shapes index by the
+    queries' original numbers, so per-query shapes are taken at sel)."""
+    if isinstance(term, Terms):
+        return Terms([subset(t, sel) for t in term.terms])
+    if isinstance(term, PointTerm):
+        out = PointTerm(term.points[sel], term.mask[sel], term.required[sel], 1.0 + 1e-9)
+        out.radius, out.scale = term.radius[sel], term.scale[sel]
+        return out
+    return _SelectedFK(term, sel)
+
+
+class _SelectedFK:
+    """An FKTerm seen through a subset of its queries (idx of the subset -> the original)."""
+
+    def __init__(self, term: FKTerm, sel: torch.Tensor):
+        self._term, self._sel = term, sel
+        self.kind, self.margin = term.kind, term.margin
+
+    @property
+    def required(self):
+        return None
+
+    def __getattr__(self, name):
+        fn = getattr(self._term, name)
+        if name in ("signed", "state_clearance", "path_clearance", "rows", "force"):
+            def call(x, idx, *args):
+                return fn(x, self._sel[idx], *args)
+            return call
+        return fn
+
+
+__all__ = ["FKTerm", "PointTerm", "Rows", "Terms", "is_clear", "required_of", "subset",
+           "term_list"]

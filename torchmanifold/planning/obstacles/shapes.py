@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .._checks import as_float_tensor, check_finite
+from ..._checks import as_float_tensor, check_finite
 
 #: golden-section iterations of the segment–box distance (the bracket shrinks by 0.618 each)
 SEGMENT_ITERATIONS = 48

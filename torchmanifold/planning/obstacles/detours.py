@@ -32,7 +32,7 @@ Each iteration is one Levenberg–Marquardt step on the Gauss–Newton model ((T
 dense solve per query; the task term's Jacobian through the task map's, by autograd), each
 waypoint's move capped at half the mean segment length, made a box step within the joint
 limits, followed by the err_M step that keeps the waypoints on the learnt manifold
-(:func:`.steps.bounded_manifold_step`).
+(:func:`~torchmanifold.planning.steps.bounded_manifold_step`).
 A step is accepted when it lowers F and, for a path that was clear, keeps the whole continuous
 path clear (:func:`.clearance.is_clear`) — so a clear path stays clear, and the clearance acts as
 a hard constraint; otherwise the damping grows and the step is retried (and a step that left the
@@ -44,11 +44,12 @@ from __future__ import annotations
 
 import torch
 
-from .._ops import row_dot
+from ..._ops import row_dot
 from .clearance import is_clear, term_list
-from .frames import TangentField, tangent_frames
-from .ik import _task_points
-from .steps import bounded_manifold_step
+from ..frames import TangentField, tangent_frames
+from ..ik import _task_points
+from .avoid import retract
+from .settings import ObstacleSettings
 
 #: ε of the task-space directions, relative to the path's mean task segment.
 SOFTENING = 0.1
@@ -221,7 +222,6 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
         ((B, T, D) smoothed paths, (B,) iterations with an accepted step).
     """
     b, t, dim = path.shape
-    d = field.d
     idx = torch.arange(b, device=path.device)
     obj = _Objective(term, ref_length, t, acceleration, penalty, buffer, path.dtype, path.device,
                      task, task_turn, path)
@@ -232,32 +232,13 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
     lam = torch.full((b,), 1e-3, dtype=path.dtype, device=path.device)
     done = torch.zeros(b, dtype=torch.bool, device=path.device)
     accepted = torch.zeros(b, dtype=torch.long, device=path.device)
-    eye = torch.eye((t - 2) * d, dtype=path.dtype, device=path.device)
     for _ in range(max_iter):
         live = (~done).nonzero().squeeze(-1)
         if live.numel() == 0:
             break
         p = path[live]
-        sub = [_take(r, live) for r in rows]
-        bases = tangent_frames(field, p[:, 1:-1])[..., :d]
-        h, g = obj.model(p, live, sub, bases)
-        diag = h.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(torch.finfo(p.dtype).tiny)
-        step = torch.linalg.solve(h + (lam[live] * diag)[:, None, None] * eye, -g[..., None])[..., 0]
-        move = (bases @ step.reshape(len(live), t - 2, d, 1))[..., 0]   # (b, n, D)
-        move = torch.where(torch.isfinite(move), move, torch.zeros_like(move))
-        seg = (p[:, 1:] - p[:, :-1]).norm(dim=-1).mean(-1)
-        size = row_dot(move, move).sqrt().clamp_min(torch.finfo(p.dtype).tiny)
-        move = move * (0.5 * seg[:, None] / size).clamp(max=1.0)[..., None]
-        inner = p[:, 1:-1]
-        if limits is not None:
-            move = limits.move(inner, move)
-        cand = torch.cat([p[:, :1], inner + move, p[:, -1:]], 1)
-        for _ in range(retraction_steps):
-            fix = bounded_manifold_step(field, limits, cand, tangent_frames(field, cand[:, 1:-1]))
-            fix = torch.where(torch.isfinite(fix).all(-1, keepdim=True), fix, torch.zeros_like(fix))
-            if limits is not None:
-                fix = limits.move(cand[:, 1:-1], fix)
-            cand = torch.cat([cand[:, :1], cand[:, 1:-1] + fix, cand[:, -1:]], 1)
+        cand, move, seg = _candidate(field, obj, p, live, [_take(r, live) for r in rows],
+                                     lam[live], limits, retraction_steps)
         new_rows = obj.rows(cand, live)
         new_value = obj.value(cand, live, new_rows)
         new_clear = is_clear(term, cand, live)
@@ -289,6 +270,44 @@ def smooth_detours(field: TangentField, path: torch.Tensor, term, ref_length: to
     return path, accepted
 
 
+def _candidate(field: TangentField, obj: _Objective, p: torch.Tensor, live: torch.Tensor,
+               rows: list, lam: torch.Tensor, limits, retraction_steps: int):
+    """One damped Gauss–Newton (Levenberg–Marquardt) step of the queries live from paths p
+    (b, T, D): each waypoint's move capped at half the mean segment length, a box step within
+    the limits, then the err_M steps. Returns ((b, T, D) candidates, (b, T−2, D) the tangent
+    moves, (b,) the mean segment lengths)."""
+    b, t, _ = p.shape
+    d = field.d
+    bases = tangent_frames(field, p[:, 1:-1])[..., :d]
+    h, g = obj.model(p, live, rows, bases)
+    diag = h.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(torch.finfo(p.dtype).tiny)
+    eye = torch.eye((t - 2) * d, dtype=p.dtype, device=p.device)
+    step = torch.linalg.solve(h + (lam * diag)[:, None, None] * eye, -g[..., None])[..., 0]
+    move = (bases @ step.reshape(b, t - 2, d, 1))[..., 0]               # (b, n, D)
+    move = torch.where(torch.isfinite(move), move, torch.zeros_like(move))
+    seg = (p[:, 1:] - p[:, :-1]).norm(dim=-1).mean(-1)
+    size = row_dot(move, move).sqrt().clamp_min(torch.finfo(p.dtype).tiny)
+    move = move * (0.5 * seg[:, None] / size).clamp(max=1.0)[..., None]
+    inner = p[:, 1:-1]
+    if limits is not None:
+        move = limits.move(inner, move)
+    cand = torch.cat([p[:, :1], inner + move, p[:, -1:]], 1)
+    cand, _ = retract(field, cand, retraction_steps, limits)
+    return cand, move, seg
+
+
+def smooth_with(field: TangentField, settings: ObstacleSettings, term, path: torch.Tensor,
+                ref_length: torch.Tensor, limits=None, task=None):
+    """:func:`smooth_detours` with the smoothing fields of :class:`~.settings.ObstacleSettings`
+    (``smooth_acceleration``, ``smooth_penalty``, ``smooth_buffer``, ``smooth_iter``,
+    ``retraction_steps``, ``smooth_task_turn``): ((b, T, D), (b,))."""
+    return smooth_detours(field, path, term, ref_length, acceleration=settings.smooth_acceleration,
+                          penalty=settings.smooth_penalty, buffer=settings.smooth_buffer,
+                          max_iter=settings.smooth_iter, limits=limits,
+                          retraction_steps=settings.retraction_steps, task=task,
+                          task_turn=settings.smooth_task_turn)
+
+
 def _take(rows, idx):
     """The rows of queries idx (a Rows of the full batch)."""
     from dataclasses import replace
@@ -304,4 +323,4 @@ def _put(rows, new, acc, ok):
     return replace(rows, t=t, h=h, grad=grad)
 
 
-__all__ = ["smooth_detours"]
+__all__ = ["smooth_detours", "smooth_with"]

@@ -6,7 +6,7 @@ through it, and no push of the waypoints brings the path across to the other sid
 side is chosen globally instead: over the model's training states (its anchors, which lie on
 the learnt manifold), per query,
 
-1. a neighbour graph of the anchors in state space (:func:`~..manifold.graph.neighbourhood_graph`,
+1. a neighbour graph of the anchors in state space (:func:`~torchmanifold.manifold.graph.neighbourhood_graph`,
    k nearest, grown until connected; built once per model and cached);
 2. the **free** nodes — anchors within the joint limits whose robot (every term of
    :mod:`.clearance`: all link capsules in fk mode, the distance to every obstacle point in
@@ -14,12 +14,13 @@ the learnt manifold), per query,
    τ = ¼, ½, ¾;
 3. the start and the goal joined to their k nearest free anchors by free chords, and the
    shortest path between them over the free graph, for all queries at once
-   (:func:`~..manifold.graph.shortest_paths`: Bellman–Ford on the path's device);
+   (:func:`~torchmanifold.manifold.graph.shortest_paths`: Bellman–Ford on the path's device);
 4. the polyline start → anchors → goal resampled to T waypoints evenly by arc length.
 
-The caller (:func:`.obstacles.apply`) takes it onto the manifold by err_M steps and relaxes it
-with Algorithm 2 and the detour smoothing from there (which shortens it subject to the
-clearance), and keeps it where it ends clear and the direct detour did not.
+:func:`free_graph_detours` takes it onto the manifold by err_M steps and relaxes it with
+Algorithm 2 and the detour smoothing from there (which shortens it subject to the clearance);
+the obstacle solver (:mod:`.solver`) keeps it where it ends clear and the direct detour did
+not.
 """
 from __future__ import annotations
 
@@ -27,9 +28,12 @@ import math
 
 import torch
 
-from .._paths import resample_path
-from ..manifold.graph import follow, shortest_paths
-from .clearance import required_of, term_list
+from ..._paths import resample_path
+from ...manifold.graph import follow, shortest_paths
+from ..trajectory import path_length
+from .avoid import avoid, retract
+from .clearance import is_clear, required_of, subset, term_list
+from .detours import smooth_with
 
 #: Points checked on every chord (besides its ends).
 CHORD_SAMPLES = (0.25, 0.5, 0.75)
@@ -38,7 +42,7 @@ CHORD_SAMPLES = (0.25, 0.5, 0.75)
 def anchor_edges(model, k: int = 6) -> tuple[torch.Tensor, torch.Tensor]:
     """The anchors' neighbour graph, cached on the model: ((E, 2) int64 pairs, (E,) lengths)
     on the anchors' device."""
-    from ..manifold.graph import neighbourhood_graph
+    from ...manifold.graph import neighbourhood_graph
 
     cache = model.__dict__.setdefault("_free_graph_cache", {})
     key = (int(k), str(model.anchors.device), model.anchors.data_ptr(), model.anchors.shape[0],
@@ -153,4 +157,49 @@ def free_graph_paths(model, term, start: torch.Tensor, goal: torch.Tensor, idx: 
     return out, found
 
 
-__all__ = ["anchor_edges", "free_chains", "free_graph_paths", "free_states"]
+def clearance_margin(term, path: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(b,) the smallest continuous clearance less its requirement over every term."""
+    return torch.stack([t.path_clearance(path, idx) - required_of(t, idx, path)
+                        for t in term_list(term)]).amin(0)
+
+
+def free_graph_detours(model, field, problem, term, sel: torch.Tensor, path: torch.Tensor,
+                       path0: torch.Tensor, cap: torch.Tensor, limits=None,
+                       projection_steps: int = 5):
+    """Re-plan the queries sel from the free graph: the shortest free path, err_M steps onto
+    the manifold, Algorithm 2 (:mod:`.avoid`), the smoothing (:mod:`.detours`).
+
+    Args:
+        model: the TangentSpaceModel; field: its tangent field; problem: the
+            :class:`~.problem.ObstacleProblem`; term: its obstacle term for all B queries;
+            sel: (s,) the queries; path: (B, T, D) their current paths; path0: (B, T, D) the
+            unconstrained ones; cap: (B,) the cap of the obstacle moves; limits: or None.
+
+    Returns:
+        ((s,) bool: the new path is better than path[sel] — clear where it was not, or a larger
+        clearance; (s', T, D) those paths, (s',) their Algorithm 2 and (s',) smoothing
+        iterations), s' = better.sum().
+    """
+    st = problem.settings
+    t = path.shape[1]
+    local = torch.arange(len(sel), device=path.device)
+    sub = subset(term, sel)
+    init, found = free_graph_paths(model, sub, path0[sel, 0], path0[sel, -1], local, t,
+                                   factor=1.0 + st.smooth_buffer, neighbours=st.graph_neighbours,
+                                   limits=limits)
+    init, _ = retract(field, init, projection_steps, limits)   # the chords onto the manifold
+    cand, _, _, iters = avoid(field, init, sub, cap[sel], st, limits)
+    smooth = torch.zeros_like(iters)
+    if st.smooth_iter > 0:
+        cand, smooth = smooth_with(field, st, sub, cand, path_length(path0[sel]), limits,
+                                   problem.task_point)
+    new_clear = is_clear(sub, cand, local)
+    old_clear = is_clear(sub, path[sel], local)
+    better = found & ((new_clear & ~old_clear) | (~old_clear & ~new_clear
+                                                  & (clearance_margin(sub, cand, local)
+                                                     > clearance_margin(sub, path[sel], local))))
+    return better, cand[better], iters[better], smooth[better]
+
+
+__all__ = ["anchor_edges", "clearance_margin", "free_chains", "free_graph_detours",
+           "free_graph_paths", "free_states"]

@@ -40,10 +40,10 @@ limit further out are dropped and the rest is shortened so that q + dt·u stays 
 limits. ``at_limit`` (B,) flags the trials whose command was limited, whose state or reference
 lay on a limit, at any step since :meth:`~ManifoldController.reset`.
 
-**Obstacles, also moving ones** (beyond the paper): ``obstacles=`` takes what
-:func:`torchmanifold.geodesic` takes (state-space points, or task-space Sphere/Box shapes with
-``obstacle_options={"task": skill, ...}``), or a callable ``obstacles(t)`` returning them at time
-t, and :meth:`~ManifoldController.update_obstacles` replaces them between steps. Every plan
+**Obstacles, also moving ones** (beyond the paper, :mod:`.obstacles`): ``obstacles=`` takes a
+:class:`~torchmanifold.Obstacles` (what :func:`torchmanifold.geodesic` takes), or a callable
+``obstacles(t)`` returning one at time t, and :meth:`~ManifoldController.update_obstacles`
+replaces them between steps. Every plan
 (at reset, after a perturbation, and replans) avoids the obstacles of its time with the
 clearance inflated by ``obstacle_inflation`` (a margin for the tracking error). Every
 ``obstacle_check_every`` steps the rest of each trial's plan — from the current state along the
@@ -58,119 +58,27 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import torch
 
 from .._checks import check_states
 from .._ops import row_dot
-from ..manifold.limits import SOLVER_ATOL, box_step, check_limits, limit_side
+from ..manifold.limits import check_limits
 from ..manifold.model import TangentSpaceModel
 from ..planning import geodesic, projection, time_parameterise
-from ..planning.batch import branches_on_data
+from ..planning.api import reject_old_keywords
 from ..planning.frames import TangentField, orthonormalise
+from .limits import CommandLimits
+from .obstacles import ObstacleWatch
+from .settings import ControllerSettings, check_model_for
 
 
 #: below this many trials the tangent bases come from one LAPACK QR call
 QR_TRIALS = 64
 
 
-@dataclass(frozen=True)
-class ControllerSettings:
-    """Settings of :class:`ManifoldController`.
-
-    Attributes:
-        duration: seconds from start to goal of the plan made at :meth:`~ManifoldController.reset`.
-        num_points: T waypoints of each planned geodesic.
-        feedforward: weight of the reference velocity (1: full feedforward).
-        tangent_gain: k_T, feedback gain along the manifold, 1/s.
-        normal_gain: k_N, the off-manifold gain at the manifold, 1/s; K_M(q) = k_N (1 + δ/s).
-        distance_scale: s in K_M (rad); None: the model's mean neighbour distance ℓ.
-        replan_error: tracking error, in units of s, above which a trial counts as perturbed
-            (projected and replanned).
-        return_distance: manifold distance, in units of s, above which a perturbed trial first
-            returns to its projection before following the new plan.
-        return_tol: distance to the projection, in units of s, at which the return ends.
-        min_duration: fraction of ``duration``: the shortest replanned motion.
-        max_speed: optional limit on each trial's ||u|| (rad/s); None: none.
-        projection_start: ``"last_tracked"`` (the state before the perturbation, §IV-C1) or
-            ``"nearest"`` (the nearest training state).
-        obstacle_inflation: >= 1: plans keep this multiple of the obstacle clearance.
-        obstacle_check_every: the rest of the plan is checked against the obstacles every this
-            many control steps.
-    """
-
-    duration: float = 1.0
-    num_points: int = 20
-    feedforward: float = 1.0
-    tangent_gain: float = 5.0
-    normal_gain: float = 20.0
-    distance_scale: float | None = None
-    replan_error: float = 0.6
-    return_distance: float = 0.1
-    return_tol: float = 0.05
-    min_duration: float = 0.1
-    max_speed: float | None = None
-    projection_start: str = "last_tracked"
-    obstacle_inflation: float = 1.5
-    obstacle_check_every: int = 1
-
-    def __post_init__(self):
-        for name in ("duration", "replan_error", "return_distance", "return_tol", "min_duration"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a positive number, got {v!r}")
-        for name in ("feedforward", "tangent_gain", "normal_gain"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
-        if not isinstance(self.num_points, int) or self.num_points < 2:
-            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
-        if self.distance_scale is not None and not self.distance_scale > 0:
-            raise ValueError(f"distance_scale: expected a positive number or None, "
-                             f"got {self.distance_scale!r}")
-        if self.max_speed is not None and not self.max_speed > 0:
-            raise ValueError(f"max_speed: expected a positive number or None, got {self.max_speed!r}")
-        if not (isinstance(self.obstacle_inflation, (int, float))
-                and math.isfinite(self.obstacle_inflation) and self.obstacle_inflation >= 1):
-            raise ValueError(f"obstacle_inflation: expected a number >= 1, "
-                             f"got {self.obstacle_inflation!r}")
-        if not isinstance(self.obstacle_check_every, int) or self.obstacle_check_every < 1:
-            raise ValueError(f"obstacle_check_every: expected a positive integer, "
-                             f"got {self.obstacle_check_every!r}")
-        if self.projection_start not in ("last_tracked", "nearest"):
-            raise ValueError(f"projection_start: expected 'last_tracked' or 'nearest', "
-                             f"got {self.projection_start!r}")
-
-
-def check_model_for(model: TangentSpaceModel, skill=None, robot=None) -> None:
-    """Check that ``model`` was learnt for ``skill`` / ``robot``: the state dimension D always,
-    and the skill and robot names when the model's ``meta`` records them (models trained by the
-    pipeline do; ``tm.fit_manifold`` models may not).
-
-    Raises:
-        ValueError: naming ``model``, when they do not match.
-    """
-    if not isinstance(model, TangentSpaceModel):
-        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
-    meta = model.meta or {}
-    if skill is not None:
-        robot = skill.robot if robot is None else robot
-        m_skill = meta.get("skill")
-        if m_skill is not None and m_skill != skill.name:
-            raise ValueError(f"model: learnt for skill {m_skill!r}, but the controller was given "
-                             f"skill {skill.name!r}")
-    if robot is not None:
-        m_robot = meta.get("robot")
-        if m_robot is not None and m_robot != robot.name:
-            raise ValueError(f"model: learnt for robot {m_robot!r}, but the controller was given "
-                             f"robot {robot.name!r}")
-        if model.dim != robot.dof:
-            raise ValueError(f"model: a model of a D={model.dim} state space cannot control "
-                             f"robot {robot.name!r} with {robot.dof} joints")
-
-
-class ManifoldController:
+class ManifoldController(CommandLimits):
     """The controller of Fig. 6 for B trials (see the module docstring).
 
     Args:
@@ -178,11 +86,12 @@ class ManifoldController:
         settings: :class:`ControllerSettings`; keyword overrides replace fields.
         skill, robot: optional; checked against the model (D, and the names in ``model.meta``).
         geodesic_settings, projection_settings: optional keyword dicts for the solvers.
-        obstacles: optional obstacles (see the module docstring): what ``tm.geodesic`` takes,
-            or a callable t -> obstacles (moving obstacles).
-        obstacle_options: keyword arguments of the obstacle planning and checks:
-            ``obstacle_mode``, ``task``, ``obstacle_settings``, ``clearance``, ``link_points``,
-            ``link_radius`` (as for ``tm.geodesic``).
+        obstacles: optional :class:`~torchmanifold.Obstacles` (see the module docstring), or
+            a callable t -> Obstacles (moving obstacles).
+
+    Raises:
+        TypeError: an old obstacle keyword (``obstacle_options=``: the options are fields of
+            :class:`~torchmanifold.Obstacles` now).
 
     Use ``reset(start, goal)`` to plan, then ``step(q, t, dt)`` once per control period.
     Per trial it records ``replans`` (B,), and of the last perturbation ``event_time`` (B,),
@@ -195,8 +104,8 @@ class ManifoldController:
 
     def __init__(self, model: TangentSpaceModel, settings: ControllerSettings | None = None, *,
                  skill=None, robot=None, geodesic_settings: dict | None = None,
-                 projection_settings: dict | None = None, obstacles=None,
-                 obstacle_options: dict | None = None, **overrides):
+                 projection_settings: dict | None = None, obstacles=None, **overrides):
+        reject_old_keywords("ManifoldController", overrides)
         check_model_for(model, skill, robot)
         self.model = model
         self.robot = robot if robot is not None else (skill.robot if skill is not None else None)
@@ -226,7 +135,8 @@ class ManifoldController:
         self._t0_host: float | None = None   # the plans' common start time, when they share one
         self._plan_inside = False
         self._plan_room = (0.0, math.inf)     # (room inside the limits, top reference speed)
-        self._init_obstacles(obstacles, obstacle_options)
+        self._watch = None if obstacles is None else ObstacleWatch(
+            model, obstacles, self.settings.obstacle_inflation)
 
     # ------------------------------------------------------------------ helpers
     def _field_for(self, x: torch.Tensor) -> TangentField:
@@ -259,9 +169,9 @@ class ManifoldController:
 
     def _plan(self, start: torch.Tensor, goal: torch.Tensor, idx: torch.Tensor | None = None,
               t: float | None = None):
-        res = geodesic(self.model, start, goal, num_points=self.settings.num_points,
-                       **self.geodesic_settings, **self._obstacle_kwargs(idx, t))
-        return res
+        obstacles = None if self._watch is None else self._watch.for_plan(idx, t)
+        return geodesic(self.model, start, goal, num_points=self.settings.num_points,
+                        obstacles=obstacles, **self.geodesic_settings)
 
     def _set_rows(self, idx: torch.Tensor, path: torch.Tensor, duration: float, t: float):
         """Replace the plans of trials idx by path (n, T, D), starting at time t."""
@@ -283,25 +193,7 @@ class ManifoldController:
         self._t0_host = t0
         if t0 is not None:
             self.t0 = torch.full_like(traj.duration, t0)
-        # whether the plans lie well inside the limits (then so does every reference state, a
-        # point on a segment between two waypoints: the step's limit check skips it), and by
-        # how much (on the host): the room between the waypoints and (lower + atol, upper −
-        # atol), and the top speed of the references (the segments' dq/dσ times dσ/dt <= 1.875
-        # / duration), which bound how far a step's state and its next one can be from them
-        self._plan_inside, self._plan_room = False, (0.0, math.inf)
-        if self.lower is not None and branches_on_data(traj.path):
-            lower, upper, _, _ = self._limits_for(traj.path)
-            span = upper - lower
-            margin = 4.0 * SOLVER_ATOL[traj.path.dtype] + 1e-4 * torch.where(
-                torch.isfinite(span), span, torch.zeros_like(span))
-            path = traj.path
-            self._plan_inside = bool(((path > lower + margin) & (path < upper - margin)).all())
-            if self._plan_inside:
-                atol = SOLVER_ATOL[path.dtype]
-                room = torch.minimum(path - lower, upper - path).amin() - atol
-                slope = traj._table()[1][..., path.shape[-1]:]
-                speed = slope.norm(dim=-1).amax(-1) * (1.875 / traj.duration)
-                self._plan_room = (float(room), float(speed.amax()))
+        self._plan_bounds(traj)
 
     def _remaining(self, t: float) -> float:
         s = self.settings
@@ -322,7 +214,8 @@ class ManifoldController:
         self.goal = goal.clone()
         self.start_time = float(t)
         self.end_time = float(t) + s.duration
-        self._obstacle_time = float(t)
+        if self._watch is not None:
+            self._watch.time = float(t)
         res = self._plan(start, goal, None, float(t))
         self.plan_result = res
         self.initial_path = res.path.clone()
@@ -384,7 +277,7 @@ class ManifoldController:
                 self.returning = self.returning & ~back
                 self._returning_any = bool(self.returning.any())
         # 1b. obstacles: replan the trials whose remaining plan stopped being clear
-        if self._obstacles is not None:
+        if self._watch is not None:
             self._check_obstacles(q, t)
         ref, vel = self.reference(t)
         e = ref - q
@@ -433,56 +326,6 @@ class ManifoldController:
             self.last_tracked = q.detach().clone() if q.requires_grad else q.clone()
         return u
 
-    def _inside_by_bounds(self, worst: float, dt: float) -> bool:
-        """Whether this step's state and its next one lie strictly inside (lower + atol,
-        upper − atol), from host bounds alone (then the box step leaves the command as it is):
-        both lie within ||e|| + dt ||u|| of a reference state, with ||e|| <= worst and ||u|| <=
-        feedforward·(top reference speed) + (k_T + K_M) worst, and every reference state lies
-        at least the plan's room inside. Half of the room is kept for rounding."""
-        room, speed = self._plan_room
-        s = self.settings
-        cap = 1.0 / dt
-        k_m = min(cap, s.normal_gain * (1.0 + 1.001 * worst / self.scale))
-        reach = worst + dt * (abs(s.feedforward) * speed + (min(s.tangent_gain, cap) + k_m)
-                              * worst)
-        return reach <= 0.5 * room
-
-    def _within_limits(self, q: torch.Tensor, ref: torch.Tensor, u: torch.Tensor,
-                       dt: float | None) -> torch.Tensor:
-        """The command as a box step (with dt), and the trials at a limit flagged."""
-        lower, upper, inside_lo, inside_hi = self._limits_for(q)
-        atol = SOLVER_ATOL[q.dtype]
-        new = q if dt is None else torch.add(q, u, alpha=dt)
-        if branches_on_data(q):          # the usual step, well inside the box: nothing to do
-            # strictly inside (lower + atol, upper − atol) is within the closed box of the next
-            # floats inward; the reference is within it when the whole plan is (_set_plan)
-            x = torch.stack([q] + ([] if self._plan_inside else [ref]) + ([] if dt is None
-                                                                           else [new]))
-            if torch.equal(x.clamp(inside_lo, inside_hi), x):
-                return u
-        new = q if dt is None else q + dt * u
-        at = (limit_side(q, lower, upper, atol) != 0).any(-1) | \
-            (limit_side(ref, lower, upper, atol) != 0).any(-1)
-        if dt is not None:
-            moved, _ = box_step(q, dt * u, lower, upper, atol)
-            limited = (moved != new).any(-1)     # box_step leaves a free step bit for bit
-            u = torch.where(limited[:, None], (moved - q) / dt, u)
-            at = at | limited
-        self.at_limit = self.at_limit | at
-        return u
-
-    def _limits_for(self, q: torch.Tensor):
-        """(lower, upper, and the closed box of the floats strictly inside (lower + atol,
-        upper − atol)) in q's dtype and device, cast once."""
-        cached = self._limits_cast
-        if cached is None or cached[0].dtype != q.dtype or cached[0].device != q.device:
-            lower, upper = self.lower.to(q), self.upper.to(q)
-            atol = SOLVER_ATOL[q.dtype]
-            inf = torch.full_like(lower, math.inf)
-            cached = self._limits_cast = (lower, upper, torch.nextafter(lower + atol, inf),
-                                          torch.nextafter(upper - atol, -inf))
-        return cached
-
     def _perturbed(self, idx: torch.Tensor, q: torch.Tensor, t: float) -> None:
         """Project the perturbed trials' states, plan from the projections to the goals."""
         s = self.settings
@@ -510,70 +353,33 @@ class ManifoldController:
             self._set_rows(idx[~far], plan.path[~far], self._remaining(t), t)
 
     # ------------------------------------------------------------------ obstacles
-    def _init_obstacles(self, obstacles, options) -> None:
-        allowed = {"obstacle_mode", "task", "obstacle_settings", "clearance", "link_points",
-                   "link_radius"}
-        options = dict(options or {})
-        bad = sorted(set(options) - allowed)
-        if bad:
-            raise ValueError(f"obstacle_options: unknown keys {bad}; expected some of "
-                             f"{sorted(allowed)}")
-        if obstacles is None and options:
-            raise ValueError("obstacle_options: given without obstacles")
-        self._obstacles = obstacles
-        self._obstacle_options = options
-        self._obstacle_time = 0.0
-
     @property
     def has_obstacles(self) -> bool:
         """Whether the controller plans around obstacles."""
-        return self._obstacles is not None
+        return self._watch is not None
 
     def update_obstacles(self, obstacles) -> None:
-        """Replace the obstacles (what ``tm.geodesic`` takes, or a callable t -> obstacles);
-        the next step checks the plans against them."""
+        """Replace the obstacles (:class:`~torchmanifold.Obstacles`, or a callable t ->
+        Obstacles); the next step checks the plans against them."""
         if obstacles is None:
             raise ValueError("obstacles: expected obstacles (give a far-away one to clear them)")
-        self._obstacles = obstacles
+        if self._watch is None:
+            self._watch = ObstacleWatch(self.model, obstacles, self.settings.obstacle_inflation)
+        else:
+            self._watch.update(obstacles)
 
     def obstacles_at(self, t: float):
-        """The obstacles at time t (the callable's value, or the current ones)."""
-        obs = self._obstacles
-        return obs(float(t)) if callable(obs) and not isinstance(obs, torch.Tensor) else obs
-
-    def _options(self, inflate: float) -> dict:
-        from ..planning.obstacles import ObstacleSettings
-        opts = dict(self._obstacle_options)
-        settings = opts.pop("obstacle_settings", None) or ObstacleSettings()
-        mode = opts.pop("obstacle_mode", None)
-        clearance = opts.pop("clearance", None)
-        if clearance is None:
-            shapes = not isinstance(self.obstacles_at(self._obstacle_time), torch.Tensor)
-            fk = mode == "fk" or (mode is None and shapes)
-            clearance = settings.margin if fk else self.model.mean_nearest_distance
-        return dict(obstacle_mode=mode, obstacle_settings=settings,
-                    clearance=float(clearance) * inflate, **opts)
-
-    def _obstacle_kwargs(self, idx: torch.Tensor | None, t: float | None) -> dict:
-        if self._obstacles is None:
-            return {}
-        obs = self.obstacles_at(self._obstacle_time if t is None else t)
-        return dict(obstacles=_select_obstacles(obs, idx), **self._options(
-            self.settings.obstacle_inflation))
+        """The :class:`~torchmanifold.Obstacles` at time t (None without obstacles)."""
+        return None if self._watch is None else self._watch.at(t)
 
     def required_clearance(self) -> float:
         """The clearance asked for (before ``obstacle_inflation``)."""
-        return float(self._options(1.0)["clearance"])
+        return self._watch.required()
 
     def clearance_at(self, q: torch.Tensor, t: float) -> torch.Tensor:
         """(B, D) states at time t -> (B,) their clearance from the obstacles of time t
         (points: state units; fk: the robot's task-space distance; all links for a skill)."""
-        from ..planning.obstacles import path_clearance
-        kw = self._obstacle_kwargs(None, t)
-        obs = kw.pop("obstacles")
-        return path_clearance(self.model, q[:, None], obs, mode=kw.pop("obstacle_mode"),
-                              settings=kw.pop("obstacle_settings"), clearance=kw.pop("clearance"),
-                              **kw)[1]
+        return self._watch.clearance_at(q, t)
 
     def _remaining_path(self, q: torch.Tensor, t: float) -> torch.Tensor:
         """(B, T, D): the current state, then the reference from t to the plan's end."""
@@ -587,19 +393,11 @@ class ManifoldController:
     def _check_obstacles(self, q: torch.Tensor, t: float) -> None:
         """Replan, from their current states, the trials whose rest of the plan is no longer
         clear of the obstacles of time t (returning trials are left to their return)."""
-        from ..planning.obstacles import path_clearance
         self._steps += 1
-        self._obstacle_time = t
+        self._watch.time = t
         if (self._steps - 1) % self.settings.obstacle_check_every:
             return
-        s = self.settings
-        kw = self._obstacle_kwargs(None, t)
-        obs = kw.pop("obstacles")
-        trigger = kw.pop("clearance") * (1.0 + s.obstacle_inflation) / (2.0 * s.obstacle_inflation)
-        _, low, _ = path_clearance(self.model, self._remaining_path(q, t), obs,
-                                   mode=kw.pop("obstacle_mode"),
-                                   settings=kw.pop("obstacle_settings"), clearance=trigger, **kw)
-        bad = (low < trigger) & ~self.returning
+        bad = self._watch.blocked(self._remaining_path(q, t), t) & ~self.returning
         if not bool(bad.any()):
             return
         idx = bad.nonzero().squeeze(-1)
@@ -613,28 +411,4 @@ class ManifoldController:
         self._set_rows(idx, plan.path, self._remaining(t), t)
 
 
-def _select_obstacles(obs, idx: torch.Tensor | None):
-    """The obstacles of the trials idx: (B, M, D) points and per-trial shapes are indexed."""
-    if idx is None:
-        return obs
-    from ..planning.shapes import Box, Sphere, _as_shapes
-    if isinstance(obs, torch.Tensor):
-        return obs[idx.to(obs.device)] if obs.dim() == 3 and obs.shape[0] > 1 else obs
-    shapes = _as_shapes(obs)
-    if shapes is None:
-        return obs
-    out = []
-    for sh in shapes:
-        if sh.batch() == 1:
-            out.append(sh)
-            continue
-        c, v = sh.tensors(torch.float64, None)
-        i = idx.to(c.device)
-        if isinstance(sh, Sphere):
-            out.append(Sphere(c[i], v[i] if v.shape[0] > 1 else v[0]))
-        else:
-            out.append(Box(c[i] if c.shape[0] > 1 else c[0], v[i] if v.shape[0] > 1 else v[0]))
-    return out
-
-
-__all__ = ["ControllerSettings", "ManifoldController", "check_model_for"]
+__all__ = ["ManifoldController"]

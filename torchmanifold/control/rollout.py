@@ -210,6 +210,70 @@ def _limits(controller, lower, upper, dim, like):
     return out
 
 
+def _offsets(controller, perturbation, start: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
+             duration: float, dt: float) -> tuple[torch.Tensor, int, int]:
+    """The perturbation's (B, D) offsets and the steps it starts and ends at (-1: none)."""
+    if perturbation is None:
+        return torch.zeros_like(start), -1, -1
+    p_index = int(round(perturbation.time * duration / dt))
+    r_index = p_index + max(int(round(perturbation.push * duration / dt)), 0)
+    if perturbation.offsets is not None:
+        offsets = perturbation.offsets.to(start)
+        if offsets.shape != start.shape:
+            raise ValueError(f"perturbation: expected offsets of shape {tuple(start.shape)}, "
+                             f"got {tuple(offsets.shape)}")
+        return offsets, p_index, r_index
+    planned, _ = controller.reference(p_index * dt)
+    g = torch.Generator().manual_seed(perturbation.seed)
+    return random_offsets(perturbation.size, planned, lo, hi, g, perturbation.limit_margin,
+                          perturbation.max_tries), p_index, r_index
+
+
+def _push(q: torch.Tensor, offsets: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
+          t: float) -> torch.Tensor:
+    """q + offsets, or a ValueError naming ``perturbation`` where it leaves the limits."""
+    moved = q + offsets
+    bad = ~((moved >= lo) & (moved <= hi)).all(-1)
+    if bool(bad.any()):
+        raise ValueError(f"perturbation: pushes trials {bad.nonzero().squeeze(-1).tolist()} "
+                         f"past the joint limits at t = {t:.3g} s; the rollout rejects "
+                         f"such perturbations rather than clipping them")
+    return moved
+
+
+def _checked(controller, start, goal, perturbation, lower, upper):
+    """The rollout's checked (B, D) start and goal and (D,) joint limits."""
+    dim = getattr(controller, "dim", None)
+    start = check_states("start", start, dim)
+    goal = check_states("goal", goal, start.shape[1], like=start)
+    if perturbation is not None and not isinstance(perturbation, Perturbation):
+        raise ValueError(f"perturbation: expected a Perturbation or None, "
+                         f"got {type(perturbation).__name__}")
+    lo, hi = _limits(controller, lower, upper, start.shape[1], start)
+    for name, x in (("start", start), ("goal", goal)):
+        if not bool(((x >= lo) & (x <= hi)).all()):
+            raise ValueError(f"{name}: states outside the joint limits")
+    return start, goal, lo, hi
+
+
+def _result(controller, settings, states, controls, goal, lo, hi, clamped, clearance,
+            **perturbation) -> RolloutResult:
+    """The rollout's record: (B, S+1, D) states and controls, the final errors, the flags."""
+    atol = SOLVER_ATOL[states.dtype]
+    times = torch.arange(states.shape[1], dtype=states.dtype, device=states.device) * settings.dt
+    final_error = (states[:, -1] - goal).norm(dim=-1)
+    watch = clearance is not None
+    return RolloutResult(times=times, states=states, controls=controls, goal=goal.clone(),
+                         final_error=final_error, reached=final_error <= settings.goal_tol,
+                         method=getattr(controller, "name", type(controller).__name__),
+                         settings=settings,
+                         at_limit=(limit_side(states, lo, hi, atol) != 0).flatten(1).any(-1),
+                         clamped=clamped, clearance=clearance,
+                         min_clearance=clearance.amin(-1) if watch else None,
+                         required_clearance=controller.required_clearance() if watch else None,
+                         **perturbation)
+
+
 def rollout(controller, start, goal, *, perturbation: Perturbation | None = None,
             settings: RolloutSettings | None = None, lower=None, upper=None,
             **overrides) -> RolloutResult:
@@ -234,39 +298,16 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
     """
     from dataclasses import replace
     settings = replace(settings or RolloutSettings(), **overrides)
-    dim = getattr(controller, "dim", None)
-    start = check_states("start", start, dim)
+    start, goal, lo, hi = _checked(controller, start, goal, perturbation, lower, upper)
     dim = start.shape[1]
-    goal = check_states("goal", goal, dim, like=start)
-    if perturbation is not None and not isinstance(perturbation, Perturbation):
-        raise ValueError(f"perturbation: expected a Perturbation or None, "
-                         f"got {type(perturbation).__name__}")
-    lo, hi = _limits(controller, lower, upper, dim, start)
-    for name, x in (("start", start), ("goal", goal)):
-        if not bool(((x >= lo) & (x <= hi)).all()):
-            raise ValueError(f"{name}: states outside the joint limits")
     duration = float(controller.settings.duration)
     dt = settings.dt
     steps = int(math.ceil(duration * (1.0 + settings.settle) / dt - 1e-9))
     b = start.shape[0]
     controller.reset(start, goal, 0.0)
 
-    offsets = torch.zeros_like(start)
-    p_index = r_index = -1
-    if perturbation is not None:
-        p_index = int(round(perturbation.time * duration / dt))
-        r_index = p_index + max(int(round(perturbation.push * duration / dt)), 0)
-        if perturbation.offsets is not None:
-            offsets = perturbation.offsets.to(start)
-            if offsets.shape != start.shape:
-                raise ValueError(f"perturbation: expected offsets of shape {tuple(start.shape)}, "
-                                 f"got {tuple(offsets.shape)}")
-        else:
-            planned, _ = controller.reference(p_index * dt)
-            g = torch.Generator().manual_seed(perturbation.seed)
-            offsets = random_offsets(perturbation.size, planned, lo, hi, g,
-                                     perturbation.limit_margin, perturbation.max_tries)
-
+    offsets, p_index, r_index = _offsets(controller, perturbation, start, lo, hi, duration,
+                                         dt)
     bounded = bool(torch.isfinite(lo).any() or torch.isfinite(hi).any())
     atol = SOLVER_ATOL[start.dtype]
     clamped = torch.zeros(b, dtype=torch.bool, device=start.device)
@@ -283,12 +324,7 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
     for k in range(steps):
         t = k * dt
         if k == p_index:
-            moved = q + offsets
-            bad = ~((moved >= lo) & (moved <= hi)).all(-1)
-            if bool(bad.any()):
-                raise ValueError(f"perturbation: pushes trials {bad.nonzero().squeeze(-1).tolist()} "
-                                 f"past the joint limits at t = {t:.3g} s; the rollout rejects "
-                                 f"such perturbations rather than clipping them")
+            moved = _push(q, offsets, lo, hi, t)
             if r_index == p_index:           # a jump at t_p (states[:, p_index] is before it)
                 q = moved
                 pushed = q.clone()
@@ -299,10 +335,9 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
         else:
             u = controller.step(q, t, dt)
             controls[:, k] = u
-        if bounded:
+        if bounded:                          # a hard joint stop at the limits
             q_next, _ = box_step(q, dt * u, lo, hi, atol)
-            clamped = clamped | ((q_next - (q + dt * u)).abs() > atol).any(-1)
-            q = q_next
+            clamped, q = clamped | ((q_next - (q + dt * u)).abs() > atol).any(-1), q_next
         else:
             q = q + dt * u
         states[:, k + 1] = q
@@ -310,18 +345,8 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
             clearance[:, k + 1] = controller.clearance_at(q, (k + 1) * dt)
         if k + 1 == r_index and r_index > p_index:
             pushed = q.clone()
-    times = torch.arange(steps + 1, dtype=start.dtype, device=start.device) * dt
-    final_error = (states[:, -1] - goal).norm(dim=-1)
-    return RolloutResult(times=times, states=states, controls=controls, goal=goal.clone(),
-                         final_error=final_error, reached=final_error <= settings.goal_tol,
-                         offsets=offsets, pushed=pushed, perturbed_index=p_index, released_index=r_index,
-                         method=getattr(controller, "name", type(controller).__name__),
-                         settings=settings,
-                         at_limit=(limit_side(states, lo, hi, atol) != 0).flatten(1).any(-1),
-                         clamped=clamped, clearance=clearance,
-                         min_clearance=None if clearance is None else clearance.amin(-1),
-                         required_clearance=(controller.required_clearance() if watch
-                                             else None))
-
+    return _result(controller, settings, states, controls, goal, lo, hi, clamped, clearance,
+                   offsets=offsets, pushed=pushed, perturbed_index=p_index,
+                   released_index=r_index)
 
 __all__ = ["Perturbation", "RolloutResult", "RolloutSettings", "random_offsets", "rollout"]

@@ -60,19 +60,22 @@ def main(quick: bool = False):
             c, r = sphere.tensors(torch.float64, "cpu")
             sph = Sphere(c[:b], r[:b])
             _, t_free = timed(lambda: tm.geodesic(model, s, e, num_points=20), repeat=3)
-            res_p, t_points = timed(lambda: tm.geodesic(model, s, e, num_points=20, obstacles=sph,
-                                                        obstacle_mode="points", task=skill))
+            on_points = tm.Obstacles(shapes=[sph], mode="points", task=skill)
+            res_p, t_points = timed(lambda: tm.geodesic(model, s, e, num_points=20,
+                                                        obstacles=on_points))
             pts, mask, _ = shape_points(model, skill.task, [sph], b, settings, s.dtype, s.device)
             _, t_map = timed(lambda: shape_points(model, skill.task, [sph], b, settings, s.dtype,
                                                   s.device))
             given = torch.where(mask[..., None], pts, torch.full_like(pts, 1e6))
             res_g, t_given = timed(lambda: tm.geodesic(model, s, e, num_points=20,
-                                                       obstacles=given))
-            res_f, t_fk = timed(lambda: tm.geodesic(model, s, e, num_points=20, obstacles=sph,
-                                                    task=skill), repeat=1 if b > 16 else 2)
-            plain = ObstacleSettings(smooth_task_turn=0.0, free_graph=False)
-            res_j, t_joint = timed(lambda: tm.geodesic(model, s, e, num_points=20, obstacles=sph,
-                                                       task=skill, obstacle_settings=plain),
+                                                       obstacles=tm.Obstacles(points=given)))
+            on_links = tm.Obstacles(shapes=[sph], task=skill)
+            res_f, t_fk = timed(lambda: tm.geodesic(model, s, e, num_points=20,
+                                                    obstacles=on_links), repeat=1 if b > 16 else 2)
+            plain = on_links.replace(settings=ObstacleSettings(smooth_task_turn=0.0,
+                                                               free_graph=False))
+            res_j, t_joint = timed(lambda: tm.geodesic(model, s, e, num_points=20,
+                                                       obstacles=plain),
                                    repeat=1 if b > 16 else 2)
             rows.append({
                 "skill": name, "B": b, "unconstrained_s": t_free, "points_s": t_points,

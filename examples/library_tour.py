@@ -43,8 +43,8 @@ naive = tm.centre_distance(model, off)                       # (B,) the naive on
 blocker = res.path[0, 10:11]                                 # (M, D) a point on the first path
 avoid = tm.geodesic(model, start[:1], goal[:1], num_points=20, obstacles=blocker)
 ball = Sphere(center=robot.position(res.path[0, 10:11])[0, :2], radius=0.05)
-around = tm.geodesic(model, start[:1], goal[:1], num_points=20, obstacles=ball, task=skill,
-                     obstacle_mode="points")
+around = tm.geodesic(model, start[:1], goal[:1], num_points=20,
+                     obstacles=tm.Obstacles(shapes=[ball], task=skill, mode="points"))
 print("cleared", avoid.clear, around.clear, "min clearance", around.min_clearance)
 
 # control: follow the plan, project back and replan after a push

@@ -169,7 +169,8 @@ def run_case(far: bool, train_points: int, states: int, queries: int, bounded: b
     sphere = Sphere(skill.task(mid), 0.03)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fk = tm.geodesic(model, start, goal, num_points=20, obstacles=[sphere], task=skill)
+        fk = tm.geodesic(model, start, goal, num_points=20,
+                         obstacles=tm.Obstacles(shapes=[sphere], task=skill))
     row["obs_fk_outside"] = int(_outside(fk.path, lower, upper).sum())
     row["obs_fk_paths_outside"] = int(_outside(fk.path, lower, upper).any(-1).sum())
     row["obs_fk_clear"] = float(fk.clear.double().mean())

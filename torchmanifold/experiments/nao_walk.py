@@ -9,7 +9,7 @@ goal, apex) are
 - **solved by the oracle** (the ground truth, all 20 poses per step), and
 - **generated on the manifolds**: the swing foot's start, apex (over the step's midpoint at the
   apex height) and goal are mapped onto the swing manifold by manifold IK (Gauss–Newton on the
-  task error over tangent moves, :func:`~torchmanifold.planning.obstacles.manifold_ik`), the swing
+  task error over tangent moves, :func:`~torchmanifold.planning.ik.manifold_ik`), the swing
   is the geodesic start → apex → goal (two geodesics of 6 waypoints), resampled to 10 waypoints
   evenly spaced in joint-space arc length; the weight shift is the geodesic (10 waypoints)
   between the shift manifold's poses at the shift's two ends.
@@ -44,14 +44,14 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import replace
 
 import torch
 
 from ..manifold.dimension import select_dimension
 from ..manifold.fit import fit_manifold, prepare_graph
-from ..planning.geodesic import geodesic
-from ..planning.obstacles import ObstacleSettings, Sphere, apply, manifold_ik, prepare
+from ..planning.api import geodesic
+from ..planning.ik import manifold_ik
+from ..planning.obstacles import Obstacles, ObstacleSettings, Sphere
 from ..planning.trajectory import resample_path
 from ..robots.nao import stability_margin
 from ..skills.nao import POINTS_PER_PHASE, STABILITY_MARGIN, NaoWalk, StepPlan, step_plans
@@ -121,15 +121,12 @@ def avoid_ball(swing_model, skill: NaoWalk, swing: torch.Tensor, centres: torch.
     Returns:
         ((S, T, D) bent swings, (S,) bool every waypoint ``margin`` clear).
     """
-    settings = ObstacleSettings(margin=margin, max_iter=300)
-    ball = Sphere(centres, radius)
-    problem = prepare(swing_model, [ball], swing[:, 0], mode="fk", task=skill.task,
-                      settings=settings)
-    ell = swing_model.mean_edge_length
-    base = geodesic(swing_model, swing[:, 0], swing[:, -1], num_points=swing.shape[1], max_iter=0,
-                    init="straight")
-    res = apply(problem, swing_model, replace(base, path=swing), ell)     # the constrained fields
-    return res["path"], res["clear"]
+    ball = Obstacles(shapes=[Sphere(centres, radius)], mode="fk", task=skill.task,
+                     clearance=margin, settings=ObstacleSettings(max_iter=300))
+    # the generated swings are the paths bent (max_iter=0: taken as they are)
+    res = geodesic(swing_model, swing[:, 0], swing[:, -1], initial=swing, max_iter=0,
+                   obstacles=ball)
+    return res.path, res.clear
 
 
 def clearance(skill: NaoWalk, path: torch.Tensor, centres: torch.Tensor,

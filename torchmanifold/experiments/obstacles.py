@@ -10,7 +10,7 @@ Protocol, per skill (arm3_weighted: 100 training targets, d = 2, K = 10; kuka_tr
    midpoint (the mean of waypoints 10 and 11), radius 0.4 × the smaller task distance from the
    centre to the start's and the goal's task points, capped at r_max (0.1 m arm3, 0.06 m kuka)
    and at the smallest distance of the centre to any link of the robot at the start or the
-   goal less twice the fk margin (:func:`place_sphere`) — a sphere that holds a fixed endpoint
+   goal less twice the fk margin (:func:`._obstacle_queries.place_sphere`) — a sphere that holds a fixed endpoint
    within the clearance is not a planning query, the robot cannot avoid it; a candidate is kept
    when that radius is at least r_min (0.04 / 0.03 m), the sphere grown by 2 r stays inside
    the region the training data covers (so a detour exists on the learnt manifold: arm3 within
@@ -21,7 +21,7 @@ Protocol, per skill (arm3_weighted: 100 training targets, d = 2, K = 10; kuka_tr
    obstacle point left no sphere of r_min outside the clearance, ``skipped_other`` those too
    short, without room or not converged;
 3. both kinds of obstacle: ``points`` (the sphere's solid sampled, 200 samples, and mapped onto
-   the manifold by :func:`~torchmanifold.planning.obstacles.manifold_ik`; Algorithm 2) and ``fk``
+   the manifold by :func:`~torchmanifold.planning.ik.manifold_ik`; Algorithm 2) and ``fk``
    (the tip's signed distance through forward kinematics), with the same settings otherwise.
 
 Scores per kind: success_rate — the share of queries whose every waypoint's task point lies
@@ -36,7 +36,7 @@ time_s — seconds per query of one batched constrained call (mapping included) 
 ``unconstrained_time_s`` of the unconstrained call. For the points kind ``ik_rmse`` is the RMSE
 of 60 mapped obstacle points against the oracle's solutions of their task samples.
 
-Executable paths (issue 17), per row: ``blocked`` — the share of unconstrained paths that are not
+Executable paths, per row: ``blocked`` — the share of unconstrained paths that are not
 clear under the same check (continuous path; fk: every link); ``success_rate`` — the share of
 constrained paths clear by it (``res.clear``); ``min_clearance_ratio`` — the smallest (and
 ``median_clearance_ratio`` the median) continuous clearance over the requested one;
@@ -44,7 +44,7 @@ constrained paths clear by it (``res.clear``); ``min_clearance_ratio`` — the s
 joint and task space at T = 20 (``free_turn_*`` of the unconstrained ones); ``length_ratio`` —
 median constrained / unconstrained length; ``limit_violations`` — waypoints outside the model's
 joint limits; ``time_ratio`` — constrained / unconstrained planning time. Two more rows:
-``point`` (arm3_weighted, the issue's protocol: 20 training-state pairs, one obstacle point at
+``point`` (arm3_weighted: 20 training-state pairs, one obstacle point at
 the middle waypoint of each geodesic, the default clearance, T = 20 and T = 80:
 ``clearance_T80_ratio``) and ``moving`` (a ball moving into the middle of the path during a
 rollout of the ManifoldController, fk mode with all links: ``min_clearance_ratio`` over the
@@ -52,31 +52,30 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
-Measured with ``--quick`` (8 sphere queries per skill; 2 cores shared by four agents, 1 thread;
-times vary 2× between runs on that machine); clear = blocked → clear under the continuous
-all-link check, ratio = min clearance / requested, turns = sharpest turn joint / task
-(unconstrained):
+Measured with ``--quick`` (8 sphere queries per skill, 1 thread); clear = blocked → clear
+under the continuous all-link check, ratio = min clearance / requested, turns = sharpest turn
+joint / task (unconstrained):
 
-    row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       7.8×
-    arm3_weighted points   8/8  →  8/8   1.036  13.1 / 15.8 ( 6.2/10.0)   1.09    0       184×
-    arm3_weighted fk       8/8  →  8/8   1.011   8.9 /  7.8 ( 6.2/10.0)   1.06    0       60×
-    kuka_tray points       8/8  →  8/8   1.039  14.8 / 13.2 ( 2.2/ 3.4)   1.10    0       296×
-    kuka_tray fk           8/8  →  8/8   1.024   9.5 /  8.7 ( 2.2/ 3.4)   1.04    0       251×
+    row                   blocked→clear  ratio  turns (deg)              length  limits
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0
+    arm3_weighted points   8/8  →  8/8   1.036  13.1 / 15.8 ( 6.2/10.0)   1.09    0
+    arm3_weighted fk       8/8  →  8/8   1.011   8.9 /  7.8 ( 6.2/10.0)   1.06    0
+    kuka_tray points       8/8  →  8/8   1.039  14.8 / 13.2 ( 2.2/ 3.4)   1.10    0
+    kuka_tray fk           8/8  →  8/8   1.024   9.5 /  8.7 ( 2.2/ 3.4)   1.04    0
     arm3_weighted moving   2/2 reached   1.64 over the rollout (dt = 0.01 s)
 
 Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
 (mapped points) of 32 drawn, kuka 1 of 28.
 
 The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
-210; moving at dt = 0.004 s; 17 min, times from a run on the quiet machine):
+210; moving at dt = 0.004 s):
 
-    row                   blocked→clear  ratio  turns (deg)              length  limits  time
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0       9.1×
-    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0       341×
-    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0       468×
-    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0       529×
-    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0       234×
+    row                   blocked→clear  ratio  turns (deg)              length  limits
+    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0
+    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0
+    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0
+    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0
+    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0
     arm3_weighted moving  2/2 reached    1.54 over the rollout
 
 arm3 fk: 8 of the 50 are planned from the free graph (``free_graph``; Algorithm 2 alone left a
@@ -93,167 +92,17 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import torch
 
+from ..planning.obstacles import Obstacles, Sphere, path_clearance
 from ._common import Timer, report, results_dir, setup_threads
+from ._obstacle_queries import FULL, QUICK_QUERIES, T, Setup, blocked_queries, obstacle_settings
 from .geodesic_accuracy import waypoint_rmse
 
 NAME = "obstacles"
 KINDS = ("points", "fk")
-
-
-@dataclass(frozen=True)
-class Setup:
-    name: str
-    train_points: int
-    d: int
-    kernels: int
-    queries: int
-    r_max: float
-    r_min: float
-    rmse_stride: int
-
-
-FULL = {
-    "arm3_weighted": Setup("arm3_weighted", 100, 2, 10, 50, 0.10, 0.04, 1),
-    "kuka_tray": Setup("kuka_tray", 500, 3, 20, 50, 0.06, 0.03, 3),
-}
-QUICK_QUERIES = 8
-T = 20
-
-
-def obstacle_settings():
-    from ..planning.obstacles import ObstacleSettings
-
-    return ObstacleSettings()
-
-
-def _room(setup: Setup, centre: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
-    """(B, m), (B,) -> (B,) bool: the sphere grown by 2 r lies in the data's region."""
-    grown = 3.0 * radius
-    if setup.name == "arm3_weighted":
-        return centre.norm(dim=-1) + grown <= 0.97
-    from ..skills.kuka import WORKSPACE
-
-    lo = torch.tensor([a for a, _ in WORKSPACE], dtype=centre.dtype) - 0.05
-    hi = torch.tensor([b for _, b in WORKSPACE], dtype=centre.dtype) + 0.05
-    return ((centre - grown[:, None] >= lo) & (centre + grown[:, None] <= hi)).all(-1)
-
-
-def endpoint_distance(skill, q: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-    """(S, D) states, (S, m) centres -> (S,) the smallest task distance from the centre to the
-    robot at q: to every link segment (base to tip, :func:`~torchmanifold.planning.links.link_chain`)
-    where the skill's task point is its robot's tip, else to the task point."""
-    from ..planning.links import link_chain
-
-    chain = link_chain(skill, q)
-    if chain is None:
-        return (skill.task(q) - centre).norm(dim=-1)
-    with torch.no_grad():
-        pts = chain(q)                                                   # (S, P, m)
-    a, b = pts[:, :-1], pts[:, 1:]
-    ab = b - a
-    t = (((centre[:, None] - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-300)).clamp(0, 1)
-    near = a + t[..., None] * ab
-    return ((centre[:, None] - near).norm(dim=-1) - chain.radius.to(pts)).amin(-1)
-
-
-def place_sphere(setup: Setup, skill, start, goal, task, margin: float):
-    """The sphere of one batch of candidate queries, and why a candidate is skipped.
-
-    The centre is the task point of the path's middle (the mean of waypoints T/2 − 1 and T/2);
-    the radius 0.4 × the smaller task distance of the centre to the start's and the goal's task
-    points, capped at r_max and at (the smallest distance of the centre to any link of the robot
-    at the start or the goal) − 2 × margin, so that both endpoints are outside the clearance with
-    every link (a sphere that holds an endpoint within the clearance is not a planning query: the
-    fixed endpoint cannot be moved out of it).
-
-    Args:
-        start, goal: (S, D); task: (S, T, m) the unconstrained paths' task points; margin: the
-            fk clearance (task units).
-
-    Returns:
-        (centre (S, m), radius (S,), endpoint (S,) bool: skipped because the endpoints leave
-        less than r_min, room (S,) bool: the grown sphere stays in the data's region).
-    """
-    t = task.shape[1]
-    centre = 0.5 * (task[:, t // 2 - 1] + task[:, t // 2])
-    ends = torch.minimum((task[:, 0] - centre).norm(dim=-1), (task[:, -1] - centre).norm(dim=-1))
-    links = torch.minimum(endpoint_distance(skill, start, centre),
-                          endpoint_distance(skill, goal, centre))
-    radius = (0.4 * ends).clamp_max(setup.r_max)
-    fits = radius >= setup.r_min
-    radius = torch.minimum(radius, links - 2.0 * margin)
-    endpoint = fits & (radius < setup.r_min)
-    return centre, radius, endpoint, _room(setup, centre, radius.clamp_min(0.0))
-
-
-def points_endpoint_inside(model, skill, start, goal, sphere, settings) -> torch.Tensor:
-    """(B,) bool: points mode would flag ``endpoint_inside`` — a state-space obstacle point
-    (the sphere's samples mapped onto the manifold, exactly as ``tm.geodesic`` maps them for
-    this batch) within the clearance r of the start or the goal."""
-    from ..planning.obstacles import prepare
-
-    problem = prepare(model, sphere, start, mode="points", task=skill, settings=settings)
-    pts, mask, r = problem.points, problem.mask, problem.clearance
-    ends = torch.stack([start, goal], 1)                                 # (B, 2, D)
-    dist = torch.cdist(ends, pts).masked_fill(~mask[:, None], math.inf)  # (B, 2, M)
-    return dist.amin((1, 2)) < r
-
-
-def blocked_queries(skill, model, setup: Setup, n: int, g: torch.Generator, settings=None):
-    """n queries whose unconstrained geodesics run through a sphere built on them
-    (:func:`place_sphere`), neither endpoint within the clearance of it: in fk mode no link
-    within the margin, in points mode no mapped obstacle point within r
-    (:func:`points_endpoint_inside`, checked on the final batch since the samples depend on it).
-
-    Returns:
-        dict: start, goal (n, D); sphere centre (n, m), radius (n,); candidates tried;
-        skipped_endpoint — candidates skipped because an endpoint (some link) would be within the
-        margin of any sphere of at least r_min; skipped_points — because a mapped obstacle point
-        lies within r of an endpoint; skipped_other — too short, no room for a detour, or not
-        converged.
-    """
-    import torchmanifold as tm
-    from ..planning.obstacles import Sphere
-
-    from .geodesic_accuracy import query_states
-
-    settings = settings or obstacle_settings()
-    parts, tried, skipped_endpoint, have = [], 0, 0, 0
-
-    def draw(need):
-        nonlocal tried, skipped_endpoint, have
-        s, e, _, _ = query_states(skill, "interpolation", max(8, 2 * need), g)
-        tried += len(s)
-        res = tm.geodesic(model, s, e, num_points=T)
-        task = skill.task(res.path.reshape(-1, s.shape[1])).reshape(len(s), T, -1)
-        centre, radius, endpoint, room = place_sphere(setup, skill, s, e, task, settings.margin)
-        keep = (radius >= setup.r_min) & room & res.converged
-        skipped_endpoint += int((endpoint & res.converged).sum())
-        parts.append((s[keep], e[keep], centre[keep], radius[keep]))
-        have += int(keep.sum())
-
-    skipped_points = 0
-    for _ in range(12):
-        if have < n:
-            draw(n - have)
-            continue
-        pool = [torch.cat(x) for x in zip(*parts)]
-        s, e, c, r = (x[:n] for x in pool)
-        bad = points_endpoint_inside(model, skill, s, e, Sphere(c, r), settings)
-        if not bool(bad.any()):
-            return dict(start=s, goal=e, centre=c, radius=r, tried=tried,
-                        skipped_endpoint=skipped_endpoint, skipped_points=skipped_points,
-                        skipped_other=tried - have - skipped_endpoint)
-        drop = torch.cat([bad, torch.zeros(len(pool[0]) - n, dtype=torch.bool)])
-        skipped_points += int(bad.sum())
-        parts = [tuple(x[~drop] for x in pool)]
-        have -= int(bad.sum())
-    raise RuntimeError(f"{skill.name}: only {have} of {tried} candidate queries are blocked "
-                       f"with room for a detour and endpoints outside the clearance; {n} needed")
 
 
 def _dense(path: torch.Tensor, per_segment: int = 4) -> torch.Tensor:
@@ -315,15 +164,13 @@ def _limit_violations(model, path: torch.Tensor) -> int:
 
 
 def executable(model, skill, free, res, kind, sphere, t_free, t_con) -> dict:
-    """The issue-17 measures of one batch of constrained paths (see the module docstring)."""
-    from ..planning.obstacles import path_clearance
-
+    """The executability measures of one batch of constrained paths (see the module docstring)."""
     b, t, dim = res.path.shape
-    mode = "points" if kind == "point" else kind
     if kind == "point":
-        blocked = ~path_clearance(model, free.path, res.obstacle_points)[0]
+        blocked = ~path_clearance(model, free.path, Obstacles(points=res.obstacle_points))[0]
     else:
-        blocked = ~path_clearance(model, free.path, sphere, mode=mode, task=skill)[0]
+        spec = Obstacles(shapes=[sphere], mode=kind, task=skill)
+        blocked = ~path_clearance(model, free.path, spec)[0]
     task = skill.task(res.path.reshape(-1, dim)).reshape(b, t, -1)
     free_task = skill.task(free.path.reshape(-1, dim)).reshape(b, t, -1)
     ratio = res.min_clearance / res.clearance
@@ -357,7 +204,7 @@ def executable(model, skill, free, res, kind, sphere, t_free, t_con) -> dict:
 
 
 def point_study(log=print) -> dict:
-    """The issue's protocol on arm3_weighted (see the module docstring)."""
+    """The point protocol on arm3_weighted (see the module docstring)."""
     import torchmanifold as tm
 
     skill = tm.load_skill("arm3_weighted")
@@ -398,7 +245,6 @@ def moving_study(log=print, dt: float = 0.004) -> dict:
     """A ball moving into the path during a rollout (see the module docstring)."""
     import torchmanifold as tm
     from ..control import ManifoldController, rollout
-    from ..planning.obstacles import Sphere
 
     skill = tm.load_skill("arm3_weighted")
     data = skill.dataset(100, seed=0, progress=False)
@@ -416,10 +262,9 @@ def moving_study(log=print, dt: float = 0.004) -> dict:
 
     def obstacles(t):
         a = min(max((t - 0.05) / 0.3, 0.0), 1.0)
-        return Sphere(far + a * (mid - far), 0.05)
+        return Obstacles(shapes=[Sphere(far + a * (mid - far), 0.05)], task=skill)
 
-    ctl = ManifoldController(model, skill=skill, obstacles=obstacles,
-                             obstacle_options=dict(task=skill))
+    ctl = ManifoldController(model, skill=skill, obstacles=obstacles)
     with Timer() as t1:
         res = rollout(ctl, start, goal, dt=dt, settle=0.2)
     row = {"skill": "arm3_weighted", "obstacle": "moving", "queries": len(start),
@@ -436,7 +281,6 @@ def moving_study(log=print, dt: float = 0.004) -> dict:
 
 def run_skill(setup: Setup, log=print):
     import torchmanifold as tm
-    from ..planning.obstacles import Sphere
 
     skill = tm.load_skill(setup.name)
     data = skill.dataset(setup.train_points, seed=0, progress=False)
@@ -454,8 +298,8 @@ def run_skill(setup: Setup, log=print):
     rows, samples = [], {}
     for kind in KINDS:
         with Timer() as t1:
-            res = tm.geodesic(model, start, goal, num_points=T, obstacles=sphere,
-                              obstacle_mode=kind, task=skill, obstacle_settings=settings)
+            spec = Obstacles(shapes=[sphere], mode=kind, task=skill, settings=settings)
+            res = tm.geodesic(model, start, goal, num_points=T, obstacles=spec)
         task = skill.task(res.path.reshape(-1, dim)).reshape(b, T, -1)
         dense = skill.task(_dense(res.path).reshape(-1, dim)).reshape(b, -1, task.shape[-1])
         sd = sphere.signed_distance(task)[:, 1:-1]

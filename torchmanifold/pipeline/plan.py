@@ -57,7 +57,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 from .._files import atomic_file, json_safe
 from ..manifold.model import CheckpointError, TangentSpaceModel
-from ..planning import GeodesicSettings, geodesic, time_parameterise
+from ..planning import GeodesicSettings, Obstacles, geodesic, time_parameterise
 from . import logging as tblog
 from .config import PipelineConfigError, resolve_skill
 from .viz import geodesic_figure, obstacle_figure
@@ -533,9 +533,8 @@ def run(cfg: DictConfig) -> dict:
              query_seconds, settings.num_points, settings.init)
     t0 = time.perf_counter()
     if shapes:
-        result = geodesic(model, start, goal, settings=settings, obstacles=shapes,
-                          obstacle_mode=obstacle_mode, task=skill,
-                          obstacle_settings=obstacle_settings)
+        result = geodesic(model, start, goal, settings=settings, obstacles=Obstacles(
+            shapes=shapes, mode=obstacle_mode, task=skill, settings=obstacle_settings))
     else:
         result = geodesic(model, start, goal, settings=settings)
     planning_seconds = time.perf_counter() - t0

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
+from torchmanifold.experiments import _obstacle_queries as queries
 from torchmanifold.experiments import obstacles as study
 from torchmanifold.planning.obstacles import ObstacleSettings, Sphere
 
@@ -25,16 +26,16 @@ def arm3():
 def test_endpoint_distance_is_the_distance_to_the_nearest_link(arm3):
     skill, _ = arm3
     q = torch.tensor([[0.0, 0.0, 0.0], [0.3, -0.4, 0.2]], dtype=torch.float64)
-    from torchmanifold.planning.links import link_chain
+    from torchmanifold.planning.obstacles.links import link_chain
     chain = link_chain(skill, q)
     joints = chain(q)                                                    # (2, P, 2)
     # a centre on the middle of the first link: distance 0; one beyond the tip along the last
     # link: its distance to the tip
     on = 0.5 * (joints[:, 0] + joints[:, 1])
-    assert torch.allclose(study.endpoint_distance(skill, q, on), torch.zeros(2, dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(queries.endpoint_distance(skill, q, on), torch.zeros(2, dtype=torch.float64), atol=1e-12)
     beyond = joints[:, -1] + 0.2 * (joints[:, -1] - joints[:, -2]) / \
         (joints[:, -1] - joints[:, -2]).norm(dim=-1, keepdim=True)
-    assert torch.allclose(study.endpoint_distance(skill, q, beyond), torch.full((2,), 0.2,
+    assert torch.allclose(queries.endpoint_distance(skill, q, beyond), torch.full((2,), 0.2,
                           dtype=torch.float64), atol=1e-9)
 
 
@@ -43,13 +44,13 @@ def test_a_sphere_on_a_link_of_an_endpoint_is_skipped(arm3):
     setup = study.FULL["arm3_weighted"]
     start = torch.tensor([[0.2, 0.5, 0.4]], dtype=torch.float64)
     goal = torch.tensor([[1.4, -0.3, -0.6]], dtype=torch.float64)
-    from torchmanifold.planning.links import link_chain
+    from torchmanifold.planning.obstacles.links import link_chain
     joints = link_chain(skill, start)(start)
     # a path whose middle is the middle of the start's second link: far from both tips, so the
     # tip rule alone would allow r_max, but the start's arm passes through the centre
     mid = 0.5 * (joints[0, 1] + joints[0, 2])
     task = torch.stack([skill.task(start)[0], mid, mid, skill.task(goal)[0]])[None]
-    centre, radius, endpoint, _ = study.place_sphere(setup, skill, start, goal, task, 0.01)
+    centre, radius, endpoint, _ = queries.place_sphere(setup, skill, start, goal, task, 0.01)
     assert torch.allclose(centre[0], mid)
     assert bool(endpoint[0]) and float(radius[0]) < setup.r_min
 
@@ -66,14 +67,14 @@ def test_study_spheres_leave_every_endpoint_outside_the_clearance(arm3):
     assert bool((radius >= setup.r_min).all()) and bool((radius <= setup.r_max).all())
     # every link of both endpoints at least the sphere's radius + 2 margins from its centre
     for ends in (start, goal):
-        gap = study.endpoint_distance(skill, ends, centre) - radius
+        gap = queries.endpoint_distance(skill, ends, centre) - radius
         assert float(gap.min()) >= 2 * settings.margin - 1e-9
     sphere = Sphere(centre, radius)
-    assert not bool(study.points_endpoint_inside(model, skill, start, goal, sphere, settings).any())
+    assert not bool(queries.points_endpoint_inside(model, skill, start, goal, sphere, settings).any())
     # ... so the planner flags no endpoint in either mode, and every unconstrained path is blocked
     for mode in ("fk", "points"):
-        res = tm.geodesic(model, start, goal, num_points=study.T, obstacles=sphere,
-                          obstacle_mode=mode, task=skill, obstacle_settings=settings)
+        res = tm.geodesic(model, start, goal, num_points=study.T, obstacles=tm.Obstacles(
+            shapes=sphere, mode=mode, task=skill, settings=settings))
         assert not bool(res.endpoint_inside.any()), mode
     free = tm.geodesic(model, start, goal, num_points=study.T)
     tip = skill.task(free.path.reshape(-1, 3)).reshape(6, study.T, 2)
@@ -91,8 +92,8 @@ def test_obstacle_figure_draws_spheres_in_3d_and_marks_start_and_goal(tmp_path):
     goal = (a @ torch.tensor([1.0, -0.1], dtype=torch.float64))[None]
     centre = 0.5 * (start + goal)
     sphere = Sphere(centre, 0.1)
-    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, obstacle_mode="fk",
-                      task=lambda q: q)
+    res = tm.geodesic(model, start, goal, num_points=20,
+                      obstacles=tm.Obstacles(shapes=sphere, mode="fk", task=lambda q: q))
     assert bool(res.clear.all())
     fig = obstacle_figure(model, res, res.path, res.unconstrained, shapes=[sphere])
     task_ax = fig.axes[1]

@@ -10,9 +10,9 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.experiments.geodesic_accuracy import waypoint_rmse
-from torchmanifold.planning.links import link_chain
+from torchmanifold.planning.obstacles.links import link_chain
 from torchmanifold.planning.obstacles import ObstacleSettings, Sphere, path_clearance
-from torchmanifold.planning.shapes import Box, segment_point_distance
+from torchmanifold.planning.obstacles.shapes import Box, segment_point_distance
 
 from .conftest import plane_model
 
@@ -69,10 +69,10 @@ def test_a_segment_across_a_point_is_not_clear_although_its_waypoints_are():
     goal = (a @ torch.tensor([1.0, 0.0], dtype=torch.float64))[None]
     path = torch.stack([start, goal], 1)                        # one segment, two far waypoints
     mid = 0.5 * (start + goal)
-    clear, low, req = path_clearance(model, path, mid, clearance=0.1)
+    clear, low, req = path_clearance(model, path, tm.Obstacles(points=mid, clearance=0.1))
     assert not bool(clear) and float(low) < 1e-12 and float(req) == pytest.approx(0.1)
     off = mid + 0.3 * torch.linalg.qr(a, mode="complete")[0][:, 2]         # off the plane
-    clear, low, _ = path_clearance(model, path, off, clearance=0.1)
+    clear, low, _ = path_clearance(model, path, tm.Obstacles(points=off, clearance=0.1))
     assert bool(clear) and float(low) == pytest.approx(0.3)
 
 
@@ -97,35 +97,38 @@ def test_clearance_and_link_arguments_are_checked():
     pts = 0.5 * (start + goal)
     for bad in (-1.0, 0.0, float("nan"), "far"):
         with pytest.raises(ValueError, match="clearance"):
-            tm.geodesic(model, start, goal, obstacles=pts, clearance=bad)
-    with pytest.raises(ValueError, match="clearance"):
-        tm.geodesic(model, start, goal, clearance=0.1)          # without obstacles
-    with pytest.raises(ValueError, match="clearance"):
-        ObstacleSettings(clearance=-0.1)
+            tm.geodesic(model, start, goal, obstacles=tm.Obstacles(points=pts, clearance=bad))
+    with pytest.raises(TypeError, match="clearance"):
+        tm.geodesic(model, start, goal, clearance=0.1)          # the old keyword
+    with pytest.raises(TypeError, match="clearance"):
+        ObstacleSettings(clearance=0.1)                         # the spec's, not a setting
     skill = tm.load_skill("arm3_weighted")
     sphere = Sphere([0.5, 0.5], 0.05)
     q = torch.zeros(1, 3, dtype=torch.float64) + 0.3
     arm = tm.fit_manifold(skill.dataset(100, seed=0, progress=False), d=2, num_kernels=10, seed=0)
-    with pytest.raises(ValueError, match="link_points"):
-        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill, link_points="elbow")
+    with pytest.raises(ValueError, match="links"):
+        tm.Obstacles(shapes=sphere, task=skill, links="elbow")
     with pytest.raises(ValueError, match="link_radius"):
-        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill, link_radius=[0.1, 0.2])
-    with pytest.raises(ValueError, match="link_points"):
-        tm.geodesic(arm, q, q + 0.1, obstacles=sphere, task=skill.task, link_points="all")
+        tm.geodesic(arm, q, q + 0.1,
+                    obstacles=tm.Obstacles(shapes=sphere, task=skill, link_radius=[0.1, 0.2]))
+    with pytest.raises(ValueError, match="links"):
+        tm.geodesic(arm, q, q + 0.1,
+                    obstacles=tm.Obstacles(shapes=sphere, task=skill.task, links="all"))
 
 
 def test_margin_is_the_fk_clearance():
-    """``ObstacleSettings.margin`` (older code) and ``clearance=`` give the same fk plan."""
+    """``ObstacleSettings.margin`` (the default) and ``Obstacles.clearance`` give the same fk
+    plan."""
     skill = tm.load_skill("arm3_weighted")
     arm = tm.fit_manifold(skill.dataset(100, seed=0, progress=False), d=2, num_kernels=10, seed=0)
     q = arm.anchors[[3, 40]]
     free = tm.geodesic(arm, q[:1], q[1:], num_points=12)
     x = skill.task(free.path[0])
     sphere = Sphere(x[6], 0.04)
-    one = tm.geodesic(arm, q[:1], q[1:], num_points=12, obstacles=sphere, task=skill,
-                      obstacle_settings=ObstacleSettings(margin=0.02))
-    two = tm.geodesic(arm, q[:1], q[1:], num_points=12, obstacles=sphere, task=skill,
-                      clearance=0.02)
+    one = tm.geodesic(arm, q[:1], q[1:], num_points=12, obstacles=tm.Obstacles(
+        shapes=sphere, task=skill, settings=ObstacleSettings(margin=0.02)))
+    two = tm.geodesic(arm, q[:1], q[1:], num_points=12,
+                      obstacles=tm.Obstacles(shapes=sphere, task=skill, clearance=0.02))
     assert torch.equal(one.path, two.path) and float(one.clearance) == pytest.approx(0.02)
 
 
@@ -240,11 +243,13 @@ def test_fk_all_links_a_link_across_a_sphere_is_not_clear_and_then_planned_clear
     assert chain.names == ["base", "link2", "link3", "link4", "link5", "link6", "tip"]
     pts = chain(free.path[0])                                   # (T, P, 3) base ... tip
     sphere = Sphere(0.5 * (pts[10, 3] + pts[10, 4]), 0.03)
-    tip_clear, tip_low, _ = path_clearance(model, free.path, sphere, task=skill, link_points="tip")
-    all_clear, all_low, _ = path_clearance(model, free.path, sphere, task=skill)
+    tip_clear, tip_low, _ = path_clearance(model, free.path,
+                                           tm.Obstacles(shapes=sphere, task=skill, links="tip"))
+    all_clear, all_low, _ = path_clearance(model, free.path, tm.Obstacles(shapes=sphere, task=skill))
     assert bool(tip_clear) and float(tip_low) > 0.1             # the tip passes far from it
     assert not bool(all_clear) and float(all_low) < 0           # the forearm crosses it
-    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, task=skill)
+    res = tm.geodesic(model, start, goal, num_points=20,
+                      obstacles=tm.Obstacles(shapes=sphere, task=skill))
     assert bool(res.clear) and float(res.min_clearance) >= 0.01
     assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
     # checked independently: every link of 100 poses per segment keeps 0.01 (less the
@@ -278,16 +283,16 @@ def test_points_mode_with_shapes_keeps_the_task_point_out_of_the_sphere():
 
     # 6 samples: the state-space points alone could be passed with the task point inside the
     # sphere; such a path is never reported clear
-    sparse = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere,
-                         obstacle_mode="points", task=skill,
-                         obstacle_settings=ObstacleSettings(num_samples=6), clearance=0.01)
+    sparse = tm.geodesic(model, start, goal, num_points=20, obstacles=tm.Obstacles(
+        shapes=sphere, mode="points", task=skill, settings=ObstacleSettings(num_samples=6),
+        clearance=0.01))
     sd = task_sd(sparse.path)
     assert torch.allclose(sparse.task_clearance, sd, atol=2e-3)
     assert bool((~sparse.clear | (sd >= -1e-4)).all())
     # the default samples and clearance: planned clear, task point outside the sphere along
     # the whole path
-    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere,
-                      obstacle_mode="points", task=skill)
+    res = tm.geodesic(model, start, goal, num_points=20,
+                      obstacles=tm.Obstacles(shapes=sphere, mode="points", task=skill))
     sd = task_sd(res.path)
     assert bool(res.clear.all()) and bool((sd >= -1e-4).all())
     assert bool((res.task_clearance >= -1e-9).all())

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.detours import _Objective
+from torchmanifold.planning.obstacles.detours import _Objective
 from torchmanifold.planning.obstacles import ObstacleSettings, Sphere
 
 from .conftest import plane_model
@@ -76,8 +76,8 @@ def test_task_turn_spreads_the_turn_at_a_fold_of_the_task_map():
     start, goal, obstacle = at(-0.3, -1.0), at(0.3, 1.0), at(-0.15, -0.5)
     turns = []
     for w in (0.0, 0.05, 0.2):
-        res = tm.geodesic(model, start, goal, num_points=20, obstacles=obstacle, task=task,
-                          obstacle_settings=ObstacleSettings(smooth_task_turn=w))
+        res = tm.geodesic(model, start, goal, num_points=20, obstacles=tm.Obstacles(
+            points=obstacle, task=task, settings=ObstacleSettings(smooth_task_turn=w)))
         assert bool(res.clear) and float(res.min_clearance) >= float(res.clearance)
         assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
         assert bool((res.manifold_error < 1e-9).all())
@@ -116,9 +116,8 @@ def test_kuka_detour_near_a_fold_keeps_the_tip_turn_small(kuka, mode):
                     torch.tensor([KUKA_SPHERE[1]], dtype=torch.float64))
     turns = {}
     for w in (0.0, ObstacleSettings().smooth_task_turn):
-        res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, task=skill,
-                          obstacle_mode=mode,
-                          obstacle_settings=ObstacleSettings(smooth_task_turn=w))
+        res = tm.geodesic(model, start, goal, num_points=20, obstacles=tm.Obstacles(
+            shapes=sphere, task=skill, mode=mode, settings=ObstacleSettings(smooth_task_turn=w)))
         assert bool(res.clear)
         assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
         assert bool(((res.path >= model.lower) & (res.path <= model.upper)).all())

@@ -1,4 +1,4 @@
-"""The side choice of a detour (planning/free_graph.py): the batched shortest path over free
+"""The side choice of a detour (planning/obstacles/free_graph.py): the batched shortest path over free
 training states against scipy's Dijkstra on a planted plane, and an arm3 query of the obstacle
 study whose direct detour takes a link through the disc while the free graph finds the clear
 side."""
@@ -9,9 +9,9 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.clearance import PointTerm
-from torchmanifold.planning.free_graph import (anchor_edges, free_chains, free_graph_paths,
-                                               free_states)
+from torchmanifold.planning.obstacles.clearance import PointTerm
+from torchmanifold.planning.obstacles.free_graph import (anchor_edges, free_chains,
+                                                         free_graph_paths, free_states)
 from torchmanifold.planning.obstacles import ObstacleSettings, Sphere
 
 from .conftest import plane_model
@@ -106,9 +106,10 @@ def test_free_graph_finds_the_clear_side_where_the_direct_detour_does_not():
     goal = torch.tensor([ARM3_GOAL], dtype=torch.float64)
     disc = Sphere(torch.tensor([ARM3_DISC[0]], dtype=torch.float64),
                   torch.tensor([ARM3_DISC[1]], dtype=torch.float64))
-    kw = dict(num_points=20, obstacles=disc, task=skill, obstacle_mode="fk")
-    direct = tm.geodesic(model, start, goal, obstacle_settings=ObstacleSettings(free_graph=False),
-                         **kw)
+    spec = tm.Obstacles(shapes=disc, task=skill, mode="fk")
+    kw = dict(num_points=20, obstacles=spec)
+    direct = tm.geodesic(model, start, goal, num_points=20, obstacles=spec.replace(
+        settings=ObstacleSettings(free_graph=False)))
     assert not bool(direct.clear) and float(direct.min_clearance) < 0   # a link in the disc
     assert not bool(direct.free_graph)
     res = tm.geodesic(model, start, goal, **kw)
@@ -145,8 +146,12 @@ def test_settings_of_the_side_choice_and_the_task_turn_are_checked(field, value)
         ObstacleSettings(**{field: value})
 
 
-def test_an_unconstrained_result_reads_free_graph_as_none():
+def test_an_unconstrained_result_has_no_free_graph_field():
     model, a = plane_model()
     start = (a @ torch.tensor([-1.0, 0.0], dtype=torch.float64))[None]
     goal = (a @ torch.tensor([1.0, 0.0], dtype=torch.float64))[None]
-    assert tm.geodesic(model, start, goal, num_points=8).free_graph is None
+    free = tm.geodesic(model, start, goal, num_points=8)
+    assert not isinstance(free, tm.ConstrainedGeodesicResult)
+    assert getattr(free, "free_graph", None) is None
+    far = tm.geodesic(model, start, goal, num_points=8, obstacles=start + 10.0)
+    assert not bool(far.free_graph.any()) and bool(far.clear.all())

@@ -1,4 +1,4 @@
-"""Constrained geodesics (Algorithm 2, tm.geodesic(..., obstacles=...)): a planted plane with an
+"""Constrained geodesics (Algorithm 2, tm.geodesic(..., obstacles=tm.Obstacles(...))): a planted plane with an
 obstacle point on the path, fixed endpoints, batched against one-by-one, both task-space modes on
 arm3_weighted, and the errors and flags of bad input."""
 import copy
@@ -8,8 +8,8 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.planning.geodesic import straight_line
-from torchmanifold.planning.obstacles import (Box, ObstacleSettings, Sphere, link_points,
-                                              manifold_ik)
+from torchmanifold.planning.ik import link_points, manifold_ik
+from torchmanifold.planning.obstacles import Box, ObstacleSettings, Sphere
 
 from .conftest import plane_model
 
@@ -96,8 +96,8 @@ def arm3():
 @pytest.mark.parametrize("mode", ["points", "fk"])
 def test_arm3_task_space_modes_clear_a_sphere(arm3, mode):
     skill, model, start, goal, sphere = arm3
-    res = tm.geodesic(model, start, goal, num_points=20, obstacles=sphere, obstacle_mode=mode,
-                      task=skill)
+    res = tm.geodesic(model, start, goal, num_points=20,
+                      obstacles=tm.Obstacles(shapes=sphere, mode=mode, task=skill))
     task = skill.task(res.path.reshape(-1, 3)).reshape(4, 20, 2)
     # fk mode checks every link: a query whose start or goal has a link within the margin of
     # the sphere is flagged (its fixed endpoint cannot be cleared), the others are clear
@@ -106,7 +106,7 @@ def test_arm3_task_space_modes_clear_a_sphere(arm3, mode):
     assert bool((sphere.signed_distance(task)[ok] > 0).all())
     assert bool(res.clear[ok].all()) and not bool(res.clear[~ok].any())
     if mode == "fk" and bool((~ok).any()):
-        from torchmanifold.planning.links import link_chain
+        from torchmanifold.planning.obstacles.links import link_chain
         chain = link_chain(skill, start[:1])
         ends = torch.cat([start[~ok], goal[~ok]])
         a, b = chain(ends)[:, :-1], chain(ends)[:, 1:]
@@ -131,7 +131,8 @@ def test_fk_mode_with_link_points_and_a_box(arm3):
     c, r = sphere.tensors(torch.float64, "cpu")
     box = Box(c, torch.stack([r, r], 1) * 0.8)
     pts = link_points(skill.robot, [skill.robot.link_names[-1]], dims=(0, 1))
-    res = tm.geodesic(model, start, goal, num_points=20, obstacles=[box], task=pts)
+    res = tm.geodesic(model, start, goal, num_points=20,
+                      obstacles=tm.Obstacles(shapes=[box], task=pts))
     task = skill.task(res.path.reshape(-1, 3)).reshape(4, 20, 2)
     assert bool((box.signed_distance(task) > 0).all())
 
@@ -164,26 +165,26 @@ def test_manifold_ik_stays_within_the_joint_limits(arm3):
 
 def test_bad_input_names_the_argument(arm3):
     skill, model, start, goal, sphere = arm3
-    with pytest.raises(ValueError, match="obstacles"):
+    with pytest.raises(ValueError, match="points"):
         tm.geodesic(model, start, goal, obstacles=torch.zeros(5, 4, dtype=torch.float64))
-    with pytest.raises(ValueError, match="obstacles"):
+    with pytest.raises(ValueError, match="points"):
         tm.geodesic(model, start, goal, obstacles=torch.zeros(3, 5, 3, dtype=torch.float64))
-    with pytest.raises(ValueError, match="obstacles"):
+    with pytest.raises(ValueError, match="points"):
         tm.geodesic(model, start, goal, obstacles=torch.full((5, 3), float("nan"),
                                                              dtype=torch.float64))
     with pytest.raises(ValueError, match="beta"):
         ObstacleSettings(beta=1.0)
     with pytest.raises(ValueError, match="beta"):
         ObstacleSettings(beta=0.5)
-    with pytest.raises(ValueError, match="obstacles\\[0\\]"):
-        tm.geodesic(model, start, goal, obstacles=Sphere([0.1, 0.2, 0.3], 0.1), task=skill)
+    with pytest.raises(ValueError, match="shapes\\[0\\]"):
+        tm.geodesic(model, start, goal,
+                    obstacles=tm.Obstacles(shapes=Sphere([0.1, 0.2, 0.3], 0.1), task=skill))
     with pytest.raises(ValueError, match="task"):
-        tm.geodesic(model, start, goal, obstacles=sphere)
-    with pytest.raises(ValueError, match="obstacle_mode"):
-        tm.geodesic(model, start, goal, obstacles=sphere, task=skill, obstacle_mode="walls")
-    with pytest.raises(ValueError, match="obstacle_mode"):
-        tm.geodesic(model, start, goal, obstacles=torch.zeros(5, 3, dtype=torch.float64),
-                    obstacle_mode="fk")
+        tm.Obstacles(shapes=sphere)
+    with pytest.raises(ValueError, match="mode"):
+        tm.Obstacles(shapes=sphere, task=skill, mode="walls")
+    with pytest.raises(ValueError, match="mode"):
+        tm.Obstacles(points=torch.zeros(5, 3, dtype=torch.float64), mode="fk")
     with pytest.raises(ValueError, match="radius"):
         Sphere([0.0, 0.0], -1.0)
     with pytest.raises(ValueError, match="half_extents"):
@@ -195,9 +196,121 @@ def test_start_inside_an_obstacle_is_flagged_not_raised(arm3):
     x0 = skill.task(start[:2])
     inside = Sphere(x0, torch.tensor([0.05, 0.05], dtype=torch.float64))
     with pytest.warns(UserWarning, match="inside an obstacle"):
-        res = tm.geodesic(model, start[:2], goal[:2], obstacles=inside, task=skill)
+        res = tm.geodesic(model, start[:2], goal[:2],
+                          obstacles=tm.Obstacles(shapes=inside, task=skill))
     assert bool(res.endpoint_inside.all()) and not bool(res.clear.any())
     assert torch.equal(res.path[:, 0], start[:2])
     with pytest.warns(UserWarning, match="inside an obstacle"):
         res = tm.geodesic(model, start[:2], goal[:2], obstacles=start[:2, None])
     assert bool(res.endpoint_inside.all()) and not bool(res.clear.any())
+
+
+# ------------------------------------------------------------------ the one obstacle argument
+def test_obstacles_spec_checks_its_fields_at_construction():
+    pts = torch.zeros(4, 3, dtype=torch.float64)
+    sphere = Sphere([0.0, 0.0], 0.1)
+    spec = tm.Obstacles(points=pts)
+    assert spec.kind == "points" and spec.task_map is None and spec.links == "auto"
+    assert tm.Obstacles(shapes=sphere, task=lambda q: q[:, :2]).shapes == (sphere,)
+    assert tm.Obstacles(shapes=[sphere], task=lambda q: q).kind == "fk"
+    cases = [
+        (dict(), "points, shapes"),
+        (dict(points=pts, shapes=[sphere]), "points, shapes"),
+        (dict(points=pts.long()), "points"),
+        (dict(points=torch.zeros(3, dtype=torch.float64)), "points"),
+        (dict(points=torch.zeros(0, 3, dtype=torch.float64)), "points"),
+        (dict(points=torch.full((2, 3), float("inf"), dtype=torch.float64)), "points"),
+        (dict(shapes=[]), "shapes"),
+        (dict(shapes=[sphere, "ball"], task=len), "shapes\\[1\\]"),
+        (dict(shapes=[sphere]), "task"),
+        (dict(shapes=[sphere], task=3), "task"),
+        (dict(points=pts, mode="box"), "mode"),
+        (dict(points=pts, mode="fk"), "mode"),
+        (dict(points=pts, clearance=0.0), "clearance"),
+        (dict(points=pts, clearance=float("nan")), "clearance"),
+        (dict(points=pts, clearance=True), "clearance"),
+        (dict(shapes=[sphere], task=len, links="elbow"), "links"),
+        (dict(shapes=[sphere], task=len, links=[1, 2]), "links"),
+        (dict(shapes=[sphere], task=len, link_radius=-0.1), "link_radius"),
+        (dict(points=pts, links="all"), "links"),
+        (dict(points=pts, settings={"beta": 2.0}), "settings"),
+    ]
+    for kwargs, name in cases:
+        with pytest.raises(ValueError, match=name):
+            tm.Obstacles(**kwargs)
+    with pytest.raises(ValueError, match="clearance"):
+        spec.replace(clearance=-1.0)                       # a copy is checked again
+
+
+def test_old_obstacle_keywords_raise_a_type_error_with_the_new_spelling():
+    model, a = plane_model()
+    start, goal, mid = plane_query(a)
+    old = dict(obstacle_mode="points", task=lambda q: q, obstacle_settings=ObstacleSettings(),
+               clearance=0.1, link_points="tip", link_radius=0.01)
+    new = dict(obstacle_mode="mode", task="task", obstacle_settings="settings",
+               clearance="clearance", link_points="links", link_radius="link_radius")
+    for key, value in old.items():
+        with pytest.raises(TypeError, match=f"{key}=.*tm.Obstacles\\(.*{new[key]}="):
+            tm.geodesic(model, start, goal, obstacles=mid[None], **{key: value})
+        with pytest.raises(TypeError, match=f"{key}="):
+            tm.geodesic(model, start, goal, **{key: value})          # without obstacles too
+    with pytest.raises(TypeError, match="obstacle_options=.*tm.Obstacles"):
+        tm.ManifoldController(model, obstacles=mid[None], obstacle_options={"clearance": 0.1})
+    # task-space shapes need their task map: a TypeError that shows the spelling
+    with pytest.raises(TypeError, match="tm.Obstacles\\(shapes=.*task="):
+        tm.geodesic(model, start, goal, obstacles=[Sphere(mid, 0.1)])
+    with pytest.raises(TypeError, match="tm.Obstacles"):
+        tm.geodesic(model, start, goal, obstacles="a wall")
+
+
+def test_a_tensor_of_points_is_the_same_as_obstacles_of_points():
+    model, a = plane_model()
+    start, goal, mid = plane_query(a)
+    raw = tm.geodesic(model, start, goal, num_points=15, obstacles=mid[None])
+    spec = tm.geodesic(model, start, goal, num_points=15, obstacles=tm.Obstacles(points=mid[None]))
+    assert isinstance(raw, tm.ConstrainedGeodesicResult)
+    assert torch.equal(raw.path, spec.path) and torch.equal(raw.clear, spec.clear)
+    # the clearance of the spec: the path keeps 0.3 from the point, the default less
+    wide = tm.geodesic(model, start, goal, num_points=15,
+                       obstacles=tm.Obstacles(points=mid[None], clearance=0.3))
+    assert bool(wide.clear.all()) and float(wide.min_clearance) >= 0.3
+    assert float(wide.clearance) == 0.3 and float(spec.clearance) == model.mean_nearest_distance
+
+
+def test_obstacle_solver_bends_the_free_solvers_path():
+    """The obstacle solver is built on the free one: its ``unconstrained`` is exactly the free
+    geodesic, and the free solver's module knows nothing of obstacles."""
+    import ast
+    import importlib
+    import inspect
+
+    free_module = importlib.import_module("torchmanifold.planning.geodesic")
+    model, a = plane_model()
+    start, goal, mid = plane_query(a)
+    free = tm.geodesic(model, start, goal, num_points=15)
+    res = tm.geodesic(model, start, goal, num_points=15, obstacles=tm.Obstacles(points=mid[None]))
+    assert type(free) is tm.GeodesicResult and not hasattr(free, "unconstrained")
+    assert torch.equal(res.unconstrained, free.path)
+    assert torch.equal(res.iterations, free.iterations)
+    tree = ast.parse(inspect.getsource(free_module))
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | {
+        a.arg for n in ast.walk(tree) if isinstance(n, ast.arguments) for a in n.args + n.kwonlyargs}
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert not [x for x in names | modules if x and "obstacle" in x.lower()]
+
+
+def test_given_initial_paths_are_optimised_or_kept():
+    model, a = plane_model()
+    start, goal, _ = plane_query(a)
+    line = straight_line(start, goal, 9)
+    bent = line.clone()
+    bent[:, 1:-1] += 0.05 * torch.sin(torch.linspace(0, 3.14159, 9, dtype=torch.float64))[1:-1, None] \
+        * (a[:, 1] / a[:, 1].norm())
+    kept = tm.geodesic(model, start, goal, initial=bent, max_iter=0)
+    assert torch.equal(kept.path, bent) and kept.path.shape == (1, 9, 3)
+    tight = tm.geodesic(model, start, goal, initial=bent)
+    assert torch.allclose(tight.path, line, atol=1e-6)          # the plane's geodesic: the line
+    with pytest.raises(ValueError, match="initial"):
+        tm.geodesic(model, start, goal, initial=bent[:, :, :2])
+    with pytest.raises(ValueError, match="initial"):
+        tm.geodesic(model, goal, start, initial=bent)            # ends not start and goal

@@ -1,4 +1,4 @@
-"""Geodesic paths on a learnt skill manifold: ``tm.geodesic`` (§IV-A2–4, Algorithm 1, Fig. 2).
+"""The free geodesic solver behind ``tm.geodesic`` (§IV-A2–4, Algorithm 1, Fig. 2).
 
 A path of T waypoints q_1 … q_T with both ends fixed is planned in two phases:
 
@@ -19,7 +19,8 @@ A path of T waypoints q_1 … q_T with both ends fixed is planned in two phases:
    At convergence the discrete acceleration of the path is normal to the manifold (a discrete
    geodesic) and the segments lie in the tangent spaces.
 
-Everything is batched over queries; the only Python loops are over iterations.
+Everything is batched over queries; the only Python loops are over iterations. Obstacles are
+the business of :mod:`.obstacles`, whose solver bends this one's paths.
 """
 from __future__ import annotations
 
@@ -357,13 +358,13 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
     """The free solver: Algorithm 1 (or the straight line, or the given initial paths), then
     the optimisation of §IV-A4, for a checked :class:`GeodesicQuery`."""
     start, goal, settings, limits = query.start, query.goal, query.settings, query.limits
-    t = settings.num_points
+    ell, t = query.ell, settings.num_points
     with torch.no_grad():
         field = TangentField(model, start.dtype, start.device)
         if query.initial is not None:
             initial = query.initial.clone()
         elif settings.init == "algorithm1":
-            initial = algorithm1(field, start, goal, query.ell, t, settings.max_init_steps, limits)
+            initial = algorithm1(field, start, goal, ell, t, settings.max_init_steps, limits)
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
@@ -378,7 +379,7 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
         converged = converged | trivial
         iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)
-        support = support_distance(model, path, query.ell)
+        support = support_distance(model, path, ell)
     return GeodesicResult(path=path, length=path_length(path), converged=converged,
                           iterations=iterations, manifold_error=error, support_distance=support,
                           extrapolation=support > settings.support_radius, initial=initial,

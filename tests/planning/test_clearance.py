@@ -1,4 +1,4 @@
-"""Executable obstacle paths (issue 17): an explicit clearance, checked on the continuous path and
+"""Executable obstacle paths: an explicit clearance, checked on the continuous path and
 on every link, smooth detours, joint limits — the done-when criteria on arm3_weighted (100
 training states, d = 2, K = 10; 20 queries whose unconstrained geodesic runs through an obstacle
 point placed at its middle waypoint) and the pieces they rest on."""

@@ -117,7 +117,7 @@ def test_free_graph_finds_the_clear_side_where_the_direct_detour_does_not():
     assert float(res.min_clearance) >= float(res.clearance)
     assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
     assert bool(((res.path >= model.lower) & (res.path <= model.upper)).all())
-    # waypoints on the learnt manifold: the RMSE against the oracle within the bound
+    # waypoints on the learnt manifold: the RMSE against the oracle within a bound of twice the free geodesic's
     from torchmanifold.experiments.geodesic_accuracy import waypoint_rmse
 
     free = tm.geodesic(model, start, goal, num_points=20)

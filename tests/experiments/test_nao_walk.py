@@ -23,7 +23,7 @@ def test_ball_sits_under_the_middle_of_the_step():
 
 
 def test_quick_run_of_one_leg(tmp_path, drawn):
-    # trains on the 25 cached oracle steps (data/; about 35 s to make when missing)
+    # trains on the 25 cached oracle steps (data/; the oracle makes them when missing)
     rows = nao_walk.main(quick=True, legs=["left"], steps=4, out=tmp_path, log=lambda *a: None)
     saved = json.loads((tmp_path / "nao_walk.json").read_text())
     assert len(saved) == len(rows) == 1

@@ -91,7 +91,8 @@ def test_the_continuous_check_is_strict_at_the_margin_between_waypoints_and_at_t
         return torch.tensor([[[lo, off, 0.0], [hi, off, 0.0]]], dtype=torch.float64)
 
     def fk(path):
-        return path_clearance(model, path, ball, task=lambda q: q, clearance=margin)
+        return path_clearance(model, path, tm.Obstacles(shapes=[ball], mode="fk", task=lambda q: q,
+                                                        clearance=margin))
 
     for sign in (-1.0, 1.0):
         path = segment(radius + margin + sign * eps)
@@ -102,8 +103,8 @@ def test_the_continuous_check_is_strict_at_the_margin_between_waypoints_and_at_t
         assert float(low) == pytest.approx(margin + sign * eps, abs=1e-12)
         # points mode: closest approach at t = 0.3 of the segment, exact
         r = radius + margin
-        clear, low, _ = path_clearance(model, segment(r + sign * eps, -0.03, 0.07),
-                                       torch.zeros(1, 3, dtype=torch.float64), clearance=r)
+        points = tm.Obstacles(points=torch.zeros(1, 3, dtype=torch.float64), clearance=r)
+        clear, low, _ = path_clearance(model, segment(r + sign * eps, -0.03, 0.07), points)
         assert bool(clear) == (sign > 0)
         assert float(low) == pytest.approx(r + sign * eps, abs=1e-12)
         # a fixed end at margin ± eps from the ball, the path leading away from it
@@ -115,8 +116,9 @@ def test_the_continuous_check_is_strict_at_the_margin_between_waypoints_and_at_t
     inside = start - torch.tensor([2 * eps, 0.0, 0.0], dtype=torch.float64)       # margin − eps
     goal = inside + torch.tensor([0.05, 0.0, 0.0], dtype=torch.float64)
     with pytest.warns(UserWarning, match="inside an obstacle"):
-        res = tm.geodesic(model, inside[None], goal[None], num_points=6, obstacles=ball,
-                          task=lambda q: q, clearance=margin)
+        res = tm.geodesic(model, inside[None], goal[None], num_points=6,
+                          obstacles=tm.Obstacles(shapes=[ball], mode="fk", task=lambda q: q,
+                                                 clearance=margin))
     assert bool(res.endpoint_inside[0]) and not bool(res.clear[0])
 
 

@@ -9,7 +9,7 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.skills import cache as cache_mod
-from torchmanifold.skills.arm3 import planar_tip, upper_disc_sampler
+from ._reference import planar_tip, upper_disc_sampler
 from torchmanifold.skills.cache import (CacheError, CacheMismatchError, StreamFiles, digest,
                                         key_diff, shipped_data_dir)
 from torchmanifold.skills.skill import limit_meta

@@ -1,6 +1,7 @@
-"""Skills from configs (torchmanifold.skills.config): the paper's skills expressed in the schema
-give the same costs, tasks, targets and datasets as their Python builders did; the YAML files in
-configs/ agree with the package's dicts; each bad key is a clear error before any oracle work."""
+"""Skills from configs (torchmanifold.skills.config): the paper's skills, one YAML file each
+(package data), give the same costs, tasks, targets and datasets as their hand-written Python
+forms did; the robot YAML files agree with the package's robots; each bad key is a clear error
+before any oracle work."""
 from __future__ import annotations
 
 import math
@@ -14,12 +15,12 @@ from omegaconf import OmegaConf
 import torchmanifold as tm
 from torchmanifold.robots import load_robot, rpy
 from torchmanifold.robots.registry import robot_config, robot_from_config
-from torchmanifold.skills.arm3 import (ARM3_MIN_NORM, ARM3_WEIGHTED, min_norm_grid,
-                                       upper_disc_sampler)
-from torchmanifold.skills.config import (build_cost, build_targets, reachable_fraction,
+from torchmanifold.skills.config import (build_cost, build_targets, cost_terms, reachable_fraction,
                                          skill_from_config)
 from torchmanifold.skills.cache import CacheMismatchError
-from torchmanifold.skills.kuka import KUKA_TRAY, tray_costs, workspace_sampler
+from torchmanifold.skills.registry import SKILL_DIR, skill_config
+
+from ._reference import min_norm_grid, tray_costs, upper_disc_sampler, workspace_sampler
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -52,16 +53,32 @@ def _old_kuka_tray():
 
 OLD = {"arm3_min_norm": _old_arm3_min_norm, "arm3_weighted": _old_arm3_weighted,
        "kuka_tray": _old_kuka_tray}
-SPECS = {"arm3_min_norm": ARM3_MIN_NORM, "arm3_weighted": ARM3_WEIGHTED, "kuka_tray": KUKA_TRAY}
+SPECS = sorted(OLD)
 
 
 def _yaml(group: str, name: str) -> dict:
-    return OmegaConf.to_container(OmegaConf.load(CONFIGS / group / f"{name}.yaml"), resolve=True)
+    root = SKILL_DIR.parent if group == "skill" else CONFIGS
+    return OmegaConf.to_container(OmegaConf.load(root / group / f"{name}.yaml"), resolve=True)
 
 
-@pytest.mark.parametrize("name", sorted(SPECS))
-def test_yaml_files_are_the_package_configs(name):
-    assert _yaml("skill", name) == SPECS[name]
+def test_each_shipped_skill_is_one_yaml_file():
+    """The package's skill YAMLs are the only definition: no copy in the repository's configs/,
+    no Python module per skill, and load_skill reads exactly those files."""
+    assert not (CONFIGS / "skill").exists()
+    names = sorted(p.stem for p in SKILL_DIR.glob("*.yaml"))
+    assert names == sorted(tm.available_skills() + ["lasa", "pick_place"])
+    for old in ("arm3", "kuka"):
+        assert not (REPO / "torchmanifold" / "skills" / f"{old}.py").exists()
+    for name in SPECS:
+        assert skill_config(name) == _yaml("skill", name)
+        assert tm.load_skill(name).spec == {**_yaml("skill", name), "type": "config"}
+
+
+def test_kuka_tray_cost_terms_are_table1s_j1_and_j2():
+    skill = tm.load_skill("kuka_tray")
+    q = torch.rand(16, 7, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    for new, old in zip(cost_terms(skill.spec["cost"], skill.robot), tray_costs(skill.robot)):
+        torch.testing.assert_close(new(q), old(q), rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["arm3", "kuka", "nao"])
@@ -71,7 +88,7 @@ def test_robot_yaml_files_are_the_package_configs(name):
     assert built.fingerprint() == load_robot(name).fingerprint() and built.name == name
 
 
-@pytest.mark.parametrize("name", sorted(SPECS))
+@pytest.mark.parametrize("name", SPECS)
 def test_config_skill_equals_the_python_builder(name):
     new, old = tm.load_skill(name), OLD[name]()
     yaml_built = skill_from_config(_yaml("skill", name), load_robot(old.robot.name))
@@ -273,13 +290,25 @@ def test_bad_robot_configs_name_the_key(tmp_path):
     assert sub.dof == 3 and sub.fixed_joint_positions["j4"] == 0.2
 
 
-def test_python_skill_configs_name_registry_skills():
+def test_python_skill_configs_name_their_factory(tmp_path, monkeypatch):
     for name in ("nao_balance", "nao_walk_left", "nao_walk_right"):
         spec = _yaml("skill", name)
         assert spec["type"] == "python" and spec["robot"] == "nao"
-    spec = {"name": "arm3_weighted", "robot": "arm3", "type": "python"}
-    assert skill_from_config(spec, load_robot("arm3")).name == "arm3_weighted"
+        assert spec["factory"] == f"torchmanifold.skills.nao:{name}"
+    arm3 = load_robot("arm3")
+    (tmp_path / "my_skills.py").write_text(
+        "import torch\nimport torchmanifold as tm\n\n"
+        "def weighted_reach(robot):\n"
+        "    return tm.Skill(robot, cost=lambda q: q.pow(2).sum(-1), pool=torch.zeros(1, 2),\n"
+        "                    task=lambda q: robot.position(q)[:, :2], name='weighted_reach')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
     spec = {"name": "mine", "robot": "arm3", "type": "python",
-            "factory": "torchmanifold.skills.arm3:arm3_weighted_factory_missing"}
+            "factory": "my_skills:weighted_reach"}
+    skill = skill_from_config(spec, arm3)          # a factory (robot) -> Skill
+    assert skill.name == "weighted_reach" and skill.robot is arm3
+    with pytest.raises(ValueError, match=r"skill.factory: required for type python"):
+        skill_from_config({"name": "arm3_weighted", "robot": "arm3", "type": "python"}, arm3)
+    spec = {"name": "mine", "robot": "arm3", "type": "python",
+            "factory": "torchmanifold.skills.config:arm3_weighted_factory_missing"}
     with pytest.raises(ValueError, match=r"skill.factory: cannot import"):
-        skill_from_config(spec, load_robot("arm3"))
+        skill_from_config(spec, arm3)

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.skills.arm3 import upper_disc_sampler
+from ._reference import upper_disc_sampler
 
 
 def test_grid_pool_and_subsample(arm3_data):

@@ -105,15 +105,14 @@ def sample_targets(skill, case: str, n: int, g: torch.Generator) -> torch.Tensor
         return _rejection(n, lambda k, g: _uniform_box(k, (0.1, -0.3), (0.95, 0.0), g),
                           lambda x: x.norm(dim=1) <= 0.95, g, case)
     if name == "kuka_tray":
-        from ..skills.kuka import MIN_REACH, SHOULDER, WORKSPACE
         if case == "interpolation":
             return skill.sample(n, g)
-        lo = tuple(a for a, _ in WORKSPACE)
-        hi = tuple(b for _, b in WORKSPACE)
+        box = skill.spec["targets"]          # the skill's box, its centre the shoulder
+        lo, hi = tuple(box["low"]), tuple(box["high"])
         grown = (tuple(a - 0.12 for a in lo), tuple(b + 0.12 for b in hi))
-        shoulder = torch.tensor(SHOULDER, dtype=torch.float64)
+        shoulder = torch.tensor(box["centre"], dtype=torch.float64)
         return _rejection(n, lambda k, g: _uniform_box(k, *grown, g),
-                          lambda x: ((x - shoulder).norm(dim=1) >= MIN_REACH)
+                          lambda x: ((x - shoulder).norm(dim=1) >= box["min_distance"])
                           & ((x - shoulder).norm(dim=1) <= 0.8) & ~_inside(x, lo, hi), g, case)
     raise ValueError(f"skills: no query regions defined for {name!r}; expected one of {sorted(FULL)}")
 

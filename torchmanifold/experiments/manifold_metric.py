@@ -44,7 +44,7 @@ from ._common import Timer, results_dir, save_figure, setup_threads, table, writ
 
 NAME = "manifold_metric"
 SKILL = "arm3_min_norm"
-GRID_SHAPE = (21, 31)          # the skill's task grid (x-major), see skills/arm3.min_norm_grid
+GRID_SHAPE = (21, 31)          # the skill's task grid (x-major), see configs/skill/arm3_min_norm.yaml
 METRICS = ("centre", "manifold")
 TASK_BOX = ((0.1, 0.1), (0.6, 0.7))   # the grid's task region: where the data samples the skill
 

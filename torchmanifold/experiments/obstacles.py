@@ -135,10 +135,11 @@ def _room(setup: Setup, centre: torch.Tensor, radius: torch.Tensor) -> torch.Ten
     grown = 3.0 * radius
     if setup.name == "arm3_weighted":
         return centre.norm(dim=-1) + grown <= 0.97
-    from ..skills.kuka import WORKSPACE
+    from ..skills.registry import skill_config
 
-    lo = torch.tensor([a for a, _ in WORKSPACE], dtype=centre.dtype) - 0.05
-    hi = torch.tensor([b for _, b in WORKSPACE], dtype=centre.dtype) + 0.05
+    box = skill_config("kuka_tray")["targets"]
+    lo = torch.tensor(box["low"], dtype=centre.dtype) - 0.05
+    hi = torch.tensor(box["high"], dtype=centre.dtype) + 0.05
     return ((centre - grown[:, None] >= lo) & (centre + grown[:, None] <= hi)).all(-1)
 
 

@@ -121,8 +121,8 @@ def score(skill, res, excess_samples: int, g: torch.Generator, excess_trials: in
     flat = res.states.reshape(-1, dim)
     out = {"cost": time_average(skill.cost(flat).reshape(b, s), res.times)}
     if skill.name == "kuka_tray":
-        from ..skills.kuka import tray_costs
-        j1, j2 = tray_costs(skill.robot)
+        from ..skills.config import cost_terms
+        j1, j2 = cost_terms(skill.spec["cost"], skill.robot)
         out["j1"] = time_average(j1(flat).reshape(b, s), res.times)
         out["j2"] = time_average(j2(flat).reshape(b, s), res.times)
         out["tilt"] = flange_tilt(skill.robot, flat).reshape(b, s).amax(1)

@@ -1,177 +1,94 @@
-"""Skills from configs: a plain dict (``configs/skill/<name>.yaml``) -> :class:`Skill`.
+"""Skills from configs: a skill config (a ``skill/<name>.yaml``, or a plain dict) -> :class:`Skill`.
 
-The schema (every key is checked; an unknown key, type or a value of the wrong size is a
-``ValueError`` naming the key, before any oracle work)::
+The schema — every key with its type, default and meaning — is :class:`.schema.SkillConfig`; a
+config is first merged onto it (an unknown key or a value of the wrong type is a ``ValueError``
+naming the key), then built here, where what depends on the robot (one weight per joint, a
+centre inside the limits) or on the type (which keys a ``box`` takes) is checked, again naming
+the key, before any oracle work. An example::
 
-    name: reach4                  # the skill's name (required; cache files and checkpoints use it)
-    robot: planar4                # the robot config it belongs to (required)
-    version: "1"                  # optional: bump it when the data should be regenerated
-    task: {type: position, axes: [x, y]}          # the task map f(q); default {type: position}
-    cost:                         # J(q), what the oracle minimises; one term or a sum of terms
+    name: reach4
+    robot: planar4
+    task: {type: position, axes: [x, y]}
+    cost:
       type: sum
       terms:
-        - {type: joint_quadratic, weight: 1.0, weights: [1, 1, 1, 1], centre: [0.3, 0.5, 0.5, 0.3]}
+        - {type: joint_quadratic, weights: [1, 1, 1, 1], centre: [0.3, 0.5, 0.5, 0.3]}
         - {type: tip_orientation, weight: 0.5, angles: [roll, pitch]}
-    targets: {type: box, low: [0.2, 0.25], high: [0.5, 0.6]}   # the task-space targets
-    oracle: {starts: 16}          # optional: tm.OracleSettings fields
-    initial: zeros                # optional: extra oracle starts, "zeros" or a list of states
+    targets: {type: box, low: [0.2, 0.25], high: [0.5, 0.6]}
+    oracle: {starts: 16}
+    initial: zeros
 
-Task types:
-
-- ``position``: the tip position in the root frame, ``axes`` a subset of ``[x, y, z]`` in the
-  order given (default all three): m = len(axes).
-
-Cost terms (each may carry ``weight``, a factor inside a ``sum``):
-
-- ``joint_quadratic``: Σ_i w_i (q_i − c_i)², ``weights`` (D,) default ones, ``centre`` (D,)
-  default zeros. (A cost ||w ∘ q||² has weights w².)
-- ``tip_orientation``: Σ_a (angle_a − target_a)² over the roll/pitch/yaw angles of the tip
-  frame (:func:`tm.robots.rpy`, in the root frame) named in ``angles`` (default ``[roll,
-  pitch]``: a tool kept level, as kuka_tray's J2), ``target`` default zeros.
-- ``sum``: Σ_k weight_k · term_k over ``terms``.
-
-Target types (random targets are drawn with the dataset's generator; a fixed set is a *pool*:
-datasets are random subsets of its solutions and the rest is the held-out set):
-
-- ``box``: uniform in ``low`` < ``high`` (m,); optional rejection of targets closer than
-  ``min_distance`` or farther than ``max_distance`` from ``centre`` (m,) (default the origin);
-  each rejection round draws ``oversample`` · n + ``extra`` candidates (defaults 2 and 8).
-- ``disc`` / ``annulus``: planar tasks (m = 2): uniform by area in the ring ``inner`` <= r <=
-  ``outer`` (``disc``: ``radius``, inner 0) around ``centre`` (default the origin), optionally
-  within the polar ``angles: [from, to]`` (radians).
-- ``grid``: the pool of the ``num`` (m,) points per axis from ``low`` to ``high`` (meshgrid,
-  first axis slowest).
-- ``file``: the pool of targets in ``path``, an ``.npy`` (P, m) array or a ``.csv`` of P rows
-  of m numbers (``#`` comments allowed); a relative path is looked for beside the config file.
-
-Skills whose cost YAML cannot say (NAO's) name Python code instead: ``type: python`` with the
-skill ``name`` of the registry (:func:`tm.load_skill`) or ``factory: "module:function"``, a
-function ``(robot) -> Skill``. Demonstration skills (no robot, no oracle) have
-``type: demonstrations``; :func:`demonstration_from_config` reads them.
+The types a config names — task ``position``; cost terms ``joint_quadratic``,
+``tip_orientation``, ``sum``; targets ``box``, ``disc``, ``annulus``, ``grid``, ``file``
+(:mod:`.targets`) — are the Python this module holds; the shipped skills themselves are YAML
+files only (``torchmanifold/configs/skill/``, read by :func:`tm.load_skill`). Skills whose cost
+YAML cannot say (NAO's) name Python code: ``type: python`` with ``factory: "module:function"``.
+Demonstration skills (no robot, no oracle) have ``type: demonstrations``;
+:func:`demonstration_from_config` reads them.
 
 No Hydra here: plain dicts in, skills out.
 """
 from __future__ import annotations
 
-import copy
 import importlib
-import math
+import inspect
 import os
-from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
-import numpy as np
 import torch
 
 from ..robots import rpy
+from ._values import integer as _int
+from ._values import keys as _keys
+from ._values import kind as _type
+from ._values import mapping as _mapping
+from ._values import names as _names
+from ._values import number as _number
+from ._values import vector as _vector
 from .oracle import OracleSettings
+from .schema import validate
 from .skill import Skill
+from .targets import TARGET_TYPES, build_targets
 
-__all__ = ["skill_from_config", "check_skill_config", "build_task", "build_cost",
+__all__ = ["skill_from_config", "check_skill_config", "build_task", "build_cost", "cost_terms",
            "build_targets", "demonstration_from_config", "reachable_fraction", "SKILL_TYPES",
            "TASK_TYPES", "COST_TYPES", "TARGET_TYPES", "AXES", "ANGLES"]
 
 SKILL_TYPES = ("config", "python", "demonstrations")
 TASK_TYPES = ("position",)
 COST_TYPES = ("joint_quadratic", "tip_orientation", "sum")
-TARGET_TYPES = ("box", "disc", "annulus", "grid", "file")
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 
+# the top-level keys of each skill type (the schema holds the union)
 _SKILL_KEYS = {"config": ("name", "robot", "type", "version", "task", "cost", "targets",
                           "oracle", "initial", "model_defaults"),
                "python": ("name", "robot", "type", "factory", "model_defaults"),
                "demonstrations": ("name", "type", "source", "shape", "per_demo", "radius",
                                   "model_defaults")}
-_TARGET_KEYS = {"box": ("type", "low", "high", "centre", "min_distance", "max_distance",
-                        "oversample", "extra"),
-                "disc": ("type", "centre", "radius", "angles"),
-                "annulus": ("type", "centre", "inner", "outer", "angles"),
-                "grid": ("type", "low", "high", "num"),
-                "file": ("type", "path")}
 _COST_KEYS = {"joint_quadratic": ("type", "weight", "weights", "centre"),
               "tip_orientation": ("type", "weight", "angles", "target"),
               "sum": ("type", "weight", "terms")}
 
 
-# ---------------------------------------------------------------------------- checks
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _mapping(key: str, value, what: str) -> dict:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{key}: expected a mapping ({what}), got {value!r}")
-    return dict(value)
-
-
-def _keys(key: str, node: dict, allowed: Sequence[str]) -> None:
-    unknown = sorted(set(node) - set(allowed))
-    if unknown:
-        raise ValueError(f"{key}.{unknown[0]}: unknown key; expected keys of {key}: "
-                         f"{', '.join(allowed)}")
-
-
-def _type(key: str, node: dict, types: Sequence[str]) -> str:
-    kind = node.get("type")
-    if kind not in types:
-        raise ValueError(f"{key}.type: unknown type {kind!r}; expected one of {', '.join(types)}")
-    return kind
-
-
-def _vector(key: str, value, length: int | None, what: str) -> torch.Tensor:
-    """A list of finite numbers as a (length,) float64 tensor."""
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or not all(
-            _is_number(v) for v in value):
-        raise ValueError(f"{key}: expected a list of {length or 'm'} finite numbers ({what}), "
-                         f"got {value!r}")
-    if length is not None and len(value) != length:
-        raise ValueError(f"{key}: expected {length} numbers ({what}), got {len(value)}: "
-                         f"{list(value)!r}")
-    if len(value) == 0:
-        raise ValueError(f"{key}: expected at least one number ({what})")
-    return torch.tensor([float(v) for v in value], dtype=torch.float64)
-
-
-def _number(key: str, value, *, positive: bool = False, minimum: float | None = None) -> float:
-    if not _is_number(value) or (positive and not value > 0) or (
-            minimum is not None and value < minimum):
-        want = "a positive number" if positive else (
-            f"a number >= {minimum}" if minimum is not None else "a finite number")
-        raise ValueError(f"{key}: expected {want}, got {value!r}")
-    return float(value)
-
-
-def _int(key: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{key}: expected an integer >= {minimum}, got {value!r}")
-    return value
-
-
-def _names(key: str, value, allowed: Sequence[str]) -> list[str]:
-    if isinstance(value, str) or not isinstance(value, Sequence) or not value or not all(
-            v in allowed for v in value) or len(set(value)) != len(value):
-        raise ValueError(f"{key}: expected a non-empty list of distinct names from "
-                         f"{list(allowed)}, got {value!r}")
-    return list(value)
-
-
 def check_skill_config(spec: Mapping) -> dict:
-    """Check a skill config's top-level keys and its type.
+    """Validate a skill config against :class:`.schema.SkillConfig` and check its type.
 
     Returns:
-        A plain dict copy with ``type`` filled in (``"config"`` by default).
+        A plain dict without null entries, ``type`` filled in (``"config"`` by default).
 
     Raises:
-        ValueError: not a mapping, a missing name, an unknown type or key.
+        ValueError: not a mapping, a missing name, an unknown key or a value of the wrong type,
+            an unknown skill type or a key that type does not take, a missing robot / cost /
+            targets.
     """
-    spec = copy.deepcopy(_mapping("skill", spec, "name, robot, task, cost, targets"))
-    if not isinstance(spec.get("name"), str) or not spec["name"]:
+    spec = validate(spec)
+    if not spec.get("name"):
         raise ValueError(f"skill.name: required, expected a string, got {spec.get('name')!r}")
     spec.setdefault("type", "config")
     kind = _type("skill", spec, SKILL_TYPES)
     _keys("skill", spec, _SKILL_KEYS[kind])
-    if kind != "demonstrations" and (not isinstance(spec.get("robot"), str) or not spec["robot"]):
+    if kind != "demonstrations" and not spec.get("robot"):
         raise ValueError(f"skill.robot: required, expected the name of the skill's robot, got "
                          f"{spec.get('robot')!r}")
     if kind == "config":
@@ -258,151 +175,17 @@ def build_cost(spec: Mapping, robot) -> Callable[[torch.Tensor], torch.Tensor]:
     return cost if weight == 1.0 else (lambda q: weight * cost(q))
 
 
-# ---------------------------------------------------------------------------- targets
-def _box_sampler(node: dict, m: int):
-    key = "skill.targets"
-    what = f"a point of the m={m} task space"
-    low = _vector(f"{key}.low", node.get("low"), m, what)
-    high = _vector(f"{key}.high", node.get("high"), m, what)
-    if bool((low >= high).any()):
-        i = int((low >= high).nonzero()[0])
-        raise ValueError(f"{key}: empty or degenerate box: low[{i}] = {float(low[i])} >= "
-                         f"high[{i}] = {float(high[i])}; expected low < high on every axis")
-    centre = _vector(f"{key}.centre", node.get("centre", [0.0] * m), m, what)
-    rmin = node.get("min_distance")
-    rmax = node.get("max_distance")
-    rmin = None if rmin is None else _number(f"{key}.min_distance", rmin, minimum=0.0)
-    rmax = None if rmax is None else _number(f"{key}.max_distance", rmax, positive=True)
-    if rmin is not None and rmax is not None and rmin >= rmax:
-        raise ValueError(f"{key}: min_distance = {rmin} >= max_distance = {rmax}: no target "
-                         f"can be drawn")
-    over = _int(f"{key}.oversample", node.get("oversample", 2), 1)
-    extra = _int(f"{key}.extra", node.get("extra", 8), 0)
-    # the box corners farthest from and nearest to the centre bound what the rejection can keep
-    far = torch.maximum((low - centre).abs(), (high - centre).abs()).norm()
-    near = (torch.clamp(low - centre, min=0) + torch.clamp(centre - high, min=0)).norm()
-    if (rmin is not None and rmin >= far) or (rmax is not None and rmax <= near):
-        raise ValueError(f"{key}: no point of the box [{low.tolist()}, {high.tolist()}] lies "
-                         f"between min_distance and max_distance of centre {centre.tolist()}")
-
-    def sample(n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        out, count = [], 0
-        while count < n:
-            x = low + torch.rand(over * n + extra, m, generator=generator,
-                                 dtype=torch.float64) * (high - low)
-            if rmin is not None or rmax is not None:
-                r = (x - centre).norm(dim=1)
-                keep = torch.ones(len(x), dtype=torch.bool)
-                if rmin is not None:
-                    keep &= r >= rmin
-                if rmax is not None:
-                    keep &= r <= rmax
-                x = x[keep]
-            out.append(x)
-            count += len(x)
-        return torch.cat(out)[:n]
-    return sample
-
-
-def _ring_sampler(node: dict, kind: str, m: int):
-    key = "skill.targets"
-    if m != 2:
-        raise ValueError(f"{key}.type: {kind} targets need a planar task (m = 2, e.g. task: "
-                         f"{{type: position, axes: [x, y]}}); this task has m = {m}")
-    centre = _vector(f"{key}.centre", node.get("centre", [0.0, 0.0]), 2, "a point (x, y)")
-    if kind == "disc":
-        inner, outer = 0.0, _number(f"{key}.radius", node.get("radius"), positive=True)
-    else:
-        inner = _number(f"{key}.inner", node.get("inner"), minimum=0.0)
-        outer = _number(f"{key}.outer", node.get("outer"), positive=True)
-        if inner >= outer:
-            raise ValueError(f"{key}: empty annulus: inner = {inner} >= outer = {outer}")
-    a0, a1 = 0.0, 2 * math.pi
-    if node.get("angles") is not None:
-        a0, a1 = _vector(f"{key}.angles", node["angles"], 2, "[from, to] in radians").tolist()
-        if not a0 < a1:
-            raise ValueError(f"{key}.angles: expected from < to, got {[a0, a1]}")
-
-    def sample(n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        u = torch.rand(n, 2, generator=generator, dtype=torch.float64)
-        r = torch.sqrt(inner ** 2 + u[:, 0] * (outer ** 2 - inner ** 2))   # uniform by area
-        phi = a0 + u[:, 1] * (a1 - a0)
-        return centre + torch.stack([r * torch.cos(phi), r * torch.sin(phi)], dim=1)
-    return sample
-
-
-def _grid_pool(node: dict, m: int) -> torch.Tensor:
-    key = "skill.targets"
-    what = f"a point of the m={m} task space"
-    low = _vector(f"{key}.low", node.get("low"), m, what)
-    high = _vector(f"{key}.high", node.get("high"), m, what)
-    num = node.get("num")
-    if isinstance(num, (str, bytes)) or not isinstance(num, Sequence) or len(num) != m:
-        raise ValueError(f"{key}.num: expected {m} integers >= 2 (points per axis), got {num!r}")
-    num = [_int(f"{key}.num[{i}]", v, 2) for i, v in enumerate(num)]
-    if bool((low >= high).any()):
-        i = int((low >= high).nonzero()[0])
-        raise ValueError(f"{key}: degenerate grid: low[{i}] = {float(low[i])} >= high[{i}] = "
-                         f"{float(high[i])}")
-    axes = [torch.linspace(float(lo), float(hi), k, dtype=torch.float64)
-            for lo, hi, k in zip(low, high, num)]
-    return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).reshape(-1, m)
-
-
-def _file_pool(node: dict, m: int, base_dirs) -> torch.Tensor:
-    key = "skill.targets.path"
-    spec = node.get("path")
-    if not isinstance(spec, (str, os.PathLike)) or not str(spec):
-        raise ValueError(f"{key}: expected the path of an .npy or .csv file, got {spec!r}")
-    p = Path(spec).expanduser()
-    candidates = [p] if p.is_absolute() else [Path(b) / p for b in base_dirs] + [Path.cwd() / p]
-    path = next((c for c in candidates if c.is_file()), None)
-    if path is None:
-        raise ValueError(f"{key}: target file {str(spec)!r} does not exist (looked for "
-                         f"{', '.join(str(c) for c in candidates)})")
-    try:
-        if path.suffix == ".npy":
-            arr = np.load(path, allow_pickle=False)
-        elif path.suffix == ".csv":
-            arr = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
-        else:
-            raise ValueError(f"{key}: {str(path)!r}: expected an .npy or .csv file")
-    except ValueError as exc:
-        if str(exc).startswith(key):
-            raise
-        raise ValueError(f"{key}: could not read {str(path)!r} as numbers ({exc})") from None
-    arr = np.asarray(arr, dtype=np.float64)
-    if arr.ndim == 1 and m == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2 or arr.shape[1] != m or arr.shape[0] < 1:
-        raise ValueError(f"{key}: {str(path)!r} holds an array of shape {arr.shape}; expected "
-                         f"(P, {m}) targets of the m={m} task space")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{key}: {str(path)!r} holds NaN or Inf")
-    return torch.from_numpy(arr.copy())
-
-
-def build_targets(spec: Mapping, m: int, base_dirs: Sequence = ()
-                  ) -> tuple[Callable | None, torch.Tensor | None]:
-    """The targets of ``skill.targets`` for an m-dimensional task.
-
-    Returns:
-        (sampler ``(n, generator) -> (n, m)``, None) for random targets, or (None, (P, m) pool)
-        for a fixed set.
+def cost_terms(spec: Mapping, robot) -> list[Callable[[torch.Tensor], torch.Tensor]]:
+    """The terms of a ``sum`` cost (each with its weight), or the one term: (B, D) -> (B,) each
+    (kuka_tray's J1 and J2 of Table I, for instance).
 
     Raises:
-        ValueError: an unknown type or key, values of the wrong size, an empty box or ring.
+        ValueError: as :func:`build_cost`.
     """
-    node = _mapping("skill.targets", spec, f"{{type: {'|'.join(TARGET_TYPES)}, ...}}")
-    kind = _type("skill.targets", node, TARGET_TYPES)
-    _keys("skill.targets", node, _TARGET_KEYS[kind])
-    if kind == "box":
-        return _box_sampler(node, m), None
-    if kind in ("disc", "annulus"):
-        return _ring_sampler(node, kind, m), None
-    if kind == "grid":
-        return None, _grid_pool(node, m)
-    return None, _file_pool(node, m, base_dirs)
+    node = _mapping("skill.cost", spec, "a cost")
+    if node.get("type") != "sum":
+        return [build_cost(node, robot)]
+    return [build_cost(t, robot) for t in node.get("terms") or ()]
 
 
 # ---------------------------------------------------------------------------- skills
@@ -443,6 +226,14 @@ def _factory(path: str) -> Callable:
         raise ValueError(f"skill.factory: cannot import {path!r} ({exc})") from None
 
 
+def _call_factory(factory: Callable, robot):
+    """``factory(robot)``, or ``factory()`` for a function without a required positional
+    parameter (a skill that loads its own robot, as NAO's do)."""
+    required = [p for p in inspect.signature(factory).parameters.values()
+                if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return factory(robot) if required else factory()
+
+
 def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLike] = ()):
     """Build a :class:`Skill` from a skill config (see the module docstring).
 
@@ -453,7 +244,7 @@ def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLik
             first); the working directory is tried last.
 
     Returns:
-        The skill (``type: python``: whatever the registry or the factory builds, checked to
+        The skill (``type: python``: whatever the factory builds, checked to
         run on a robot of the same name).
 
     Raises:
@@ -469,11 +260,10 @@ def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLik
         raise ValueError(f"skill.robot: skill {spec['name']} belongs to robot "
                          f"{spec['robot']!r}, but the robot given is {robot.name!r}")
     if kind == "python":
-        if spec.get("factory") is not None:
-            skill = _factory(spec["factory"])(robot)
-        else:
-            from .registry import load_skill     # the named skills of the paper
-            skill = load_skill(spec["name"])
+        if spec.get("factory") is None:
+            raise ValueError(f"skill.factory: required for type python: 'module:function' "
+                             f"building skill {spec['name']}")
+        skill = _call_factory(_factory(spec["factory"]), robot)
         if not isinstance(skill, Skill) or skill.robot.name != robot.name:
             raise ValueError(f"skill.factory: {spec['name']} built {skill!r}, expected a Skill "
                              f"of robot {robot.name!r}")

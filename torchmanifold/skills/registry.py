@@ -1,29 +1,67 @@
-"""Named skills: ``tm.load_skill(name)``."""
+"""Named skills: ``tm.load_skill(name)``, one YAML file per skill.
+
+The shipped skills are the package data ``torchmanifold/configs/skill/<name>.yaml`` (the same
+files ``python train.py skill=<name>`` composes, through Hydra's ``pkg://torchmanifold.configs``
+search path). :func:`load_skill` validates one against :class:`.schema.SkillConfig` and builds it
+with :func:`.config.skill_from_config` on the robot it names (:func:`tm.load_robot`), or with
+:func:`.config.demonstration_from_config` for the demonstration skills (``pick_place``, and
+``lasa:<Shape>``: ``lasa.yaml`` with its ``shape``).
+"""
 from __future__ import annotations
 
-from .arm3 import arm3_min_norm, arm3_weighted
-from .kuka import kuka_tray
-from .nao import nao_balance, nao_walk_left, nao_walk_right
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from ..robots import load_robot
+from .config import demonstration_from_config, skill_from_config
 from .demonstrations import DemonstrationSkill
+from .schema import validate
 from .skill import Skill
 
-# skills given by demonstrations (no robot, no oracle; §VIII): listed apart from the robot skills
-# above, whose users (the training pipeline) load each one's robot
+__all__ = ["SKILL_DIR", "available_skills", "skill_config", "load_skill", "DEMONSTRATION_SKILLS"]
+
+#: the shipped skill configs (package data)
+SKILL_DIR = Path(__file__).resolve().parents[1] / "configs" / "skill"
+
+# skills given by demonstrations (no robot, no oracle; §VIII): listed apart from the robot skills,
+# whose users (the training pipeline) load each one's robot
 DEMONSTRATION_SKILLS = ("lasa:<Shape>", "pick_place")
 
-_SKILLS = {
-    "arm3_min_norm": arm3_min_norm,
-    "arm3_weighted": arm3_weighted,
-    "kuka_tray": kuka_tray,
-    "nao_balance": nao_balance,
-    "nao_walk_left": nao_walk_left,
-    "nao_walk_right": nao_walk_right,
-}
+
+def _files() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SKILL_DIR.glob("*.yaml"))}
 
 
 def available_skills() -> list[str]:
-    """Names accepted by :func:`load_skill`."""
-    return sorted(_SKILLS)
+    """Names of the shipped robot skills accepted by :func:`load_skill` (the demonstration skills
+    are :data:`DEMONSTRATION_SKILLS`)."""
+    return sorted(name for name, path in _files().items()
+                  if OmegaConf.load(path).get("type") != "demonstrations")
+
+
+def _unknown(name) -> ValueError:
+    return ValueError(f"skill: unknown skill {name!r}; known skills: "
+                      f"{', '.join(available_skills() + list(DEMONSTRATION_SKILLS))}")
+
+
+def skill_config(name: str) -> dict:
+    """The validated config of a shipped skill, a plain dict (``lasa:<Shape>``: lasa.yaml with
+    that shape).
+
+    Raises:
+        ValueError: an unknown name, listing the known ones.
+    """
+    if not isinstance(name, str):
+        raise _unknown(name)
+    stem, _, shape = name.partition(":") if name.startswith("lasa:") else (name, "", "")
+    path = _files().get(stem)
+    if path is None or (stem == "lasa") != bool(shape):
+        raise _unknown(name)
+    node = OmegaConf.load(path)
+    if shape:
+        node.shape = shape
+    return validate(node)
 
 
 def load_skill(name: str) -> Skill | DemonstrationSkill:
@@ -34,15 +72,7 @@ def load_skill(name: str) -> Skill | DemonstrationSkill:
     Raises:
         ValueError: for an unknown name (or LASA shape), listing the known ones.
     """
-    if isinstance(name, str) and name.startswith("lasa:"):
-        from .lasa import lasa_skill
-
-        return lasa_skill(name[len("lasa:"):])
-    if name == "pick_place":
-        from .pick_place import pick_place
-
-        return pick_place()
-    if not isinstance(name, str) or name not in _SKILLS:
-        raise ValueError(f"skill: unknown skill {name!r}; known skills: "
-                         f"{', '.join(available_skills() + list(DEMONSTRATION_SKILLS))}")
-    return _SKILLS[name]()
+    spec = skill_config(name)
+    if spec.get("type") == "demonstrations":
+        return demonstration_from_config(spec)[0]
+    return skill_from_config(spec, load_robot(spec["robot"]), base_dirs=[SKILL_DIR])

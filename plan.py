@@ -8,28 +8,24 @@
     python plan.py queries.mode=states 'queries.start=[-0.645,1.208,1.848]' \
                    'queries.goal=[0.037,0.846,0.823]'
 
-The config lives in configs/ (plan.yaml extends train.yaml); the work in
-torchmanifold.pipeline.plan. Outputs go to Hydra's run dir: paths.npz, summary.json, paths.png,
-tensorboard/ (and train/ when a model was trained first).
+The config lives in configs/ (plan.yaml: train.yaml's settings and the planner's), typed by
+torchmanifold/pipeline/schema.py; the work in torchmanifold.pipeline.plan. A config mistake
+prints one line naming it and exits with status 2. Outputs go to Hydra's run dir: paths.npz,
+summary.json, paths.png, tensorboard/ (and train/ when a model was trained first).
 """
-import sys
+from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
+from torchmanifold.pipeline.cli import hydra_cli
 
-@hydra.main(config_path="configs", config_name="plan", version_base="1.3")
+
+@hydra_cli(str(Path(__file__).resolve().parent / "configs"), "plan", "plan.py")
 def main(cfg: DictConfig) -> float:
-    from torchmanifold.pipeline import PipelineConfigError
     from torchmanifold.pipeline.plan import run
 
-    try:
-        summary = run(cfg)
-    except PipelineConfigError as exc:   # a config mistake: say what, without a traceback
-        print(f"plan.py: {exc}", file=sys.stderr)
-        sys.exit(2)
-    return summary.get("length_mean")    # the value a Hydra sweeper would minimise (None on a
-                                         # DDP worker of a training run)
+    # the value a Hydra sweeper would minimise (None on a DDP worker of a training run)
+    return run(cfg).get("length_mean")
 
 
 if __name__ == "__main__":

@@ -7,26 +7,25 @@
     python train.py skill=lasa skill.shape=Snake                 # demonstrations, no robot
     python train.py --config-dir DIR robot=planar4 skill=reach4  # your own robot (README)
 
-The config lives in configs/ (train.yaml and its groups; DIR/robot/*.yaml and DIR/skill/*.yaml
-of --config-dir join them); the work in torchmanifold.pipeline.
+The config lives in configs/ (train.yaml and its groups; the shipped skills are package data,
+torchmanifold/configs/skill/; DIR/robot/*.yaml and DIR/skill/*.yaml of --config-dir join them),
+typed by torchmanifold/pipeline/schema.py; the work in torchmanifold.pipeline. A config mistake
+(an unknown key, a wrong type, a YAML error, an impossible robot/skill pair) prints one line
+naming it and exits with status 2.
 Outputs go to Hydra's run dir: checkpoints/model.pt, checkpoints/tangent_field.png, tensorboard/.
 """
-import sys
+from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
+from torchmanifold.pipeline.cli import hydra_cli
 
-@hydra.main(config_path="configs", config_name="train", version_base="1.3")
+
+@hydra_cli(str(Path(__file__).resolve().parent / "configs"), "train", "train.py")
 def main(cfg: DictConfig) -> float:
-    from torchmanifold.pipeline import PipelineConfigError, run
+    from torchmanifold.pipeline import run
 
-    try:
-        summary = run(cfg)
-    except PipelineConfigError as exc:   # a config mistake: say what, without a traceback
-        print(f"train.py: {exc}", file=sys.stderr)
-        sys.exit(2)
-    return summary["heldout_error"]      # the value a Hydra sweeper would optimise
+    return run(cfg)["heldout_error"]     # the value a Hydra sweeper would optimise
 
 
 if __name__ == "__main__":

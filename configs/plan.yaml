@@ -9,7 +9,7 @@
 #   python plan.py queries.mode=states 'queries.start=[-0.645,1.208,1.848]' \
 #                  'queries.goal=[0.037,0.846,0.823]'            # joint states (radians)
 #
-# It extends train.yaml: the same robot / skill / model / trainer / logger / callbacks /
+# It holds train.yaml's settings (both read configs/base.yaml): the same robot / skill / model / trainer / logger / callbacks /
 # experiment groups and defaults, so `python plan.py robot=kuka` plans on the skill that
 # `python train.py robot=kuka` trains. Those settings are used when there is no checkpoint
 # (checkpoint=null): a model is trained first, into <run dir>/train/ (checkpoints/model.pt,
@@ -22,7 +22,8 @@
 # Outputs in Hydra's run dir, outputs/plan/<date>/<time>/: paths.npz, summary.json, paths.png,
 # tensorboard/ (logger=tensorboard), plan.log.
 defaults:
-  - train
+  - schema: plan         # PlanConfig: train.yaml's keys and the planner's
+  - base                 # the groups and blocks train.yaml has (configs/base.yaml)
   - _self_
 
 task_name: plan
@@ -71,3 +72,7 @@ obstacle: {}             # overrides of tm ObstacleSettings: beta, step, max_ite
                          # tol, length, rest_length, margin, num_samples, seed, ...
 
 figure: true             # paths.png (and in TensorBoard)
+
+hydra:
+  searchpath:
+    - pkg://torchmanifold.configs   # the shipped skill configs (skill/<name>.yaml)

@@ -9,65 +9,21 @@
 #   python train.py --config-dir DIR robot=my_arm skill=my_reach   # your own robot (README)
 #
 # robot/<name>.yaml names a URDF and its chain (and its default skill, `skill:`);
-# skill/<name>.yaml names the robot, the task, the cost and the targets (the schema:
-# torchmanifold/skills/config.py). `skill=<name>` chooses the skill; without it the robot's
-# `skill` is read from skill/<that>.yaml on the search path; a skill of another robot is rejected.
+# skill/<name>.yaml names the robot, the task, the cost and the targets. The shipped skills are
+# package data (torchmanifold/configs/skill/, found through hydra.searchpath below). `skill=<name>`
+# chooses the skill; without it the robot's `skill` is read from skill/<that>.yaml on the search
+# path; a skill of another robot is rejected.
+#
+# Every key is typed: the structured configs of torchmanifold/pipeline/schema.py (TrainConfig and
+# one dataclass per group; the skill's is torchmanifold/skills/schema.py) are merged first, so
+# an unknown key or a value of the wrong type stops the run before any work, naming the key.
 defaults:
-  - robot: arm3
-  - skill: null          # null: the robot config's `skill`
-  - model: default
-  - trainer: default
-  - logger: tensorboard
-  - callbacks: default
+  - schema: train        # TrainConfig: the structured config every config below is merged onto
+  - base                 # the groups (robot, skill, model, ...) and blocks (data, eval, paths)
   - _self_
-  - experiment: null
 
 task_name: train
 
-# seed of k-means, of the random restarts and of the held-out edge split
-seed: 0
-
-data:
-  n: 100                 # training points (oracle solutions); demonstration skills use skill.per_demo
-  seed: 0                # seed of the targets (or of the pool subsample) and the oracle's starts
-  cache_dir: ${oc.env:TORCHMANIFOLD_DATA,data}
-  progress: true         # the oracle's progress bar
-  workers: 1             # oracle chunks solved at once in worker processes (same data as 1);
-                         # with engine=ray the chunks in flight (1: one per Ray CPU)
-  engine: local          # local (this machine) or ray (pip install 'torchmanifold[ray]')
-  ray_address: null      # engine=ray: an existing cluster's address (null: a local Ray)
-  refresh: false         # regenerate the dataset, replacing a cached file made with another key
-  reach_check: 16        # probe this many targets with the oracle first: < 50 % reachable is an
-                         # error naming the share (skills given by config; 0: no probe)
-
-eval:
-  # held-out tangent error: "pool" = the skill's pool points not used for training
-  # (arm3_min_norm's grid, a targets file), "edges" = a random share of the neighbour pairs kept
-  # out of training, "between" = demonstrations resampled halfway between the training points
-  # (their consecutive pairs); "auto" = pool when the skill has one, between for demonstrations,
-  # edges otherwise; "none" = skip.
-  heldout: auto
-  heldout_fraction: 0.1  # share of the edges held out ("edges")
-  figure: true           # tangent-field figure (PNG beside the checkpoint and in TensorBoard)
-  figure_points: 400     # at most this many states get arrows
-
-paths:
-  output_dir: ${hydra:runtime.output_dir}
-  checkpoint: ${paths.output_dir}/checkpoints/model.pt
-
 hydra:
-  job:
-    chdir: false         # keep the working directory, so ./data is the repository's data/
-  job_logging:
-    # Lightning gives its loggers their own console handlers (train.py imports it first, so
-    # that configuring the loggers here removes them); their records then go once through
-    # Hydra's console and train.log handlers.
-    loggers:
-      lightning: {propagate: true}
-      lightning.pytorch: {propagate: true}
-      lightning.fabric: {propagate: true}
-  run:
-    dir: outputs/${task_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
-  sweep:
-    dir: multirun/${task_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}
+  searchpath:
+    - pkg://torchmanifold.configs   # the shipped skill configs (skill/<name>.yaml)

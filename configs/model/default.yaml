@@ -4,7 +4,7 @@
 # robot.model_defaults: kuka has d = 4, K = 20), the skill's first; else d = 2, K = 10.
 d: ${oc.select:skill.model_defaults.d,${oc.select:robot.model_defaults.d,2}}
 num_kernels: ${oc.select:skill.model_defaults.num_kernels,${oc.select:robot.model_defaults.num_kernels,10}}
-lambda: 1.0e-3         # λ of Eq. 2
+lam: 1.0e-3            # λ of Eq. 2
 restarts: 3            # restarts, the best is kept
 init: pca              # "pca": the first restart from aligned local PCA frames, the others random; "random"
 neighbours: 6          # initial k of the neighbourhood graph (grown until connected)

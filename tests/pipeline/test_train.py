@@ -37,7 +37,7 @@ def test_default_config_is_arm3_min_norm():
     assert res.skill.name == "arm3_min_norm" and res.skill_config["robot"] == "arm3"
     assert res.robot_config["urdf_sha256"] == tm.load_robot("arm3").urdf_sha256
     assert Path(res.robot_config["urdf_path"]).is_absolute()
-    assert cfg.model.d == 2 and cfg.model.num_kernels == 10 and cfg.model["lambda"] == 1e-3
+    assert cfg.model.d == 2 and cfg.model.num_kernels == 10 and cfg.model.lam == 1e-3
     assert cfg.model.restarts == 3 and cfg.model.solver == "als" and cfg.model.max_iter == 300
     assert cfg.data.n == 100 and cfg.data.seed == 0
     assert cfg.trainer.accelerator == "cpu" and cfg.trainer.devices == 1
@@ -66,7 +66,7 @@ def test_experiment_kuka():
 def test_ddp_trainer_and_no_logger():
     cfg = _compose(["trainer=ddp", "logger=none"])
     assert cfg.trainer.devices == 2 and cfg.trainer.strategy == "ddp"
-    assert not cfg.get("logger")
+    assert not any(cfg.logger.values()) and not cfg.logger.tensorboard
 
 
 # ------------------------------------------------------------------ errors

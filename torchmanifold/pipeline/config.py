@@ -2,9 +2,9 @@
 settings.
 
 Where config files are: Hydra's config search path (``HydraConfig.get().runtime.config_sources``:
-the repository's configs/ and every ``--config-dir`` / ``hydra.searchpath`` entry, in Hydra's
-order), or, outside a Hydra run (``hydra.compose`` in tests and notebooks), the repository's
-configs/. A robot's relative ``urdf`` (and a skill's relative target ``file``) is resolved against
+the repository's configs/, every ``--config-dir`` / ``hydra.searchpath`` entry and the package's
+``pkg://torchmanifold.configs`` (the shipped skills), in Hydra's order), or, outside a Hydra run,
+the repository's configs/ and the package's. A robot's relative ``urdf`` (and a skill's relative target ``file``) is resolved against
 the directory of the config file that holds it, then against the working directory.
 
 The skill: ``skill=<name>`` chooses ``skill/<name>.yaml``; without it the robot config's
@@ -19,21 +19,20 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from ..manifold.fit import INITS, SOLVERS, check_sizes
+from ..manifold.fit import check_sizes
 from ..robots.registry import (available_robots, load_robot, resolve_urdf, robot_config,
                                robot_from_config)
 from ..skills import Skill
 from ..skills.config import demonstration_from_config, reachable_fraction, skill_from_config
+from ..skills.schema import prune
+from .schema import PipelineConfigError
 
 log = logging.getLogger(__name__)
 
 #: the repository's configs/ (used outside a Hydra run)
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-
-
-class PipelineConfigError(ValueError):
-    """A training config that names an impossible combination (a skill of another robot, a robot
-    without skills, a bad robot/skill/model setting)."""
+#: the package's configs (the shipped skills), ``pkg://torchmanifold.configs`` on the search path
+PACKAGE_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 # ---------------------------------------------------------------------------- search path
@@ -51,9 +50,21 @@ def config_dirs() -> list[Path]:
         for src in hc.runtime.config_sources:
             if src.schema == "file" and src.path:
                 dirs.append(Path(src.path))
+            elif src.schema == "pkg" and src.path:
+                dirs.append(_package_dir(src.path))
     if not dirs:
-        dirs = [REPO_CONFIGS]
+        dirs = [REPO_CONFIGS, PACKAGE_CONFIGS]
     return [d for d in dirs if d.is_dir()]
+
+
+def _package_dir(module: str) -> Path:
+    """The directory of a ``pkg://`` search path entry (an installed package's folder)."""
+    import importlib.resources
+
+    try:
+        return Path(str(importlib.resources.files(module.replace("/", "."))))
+    except (ModuleNotFoundError, TypeError):
+        return Path(module)
 
 
 def group_file(group: str, name: str) -> Path | None:
@@ -148,9 +159,10 @@ class Resolved:
 
 
 def _container(node) -> dict:
+    """A config node as a plain dict without its null entries (null: not given)."""
     if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)
-    return dict(node)
+        return prune(OmegaConf.to_container(node, resolve=True))
+    return prune(dict(node))
 
 
 def _skill_node(cfg: DictConfig, robot_cfg: dict | None) -> tuple[dict, Path | None]:
@@ -294,42 +306,6 @@ def resolve_skill(cfg: DictConfig) -> Skill:
     return res.skill
 
 
-@dataclass(frozen=True)
-class ModelConfig:
-    """The checked ``cfg.model`` (see configs/model/default.yaml).
-
-    Attributes:
-        d: manifold dimension, or ``"auto"``.
-        num_kernels, lam, restarts, neighbours, space, solver, max_iter, tol, init, batch_size,
-            lr: as in :func:`tm.fit_manifold`.
-    """
-
-    d: int | str
-    num_kernels: int
-    lam: float
-    restarts: int
-    neighbours: int
-    space: str
-    solver: str
-    max_iter: int
-    tol: float
-    init: str
-    batch_size: int
-    lr: float
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise PipelineConfigError(f"{name}: expected a positive integer, got {value!r}")
-    return value
-
-
-def _positive_float(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise PipelineConfigError(f"{name}: expected a positive number, got {value!r}")
-    return float(value)
-
-
 def check_model_sizes(num_points: int, dim: int, d: int, num_kernels: int, where: str) -> None:
     """:func:`fit.check_sizes` with the config's names and the data's context in the message."""
     try:
@@ -337,49 +313,3 @@ def check_model_sizes(num_points: int, dim: int, d: int, num_kernels: int, where
     except ValueError as exc:
         raise PipelineConfigError(f"model.{exc} ({where}: D={dim}, N={num_points} points)"
                                   ) from None
-
-
-def model_config(model: DictConfig) -> ModelConfig:
-    """Check ``cfg.model`` and return it as a :class:`ModelConfig`."""
-    d = model.d
-    if not (d == "auto" or (isinstance(d, int) and not isinstance(d, bool) and d >= 1)):
-        raise PipelineConfigError(f"model.d: expected a positive integer or 'auto', got {d!r}")
-    if model.solver not in SOLVERS:
-        raise PipelineConfigError(f"model.solver: expected one of {tuple(SOLVERS)}, got "
-                                  f"{model.solver!r}")
-    if model.space not in ("auto", "task", "state"):
-        raise PipelineConfigError(f"model.space: expected 'auto', 'task' or 'state', "
-                                  f"got {model.space!r}")
-    init = model.get("init", "pca")
-    if init not in INITS:
-        raise PipelineConfigError(f"model.init: expected one of {INITS}, got {init!r}")
-    tol = model.tol
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or tol < 0:
-        raise PipelineConfigError(f"model.tol: expected a number >= 0, got {tol!r}")
-    return ModelConfig(d=d, num_kernels=_positive_int("model.num_kernels", model.num_kernels),
-                       lam=_positive_float("model.lambda", model["lambda"]),
-                       restarts=_positive_int("model.restarts", model.restarts),
-                       neighbours=_positive_int("model.neighbours", model.neighbours),
-                       space=model.space, solver=model.solver,
-                       max_iter=_positive_int("model.max_iter", model.max_iter), tol=float(tol),
-                       init=init,
-                       batch_size=_positive_int("model.batch_size", model.batch_size),
-                       lr=_positive_float("model.lr", model.lr))
-
-
-def data_engine(data: DictConfig | dict | None) -> dict:
-    """Check where ``cfg.data`` says the oracle's chunks run and return the keyword arguments of
-    :meth:`Skill.dataset` for it: ``workers`` (a positive integer), ``engine`` (``"local"`` or
-    ``"ray"``) and ``ray_address`` (None, or an address with ``engine: ray``)."""
-    from ..skills.generate import ENGINES
-
-    data = data or {}
-    workers = _positive_int("data.workers", data.get("workers", 1))
-    engine = data.get("engine", "local")
-    if engine not in ENGINES:
-        raise PipelineConfigError(f"data.engine: expected one of {ENGINES}, got {engine!r}")
-    address = data.get("ray_address")
-    if address is not None and (engine != "ray" or not isinstance(address, str) or not address):
-        raise PipelineConfigError(f"data.ray_address: expected null, or a cluster address with "
-                                  f"data.engine=ray, got {address!r} with engine={engine!r}")
-    return {"workers": workers, "engine": engine, "ray_address": address}

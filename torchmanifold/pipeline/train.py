@@ -25,15 +25,16 @@ from pathlib import Path
 
 import hydra
 from lightning.pytorch.utilities import rank_zero_only
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from .._files import atomic_file
 from ..manifold.dimension import DimensionChoice
 from ..manifold.fit import fit_manifold
 from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, data_engine, model_config, resolve
+from .config import PipelineConfigError, check_model_sizes, check_reachable, resolve
 from .heldout import make_heldout
+from .schema import check
 from .viz import tangent_figure
 
 log = logging.getLogger(__name__)
@@ -67,91 +68,26 @@ def run(cfg: DictConfig) -> dict:
         A summary dict: robot, skill, points (N), D, d, K, graph (mode, size, edges),
         train_edges, final_error, heldout_error, heldout (its kind and size), iterations,
         converged, stationarity (the solver's last stationarity measure, or None), tol,
-        convergence (the line the console shows), best_restart, objective, fit_seconds, seconds, checkpoint, figure, log_dir,
-        dimension (the d-selection table, or None).
+        convergence (the line the console shows), best_restart, objective, fit_seconds,
+        seconds, checkpoint, figure, log_dir, dimension (the d-selection table, or None).
 
     Raises:
-        PipelineConfigError: an impossible robot/skill pair or model setting.
+        PipelineConfigError: a value out of range, an impossible robot/skill pair or model
+            setting (before any data is made).
         ValueError: bad sizes (d >= D, more kernels than points, ...), from the library.
     """
     started = time.perf_counter()
-    mcfg = model_config(cfg.model)
-    data_engine(cfg.get("data"))              # bad data.workers / engine before any work
-    res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
+    res, mcfg = prepare(cfg)
     skill = res.skill
-    demos = res.kind == "demonstrations"
-    robot_name = None if demos else skill.robot.name
-    num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
-    # sizes first: a bad d or K should not wait for the oracle
-    check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
-                      mcfg.num_kernels, f"skill {skill.name}")
-    if not demos and res.skill_config.get("type", "config") == "config":
-        from .config import check_reachable
-        count = int(cfg.data.get("reach_check", 0) or 0)
-        if count > 0:
-            check_reachable(skill, count, int(cfg.data.seed))
-    seed = int(cfg.seed)
-    out_dir = Path(cfg.paths.output_dir)
-    ckpt_path = Path(cfg.paths.checkpoint)
-    _info("skill %s on robot %s (D=%d); output in %s", skill.name, robot_name or "(none: "
-          "demonstrations)", skill.dim, out_dir)
-
-    # ---------------------------------------------------------------- data and graph
-    t0 = time.perf_counter()
-    if demos:      # the LfD experiments' set-up (experiments/_lfd.py): temporal radius graph
-        data = skill.dataset(per_demo=res.per_demo)
-        states, graph = prepare_graph(data, radius=res.radius * skill.extent)
-    else:
-        data = skill.dataset(n=int(cfg.data.n), seed=int(cfg.data.seed),
-                             cache_dir=cfg.data.cache_dir, progress=bool(cfg.data.progress),
-                             refresh=bool(cfg.data.get("refresh", False)),
-                             **data_engine(cfg.data))
-        states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
-    data_seconds = time.perf_counter() - t0
-    train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,
-                                        fraction=float(cfg.eval.heldout_fraction), seed=seed,
-                                        neighbours=mcfg.neighbours, space=mcfg.space,
-                                        cache_dir=cfg.data.cache_dir,
-                                        progress=bool(cfg.data.progress))
-    n, dim = states.shape
-    _info("data: %d points (%.1f s); graph: %s size %s, %d edges (%d for training); held out: %s",
-          n, data_seconds, graph.mode, graph.size, graph.edges.shape[0],
-          train_graph.edges.shape[0], heldout.description)
-
-    # ---------------------------------------------------------------- Lightning objects
+    _info("skill %s on robot %s (D=%d); output in %s", skill.name,
+          _robot_name(res) or "(none: demonstrations)", skill.dim, cfg.paths.output_dir)
+    data, states, graph, train_graph, heldout, data_seconds = _data(cfg, res, mcfg)
     loggers = _instantiate_dict(cfg.get("logger"), "logger")
     callbacks = _instantiate_dict(cfg.get("callbacks"), "callbacks")
     trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
     params = tblog.config_params(cfg)
     tblog.log_hyperparams(loggers, params)
-
-    # ---------------------------------------------------------------- the fit (tm.fit_manifold)
-    if int(cfg.trainer.get("max_epochs", mcfg.max_iter)) != mcfg.max_iter:
-        warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
-                      stacklevel=2)
-    _info("fitting: %s solver, d=%s, K=%d, %d restarts, at most %d epochs", mcfg.solver, mcfg.d,
-          mcfg.num_kernels, mcfg.restarts, mcfg.max_iter)
-    meta = {"robot": robot_name, "skill": skill.name,
-            "robot_config": res.robot_config, "skill_config": res.skill_config,
-            "data": {"n": n, "seed": int(cfg.data.seed),
-                     **{k: v for k, v in data.meta.items() if isinstance(v, (int, float, str))}}}
-    model = fit_manifold(data, d=mcfg.d, num_kernels=mcfg.num_kernels, seed=seed, lam=mcfg.lam,
-                         restarts=mcfg.restarts, solver=mcfg.solver, neighbours=mcfg.neighbours,
-                         space=mcfg.space, max_iter=mcfg.max_iter, tol=mcfg.tol, init=mcfg.init,
-                         batch_size=mcfg.batch_size, lr=mcfg.lr, graph=train_graph,
-                         trainer=trainer, module=hydra.utils.instantiate(cfg.model.module),
-                         meta=meta)
-    history = FitHistory(**model.meta["fit"])
-    convergence = convergence_text(history, mcfg.tol, mcfg.solver)
-    if history.converged:
-        _info("fit: %s", convergence)
-    elif rank_zero_only.rank == 0:
-        log.warning("fit: %s", convergence)
-    d = model.d
-    if model.meta.get("dimension") is not None:
-        choice = DimensionChoice.from_dict(model.meta["dimension"])
-        _info("dimension by cross-validation:\n%s", choice.table())
-        tblog.log_dimension_choice(loggers, choice)
+    model, history = _fit(cfg, res, mcfg, data, states.shape[0], train_graph, trainer, loggers)
     model.meta["graph"].update(edges=int(graph.edges.shape[0]),
                                train_edges=int(train_graph.edges.shape[0]))
     heldout_err = heldout.error(model)
@@ -159,60 +95,158 @@ def run(cfg: DictConfig) -> dict:
                              "points": heldout.num_points,
                              "error": heldout_err, "description": heldout.description}
     model.meta["config"] = params
+    summary = _summary(res, mcfg, data, states, train_graph, heldout, model, history, cfg)
+    summary["data_seconds"] = data_seconds
+    if trainer.is_global_zero:
+        _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, params,
+                       started)
+    summary["seconds"] = time.perf_counter() - started
+    return summary
 
-    summary = {
-        "robot": robot_name, "skill": skill.name, "points": n, "D": dim, "d": d,
+
+def _robot_name(res) -> str | None:
+    return None if res.kind == "demonstrations" else res.skill.robot.name
+
+
+def prepare(cfg: DictConfig):
+    """Check the config (ranges and choices: :func:`.schema.check`), build the robot and the skill,
+    check the model's sizes against the data and probe the targets' reach: everything that can
+    fail on a config mistake, before the oracle runs.
+
+    Returns:
+        (:class:`.config.Resolved`, the :class:`.schema.ModelConfig`).
+    """
+    check(cfg)
+    mcfg = OmegaConf.to_object(cfg.model)
+    res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
+    skill = res.skill
+    demos = res.kind == "demonstrations"
+    num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
+    # sizes first: a bad d or K should not wait for the oracle
+    check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
+                      mcfg.num_kernels, f"skill {skill.name}")
+    if not demos and res.skill_config.get("type", "config") == "config":
+        count = int(cfg.data.reach_check)
+        if count > 0:
+            check_reachable(skill, count, int(cfg.data.seed))
+    return res, mcfg
+
+
+def _data(cfg: DictConfig, res, mcfg):
+    """The dataset, its neighbourhood graph, the training graph and the held-out set."""
+    skill = res.skill
+    t0 = time.perf_counter()
+    if res.kind == "demonstrations":   # the LfD experiments' set-up: temporal radius graph
+        data = skill.dataset(per_demo=res.per_demo)
+        states, graph = prepare_graph(data, radius=res.radius * skill.extent)
+    else:
+        d = cfg.data
+        data = skill.dataset(n=int(d.n), seed=int(d.seed), cache_dir=d.cache_dir,
+                             progress=bool(d.progress), refresh=bool(d.refresh),
+                             workers=int(d.workers), engine=d.engine, ray_address=d.ray_address)
+        states, graph = prepare_graph(data, neighbours=mcfg.neighbours, space=mcfg.space)
+    data_seconds = time.perf_counter() - t0
+    train_graph, heldout = make_heldout(cfg.eval.heldout, skill, data, states, graph,
+                                        fraction=float(cfg.eval.heldout_fraction),
+                                        seed=int(cfg.seed), neighbours=mcfg.neighbours,
+                                        space=mcfg.space, cache_dir=cfg.data.cache_dir,
+                                        progress=bool(cfg.data.progress))
+    _info("data: %d points (%.1f s); graph: %s size %s, %d edges (%d for training); held out: %s",
+          states.shape[0], data_seconds, graph.mode, graph.size, graph.edges.shape[0],
+          train_graph.edges.shape[0], heldout.description)
+    return data, states, graph, train_graph, heldout, data_seconds
+
+
+def _fit(cfg: DictConfig, res, mcfg, data, n: int, train_graph, trainer, loggers):
+    """:func:`tm.fit_manifold` with the config's Trainer and LightningModule: (model, history)."""
+    if cfg.trainer.max_epochs is not None and int(cfg.trainer.max_epochs) != mcfg.max_iter:
+        warnings.warn("trainer.max_epochs differs from model.max_iter; the trainer's limit wins",
+                      stacklevel=3)
+    _info("fitting: %s solver, d=%s, K=%d, %d restarts, at most %d epochs", mcfg.solver, mcfg.d,
+          mcfg.num_kernels, mcfg.restarts, mcfg.max_iter)
+    skill = res.skill
+    meta = {"robot": _robot_name(res), "skill": skill.name,
+            "robot_config": res.robot_config, "skill_config": res.skill_config,
+            "data": {"n": n, "seed": int(cfg.data.seed),
+                     **{k: v for k, v in data.meta.items() if isinstance(v, (int, float, str))}}}
+    model = fit_manifold(data, d=mcfg.d, num_kernels=mcfg.num_kernels, seed=int(cfg.seed),
+                         lam=mcfg.lam, restarts=mcfg.restarts, solver=mcfg.solver,
+                         neighbours=mcfg.neighbours, space=mcfg.space, max_iter=mcfg.max_iter,
+                         tol=mcfg.tol, init=mcfg.init, batch_size=mcfg.batch_size, lr=mcfg.lr,
+                         graph=train_graph, trainer=trainer,
+                         module=hydra.utils.instantiate(cfg.model.module), meta=meta)
+    history = FitHistory(**model.meta["fit"])
+    convergence = convergence_text(history, mcfg.tol, mcfg.solver)
+    if history.converged:
+        _info("fit: %s", convergence)
+    elif rank_zero_only.rank == 0:
+        log.warning("fit: %s", convergence)
+    if model.meta.get("dimension") is not None:
+        choice = DimensionChoice.from_dict(model.meta["dimension"])
+        _info("dimension by cross-validation:\n%s", choice.table())
+        tblog.log_dimension_choice(loggers, choice)
+    return model, history
+
+
+def _summary(res, mcfg, data, states, train_graph, heldout, model, history, cfg) -> dict:
+    """The summary dict of :func:`run` (before the outputs are written)."""
+    skill = res.skill
+    n, dim = states.shape
+    names = getattr(getattr(skill, "robot", None), "joint_names", None)
+    return {
+        "robot": _robot_name(res), "skill": skill.name, "points": n, "D": dim, "d": model.d,
         "K": mcfg.num_kernels, "graph": dict(model.meta["graph"]),
         "train_edges": int(train_graph.edges.shape[0]),
-        "final_error": history.error, "heldout_error": heldout_err,
+        "final_error": history.error, "heldout_error": model.meta["heldout"]["error"],
         "heldout": {"kind": heldout.kind, "pairs": heldout.num_pairs,
-                    "points": heldout.num_points,
-                    "description": heldout.description},
+                    "points": heldout.num_points, "description": heldout.description},
         "iterations": history.iterations, "converged": history.converged,
-        "stationarity": history.stationarity, "tol": mcfg.tol, "convergence": convergence,
+        "stationarity": history.stationarity, "tol": mcfg.tol,
+        "convergence": convergence_text(history, mcfg.tol, mcfg.solver),
         "best_restart": history.best,
         "objective": history.objective[history.best][-1] if history.objective else float("nan"),
-        "fit_seconds": history.seconds, "data_seconds": data_seconds,
-        "checkpoint": str(ckpt_path), "figure": None,
-        "log_dir": next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None),
+        "fit_seconds": history.seconds, "data_seconds": None,
+        "checkpoint": str(cfg.paths.checkpoint), "figure": None, "log_dir": None,
         "dimension": model.meta.get("dimension"),
         # states at a joint limit: where the set of optima has a boundary (None: no robot)
         "at_limit": data.meta.get("at_limit"),
         "at_limit_joints": dict(data.meta.get("at_limit_joints") or {}),
         # a piecewise field (manifold.pieces): the states of each face fitted apart
-        "pieces": [_named_piece(p, getattr(getattr(skill, "robot", None), "joint_names", None))
-                   for p in model.meta.get("pieces", [])],
+        "pieces": [_named_piece(p, names) for p in model.meta.get("pieces", [])],
     }
 
-    # ---------------------------------------------------------------- outputs (rank 0)
-    if trainer.is_global_zero:
-        model.save(ckpt_path)
-        metrics = {"final_error": history.error, "heldout_error": heldout_err}
-        scalars = dict(metrics)
-        tblog.log_convergence(loggers, history.converged, history.stationarity, convergence,
-                              step=history.iterations)
-        if summary["at_limit"] is not None:
-            scalars["states_at_limit"] = float(summary["at_limit"])
-        tblog.log_eval(loggers, scalars, step=history.iterations)
-        if cfg.eval.figure:
-            context = heldout.states if heldout.kind == "pool" else None
-            names = list(getattr(getattr(skill, "robot", None), "joint_names", []) or [])
-            fig = tangent_figure(model, states, context=context,
-                                 max_points=int(cfg.eval.figure_points),
-                                 labels=names if len(names) == dim else None,
-                                 title=f"{skill.name}: learnt tangent field (N={n}, D={dim}, "
-                                       f"d={d}, K={mcfg.num_kernels})")
-            fig_path = ckpt_path.with_name(FIGURE_NAME)
-            _save_figure(fig, fig_path)
-            summary["figure"] = str(fig_path)
-            tblog.log_figure(loggers, "tangent_field", fig)
-        summary["seconds"] = time.perf_counter() - started
-        tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
-        tblog.log_hyperparams(loggers, params, metrics)
-        tblog.finalize(loggers)
-        log.info("\n%s", format_summary(summary))
+
+def _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, params,
+                   started):
+    """Rank 0: the checkpoint, the figure, the TensorBoard scalars/text and the console summary."""
+    ckpt_path = Path(cfg.paths.checkpoint)
+    summary["log_dir"] = next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None)
+    model.save(ckpt_path)
+    metrics = {"final_error": history.error, "heldout_error": summary["heldout_error"]}
+    scalars = dict(metrics)
+    tblog.log_convergence(loggers, history.converged, history.stationarity,
+                          summary["convergence"], step=history.iterations)
+    if summary["at_limit"] is not None:
+        scalars["states_at_limit"] = float(summary["at_limit"])
+    tblog.log_eval(loggers, scalars, step=history.iterations)
+    if cfg.eval.figure:
+        skill_name, n, dim = summary["skill"], summary["points"], summary["D"]
+        context = heldout.states if heldout.kind == "pool" else None
+        names = list(getattr(getattr(res.skill, "robot", None), "joint_names", []) or [])
+        fig = tangent_figure(model, states, context=context,
+                             max_points=int(cfg.eval.figure_points),
+                             labels=names if len(names) == dim else None,
+                             title=f"{skill_name}: learnt tangent field (N={n}, D={dim}, "
+                                   f"d={model.d}, K={summary['K']})")
+        fig_path = ckpt_path.with_name(FIGURE_NAME)
+        _save_figure(fig, fig_path)
+        summary["figure"] = str(fig_path)
+        tblog.log_figure(loggers, "tangent_field", fig)
     summary["seconds"] = time.perf_counter() - started
-    return summary
+    tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
+    tblog.log_hyperparams(loggers, params, metrics)
+    tblog.finalize(loggers)
+    log.info("\n%s", format_summary(summary))
 
 
 def convergence_text(history: FitHistory, tol: float, solver: str) -> str:
@@ -287,4 +321,4 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     return tblog.summary_text(rows, markdown)
 
 
-__all__ = ["run", "format_summary", "convergence_text", "FIGURE_NAME"]
+__all__ = ["run", "prepare", "format_summary", "convergence_text", "FIGURE_NAME"]

@@ -1,0 +1,94 @@
+"""The command-line entry of ``train.py`` and ``plan.py``: ``hydra.main`` with config mistakes
+reported as one line and exit status 2.
+
+A config mistake is either Hydra's (the composition fails: a YAML syntax error in a config file,
+an unknown group option, an override of an unknown key or with a value of the wrong type for the
+structured configs of :mod:`.schema`) or the pipeline's (a :class:`PipelineConfigError` raised
+by the task before any work). Both print ``<prog>: <what>, naming the key or file`` to stderr and
+exit with status 2, like the CLI's other user errors; any other exception keeps Hydra's report
+(and exit status 1). ``HYDRA_FULL_ERROR=1`` shows Hydra's full traces as usual.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from typing import Callable
+
+from .schema import PipelineConfigError, register
+
+__all__ = ["hydra_cli", "config_error_message"]
+
+
+def config_error_message(exc: BaseException) -> str:
+    """One message for a composition error: Hydra's text and its cause's (OmegaConf's key and
+    what it expected, or the YAML parser's file and line), without the trace."""
+    parts = []
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        text = " ".join(line.strip() for line in str(exc).splitlines()
+                        if line.strip() and not line.strip().startswith(
+                            ("reference_type=", "object_type=")))
+        if text and not any(text in p for p in parts):
+            parts.append(text)
+        exc = exc.__cause__ or exc.__context__
+    return ": ".join(parts) if parts else "invalid configuration"
+
+
+def _fail(prog: str, message: str) -> None:
+    print(f"{prog}: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
+    """Decorate a task function ``(cfg) -> value`` as ``hydra.main`` does, with config mistakes
+    exiting with status 2 (see the module docstring).
+
+    Args:
+        config_path: the primary config directory (absolute).
+        config_name: the primary config (``train`` or ``plan``).
+        prog: the script's name, the messages' prefix.
+    """
+    import hydra
+    from hydra._internal import utils as hydra_utils
+
+    register()
+
+    def decorate(task: Callable) -> Callable:
+        state = {"started": False}
+
+        def job(cfg):
+            state["started"] = True
+            try:
+                return task(cfg)
+            except PipelineConfigError as exc:   # a config mistake: say what, no traceback
+                _fail(prog, str(exc))
+
+        main = hydra.main(config_path=config_path, config_name=config_name,
+                          version_base="1.3")(job)
+        report = hydra_utils.run_and_report
+
+        def run_and_report(func):
+            def guarded():
+                try:
+                    return func()
+                except Exception as exc:
+                    if state["started"] or os.environ.get("HYDRA_FULL_ERROR") == "1":
+                        raise
+                    _fail(prog, config_error_message(exc))
+            return report(guarded)
+
+        @functools.wraps(task)
+        def entry():
+            hydra_utils.run_and_report = run_and_report
+            try:
+                return main()
+            except Exception as exc:     # composed outside run_and_report (Hydra's run mode)
+                if state["started"] or os.environ.get("HYDRA_FULL_ERROR") == "1":
+                    raise
+                _fail(prog, config_error_message(exc))
+            finally:
+                hydra_utils.run_and_report = report
+        return entry
+    return decorate

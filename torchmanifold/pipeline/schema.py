@@ -1,0 +1,534 @@
+"""Structured configs of ``train.py`` and ``plan.py``: one dataclass per config group and block,
+registered in Hydra's ConfigStore and validated by OmegaConf.
+
+``configs/train.yaml`` starts its defaults list with ``schema: train`` (:class:`TrainConfig`) and
+``configs/plan.yaml`` overrides it with ``schema: plan`` (:class:`PlanConfig`), so every config Hydra composes
+into them — the package's and a user's ``--config-dir`` robot and skill YAMLs alike — is merged
+onto these dataclasses: an unknown key or a value of the wrong type fails at composition, naming
+the key, before any work (``train.py`` / ``plan.py`` exit with status 2, :mod:`.cli`). Ranges and
+choices are checked by :func:`check` (each dataclass's ``__post_init__``), again before any work.
+
+Groups and their schemas: ``robot`` :class:`RobotConfig`, ``skill``
+:class:`~torchmanifold.skills.schema.SkillConfig`, ``model`` :class:`ModelConfig`, ``trainer``
+:class:`TrainerConfig`, ``logger`` :class:`LoggerConfig`, ``callbacks`` :class:`CallbacksConfig`;
+``experiment`` configs are ``# @package _global_`` overrides of the whole config, so their
+schema is :class:`TrainConfig` itself. Each is also stored as ``schema/<group>`` in the
+ConfigStore (``hydra.compose("schema/robot")`` shows the defaults).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Dict, List, Optional
+
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ..skills.schema import ModelDefaults, SkillConfig, overrides_of, schema_error
+
+__all__ = ["PipelineConfigError", "RobotConfig", "ModelConfig", "FitModuleConfig",
+           "TrainerConfig", "TensorBoardLoggerConfig", "LoggerConfig", "ObjectiveProgressConfig",
+           "CallbacksConfig", "DataConfig", "EvalConfig", "PathsConfig", "TrainConfig",
+           "QueriesConfig", "ObstacleShapeConfig", "GeodesicOverrides", "ObstacleOverrides",
+           "PlanConfig", "register", "check", "GROUPS"]
+
+
+class PipelineConfigError(ValueError):
+    """A training or planning config that names an impossible combination (a skill of another
+    robot, a robot without skills, a bad robot/skill/model setting, a value out of range)."""
+
+
+def _positive_int(key: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+
+
+def _positive(key: str, value) -> None:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+            and math.isfinite(value)):
+        raise ValueError(f"{key}: expected a positive number, got {value!r}")
+
+
+def _choice(key: str, value, choices) -> None:
+    if value not in choices:
+        raise ValueError(f"{key}: expected one of {tuple(choices)}, got {value!r}")
+
+
+# ---------------------------------------------------------------------------- robot
+@dataclass
+class RobotConfig:
+    """A robot config (``robot/<name>.yaml``): a URDF and the kinematic chain of the state.
+
+    Attributes:
+        name: a label (required; checkpoints and skill configs use it).
+        urdf: the URDF file (required): an absolute path, a path relative to this config
+            file's directory (then to the working directory), or ``package://<python
+            package>/<path>`` (a file inside an installed package).
+        root: the link every pose is expressed in (required).
+        tip: the end-effector link (required).
+        joints: the active joints, in state order; null: the movable joints on root -> tip.
+        fixed: values (radians or metres) of joints that are neither active nor tied.
+        ties: joint -> source joint, or [source, multiplier, offset].
+        skill: the robot's default skill (a ``skill/<name>.yaml`` on the search path), used when
+            no ``skill=`` is given.
+        model_defaults: the model's defaults for this robot (:class:`ModelDefaults`).
+        urdf_path: written by the pipeline: the resolved absolute URDF path (checkpoints).
+        urdf_sha256: written by the pipeline: the URDF's content hash; a file that no longer
+            matches it is an error.
+    """
+
+    name: str = MISSING
+    urdf: str = MISSING
+    root: str = MISSING
+    tip: str = MISSING
+    joints: Optional[List[str]] = None
+    fixed: Optional[Dict[str, float]] = None
+    ties: Optional[Dict[str, Any]] = None
+    skill: Optional[str] = None
+    model_defaults: Optional[ModelDefaults] = None
+    urdf_path: Optional[str] = None
+    urdf_sha256: Optional[str] = None
+
+
+# ---------------------------------------------------------------------------- model
+@dataclass
+class FitModuleConfig:
+    """``model.module``: the LightningModule factory that runs the solver's iterations under
+    ``trainer.fit`` (``fit_module``: ManifoldFitModule for als, AutogradFitModule for autograd).
+
+    Attributes:
+        optimizer: autograd's Θ-step, ``lbfgs`` (full batch, strong Wolfe) or ``adam``.
+        gauge_step: closed-form gauge step after each epoch.
+        precondition: the Θ-step in preconditioned coordinates.
+        patience: unused (kept for configs that name it).
+    """
+
+    _target_: str = "torchmanifold.manifold.lightning.fit_module"
+    _partial_: bool = True
+    optimizer: str = "lbfgs"
+    gauge_step: bool = True
+    precondition: bool = True
+    patience: int = 5
+
+    def __post_init__(self):
+        _choice("model.module.optimizer", self.optimizer, ("lbfgs", "adam"))
+
+
+@dataclass
+class ModelConfig:
+    """``model``: the tangent-space model and its fitting (§III); names follow
+    :func:`tm.fit_manifold`.
+
+    Attributes:
+        d: manifold dimension, a positive integer or ``"auto"`` (cross-validated, §III-D).
+        num_kernels: K RBF kernels.
+        lam: λ of Eq. 2.
+        restarts: restarts, the best is kept.
+        init: ``pca`` (first restart from aligned local PCA frames) or ``random``.
+        neighbours: initial k of the neighbourhood graph (grown until connected).
+        space: neighbours in ``task`` space, ``state`` space, or ``auto``.
+        solver: a registered solver (``als``, ``autograd``).
+        max_iter: epochs at most.
+        tol: convergence tolerance (relative), >= 0.
+        batch_size: autograd with adam: edges per minibatch.
+        lr: autograd with adam: learning rate.
+        module: :class:`FitModuleConfig`.
+    """
+
+    KEY: ClassVar[str] = "model"
+    d: Any = 2
+    num_kernels: int = 10
+    lam: float = 1e-3
+    restarts: int = 3
+    init: str = "pca"
+    neighbours: int = 6
+    space: str = "auto"
+    solver: str = "als"
+    max_iter: int = 300
+    tol: float = 1e-3
+    batch_size: int = 512
+    lr: float = 0.02
+    module: FitModuleConfig = field(default_factory=FitModuleConfig)
+
+    def __post_init__(self):
+        from ..manifold.fit import INITS, SOLVERS
+
+        d = self.d
+        if not (d == "auto" or (isinstance(d, int) and not isinstance(d, bool) and d >= 1)):
+            raise ValueError(f"model.d: expected a positive integer or 'auto', got {d!r}")
+        for key in ("num_kernels", "restarts", "neighbours", "max_iter", "batch_size"):
+            _positive_int(f"model.{key}", getattr(self, key))
+        _positive("model.lam", self.lam)
+        _positive("model.lr", self.lr)
+        if not self.tol >= 0:
+            raise ValueError(f"model.tol: expected a number >= 0, got {self.tol!r}")
+        _choice("model.solver", self.solver, SOLVERS)
+        _choice("model.space", self.space, ("auto", "task", "state"))
+        _choice("model.init", self.init, INITS)
+
+
+# ---------------------------------------------------------------------------- trainer
+@dataclass
+class TrainerConfig:
+    """``trainer``: keyword arguments of ``lightning.pytorch.Trainer`` (the ones a config may
+    set; each is a parameter of Trainer, a test checks it). See Lightning's documentation for
+    their meaning; the pipeline's defaults are in ``configs/trainer/default.yaml``."""
+
+    _target_: str = "lightning.pytorch.Trainer"
+    accelerator: str = "cpu"
+    devices: Any = 1
+    strategy: str = "auto"
+    num_nodes: int = 1
+    precision: Any = None
+    max_epochs: Optional[int] = None
+    min_epochs: Optional[int] = None
+    max_time: Optional[str] = None
+    default_root_dir: Optional[str] = None
+    log_every_n_steps: Optional[int] = None
+    enable_checkpointing: Optional[bool] = None
+    enable_model_summary: Optional[bool] = None
+    enable_progress_bar: Optional[bool] = None
+    deterministic: Any = None
+    benchmark: Optional[bool] = None
+    detect_anomaly: bool = False
+    gradient_clip_val: Optional[float] = None
+    accumulate_grad_batches: int = 1
+    num_sanity_val_steps: Optional[int] = None
+    inference_mode: bool = True
+    barebones: bool = False
+    sync_batchnorm: bool = False
+    profiler: Optional[str] = None
+
+
+# ---------------------------------------------------------------------------- logger, callbacks
+@dataclass
+class TensorBoardLoggerConfig:
+    """``logger.tensorboard``: ``lightning.pytorch.loggers.TensorBoardLogger`` (event files in
+    ``<save_dir>/<name>/<version>``)."""
+
+    _target_: str = "lightning.pytorch.loggers.TensorBoardLogger"
+    save_dir: str = MISSING
+    name: Optional[str] = "tensorboard"
+    version: Any = ""
+    log_graph: bool = False
+    default_hp_metric: bool = False
+    prefix: str = ""
+    sub_dir: Optional[str] = None
+
+
+@dataclass
+class LoggerConfig:
+    """``logger``: the experiment loggers by name (``logger=none``: none; the checkpoint and the
+    figure are written either way).
+
+    Attributes:
+        tensorboard: :class:`TensorBoardLoggerConfig`, or null.
+    """
+
+    tensorboard: Optional[TensorBoardLoggerConfig] = None
+
+
+@dataclass
+class ObjectiveProgressConfig:
+    """``callbacks.progress``: :class:`torchmanifold.pipeline.callbacks.ObjectiveProgress`.
+
+    Attributes:
+        every: print the objective every this many epochs.
+    """
+
+    _target_: str = "torchmanifold.pipeline.callbacks.ObjectiveProgress"
+    every: int = 20
+
+    def __post_init__(self):
+        _positive_int("callbacks.progress.every", self.every)
+
+
+@dataclass
+class CallbacksConfig:
+    """``callbacks``: the Lightning callbacks by name (``callbacks=none``: none).
+
+    Attributes:
+        progress: :class:`ObjectiveProgressConfig`, or null.
+    """
+
+    progress: Optional[ObjectiveProgressConfig] = None
+
+
+# ---------------------------------------------------------------------------- train blocks
+#: where the oracle's chunks run (torchmanifold.skills.generate.ENGINES)
+ENGINES = ("local", "ray")
+HELDOUT = ("auto", "pool", "edges", "between", "none")
+
+
+@dataclass
+class DataConfig:
+    """``data``: the training set.
+
+    Attributes:
+        n: training points (oracle solutions); demonstration skills use ``skill.per_demo``.
+        seed: seed of the targets (or of the pool subsample) and of the oracle's starts.
+        cache_dir: where datasets are cached (``$TORCHMANIFOLD_DATA``, else ``data``).
+        progress: show the oracle's progress bar.
+        workers: oracle chunks solved at once in worker processes (same data as 1); with
+            engine ray, the chunks in flight (1: one per Ray CPU).
+        engine: ``local`` (this machine) or ``ray`` (``pip install 'torchmanifold[ray]'``).
+        ray_address: engine ray: an existing cluster's address (null: a local Ray).
+        refresh: regenerate the dataset, replacing a cached file made with another key.
+        reach_check: probe this many targets with the oracle first; < 50 % reachable is an error
+            (skills given by config; 0: no probe).
+    """
+
+    n: int = 100
+    seed: int = 0
+    cache_dir: str = "data"
+    progress: bool = True
+    workers: int = 1
+    engine: str = "local"
+    ray_address: Optional[str] = None
+    refresh: bool = False
+    reach_check: int = 16
+
+    def __post_init__(self):
+        _positive_int("data.n", self.n)
+        _positive_int("data.workers", self.workers)
+        _choice("data.engine", self.engine, ENGINES)
+        if self.ray_address is not None and (self.engine != "ray" or not self.ray_address):
+            raise ValueError(f"data.ray_address: expected null, or a cluster address with "
+                             f"data.engine=ray, got {self.ray_address!r} with "
+                             f"engine={self.engine!r}")
+        if self.reach_check < 0:
+            raise ValueError(f"data.reach_check: expected an integer >= 0, got "
+                             f"{self.reach_check!r}")
+
+    def engine_kwargs(self) -> dict:
+        """The keyword arguments of :meth:`Skill.dataset` saying where the chunks run."""
+        return {"workers": self.workers, "engine": self.engine, "ray_address": self.ray_address}
+
+
+@dataclass
+class EvalConfig:
+    """``eval``: what is measured after the fit.
+
+    Attributes:
+        heldout: the held-out tangent error's set: ``pool`` (the skill's pool points not used
+            for training), ``edges`` (a share of the neighbour pairs kept out of training),
+            ``between`` (demonstrations resampled halfway between the training points),
+            ``auto`` (pool when the skill has one, between for demonstrations, else edges) or
+            ``none``.
+        heldout_fraction: share of the edges held out (``edges``), in (0, 1).
+        figure: write the tangent-field figure (beside the checkpoint and in TensorBoard).
+        figure_points: at most this many states get arrows.
+    """
+
+    heldout: str = "auto"
+    heldout_fraction: float = 0.1
+    figure: bool = True
+    figure_points: int = 400
+
+    def __post_init__(self):
+        _choice("eval.heldout", self.heldout, HELDOUT)
+        if not 0 < self.heldout_fraction < 1:
+            raise ValueError(f"eval.heldout_fraction: expected a number in (0, 1), got "
+                             f"{self.heldout_fraction!r}")
+        _positive_int("eval.figure_points", self.figure_points)
+
+
+@dataclass
+class PathsConfig:
+    """``paths``: where the run writes.
+
+    Attributes:
+        output_dir: the run directory (Hydra's run dir).
+        checkpoint: the model file (``<output_dir>/checkpoints/model.pt``).
+    """
+
+    output_dir: str = MISSING
+    checkpoint: str = MISSING
+
+
+@dataclass
+class TrainConfig:
+    """The primary config of ``train.py`` (``configs/train.yaml``).
+
+    Attributes:
+        task_name: the run directory's first part (``outputs/<task_name>/...``).
+        seed: seed of k-means, of the random restarts and of the held-out edge split.
+        robot, skill, model, trainer, logger, callbacks: the config groups (``skill`` null:
+            the robot's default skill).
+        data, eval, paths: :class:`DataConfig`, :class:`EvalConfig`, :class:`PathsConfig`.
+    """
+
+    task_name: str = "train"
+    seed: int = 0
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    skill: Optional[SkillConfig] = None
+    model: ModelConfig = field(default_factory=ModelConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    logger: Optional[LoggerConfig] = None
+    callbacks: Optional[CallbacksConfig] = None
+    data: DataConfig = field(default_factory=DataConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
+
+
+# ---------------------------------------------------------------------------- plan blocks
+MODES = ("random", "targets", "states")
+
+
+@dataclass
+class QueriesConfig:
+    """``queries``: the start/goal pairs planned.
+
+    Attributes:
+        mode: ``random`` (n pairs of oracle solutions for targets drawn by the skill's sampler),
+            ``targets`` (task-space start/goal targets, solved by the oracle) or ``states``
+            (joint states, radians).
+        n: queries (random).
+        seed: seed of the sampled targets and of the oracle's random starts.
+        start, goal: targets / states: a list of m (or D) numbers, or a list of such lists.
+    """
+
+    mode: str = "random"
+    n: int = 10
+    seed: int = 0
+    start: Any = None
+    goal: Any = None
+
+    def __post_init__(self):
+        _choice("queries.mode", self.mode, MODES)
+        if self.mode == "random":
+            _positive_int("queries.n", self.n)
+            if self.start is not None or self.goal is not None:
+                raise ValueError(
+                    "queries.start/queries.goal are set but queries.mode=random samples its "
+                    "own; use queries.mode=targets for task-space targets or "
+                    "queries.mode=states for joint states")
+
+
+@dataclass
+class ObstacleShapeConfig:
+    """One entry of ``obstacles`` (in the skill's task space, m numbers per point).
+
+    Attributes:
+        type: ``sphere`` (``center``, ``radius``) or ``box`` (``center``, ``half_extents``).
+        center: the centre (m,).
+        radius: sphere: its radius.
+        half_extents: box: its half extents (m,).
+    """
+
+    type: str = MISSING
+    center: List[float] = MISSING
+    radius: Optional[float] = None
+    half_extents: Optional[List[float]] = None
+
+    def __post_init__(self):
+        _choice("obstacles[].type", self.type, ("sphere", "box"))
+        need, other = (("radius", "half_extents") if self.type == "sphere"
+                       else ("half_extents", "radius"))
+        if getattr(self, need) is None or getattr(self, other) is not None:
+            raise ValueError(f"obstacles[]: a {self.type} takes center and {need}, got "
+                             f"radius={self.radius!r}, half_extents={self.half_extents!r}")
+
+
+def _geodesic_settings():
+    from ..planning import GeodesicSettings
+
+    return GeodesicSettings
+
+
+def _obstacle_settings():
+    from ..planning.obstacles import ObstacleSettings
+
+    return ObstacleSettings
+
+
+#: ``geodesic``: tm.GeodesicSettings fields but num_points (null: the library's default)
+GeodesicOverrides = overrides_of(_geodesic_settings(), exclude=("num_points",),
+                                 name="GeodesicOverrides")
+#: ``obstacle``: tm ObstacleSettings fields (null: the library's default)
+ObstacleOverrides = overrides_of(_obstacle_settings(), name="ObstacleOverrides")
+
+
+@dataclass
+class PlanConfig(TrainConfig):
+    """The primary config of ``plan.py`` (``configs/plan.yaml``): the training config (used when
+    there is no checkpoint) and the planner's settings.
+
+    Attributes:
+        checkpoint: a model.pt written by train.py, or a run dir holding checkpoints/model.pt;
+            null: train one first.
+        queries: :class:`QueriesConfig`.
+        num_points: T waypoints per path, endpoints included (>= 2).
+        geodesic: overrides of tm.GeodesicSettings (:data:`GeodesicOverrides`).
+        duration: seconds per path of the minimum-jerk time parameterisation; null: none.
+        time_samples: S samples of states and velocities (>= 2).
+        obstacles: task-space obstacles (Algorithm 2, §IV-B), :class:`ObstacleShapeConfig`.
+        obstacle_mode: ``points`` (shapes sampled and mapped onto the manifold) or ``fk``
+            (signed distance of the tip through forward kinematics).
+        obstacle: overrides of ObstacleSettings (:data:`ObstacleOverrides`).
+        figure: write paths.png (and log it to TensorBoard).
+    """
+
+    task_name: str = "plan"
+    checkpoint: Optional[str] = None
+    queries: QueriesConfig = field(default_factory=QueriesConfig)
+    num_points: int = 20
+    geodesic: GeodesicOverrides = field(default_factory=GeodesicOverrides)
+    duration: Optional[float] = 2.0
+    time_samples: int = 50
+    obstacles: List[ObstacleShapeConfig] = field(default_factory=list)
+    obstacle_mode: str = "points"
+    obstacle: ObstacleOverrides = field(default_factory=ObstacleOverrides)
+    figure: bool = True
+
+    def __post_init__(self):
+        if self.num_points < 2:
+            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
+        if self.duration is not None and not (self.duration > 0 and math.isfinite(self.duration)):
+            raise ValueError(f"duration: expected a positive number of seconds (or null for no "
+                             f"time parameterisation), got {self.duration!r}")
+        if self.time_samples < 2:
+            raise ValueError(f"time_samples: expected an integer >= 2, got {self.time_samples!r}")
+        _choice("obstacle_mode", self.obstacle_mode, ("points", "fk"))
+
+
+# ---------------------------------------------------------------------------- registration
+#: the config groups and their schemas (``experiment``: overrides of the whole config)
+GROUPS = {"robot": RobotConfig, "skill": SkillConfig, "model": ModelConfig,
+          "trainer": TrainerConfig, "logger": LoggerConfig, "callbacks": CallbacksConfig,
+          "experiment": TrainConfig}
+
+
+def register() -> None:
+    """Store the schemas in Hydra's ConfigStore (idempotent): ``schema/train`` and
+    ``schema/plan`` at the root (``train.yaml`` names ``schema: train`` first in its defaults;
+    ``plan.yaml`` extends it with ``override schema: plan``), and ``schema/<group>`` for each of
+    :data:`GROUPS`."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(group="schema", name="train", node=TrainConfig, package="_global_")
+    cs.store(group="schema", name="plan", node=PlanConfig, package="_global_")
+    for group, node in GROUPS.items():
+        cs.store(group="schema", name=group, node=node)
+
+
+def check(cfg: DictConfig) -> None:
+    """Check the ranges and choices of a composed config (each dataclass's ``__post_init__``),
+    before any work. Composition has already checked the keys and the types.
+
+    Raises:
+        PipelineConfigError: naming the key.
+    """
+    try:
+        OmegaConf.to_object(cfg)
+    except ValueError as exc:
+        raise PipelineConfigError(str(exc)) from None
+    except OmegaConfBaseException as exc:
+        cause = exc.__cause__ if isinstance(exc.__cause__, ValueError) else None
+        if cause is not None and not isinstance(cause, OmegaConfBaseException):
+            raise PipelineConfigError(str(cause)) from None
+        raise PipelineConfigError(schema_error(exc, "")) from None
+
+
+register()

@@ -236,16 +236,11 @@ def test_bad_input_is_named_before_any_data(tmp_path, robot_yaml, skill_yaml, pa
     assert not (tmp_path / "out").exists() and not (tmp_path / "data").exists()
 
 
-def test_train_script_prints_a_config_error_and_exits_2(tmp_path, capsys):
-    import importlib.util
+def test_train_script_prints_a_config_error_and_exits_2(tmp_path, monkeypatch, capsys):
+    from .test_cli import _main
 
-    spec = importlib.util.spec_from_file_location("train_script", REPO / "train.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    cfg = _bad(tmp_path, None, SKILL_YAML.replace("weights: [1, 1, 1, 1]", "weights: [1, 1]"))
-    with pytest.raises(SystemExit) as exc:
-        script.main.__wrapped__(cfg)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
+    user = _user_dir(tmp_path / "cfgs", skill=SKILL_YAML.replace("weights: [1, 1, 1, 1]",
+                                                                 "weights: [1, 1]"))
+    err = _main("train", ["--config-dir", str(user), "robot=planar4", "skill=reach4",
+                          f"hydra.run.dir={tmp_path / 'run'}", *FAST], monkeypatch, capsys)
     assert err.startswith("train.py: skill.cost.weights: expected 4 numbers")
-    assert "Traceback" not in err

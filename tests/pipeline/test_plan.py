@@ -259,7 +259,7 @@ def test_bad_checkpoints(arm3_checkpoint, tmp_path):
     (["queries.mode=states", "queries.start=[0.1,0.2,0.3]", "queries.goal=[[0.1,0.2,90.0]]"],
      r"queries.goal\[0\]: joint3 = 90 is outside the joint limits"),
     (["geodesic.init=spline"], r"geodesic.init: expected one of"),
-    (["+geodesic.steps=3"], r"geodesic.steps: not a setting of tm.geodesic"),
+    (["+geodesic.steps=3"], r"geodesic.steps: unknown key; expected keys of geodesic: init, "),
     (["num_points=1"], r"num_points: expected an integer >= 2"),
     (["duration=-1"], r"duration: expected a positive number"),
 ])
@@ -293,19 +293,13 @@ def test_plan_script(arm3_checkpoint, tmp_path):
     assert "converged" in (run_dir / "plan.log").read_text()
 
 
-def test_plan_script_config_error_exits_2(tmp_path, capsys):
-    """plan.py's main (without Hydra's wrapper) turns a PipelineConfigError into exit code 2."""
-    import importlib.util
+def test_plan_script_config_error_exits_2(tmp_path, monkeypatch, capsys):
+    """plan.py turns a PipelineConfigError raised by the run into one line and exit code 2."""
+    from .test_cli import _main
 
-    spec = importlib.util.spec_from_file_location("plan_script", REPO / "plan.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    cfg = _plan_cfg(tmp_path, None, "queries.mode=bogus")
-    with pytest.raises(SystemExit) as exc:
-        script.main.__wrapped__(cfg)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith("plan.py: queries.mode: expected") and "Traceback" not in err
+    err = _main("plan", ["queries.mode=targets", "queries.start=[0.3,0.3]",
+                         f"hydra.run.dir={tmp_path / 'run'}"], monkeypatch, capsys)
+    assert err.startswith("plan.py: queries.goal: required")
 
 
 # ------------------------------------------------------------------ figure

@@ -20,19 +20,26 @@ from .schema import PipelineConfigError, register
 __all__ = ["hydra_cli", "config_error_message"]
 
 
+def _text(exc: BaseException) -> str:
+    lines = []
+    for line in str(exc).splitlines():
+        line = line.strip()
+        if line.startswith("Config search path"):   # Hydra's listing of the search path
+            break
+        if line and line != "None" and not line.startswith(("reference_type=", "object_type=")):
+            lines.append(line)
+    return " ".join(lines)
+
+
 def config_error_message(exc: BaseException) -> str:
-    """One message for a composition error: Hydra's text and its cause's (OmegaConf's key and
+    """One message for a composition error: Hydra's text and its causes' (OmegaConf's key and
     what it expected, or the YAML parser's file and line), without the trace."""
     parts = []
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        text = " ".join(line.strip() for line in str(exc).splitlines()
-                        if line.strip() and not line.strip().startswith(
-                            ("reference_type=", "object_type=")))
-        if text and not any(text in p for p in parts):
+    while exc is not None and len(parts) < 4:
+        text = _text(exc)
+        if text and "$VALUE" not in text and not any(text in p for p in parts):
             parts.append(text)
-        exc = exc.__cause__ or exc.__context__
+        exc = exc.__cause__
     return ": ".join(parts) if parts else "invalid configuration"
 
 
@@ -58,6 +65,7 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
     def decorate(task: Callable) -> Callable:
         state = {"started": False}
 
+        @functools.wraps(task)       # Hydra names the job (and its .log) after task's file
         def job(cfg):
             state["started"] = True
             try:

@@ -17,11 +17,12 @@ ConfigStore (``hydra.compose("schema/robot")`` shows the defaults).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Dict, List, Optional
 
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ..skills.schema import ModelDefaults, SkillConfig, overrides_of, schema_error
@@ -513,13 +514,41 @@ def register() -> None:
         cs.store(group="schema", name=group, node=node)
 
 
+def _unknown_keys(node, path: str = "") -> None:
+    """Keys of a structured node that its dataclass does not have (Hydra's ``+key=value``
+    appends them past the schema)."""
+    if isinstance(node, DictConfig):
+        cls = OmegaConf.get_type(node)
+        known = ({f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls)
+                 else None)
+        for key in node.keys():
+            where = f"{path}.{key}" if path else str(key)
+            if where == "hydra":         # Hydra's own node (a compose with the hydra config)
+                continue
+            if known is not None and key not in known:
+                raise PipelineConfigError(
+                    f"{where}: unknown key; expected keys of {path or 'the config'}: "
+                    f"{', '.join(f.name for f in dataclasses.fields(cls))}")
+            child = node._get_node(key)
+            if isinstance(child, (DictConfig, ListConfig)) and not child._is_none() and \
+                    not child._is_interpolation():
+                _unknown_keys(child, where)
+    elif isinstance(node, ListConfig):
+        for i in range(len(node)):
+            child = node._get_node(i)
+            if isinstance(child, (DictConfig, ListConfig)) and not child._is_none():
+                _unknown_keys(child, f"{path}[{i}]")
+
+
 def check(cfg: DictConfig) -> None:
-    """Check the ranges and choices of a composed config (each dataclass's ``__post_init__``),
-    before any work. Composition has already checked the keys and the types.
+    """Check a composed config before any work: keys appended past the schema (``+key=...``)
+    and the ranges and choices (each dataclass's ``__post_init__``). Composition has already
+    checked the keys of the YAML files and the overrides, and the types.
 
     Raises:
         PipelineConfigError: naming the key.
     """
+    _unknown_keys(cfg)
     try:
         OmegaConf.to_object(cfg)
     except ValueError as exc:

@@ -34,7 +34,8 @@ def compose_config(name: str, overrides=(), output_dir=None, config_dir=None):
 
     overrides = list(overrides)
     if config_dir is not None:
-        overrides.append(f"hydra.searchpath=[file://{config_dir}]")
+        # the list replaces train.yaml's: the package's skills stay on it
+        overrides.append(f"hydra.searchpath=[file://{config_dir},pkg://torchmanifold.configs]")
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         cfg = compose(name, overrides=overrides, return_hydra_config=True)
     HydraConfig.instance().set_config(cfg)

@@ -9,10 +9,18 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.skills import cache as cache_mod
-from ._reference import planar_tip, upper_disc_sampler
 from torchmanifold.skills.cache import (CacheError, CacheMismatchError, StreamFiles, digest,
                                         key_diff, shipped_data_dir)
 from torchmanifold.skills.skill import limit_meta
+
+from torchmanifold.skills.registry import skill_config
+from torchmanifold.skills.targets import build_targets
+
+from ._reference import planar_tip
+
+# arm3_weighted's targets (the upper half disc; the same draws as the hand-written
+# _reference.upper_disc_sampler, tests/skills/test_config.py): a sampler Ray's workers unpickle
+upper_disc_sampler, _ = build_targets(skill_config("arm3_weighted")["targets"], 2)
 
 REPO = Path(__file__).resolve().parents[2]
 FAST = tm.OracleSettings(starts=3, neighbour_starts=2, max_iter=60)

@@ -53,7 +53,9 @@ def config_dirs() -> list[Path]:
             elif src.schema == "pkg" and src.path:
                 dirs.append(_package_dir(src.path))
     if not dirs:
-        dirs = [REPO_CONFIGS, PACKAGE_CONFIGS]
+        dirs = [REPO_CONFIGS]
+    if PACKAGE_CONFIGS not in dirs:      # a hydra.searchpath override that left it out
+        dirs.append(PACKAGE_CONFIGS)
     return [d for d in dirs if d.is_dir()]
 
 

@@ -1,4 +1,4 @@
-# Train the tangent-space model of a skill manifold (DESIGN §7, lightning-hydra-template style).
+# Train the tangent-space model of a skill manifold (lightning-hydra-template style).
 #
 #   python train.py                                   # arm3 / arm3_min_norm, d=2, K=10
 #   python train.py robot=kuka model.d=4 model.num_kernels=20

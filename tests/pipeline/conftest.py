@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 from omegaconf import open_dict  # noqa: E402
 
-import torchmanifold.pipeline.schema  # noqa: E402,F401  (registers the structured configs)
+import torchmanifold.pipeline.store  # noqa: E402,F401  (registers the structured configs)
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "configs"

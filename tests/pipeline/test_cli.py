@@ -14,7 +14,7 @@ import sys
 import pytest
 from hydra import compose, initialize_config_dir
 
-from torchmanifold.pipeline import schema
+from torchmanifold.pipeline import plan_schema, schema
 
 from .conftest import CONFIGS, REPO
 from .test_own_robot import SKILL_YAML, _user_dir
@@ -125,7 +125,7 @@ def test_derived_overrides_follow_the_settings():
     from torchmanifold.skills.oracle import OracleSettings
     from torchmanifold.skills.schema import OracleConfig
 
-    for block, settings, exclude in ((schema.GeodesicOverrides, GeodesicSettings, {"num_points"}),
+    for block, settings, exclude in ((plan_schema.GeodesicOverrides, GeodesicSettings, {"num_points"}),
                                      (OracleConfig, OracleSettings, set())):
         assert set(block.__dataclass_fields__) == set(settings.__dataclass_fields__) - exclude
         assert all(v is None for v in vars(block()).values())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -109,10 +110,15 @@ def test_no_import_cycle_in_the_package():
 
 
 def _wheel(tmp_path: Path) -> Path:
-    out = tmp_path / "wheel"
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                           "-w", str(out), str(REPO)], capture_output=True, text=True,
-                          timeout=600, cwd=tmp_path)
+    """Build the wheel from a copy of the sources (setuptools writes build/ beside them)."""
+    src, out = tmp_path / "src", tmp_path / "wheel"
+    shutil.copytree(PACKAGE, src / "torchmanifold",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                           "--no-build-isolation", "-w", str(out), str(src)],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return next(out.glob("torchmanifold-*.whl"))
 

@@ -15,7 +15,8 @@ import os
 import sys
 from typing import Callable
 
-from .schema import PipelineConfigError, register
+from .schema import PipelineConfigError
+from .store import register
 
 __all__ = ["hydra_cli", "config_error_message"]
 

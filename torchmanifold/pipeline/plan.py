@@ -61,7 +61,8 @@ from . import logging as tblog
 from .checkpoint import checkpoint_file, load_checked_model, skill_of_checkpoint
 from .config import resolve_skill
 from .queries import QuerySpec, build_queries, matrix, query_spec, random_queries
-from .schema import PipelineConfigError, PlanConfig, TrainConfig, check
+from .plan_schema import PlanConfig
+from .schema import PipelineConfigError, TrainConfig, check
 from .viz import geodesic_figure, obstacle_figure
 
 log = logging.getLogger(__name__)

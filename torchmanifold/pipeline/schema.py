@@ -1,5 +1,6 @@
-"""Structured configs of ``train.py`` and ``plan.py``: one dataclass per config group and block,
-registered in Hydra's ConfigStore and validated by OmegaConf.
+"""Structured configs of ``train.py`` (and the part ``plan.py`` shares): one dataclass per config
+group and block, registered in Hydra's ConfigStore (:mod:`.store`) and validated by OmegaConf.
+The planner's blocks and :class:`~.plan_schema.PlanConfig` are in :mod:`.plan_schema`.
 
 ``configs/train.yaml`` starts its defaults list with ``schema: train`` (:class:`TrainConfig`) and
 ``configs/plan.yaml`` overrides it with ``schema: plan`` (:class:`PlanConfig`), so every config Hydra composes
@@ -13,7 +14,7 @@ Groups and their schemas: ``robot`` :class:`RobotConfig`, ``skill``
 :class:`TrainerConfig`, ``logger`` :class:`LoggerConfig`, ``callbacks`` :class:`CallbacksConfig`;
 ``experiment`` configs are ``# @package _global_`` overrides of the whole config, so their
 schema is :class:`TrainConfig` itself. Each is also stored as ``schema/<group>`` in the
-ConfigStore (``hydra.compose("schema/robot")`` shows the defaults).
+ConfigStore (:func:`.store.register`).
 """
 from __future__ import annotations
 
@@ -25,13 +26,11 @@ from typing import Any, ClassVar, Dict, List, Optional
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ..skills.schema import ModelDefaults, SkillConfig, overrides_of, schema_error
+from ..skills.schema import ModelDefaults, SkillConfig, schema_error
 
 __all__ = ["PipelineConfigError", "RobotConfig", "ModelConfig", "FitModuleConfig",
            "TrainerConfig", "TensorBoardLoggerConfig", "LoggerConfig", "ObjectiveProgressConfig",
-           "CallbacksConfig", "DataConfig", "EvalConfig", "PathsConfig", "TrainConfig",
-           "QueriesConfig", "ObstacleShapeConfig", "GeodesicOverrides", "ObstacleOverrides",
-           "PlanConfig", "register", "check", "GROUPS"]
+           "CallbacksConfig", "DataConfig", "EvalConfig", "PathsConfig", "TrainConfig", "check"]
 
 
 class PipelineConfigError(ValueError):
@@ -372,148 +371,7 @@ class TrainConfig:
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 
-# ---------------------------------------------------------------------------- plan blocks
-MODES = ("random", "targets", "states")
-
-
-@dataclass
-class QueriesConfig:
-    """``queries``: the start/goal pairs planned.
-
-    Attributes:
-        mode: ``random`` (n pairs of oracle solutions for targets drawn by the skill's sampler),
-            ``targets`` (task-space start/goal targets, solved by the oracle) or ``states``
-            (joint states, radians).
-        n: queries (random).
-        seed: seed of the sampled targets and of the oracle's random starts.
-        start, goal: targets / states: a list of m (or D) numbers, or a list of such lists.
-    """
-
-    mode: str = "random"
-    n: int = 10
-    seed: int = 0
-    start: Any = None
-    goal: Any = None
-
-    def __post_init__(self):
-        _choice("queries.mode", self.mode, MODES)
-        if self.mode == "random":
-            _positive_int("queries.n", self.n)
-            if self.start is not None or self.goal is not None:
-                raise ValueError(
-                    "queries.start/queries.goal are set but queries.mode=random samples its "
-                    "own; use queries.mode=targets for task-space targets or "
-                    "queries.mode=states for joint states")
-
-
-@dataclass
-class ObstacleShapeConfig:
-    """One entry of ``obstacles`` (in the skill's task space, m numbers per point).
-
-    Attributes:
-        type: ``sphere`` (``center``, ``radius``) or ``box`` (``center``, ``half_extents``).
-        center: the centre (m,).
-        radius: sphere: its radius.
-        half_extents: box: its half extents (m,).
-    """
-
-    type: str = MISSING
-    center: List[float] = MISSING
-    radius: Optional[float] = None
-    half_extents: Optional[List[float]] = None
-
-    def __post_init__(self):
-        _choice("obstacles[].type", self.type, ("sphere", "box"))
-        need, other = (("radius", "half_extents") if self.type == "sphere"
-                       else ("half_extents", "radius"))
-        if getattr(self, need) is None or getattr(self, other) is not None:
-            raise ValueError(f"obstacles[]: a {self.type} takes center and {need}, got "
-                             f"radius={self.radius!r}, half_extents={self.half_extents!r}")
-
-
-def _geodesic_settings():
-    from ..planning import GeodesicSettings
-
-    return GeodesicSettings
-
-
-def _obstacle_settings():
-    from ..planning.obstacles import ObstacleSettings
-
-    return ObstacleSettings
-
-
-#: ``geodesic``: tm.GeodesicSettings fields but num_points (null: the library's default)
-GeodesicOverrides = overrides_of(_geodesic_settings(), exclude=("num_points",),
-                                 name="GeodesicOverrides")
-#: ``obstacle``: tm ObstacleSettings fields (null: the library's default)
-ObstacleOverrides = overrides_of(_obstacle_settings(), name="ObstacleOverrides")
-
-
-@dataclass
-class PlanConfig(TrainConfig):
-    """The primary config of ``plan.py`` (``configs/plan.yaml``): the training config (used when
-    there is no checkpoint) and the planner's settings.
-
-    Attributes:
-        checkpoint: a model.pt written by train.py, or a run dir holding checkpoints/model.pt;
-            null: train one first.
-        queries: :class:`QueriesConfig`.
-        num_points: T waypoints per path, endpoints included (>= 2).
-        geodesic: overrides of tm.GeodesicSettings (:data:`GeodesicOverrides`).
-        duration: seconds per path of the minimum-jerk time parameterisation; null: none.
-        time_samples: S samples of states and velocities (>= 2).
-        obstacles: task-space obstacles (Algorithm 2, §IV-B), :class:`ObstacleShapeConfig`.
-        obstacle_mode: ``points`` (shapes sampled and mapped onto the manifold) or ``fk``
-            (signed distance of the tip through forward kinematics).
-        obstacle: overrides of ObstacleSettings (:data:`ObstacleOverrides`).
-        figure: write paths.png (and log it to TensorBoard).
-    """
-
-    task_name: str = "plan"
-    checkpoint: Optional[str] = None
-    queries: QueriesConfig = field(default_factory=QueriesConfig)
-    num_points: int = 20
-    geodesic: GeodesicOverrides = field(default_factory=GeodesicOverrides)
-    duration: Optional[float] = 2.0
-    time_samples: int = 50
-    obstacles: List[ObstacleShapeConfig] = field(default_factory=list)
-    obstacle_mode: str = "points"
-    obstacle: ObstacleOverrides = field(default_factory=ObstacleOverrides)
-    figure: bool = True
-
-    def __post_init__(self):
-        if self.num_points < 2:
-            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
-        if self.duration is not None and not (self.duration > 0 and math.isfinite(self.duration)):
-            raise ValueError(f"duration: expected a positive number of seconds (or null for no "
-                             f"time parameterisation), got {self.duration!r}")
-        if self.time_samples < 2:
-            raise ValueError(f"time_samples: expected an integer >= 2, got {self.time_samples!r}")
-        _choice("obstacle_mode", self.obstacle_mode, ("points", "fk"))
-
-
-# ---------------------------------------------------------------------------- registration
-#: the config groups and their schemas (``experiment``: overrides of the whole config)
-GROUPS = {"robot": RobotConfig, "skill": SkillConfig, "model": ModelConfig,
-          "trainer": TrainerConfig, "logger": LoggerConfig, "callbacks": CallbacksConfig,
-          "experiment": TrainConfig}
-
-
-def register() -> None:
-    """Store the schemas in Hydra's ConfigStore (idempotent): ``schema/train`` and
-    ``schema/plan`` at the root (``train.yaml`` names ``schema: train`` first in its defaults;
-    ``plan.yaml`` extends it with ``override schema: plan``), and ``schema/<group>`` for each of
-    :data:`GROUPS`."""
-    from hydra.core.config_store import ConfigStore
-
-    cs = ConfigStore.instance()
-    cs.store(group="schema", name="train", node=TrainConfig, package="_global_")
-    cs.store(group="schema", name="plan", node=PlanConfig, package="_global_")
-    for group, node in GROUPS.items():
-        cs.store(group="schema", name=group, node=node)
-
-
+# ---------------------------------------------------------------------------- checks
 def _unknown_keys(node, path: str = "") -> None:
     """Keys of a structured node that its dataclass does not have (Hydra's ``+key=value``
     appends them past the schema)."""
@@ -559,5 +417,3 @@ def check(cfg: DictConfig) -> None:
             raise PipelineConfigError(str(cause)) from None
         raise PipelineConfigError(schema_error(exc, "")) from None
 
-
-register()

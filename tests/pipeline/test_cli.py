@@ -34,7 +34,8 @@ def _no_work(run_dir) -> bool:
 
 
 def _main(name: str, args, monkeypatch, capsys) -> str:
-    """Run ``<name>.py args`` in this process (argv patched); return its stderr, asserting exit 2."""
+    """Run ``<name>.py args`` in this process (argv patched); return its stderr, asserting exit
+    status 2."""
     monkeypatch.setattr(sys, "argv", [str(REPO / f"{name}.py"), *args])
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
     with pytest.raises(SystemExit) as exc:
@@ -125,7 +126,8 @@ def test_derived_overrides_follow_the_settings():
     from torchmanifold.skills.oracle import OracleSettings
     from torchmanifold.skills.schema import OracleConfig
 
-    for block, settings, exclude in ((plan_schema.GeodesicOverrides, GeodesicSettings, {"num_points"}),
-                                     (OracleConfig, OracleSettings, set())):
+    for block, settings, exclude in (
+            (plan_schema.GeodesicOverrides, GeodesicSettings, {"num_points"}),
+            (OracleConfig, OracleSettings, set())):
         assert set(block.__dataclass_fields__) == set(settings.__dataclass_fields__) - exclude
         assert all(v is None for v in vars(block()).values())

@@ -148,7 +148,8 @@ def test_load_skill_from_an_installed_wheel_outside_the_repo(wheel, tmp_path):
     site_dir = next((venv / "lib").glob("python3*/site-packages"))
     (site_dir / "_deps.pth").write_text("\n".join(
         p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()) + "\n")
-    proc = subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "--ignore-installed",
+    proc = subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index",
+                           "--ignore-installed",
                            str(wheel)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     code = ("import torchmanifold as tm, sys; "

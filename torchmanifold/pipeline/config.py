@@ -4,7 +4,8 @@ settings.
 Where config files are: Hydra's config search path (``HydraConfig.get().runtime.config_sources``:
 the repository's configs/, every ``--config-dir`` / ``hydra.searchpath`` entry and the package's
 ``pkg://torchmanifold.configs`` (the shipped skills), in Hydra's order), or, outside a Hydra run,
-the repository's configs/ and the package's. A robot's relative ``urdf`` (and a skill's relative target ``file``) is resolved against
+the repository's configs/ and the package's. A robot's relative ``urdf`` (and a skill's relative
+target ``file``) is resolved against
 the directory of the config file that holds it, then against the working directory.
 
 The skill: ``skill=<name>`` chooses ``skill/<name>.yaml``; without it the robot config's

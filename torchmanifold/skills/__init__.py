@@ -5,5 +5,6 @@ from .oracle import OracleSettings, OracleSolution, solve_batch
 from .registry import available_skills, load_skill
 from .skill import Skill, SkillData
 
-__all__ = ["CacheError", "CacheMismatchError", "DemonstrationSkill", "OracleSettings", "OracleSolution", "solve_batch",
+__all__ = ["CacheError", "CacheMismatchError", "DemonstrationSkill", "OracleSettings",
+           "OracleSolution", "solve_batch",
            "available_skills", "load_skill", "Skill", "SkillData"]

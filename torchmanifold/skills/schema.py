@@ -26,7 +26,8 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from .oracle import OracleSettings
 
 __all__ = ["SkillConfig", "TaskConfig", "CostTermConfig", "CostConfig", "TargetsConfig",
-           "OracleConfig", "ModelDefaults", "overrides_of", "validate", "prune", "schema_error", "schema_table"]
+           "OracleConfig", "ModelDefaults", "overrides_of", "validate", "prune", "schema_error",
+           "schema_table"]
 
 
 @dataclass
@@ -260,8 +261,8 @@ def validate(spec: Mapping | DictConfig, schema=SkillConfig, prefix: str = "skil
             (``<prefix>.<key>``).
     """
     if not isinstance(spec, (Mapping, DictConfig)):
-        raise ValueError(f"{prefix}: expected a mapping ({', '.join(f.name for f in dataclasses.fields(schema))}), "
-                         f"got {spec!r}")
+        keys = ", ".join(f.name for f in dataclasses.fields(schema))
+        raise ValueError(f"{prefix}: expected a mapping ({keys}), got {spec!r}")
     try:
         node = OmegaConf.merge(OmegaConf.structured(schema), spec)
         out = OmegaConf.to_container(node, resolve=True, throw_on_missing=True)

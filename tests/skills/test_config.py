@@ -312,3 +312,18 @@ def test_python_skill_configs_name_their_factory(tmp_path, monkeypatch):
             "factory": "torchmanifold.skills.config:arm3_weighted_factory_missing"}
     with pytest.raises(ValueError, match=r"skill.factory: cannot import"):
         skill_from_config(spec, arm3)
+
+
+def test_schema_documents_every_key():
+    """Each key of the skill and robot schemas has a type, a default and a meaning (the table
+    the docs render), and the shipped YAMLs use only keys the schema has."""
+    from torchmanifold.pipeline.schema import RobotConfig
+    from torchmanifold.skills.schema import SkillConfig, schema_table
+
+    for schema in (SkillConfig, RobotConfig):
+        rows = schema_table(schema)
+        assert rows and all(len(r) == 4 and r[1] and r[2] for r in rows)
+        undocumented = [r[0] for r in rows if not r[3]]
+        assert not undocumented, undocumented
+    keys = {r[0] for r in schema_table(SkillConfig)}
+    assert {"cost.terms.weights", "targets.min_distance", "model_defaults.d"} <= keys

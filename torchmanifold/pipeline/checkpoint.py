@@ -77,6 +77,8 @@ def skill_of_checkpoint(cfg: DictConfig, path) -> tuple[object, TangentSpaceMode
             f"checkpoint={path} is a model of the demonstration skill {scfg.get('name')!r} (no "
             f"robot, no oracle); plan.py plans robot skills. Use "
             f"tm.DemonstrationPlanner (python -m torchmanifold.experiments.table4)")
+    if scfg.get("type") == "python" and not scfg.get("factory"):
+        scfg = _with_factory(scfg)
     try:
         robot = _robot(rcfg, None)
         skill = skill_from_config(scfg, robot)
@@ -85,6 +87,16 @@ def skill_of_checkpoint(cfg: DictConfig, path) -> tuple[object, TangentSpaceMode
     log.info("checkpoint %s: robot %s (URDF %s, sha256 %s...) and skill %s from its configs",
              path, robot.name, rcfg.get("urdf_path"), robot.urdf_sha256[:12], skill.name)
     return skill, load_checked_model(path, skill, model=model)
+
+
+def _with_factory(scfg: dict) -> dict:
+    """A ``type: python`` skill config of a checkpoint written before skill configs named their
+    ``factory``: the shipped skill's factory of the same name."""
+    from ..skills.registry import available_skills, skill_config
+
+    if scfg.get("name") in available_skills():
+        return {**scfg, "factory": skill_config(scfg["name"]).get("factory")}
+    return scfg
 
 
 def load_checked_model(path, skill, model: TangentSpaceModel | None = None) -> TangentSpaceModel:

@@ -15,6 +15,7 @@ and plain dicts handed to :func:`~.config.skill_from_config`. A rendered table o
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import re
 import typing
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from .oracle import OracleSettings
 
 __all__ = ["SkillConfig", "TaskConfig", "CostTermConfig", "CostConfig", "TargetsConfig",
            "OracleConfig", "ModelDefaults", "overrides_of", "validate", "prune", "schema_error",
-           "schema_table"]
+           "schema_table", "field_docs"]
 
 
 @dataclass
@@ -148,8 +149,8 @@ def overrides_of(settings, exclude: tuple[str, ...] = (), name: str | None = Non
         typed = args[0] if len(args) == 1 and args[0] in _PLAIN else Any
         fields.append((f.name, Optional[typed], dataclasses.field(default=None)))
     cls = dataclasses.make_dataclass(name or f"{settings.__name__}Overrides", fields)
-    cls.__doc__ = (f"Overrides of :class:`{settings.__module__}.{settings.__name__}` (its fields "
-                   f"and their meaning are documented there); null keeps its default.")
+    cls.__doc__ = (f"Overrides of :class:`{settings.__module__}.{settings.__name__}`; null keeps "
+                   f"its default. Its documentation:\n\n{inspect.getdoc(settings) or ''}")
     return cls
 
 
@@ -278,10 +279,43 @@ def _type_name(tp) -> str:
     return re.sub(r"[\w.]+\.(\w+)", r"\1", text)
 
 
-def schema_table(schema=SkillConfig, prefix: str = "") -> list[tuple[str, str, str]]:
-    """(key, type, default) rows of a schema, nested dataclasses expanded (for the docs)."""
+def field_docs(schema) -> dict[str, str]:
+    """The meaning of each field from the ``Attributes:`` sections of a dataclass's docstring and
+    its bases' (``a, b: text`` documents both)."""
+    out: dict[str, str] = {}
+    for cls in reversed(schema.__mro__[:-1]):
+        out.update(_attributes(cls.__doc__ or ""))
+    return out
+
+
+def _attributes(doc: str) -> dict[str, str]:
+    doc = inspect.cleandoc(doc)
+    out: dict[str, str] = {}
+    if "Attributes:" not in doc:
+        return out
+    current: list[str] = []
+    for line in doc.split("Attributes:", 1)[1].splitlines():
+        if not line.strip():
+            continue
+        match = re.match(r"^    ([\w, ]+):\s*(.*)$", line)
+        if match and not line.startswith("     "):
+            current = [k.strip() for k in match.group(1).split(",")]
+            for key in current:
+                out[key] = match.group(2).strip()
+        elif line.startswith("     ") and current:
+            for key in current:
+                out[key] = f"{out[key]} {line.strip()}"
+        else:
+            break
+    return out
+
+
+def schema_table(schema=SkillConfig, prefix: str = "") -> list[tuple[str, str, str, str]]:
+    """(key, type, default, meaning) rows of a schema, nested dataclasses expanded: the table a
+    docs page renders (``schema_table(SkillConfig)``, ``schema_table(RobotConfig)``)."""
     rows = []
     hints = typing.get_type_hints(schema)
+    docs = field_docs(schema)
     for f in dataclasses.fields(schema):
         key = f"{prefix}{f.name}"
         tp = hints[f.name]
@@ -290,8 +324,7 @@ def schema_table(schema=SkillConfig, prefix: str = "") -> list[tuple[str, str, s
         if f.default is dataclasses.MISSING and f.default_factory is not dataclasses.MISSING:
             default = "(see below)"
         inner = _inner(tp)
-        rows.append((key, _type_name(tp), default))
+        rows.append((key, _type_name(tp), default, docs.get(f.name, "")))
         if dataclasses.is_dataclass(inner):
             rows += schema_table(inner, key + ".")
     return rows
-

@@ -1,6 +1,6 @@
 """torchmanifold: learn skill manifolds from example robot motions and plan on them.
 
-Public API (DESIGN §3)::
+Public API::
 
     import torchmanifold as tm
     robot = tm.load_robot("arm3")

@@ -2,9 +2,8 @@
 
 On the CPU a reduction over a short last axis (2 … 11 entries here) runs several times slower as
 ``sum`` or ``norm`` than as a product with a vector of ones (its cached ones, :func:`ones`);
-products of stacks of tiny matrices with vectors are batched matmuls, which with torch 2.13 beat
-a broadcast product reduced that way by 1.5–2× (measured at 19 … 20 000 rows); the solvers
-call these tens of times per iteration on tens of thousands of rows.
+products of stacks of tiny matrices with vectors are batched matmuls rather than a broadcast
+product reduced that way (``bench/bench_geodesic.py`` times the solvers that call these).
 """
 from __future__ import annotations
 

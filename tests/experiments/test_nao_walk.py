@@ -10,7 +10,8 @@ from torchmanifold.experiments import nao_walk
 
 from .conftest import points
 from torchmanifold.planning.obstacles import ObstacleSettings
-from torchmanifold.skills.nao import NaoWalk, step_plans
+from torchmanifold.skills.nao import NaoWalk
+from torchmanifold.skills.nao_steps import step_plans
 
 KEYS = ("leg", "rmse", "time_s", "oracle_time_s", "stable_fraction", "obstacle_cleared_fraction")
 

@@ -6,8 +6,9 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.robots.nao import stability_margin
-from torchmanifold.skills.nao import (APEX, NaoBalance, NaoWalk, phase_points, shift_targets,
-                                      step_plans, swing_targets)
+from torchmanifold.skills.nao import NaoBalance, NaoWalk
+from torchmanifold.skills.nao_steps import (APEX, phase_points, shift_targets, step_plans,
+                                            swing_targets)
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ Regions (task space; "outside" means both endpoints outside):
   grown by 0.12 m, minus the box, 0.5–0.8 m from the shoulder.
 
 Each trial fits the arm models on a fresh training set (seed = trial); kuka uses one training set
-(the oracle needs ~1 min for it) and fresh queries per trial.
+(the oracle's 500 solutions) and fresh queries per trial.
 
     python -m torchmanifold.experiments.geodesic_accuracy [--quick] [--skills arm3_min_norm ...]
 

@@ -1,4 +1,4 @@
-"""Joint limits on the learnt manifold (issue 14): a KUKA skill whose optimum saturates a limit.
+"""Joint limits on the learnt manifold: a KUKA skill whose optimum saturates a limit.
 
 Skill ``kuka_min_norm_wide``: the shipped KUKA LWR, minimum joint norm J(q) = ||q||², flange
 positions uniform in the box x ∈ [0.25, 0.6], y ∈ [−0.3, 0.3], z ∈ [0.2, 0.8] m. Targets within
@@ -7,8 +7,8 @@ on the limit and the set of optima runs along it (a kink). The reference skill
 ``kuka_min_norm_far`` is the same arm, cost and box without the targets within 0.55 m of the
 shoulder: its optima stay off the limits.
 
-Per skill (N training states, d = 3, K kernels) the model is fitted with the robot's limits and
-measured:
+Per skill (N training states, d = 3, K kernels) the model is fitted with the robot's limits;
+each row reports:
 
 - ``at_limit_fraction``: the share of training states at a limit (within 1e-6 rad);
 - projection of ``states`` training states plus N(0, noise²) joint noise (as
@@ -24,14 +24,8 @@ measured:
   task-space sphere at its task point): waypoints outside the limits;
 - the default fit (``faces="auto"``: a piece of the field for the elbow's face,
   :mod:`torchmanifold.manifold.pieces`), one smooth field across the kink (``faces=False``), and
-  the same model *without* limits (``bounded`` False: what the issue reported).
+  the same model *without* limits (``bounded`` False).
 
-Measured (300 training states, 100 projections, noise 0.1 rad; CPU): 15.7 % of the training
-states at the elbow's +120° limit. The default (piecewise) model: 0 states outside the limits,
-projection RMSE vs oracle 2.12e-4 (median 6.4e-5) against 2.19e-4 (median 4.7e-5) on the
-reference skill — a ratio of 0.97; idempotence 1.6e-14. One smooth field: RMSE 5.06e-4, ratio
-2.32 (median 4.4) — the kink degrades the single field everywhere, not only near it. Without
-limits projections leave them (by up to 0.2 rad).
 
     python -m torchmanifold.experiments.joint_limits [--quick]
 

@@ -57,7 +57,8 @@ from ..planning.ik import manifold_ik
 from ..planning.obstacles import Obstacles, ObstacleSettings, Sphere
 from ..planning.trajectory import resample_path
 from ..robots.nao import stability_margin
-from ..skills.nao import POINTS_PER_PHASE, STABILITY_MARGIN, NaoWalk, StepPlan, step_plans
+from ..skills.nao import STABILITY_MARGIN, NaoWalk
+from ..skills.nao_steps import POINTS_PER_PHASE, StepPlan, step_plans
 from ._common import Timer, report, results_dir, setup_threads
 
 NAME = "nao_walk"

@@ -52,37 +52,7 @@ whole rollout, ``reached``).
 
     python -m torchmanifold.experiments.obstacles [--quick] [--skills arm3_weighted kuka_tray]
 
-Measured with ``--quick`` (8 sphere queries per skill, 1 thread); clear = blocked → clear
-under the continuous all-link check, ratio = min clearance / requested, turns = sharpest turn
-joint / task (unconstrained):
-
-    row                   blocked→clear  ratio  turns (deg)              length  limits
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0
-    arm3_weighted points   8/8  →  8/8   1.036  13.1 / 15.8 ( 6.2/10.0)   1.09    0
-    arm3_weighted fk       8/8  →  8/8   1.011   8.9 /  7.8 ( 6.2/10.0)   1.06    0
-    kuka_tray points       8/8  →  8/8   1.039  14.8 / 13.2 ( 2.2/ 3.4)   1.10    0
-    kuka_tray fk           8/8  →  8/8   1.024   9.5 /  8.7 ( 2.2/ 3.4)   1.04    0
-    arm3_weighted moving   2/2 reached   1.64 over the rollout (dt = 0.01 s)
-
-Candidates skipped because an endpoint would lie within the clearance: arm3 3 (links) + 2
-(mapped points) of 32 drawn, kuka 1 of 28.
-
-The full study (50 queries per skill; skipped for an endpoint: arm3 19 + 4 of 170, kuka 9 of
-210; moving at dt = 0.004 s):
-
-    row                   blocked→clear  ratio  turns (deg)              length  limits
-    arm3_weighted point   20/20 → 20/20  1.027  11.5 / 19.8 (14.1/15.8)   1.031   0
-    arm3_weighted points  50/50 → 50/50  1.029  18.5 / 14.5 ( 9.2/15.9)   1.13    0
-    arm3_weighted fk      50/50 → 50/50  1.002  16.5 / 20.4 ( 9.2/15.9)   1.06    0
-    kuka_tray points      50/50 → 50/50  1.042  14.9 / 21.8 ( 8.9/57.3)   1.19    0
-    kuka_tray fk          50/50 → 50/50  1.013  13.6 / 19.1 ( 8.9/57.3)   1.08    0
-    arm3_weighted moving  2/2 reached    1.54 over the rollout
-
-arm3 fk: 8 of the 50 are planned from the free graph (``free_graph``; Algorithm 2 alone left a
-link through the disc); KUKA's unconstrained geodesics turn by 57° in task space near a fold of
-the tip map, its constrained paths ≤ 21.8° (the detour smoothing's task-space turn term).
-Turns count only between segments with a direction (:func:`sharpest_turn`); the old
-all-waypoint values (``turn_task_max_all_waypoints``) are the same on every row.
+The measured rows of the quick and full study are on the documentation's Reproductions page.
 
 Writes results/obstacles.json and obstacles_<skill>.png (Fig. 11: red unconstrained, blue
 constrained, start and goal marked; the obstacle points in joint space; in task space the

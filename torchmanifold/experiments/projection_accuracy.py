@@ -1,4 +1,4 @@
-"""§IV-C / issue 5: projections of random off-manifold states against the oracle.
+"""§IV-C: projections of random off-manifold states against the oracle.
 
 Protocol: ``states`` random states near the data — training states plus isotropic Gaussian joint
 noise of ``noise`` rad (seeded) — are projected onto the learnt manifold (:func:`tm.projection`,

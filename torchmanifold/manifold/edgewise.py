@@ -1,7 +1,7 @@
 """One small symmetric positive definite system per edge, batched with the edge index last.
 
 Fitting solves a (d × d) system (HᵀH + λI) per neighbour pair in every iteration: thousands of
-4 × 4 matrices. Batched LAPACK calls spend about 0.1–0.2 µs per matrix on dispatch there, while a
+4 × 4 matrices. Batched LAPACK calls pay a per-matrix dispatch cost there, while a
 Cholesky factorisation written as d vectorised column steps over the edge axis costs a few
 whole-array operations per column. Layout: a batch of matrices is (..., d, d, E), of vectors
 (..., d, E); leading dimensions broadcast. (The geodesic solver keeps its own substitutions in

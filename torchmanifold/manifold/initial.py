@@ -1,9 +1,9 @@
 """A data-driven starting point for fitting: aligned local PCA frames (§III-C's restarts).
 
 The objective of Eq. 1–2 has many poor local minima: from a random Θ, about half of the ALS runs
-on arm3_min_norm end with a tangent field that is twisted somewhere (objective ~10× the best, held-out
-tangent sine 2–5× worse), so three random restarts miss the good basin for some seeds. Local PCA
-already knows each tangent plane, only not in a consistent basis; once the bases are aligned along
+on arm3_min_norm end with a tangent field that is twisted somewhere (an objective and a held-out
+tangent sine several times the best run's), so three random restarts miss the good basin for some
+seeds. Local PCA already knows each tangent plane, only not in a consistent basis; once the bases are aligned along
 the neighbourhood graph, the RBF fit of them is a Θ close to the good basin, from which ALS needs few
 iterations. Fitting uses it for the first restart and random Θ for the others.
 """

@@ -3,7 +3,7 @@
 Where a skill's optimum saturates a joint limit for some targets, its set of optima is two smooth
 pieces meeting at a kink: the interior piece, and the face piece that runs along the bound with
 the saturated joints held. One smooth RBF field fitted across the kink rounds it off and, with
-the few kernels it has, is worse everywhere (issue 14). A piecewise field gives each piece its
+the few kernels it has, is worse everywhere. A piecewise field gives each piece its
 own kernels and Θ, and picks the piece of a state by its limit pattern:
 
     H(x) = Σ_k Θ_k f_k(x) [piece(k) = piece(x)],

@@ -33,7 +33,7 @@ def kmeans_centres(x: torch.Tensor, num_kernels: int, seed: int = 0) -> torch.Te
     """
     if x.device.type != "cpu" or CPU_KMEANS == "torch":   # on the data's device, no host copy
         return torch_kmeans(x.detach(), num_kernels, seed=seed)
-    from sklearn.cluster import KMeans      # here, not at import: sklearn takes ~1 s to import
+    from sklearn.cluster import KMeans      # here, not at import: importing sklearn is slow
 
     km = KMeans(n_clusters=num_kernels, n_init=10, random_state=seed)
     km.fit(x.detach().cpu().double().numpy())

@@ -35,9 +35,7 @@ than ``MAX_BALANCE_COST`` or that are not statically stable are discarded.
 """
 from __future__ import annotations
 
-import math
 import warnings
-from dataclasses import dataclass
 
 import torch
 
@@ -46,11 +44,11 @@ from ..robots import load_robot
 from ..robots.nao import in_frame, sole_polygon, stance_com, static_stability
 from .cache import StreamFiles, digest, fingerprint_map, probe_generator, probe_states
 from .generate import chunk_generator, run_stream
+from .nao_steps import POINTS_PER_PHASE, StepPlan, other_sole, plan_of, step_plans
 from .oracle import OracleSettings, OracleSolution
 from .skill import Skill, SkillData
 
-__all__ = ["HOME", "StepPlan", "NaoWalk", "NaoBalance", "nao_walk_left", "nao_walk_right",
-           "nao_balance", "step_plans", "swing_targets", "shift_targets"]
+__all__ = ["HOME", "NaoWalk", "NaoBalance", "nao_walk_left", "nao_walk_right", "nao_balance"]
 
 #: the paper's initial pose: knees slightly bent, feet flat and parallel, torso upright (rad)
 KNEE_BEND = 0.35
@@ -62,11 +60,6 @@ HOME = (0.0, 0.0, -KNEE_BEND, 2 * KNEE_BEND, -KNEE_BEND, 0.0,
 BALANCE_ROLL = 0.36
 W_POSTURE = 0.01
 CM = 100.0                       # the pelvis and CoM terms are in cm² (metres × CM)
-POINTS_PER_PHASE = 10
-APEX = (0.01, 0.04)              # swing apex height range (m)
-# step start and goal boxes for the left swing foot in the right sole's frame (m); the right
-# foot's are mirrored in y. Steps of up to 12 cm (the paper samples mostly up to 10 cm).
-START_X, GOAL_X, STEP_Y = (-0.05, 0.01), (0.01, 0.07), (0.08, 0.115)
 BALANCE_BOX = ((-0.20, 0.20), (-0.20, -0.05), (0.0, 0.15))
 # balance: a stronger pull, towards the balance start pose (:func:`balance_starts`, CoM over the
 # stance sole) rather than HOME. With 0.01 the optimal poses change steeply and unevenly with the
@@ -78,10 +71,6 @@ MAX_BALANCE_COST = 0.1           # flat + upright + com above this: a bad optimu
 STABILITY_MARGIN = 0.005         # m inside the support polygon
 NAO_ORACLE = OracleSettings(starts=1, max_iter=60, neighbour_starts=3)
 STEP_CHUNK = 8                   # walking steps per chunk of oracle work (80 poses per phase)
-
-
-def _other(sole: str) -> str:
-    return "r_sole" if sole == "l_sole" else "l_sole"
 
 
 def _hips(frames) -> torch.Tensor:
@@ -122,106 +111,6 @@ class _Terms:
         return out
 
 
-# ---------------------------------------------------------------------------- walking steps
-@dataclass
-class StepPlan:
-    """S random steps of one swing leg, in the stance sole frame (metres).
-
-    Attributes:
-        start, goal: (S, 3) swing foot start and goal on the ground (z = 0).
-        apex: (S,) swing apex height.
-        swing: (S, T, 3) swing foot targets of the swing phase (T = 10).
-        shift: (S, T, 5) weight-shift targets: swing foot (at the goal) and pelvis xy.
-    """
-
-    start: torch.Tensor
-    goal: torch.Tensor
-    apex: torch.Tensor
-    swing: torch.Tensor
-    shift: torch.Tensor
-
-    def __len__(self) -> int:
-        return self.start.shape[0]
-
-    def subset(self, index) -> "StepPlan":
-        return StepPlan(*(getattr(self, f)[index] for f in StepPlan.__dataclass_fields__))
-
-
-def phase_points(t: int = POINTS_PER_PHASE, dtype=torch.float64) -> torch.Tensor:
-    """(T,) the phase s_i = i / (T − 1)."""
-    return torch.linspace(0.0, 1.0, t, dtype=dtype)
-
-
-def swing_targets(start: torch.Tensor, goal: torch.Tensor, apex: torch.Tensor,
-                  t: int = POINTS_PER_PHASE) -> torch.Tensor:
-    """Swing foot path: the straight line start → goal raised by apex · sin(π s).
-
-    Args:
-        start, goal: (S, 3) on the ground; apex: (S,); t: T points.
-
-    Returns:
-        (S, T, 3).
-    """
-    s = phase_points(t, start.dtype)
-    line = start[:, None] + s[None, :, None] * (goal - start)[:, None]
-    lift = apex[:, None] * torch.sin(math.pi * s)[None]
-    return line + torch.stack([torch.zeros_like(lift), torch.zeros_like(lift), lift], -1)
-
-
-def shift_targets(goal: torch.Tensor, stance_centre: torch.Tensor, swing_centre: torch.Tensor,
-                  t: int = POINTS_PER_PHASE) -> torch.Tensor:
-    """Weight shift: the swing foot at the goal, the pelvis moving from over the stance sole's
-    polygon centre to over the new stance sole's (the goal plus its own polygon centre).
-
-    Args:
-        goal: (S, 3); stance_centre, swing_centre: (2,) polygon centres in their soles' frames.
-
-    Returns:
-        (S, T, 5): swing foot xyz, pelvis xy.
-    """
-    s = phase_points(t, goal.dtype)[None, :, None]
-    a = stance_centre.to(goal)[None, None]
-    b = goal[:, None, :2] + swing_centre.to(goal)[None, None]
-    pelvis = a + s * (b - a)
-    return torch.cat([goal[:, None].expand(-1, t, -1), pelvis], -1)
-
-
-def step_plans(n: int, swing: str, generator: torch.Generator | None = None,
-               robot=None) -> StepPlan:
-    """n random steps of the ``swing`` foot (``"l_sole"`` or ``"r_sole"``).
-
-    Starts x ∈ [−5, 1] cm, goals x ∈ [1, 7] cm, both at a lateral distance |y| ∈ [8, 11.5] cm
-    from the stance sole, apex ∈ [1, 4] cm.
-
-    Returns:
-        :class:`StepPlan` with S = n.
-    """
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n: expected a positive integer, got {n!r}")
-    if swing not in ("l_sole", "r_sole"):
-        raise ValueError(f"swing: expected 'l_sole' or 'r_sole', got {swing!r}")
-    robot = robot or load_robot("nao")
-    u = torch.rand(n, 5, generator=generator, dtype=torch.float64)
-    side = 1.0 if swing == "l_sole" else -1.0
-
-    def span(v, lo_hi):
-        return lo_hi[0] + v * (lo_hi[1] - lo_hi[0])
-
-    zero = torch.zeros(n, dtype=torch.float64)
-    start = torch.stack([span(u[:, 0], START_X), side * span(u[:, 1], STEP_Y), zero], -1)
-    goal = torch.stack([span(u[:, 2], GOAL_X), side * span(u[:, 3], STEP_Y), zero], -1)
-    return plan_of(start, goal, span(u[:, 4], APEX), swing, robot)
-
-
-def plan_of(start: torch.Tensor, goal: torch.Tensor, apex: torch.Tensor, swing: str,
-            robot) -> StepPlan:
-    """The :class:`StepPlan` of steps (S, 3) start → (S, 3) goal with (S,) apex heights of the
-    ``swing`` foot: both phases' targets."""
-    shift = shift_targets(goal, sole_polygon(robot, _other(swing)).mean(0),
-                          sole_polygon(robot, swing).mean(0))
-    return StepPlan(start, goal, apex, swing_targets(start, goal, apex), shift)
-
-
 class NaoWalk(Skill):
     """One phase of NAO's stepping skill (swing or weight shift) for one swing leg.
 
@@ -239,7 +128,7 @@ class NaoWalk(Skill):
         if phase not in ("swing", "shift"):
             raise ValueError(f"phase: expected 'swing' or 'shift', got {phase!r}")
         robot = load_robot("nao")
-        self.swing, self.stance, self.phase = swing, _other(swing), phase
+        self.swing, self.stance, self.phase = swing, other_sole(swing), phase
         self.terms = _Terms(robot, self.stance, swing)
         leg = "left" if swing == "l_sole" else "right"
         name = name or f"nao_walk_{leg}" + ("" if phase == "swing" else "_shift")

@@ -136,7 +136,7 @@ def kron_coordinates(theta: torch.Tensor, eps: torch.Tensor, problem: TangentPro
     Hessian at fixed ε is the identity, and the reduced objective's is I minus a PSD term for
     the valley where Hε ≈ Δ: what is left to L-BFGS is that valley. M moves with ε, so the
     coordinates are taken afresh after the epochs that still change it (:func:`refresh_due`; a
-    C computed once at Θ0 took 4–6× the evaluations on kuka_tray).
+    C computed once at Θ0 needs several times the evaluations).
 
     Args:
         theta: (R, D, d, K) Θ (for the dtype and shape only).

@@ -9,6 +9,7 @@ OUTSIDE = ("proj_outside", "geo_outside", "geo_init_outside", "geo_straight_outs
            "geo_straight_init_outside", "obs_points_outside", "obs_fk_outside")
 
 
+@pytest.mark.integration
 def test_solvers_keep_a_saturating_kuka_skill_within_its_limits():
     # 150 oracle targets (~40 s once, then cached); 17 % of the optima sit on the elbow limit
     row = jl.run_case(False, 150, states=20, queries=5)
@@ -25,6 +26,7 @@ def test_solvers_keep_a_saturating_kuka_skill_within_its_limits():
     assert sum(free[key] for key in OUTSIDE) > 0
 
 
+@pytest.mark.integration
 def test_one_smooth_field_on_the_saturating_skill():
     # the same 150 cached targets, faces=False: one field across the kink (within the limits too)
     row = jl.run_case(False, 150, states=20, queries=5, faces=False)
@@ -32,7 +34,7 @@ def test_one_smooth_field_on_the_saturating_skill():
     assert row["proj_outside"] == 0 and row["proj_max_violation"] == 0.0
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_quick_experiment_writes_its_rows(tmp_path):
     rows = jl.main(quick=True, out=tmp_path)
     saved = json.loads((tmp_path / "joint_limits.json").read_text())

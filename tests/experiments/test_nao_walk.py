@@ -53,7 +53,7 @@ def test_every_ball_leaves_the_fixed_feet_the_margin():
     assert float(nao_walk.ball_radii(two)) == pytest.approx((0.01 ** 2 - need ** 2) / (2 * need))
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_the_full_run_clears_every_blocked_step(recwarn):
     """The full experiment's 50 steps per leg (CV skipped): the solver reports every blocked
     step clear, and none starts or ends inside the margin."""
@@ -66,6 +66,7 @@ def test_the_full_run_clears_every_blocked_step(recwarn):
     assert not [w for w in recwarn if "inside an obstacle" in str(w.message)]
 
 
+@pytest.mark.integration
 def test_quick_run_of_one_leg(tmp_path, drawn):
     # trains on the 25 cached oracle steps (data/; made by the oracle when missing)
     rows = nao_walk.main(quick=True, legs=["left"], steps=4, out=tmp_path, log=lambda *a: None)

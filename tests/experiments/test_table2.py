@@ -22,7 +22,7 @@ def test_bad_arguments(tmp_path):
         table2.main(train_points=10, out=tmp_path)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_small_run(tmp_path, drawn):
     # 80 balance poses (about a minute of oracle time when not cached), 4 trials
     rows = table2.main(trials=4, train_points=80, out=tmp_path, log=lambda *a: None)

@@ -59,7 +59,7 @@ def test_kernels_override(tmp_path):
     assert table4.overall(rows)["manifold"]["percent"] >= 90
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_quick_with_figures(tmp_path, drawn):
     rows = table4.main(quick=True, out=tmp_path, log=lambda *a: None)
     total = table4.overall(rows)

@@ -89,6 +89,7 @@ def test_manifold_imports_are_acyclic():
     assert "torchmanifold.manifold.dimension" not in graph["torchmanifold.manifold.solvers.als"]
 
 
+@pytest.mark.integration
 def test_each_module_imports_alone():
     # one interpreter; torchmanifold's modules are forgotten before each import, so each one is
     # imported first, as a user importing only it would

@@ -90,7 +90,7 @@ def test_auto_dimension_of_the_paper_skills(skill, n, kernels, expected):
     assert (e[expected - 1] - e[expected] if expected < len(e) else e[expected - 1]) < 5e-3
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("skill, n, kernels", [("arm3_weighted", 300, 10), ("kuka_tray", 300, 20)])
 def test_auto_dimension_agrees_with_the_full_cross_validation(skill, n, kernels):
     from torchmanifold.manifold.dimension import select_dimension
@@ -113,7 +113,7 @@ def test_gaps_near_the_threshold_are_refined():
     assert _ambiguous([0.3, 0.1, 0.00018, 0.00017], index=2, tol=0.01) == []
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_auto_dimension_of_the_nao_walking_phases():
     """The experiment's data (25 steps, 250 poses per phase, K = 20): the full cross-validation
     chose 3 for both phases of both legs (nao_walk's cv_d); so does d="auto"."""
@@ -126,7 +126,7 @@ def test_auto_dimension_of_the_nao_walking_phases():
         assert model.d == 3 and model.meta["dimension"]["dims"] == [1, 2, 3, 4]
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("kernels", [10, 20, 40])
 def test_auto_dimension_of_nao_balance(kernels):
     """Table II's data (500 poses): the full cross-validation chooses d = 3 for K = 10, 20 and

@@ -70,6 +70,7 @@ def _oracle_rms(skill, path: torch.Tensor) -> float:
 
 
 # ------------------------------------------------------------------ the CLI, end to end
+@pytest.mark.integration
 def test_cli_trains_and_plans_a_user_robot_from_yaml_outside_the_repo(tmp_path):
     user = _user_dir(tmp_path / "my_configs")
     assert REPO not in user.parents

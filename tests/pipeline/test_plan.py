@@ -278,6 +278,7 @@ def test_unreachable_target_is_named(arm3_checkpoint, tmp_path):
 
 
 # ------------------------------------------------------------------ the script
+@pytest.mark.integration
 def test_plan_script(arm3_checkpoint, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MPLBACKEND": "Agg"}

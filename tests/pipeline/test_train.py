@@ -279,7 +279,7 @@ def test_tangent_figure_for_d_gt_3_uses_principal_components():
         tangent_figure(model, states[:, :3])
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("skill", ["nao_walk_left", "nao_balance"])
 def test_nao_training_runs(tmp_path, skill):
     # 40 poses (4 oracle steps, or ~100 balance targets): about half a minute of oracle time

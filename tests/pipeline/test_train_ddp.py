@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 import torchmanifold as tm
@@ -16,6 +17,7 @@ from .conftest import SMALL_TRAIN
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.integration
 def test_train_py_ddp_als_equals_one_process(arm3_checkpoint, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     cmd = [sys.executable, str(REPO / "train.py"), "trainer=ddp", "logger=none", "eval.figure=false",

@@ -223,6 +223,7 @@ def test_study_clears_the_whole_continuous_path_by_the_default_clearance(arm3_st
     assert torch.equal(res.path[:, 0], start) and torch.equal(res.path[:, -1], goal)
 
 
+@pytest.mark.integration
 def test_study_waypoints_stay_on_the_learnt_manifold(arm3_study):
     skill, model, start, goal, point, runs = arm3_study
     free, res = runs[20]

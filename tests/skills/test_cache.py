@@ -344,7 +344,7 @@ def test_tests_do_not_write_into_the_repository():
 
 
 @needs_shipped
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("stem", ["kuka_tray_random_seed0", "nao_balance_random_seed0",
                                   "nao_walk_left_steps_seed0", "nao_walk_right_steps_seed0"])
 def test_first_chunk_of_every_shipped_stream_regenerates(stem):

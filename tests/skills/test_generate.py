@@ -67,6 +67,7 @@ def test_bad_engine_arguments():
         run_stream(synthetic, files=None, need=4, workers=True)
 
 
+@pytest.mark.integration
 def test_ray_local_and_cluster_address_equal_one_process(tmp_path):
     ray = pytest.importorskip("ray")
     one = reach().dataset(40, seed=4, cache_dir=False, progress=False)

@@ -212,5 +212,8 @@ def test_docs_extra_and_ci_build():
     names = {re.split(r"[<>=\[]", r)[0] for r in extras["docs"]}
     assert {"mkdocs", "mkdocs-material", "mkdocstrings", "mkdocstrings-python"} <= names
     ci = (REPO / ".ci" / "run").read_text()
-    assert 'pip install -q -e ".[docs]"' in ci and "mkdocs build --strict" in ci
-    assert ci.index("python -m pytest") < ci.index("mkdocs build")
+    assert re.search(r'pip install -q -e "\.\[[a-z,]*docs[a-z,]*\]"', ci)
+    assert "mkdocs build --strict" in ci
+    # both test tiers run, before the site is built
+    assert ci.index("python -m pytest -q\n") < ci.index("python -m pytest -q -m integration")
+    assert ci.index("python -m pytest -q -m integration") < ci.index("mkdocs build")

@@ -23,8 +23,8 @@ How the on-manifold part is generated (``GenerationSettings.method``):
   manifold from its nearest training state a by the paper's update q ← a + u uᵀ(q − a) (§IV-C,
   one iteration, α = 1, u the unit learnt tangent at a). The walk stops within ℓ of the target
   (or where it passes its closest point inside ``join_radius`` × ℓ) and is joined to it; it is
-  resampled to T waypoints. All queries step together (in numpy: ~100 steps on a few dozen
-  states cost per-operation overhead only). The learnt model gives every direction of the
+  resampled to T waypoints. All queries step together, in torch on their device
+  (:mod:`.walk`). The learnt model gives every direction of the
   motion; the training states serve as the projection's anchors and, through their order, the
   orientation. Without the re-projection (the field's integral curve from the projected start
   alone, with a Heun corrector) the walk left the tube on Snake, Sine, Leaf_1 and even Angle
@@ -42,7 +42,7 @@ How the on-manifold part is generated (``GenerationSettings.method``):
   is then optimised as a geodesic of the learnt field (:func:`~.geodesic.optimise_path` with
   its moves clipped to a trust region): with a field that is off by 10–20° in places and
   branches of a winding curve passing near each other, the length term pulls such paths across
-  the tube.
+  the tube. The search runs in torch on the queries' device (:mod:`.replay`).
 
 ``tm.geodesic`` (Algorithm 1 + the geodesic solver) is the third way; it shortcuts winding
 curves for the reason above.
@@ -51,33 +51,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from functools import cached_property
 
-import numpy as np
 import torch
 
 from .._checks import check_states
 from .._ops import nearest, row_dot
-from ..manifold.graph import follow, neighbourhood_graph, shortest_paths
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField
 from .geodesic import GeodesicSettings, manifold_error, optimise_path
 from .projection import nearest_anchor, projection
+from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path
+from .walk import HEAD_ON, WalkTables, joined
+from .walk import walk as walk_along
 
 METHODS = ("walk", "graph")
-#: what the walk and the graph search run in for CPU inputs: "numpy" (the default: ~1 µs per
-#: operation against torch's 3–5 µs on the few dozen states of a batch, see bench_device) or
-#: "torch" (what inputs on any other device get: the same steps on their device, one host read
-#: per iteration)
-CPU_ENGINE = "numpy"
-
-
-def _on_torch(x: torch.Tensor) -> bool:
-    """Whether the walk and the graph search run in torch for inputs like x."""
-    return x.device.type != "cpu" or CPU_ENGINE == "torch"
-ORIENT_WINDOW = 3
-HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
+ORIENT_WINDOW = 3    # samples each way that orient a training state's tangent
 
 
 @dataclass(frozen=True)
@@ -192,13 +181,17 @@ class Generation:
 
 class DemonstrationPlanner:
     """Plans motions on a manifold learnt from demonstrations, batched over queries (see the
-    module docstring for the methods).
+    module docstring for the methods), in torch on the device of the queries.
 
     Args:
         model: the fitted model (its anchors are the training states).
         data: the training data the model was fitted on (``.q`` (N, D) equal to the model's
             anchors, ``.traj`` (N,) demonstration ids for the temporal links).
         settings: :class:`GenerationSettings`; keyword overrides replace fields.
+
+    Raises:
+        ValueError: a model that is not a :class:`TangentSpaceModel`, data that are not its
+            training data, or bad settings.
     """
 
     def __init__(self, model: TangentSpaceModel, data, settings: GenerationSettings | None = None,
@@ -213,199 +206,60 @@ class DemonstrationPlanner:
         self.model = model
         self._traj = torch.as_tensor(data.traj)
         self._anchors = q
-        # the learnt tangent at every training state, oriented along its demonstration's motion
-        # (the state ORIENT_WINDOW samples later − the one as many earlier, in data.traj order,
-        # within the demonstration: one sample each way is fooled by the little hooks some
-        # recordings start with): d = 1 tangents have no sign of their own
-        traj_t = self._traj
+        self._demo_ids = torch.unique(self._traj, return_inverse=True)[1]
+        self._anchor_tangents = self._oriented_tangents()
+        n, ids = len(q), self._demo_ids
+        seg = (q[1:] - q[:-1]).norm(dim=-1) * (self._traj[1:] == self._traj[:-1])
+        self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
+                              .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
+        self._cache: dict = {}
+
+    def _oriented_tangents(self) -> torch.Tensor:
+        """(N, D) the unit learnt tangent at every training state (d = 1: its first column),
+        oriented along its demonstration's motion: the state ``ORIENT_WINDOW`` samples later
+        minus the one as many earlier, in data.traj order, within the demonstration (one
+        sample each way is fooled by the little hooks some recordings start with); d = 1
+        tangents have no sign of their own."""
+        q, traj = self._anchors, self._traj
         n = len(q)
         i = torch.arange(n)
         succ, pred = i.clone(), i.clone()
         for _ in range(ORIENT_WINDOW):
             nxt, prv = (succ + 1).clamp(max=n - 1), (pred - 1).clamp(min=0)
-            succ = torch.where(traj_t[nxt] == traj_t, nxt, succ)
-            pred = torch.where(traj_t[prv] == traj_t, prv, pred)
+            succ = torch.where(traj[nxt] == traj, nxt, succ)
+            pred = torch.where(traj[prv] == traj, prv, pred)
         with torch.no_grad():
-            u = TangentField(model, torch.float64, "cpu").tangent(q)[..., 0]       # (N, D) if d = 1
+            u = TangentField(self.model, torch.float64, "cpu").tangent(q)[..., 0]
         motion = q[succ] - q[pred]
         u = u * torch.rsqrt(row_dot(u, u).clamp_min(torch.finfo(u.dtype).tiny))[:, None]
-        self._anchor_tangents = u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
-        seg = (q[1:] - q[:-1]).norm(dim=-1) * (traj_t[1:] == traj_t[:-1])
-        ids = torch.unique(traj_t, return_inverse=True)[1]
-        self._demo_ids = ids.numpy()
-        self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
-                              .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
+        return u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
 
-    @cached_property
-    def _links(self) -> tuple[np.ndarray, np.ndarray]:
-        """The replay graph's links: ((E, 2) node pairs, (E,) lengths) — temporal links along
-        each demonstration, knn or radius links between them × ``cross_weight``; built on
-        first use (the walk never needs it)."""
-        q, st = self._anchors, self.settings
-        graph = neighbourhood_graph(q, k=st.neighbours, radius=st.radius, traj=self._traj)
-        e = graph.edges.numpy()
-        w = np.linalg.norm(q.numpy()[e[:, 1]] - q.numpy()[e[:, 0]], axis=1)
-        traj = self._traj.numpy()
-        return e, np.where(traj[e[:, 0]] == traj[e[:, 1]], w, w * st.cross_weight)
-
-    @cached_property
-    def _adjacency(self):
-        """(N, N) sparse link lengths of the replay graph (:attr:`_links`, both ways)."""
-        e, w = self._links
-        n = len(self._anchors)
-        from scipy.sparse import coo_matrix  # scipy only when used: a lighter import torchmanifold
-        return coo_matrix((np.concatenate([w, w]),
-                           (np.concatenate([e[:, 0], e[:, 1]]),
-                            np.concatenate([e[:, 1], e[:, 0]]))), shape=(n, n)).tocsr()
-
-    @cached_property
-    def _walk_tables(self) -> tuple[np.ndarray, ...]:
-        """What the walk needs of the model, computed once:
-        (feat_w (D, K), theta (K, D), search_w (D, N), a_sq (N,), table (N, 2D + K)).
-
-        H(q) up to a positive factor per query, which the walk's normalisation removes: with m
-        the centres' mean, exp(−||q − c_k||²/2σ²) ∝ exp(q·w_k + b_k), w_k = (c_k − m)/σ²,
-        b_k = −(m·(c_k − m) + ||c_k − m||²/2)/σ²; shifted by the largest exponent at q's anchor
-        a (q is within a step of it), so that it neither overflows nor underflows far from the
-        centres — the bias b − max_k(a·w_k + b_k) is a column block of the anchor table
-        [a, u, bias].
-        The nearest anchor of p is argmin ||a||² − 2a·p = argmin (p @ search_w + a_sq).
-        """
-        field_ = TangentField(self.model, torch.float64, "cpu")
-        anchors = self._anchors.numpy()
-        centres = field_.centres.numpy()
-        sigma2 = float(field_.sigma) ** 2
-        rel = centres - centres.mean(0)
-        feat_w = (rel.T / sigma2).copy()
-        feat_b = -(centres.mean(0) @ rel.T + 0.5 * (rel * rel).sum(-1)) / sigma2
-        bias = feat_b - (anchors @ feat_w + feat_b).max(-1, keepdims=True)
-        table = np.concatenate([anchors, self._anchor_tangents.numpy(), bias], 1)
-        return (feat_w, field_.theta_rows.numpy(), (-2.0 * anchors.T).copy(),
-                (anchors * anchors).sum(-1), table)
+    def _on(self, what: str, device):
+        """The walk's tables (``"walk"``) or the replay graph's links (``"links"``) on a
+        device, built on first use and cached."""
+        key = (what, str(device))
+        if key not in self._cache:
+            anchors = self._anchors.to(device)
+            if what == "walk":
+                field_ = TangentField(self.model, torch.float64, device)
+                self._cache[key] = WalkTables.build(field_, anchors,
+                                                    self._anchor_tangents.to(device),
+                                                    self._demo_ids.to(device))
+            else:
+                st = self.settings
+                self._cache[key] = replay_links(anchors, self._traj, neighbours=st.neighbours,
+                                                radius=st.radius, cross_weight=st.cross_weight)
+        return self._cache[key]
 
     # ------------------------------------------------------------------ pieces
     def graph_paths(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Initial paths through the training data, resampled: (B, D), (B, D) -> (B, T, D)
         with the exact ends."""
         anchors = self._anchors.to(start)
-        if _on_torch(start):
-            idx = self._graph_nodes_torch(nearest(start, anchors)[1], nearest(goal, anchors)[1])
-            polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
-            return resample_path(polyline, self.settings.num_points)
-        i = nearest(start, anchors)[1].cpu().numpy()
-        j = nearest(goal, anchors)[1].cpu().numpy()
-        targets, inverse = np.unique(j, return_inverse=True)
-        from scipy.sparse.csgraph import dijkstra  # scipy only when used: a lighter import torchmanifold
-        _, pred = dijkstra(self._adjacency, directed=False, indices=targets,
-                           return_predecessors=True)                    # (G, N) trees to goals
-        rows = inverse.reshape(-1)
-        # walk every query from its start node to its goal node at once
-        nodes = [i.copy()]
-        current = i.copy()
-        while True:
-            nxt = pred[rows, current]
-            moving = nxt >= 0
-            if not moving.any():
-                break
-            current = np.where(moving, nxt, current)
-            nodes.append(current.copy())
-        idx = torch.as_tensor(np.stack(nodes, 1), device=start.device)   # (B, L), padded by repeats
+        idx = replay_nodes(self._on("links", start.device), len(anchors),
+                           nearest(start, anchors)[1], nearest(goal, anchors)[1])
         polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
         return resample_path(polyline, self.settings.num_points)
-
-    def _links_on(self, device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The links both ways on a device, cached: ((2E,) from, (2E,) to, (2E,) lengths)."""
-        cache = self.__dict__.setdefault("_links_cache", {})
-        key = str(device)
-        if key not in cache:
-            e, w = self._links
-            e = torch.as_tensor(e, dtype=torch.long, device=device)
-            w = torch.as_tensor(w, dtype=torch.float64, device=device)
-            cache[key] = (torch.cat([e[:, 0], e[:, 1]]), torch.cat([e[:, 1], e[:, 0]]),
-                          torch.cat([w, w]))
-        return cache[key]
-
-    def _graph_nodes_torch(self, i: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
-        """The graph search of :meth:`graph_paths` on the device of i: shortest-path trees to
-        the goal nodes by Bellman–Ford relaxation over all links at once (a scatter-min per
-        round, one host read per round: did any distance fall), then every query's walk down
-        its tree. Each distance is its predecessor's plus the link, as in Dijkstra, so the
-        trees equal scipy's (up to exact ties).
-
-        Args:
-            i, j: (B,) start and goal nodes.
-
-        Returns:
-            (B, L) the nodes from i to j, padded by repeating j.
-        """
-        src, dst, w = self._links_on(i.device)
-        n = len(self._anchors)
-        targets, rows = torch.unique(j, return_inverse=True)                  # (G,), (B,)
-        g = targets.shape[0]
-        dist = torch.full((g, n), math.inf, dtype=torch.float64, device=i.device)
-        dist[torch.arange(g, device=i.device), targets] = 0.0
-        # the links point away from the goals, so a node's predecessor is its next step
-        return follow(shortest_paths(src, dst, w, dist)[1][rows], i)
-
-    def _walk_tables_on(self, device) -> tuple[torch.Tensor, ...]:
-        """:attr:`_walk_tables` and the demonstration ids as float64 / long tensors on a
-        device, cached."""
-        cache = self.__dict__.setdefault("_tables_cache", {})
-        key = str(device)
-        if key not in cache:
-            cache[key] = tuple(torch.as_tensor(t, dtype=torch.float64, device=device)
-                               for t in self._walk_tables) + (
-                torch.as_tensor(self._demo_ids, dtype=torch.long, device=device),)
-        return cache[key]
-
-    def _walk_torch(self, start: torch.Tensor, goal: torch.Tensor, cap: int, h_len: float,
-                    ell: float) -> tuple[torch.Tensor, torch.Tensor, int]:
-        """The walk's loop (:meth:`walk`) in torch on the device of start, in float64 like the
-        numpy loop, its steps exactly those; every branch on the data is taken for all rows
-        (exact), so an iteration reads the host once (is any walk still going).
-
-        Returns:
-            ((B, k + 1, D) float64 points, (B,) long end step (cap + 1: still going), k).
-        """
-        feat_w, theta, search_w, a_sq, table, demos = self._walk_tables_on(start.device)
-        dim = start.shape[1]
-        tiny = torch.finfo(torch.float64).tiny
-        q = start.detach().double()
-        goal = goal.detach().double()
-        points = [q]
-        prev = row_dot(goal - q, goal - q)
-        ell2, join2 = ell * ell, (self.settings.join_radius * ell) ** 2
-        active = prev > ell2
-        end = torch.where(active, cap + 1, 0)
-        j = (q @ search_w + a_sq).argmin(-1)
-        u, shift, demo = table[j, dim:2 * dim], table[j, 2 * dim:], demos[j]
-        step_prev = torch.zeros_like(q)
-        demo_prev = demo
-        k = 0
-        for k in range(1, cap + 1):
-            h = torch.exp(q @ feat_w + shift) @ theta                        # ∝ H(q), (B, D)
-            along = row_dot(h, u)
-            back = row_dot(h, step_prev)
-            head_on = row_dot(u, step_prev) < -HEAD_ON * row_dot(step_prev, step_prev).sqrt()
-            along = torch.where((demo != demo_prev) & (along * back < 0) & head_on, back, along)
-            h = h * torch.copysign(h_len / row_dot(h, h).clamp_min(tiny).sqrt(), along)[:, None]
-            p = q + h
-            j = (p @ search_w + a_sq).argmin(-1)
-            row = table[j]
-            a, u, shift = row[:, :dim], row[:, dim:2 * dim], row[:, 2 * dim:]
-            demo_prev, demo = demo, demos[j]
-            p = a + u * row_dot(p - a, u)[:, None]                         # §IV-C from a
-            step_prev = p - q
-            q = torch.where(active[:, None], p, q)
-            points.append(q)
-            rem = row_dot(goal - q, goal - q)
-            stop = active & ((rem <= ell2) | ((rem > prev) & (rem <= join2)))
-            end = torch.where(stop, k, end)
-            active = active & ~stop
-            prev = rem
-            if not bool(active.any()):          # the iteration's one host read
-                break
-        return torch.stack(points, 1), end, k
 
     def walk(self, start: torch.Tensor, target: torch.Tensor
              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -420,13 +274,16 @@ class DemonstrationPlanner:
         A query stops when it comes within ℓ of its target, or when its distance to the target
         grows again inside ``join_radius`` × ℓ (it passed its closest point), and is joined to
         the target; one that has not stopped after ``step_cap`` × the longest demonstration's
-        length ends where it got, not converged.
+        length ends where it got, not converged. See :func:`~.walk.walk`.
 
         Args:
             start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
 
         Returns:
             ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken).
+
+        Raises:
+            ValueError: a model with d != 1.
         """
         if self.model.d != 1:
             raise ValueError(f"walk: expected a model with d = 1 (a curve), got d = {self.model.d}; "
@@ -434,85 +291,10 @@ class DemonstrationPlanner:
         st = self.settings
         ell = self.model.mean_edge_length
         h_len = st.step * ell
-        b = start.shape[0]
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
-        if _on_torch(start):
-            points, end, k = self._walk_torch(start, target, cap, h_len, ell)
-            return self._joined(points.to(start), end, k, cap, target)
-        # the loop runs ~100 steps on a few dozen states, where per-operation overhead is all
-        # the cost: it runs in numpy (~1 µs per operation against torch's ~3–5 µs) on the
-        # learnt field written out as a few fused operations
-        feat_w, theta, search_w, a_sq, table = self._walk_tables
-        dim = start.shape[1]
-        demos = self._demo_ids
-        tiny = np.finfo(np.float64).tiny
-        q = start.detach().cpu().double().numpy()
-        goal = target.detach().cpu().double().numpy()
-        points = [q]
-        end = np.full(b, cap + 1)
-        prev = ((goal - q) ** 2).sum(-1)
-        ell2, join2 = ell * ell, (st.join_radius * ell) ** 2
-        active = prev > ell2
-        end[~active] = 0
-        j = (q @ search_w + a_sq).argmin(-1)
-        u, shift, demo = table[j, dim:2 * dim], table[j, 2 * dim:], demos[j]
-        step_prev = np.zeros_like(q)              # no previous step yet
-        demo_prev = demo
-        ones = np.ones(dim)                       # row sums as matvecs: cheaper than .sum(-1)
-        k = 0
-        for k in range(1, cap + 1):
-            h = np.exp(q @ feat_w + shift) @ theta                           # ∝ H(q), (B, D)
-            # oriented like the tangent of q's anchor (the one q was last projected from) —
-            # unless that anchor is on another demonstration than the one before and points
-            # head-on back along the last step: a demonstration crossing this one the other
-            # way (Saeghe's loop); then the walk keeps its heading
-            along = (h * u) @ ones
-            changed = demo != demo_prev
-            if changed.any():
-                back = (h * step_prev) @ ones
-                size = np.sqrt((step_prev * step_prev) @ ones)
-                head_on = (u * step_prev) @ ones < -HEAD_ON * size
-                along = np.where(changed & (along * back < 0) & head_on, back, along)
-            h *= np.copysign(h_len / np.sqrt(np.maximum((h * h) @ ones, tiny)), along)[:, None]
-            p = q + h
-            j = (p @ search_w + a_sq).argmin(-1)
-            row = table[j]
-            a, u, shift = row[:, :dim], row[:, dim:2 * dim], row[:, 2 * dim:]
-            demo_prev, demo = demo, demos[j]
-            p = a + u * (((p - a) * u) @ ones)[:, None]                     # §IV-C from a
-            step_prev = p - q
-            q = p if active.all() else np.where(active[:, None], p, q)
-            points.append(q)
-            rem = ((goal - q) ** 2) @ ones
-            near = rem <= join2                   # the stop rules only apply near the target
-            if near.any():
-                stop = active & ((rem <= ell2) | ((rem > prev) & near))
-                if stop.any():
-                    end[stop] = k
-                    active &= ~stop
-                    if not active.any():
-                        break
-            prev = rem
-        points = torch.as_tensor(np.stack(points, 1)).to(start)              # (B, k + 1, D)
-        return self._joined(points, torch.as_tensor(end, device=start.device), k, cap, target)
-
-    def _joined(self, points: torch.Tensor, end: torch.Tensor, k: int, cap: int,
-                target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The walks (B, k + 1, D) joined to their targets where they arrived (end <= cap)
-        and resampled: ((B, T, D), (B,) converged, (B,) steps)."""
-        converged = end <= cap
-        q = points[:, -1]
-        last = end.clamp_max(k)
-        steps = last.clone()
-        # join the converged walks to their targets; pad every walk by repeating its end
-        points = torch.cat([points, q[:, None]], 1)
-        last = last + converged.long()
-        slot = torch.arange(points.shape[1], device=points.device)[None]          # (1, L)
-        points = torch.where(((slot == last[:, None]) & converged[:, None])[..., None],
-                             target[:, None], points)                    # the exact target
-        pick = torch.minimum(slot, last[:, None])                                # (B, L)
-        polyline = points.gather(1, pick[..., None].expand(-1, -1, points.shape[-1]))
-        return resample_path(polyline, self.settings.num_points), converged, steps
+        points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
+                                    ell=ell, join_radius=st.join_radius, cap=cap)
+        return joined(points, end, k, cap, target, st.num_points)
 
     def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
         """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:
@@ -573,7 +355,7 @@ class DemonstrationPlanner:
         state a, q' = a + u uᵀ(q − a) with u the unit learnt tangent at a (§IV-C, one iteration,
         α = 1); the walk's own re-projections then keep it on the manifold. This costs a few
         operations where the iterated :func:`~.projection.projection` takes 3–10 iterations of
-        its path solver (~1 ms each on a LASA batch of 18: as long as the whole walk). On the
+        its path solver (each about as costly as the whole walk on a LASA batch). On the
         Table IV queries (≤ 2 % of the extent off a demonstration) the two differ by less than
         ℓ in 60 of the 62 sets of starts or goals, by 2.7 ℓ at most (Trapezoid's large goal
         changes), ℓ being about 1 % of a demonstration's length. ``"graph"``:

@@ -1,0 +1,213 @@
+"""The walk on a manifold learnt from demonstrations (d = 1): steps along the learnt tangent
+field, each projected back from its nearest training state (§IV-C), in torch on the device of
+the starts (see :class:`~.demonstration.DemonstrationPlanner` for what the walk does and why).
+
+The loop is written for small batches, where the cost of an operation is its dispatch: every
+step is a fixed, short sequence of batched operations on precomputed tables (:class:`WalkTables`)
+and reads nothing back to the host; the stop rules are applied to the recorded points every few
+steps (a chunk), where one host read tells whether any walk is still going. Positions are kept
+in homogeneous coordinates [q, 1], so that the nearest-anchor scores ||a||² − 2a·p are one
+matrix product and the projection a + u uᵀ(p − a) one multiply-add from a table row.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from .._device import branches_on_data
+from .trajectory import resample_path
+
+HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
+MIN_CHUNK = 6        # fewest and most steps between two checks of the stop rules
+MAX_CHUNK = 24
+
+
+@dataclass(frozen=True)
+class WalkTables:
+    """What the walk needs of the model and the training data, on one device (float64).
+
+    With E = D + 1 (homogeneous coordinates), N training states (anchors), K kernels:
+
+    Attributes:
+        weights: (E, K) w_k = (c_k − m)/σ² (m the centres' mean), a zero last row: the RBF
+            exponents of q are q·w_k + b_k up to a constant per query.
+        theta: (K, E) the learnt field's rows, a zero last column: H(q) ∝ exp(...) @ theta.
+        search: (E, N) [−2 aᵀ; ||a||²]: the nearest-anchor scores of [p, 1] (argmin).
+        rows: (N, R) per anchor [c (E) | u (E) | bias (K) | demonstration id], with u = [u,
+            0] the unit learnt tangent oriented along its demonstration, c = [a − u (u·a), 1]
+            (the projection from a of [p, 1] is c + u (u·p)), and bias the exponents' b_k −
+            max_k(a·w_k + b_k): exponents near a neither overflow nor underflow.
+    """
+
+    weights: torch.Tensor
+    theta: torch.Tensor
+    search: torch.Tensor
+    rows: torch.Tensor
+
+    @classmethod
+    def build(cls, field_, anchors: torch.Tensor, tangents: torch.Tensor,
+              demos: torch.Tensor) -> "WalkTables":
+        """Tables of a d = 1 field.
+
+        Args:
+            field_: the model's :class:`~.frames.TangentField` (float64, on the anchors'
+                device); anchors: (N, D) float64; tangents: (N, D) unit oriented tangents;
+            demos: (N,) int64 demonstration ids.
+        """
+        n, dt = anchors.shape[0], anchors.dtype
+        centres = field_.centres
+        sigma2 = field_.sigma * field_.sigma
+        mean = centres.mean(0)
+        rel = centres - mean
+        feat_w = rel.T / sigma2                                                 # (D, K)
+        feat_b = -(mean @ rel.T + 0.5 * (rel * rel).sum(-1)) / sigma2           # (K,)
+        bias = feat_b - (anchors @ feat_w + feat_b).amax(-1, keepdim=True)      # (N, K)
+        zero_row = anchors.new_zeros(n, 1)
+        u = torch.cat([tangents, zero_row], 1)                                  # (N, E)
+        c = torch.cat([anchors - tangents * (anchors * tangents).sum(1, keepdim=True),
+                       zero_row + 1.0], 1)
+        rows = torch.cat([c, u, bias, demos.to(dt)[:, None]], 1)
+        search = torch.cat([-2.0 * anchors.T, (anchors * anchors).sum(1)[None]], 0)
+        return cls(torch.cat([feat_w, feat_w.new_zeros(1, feat_w.shape[1])], 0).contiguous(),
+                   torch.cat([field_.theta_rows, field_.theta_rows.new_zeros(
+                       field_.theta_rows.shape[0], 1)], 1).contiguous(),
+                   search.contiguous(), rows.contiguous())
+
+
+class _Walk:
+    """One batched walk: its state and its loop (see :func:`walk`)."""
+
+    def __init__(self, tables: WalkTables, start: torch.Tensor, goal: torch.Tensor,
+                 h_len: float, ell: float, join_radius: float, cap: int):
+        self.t = tables
+        b, dim = start.shape
+        self.b, self.dim = b, dim
+        self.e = e = dim + 1
+        self.k = tables.weights.shape[1]
+        self.split = [e, e, self.k, 1]
+        self.ones = torch.ones(e, 1, dtype=torch.float64, device=start.device)   # (E, 1)
+        self.h_len = torch.tensor(h_len, dtype=torch.float64, device=start.device)
+        self.ell2, self.join2 = ell * ell, (join_radius * ell) ** 2
+        self.step_len, self.join = h_len, join_radius * ell
+        self.cap = cap
+        self.branch_free = not branches_on_data(start)   # no host reads inside the chunks
+        one = start.new_ones(b, 1, dtype=torch.float64)
+        self.goal = torch.cat([goal.detach().double(), one], 1)[:, None]        # (B, 1, E)
+        q = torch.cat([start.detach().double(), one], 1)                         # (B, E)
+        j = (q @ tables.search).argmin(1)
+        self.points = [q]                         # q_0..q_k, (B, E) each
+        self.row = self.t.rows.index_select(0, j).split(self.split, 1)
+        self.orient = self.row[1]                 # the direction that orients the next step
+        rem = ((self.goal[:, 0] - q) ** 2).sum(-1)
+        self.prev = rem
+        self.active = rem > self.ell2
+        self.end = torch.where(self.active, cap + 1, 0)
+
+    def steps(self, n: int) -> None:
+        """n steps of every walk: along the oriented field, to its nearest anchor's line (the
+        loop's hot path: locals only, no host read where the host may not branch; products
+        of the (B, E) rows with shared matrices, row sums as products with ones — batched
+        products of tiny matrices cost more per call)."""
+        t, split, h_len, ones = self.t, self.split, self.h_len, self.ones
+        points = self.points
+        q, orient = points[-1], self.orient
+        c, u, bias, demo = self.row
+        for _ in range(n):
+            h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
+            scale = torch.copysign(h_len, (h * orient) @ ones) / torch.linalg.vector_norm(
+                h, dim=1, keepdim=True)
+            p = torch.addcmul(q, h, scale)
+            j = (p @ t.search).argmin(1)                                    # nearest anchor
+            prev_demo = demo
+            c, u, bias, demo = t.rows.index_select(0, j).split(split, 1)
+            q_next = torch.addcmul(c, u, (u * p) @ ones)                      # §IV-C from a
+            changed = demo != prev_demo
+            if self.branch_free or bool(changed.any()):
+                # another demonstration's tangent pointing head-on back along the last step
+                # (one that crosses this one the other way): the next step keeps the heading
+                back = q_next - q
+                head_on = (u * back) @ ones < -HEAD_ON * torch.linalg.vector_norm(
+                    back, dim=1, keepdim=True)
+                orient = torch.where(changed & head_on, back, u)
+            else:
+                orient = u
+            q = q_next
+            points.append(q)
+        self.row, self.orient = (c, u, bias, demo), orient
+
+    def check(self, base: int) -> tuple[bool, float]:
+        """The stop rules on the points after ``base``, the walks' ends recorded: (any walk
+        still going, the smallest distance to go)."""
+        pts = torch.stack(self.points[base + 1:], 1)                              # (B, c, E)
+        rem = ((self.goal - pts) ** 2).sum(-1)                                    # (B, c)
+        before = torch.cat([self.prev[:, None], rem[:, :-1]], 1)
+        stop = ((rem <= self.ell2) | ((rem > before) & (rem <= self.join2))) & self.active[:, None]
+        c = rem.shape[1]
+        first = torch.where(stop, torch.arange(1, c + 1, device=rem.device), c + 1).amin(1)
+        going = self.active & (first > c)                                # no stop in the chunk
+        left = torch.where(going, rem[:, -1], math.inf).amin().sqrt()
+        flags = torch.stack([going.any().double(), left]).tolist()                # one read
+        self.end = torch.where(self.active & ~going, base + first, self.end)
+        self.active, self.prev = going, rem[:, -1]
+        return bool(flags[0]), flags[1]
+
+    def run(self) -> tuple[torch.Tensor, torch.Tensor, int]:
+        k = 0
+        left = math.sqrt(float(torch.where(self.active, self.prev, math.inf).amin()))
+        going = bool(self.active.any())
+        while going and k < self.cap:
+            # no walk stops before it is within join_radius × ℓ, about a step per h_len away:
+            # the next check no earlier (it only sets how often the host is read)
+            ahead = (left - self.join) / self.step_len if math.isfinite(left) else 0.0
+            chunk = min(self.cap - k, max(MIN_CHUNK, min(MAX_CHUNK, int(ahead))))
+            self.steps(chunk)
+            going, left = self.check(k)
+            k += chunk
+        return torch.stack(self.points, 1)[..., :self.dim], self.end, k
+
+
+def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: float,
+         ell: float, join_radius: float, cap: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Walks from start to goal along the learnt field (d = 1), all at once, on start's device.
+
+    Per step, for every walk: H(q) normalised to length ``h_len`` and oriented like the
+    (oriented) tangent of q's anchor — or like the last step where that anchor is on another
+    demonstration than the one before and points head-on back along it (cos < −``HEAD_ON``);
+    the point p reached, projected from its nearest anchor a: q ← a + u uᵀ(p − a). A walk
+    stops at the first step within ℓ of its goal, or where its distance to the goal grows
+    again within ``join_radius`` × ℓ; one still going after ``cap`` steps is not converged.
+
+    Args:
+        tables: :class:`WalkTables` on start's device.
+        start, goal: (B, D) on-manifold starts and goals.
+        h_len: the step length; ell: ℓ; join_radius: in ℓ; cap: most steps.
+
+    Returns:
+        ((B, k + 1, D) float64 points q_0..q_k (a walk's points after its end step are not
+        part of it), (B,) int64 end step (0: the start is within ℓ; cap + 1: not arrived), k).
+    """
+    return _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
+
+
+def joined(points: torch.Tensor, end: torch.Tensor, k: int, cap: int, target: torch.Tensor,
+           num_points: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Walks (B, k + 1, D) cut at their end step, joined to their targets where they arrived
+    (end <= cap) and resampled: ((B, T, D) in target's dtype, (B,) converged, (B,) steps)."""
+    points = points.to(target)
+    converged = end <= cap
+    last = end.clamp_max(k)
+    steps = last.clone()
+    q = points.gather(1, last[:, None, None].expand(-1, 1, points.shape[-1]))     # (B, 1, D)
+    points = torch.cat([points, q], 1)
+    last = last + converged.long()
+    slot = torch.arange(points.shape[1], device=points.device)[None]             # (1, L)
+    points = torch.where(((slot == last[:, None]) & converged[:, None])[..., None],
+                         target[:, None], points)                    # the exact target
+    pick = torch.minimum(slot, last[:, None])                                  # (B, L)
+    polyline = points.gather(1, pick[..., None].expand(-1, -1, points.shape[-1]))
+    return resample_path(polyline, num_points), converged, steps
+
+
+__all__ = ["HEAD_ON", "MAX_CHUNK", "MIN_CHUNK", "WalkTables", "joined", "walk"]

@@ -16,6 +16,10 @@ from .._checks import check_matrix
 from .._device import branches_on_data
 
 
+#: rounds of Bellman–Ford between two checks of convergence in :func:`shortest_paths`
+CHECK_EVERY = 4
+
+
 class GraphNotConnectedError(ValueError):
     """The neighbourhood could not be grown into one connected component within its limits."""
 
@@ -134,8 +138,9 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
 def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
                    dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """G shortest-path problems on one set of directed links at once, on their device:
-    Bellman–Ford relaxation over every link (a scatter-min per round; one host read per round:
-    did any distance fall), then each node's predecessor.
+    Bellman–Ford relaxation over every link (a scatter-min per round; one host read per
+    ``CHECK_EVERY`` rounds: did any distance fall — a round after convergence changes nothing),
+    then each node's predecessor.
 
     Each distance is its predecessor's plus the link, as in Dijkstra, so the trees are
     Dijkstra's up to exact ties (the least such predecessor is taken).
@@ -152,11 +157,12 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
     g, n = dist.shape
     start = dist
     index = dst.expand(g, -1)
-    for _ in range(n):
-        new = dist.scatter_reduce(1, index, dist[:, src] + weight, "amin")
-        if bool((new == dist).all()):           # the round's one host read
+    for _ in range(0, n, CHECK_EVERY):
+        last = dist
+        for _ in range(CHECK_EVERY):
+            dist = dist.scatter_reduce(1, index, dist[:, src] + weight, "amin")
+        if bool((dist == last).all()):          # one host read per CHECK_EVERY rounds
             break
-        dist = new
     tight = torch.isfinite(dist[:, dst]) & (dist[:, src] + weight == dist[:, dst])
     pred = torch.full((g, n), n, dtype=torch.long, device=dist.device).scatter_reduce(
         1, index, torch.where(tight, src.expand(g, -1), n), "amin")
@@ -166,16 +172,34 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
 
 def follow(pred: torch.Tensor, node: torch.Tensor) -> torch.Tensor:
     """Walk predecessor links: (B, N) pred (−1: stop) from (B,) nodes -> (B, S) the nodes
-    visited, the first one included, padded by repeating the last (one host read per step)."""
-    nodes = [node]
-    for _ in range(pred.shape[1]):
-        prev = pred.gather(1, node[:, None])[:, 0]
-        moving = prev >= 0
-        if not bool(moving.any()):              # the step's one host read
+    visited, the first one included, padded by repeating the last.
+
+    By pointer doubling (the 2^b-th predecessor of every node, b < log2 N, one gather each),
+    then every step of every walk at once from the binary digits of its index: one host read
+    (the longest walk), however long the walks.
+    """
+    b, n = pred.shape
+    jump = torch.where(pred < 0, torch.arange(n, device=pred.device), pred)    # stops: loops
+    jumps = [jump]                                   # jumps[i]: the 2^i-th predecessor
+    while (1 << len(jumps)) < n:
+        jumps.append(jumps[-1].gather(1, jumps[-1]))
+    at, steps = node[:, None], torch.zeros_like(node)
+    root = jumps[-1].gather(1, jumps[-1]).gather(1, at)[:, 0] if n > 1 else node
+    for i in reversed(range(len(jumps))):      # the steps before each walk's last node
+        ahead = jumps[i].gather(1, at)
+        move = ahead[:, 0] != root
+        at = torch.where(move[:, None], ahead, at)
+        steps = steps + move.long() * (1 << i)
+    length = steps + (at[:, 0] != root).long()                                 # (B,)
+    s = int(length.max()) + 1                        # the one host read
+    count = torch.minimum(torch.arange(s, device=pred.device)[None], length[:, None])  # (B, S)
+    out = node[:, None].expand(b, s).contiguous()
+    for i in range(len(jumps)):
+        bit = ((count >> i) & 1).bool()
+        if (1 << i) >= s:
             break
-        node = torch.where(moving, prev, node)
-        nodes.append(node)
-    return torch.stack(nodes, 1)
+        out = torch.where(bit, jumps[i].gather(1, out), out)
+    return out
 
 
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 
@@ -141,3 +142,53 @@ def test_breadth_first_tree_spans_point_0s_component_only():
             order, parent, sizes = breadth_first_tree(edges, 6)
         assert order.tolist() == [0, 1, 4] and sizes == [1, 1, 1]
         assert parent.tolist() == [-1, 0, -1, -1, 1, -1]
+
+
+def test_follow_walks_each_tree_to_its_root():
+    """Pointer doubling gives the walk a step-by-step loop gives: random forests (each node's
+    predecessor of a smaller index, or none) and a long chain."""
+    from torchmanifold.manifold.graph import follow
+
+    def one_by_one(pred, node):
+        nodes = [node]
+        while bool((pred.gather(1, node[:, None])[:, 0] >= 0).any()):
+            prev = pred.gather(1, node[:, None])[:, 0]
+            node = torch.where(prev >= 0, prev, node)
+            nodes.append(node)
+        return torch.stack(nodes, 1)
+
+    g = torch.Generator().manual_seed(0)
+    for n in (1, 2, 3, 7, 64, 300):
+        pred = torch.stack([torch.cat([torch.tensor([-1]), torch.stack(
+            [torch.randint(-1, i, (1,), generator=g)[0] for i in range(1, n)]) if n > 1
+            else torch.zeros(0, dtype=torch.long)]) for _ in range(5)])
+        node = torch.randint(0, n, (5,), generator=g)
+        assert torch.equal(follow(pred, node), one_by_one(pred, node))
+    chain = torch.arange(-1, 499)[None]
+    path = follow(chain, torch.tensor([499]))
+    assert torch.equal(path, torch.arange(499, -1, -1)[None])
+
+
+def test_shortest_paths_equal_dijkstra():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from torchmanifold.manifold.graph import shortest_paths
+    x = torch.rand(80, 2, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    e = neighbourhood_graph(x, k=3).edges
+    w = (x[e[:, 1]] - x[e[:, 0]]).norm(dim=1)
+    src, dst, w = torch.cat([e[:, 0], e[:, 1]]), torch.cat([e[:, 1], e[:, 0]]), torch.cat([w, w])
+    sources = torch.tensor([0, 17, 79])
+    dist0 = torch.full((3, 80), torch.inf, dtype=torch.float64)
+    dist0[torch.arange(3), sources] = 0.0
+    dist, pred = shortest_paths(src, dst, w, dist0)
+    adj = coo_matrix((w.numpy(), (src.numpy(), dst.numpy())), shape=(80, 80)).tocsr()
+    ref = dijkstra(adj, directed=True, indices=sources.numpy())
+    np.testing.assert_allclose(dist.numpy(), ref, rtol=1e-12)
+    for g_ in range(3):                       # each predecessor is one link back on a shortest path
+        v = torch.arange(80)[pred[g_] >= 0]
+        u = pred[g_][v]
+        link = dict(zip(zip(src.tolist(), dst.tolist()), w.tolist()))
+        for a, b in zip(u.tolist(), v.tolist()):
+            assert dist[g_, b].item() == pytest.approx(dist[g_, a].item() + link[(a, b)], rel=1e-12)
+        assert (pred[g_][sources[g_]] == -1)

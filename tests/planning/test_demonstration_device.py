@@ -1,12 +1,21 @@
-"""The demonstration planner's torch engine (what inputs off the CPU get): the same walks and
-graph paths as the numpy/scipy engine, one host read per iteration, and on CUDA (skipped
-without a GPU) the CPU's results."""
+"""The demonstration planner's engine (torch, on the device of its inputs) against independent
+references: scipy's Dijkstra for the replay search, planted fields for the walk, its host reads
+(one per chunk of steps), the sync-free policy of an accelerator, and on CUDA (skipped without a
+GPU) the CPU's results."""
+import copy
+from types import SimpleNamespace
+
+import numpy as np
 import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning import demonstration
+from torchmanifold._device import sync_free
+from torchmanifold._ops import nearest
+from torchmanifold.manifold.graph import CHECK_EVERY
 from torchmanifold.planning.demonstration import DemonstrationPlanner
+from torchmanifold.planning.replay import replay_nodes
+from torchmanifold.planning.walk import MIN_CHUNK, WalkTables, walk
 
 DEVICE_ATOL = 1e-9     # tests/conftest.py DEVICE_ATOL[float64]
 
@@ -24,77 +33,129 @@ def _starts(skill, size=0.01):
     return skill.starts[0] + size * skill.extent * off
 
 
-def _both(monkeypatch, fn):
-    ref = fn()
-    monkeypatch.setattr(demonstration, "CPU_ENGINE", "torch")
-    got = fn()
-    monkeypatch.setattr(demonstration, "CPU_ENGINE", "numpy")
-    return ref, got
+def _planted(anchors, tangents, demos, direction):
+    """Walk tables of a planted field: H(q) ∝ direction everywhere (every kernel's row is it)."""
+    anchors = torch.as_tensor(anchors, dtype=torch.float64)
+    field_ = SimpleNamespace(centres=anchors[::3].clone(), sigma=torch.tensor(2.0, dtype=torch.float64),
+                             theta_rows=torch.as_tensor(direction, dtype=torch.float64)
+                             .expand(len(anchors[::3]), -1).clone())
+    tangents = torch.as_tensor(tangents, dtype=torch.float64)
+    return WalkTables.build(field_, anchors, tangents / tangents.norm(dim=1, keepdim=True),
+                            torch.as_tensor(demos))
 
 
-@pytest.mark.parametrize("method", ["walk", "graph"])
-def test_torch_engine_equals_numpy(monkeypatch, snake, method):
+def test_walk_on_a_planted_line_steps_evenly_and_stops_within_ell():
+    """Anchors every 1 along the x axis, a field along +x: each step moves by h_len exactly,
+    and the walk stops at the first step within ℓ of the goal."""
+    x = torch.arange(11.0, dtype=torch.float64)
+    anchors = torch.stack([x, torch.zeros_like(x)], 1)
+    tables = _planted(anchors, torch.tensor([[1.0, 0.0]]).expand(11, 2), torch.zeros(11, dtype=torch.long),
+                      [1.0, 0.0])
+    start = torch.tensor([[0.2, 0.0], [3.1, 0.0], [9.7, 0.0]], dtype=torch.float64)
+    goal = torch.tensor([[10.0, 0.0]], dtype=torch.float64).expand(3, 2)
+    points, end, k = walk(tables, start, goal, h_len=0.3, ell=1.0, join_radius=2.0, cap=100)
+    # the first k with 10 − (x0 + 0.3 k) <= 1
+    expected = torch.tensor([int(np.ceil((9.0 - 0.2) / 0.3 - 1e-9)), int(np.ceil((9.0 - 3.1) / 0.3 - 1e-9)), 0])
+    assert torch.equal(end, expected)
+    for b in range(3):
+        walked = points[b, :int(end[b]) + 1]
+        steps = torch.arange(int(end[b]) + 1, dtype=torch.float64)
+        torch.testing.assert_close(walked[:, 0], start[b, 0] + 0.3 * steps, atol=1e-12, rtol=0)
+        assert float(walked[:, 1].abs().max()) < 1e-12          # on the anchors' lines
+    # a walk that cannot arrive within the cap: not ended (cap + 1)
+    _, end, k = walk(tables, start[:1], goal[:1], h_len=0.3, ell=1.0, join_radius=2.0, cap=10)
+    assert int(end[0]) == 11 and k == 10
+
+
+def test_walk_keeps_its_heading_through_a_planted_head_on_demonstration():
+    """Demonstration 0 along +x; demonstration 1 crosses it the other way (tangent −x) with two
+    anchors just off its line: where the walk's nearest anchor becomes one of them it keeps its
+    heading (the head-on rule) instead of turning round."""
+    x = torch.arange(11.0, dtype=torch.float64)
+    a0 = torch.stack([x, torch.zeros_like(x)], 1)
+    a1 = torch.tensor([[4.5, 0.01], [5.5, 0.01]], dtype=torch.float64)
+    anchors = torch.cat([a0, a1])
+    tangents = torch.cat([torch.tensor([[1.0, 0.0]]).expand(11, 2), torch.tensor([[-1.0, 0.0]]).expand(2, 2)])
+    demos = torch.cat([torch.zeros(11, dtype=torch.long), torch.ones(2, dtype=torch.long)])
+    tables = _planted(anchors, tangents, demos, [1.0, 0.0])
+    start, goal = torch.tensor([[3.0, 0.0]], dtype=torch.float64), torch.tensor([[10.0, 0.0]], dtype=torch.float64)
+    points, end, _ = walk(tables, start, goal, h_len=0.5, ell=1.0, join_radius=2.0, cap=100)
+    walked = points[0, :int(end[0]) + 1, 0]
+    assert int(end[0]) == 12                                    # 3 -> 9: 12 steps of 0.5
+    assert bool((walked[1:] > walked[:-1]).all())               # never turned round
+    # the walk did pass through demonstration 1's anchors
+    assert float(points[0, :int(end[0]) + 1, 1].max()) == pytest.approx(0.01, abs=1e-12)
+
+
+@pytest.mark.parametrize("cross_weight", [1.0, 2.0])
+def test_replay_paths_are_scipys_dijkstra_paths(snake, cross_weight):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
     skill, data, model = snake
-    planner = DemonstrationPlanner(model, data, method=method, cross_weight=2.0)
-    goals = skill.goal + 0.02 * skill.extent * torch.tensor([[1.0, 0.0], [0.0, -1.0]],
-                                                            dtype=torch.float64)
-    for call in (lambda: planner.from_start(_starts(skill), skill.goal),
-                 lambda: planner.to_goal(skill.starts[0], goals)):
-        ref, got = _both(monkeypatch, call)
-        torch.testing.assert_close(got.trajectory, ref.trajectory, atol=1e-10, rtol=0)
-        assert torch.equal(got.converged, ref.converged)
+    planner = DemonstrationPlanner(model, data, method="graph", cross_weight=cross_weight)
+    anchors = planner._anchors
+    src, dst, w = planner._on("links", "cpu")
+    n = len(anchors)
+    adj = coo_matrix((w.numpy(), (src.numpy(), dst.numpy())), shape=(n, n)).tocsr()
+    g = torch.Generator().manual_seed(0)
+    i, j = torch.randint(0, n, (12,), generator=g), torch.randint(0, n, (12,), generator=g)
+    j[:6] = j[0]                                                  # shared goals
+    nodes = replay_nodes((src, dst, w), n, i, j)
+    dist = dijkstra(adj, directed=True, indices=j.numpy())        # (B, N) from each goal
+    length = dict(zip(zip(src.tolist(), dst.tolist()), w.tolist()))
+    for b in range(len(i)):
+        path = torch.unique_consecutive(nodes[b]).tolist()
+        assert path[0] == int(i[b]) and path[-1] == int(j[b])
+        walked = sum(length[(v, u)] for u, v in zip(path, path[1:]))   # links point goal-wards
+        assert walked == pytest.approx(dist[b, int(i[b])], rel=1e-12)
+
+
+def test_sync_free_walk_and_replay_equal_the_branching_ones(snake):
+    """An accelerator's policy (no host read inside a chunk, the head-on branch for all rows)
+    gives the CPU's motions."""
+    skill, data, model = snake
+    for method in ("walk", "graph"):
+        planner = DemonstrationPlanner(model, data, method=method)
+        ref = planner.from_start(_starts(skill), skill.goal)
+        with sync_free():
+            got = planner.from_start(_starts(skill), skill.goal)
+        torch.testing.assert_close(got.trajectory, ref.trajectory, atol=1e-12, rtol=0)
         assert torch.equal(got.iterations, ref.iterations)
-    if method == "walk":
-        assert int(ref.iterations.min()) > 20          # real walks, many steps
-
-
-def test_torch_walk_that_cannot_arrive_equals_numpy(monkeypatch, snake):
-    skill, data, model = snake
-    planner = DemonstrationPlanner(model, data, step_cap=1.0)
-    ref, got = _both(monkeypatch, lambda: planner.to_goal(skill.goal, skill.starts[0][None]))
-    assert not bool(ref.converged.any())
-    # a walk of step_cap steps that drifts away: the engines' rounding (their row sums) grows
-    # along it, to ~1e-11 of the extent
-    torch.testing.assert_close(got.trajectory, ref.trajectory, atol=1e-10 * skill.extent, rtol=0)
-    assert torch.equal(got.iterations, ref.iterations)
 
 
 @pytest.mark.parametrize("method", ["walk", "graph"])
-def test_torch_engine_reads_the_host_once_per_iteration(monkeypatch, host_syncs, snake, method):
+def test_engine_reads_the_host_once_per_chunk(host_syncs, snake, method):
     skill, data, model = snake
-    monkeypatch.setattr(demonstration, "CPU_ENGINE", "torch")
     planner = DemonstrationPlanner(model, data, method=method)
     start, goal = _starts(skill)[:3], skill.goal.expand(3, 2).contiguous()
     planner.geodesics(start, goal)                      # build the cached tables
+    ell = model.mean_edge_length
     with host_syncs() as s:
         if method == "walk":
-            points, end, k = planner._walk_torch(start, goal, 400, planner.settings.step
-                                                 * model.mean_edge_length,
-                                                 model.mean_edge_length)
-            steps = k
+            _, end, k = walk(planner._on("walk", "cpu"), start, goal, h_len=ell, ell=ell,
+                             join_radius=2.0, cap=400)
         else:
             anchors = planner._anchors
-            from torchmanifold._ops import nearest
             i, j = nearest(start, anchors)[1], nearest(goal, anchors)[1]
-            nodes = planner._graph_nodes_torch(i, j)
-            steps = None
+            nodes = replay_nodes(planner._on("links", "cpu"), len(anchors), i, j)
     if method == "walk":
-        assert 20 < steps < 400 and s.total <= steps, (steps, s.counts)
+        assert 20 < k < 400
+        assert s.total <= k // MIN_CHUNK + 3, (k, s.counts)    # a check per chunk, two to start
     else:
-        # Bellman–Ford rounds (<= N) and tree steps (the path's nodes): one read each, plus
-        # torch.unique's
-        assert s.total <= len(anchors) + nodes.shape[1] + 2, s.counts
-        assert s.total < 3 * nodes.shape[1] + 10, s.counts     # not one per node of the graph
+        # Bellman–Ford's checks (every CHECK_EVERY rounds, rounds <= N), torch.unique's, and
+        # one for the walk down the trees however long
+        assert s.total <= len(anchors) // CHECK_EVERY + 3, s.counts
+        assert s.total < nodes.shape[1] // 2, s.counts
 
 
 @pytest.mark.parametrize("method", ["walk", "graph"])
 def test_device_inputs_get_the_cpus_motions(device, snake, method):
     if device.type == "cpu":
-        pytest.skip("the CPU runs the numpy engine (test_torch_engine_equals_numpy)")
+        pytest.skip("the reference run is the CPU's")
     skill, data, model = snake
     planner = DemonstrationPlanner(model, data, method=method)
     ref = planner.from_start(_starts(skill), skill.goal)
-    got = DemonstrationPlanner(model.to(device), data, method=method).from_start(
+    got = DemonstrationPlanner(copy.deepcopy(model).to(device), data, method=method).from_start(
         _starts(skill).to(device), skill.goal.to(device))
     assert got.trajectory.device.type == device.type
     torch.testing.assert_close(got.trajectory.cpu(), ref.trajectory,

@@ -239,6 +239,54 @@ def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,
     return torch.cat(out)
 
 
+def _grown_knn(x: np.ndarray, on_device: torch.Tensor, temporal: np.ndarray, k: int,
+               max_k: int) -> tuple[np.ndarray, int]:
+    """knn pairs (with the temporal ones) for k = k, k + 1, ... until one component:
+    ((E, 2) pairs, the final k). The search runs on the points' device."""
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
+    n = len(x)
+    tree = cKDTree(x) if on_device.device.type == "cpu" else None
+    size, limit = int(min(k, n - 1)), int(min(max_k, n - 1))
+    while True:
+        if tree is not None:
+            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+        else:                                   # the search on the data's device
+            nbr = knn(on_device, size + 1).cpu().numpy()
+        pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
+        pairs = _unique_pairs(np.concatenate([pairs, temporal]))
+        comps = _components(n, pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components with k={size} "
+                f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
+                f"or learn one manifold per cluster")
+        size += 1
+
+
+def _grown_radius(x: np.ndarray, temporal: np.ndarray, radius: float, growth: float,
+                  max_radius: float | None) -> tuple[np.ndarray, float]:
+    """Radius pairs (with the temporal ones), the radius grown by ``growth`` until one
+    component: ((E, 2) pairs, the final radius)."""
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
+    tree = cKDTree(x)
+    size = float(radius)
+    diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
+    limit = float(max_radius) if max_radius is not None else diameter * 1.0001
+    while True:
+        found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
+        pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
+        comps = _components(len(x), pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
+                f"(max_radius={limit:.4g}); raise max_radius or use knn")
+        size = min(size * growth, limit)
+
+
 def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None = None,
                         traj=None, max_k: int = 50, growth: float = 1.25,
                         max_radius: float | None = None) -> NeighbourGraph:
@@ -283,44 +331,11 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
         raise ValueError(f"growth: expected a factor > 1, got {growth}")
 
     temporal = _trajectory_pairs(t)
-    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
-    tree = cKDTree(x)
-
     if radius is None:
-        size = int(min(k, n - 1))
-        limit = int(min(max_k, n - 1))
-        while True:
-            if on_device.device.type == "cpu":
-                _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
-            else:                                   # the search on the data's device
-                nbr = knn(on_device, size + 1).cpu().numpy()
-            pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
-            pairs = _unique_pairs(np.concatenate([pairs, temporal]))
-            comps = _components(n, pairs)
-            if comps == 1:
-                break
-            if size >= limit:
-                raise GraphNotConnectedError(
-                    f"neighbourhood graph: still {comps} connected components with k={size} "
-                    f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
-                    f"or learn one manifold per cluster")
-            size += 1
+        pairs, size = _grown_knn(x, on_device, temporal, k, max_k)
         mode = "knn"
     else:
-        size = float(radius)
-        diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
-        limit = float(max_radius) if max_radius is not None else diameter * 1.0001
-        while True:
-            found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
-            pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
-            comps = _components(n, pairs)
-            if comps == 1:
-                break
-            if size >= limit:
-                raise GraphNotConnectedError(
-                    f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
-                    f"(max_radius={limit:.4g}); raise max_radius or use knn")
-            size = min(size * growth, limit)
+        pairs, size = _grown_radius(x, temporal, radius, growth, max_radius)
         mode = "radius"
 
     lengths = np.linalg.norm(s[pairs[:, 1]] - s[pairs[:, 0]], axis=1)

@@ -11,7 +11,14 @@ one robot (median of 300 steps) on arm3_min_norm (d = 2) and kuka_tray (500 stat
 4). The machine is shared: each number is the median over the rounds, and the before/after
 ratios are medians of the rounds' ratios. Prints a table, writes bench/results/before_after.json.
 
+With ``--demonstrations`` it times instead ``DemonstrationPlanner.from_start`` (walk and graph
+replay) on bench_lfd's workloads — Table IV's 18 start changes of a LASA shape (Angle, Snake), the
+54 of pick_place — fitted in each package alike (best of ``--repeat`` calls per round), prints
+the largest difference between the two packages' motions, and writes
+bench/results/before_after_demonstrations.json.
+
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3]
+       [--demonstrations [--repeat 20]]
 """
 from __future__ import annotations
 
@@ -108,6 +115,70 @@ def one_round(s, singles: int) -> dict:
     return out
 
 
+DEMONSTRATION_SETS = ("lasa:Angle", "lasa:Snake", "pick_place")
+
+
+def demonstration_setup(tm) -> list:
+    """[(label, planner, starts, goals)]: bench_lfd's queries (every start change of Table IV)
+    for the walk and the graph replay on each of DEMONSTRATION_SETS."""
+    import numpy as np
+    lfd = importlib.import_module(tm.__name__ + ".experiments._lfd")
+    out = []
+    for name in DEMONSTRATION_SETS:
+        skill = tm.load_skill(name)
+        data = skill.dataset(per_demo=lfd.PER_DEMO)
+        model = tm.fit_manifold(data, d=1, num_kernels=lfd.kernels_for(name), seed=0,
+                                radius=1e-6 * skill.extent)
+        off = np.concatenate([lfd.offsets(skill.dim) * lfd.SIZES[size] * skill.extent
+                              for size in ("small", "large")])
+        starts = torch.as_tensor(skill.starts[0].numpy() + off)
+        goals = skill.goal.expand(len(starts), -1).contiguous()
+        for method in ("walk", "graph"):
+            planner = tm.DemonstrationPlanner(model, data, method=method)
+            planner.from_start(starts[:2], goals[:2])                      # warm up
+            out.append((f"{name}:{method}", planner, starts, goals))
+    return out
+
+
+def demonstration_round(rows: list, repeat: int) -> dict:
+    """{label_ms: best of ``repeat`` from_start calls} and the motions of the last calls."""
+    out, motions = {}, {}
+    for label, planner, starts, goals in rows:
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            gen = planner.from_start(starts, goals)
+            best = min(best, time.perf_counter() - t0)
+        out[f"{label}_ms"] = 1e3 * best
+        motions[label] = gen.trajectory
+    return out, motions
+
+
+def demonstrations(args, tm_new) -> None:
+    """The ``--demonstrations`` mode (see the module docstring)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
+        both = {"baseline": demonstration_setup(tm_base), "this": demonstration_setup(tm_new)}
+        rounds, motions = {"baseline": [], "this": []}, {}
+        for r in range(args.rounds):
+            for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
+                times, motions[name] = demonstration_round(both[name], args.repeat)
+                rounds[name].append(times)
+    diff = max(float((motions["baseline"][k] - motions["this"][k]).abs().max())
+               for k in motions["this"])
+    keys = list(rounds["this"][0])
+    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
+            for name in ("baseline", "this")]
+    rows.append({"code": "baseline / this", **{k: statistics.median(
+        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}})
+    cols = ["code", *keys]
+    print(table([{c: r[c] for c in cols} for r in rows], cols))
+    print(f"motions: largest difference between the two checkouts {diff:.2e}")
+    print("saved", write("before_after_demonstrations",
+                         {"baseline": str(args.baseline), "rows": rows, "rounds": rounds,
+                          "motion_max_difference": diff}))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", required=True, type=Path,
@@ -115,8 +186,14 @@ def main():
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--singles", type=int, default=128)
     parser.add_argument("--projection-states", type=int, default=10_000)
+    parser.add_argument("--demonstrations", action="store_true",
+                        help="time DemonstrationPlanner.from_start instead")
+    parser.add_argument("--repeat", type=int, default=20,
+                        help="--demonstrations: calls per round (the best counts)")
     args = parser.parse_args()
     import torchmanifold as tm_new
+    if args.demonstrations:
+        return demonstrations(args, tm_new)
     with tempfile.TemporaryDirectory() as tmp:
         tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
         both = {"baseline": setup(tm_base, args.projection_states),

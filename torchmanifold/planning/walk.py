@@ -98,8 +98,11 @@ class _Walk:
         q = torch.cat([start.detach().double(), one], 1)                         # (B, E)
         j = (q @ tables.search).argmin(1)
         self.points = [q]                         # q_0..q_k, (B, E) each
-        self.row = self.t.rows.index_select(0, j).split(self.split, 1)
-        self.orient = self.row[1]                 # the direction that orients the next step
+        self.buffers = [tables.rows.new_empty(b, tables.rows.shape[1]) for _ in range(2)]
+        self.views = [buf.split(self.split, 1) for buf in self.buffers]   # [c, u, bias, demo]
+        self.cur = 0                              # the buffer of the current anchors' rows
+        torch.index_select(tables.rows, 0, j, out=self.buffers[0])
+        self.orient = self.views[0][1]            # the direction that orients the next step
         rem = ((self.goal[:, 0] - q) ** 2).sum(-1)
         self.prev = rem
         self.active = rem > self.ell2
@@ -109,19 +112,21 @@ class _Walk:
         """n steps of every walk: along the oriented field, to its nearest anchor's line (the
         loop's hot path: locals only, no host read where the host may not branch; products
         of the (B, E) rows with shared matrices, row sums as products with ones — batched
-        products of tiny matrices cost more per call)."""
-        t, split, h_len, ones = self.t, self.split, self.h_len, self.ones
+        products of tiny matrices cost more per call; the anchors' rows gathered into two
+        buffers in turn, whose column views are made once)."""
+        t, h_len, ones, buffers, views = self.t, self.h_len, self.ones, self.buffers, self.views
         points = self.points
-        q, orient = points[-1], self.orient
-        c, u, bias, demo = self.row
+        q, orient, cur = points[-1], self.orient, self.cur
+        c, u, bias, demo = views[cur]
         for _ in range(n):
             h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
             scale = torch.copysign(h_len, (h * orient) @ ones) / torch.linalg.vector_norm(
                 h, dim=1, keepdim=True)
             p = torch.addcmul(q, h, scale)
             j = (p @ t.search).argmin(1)                                    # nearest anchor
-            prev_demo = demo
-            c, u, bias, demo = t.rows.index_select(0, j).split(split, 1)
+            prev_demo, cur = demo, 1 - cur
+            torch.index_select(t.rows, 0, j, out=buffers[cur])
+            c, u, bias, demo = views[cur]
             q_next = torch.addcmul(c, u, (u * p) @ ones)                      # §IV-C from a
             changed = demo != prev_demo
             if self.branch_free or bool(changed.any()):
@@ -135,7 +140,7 @@ class _Walk:
                 orient = u
             q = q_next
             points.append(q)
-        self.row, self.orient = (c, u, bias, demo), orient
+        self.orient, self.cur = orient, cur
 
     def check(self, base: int) -> tuple[bool, float]:
         """The stop rules on the points after ``base``, the walks' ends recorded: (any walk

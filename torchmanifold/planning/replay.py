@@ -44,12 +44,14 @@ def replay_nodes(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nod
         (B, L) the nodes from i to j, padded by repeating j.
     """
     src, dst, w = links
-    targets, rows = torch.unique(j, return_inverse=True)                  # (G,), (B,)
-    g = targets.shape[0]
-    dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=i.device)
-    dist[torch.arange(g, device=i.device), targets] = 0.0
-    # the links point away from the goals, so a node's predecessor is its next step
-    return follow(shortest_paths(src, dst, w, dist)[1][rows], i)
+    with torch.inference_mode():            # no autograd bookkeeping in the rounds
+        targets, rows = torch.unique(j, return_inverse=True)              # (G,), (B,)
+        g = targets.shape[0]
+        dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=i.device)
+        dist[torch.arange(g, device=i.device), targets] = 0.0
+        # the links point away from the goals, so a node's predecessor is its next step
+        nodes = follow(shortest_paths(src, dst, w, dist)[1][rows], i)
+    return nodes.clone()                    # an ordinary tensor again
 
 
 __all__ = ["replay_links", "replay_nodes"]

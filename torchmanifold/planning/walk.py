@@ -2,7 +2,8 @@
 field, each projected back from its nearest training state (§IV-C), in torch on the device of
 the starts (see :class:`~.demonstration.DemonstrationPlanner` for what the walk does and why).
 
-The loop is written for small batches, where the cost of an operation is its dispatch: every
+The loop is written for small batches, where the cost of an operation is its dispatch (it runs
+in inference mode, its results returned as ordinary tensors): every
 step is a fixed, short sequence of batched operations on precomputed tables (:class:`WalkTables`)
 and reads nothing back to the host; the stop rules are applied to the recorded points every few
 steps (a chunk), where one host read tells whether any walk is still going. Positions are kept
@@ -20,8 +21,8 @@ from .._device import branches_on_data
 from .trajectory import resample_path
 
 HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
-MIN_CHUNK = 6        # fewest and most steps between two checks of the stop rules
-MAX_CHUNK = 24
+MIN_CHUNK = 4        # fewest and most steps between two checks of the stop rules
+MAX_CHUNK = 32
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,7 @@ class _Walk:
 
     def check(self, base: int) -> tuple[bool, float]:
         """The stop rules on the points after ``base``, the walks' ends recorded: (any walk
-        still going, the smallest distance to go)."""
+        still going, the largest distance to go)."""
         pts = torch.stack(self.points[base + 1:], 1)                              # (B, c, E)
         rem = ((self.goal - pts) ** 2).sum(-1)                                    # (B, c)
         before = torch.cat([self.prev[:, None], rem[:, :-1]], 1)
@@ -152,7 +153,7 @@ class _Walk:
         c = rem.shape[1]
         first = torch.where(stop, torch.arange(1, c + 1, device=rem.device), c + 1).amin(1)
         going = self.active & (first > c)                                # no stop in the chunk
-        left = torch.where(going, rem[:, -1], math.inf).amin().sqrt()
+        left = torch.where(going, rem[:, -1], 0.0).amax().sqrt()
         flags = torch.stack([going.any().double(), left]).tolist()                # one read
         self.end = torch.where(self.active & ~going, base + first, self.end)
         self.active, self.prev = going, rem[:, -1]
@@ -160,12 +161,13 @@ class _Walk:
 
     def run(self) -> tuple[torch.Tensor, torch.Tensor, int]:
         k = 0
-        left = math.sqrt(float(torch.where(self.active, self.prev, math.inf).amin()))
+        left = math.sqrt(float(torch.where(self.active, self.prev, 0.0).amax()))
         going = bool(self.active.any())
         while going and k < self.cap:
-            # no walk stops before it is within join_radius × ℓ, about a step per h_len away:
-            # the next check no earlier (it only sets how often the host is read)
-            ahead = (left - self.join) / self.step_len if math.isfinite(left) else 0.0
+            # the loop ends when the last walk stops, within join_radius × ℓ of its goal and
+            # about a step per h_len away: no check before (checks find the stops of all the
+            # steps since the last one; they only set how often the host is read)
+            ahead = (left - self.join) / self.step_len
             chunk = min(self.cap - k, max(MIN_CHUNK, min(MAX_CHUNK, int(ahead))))
             self.steps(chunk)
             going, left = self.check(k)
@@ -193,7 +195,9 @@ def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: 
         ((B, k + 1, D) float64 points q_0..q_k (a walk's points after its end step are not
         part of it), (B,) int64 end step (0: the start is within ℓ; cap + 1: not arrived), k).
     """
-    return _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
+    with torch.inference_mode():            # no autograd bookkeeping in the hot loop
+        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
+    return points.clone(), end.clone(), k   # ordinary tensors again
 
 
 def joined(points: torch.Tensor, end: torch.Tensor, k: int, cap: int, target: torch.Tensor,

@@ -36,9 +36,10 @@ def _starts(skill, size=0.01):
 def _planted(anchors, tangents, demos, direction):
     """Walk tables of a planted field: H(q) ∝ direction everywhere (every kernel's row is it)."""
     anchors = torch.as_tensor(anchors, dtype=torch.float64)
-    field_ = SimpleNamespace(centres=anchors[::3].clone(), sigma=torch.tensor(2.0, dtype=torch.float64),
-                             theta_rows=torch.as_tensor(direction, dtype=torch.float64)
-                             .expand(len(anchors[::3]), -1).clone())
+    centres = anchors[::3].clone()
+    rows = torch.as_tensor(direction, dtype=torch.float64).expand(len(centres), -1).clone()
+    field_ = SimpleNamespace(centres=centres, sigma=torch.tensor(2.0, dtype=torch.float64),
+                             theta_rows=rows)
     tangents = torch.as_tensor(tangents, dtype=torch.float64)
     return WalkTables.build(field_, anchors, tangents / tangents.norm(dim=1, keepdim=True),
                             torch.as_tensor(demos))
@@ -49,13 +50,13 @@ def test_walk_on_a_planted_line_steps_evenly_and_stops_within_ell():
     and the walk stops at the first step within ℓ of the goal."""
     x = torch.arange(11.0, dtype=torch.float64)
     anchors = torch.stack([x, torch.zeros_like(x)], 1)
-    tables = _planted(anchors, torch.tensor([[1.0, 0.0]]).expand(11, 2), torch.zeros(11, dtype=torch.long),
-                      [1.0, 0.0])
+    tables = _planted(anchors, torch.tensor([[1.0, 0.0]]).expand(11, 2),
+                      torch.zeros(11, dtype=torch.long), [1.0, 0.0])
     start = torch.tensor([[0.2, 0.0], [3.1, 0.0], [9.7, 0.0]], dtype=torch.float64)
     goal = torch.tensor([[10.0, 0.0]], dtype=torch.float64).expand(3, 2)
     points, end, k = walk(tables, start, goal, h_len=0.3, ell=1.0, join_radius=2.0, cap=100)
     # the first k with 10 − (x0 + 0.3 k) <= 1
-    expected = torch.tensor([int(np.ceil((9.0 - 0.2) / 0.3 - 1e-9)), int(np.ceil((9.0 - 3.1) / 0.3 - 1e-9)), 0])
+    expected = torch.tensor([int(np.ceil((9.0 - x0) / 0.3 - 1e-9)) for x0 in (0.2, 3.1)] + [0])
     assert torch.equal(end, expected)
     for b in range(3):
         walked = points[b, :int(end[b]) + 1]
@@ -75,10 +76,12 @@ def test_walk_keeps_its_heading_through_a_planted_head_on_demonstration():
     a0 = torch.stack([x, torch.zeros_like(x)], 1)
     a1 = torch.tensor([[4.5, 0.01], [5.5, 0.01]], dtype=torch.float64)
     anchors = torch.cat([a0, a1])
-    tangents = torch.cat([torch.tensor([[1.0, 0.0]]).expand(11, 2), torch.tensor([[-1.0, 0.0]]).expand(2, 2)])
+    tangents = torch.cat([torch.tensor([[1.0, 0.0]]).expand(11, 2),
+                          torch.tensor([[-1.0, 0.0]]).expand(2, 2)])
     demos = torch.cat([torch.zeros(11, dtype=torch.long), torch.ones(2, dtype=torch.long)])
     tables = _planted(anchors, tangents, demos, [1.0, 0.0])
-    start, goal = torch.tensor([[3.0, 0.0]], dtype=torch.float64), torch.tensor([[10.0, 0.0]], dtype=torch.float64)
+    start = torch.tensor([[3.0, 0.0]], dtype=torch.float64)
+    goal = torch.tensor([[10.0, 0.0]], dtype=torch.float64)
     points, end, _ = walk(tables, start, goal, h_len=0.5, ell=1.0, join_radius=2.0, cap=100)
     walked = points[0, :int(end[0]) + 1, 0]
     assert int(end[0]) == 12                                    # 3 -> 9: 12 steps of 0.5

@@ -62,7 +62,7 @@ from .geodesic import GeodesicSettings, manifold_error, optimise_path
 from .projection import nearest_anchor, projection
 from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path
-from .walk import HEAD_ON, WalkTables, joined
+from .walk import HEAD_ON, WalkTables, joined  # noqa: F401  (HEAD_ON: see above)
 from .walk import walk as walk_along
 
 METHODS = ("walk", "graph")

@@ -157,12 +157,19 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
     g, n = dist.shape
     start = dist
     index = dst.expand(g, -1)
+    # the G problems as one of G·N nodes and G·L links: flat gathers and scatters per round
+    offset = (torch.arange(g, device=dist.device) * n)[:, None]
+    flat_src, flat_dst = (src + offset).reshape(-1), (dst + offset).reshape(-1)
+    flat_w = weight.expand(g, -1).reshape(-1)
+    flat = dist.reshape(-1)
     for _ in range(0, n, CHECK_EVERY):
-        last = dist
+        last = flat
         for _ in range(CHECK_EVERY):
-            dist = dist.scatter_reduce(1, index, dist[:, src] + weight, "amin")
-        if bool((dist == last).all()):          # one host read per CHECK_EVERY rounds
+            flat = flat.scatter_reduce(0, flat_dst, flat.index_select(0, flat_src) + flat_w,
+                                       "amin")
+        if bool((flat == last).all()):          # one host read per CHECK_EVERY rounds
             break
+    dist = flat.view(g, n)
     tight = torch.isfinite(dist[:, dst]) & (dist[:, src] + weight == dist[:, dst])
     pred = torch.full((g, n), n, dtype=torch.long, device=dist.device).scatter_reduce(
         1, index, torch.where(tight, src.expand(g, -1), n), "amin")

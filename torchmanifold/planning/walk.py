@@ -97,7 +97,7 @@ class _Walk:
         one = start.new_ones(b, 1, dtype=torch.float64)
         self.goal = torch.cat([goal.detach().double(), one], 1)[:, None]        # (B, 1, E)
         q = torch.cat([start.detach().double(), one], 1)                         # (B, E)
-        j = (q @ tables.search).argmin(1)
+        j = (q @ tables.search).min(1).indices
         self.points = [q]                         # q_0..q_k, (B, E) each
         self.buffers = [tables.rows.new_empty(b, tables.rows.shape[1]) for _ in range(2)]
         self.views = [buf.split(self.split, 1) for buf in self.buffers]   # [c, u, bias, demo]
@@ -124,7 +124,7 @@ class _Walk:
             scale = torch.copysign(h_len, (h * orient) @ ones) / torch.linalg.vector_norm(
                 h, dim=1, keepdim=True)
             p = torch.addcmul(q, h, scale)
-            j = (p @ t.search).argmin(1)                                    # nearest anchor
+            j = (p @ t.search).min(1).indices        # nearest anchor (the first of equals)
             prev_demo, cur = demo, 1 - cur
             torch.index_select(t.rows, 0, j, out=buffers[cur])
             c, u, bias, demo = views[cur]

@@ -16,6 +16,10 @@ from .._checks import check_matrix
 from .._device import branches_on_data
 
 
+#: rounds of Bellman–Ford between two checks of convergence in :func:`shortest_paths`
+CHECK_EVERY = 4
+
+
 class GraphNotConnectedError(ValueError):
     """The neighbourhood could not be grown into one connected component within its limits."""
 
@@ -134,8 +138,9 @@ def breadth_first_tree(edges: torch.Tensor, num_points: int):
 def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
                    dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """G shortest-path problems on one set of directed links at once, on their device:
-    Bellman–Ford relaxation over every link (a scatter-min per round; one host read per round:
-    did any distance fall), then each node's predecessor.
+    Bellman–Ford relaxation over every link (a scatter-min per round; one host read per
+    ``CHECK_EVERY`` rounds: did any distance fall — a round after convergence changes nothing),
+    then each node's predecessor.
 
     Each distance is its predecessor's plus the link, as in Dijkstra, so the trees are
     Dijkstra's up to exact ties (the least such predecessor is taken).
@@ -152,11 +157,19 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
     g, n = dist.shape
     start = dist
     index = dst.expand(g, -1)
-    for _ in range(n):
-        new = dist.scatter_reduce(1, index, dist[:, src] + weight, "amin")
-        if bool((new == dist).all()):           # the round's one host read
+    # the G problems as one of G·N nodes and G·L links: flat gathers and scatters per round
+    offset = (torch.arange(g, device=dist.device) * n)[:, None]
+    flat_src, flat_dst = (src + offset).reshape(-1), (dst + offset).reshape(-1)
+    flat_w = weight.expand(g, -1).reshape(-1)
+    flat = dist.reshape(-1)
+    for _ in range(0, n, CHECK_EVERY):
+        last = flat
+        for _ in range(CHECK_EVERY):
+            flat = flat.scatter_reduce(0, flat_dst, flat.index_select(0, flat_src) + flat_w,
+                                       "amin")
+        if bool((flat == last).all()):          # one host read per CHECK_EVERY rounds
             break
-        dist = new
+    dist = flat.view(g, n)
     tight = torch.isfinite(dist[:, dst]) & (dist[:, src] + weight == dist[:, dst])
     pred = torch.full((g, n), n, dtype=torch.long, device=dist.device).scatter_reduce(
         1, index, torch.where(tight, src.expand(g, -1), n), "amin")
@@ -166,16 +179,34 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
 
 def follow(pred: torch.Tensor, node: torch.Tensor) -> torch.Tensor:
     """Walk predecessor links: (B, N) pred (−1: stop) from (B,) nodes -> (B, S) the nodes
-    visited, the first one included, padded by repeating the last (one host read per step)."""
-    nodes = [node]
-    for _ in range(pred.shape[1]):
-        prev = pred.gather(1, node[:, None])[:, 0]
-        moving = prev >= 0
-        if not bool(moving.any()):              # the step's one host read
+    visited, the first one included, padded by repeating the last.
+
+    By pointer doubling (the 2^b-th predecessor of every node, b < log2 N, one gather each),
+    then every step of every walk at once from the binary digits of its index: one host read
+    (the longest walk), however long the walks.
+    """
+    b, n = pred.shape
+    jump = torch.where(pred < 0, torch.arange(n, device=pred.device), pred)    # stops: loops
+    jumps = [jump]                                   # jumps[i]: the 2^i-th predecessor
+    while (1 << len(jumps)) < n:
+        jumps.append(jumps[-1].gather(1, jumps[-1]))
+    at, steps = node[:, None], torch.zeros_like(node)
+    root = jumps[-1].gather(1, jumps[-1]).gather(1, at)[:, 0] if n > 1 else node
+    for i in reversed(range(len(jumps))):      # the steps before each walk's last node
+        ahead = jumps[i].gather(1, at)
+        move = ahead[:, 0] != root
+        at = torch.where(move[:, None], ahead, at)
+        steps = steps + move.long() * (1 << i)
+    length = steps + (at[:, 0] != root).long()                                 # (B,)
+    s = int(length.max()) + 1                        # the one host read
+    count = torch.minimum(torch.arange(s, device=pred.device)[None], length[:, None])  # (B, S)
+    out = node[:, None].expand(b, s).contiguous()
+    for i in range(len(jumps)):
+        bit = ((count >> i) & 1).bool()
+        if (1 << i) >= s:
             break
-        node = torch.where(moving, prev, node)
-        nodes.append(node)
-    return torch.stack(nodes, 1)
+        out = torch.where(bit, jumps[i].gather(1, out), out)
+    return out
 
 
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,
@@ -213,6 +244,54 @@ def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,
                                                                           device=x.device)] = -1.0
         out.append(dist.topk(k, dim=1, largest=False).indices)     # itself (-1) first
     return torch.cat(out)
+
+
+def _grown_knn(x: np.ndarray, on_device: torch.Tensor, temporal: np.ndarray, k: int,
+               max_k: int) -> tuple[np.ndarray, int]:
+    """knn pairs (with the temporal ones) for k = k, k + 1, ... until one component:
+    ((E, 2) pairs, the final k). The search runs on the points' device."""
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
+    n = len(x)
+    tree = cKDTree(x) if on_device.device.type == "cpu" else None
+    size, limit = int(min(k, n - 1)), int(min(max_k, n - 1))
+    while True:
+        if tree is not None:
+            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
+        else:                                   # the search on the data's device
+            nbr = knn(on_device, size + 1).cpu().numpy()
+        pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
+        pairs = _unique_pairs(np.concatenate([pairs, temporal]))
+        comps = _components(n, pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components with k={size} "
+                f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
+                f"or learn one manifold per cluster")
+        size += 1
+
+
+def _grown_radius(x: np.ndarray, temporal: np.ndarray, radius: float, growth: float,
+                  max_radius: float | None) -> tuple[np.ndarray, float]:
+    """Radius pairs (with the temporal ones), the radius grown by ``growth`` until one
+    component: ((E, 2) pairs, the final radius)."""
+    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
+    tree = cKDTree(x)
+    size = float(radius)
+    diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
+    limit = float(max_radius) if max_radius is not None else diameter * 1.0001
+    while True:
+        found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
+        pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
+        comps = _components(len(x), pairs)
+        if comps == 1:
+            return pairs, size
+        if size >= limit:
+            raise GraphNotConnectedError(
+                f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
+                f"(max_radius={limit:.4g}); raise max_radius or use knn")
+        size = min(size * growth, limit)
 
 
 def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None = None,
@@ -259,14 +338,11 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
         raise ValueError(f"growth: expected a factor > 1, got {growth}")
 
     temporal = _trajectory_pairs(t)
-    from scipy.spatial import cKDTree  # scipy only when used: a lighter import torchmanifold
-    tree = cKDTree(x)
-
     if radius is None:
-        pairs, size = _grow_knn(x, on_device, tree, temporal, k, max_k)
+        pairs, size = _grown_knn(x, on_device, temporal, k, max_k)
         mode = "knn"
     else:
-        pairs, size = _grow_radius(x, tree, temporal, float(radius), growth, max_radius)
+        pairs, size = _grown_radius(x, temporal, radius, growth, max_radius)
         mode = "radius"
 
     lengths = np.linalg.norm(s[pairs[:, 1]] - s[pairs[:, 0]], axis=1)
@@ -276,50 +352,3 @@ def neighbourhood_graph(points, *, states=None, k: int = 6, radius: float | None
     pairs = pairs[keep]
     return NeighbourGraph(edges=torch.as_tensor(pairs, dtype=torch.int64), num_points=n,
                           mode=mode, size=size, mean_length=float(lengths[keep].mean()))
-
-
-def _grow_knn(x: np.ndarray, on_device: torch.Tensor, tree, temporal: np.ndarray, k: int,
-              max_k: int) -> tuple[np.ndarray, int]:
-    """The k-nearest-neighbour pairs (with the trajectory pairs ``temporal``) of the (N, n)
-    points x, k growing by one until the graph is connected: ((E, 2) pairs, the k used). The
-    search runs on the points' device (``on_device``; on the CPU by the KD-tree ``tree``)."""
-    n = len(x)
-    size = int(min(k, n - 1))
-    limit = int(min(max_k, n - 1))
-    while True:
-        if on_device.device.type == "cpu":
-            _, nbr = tree.query(x, k=size + 1)  # the first hit is the point itself
-        else:                                   # the search on the data's device
-            nbr = knn(on_device, size + 1).cpu().numpy()
-        pairs = np.stack([np.repeat(np.arange(n), size), nbr[:, 1:].reshape(-1)], axis=1)
-        pairs = _unique_pairs(np.concatenate([pairs, temporal]))
-        comps = _components(n, pairs)
-        if comps == 1:
-            return pairs, size
-        if size >= limit:
-            raise GraphNotConnectedError(
-                f"neighbourhood graph: still {comps} connected components with k={size} "
-                f"(max_k={max_k}); the data has separate clusters — raise max_k, use a radius, "
-                f"or learn one manifold per cluster")
-        size += 1
-
-
-def _grow_radius(x: np.ndarray, tree, temporal: np.ndarray, radius: float, growth: float,
-                 max_radius: float | None) -> tuple[np.ndarray, float]:
-    """The pairs within a radius (with the trajectory pairs ``temporal``) of the (N, n) points x,
-    the radius growing by ``growth`` until the graph is connected: ((E, 2) pairs, the radius)."""
-    n = len(x)
-    size = radius
-    diameter = float(np.linalg.norm(x.max(0) - x.min(0)))
-    limit = float(max_radius) if max_radius is not None else diameter * 1.0001
-    while True:
-        found = tree.query_pairs(size, output_type="ndarray").astype(np.int64)
-        pairs = _unique_pairs(np.concatenate([found.reshape(-1, 2), temporal]))
-        comps = _components(n, pairs)
-        if comps == 1:
-            return pairs, size
-        if size >= limit:
-            raise GraphNotConnectedError(
-                f"neighbourhood graph: still {comps} connected components at radius {size:.4g} "
-                f"(max_radius={limit:.4g}); raise max_radius or use knn")
-        size = min(size * growth, limit)

@@ -217,3 +217,30 @@ def test_docs_extra_and_ci_build():
     # both test tiers run, before the site is built
     assert ci.index("python -m pytest -q\n") < ci.index("python -m pytest -q -m integration")
     assert ci.index("python -m pytest -q -m integration") < ci.index("mkdocs build")
+
+
+def test_own_robot_page_documents_every_key_of_the_config_schemas():
+    """Every key of the robot, skill, training and planning schemas (the dataclasses the configs
+    are validated by) appears on the *Your own robot* page, so the page cannot go stale."""
+    from torchmanifold.pipeline.plan_schema import PlanConfig
+    from torchmanifold.skills.schema import schema_table
+
+    page = (DOCS / "own-robot.md").read_text()
+    documented = set(re.findall(r"`([A-Za-z_][\w.]*)`", page))
+    skip = ("task_name", "trainer", "logger", "obstacle.", "obstacles.", "robot.", "skill.")
+    keys = [key for key, *_ in schema_table(PlanConfig)]
+    blocks = {k.rsplit(".", 1)[0] for k in keys if "." in k}
+    missing = []
+    for key in keys:
+        leaf = key.split(".")[-1]
+        if key.startswith(skip) or leaf.startswith("_") or key in blocks:
+            continue
+        # nested fields (model.module.x) and the geodesic settings' list may name the leaf only
+        by_leaf = key.count(".") > 1 or key.startswith("geodesic.")
+        if key not in documented and not (by_leaf and leaf in documented):
+            missing.append(key)
+    for key, *_ in schema_table(PlanConfig):
+        if key.startswith(("robot.", "skill.")) and not key.endswith(("urdf_path", "urdf_sha256")):
+            if key.split(".")[-1] not in documented:
+                missing.append(key)
+    assert not missing, f"keys of the config schemas missing from docs/own-robot.md: {missing}"

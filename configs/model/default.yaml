@@ -25,4 +25,3 @@ module:
   optimizer: lbfgs     # the Θ-step: "lbfgs" (full batch, strong Wolfe) or "adam" (minibatches)
   gauge_step: true     # closed-form gauge step after each epoch
   precondition: true   # the Θ-step in preconditioned coordinates (L-BFGS: Kronecker, Adam: whitened features)
-  patience: 5          # unused (kept for configs that name it)

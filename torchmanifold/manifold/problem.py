@@ -47,8 +47,6 @@ class FitSettings:
         radius: a radius graph from this radius instead of knn (None: knn).
         batch_size: edges per minibatch (autograd).
         lr: Adam learning rate (autograd).
-        patience: unused since the autograd solver's stopping rule is stationarity (kept so
-            that configs naming it still load).
         optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch, strong Wolfe) or ``"adam"``
             (minibatches of ``batch_size`` edges, for data that does not fit in memory).
         gauge_step: autograd: the closed-form gauge step after each epoch.
@@ -71,7 +69,6 @@ class FitSettings:
     radius: float | None = None
     batch_size: int = 512
     lr: float = 0.02
-    patience: int = 5
     gauge_step: bool = True
     precondition: bool = True
     optimizer: str = "lbfgs"
@@ -91,8 +88,6 @@ class FitSettings:
             raise ValueError(f"max_iter: expected a positive integer, got {self.max_iter!r}")
         if not self.tol >= 0:
             raise ValueError(f"tol: expected a number >= 0, got {self.tol!r}")
-        if not isinstance(self.patience, int) or self.patience < 1:
-            raise ValueError(f"patience: expected a positive integer, got {self.patience!r}")
         if self.optimizer not in ("lbfgs", "adam"):
             raise ValueError(f"optimizer: expected 'lbfgs' or 'adam', got {self.optimizer!r}")
 

@@ -100,7 +100,6 @@ class FitModuleConfig:
         optimizer: autograd's Θ-step, ``lbfgs`` (full batch, strong Wolfe) or ``adam``.
         gauge_step: closed-form gauge step after each epoch.
         precondition: the Θ-step in preconditioned coordinates.
-        patience: unused (kept for configs that name it).
     """
 
     _target_: str = "torchmanifold.manifold.lightning.fit_module"
@@ -108,7 +107,6 @@ class FitModuleConfig:
     optimizer: str = "lbfgs"
     gauge_step: bool = True
     precondition: bool = True
-    patience: int = 5
 
     def __post_init__(self):
         _choice("model.module.optimizer", self.optimizer, ("lbfgs", "adam"))

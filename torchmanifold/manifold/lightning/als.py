@@ -33,13 +33,13 @@ class ManifoldFitModule(EdgeProblemModule):
             its own), or the objective's :class:`TangentProblem` (E edges, D dims, K kernels).
         theta0: (R, D, d, K) initial Θ.
         settings: the fit's settings; ``solver`` must be ``"als"``.
-        gauge_step, precondition, patience: accepted for :func:`fit_module`'s common options
+        gauge_step, precondition: accepted for :func:`fit_module`'s common options
             (ALS does not use them).
     """
 
     def __init__(self, problem: FitProblem | TangentProblem, theta0: torch.Tensor | None = None,
                  settings: FitSettings | None = None, *, gauge_step: bool | None = None,
-                 precondition: bool | None = None, patience: int | None = None):
+                 precondition: bool | None = None):
         super().__init__()
         if isinstance(problem, FitProblem):
             theta0 = problem.theta0 if theta0 is None else theta0
@@ -48,15 +48,13 @@ class ManifoldFitModule(EdgeProblemModule):
         if settings is None or theta0 is None:
             raise ValueError("problem: expected a FitProblem, or a TangentProblem with theta0 "
                              "and settings")
-        overrides = {k: v for k, v in dict(gauge_step=gauge_step, precondition=precondition,
-                                           patience=patience).items() if v is not None}
+        overrides = {k: v for k, v in dict(gauge_step=gauge_step,
+                                           precondition=precondition).items() if v is not None}
         settings = dataclasses.replace(settings, **overrides)
         if settings.solver not in ALS_MODES:
             raise ValueError(f"settings.solver: expected one of {ALS_MODES} for "
                              f"ManifoldFitModule (autograd: AutogradFitModule, or fit_module "
                              f"for either), got {settings.solver!r}")
-        if not isinstance(settings.patience, int) or settings.patience < 1:
-            raise ValueError(f"patience: expected a positive integer, got {settings.patience!r}")
         dim, k = problem.deltas.shape[1], problem.features.shape[1]
         if (not isinstance(theta0, torch.Tensor) or theta0.dim() != 4 or theta0.shape[1] != dim
                 or theta0.shape[2] != settings.d or theta0.shape[3] != k):
@@ -65,7 +63,6 @@ class ManifoldFitModule(EdgeProblemModule):
         self.settings = settings
         self.mode = settings.solver
         self.gauge_step = settings.gauge_step
-        self.patience = settings.patience
         self.automatic_optimization = False          # ALS steps Θ itself, once per epoch
         dtype = problem.features.dtype
         self._keep_problem(problem)

@@ -50,21 +50,21 @@ class AutogradFitModule(EdgeProblemModule):
         models: instead of ``theta0``, the R :class:`TangentSpaceModel` (or one) to fit, in
             place, from their current Θ (a user's own models; their centres and bandwidth must
             be the problem's).
-        gauge_step, precondition, patience, optimizer: override the settings' (None: the
+        gauge_step, precondition, optimizer: override the settings' (None: the
             settings').
     """
 
     def __init__(self, problem: FitProblem, theta0: torch.Tensor | None = None,
                  settings: FitSettings | None = None, *, models=None,
                  gauge_step: bool | None = None, precondition: bool | None = None,
-                 patience: int | None = None, optimizer: str | None = None):
+                 optimizer: str | None = None):
         super().__init__()
         if not isinstance(problem, FitProblem):
             raise ValueError(f"problem: expected a FitProblem (fit.prepare_fit), got "
                              f"{type(problem).__name__}")
         settings = problem.settings if settings is None else settings
         overrides = {k: v for k, v in dict(gauge_step=gauge_step, precondition=precondition,
-                                           patience=patience, optimizer=optimizer).items()
+                                           optimizer=optimizer).items()
                      if v is not None}
         settings = dataclasses.replace(settings, **overrides)
         settings.check()

@@ -26,7 +26,7 @@ def fit_module(problem: FitProblem, theta0: torch.Tensor | None = None,
     """The library's LightningModule for a fit: :class:`AutogradFitModule` for
     ``settings.solver == "autograd"``, else :class:`ManifoldFitModule` (ALS).
 
-    ``options`` (gauge_step, precondition, patience, optimizer) are the autograd module's; the
+    ``options`` (gauge_step, precondition, optimizer) are the autograd module's; the
     ALS module ignores those it does not take. This is the default module of
     :func:`fit_with_trainer` and of ``configs/model/default.yaml``.
     """

@@ -185,36 +185,10 @@ def _thomas(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor):
     return torch.stack(xs[::-1], 1), (torch.stack(pivots, 1) > 0).all(1)
 
 
-def _solve_upper(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """R x = z by back substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
-    d = r.shape[-1]
-    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
-    x: list = [None] * d
-    for i in reversed(range(d)):
-        acc = z[..., i]
-        for k in range(i + 1, d):
-            acc = acc - rr[..., i, k] * x[k]
-        x[i] = acc / rr[..., i, i]
-    return torch.stack(x, -1)
-
-
-def _solve_upper_transposed(r: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Rᵀ y = z by forward substitution, vectorised. r: (S, d, d) upper; z: (S, ..., d)."""
-    d = r.shape[-1]
-    rr = r.reshape(r.shape[0], *([1] * (z.dim() - 2)), d, d)
-    y: list = [None] * d
-    for i in range(d):
-        acc = z[..., i]
-        for k in range(i):
-            acc = acc - rr[..., k, i] * y[k]
-        y[i] = acc / rr[..., i, i]
-    return torch.stack(y, -1)
-
-
 def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.Tensor,
                                  ridge: float = 0.0) -> torch.Tensor:
     """:func:`solve_block_tridiagonal` for systems laid out with the blocks' axes first and
-    the systems last (a structure of arrays, :mod:`torchmanifold.planning.wide`).
+    the systems last (a structure of arrays, :data:`torchmanifold._layout.COLS`).
 
     Block Thomas elimination as in :func:`_block_thomas`, each step a few broadcast products
     over the contiguous batch axis (instead of batched products of B tiny matrices), the k × k
@@ -231,10 +205,9 @@ def solve_block_tridiagonal_cols(diag: torch.Tensor, upper: torch.Tensor, rhs: t
     k, b, n = rhs.shape
     if k <= 2 and n > 1 and branches_on_data(diag) and not diag.requires_grad \
             and not upper.requires_grad and not rhs.requires_grad:
-        # on the CPU: numpy's overhead per operation is about half of torch's, and the
+        # on the CPU: numpy's overhead per operation is lower than torch's, and the
         # recursion is ~20 operations a block on (B,) rows — the same arithmetic on the same
-        # memory, measured 2× faster at B = 1024 (the CPU policy of _device: under the
-        # accelerators' policy the torch path runs)
+        # memory (the CPU policy of _device: under the accelerators' policy the torch path runs)
         with np.errstate(all="ignore"):   # as torch: a bad system gives inf/NaN, zeroed below
             return torch.from_numpy(_solve_np(diag.numpy(), upper.numpy(), rhs.numpy(), ridge))
     # the blocks of step i contiguous: (n, k, k, B)

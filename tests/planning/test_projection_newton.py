@@ -78,8 +78,8 @@ def test_newton_setting_is_checked():
 
 def test_a_wide_batch_equals_small_batches(sphere_model):
     """From WIDE_MIN_ROWS segments on, the iteration runs with the rows last
-    (:mod:`torchmanifold.planning.wide`): the same projections as batches below it."""
-    from torchmanifold.planning.wide import WIDE_MIN_ROWS
+    (:data:`torchmanifold._layout.COLS`, :func:`torchmanifold.planning.layout.layout_for`): the same projections as batches below it."""
+    from torchmanifold.planning.layout import WIDE_MIN_ROWS
 
     n = 2 * WIDE_MIN_ROWS // 5 + 1                   # > WIDE_MIN_ROWS segments of 5
     q = _targets(sphere_model, n, seed=6)
@@ -122,7 +122,7 @@ def test_free_queries_do_not_depend_on_a_bounded_one_in_their_batch(sphere_model
 
 
 def test_newton_move_of_a_wide_batch_equals_small_batches(sphere_model):
-    from torchmanifold.planning.wide import WIDE_MIN_ROWS
+    from torchmanifold.planning.layout import WIDE_MIN_ROWS
 
     q = _targets(sphere_model, WIDE_MIN_ROWS + 100, seed=8)
     x = tm.projection(sphere_model, q[:1]).start.expand(len(q), -1).contiguous()

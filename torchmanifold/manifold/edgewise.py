@@ -4,9 +4,8 @@ Fitting solves a (d × d) system (HᵀH + λI) per neighbour pair in every itera
 4 × 4 matrices. Batched LAPACK calls spend about 0.1–0.2 µs per matrix on dispatch there, while a
 Cholesky factorisation written as d vectorised column steps over the edge axis costs a few
 whole-array operations per column. Layout: a batch of matrices is (..., d, d, E), of vectors
-(..., d, E); leading dimensions broadcast. (The geodesic solver keeps its own substitutions in
-its batch-first layout, :func:`~torchmanifold.planning.geodesic._solve_upper`: routed through
-these on transposed views, planning was 3–8 % slower.)
+(..., d, E); leading dimensions broadcast. (The path solvers' substitutions are
+:func:`torchmanifold._bases.solve_upper` and :func:`~torchmanifold._bases.solve_upper_transposed`.)
 """
 from __future__ import annotations
 

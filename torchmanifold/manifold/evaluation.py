@@ -3,17 +3,15 @@ from __future__ import annotations
 
 import torch
 
-
-def orthonormalise(basis: torch.Tensor) -> torch.Tensor:
-    """(B, D, d) spanning vectors -> (B, D, d) orthonormal basis of their span."""
-    return torch.linalg.qr(basis)[0]
+from .._bases import orthonormalise
 
 
 def subspace_sine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Sine of the largest principal angle between span(a) and span(b).
 
     Args:
-        a: (B, D, d) and b: (B, D, d) spanning vectors (need not be orthonormal).
+        a: (B, D, d) and b: (B, D, d) linearly independent spanning vectors (need not be
+            orthonormal; :func:`~torchmanifold._bases.orthonormalise` makes them so).
 
     Returns:
         (B,) values in [0, 1]; 0 when the subspaces coincide.

@@ -1,13 +1,15 @@
 """Orthonormal tangent bases and full frames of the learnt tangent spaces, for the solvers.
 
-LAPACK's QR runs one small matrix at a time, which dominates a planner that needs tens of
-thousands of (D × d) bases per step; Gram–Schmidt and Householder reflections written as batched
-vector operations are many times faster for the small d and D of robot skills.
+The kernels are written once for both memory layouts of :mod:`torchmanifold._layout` (a state
+per row: (S, D) rows first, (D, S) rows last); Gram–Schmidt and Householder reflections as
+batched vector operations (:mod:`torchmanifold._bases`) replace LAPACK's one-matrix-at-a-time QR.
 """
 from __future__ import annotations
 
 import torch
 
+from .._bases import householder_frame, orthonormalise
+from .._layout import ROWS, Layout, Slot
 from .._ops import row_dot
 from ..manifold.field import tangent_of_features, theta_rows
 from ..manifold.model import TangentSpaceModel
@@ -31,6 +33,7 @@ class TangentField:
         self.model = model
         self.theta = theta
         self.theta_rows = theta_rows(theta)                                     # (K, D d)
+        self.theta_cols = theta.permute(1, 0, 2).reshape(self.d * self.dim, -1)  # (d D, K)
         self.centres = model.centres.detach().to(dtype=dtype, device=device)       # (K, D)
         self.sigma = model.sigma.detach().to(dtype=dtype, device=device)
         # the constant parts of rbf_features, computed once (the same operations, so the
@@ -38,6 +41,7 @@ class TangentField:
         self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
         self._two_var = 2.0 * self.sigma * self.sigma
         self._neg_two_var = -self._two_var          # −sq / t = sq / (−t), exactly
+        self._inv_var = 1.0 / (self.sigma * self.sigma)
         # a piecewise model (manifold.pieces): the features are masked to each state's piece
         self.layout = model.layout
         if self.layout is not None:
@@ -54,107 +58,93 @@ class TangentField:
             model = model.model
         return cls(model, like.dtype, like.device)
 
-    def features(self, x: torch.Tensor) -> torch.Tensor:
+    def features(self, x: torch.Tensor, layout: Layout = ROWS, out: Slot | None = None
+                 ) -> torch.Tensor:
         """RBF features (:func:`rbf_features`), masked to x's piece in a piecewise model
-        (:func:`~torchmanifold.manifold.pieces.piece_mask`). x: (S, D) -> (S, K)."""
+        (:func:`~torchmanifold.manifold.pieces.piece_mask`, rows first only).
+
+        x: (S, D) -> (S, K) (:data:`ROWS`) or (D, S) -> (K, S) (:data:`COLS`); ``out`` a slot
+        for the result (rows last)."""
         if x.requires_grad and torch.is_grad_enabled():
+            if layout is not ROWS:
+                raise ValueError("x: features under autograd need the rows-first layout")
             sq = (torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
                   + row_dot(x, x)[:, None]).clamp_min(0.0)              # squared_distances
             f = torch.exp(-sq / self._two_var)
         else:                            # the same operations in place on the fresh table
-            f = torch.addmm(self._centre_sq, x, self.centres.T, alpha=-2.0)
-            f.add_(row_dot(x, x)[:, None]).clamp_min_(0.0).div_(self._neg_two_var).exp_()
+            f = layout.apply(self.centres, x, bias=self._centre_sq, alpha=-2.0, out=out)
+            f.add_(layout.bcast(layout.dot(x, x))).clamp_min_(0.0)
+            f.div_(layout.const(self._neg_two_var, x.dim() - 1)).exp_()
         if self.layout is not None:
+            if layout is not ROWS:
+                raise ValueError("layout: a piecewise model's features need the rows-first "
+                                 "layout")
             f = f * piece_mask(x, self.layout, self.lower, self.upper)
         return f
 
-    def tangent_of_features(self, f: torch.Tensor) -> torch.Tensor:
-        """H from features. f: (S, K) -> (S, D, d)."""
-        return tangent_of_features(f, self.theta_rows, self.dim, self.d)
+    def feature_slopes(self, f: torch.Tensor, x: torch.Tensor, w: torch.Tensor,
+                       layout: Layout = ROWS, out: Slot | None = None) -> torch.Tensor:
+        """∂f_k/∂x·w = f_k (μ_k − x)·w / σ²: the features' derivatives along directions w.
 
-    def tangent(self, x: torch.Tensor) -> torch.Tensor:
-        """H_θ(x). x: (S, D) -> (S, D, d)."""
-        return self.tangent_of_features(self.features(x))
+        Args:
+            f: features at x (a vector of K per row); x: states (a vector of D per row);
+            w: directions, vectors of D over an inner rows axis j ((S, J, D) or (D, J, S)).
 
+        Returns:
+            a vector of K per (S, J) ((S, J, K) or (K, J, S)).
+        """
+        coef = layout.apply(self.centres, w, out=out)                    # μ_k·w
+        coef.sub_(layout.bcast(layout.dot(w, layout.inner(x, 1))))
+        scale = f * layout.const(self._inv_var, f.dim() - 1)
+        return coef.mul_(layout.inner(scale, 1))
 
-def orthonormalise(h: torch.Tensor) -> torch.Tensor:
-    """Gram–Schmidt on the columns, each orthogonalised twice ("twice is enough").
+    def tangent_of_features(self, f: torch.Tensor, layout: Layout = ROWS,
+                            out: Slot | None = None) -> torch.Tensor:
+        """H from features, a stack of d vectors of D per row: f (..., K) -> (..., D, d)
+        (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`)."""
+        if layout is ROWS:
+            flat = tangent_of_features(f.reshape(-1, f.shape[-1]), self.theta_rows,
+                                       self.dim, self.d)
+            return flat.reshape(*f.shape[:-1], self.dim, self.d)
+        flat = f.reshape(f.shape[0], -1)
+        buf = out.get((self.theta_cols.shape[0], flat.shape[1]), f) if out is not None else None
+        return torch.mm(self.theta_cols, flat, out=buf).reshape(self.d, self.dim, *f.shape[1:])
 
-    Args:
-        h: (..., D, d) full-rank columns.
-
-    Returns:
-        (..., D, d) orthonormal columns spanning the same space.
-    """
-    tiny = torch.finfo(h.dtype).tiny
-    cols_in = h.transpose(-1, -2).contiguous()                          # (..., d, D) rows
-    cols: list[torch.Tensor] = []
-    for j in range(h.shape[-1]):
-        v = cols_in[..., j, :]
-        for _ in range(2):
-            for u in cols:
-                v = v - row_dot(u, v)[..., None] * u
-        cols.append(v * torch.rsqrt(row_dot(v, v).clamp_min(tiny))[..., None])
-    return torch.stack(cols, dim=-1)
-
-
-def householder_frame(h: torch.Tensor) -> torch.Tensor:
-    """The orthogonal factor of a complete QR of h, by Householder reflections as batched ops.
-
-    Args:
-        h: (..., D, d) full-rank columns.
-
-    Returns:
-        (..., D, D) orthogonal Q; its first d columns span h's columns, the rest their normal.
-    """
-    dim, d = h.shape[-2], h.shape[-1]
-    tiny = torch.finfo(h.dtype).tiny
-    a = h.reshape(-1, dim, d).transpose(1, 2).contiguous()              # (S, d, D): columns as rows
-    q = None                                                             # Qᵀ, built row-wise
-    for k in range(d):
-        x = a[:, k, k:]                                                  # (S, D−k) contiguous
-        norm = row_dot(x, x).sqrt()
-        sign = torch.where(x[:, 0] >= 0, 1.0, -1.0).to(h.dtype)
-        v = torch.cat([(x[:, :1] + (sign * norm)[:, None]), x[:, 1:]], 1)   # x + sign(x₀)|x| e₁
-        v = v * torch.rsqrt(row_dot(v, v).clamp_min(tiny))[:, None]
-        if k + 1 < d:                          # reflect the remaining columns
-            rest = a[:, k + 1:, k:]
-            a[:, k + 1:, k:] = rest - 2.0 * (rest @ v[:, :, None]) * v[:, None, :]
-        full = torch.cat([v.new_zeros(v.shape[0], k), v], 1) if k else v    # (S, D)
-        if q is None:                          # Qᵀ = H_1 = I − 2vvᵀ
-            q = torch.eye(dim, dtype=h.dtype, device=h.device) - 2.0 * full[:, :, None] * full[:, None, :]
-        else:                                  # Qᵀ ← H_k Qᵀ
-            q = q - 2.0 * full[:, :, None] * (full[:, None, :] @ q)
-    return q.transpose(1, 2).reshape(*h.shape[:-1], dim)
+    def tangent(self, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
+        """H_θ(x). x: (S, D) -> (S, D, d) (or (D, S) -> (d, D, S) rows last)."""
+        return self.tangent_of_features(self.features(x, layout), layout)
 
 
-def tangent_bases(model, x: torch.Tensor) -> torch.Tensor:
+def tangent_bases(model, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
     """Orthonormal bases of span H_θ. model: a TangentSpaceModel or TangentField;
-    x: (..., D) -> (..., D, d)."""
+    x: (..., D) -> (..., D, d) (rows last: (D, ...) -> (d, D, ...))."""
     field = TangentField.of(model, x)
-    shape = x.shape
-    return orthonormalise(field.tangent(x.reshape(-1, shape[-1]))).reshape(*shape, field.d)
+    rows = layout.rows_of(x, 1)
+    u = orthonormalise(field.tangent(layout.flat(x, 1), layout), layout)
+    return layout.unflat(u, 2, rows)
 
 
-def tangent_frames(model, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Orthogonal frames whose first d columns span the tangent space, the rest its normal.
+def tangent_frames(model, x: torch.Tensor, mask: torch.Tensor | None = None,
+                   layout: Layout = ROWS) -> torch.Tensor:
+    """Orthogonal frames whose first d vectors span the tangent space, the rest its normal.
 
     Args:
         model: a TangentSpaceModel or TangentField.
-        x: (..., D) states.
+        x: (..., D) states (rows last: (D, ...)).
         mask: optional (..., D) 1 for a free coordinate, 0 for one held at a joint limit: the
             tangent space is then that of H_θ with the held rows zeroed (it runs along the
             face), and the normal part holds the held coordinates' directions.
 
     Returns:
-        (..., D, D).
+        (..., D, D) with the frame's vectors as columns (rows last: (D, D, ...), vector j =
+        [j]).
     """
     field = TangentField.of(model, x)
-    shape = x.shape
-    h = field.tangent(x.reshape(-1, shape[-1]))
+    rows = layout.rows_of(x, 1)
+    h = field.tangent(layout.flat(x, 1), layout)
     if mask is not None:
-        h = h * mask.reshape(-1, shape[-1])[..., None]
-    return householder_frame(h).reshape(*shape, shape[-1])
+        h = layout.mask(h, layout.flat(mask, 1))
+    return layout.unflat(householder_frame(h, layout), 2, rows)
 
 
 __all__ = ["TangentField", "householder_frame", "orthonormalise", "tangent_bases", "tangent_frames"]

@@ -35,9 +35,9 @@ from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from . import obstacles as _obstacles
-from . import wide as _wide
 from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_bases, tangent_frames
+from .layout import ROWS, Scratch, layout_for
 from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
     FaceSegments, _bounded_rows, _clip, _moved, _pick, bounded_manifold_step, face_frames,
     length_step, manifold_error, manifold_step, neighbours_along, path_at_limit,
@@ -222,19 +222,16 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
         prev = torch.where(active, dist, prev)
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
         ends = torch.stack([left, right], 1)
+        towards = torch.stack([unit, -unit], 1)
         if limits is not None and any_rows(_bounded_rows(limits, ends)):
             # an end on a bound grows along the face: the learnt field continues past the bound,
             # and the set of optima runs along it
             u = face_frames(field, limits, ends)[0][..., :field.d]
-            steps = matvec(u, rmatvec(u, torch.stack([unit, -unit], 1)))  # (B, 2, D)
-        elif _wide.wide(field, 2 * ends.shape[0]):
-            dim = ends.shape[-1]
-            steps = _wide.tangent_projection(field, ends.reshape(-1, dim),
-                                             torch.stack([unit, -unit], 1).reshape(-1, dim))
-            steps = steps.reshape(ends.shape)
-        else:
-            u = tangent_bases(field, ends)                               # (B, 2, D, d)
-            steps = matvec(u, rmatvec(u, torch.stack([unit, -unit], 1)))  # (B, 2, D)
+            steps = matvec(u, rmatvec(u, towards))                       # (B, 2, D)
+        else:                            # P(x) v = U Uᵀ v
+            lo = layout_for(field, 2 * ends.shape[0])
+            u = tangent_bases(field, lo.from_path(ends), lo)             # d vectors per (B, 2)
+            steps = lo.to_path(lo.combine(u, lo.coords(u, lo.from_path(towards))))
         size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
         steps = steps * (size * active)[:, None, None]
         if limits is None:
@@ -280,7 +277,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     field = TangentField.of(model, path)
     batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
-    scratch = _wide.Scratch()            # the wide err_M step's tables, reused
+    scratch = Scratch()                  # the rows-last err_M step's tables, reused
     for _ in range(settings.max_iter):
         limit = None
         if trust is not None:
@@ -289,30 +286,25 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
         rows = None if limits is None else _bounded_rows(limits, work)
-        cols = None                      # a wide batch's frames as rows (:mod:`.wide`)
+        lo = layout_for(field, work.shape[0] * (work.shape[1] - 2), bounded=any_rows(rows))
         if any_rows(rows):
             inner = work[:, 1:-1]
             lap = work[:, 2:] - 2.0 * inner + work[:, :-2]      # the length step's descent
             frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
-        elif _wide.wide(field, work.shape[0] * (work.shape[1] - 2)):
-            cols = _wide.waypoint_frames(field, work)
         else:
-            frames = tangent_frames(field, work[:, 1:-1])
+            frames = tangent_frames(field, lo.from_path(work[:, 1:-1]), layout=lo)
         moved = work.new_zeros(work.shape[0])
         if length_steps:
-            if cols is None:
-                move = length_step(work, frames[..., :field.d])
-            else:
-                move = _wide.length_step(work, cols[:field.d])
+            move = length_step(work, lo.sub(frames, slice(None), slice(None, field.d)), lo)
             work, move = _moved(work, _clip(move, limit), limits)
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            if cols is not None and not any_rows(None if limits is None
-                                                 else _bounded_rows(limits, work)):
-                fix = _clip(_wide.manifold_step(field, work, cols[field.d:], scratch), limit)
+            if lo is not ROWS and not any_rows(None if limits is None
+                                               else _bounded_rows(limits, work)):
+                fix = _clip(manifold_step(field, work, frames, layout=lo, scratch=scratch), limit)
             else:
-                if cols is not None:     # the length step reached a bound: the held step
-                    frames, cols = cols.permute(2, 3, 1, 0), None
+                if lo is not ROWS:       # the length step reached a bound: the held step
+                    frames, lo = lo.stack_to_rows(frames), ROWS
                 fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
             work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()

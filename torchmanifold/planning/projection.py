@@ -28,7 +28,7 @@ manifold *within the limits*: where the path reaches a bound it continues along 
 optima of a skill that saturates a limit runs along the face). Every move of the iteration is a
 box step, the end's step and the interior's spreading hold the coordinates on a bound whose
 descent presses outwards, and the err_M step holds all coordinates on a bound
-(:func:`.geodesic.face_frames`). A projection on a bound is a fixed point of the same iteration
+(:func:`.faces.face_frames`). A projection on a bound is a fixed point of the same iteration
 (its pull is zero, so its bound coordinates stay held), which keeps projection idempotent there.
 ``ProjectionResult.at_limit`` flags the projections that lie on a limit.
 """
@@ -40,66 +40,14 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .._checks import check_states
-from .._ops import matvec, nearest, rmatvec, row_dot
+from .._ops import nearest
 from ..manifold.graph import knn
-from ..manifold.model import TangentSpaceModel
 from ..manifold.limits import JointLimits
-from .batch import ActiveBatch, any_rows
-from .._linalg import _solve_upper_transposed
-from . import wide as _wide
-from .frames import TangentField, orthonormalise, tangent_bases, tangent_frames
-from .steps import (_bounded_rows, bounded_manifold_step, face_frames, length_step,
-                    neighbours_along, straight_line, support_distance, waypoint_support)
-
-
-DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
-
-
-@dataclass(frozen=True)
-class ProjectionSettings:
-    """Settings of :func:`projection`.
-
-    Attributes:
-        num_points: T waypoints of the path from the start to the projection (>= 2).
-        step: α of the paper's update, in (0, 1].
-        max_iter: iterations at most.
-        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||);
-            None: 1e-9 (float64), 1e-5 (float32).
-        support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
-            distance) from every training state.
-        bound: None (the closest point of the learnt manifold, wherever it is), or hold the
-            projection within this many training-state spacings (:func:`anchor_spacing`) of a
-            training state (see the module docstring); more ``num_points`` place the cut finer.
-        newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
-            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence,
-            about half the iterations); False, the paper's step α P(q')(q − q') alone (linear
-            convergence). Both have the same fixed points.
-    """
-
-    num_points: int = 6
-    step: float = 1.0
-    max_iter: int = 100
-    tol: float | None = None
-    support_radius: float = 2.0
-    bound: float | None = None
-    newton: bool = True
-
-    def __post_init__(self):
-        if not isinstance(self.num_points, int) or self.num_points < 2:
-            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
-        if not 0 < self.step <= 1:
-            raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
-        if not isinstance(self.max_iter, int) or self.max_iter < 0:
-            raise ValueError(f"max_iter: expected a non-negative integer, got {self.max_iter!r}")
-        if self.tol is not None and not self.tol > 0:
-            raise ValueError(f"tol: expected a positive number or None, got {self.tol!r}")
-        if not self.support_radius > 0:
-            raise ValueError(f"support_radius: expected a positive number, "
-                             f"got {self.support_radius!r}")
-        if self.bound is not None and not self.bound > 0:
-            raise ValueError(f"bound: expected None or a positive number, got {self.bound!r}")
-        if not isinstance(self.newton, bool):
-            raise ValueError(f"newton: expected True or False, got {self.newton!r}")
+from ..manifold.model import TangentSpaceModel
+from .frames import TangentField
+from .projection_path import (  # noqa: F401  (re-exported: the iteration lived here)
+    DEFAULT_TOL, ProjectionSettings, newton_pull, project_paths)
+from .steps import support_distance, waypoint_support
 
 
 @dataclass
@@ -181,176 +129,6 @@ def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
                                                                         dtype=torch.long))
     keep = torch.minimum(torch.arange(t, device=path.device)[None], last[:, None])   # (B, T)
     return path.gather(1, keep[..., None].expand_as(path)), cut
-
-
-def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
-
-    The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
-    of curvature κ it over- or undershoots by the factor 1 ± κ·dist, so the iteration converges
-    only linearly. Along a tangential move U a, Uᵀ d[P r] = (M − I) a with r = q − x and
-    M[:, j] = R⁻ᵀ dH[u_j]ᵀ N r (H = U R, N = I − UUᵀ; the second fundamental form applied to
-    the normal part of r), so the Newton move is U a with (I − M) a = Uᵀ r. Where that system
-    is singular or its move more than twice the paper's (x near a centre of curvature, where the
-    stationary point is no minimum) the paper's move is taken. Both vanish at the same points.
-
-    Args:
-        x: (B, D) on-manifold states; q: (B, D) targets.
-
-    Returns:
-        (B, D) moves U a.
-    """
-    b, dim = x.shape
-    d = field.d
-    if _wide.wide(field, b):
-        return _newton_pull_rows_last(field, x, q)
-    f = field.features(x)                                                # (B, K)
-    h = field.tangent_of_features(f)                                     # (B, D, d)
-    u = orthonormalise(h)
-    ut = u.transpose(-1, -2)                                             # (B, d, D)
-    r_tri = ut @ h                                                       # (B, d, d) upper
-    r = q - x
-    a0 = rmatvec(u, r)                                                   # Uᵀ r
-    normal = r - matvec(u, a0)                                           # N r
-    # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²
-    coef = (ut.reshape(-1, dim) @ field.centres.T).reshape(b, d, -1)     # (B, d, K) μ_k·u_j
-    coef.sub_(matvec(ut, x)[:, :, None]).mul_((f / (field.sigma * field.sigma))[:, None, :])
-    dh = field.tangent_of_features(coef.reshape(b * d, -1)).reshape(b, d, dim, d)
-    m = _solve_upper_transposed(r_tri, rmatvec(dh, normal[:, None, :]))   # (B, j, i)
-    eye = torch.eye(d, dtype=x.dtype, device=x.device)
-    a, _ = torch.linalg.solve_ex(eye - m.transpose(-1, -2), a0)
-    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
-    return matvec(u, torch.where(ok[:, None], a, a0))
-
-
-def _newton_pull_rows_last(field: TangentField, x: torch.Tensor, q: torch.Tensor
-                           ) -> torch.Tensor:
-    """:func:`newton_pull` for a wide batch, the rows last (:mod:`.wide`): the same maths.
-    x, q: (B, D) -> (B, D)."""
-    d = field.d
-    xt, r = x.T.contiguous(), (q - x).T.contiguous()                     # (D, B)
-    f = _wide.features(field, xt)                                        # (K, B)
-    h = _wide.tangent_rows(field, f)                                     # (d, D, B)
-    u = _wide.orthonormalise(h)
-    r_tri = (u[:, None] * h[None]).sum(2)                                # R[i, j] = u_i·h_j
-    a0 = (u * r).sum(1)                                                  # Uᵀ r (d, B)
-    normal = r - (u * a0[:, None]).sum(0)                                # N r (D, B)
-    # ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²: (K, d, B)
-    coef = (field.centres @ u.transpose(0, 1).reshape(x.shape[1], -1)).reshape(-1, d, x.shape[0])
-    coef.sub_((u * xt).sum(1)).mul_((f / _wide._sigma(field) ** 2)[:, None])
-    dh = _wide.tangent_rows(field, coef)                                 # (d_i, D, d_j, B)
-    m = _wide._solve_upper_transposed(r_tri, (dh * normal[:, None]).sum(1))   # M[i, j] (d, d, B)
-    eye = torch.eye(d, dtype=x.dtype, device=x.device)
-    a, _ = torch.linalg.solve_ex(eye - m.permute(2, 0, 1), a0.T)       # (B, d)
-    a0 = a0.T
-    ok = torch.isfinite(a).all(-1) & (row_dot(a, a) <= 4.0 * row_dot(a0, a0))
-    a = torch.where(ok[:, None], a, a0)
-    return (u * a.T[:, None]).sum(0).T
-
-
-def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
-                  settings: ProjectionSettings, limits: JointLimits | None = None,
-                  release: bool = True):
-    """The iteration of the module docstring.
-
-    Args:
-        target: (B, D) the states to project; start: (B, D) on-manifold starts (inside the
-            limits, when there are limits).
-        limits: optional joint limits (see the module docstring); queries whose path touches
-            no bound take exactly the unbounded steps.
-        release: the active-set strategy at the bounds: True, a waypoint on a bound leaves it
-            when its pull points back into the box (:func:`.geodesic.face_frames`; a waypoint
-            that comes straight back is held from then on); False, a coordinate that reaches a
-            bound stays on it.
-
-    Returns:
-        ((B, T, D) paths whose last waypoint is the projection, (B,) converged, (B,) iterations).
-    """
-    b, t = target.shape[0], settings.num_points
-    tol = settings.tol if settings.tol is not None else DEFAULT_TOL[target.dtype]
-    scale = 1.0 + (target - start).norm(dim=-1)
-    path = straight_line(start, start, t)                # every waypoint at the start
-    converged = torch.zeros(b, dtype=torch.bool, device=target.device)
-    iterations = torch.zeros(b, dtype=torch.long, device=target.device)
-    batch = ActiveBatch(b, target.device)
-    work, goal, tol_w = path, target, tol * scale
-    stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
-    for _ in range(settings.max_iter):
-        end = work[:, -1]
-        rows = None if limits is None else _bounded_rows(limits, work)
-        # a waypoint on a bound is released when its pull points back into the box — unless
-        # it was released before and came straight back to the bound (the pull and the err_M
-        # step disagree: the closest point is on the bound), which would repeat forever
-        if any_rows(rows):
-            side0 = limits.side(work)
-            along_end = stuck[:, -1:]
-            frames_end, end_mask = face_frames(field, limits, end[:, None],
-                                               (goal - end)[:, None] if release else None,
-                                               along_end)
-            u_end = frames_end[:, 0]
-            released = torch.zeros_like(stuck)
-            released[:, -1] = (side0[:, -1] != 0) & (end_mask[:, 0] > 0)
-            u_end = u_end[..., :field.d]                                 # (B, D, d)
-            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
-            if settings.newton:          # the queries with nothing on a bound: as unbounded
-                pull = torch.where(rows[:, None], pull,
-                                   settings.step * newton_pull(field, end, goal))
-        elif settings.newton:
-            pull = settings.step * newton_pull(field, end, goal)
-        else:
-            u_end = tangent_bases(field, end)
-            pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
-        if limits is not None:
-            pull = limits.move(end, pull)
-        work = torch.cat([work[:, :-1], (end + pull)[:, None]], 1)
-        moved = row_dot(pull, pull).sqrt()
-        if t > 2:
-            inner = work[:, 1:-1]
-            if any_rows(rows):
-                lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
-                frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
-                                                 neighbours_along(limits, work) | stuck[:, 1:-1])
-                released[:, 1:-1] = (side0[:, 1:-1] != 0) & (inner_mask > 0)
-                move = length_step(work, frames[..., :field.d])
-            elif _wide.wide(field, inner.shape[0] * inner.shape[1]):   # rows last (.wide)
-                x = inner.permute(2, 0, 1).reshape(inner.shape[-1], -1)
-                tangents = _wide.orthonormalise(_wide.tangent_rows(field, _wide.features(field, x)))
-                move = _wide.length_step(work, tangents.reshape(*tangents.shape[:2],
-                                                                *inner.shape[:2]))
-            else:
-                move = length_step(work, tangent_bases(field, inner))
-            if limits is not None:
-                move = limits.move(inner, move)
-            work = torch.cat([work[:, :1], inner + move, work[:, -1:]], 1)
-            moved = moved + row_dot(move, move).amax(-1).sqrt()
-        moving = work[:, 1:]
-        if _wide.wide(field, moving.shape[0] * moving.shape[1]) and not any_rows(
-                None if limits is None else _bounded_rows(limits, work)):
-            # a wide batch with nothing on a bound: the unbounded step with the rows last
-            x = moving.permute(2, 0, 1).reshape(moving.shape[-1], -1)
-            normals = _wide.tangent_frames(field, x)[field.d:]                  # (c, D, S)
-            fix = _wide.manifold_step(field, work, normals.reshape(*normals.shape[:2],
-                                                                    *moving.shape[:2]))
-        else:
-            frames = tangent_frames(field, moving)
-            # a kink segment is measured: it ties the end on a bound to the path's leaf
-            fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
-        if limits is not None:
-            fix = limits.move(work[:, 1:], fix)
-        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
-        moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        if any_rows(rows):
-            back = (limits.side(work) == side0) & (side0 != 0)
-            stuck = (stuck | released) & back
-        iterations[batch.idx] += 1
-        path[batch.idx] = work
-        done = moved <= tol_w
-        if bool(done.any()):             # converged queries leave the batch
-            converged[batch.idx] = done  # (the rows still iterating are all unconverged)
-            work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
-            if batch.empty:
-                break
-    return path, converged, iterations
 
 
 def _project_bounded(field: TangentField, target: torch.Tensor, start: torch.Tensor,

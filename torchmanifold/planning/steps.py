@@ -1,18 +1,20 @@
 """The pieces of the path solvers: err_length and err_M of a path of waypoints and their steps
-(§IV-A4), within the joint limits.
+(§IV-A4), each written once over a memory layout (:mod:`torchmanifold._layout`, picked by
+:func:`.layout.layout_for`).
 
 - :func:`length_step`: the exact minimiser of err_length over tangential moves of the interior
   waypoints (one block-tridiagonal solve);
 - :func:`residual_jacobian` / :func:`manifold_step`: err_M's residuals (the part of each segment
   outside the tangent space at its midpoint), their exact Jacobian (with the turn of the tangent
   space) and a Gauss–Newton step over normal moves;
-- joint limits: :func:`face_frames` (tangent spaces along the faces of the box the waypoints press
-  on), :func:`segment_mask` (segments along a face or across a kink),
-  :func:`bounded_manifold_step`;
+- :func:`bounded_manifold_step`: the err_M step within the joint limits (the active set and
+  how err_M measures segments on a face: :mod:`.faces`);
 - path measures: :func:`manifold_error`, :func:`support_distance`, :func:`straight_line`.
 
-The geodesic (:mod:`.geodesic`), the projection (:mod:`.projection`), manifold IK (:mod:`.ik`)
-and Algorithm 2 (:mod:`.obstacles`) are built from them.
+A path is always (B, T, D); the frames and bases a kernel takes are stacks in its layout:
+(B, n, D, k) rows first, (k, D, B, n) rows last. The geodesic (:mod:`.geodesic`), the
+projection (:mod:`.projection`), manifold IK (:mod:`.ik`) and Algorithm 2 (:mod:`.obstacles`)
+are built from them.
 """
 from __future__ import annotations
 
@@ -20,16 +22,21 @@ from dataclasses import dataclass
 
 import torch
 
-from .._linalg import _solve_upper, _solve_upper_transposed, solve_block_tridiagonal
-from .._ops import matvec, nearest, rmatvec, row_dot
+from .._bases import orthonormalise, solve_upper, solve_upper_transposed
+from .._layout import ROWS, Layout, Scratch, slots
+from .._ops import nearest, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from . import wide as _wide
 from .batch import any_rows
-from .frames import TangentField, householder_frame, orthonormalise, tangent_frames
+from .faces import (  # noqa: F401  (re-exported: the joint-limit pieces lived here)
+    FREE_KINKS, FaceSegments, _bounded_rows, _pick, face_frames, neighbours_along,
+    path_at_limit, segment_mask)
+from .frames import TangentField, tangent_frames
+from .layout import layout_for
 
 
-def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
+def length_step(path: torch.Tensor, bases: torch.Tensor, layout: Layout = ROWS
+                ) -> torch.Tensor:
     """The tangential moves of the interior waypoints that minimise err_length exactly.
 
     min_a Σ_s ||Δ_s + U_{s+1} a_{s+1} − U_s a_s||² (U of the endpoints = 0) is a quadratic with
@@ -37,28 +44,30 @@ def length_step(path: torch.Tensor, bases: torch.Tensor) -> torch.Tensor:
     definite like a discrete Laplacian with fixed ends.
 
     Args:
-        path: (B, T, D), T >= 3; bases: (B, T−2, D, d) orthonormal tangent bases U_i at the
-            interior waypoints.
+        path: (B, T, D), T >= 3; bases: orthonormal tangent bases U_i at the interior
+            waypoints, (B, T−2, D, d) (rows last: (d, D, B, T−2)).
 
     Returns:
         (B, T−2, D) moves U_i a_i.
     """
-    b, n, d = path.shape[0], path.shape[1] - 2, bases.shape[-1]
+    lo = layout
     u = bases
-    delta = path[:, 1:] - path[:, :-1]                                   # (B, T−1, D)
-    rhs = rmatvec(u, delta[:, 1:] - delta[:, :-1])                       # (B, n, d)
-    eye = torch.eye(d, dtype=path.dtype, device=path.device)
-    diag = (2.0 * eye).expand(b, n, d, d)
-    upper = -(u[:, :-1].transpose(-1, -2) @ u[:, 1:])
-    return matvec(u, solve_block_tridiagonal(diag, upper, rhs))
+    p = lo.from_path(path)
+    delta = lo.along(p, slice(1, None)) - lo.along(p, slice(None, -1))  # Δ (B, T−1)
+    rhs = lo.coords(u, lo.along(delta, slice(1, None)) - lo.along(delta, slice(None, -1)))
+    upper = lo.gram(lo.along(u, slice(None, -1)), lo.along(u, slice(1, None))).neg_()
+    diag = lo.eye(lo.count(u), lo.rows_of(rhs, 1), rhs, 2.0)
+    step = lo.solve_block_tridiagonal(diag, upper, rhs)
+    return lo.to_path(lo.combine(u, step))
 
 
 @dataclass
 class _Segments:
-    """err_M's pieces for every segment s of a batch of paths, flattened to S = B(T−1) rows.
+    """err_M's pieces for every segment s of a batch of paths, flattened to S = B(T−1) rows
+    (vectors and stacks in the layout's form).
 
-    delta (S, D) segment Δ_s; mids (S, D) midpoints; f (S, K) features; u (S, D, d) orthonormal
-    tangent basis and r_tri (S, d, d) with H = U R; eps (S, d) with H ε = PΔ; resid (S, D)
+    delta (D per row) segment Δ_s; mids (D) midpoints; f (K) features; u (d vectors)
+    orthonormal tangent basis and r_tri (d, d) with H = U R; eps (d) with H ε = PΔ; resid (D)
     r_s = (I − P)Δ_s.
     """
 
@@ -71,89 +80,31 @@ class _Segments:
     resid: torch.Tensor
 
 
-def _segments(field: TangentField, path: torch.Tensor,
-              seg_mask: "FaceSegments | None" = None) -> _Segments:
-    dim = path.shape[-1]
-    delta = (path[:, 1:] - path[:, :-1]).reshape(-1, dim)
-    mids = (0.5 * (path[:, 1:] + path[:, :-1])).reshape(-1, dim)
-    f = field.features(mids)
-    h = field.tangent_of_features(f)                                     # (S, D, d)
-    if seg_mask is not None:             # a segment along a face: its tangent space runs in it
-        h = h * seg_mask.rows.reshape(-1, dim)[..., None]
+def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
+              seg_mask: "FaceSegments | None" = None, scratch: Scratch | None = None
+              ) -> _Segments:
+    """:class:`_Segments` of paths p in the layout's form ((B, T, D) or (D, B, T))."""
+    lo, slot = layout, slots(scratch)
+    delta = lo.flat(lo.along(p, slice(1, None)) - lo.along(p, slice(None, -1)), 1)
+    mids = lo.flat(0.5 * (lo.along(p, slice(1, None)) + lo.along(p, slice(None, -1))), 1)
+    f = field.features(mids, lo, slot("features"))
+    h = field.tangent_of_features(f, lo, slot("h"))
     if seg_mask is None:
-        u = orthonormalise(h)
-        r_tri = u.transpose(-1, -2) @ h                                  # (S, d, d) upper
+        u = orthonormalise(h, lo)
+        r_tri = lo.gram(u, h, slot("r_tri"))                             # (d, d) upper
     else:
-        # with several joints held along a face, the masked H can have fewer than d
-        # independent columns: such a column is dropped (u_i = 0, R's row i the unit row:
-        # ε_i = 0 solves H ε = PΔ, and R⁻ᵀ's component i meets only u_i = 0); Gram–Schmidt
-        # made it a unit vector of rounding noise, and ε and the err_M step came out NaN
-        u, keep = _face_basis(h)
-        r_tri = u.transpose(-1, -2) @ h
-        r_tri = r_tri * keep[:, :, None] + torch.diag_embed(1.0 - keep)
-    coef = rmatvec(u, delta)                                             # UᵀΔ
-    resid = delta - matvec(u, coef)
+        # a segment along a face: its tangent space runs in it. With several joints held
+        # along a face, the masked H can have fewer than d independent columns: such a
+        # column is dropped (u_i = 0, R's row i the unit row: ε_i = 0 solves H ε = PΔ, and
+        # R⁻ᵀ's component i meets only u_i = 0)
+        h = lo.mask(h, lo.flat(lo.from_path(seg_mask.rows), 1))
+        u, keep = orthonormalise(h, lo, drop=True)
+        r_tri = lo.scale_rows(lo.gram(u, h), keep) + lo.diag(1.0 - keep)
+    coef = lo.coords(u, delta, slot("u_delta"))                          # UᵀΔ
+    resid = torch.sub(delta, lo.combine(u, coef, slot("resid")))
     if seg_mask is not None:             # segments across a kink carry no residual
-        resid = resid * seg_mask.weight.reshape(-1, 1)
-    return _Segments(delta, mids, f, u, r_tri, _solve_upper(r_tri, coef), resid)
-
-
-def _face_basis(h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`~.frames.orthonormalise` (the same operations) for columns that may be linearly
-    dependent: a column whose part orthogonal to the ones before is below 1e-8 of its norm
-    becomes 0. h: (S, D, d) -> ((S, D, d) orthonormal or zero columns, (S, d) 1 kept, 0 not)."""
-    tiny = torch.finfo(h.dtype).tiny
-    cols_in = h.transpose(-1, -2).contiguous()                          # (S, d, D) rows
-    cols: list[torch.Tensor] = []
-    keep: list[torch.Tensor] = []
-    for j in range(h.shape[-1]):
-        v = cols_in[..., j, :]
-        for _ in range(2):
-            for u in cols:
-                v = v - row_dot(u, v)[..., None] * u
-        vv = row_dot(v, v)
-        ok = (vv > 1e-16 * row_dot(cols_in[..., j, :], cols_in[..., j, :])).to(h.dtype)
-        cols.append(v * torch.rsqrt(vv.clamp_min(tiny))[..., None] * ok[..., None])
-        keep.append(ok)
-    return torch.stack(cols, dim=-1), torch.stack(keep, dim=-1)
-
-
-@dataclass
-class FaceSegments:
-    """How err_M measures the segments of paths that touch the joint limits.
-
-    Attributes:
-        rows: (B, T−1, D) 0 where both ends of the segment lie on the same bound of that joint
-            (the segment runs along the face: its tangent space is H_θ with those rows zeroed),
-            else 1.
-        weight: (B, T−1) 0 for a segment with one end on a bound the other end is not on (it
-            crosses the kink where the set of optima meets the face: neither the interior nor
-            the face's tangent space holds it), else 1.
-    """
-
-    rows: torch.Tensor
-    weight: torch.Tensor
-
-
-#: whether segments that cross a kink carry no err_M residual (see :class:`FaceSegments`)
-FREE_KINKS = True
-
-
-def segment_mask(limits: JointLimits | None, path: torch.Tensor,
-                 free_kinks: bool | None = None) -> "FaceSegments | None":
-    """:class:`FaceSegments` of (B, T, D) paths; None when no segment touches a bound (or
-    there are no limits)."""
-    if limits is None:
-        return None
-    side = limits.side(path)
-    touch = (side[:, 1:] != 0) | (side[:, :-1] != 0)
-    if not any_rows(touch):
-        return None
-    along = (side[:, 1:] == side[:, :-1]) & (side[:, 1:] != 0)
-    kink = ((side[:, 1:] != side[:, :-1]) & touch).any(-1)
-    free_kinks = FREE_KINKS if free_kinks is None else free_kinks
-    weight = (~kink).to(path.dtype) if free_kinks else torch.ones_like(kink, dtype=path.dtype)
-    return FaceSegments((~along).to(path.dtype), weight)
+        resid = lo.scale(resid, seg_mask.weight.reshape(-1))
+    return _Segments(delta, mids, f, u, r_tri, solve_upper(r_tri, coef, lo), resid)
 
 
 def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = None
@@ -170,10 +121,10 @@ def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = No
     """
     field = TangentField.of(model, path)
     seg_mask = segment_mask(limits, path)
-    if seg_mask is None and _wide.wide(field, path.shape[0] * (path.shape[1] - 1)):
-        return _wide.segment_residuals(field, path)
-    seg = _segments(field, path, seg_mask)
-    return seg.resid.reshape(path.shape[0], path.shape[1] - 1, -1)
+    b, t = path.shape[:2]
+    lo = layout_for(field, b * (t - 1), bounded=seg_mask is not None)
+    resid = _segments(field, lo.from_path(path), lo, seg_mask).resid
+    return lo.to_path(lo.unflat(resid, 1, (b, t - 1)))
 
 
 def manifold_error(model, path: torch.Tensor, limits: JointLimits | None = None) -> torch.Tensor:
@@ -187,7 +138,7 @@ def manifold_error(model, path: torch.Tensor, limits: JointLimits | None = None)
 
 
 def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor,
-                      seg_mask: torch.Tensor | None = None):
+                      seg_mask: "FaceSegments | None" = None):
     """err_M's residuals and their exact Jacobian blocks with respect to normal moves.
 
     Moving waypoint q_s by v moves segment s's Δ by −v and its midpoint by v/2; moving q_{s+1}
@@ -201,13 +152,12 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor,
         dP[w]Δ = N dH[w] ε + U R⁻ᵀ dH[w]ᵀ r      (ε: H ε = PΔ; r = NΔ).
 
     The turn matters: with the projectors held fixed the Gauss–Newton step can raise err_M on a
-    curved manifold. Both blocks are computed together, σ = −1 (before) and +1 (after):
-    σN(V − ½σ dH ε) − ½ U R⁻ᵀ dHᵀ r.
+    curved manifold. Both blocks are computed together (:func:`_jacobian_blocks`).
 
     Args:
         path: (B, T, D), T >= 3; v: (B, n, D, c) normal bases at the moving waypoints: the
             n = T−2 interior ones, or n = T−1 when the last waypoint moves too (a free end).
-        seg_mask: optional (B, T−1, D) :func:`segment_mask` (H's masked rows, and dH's, are 0).
+        seg_mask: optional :func:`segment_mask` (H's masked rows, and dH's, are 0).
 
     Returns:
         ((B, T−1, D) residuals, (B, T−1, D, c) ∂r_s/∂b of the waypoint before segment s,
@@ -215,55 +165,50 @@ def residual_jacobian(model, path: torch.Tensor, v: torch.Tensor,
     """
     b, t, dim = path.shape
     c = v.shape[-1]
-    resid, blocks = _jacobian_blocks(model, path, v, seg_mask)
-    shape = (b, t - 1, c, dim)
-    before = blocks[:, :, :c].reshape(shape).transpose(-1, -2)
-    after = blocks[:, :, c:].reshape(shape).transpose(-1, -2)
-    return resid, before, after
-
-
-def _jacobian_blocks(model, path: torch.Tensor, v: torch.Tensor,
-                     seg_mask: "FaceSegments | None" = None
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`residual_jacobian`'s residuals and blocks, the blocks as rows: ((B, T−1, D)
-    residuals, (B, T−1, 2c, D) [∂r_s/∂b_beforeᵀ; ∂r_s/∂b_afterᵀ])."""
     field = TangentField.of(model, path)
-    b, t, dim = path.shape
-    c = v.shape[-1]
-    seg = _segments(field, path, seg_mask)
-    s_rows = seg.delta.shape[0]
-    # per segment s the moving directions of waypoint s, then of waypoint s+1 (0 when fixed)
-    vt = v.transpose(-1, -2)                                             # (B, n, c, D)
-    rows = v.new_zeros(b, t - 1, 2 * c, dim)
-    rows[:, 1:, :c] = vt[:, :t - 2]
-    rows[:, :v.shape[1], c:] = vt
-    rows = rows.reshape(s_rows, 2 * c, dim)                              # (S, 2c, D)
-    sigma = torch.cat([rows.new_full((c,), -1.0), rows.new_ones(c)])[None, :, None]
+    seg = _segments(field, path, ROWS, seg_mask)
+    blocks = _jacobian_blocks(field, seg, v, t, ROWS, seg_mask)          # (S, 2c, D)
+    shape = (b, t - 1, c, dim)
+    before = blocks[:, :c].reshape(shape).transpose(-1, -2)
+    after = blocks[:, c:].reshape(shape).transpose(-1, -2)
+    return seg.resid.reshape(b, t - 1, dim), before, after
+
+
+def _jacobian_blocks(field: TangentField, seg: _Segments, moves: torch.Tensor, t: int,
+                     layout: Layout, seg_mask: "FaceSegments | None" = None,
+                     scratch: Scratch | None = None) -> torch.Tensor:
+    """:func:`residual_jacobian`'s blocks [∂r_s/∂b_beforeᵀ; ∂r_s/∂b_afterᵀ] as 2c vectors of D
+    per segment, over rows (S, 2c) ((S, 2c, D); rows last (D, 2c, S)).
+
+    With σ = −1 (before) and +1 (after) and w the moving direction, each block is
+    y − U(Uᵀy + ½ R⁻ᵀ dHᵀ r) with y = σw − ½ dH ε."""
+    lo, slot = layout, slots(scratch)
+    w = lo.directions(moves, t)                                          # D per (S, 2c)
+    c = w.shape[1] // 2
+    sigma = torch.cat([w.new_full((c,), -1.0), w.new_ones(c)]).view(1, 2 * c, 1)
     # dH along each direction w (the midpoint moves by w)
-    along = matvec(rows, seg.mids)                                       # (S, 2c) q̄·w
-    # (q̄ − μ)·w as one (S 2c, D) × (D, K) product (a broadcast batched one copies the centres)
-    # ∂f_k/∂q̄·w = f_k (μ_k − q̄)·w / σ², in place on the fresh product
-    coef = (rows.reshape(-1, dim) @ field.centres.T).reshape(s_rows, 2 * c, -1)   # (S, 2c, K)
-    coef.sub_(along[:, :, None]).mul_((seg.f / (field.sigma * field.sigma))[:, None, :])
-    dh = field.tangent_of_features(coef.reshape(s_rows * 2 * c, -1)).reshape(
-        s_rows, 2 * c, dim, field.d)                                     # (S, 2c, D, d)
+    coef = field.feature_slopes(seg.f, seg.mids, w, lo, slot("coef"))   # K per (S, 2c)
+    dh = field.tangent_of_features(coef, lo, slot("dh"))                 # (D, d) per (S, 2c)
+    del coef
     if seg_mask is not None:
-        dh = dh * seg_mask.rows.reshape(s_rows, 1, dim, 1)
-    u = seg.u                                                            # (S, D, d)
-    dh_eps = (dh.reshape(s_rows, 2 * c * dim, field.d) @ seg.eps[:, :, None]).reshape(
-        s_rows, 2 * c, dim)                                              # dH ε
-    y = rows - 0.5 * sigma * dh_eps                                      # V − ½σ dH ε
-    half_turn = 0.5 * _solve_upper_transposed(seg.r_tri, rmatvec(dh, seg.resid[:, None, :]))
-    # Uᵀ y and U z as (S, 2c, ·) products with U itself (a broadcast U would be copied 2c times)
-    blocks = sigma * y - (sigma * (y @ u) + half_turn) @ u.transpose(-1, -2)   # (S, 2c, D)
+        dh = lo.mask(dh, lo.inner(lo.flat(lo.from_path(seg_mask.rows), 1), 1))
+    y = lo.combine(dh, lo.inner(seg.eps, 1), slot("g"))                  # dH ε
+    ht = lo.coords(dh, lo.inner(seg.resid, 1), slot("ht"))               # dHᵀ r
+    del dh
+    half_turn = solve_upper_transposed(seg.r_tri, ht, lo, slot("half_turn")).mul_(0.5)
+    y = y.mul_(-0.5).addcmul_(sigma, w)                                  # σw − ½ dH ε
+    u = lo.inner(seg.u, 2)
+    a = lo.coords(u, y, slot("a")).add_(half_turn)
+    blocks = y.sub_(lo.combine(u, a, slot("ua")))
     if seg_mask is not None:
-        blocks = blocks * seg_mask.weight.reshape(s_rows, 1, 1)
-    return seg.resid.reshape(b, t - 1, dim), blocks.reshape(b, t - 1, 2 * c, dim)
+        blocks = lo.scale(blocks, lo.inner(seg_mask.weight.reshape(-1), 0))
+    return blocks
 
 
 def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
                   mask: torch.Tensor | None = None,
-                  seg_mask: torch.Tensor | None = None) -> torch.Tensor:
+                  seg_mask: "FaceSegments | None" = None, layout: Layout = ROWS,
+                  scratch: Scratch | None = None) -> torch.Tensor:
     """A Gauss–Newton step on err_M over normal moves q_i + V_i b_i of the moving waypoints.
 
     r_s(b) ≈ r_s + A_s b_s + C_s b_{s+1} (A, C from :func:`residual_jacobian`); the normal
@@ -273,78 +218,47 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
 
     With joint limits, a waypoint's coordinates held at a bound (``mask`` 0) do not move: its
     moves are M V_i b_i (M zeroes the held rows; the frames come from the masked tangent space,
-    :func:`tangent_frames` with the mask, so M V_i spans the normal directions within the face),
-    and ||(I − M) V_i b_i||² is added to the objective, which removes the null space of M V_i
-    without biasing the moves.
+    :func:`.frames.tangent_frames` with the mask, so M V_i spans the normal directions within
+    the face), and ||(I − M) V_i b_i||² is added to the objective, which removes the null space
+    of M V_i without biasing the moves.
 
     Args:
-        path: (B, T, D), T >= 3; frames: (B, n, D, D) at the moving waypoints: the n = T−2
-            interior ones, or n = T−1 with the last waypoint free (projection).
+        path: (B, T, D), T >= 3; frames: the frames at the moving waypoints, (B, n, D, D)
+            (rows last: (D, D, B, n)): the n = T−2 interior ones, or n = T−1 with the last
+            waypoint free (projection).
         mask: optional (B, n, D) 1 for a free coordinate, 0 for one held at a bound.
-        seg_mask: optional (B, T−1, D) :func:`segment_mask` of the path.
+        seg_mask: optional :func:`segment_mask` of the path.
+        scratch: buffers kept over a solve's iterations (rows last).
 
     Returns:
         (B, n, D) moves V_i b_i.
     """
-    d = model.d
-    b, n = path.shape[0], frames.shape[1]
-    v = frames[..., d:]                                                  # (B, n, D, c)
-    moves = v if mask is None else v * mask[..., None]
-    c = v.shape[-1]
-    r, blocks = _jacobian_blocks(model, path, moves, seg_mask)          # (B, T−1, 2c, D)
+    lo = layout
+    field = TangentField.of(model, path)
+    b, t = path.shape[:2]
+    d, dim = field.d, path.shape[-1]
+    v = lo.sub(frames, slice(None), slice(d, None))                       # normal stack
+    n, c = lo.rows_of(v, 2)[-1], dim - d
+    moves = v if mask is None else lo.mask(v, lo.from_path(mask))
+    seg = _segments(field, lo.from_path(path), lo, seg_mask, scratch)
+    blocks = lo.swap(_jacobian_blocks(field, seg, moves, t, lo, seg_mask, scratch))
     # every product of the normal equations from two per segment: the Gram matrix of its
     # blocks [AᵀA, AᵀC; CᵀA, CᵀC] and [Aᵀr; Cᵀr] (A: before, C: after)
-    gram = blocks @ blocks.transpose(-1, -2)                             # (B, T−1, 2c, 2c)
-    proj = matvec(blocks, r)                                             # (B, T−1, 2c)
-    if n == path.shape[1] - 1:           # a free end: no segment starts at the last waypoint
-        gram = torch.cat([gram, gram.new_zeros(b, 1, 2 * c, 2 * c)], 1)
-        proj = torch.cat([proj, proj.new_zeros(b, 1, 2 * c)], 1)
-    diag = gram[:, :n, c:, c:] + gram[:, 1:n + 1, :c, :c]                # CᵀC + A_nextᵀA_next
+    slot = slots(scratch)
+    gram = lo.unflat(lo.gram(blocks, blocks, slot("gram")), 2, (b, t - 1))
+    proj = lo.unflat(lo.coords(blocks, seg.resid, slot("proj")), 1, (b, t - 1))
+    if n == t - 1:                       # a free end: no segment starts at the last waypoint
+        gram, proj = lo.pad_t(gram), lo.pad_t(proj)
+    first, after = slice(None, c), slice(c, None)
+    head, tail = slice(None, n), slice(1, n + 1)
+    diag = lo.mat(lo.along(gram, head), after, after) + lo.mat(lo.along(gram, tail), first, first)
     if mask is not None:                 # ||(I − M) V b||²: the held directions
-        held = v * (1.0 - mask)[..., None]
-        diag = diag + held.transpose(-1, -2) @ held
-    upper = gram[:, 1:n, :c, c:]                                         # A_{j+1}ᵀC_{j+1}
-    rhs = -(proj[:, :n, c:] + proj[:, 1:n + 1, :c])                      # (B, n, c)
-    step = solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
-    return matvec(moves, step)
-
-
-# ---------------------------------------------------------------------------- joint limits
-def face_frames(field: TangentField, limits: JointLimits, x: torch.Tensor,
-                pull: torch.Tensor | None = None, along: torch.Tensor | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Frames of the tangent spaces along the faces of the joint-limit box the states press on.
-
-    A coordinate at a bound is *held* (an active set) unless the move the solver wants there —
-    ``pull`` projected onto the full tangent space — points back into the box *and* no path
-    neighbour lies on the same bound (``along``). A zero pull holds it, so a converged state
-    stays put. The neighbour rule keeps a run of waypoints along a face on it: the learnt field
-    carries on smoothly past the bound, so leaving the face in its direction would leave the
-    set of optima, which runs along the face there; only a waypoint that merely touches the
-    bound between interior neighbours is released. Without ``pull`` every coordinate at a
-    bound is held. The frames are those of H_θ with the held rows zeroed
-    (:func:`tangent_frames` with the mask).
-
-    Args:
-        x: (B, n, D) states; pull: optional (B, n, D) the solver's descent directions;
-            along: optional (B, n, D) bool, a path neighbour lies on the same bound.
-
-    Returns:
-        ((B, n, D, D) frames, (B, n, D) mask: 1 free, 0 held).
-    """
-    b, n, dim = x.shape
-    h = field.tangent(x.reshape(-1, dim)).reshape(b, n, dim, field.d)
-    side = limits.side(x)
-    if pull is None:
-        held = side != 0
-    else:
-        u = orthonormalise(h)
-        p = matvec(u, rmatvec(u, pull))
-        held = ((side > 0) & (p >= 0)) | ((side < 0) & (p <= 0))
-        if along is not None:
-            held = held | ((side != 0) & along)
-    mask = (~held).to(x.dtype)
-    return householder_frame(h * mask[..., None]), mask
+        held = lo.mask(v, 1.0 - lo.from_path(mask))
+        diag = diag + lo.gram(held, held)
+    upper = lo.mat(lo.along(gram, slice(1, n)), first, after)            # A_{j+1}ᵀC_{j+1}
+    rhs = -(lo.part(lo.along(proj, head), after) + lo.part(lo.along(proj, tail), first))
+    step = lo.solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
+    return lo.to_path(lo.combine(moves, step))
 
 
 def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path: torch.Tensor,
@@ -379,36 +293,6 @@ def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path:
     held_frames = tangent_frames(field, moving, mask)
     fix_held = manifold_step(field, path, held_frames, mask, segment_mask(limits, path, free_kinks))
     return _pick(rows, fix_held, fix)
-
-
-def neighbours_along(limits: JointLimits, path: torch.Tensor) -> torch.Tensor:
-    """(B, T, D) -> (B, T−2, D) bool: a neighbour of the interior waypoint lies on the same
-    bound of that joint as the waypoint."""
-    side = limits.side(path)
-    mid = side[:, 1:-1]
-    return (mid != 0) & ((side[:, :-2] == mid) | (side[:, 2:] == mid))
-
-
-def _bounded_rows(limits: JointLimits, *paths: torch.Tensor) -> torch.Tensor:
-    """(B,) bool: some waypoint of the query lies on a bound in any of the (B, T, D) paths."""
-    out = None
-    lo, hi = limits.lower + limits.atol, limits.upper - limits.atol
-    for p in paths:              # limits.at(p) (side != 0) in two comparisons
-        at = ((p <= lo) != (p >= hi)).flatten(1).any(-1)
-        out = at if out is None else out | at
-    return out
-
-
-def _pick(rows: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Per query, a where rows else b (any trailing shape)."""
-    return torch.where(rows.view(-1, *([1] * (a.dim() - 1))), a, b)
-
-
-def path_at_limit(limits: JointLimits | None, path: torch.Tensor) -> torch.Tensor:
-    """(B, T, D) -> (B,) bool: some waypoint lies on a joint limit (all False without limits)."""
-    if limits is None:
-        return torch.zeros(path.shape[0], dtype=torch.bool, device=path.device)
-    return limits.at(path).flatten(1).any(-1)
 
 
 def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> torch.Tensor:

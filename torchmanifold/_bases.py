@@ -1,0 +1,130 @@
+"""Orthonormal bases, complete orthogonal frames and triangular solves of small per-row systems,
+each written once for both memory layouts (:mod:`torchmanifold._layout`).
+
+LAPACK's QR and triangular solves run one small matrix at a time, which dominates a planner
+that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Householder reflections
+and substitutions written as batched vector operations are many times faster for the small d
+and D of robot skills.
+"""
+from __future__ import annotations
+
+import torch
+
+from ._layout import ROWS, Layout, Slot
+
+
+def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
+    """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough").
+
+    Args:
+        h: a stack of k vectors per row: (..., D, k) columns (:data:`ROWS`) or (k, D, ...)
+            (:data:`COLS`), full rank unless ``drop``.
+        drop: the vectors may be linearly dependent: a vector whose part orthogonal to the ones
+            before is below 1e-8 of its norm becomes 0.
+
+    Returns:
+        The orthonormal stack spanning the same space, same shape; with ``drop`` also the
+        (..., k) (rows: (k, ...)) mask, 1 for a vector kept, 0 for one dropped.
+    """
+    tiny = torch.finfo(h.dtype).tiny
+    vecs = layout.unstack(h)
+    cols: list[torch.Tensor] = []
+    keep: list[torch.Tensor] = []
+    for h_j in vecs:
+        v = h_j
+        for _ in range(2):
+            for u in cols:
+                v = v - layout.scale(u, layout.dot(u, v))
+        vv = layout.dot(v, v)
+        inv = torch.rsqrt(vv.clamp_min(tiny))
+        if drop:
+            ok = (vv > 1e-16 * layout.dot(h_j, h_j)).to(h.dtype)
+            inv = inv * ok
+            keep.append(ok)
+        cols.append(layout.scale(v, inv))
+    basis = layout.stack(cols)
+    return (basis, layout.join(keep)) if drop else basis
+
+
+def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
+    """The orthogonal factor Q of a complete QR of a stack of d vectors, by Householder
+    reflections as batched operations.
+
+    Args:
+        h: (..., D, d) full-rank columns (:data:`ROWS`) or (d, D, ...) (:data:`COLS`).
+
+    Returns:
+        Q as a stack of D vectors, (..., D, D) or (D, D, ...): vectors 0 … d−1 span h's, the
+        rest their normal.
+    """
+    rows = layout.rows_of(h, 2)
+    h = layout.flat(h, 2)
+    d = layout.count(h)
+    tiny = torch.finfo(h.dtype).tiny
+    a = layout.copy(h)                               # each vector contiguous
+    q = None
+    for k in range(d):
+        x = layout.sub(a, slice(k, None), k)                             # vector k from k on
+        sign = torch.where(layout.comp(x, 0) >= 0, 1.0, -1.0).to(h.dtype)
+        v = x.clone()
+        layout.comp(v, 0).add_(sign * layout.dot(x, x).sqrt())          # x + sign(x₀)|x| e₁
+        v = layout.scale(v, torch.rsqrt(layout.dot(v, v).clamp_min(tiny)))
+        if k + 1 < d:                            # reflect the remaining vectors
+            rest = layout.sub(a, slice(k, None), slice(k + 1, None))
+            rest.copy_(rest - 2.0 * layout.outer(v, layout.coords(rest, v)))
+        full = layout.pad_front(v, k) if k else v                        # (D,) per row
+        if q is None:                            # Q = I − 2vvᵀ
+            q = layout.add_eye_(-2.0 * layout.outer(full, full))
+        else:                                    # Q ← Q H_k = Q − 2 (Q v) vᵀ
+            q = q - 2.0 * layout.outer(layout.combine(q, full), full)
+    return layout.unflat(q, 2, rows)
+
+
+def _broadcast(r: torch.Tensor, z: torch.Tensor, layout: Layout) -> torch.Tensor:
+    """r with size-1 rows axes for z's inner rows axes."""
+    for _ in range(z.dim() - (r.dim() - 1)):
+        r = layout.inner(r, 2)
+    return r
+
+
+def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
+    """R x = z per row by back substitution.
+
+    Args:
+        r: (d, d) upper triangular per row ((S, d, d) or (d, d, S)); z: (d,) per row, with
+            optional inner rows axes ((S, ..., d) or (d, ..., S)).
+
+    Returns:
+        x, z's shape.
+    """
+    r = _broadcast(r, z, layout)
+    zs = layout.comps(z)
+    d = len(zs)
+    x: list = [None] * d
+    for i in reversed(range(d)):
+        acc = zs[i]
+        for k in range(i + 1, d):
+            acc = acc - layout.entry(r, i, k) * x[k]
+        x[i] = acc / layout.entry(r, i, i)
+    return layout.join(x)
+
+
+def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS,
+                           out: Slot | None = None) -> torch.Tensor:
+    """Rᵀ y = z per row by forward substitution (arguments as :func:`solve_upper`; ``out``:
+    a :class:`~torchmanifold._layout.Slot` for the result, rows-last only)."""
+    r = _broadcast(r, z, layout)
+    zs = layout.comps(z)
+    d = len(zs)
+    y: list = [None] * d
+    for i in range(d):
+        acc = zs[i]
+        for k in range(i):
+            acc = acc - layout.entry(r, k, i) * y[k]
+        y[i] = acc / layout.entry(r, i, i)
+    if out is not None and layout is not ROWS:
+        return torch.stack(y, out=out.get(z.shape, z))
+    return layout.join(y)
+
+
+__all__ = ["householder_frame", "orthonormalise", "solve_upper", "solve_upper_transposed"]

@@ -1,0 +1,232 @@
+"""The iteration of the projection (§IV-C): the moving point is the free end of a short
+on-manifold path from the start (see :mod:`.projection`'s docstring), and each iteration
+
+1. pulls the end towards the target (:func:`newton_pull`, or the paper's step),
+2. spreads the interior waypoints evenly (the exact err_length step),
+3. pulls the path, end included, back onto the manifold (a Gauss–Newton step on err_M),
+
+all within the joint limits where the model has them (the active set of :mod:`.faces`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .._bases import orthonormalise, solve_upper_transposed
+from .._ops import matvec, rmatvec, row_dot
+from ..manifold.limits import JointLimits
+from .batch import ActiveBatch, any_rows
+from .faces import _bounded_rows, face_frames, neighbours_along
+from .frames import TangentField, tangent_bases, tangent_frames
+from .layout import ROWS, layout_for
+from .steps import bounded_manifold_step, length_step, manifold_step, straight_line
+
+
+DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
+
+
+@dataclass(frozen=True)
+class ProjectionSettings:
+    """Settings of :func:`projection`.
+
+    Attributes:
+        num_points: T waypoints of the path from the start to the projection (>= 2).
+        step: α of the paper's update, in (0, 1].
+        max_iter: iterations at most.
+        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||);
+            None: 1e-9 (float64), 1e-5 (float32).
+        support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
+            distance) from every training state.
+        bound: None (the closest point of the learnt manifold, wherever it is), or hold the
+            projection within this many training-state spacings (:func:`anchor_spacing`) of a
+            training state (see the module docstring); more ``num_points`` place the cut finer.
+        newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
+            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence,
+            about half the iterations); False, the paper's step α P(q')(q − q') alone (linear
+            convergence). Both have the same fixed points.
+    """
+
+    num_points: int = 6
+    step: float = 1.0
+    max_iter: int = 100
+    tol: float | None = None
+    support_radius: float = 2.0
+    bound: float | None = None
+    newton: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points: expected an integer >= 2, got {self.num_points!r}")
+        if not 0 < self.step <= 1:
+            raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 0:
+            raise ValueError(f"max_iter: expected a non-negative integer, got {self.max_iter!r}")
+        if self.tol is not None and not self.tol > 0:
+            raise ValueError(f"tol: expected a positive number or None, got {self.tol!r}")
+        if not self.support_radius > 0:
+            raise ValueError(f"support_radius: expected a positive number, "
+                             f"got {self.support_radius!r}")
+        if self.bound is not None and not self.bound > 0:
+            raise ValueError(f"bound: expected None or a positive number, got {self.bound!r}")
+        if not isinstance(self.newton, bool):
+            raise ValueError(f"newton: expected True or False, got {self.newton!r}")
+
+
+def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
+
+    The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
+    of curvature κ it over- or undershoots by the factor 1 ± κ·dist, so the iteration converges
+    only linearly. Along a tangential move U a, Uᵀ d[P r] = (M − I) a with r = q − x and
+    M[:, j] = R⁻ᵀ dH[u_j]ᵀ N r (H = U R, N = I − UUᵀ; the second fundamental form applied to
+    the normal part of r), so the Newton move is U a with (I − M) a = Uᵀ r. Where that system
+    is singular or its move more than twice the paper's (x near a centre of curvature, where the
+    stationary point is no minimum) the paper's move is taken. Both vanish at the same points.
+
+    Args:
+        x: (B, D) on-manifold states; q: (B, D) targets.
+
+    Returns:
+        (B, D) moves U a.
+    """
+    lo = layout_for(field, x.shape[0])
+    xl, r = lo.from_path(x), lo.from_path(q - x)
+    f = field.features(xl, lo)
+    h = field.tangent_of_features(f, lo)
+    u = orthonormalise(h, lo)
+    r_tri = lo.gram(u, h)                                                # H = U R
+    a0 = lo.coords(u, r)                                                 # Uᵀ r
+    normal = r - lo.combine(u, a0)                                       # N r
+    # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²; m: vector i of M per j
+    dh = field.tangent_of_features(field.feature_slopes(f, xl, lo.swap(u), lo), lo)
+    m = solve_upper_transposed(r_tri, lo.coords(dh, lo.inner(normal, 1)), lo)
+    eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
+    a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)
+    aa = lo.dot(a, a)
+    ok = torch.isfinite(aa) & (aa <= 4.0 * lo.dot(a0, a0))
+    return lo.to_path(lo.combine(u, torch.where(lo.bcast(ok), a, a0)))
+
+
+@dataclass
+class _Bounds:
+    """The joint-limit state of one projection iteration: rows (B,) some waypoint on a bound;
+    side0 (B, T, D) the sides at the iteration's start; released (B, T, D) the coordinates
+    released from a bound; stuck (B, T, D) bounds held for good."""
+
+    rows: torch.Tensor
+    side0: torch.Tensor | None
+    released: torch.Tensor | None
+    stuck: torch.Tensor
+
+
+def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool):
+    """Step 1: the end's move towards the goal (B, D), within the limits."""
+    end = work[:, -1]
+    if any_rows(bounds.rows):
+        # a waypoint on a bound is released when its pull points back into the box — unless
+        # it was released before and came straight back to the bound (the pull and the err_M
+        # step disagree: the closest point is on the bound), which would repeat forever
+        frames_end, end_mask = face_frames(field, limits, end[:, None],
+                                           (goal - end)[:, None] if release else None,
+                                           bounds.stuck[:, -1:])
+        bounds.released[:, -1] = (bounds.side0[:, -1] != 0) & (end_mask[:, 0] > 0)
+        u_end = frames_end[:, 0, :, :field.d]                            # (B, D, d)
+        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+        if settings.newton:          # the queries with nothing on a bound: as unbounded
+            pull = torch.where(bounds.rows[:, None], pull,
+                               settings.step * newton_pull(field, end, goal))
+    elif settings.newton:
+        pull = settings.step * newton_pull(field, end, goal)
+    else:
+        u_end = tangent_bases(field, end)
+        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+    return pull if limits is None else limits.move(end, pull)
+
+
+def _spread(field, limits, work, bounds: _Bounds, release: bool):
+    """Step 2: the interior waypoints' length step (B, T−2, D), within the limits."""
+    inner = work[:, 1:-1]
+    if any_rows(bounds.rows):
+        lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
+        frames, inner_mask = face_frames(field, limits, inner, lap if release else None,
+                                         neighbours_along(limits, work) | bounds.stuck[:, 1:-1])
+        bounds.released[:, 1:-1] = (bounds.side0[:, 1:-1] != 0) & (inner_mask > 0)
+        move = length_step(work, frames[..., :field.d])
+    else:
+        lo = layout_for(field, inner.shape[0] * inner.shape[1])
+        move = length_step(work, tangent_bases(field, lo.from_path(inner), lo), lo)
+    return move if limits is None else limits.move(inner, move)
+
+
+def _retract(field, limits, work):
+    """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits."""
+    moving = work[:, 1:]
+    bounded = limits is not None and any_rows(_bounded_rows(limits, work))
+    lo = layout_for(field, moving.shape[0] * moving.shape[1], bounded)
+    frames = tangent_frames(field, lo.from_path(moving), layout=lo)
+    if lo is ROWS:
+        # a kink segment is measured: it ties the end on a bound to the path's leaf
+        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
+    else:
+        fix = manifold_step(field, work, frames, layout=lo)
+    return fix if limits is None else limits.move(moving, fix)
+
+
+def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
+                  settings: ProjectionSettings, limits: JointLimits | None = None,
+                  release: bool = True):
+    """The iteration of the module docstring.
+
+    Args:
+        target: (B, D) the states to project; start: (B, D) on-manifold starts (inside the
+            limits, when there are limits).
+        limits: optional joint limits (see :mod:`.projection`'s docstring); queries whose path
+            touches no bound take exactly the unbounded steps.
+        release: the active-set strategy at the bounds: True, a waypoint on a bound leaves it
+            when its pull points back into the box (:func:`.faces.face_frames`; a waypoint
+            that comes straight back is held from then on); False, a coordinate that reaches a
+            bound stays on it.
+
+    Returns:
+        ((B, T, D) paths whose last waypoint is the projection, (B,) converged, (B,) iterations).
+    """
+    b, t = target.shape[0], settings.num_points
+    tol = settings.tol if settings.tol is not None else DEFAULT_TOL[target.dtype]
+    scale = 1.0 + (target - start).norm(dim=-1)
+    path = straight_line(start, start, t)                # every waypoint at the start
+    converged = torch.zeros(b, dtype=torch.bool, device=target.device)
+    iterations = torch.zeros(b, dtype=torch.long, device=target.device)
+    batch = ActiveBatch(b, target.device)
+    work, goal, tol_w = path, target, tol * scale
+    stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
+    for _ in range(settings.max_iter):
+        bounds = _Bounds(None if limits is None else _bounded_rows(limits, work), None, None,
+                         stuck)
+        if any_rows(bounds.rows):
+            bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
+        pull = _pull_end(field, limits, work, goal, settings, bounds, release)
+        work = torch.cat([work[:, :-1], (work[:, -1] + pull)[:, None]], 1)
+        moved = row_dot(pull, pull).sqrt()
+        if t > 2:
+            move = _spread(field, limits, work, bounds, release)
+            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            moved = moved + row_dot(move, move).amax(-1).sqrt()
+        fix = _retract(field, limits, work)
+        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
+        moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        if any_rows(bounds.rows):
+            back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
+            stuck = (stuck | bounds.released) & back
+        iterations[batch.idx] += 1
+        path[batch.idx] = work
+        done = moved <= tol_w
+        if bool(done.any()):             # converged queries leave the batch
+            converged[batch.idx] = done  # (the rows still iterating are all unconverged)
+            work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
+            if batch.empty:
+                break
+    return path, converged, iterations
+
+
+__all__ = ["DEFAULT_TOL", "ProjectionSettings", "newton_pull", "project_paths"]

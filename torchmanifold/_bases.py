@@ -76,7 +76,7 @@ def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         if q is None:                            # Q = I − 2vvᵀ
             q = layout.add_eye_(-2.0 * layout.outer(full, full))
         else:                                    # Q ← Q H_k = Q − 2 (Q v) vᵀ
-            q = q - 2.0 * layout.outer(layout.combine(q, full), full)
+            q = layout.add_outer_(q, layout.combine(q, full), full, -2.0)
     return layout.unflat(q, 2, rows)
 
 

@@ -190,6 +190,10 @@ class RowsFirst(Layout):
         """The stack of vectors c_j v."""
         return v[..., :, None] * c[..., None, :]
 
+    def add_outer_(self, m, v, c, value: float = 1.0):
+        """m += value · :meth:`outer` (v, c), in place."""
+        return m.addcmul_(v[..., :, None], c[..., None, :], value=value)
+
     def mask(self, h, m):
         """A stack's vectors times the vector m, component by component."""
         return h * m[..., :, None]
@@ -354,6 +358,9 @@ class RowsLast(Layout):
 
     def outer(self, v, c):
         return c[:, None] * v[None]
+
+    def add_outer_(self, m, v, c, value: float = 1.0):
+        return m.addcmul_(c[:, None], v[None], value=value)
 
     def mask(self, h, m):
         return h * m[None]

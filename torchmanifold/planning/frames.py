@@ -41,7 +41,10 @@ class TangentField:
         self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
         self._two_var = 2.0 * self.sigma * self.sigma
         self._neg_two_var = -self._two_var          # −sq / t = sq / (−t), exactly
-        self._inv_var = 1.0 / (self.sigma * self.sigma)
+        # Θ_k / σ_k², which maps the features' scaled slopes to dH (:meth:`feature_slopes`)
+        inv_var = 1.0 / (self.sigma * self.sigma)
+        self.slope_rows = self.theta_rows * (inv_var[:, None] if inv_var.dim() else inv_var)
+        self.slope_cols = self.theta_cols * inv_var
         # a piecewise model (manifold.pieces): the features are masked to each state's piece
         self.layout = model.layout
         if self.layout is not None:
@@ -83,32 +86,37 @@ class TangentField:
         return f
 
     def feature_slopes(self, f: torch.Tensor, x: torch.Tensor, w: torch.Tensor,
-                       layout: Layout = ROWS, out: Slot | None = None) -> torch.Tensor:
-        """∂f_k/∂x·w = f_k (μ_k − x)·w / σ²: the features' derivatives along directions w.
+                       layout: Layout = ROWS, out: Slot | None = None,
+                       dots: Slot | None = None) -> torch.Tensor:
+        """σ_k² ∂f_k/∂x·w = f_k (μ_k − x)·w: the features' slopes along directions w, scaled
+        by σ_k² (:meth:`tangent_of_features` with ``slopes=True`` maps them to dH[w]).
 
         Args:
             f: features at x (a vector of K per row); x: states (a vector of D per row);
             w: directions, vectors of D over an inner rows axis j ((S, J, D) or (D, J, S)).
+            out, dots: slots for the result and for the products x·w (rows last).
 
         Returns:
             a vector of K per (S, J) ((S, J, K) or (K, J, S)).
         """
         coef = layout.apply(self.centres, w, out=out)                    # μ_k·w
-        coef.sub_(layout.bcast(layout.dot(w, layout.inner(x, 1))))
-        scale = f * layout.const(self._inv_var, f.dim() - 1)
-        return coef.mul_(layout.inner(scale, 1))
+        coef.sub_(layout.bcast(layout.dot(w, layout.inner(x, 1), dots)))
+        return coef.mul_(layout.inner(f, 1))
 
     def tangent_of_features(self, f: torch.Tensor, layout: Layout = ROWS,
-                            out: Slot | None = None) -> torch.Tensor:
+                            out: Slot | None = None, slopes: bool = False) -> torch.Tensor:
         """H from features, a stack of d vectors of D per row: f (..., K) -> (..., D, d)
-        (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`)."""
+        (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`); ``slopes``: dH[w] from
+        :meth:`feature_slopes` (Σ_k Θ_k/σ_k² · σ_k² ∂f_k/∂x·w)."""
         if layout is ROWS:
-            flat = tangent_of_features(f.reshape(-1, f.shape[-1]), self.theta_rows,
+            flat = tangent_of_features(f.reshape(-1, f.shape[-1]),
+                                       self.slope_rows if slopes else self.theta_rows,
                                        self.dim, self.d)
             return flat.reshape(*f.shape[:-1], self.dim, self.d)
+        theta = self.slope_cols if slopes else self.theta_cols
         flat = f.reshape(f.shape[0], -1)
-        buf = out.get((self.theta_cols.shape[0], flat.shape[1]), f) if out is not None else None
-        return torch.mm(self.theta_cols, flat, out=buf).reshape(self.d, self.dim, *f.shape[1:])
+        buf = out.get((theta.shape[0], flat.shape[1]), f) if out is not None else None
+        return torch.mm(theta, flat, out=buf).reshape(self.d, self.dim, *f.shape[1:])
 
     def tangent(self, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d) (or (D, S) -> (d, D, S) rows last)."""

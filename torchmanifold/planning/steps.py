@@ -187,8 +187,8 @@ def _jacobian_blocks(field: TangentField, seg: _Segments, moves: torch.Tensor, t
     c = w.shape[1] // 2
     sigma = torch.cat([w.new_full((c,), -1.0), w.new_ones(c)]).view(1, 2 * c, 1)
     # dH along each direction w (the midpoint moves by w)
-    coef = field.feature_slopes(seg.f, seg.mids, w, lo, slot("coef"))   # K per (S, 2c)
-    dh = field.tangent_of_features(coef, lo, slot("dh"))                 # (D, d) per (S, 2c)
+    coef = field.feature_slopes(seg.f, seg.mids, w, lo, slot("coef"), slot("mids_w"))
+    dh = field.tangent_of_features(coef, lo, slot("dh"), slopes=True)    # (D, d) per (S, 2c)
     del coef
     if seg_mask is not None:
         dh = lo.mask(dh, lo.inner(lo.flat(lo.from_path(seg_mask.rows), 1), 1))

@@ -14,9 +14,8 @@ how a short contraction runs:
 - :data:`COLS`, rows last (a structure of arrays): a vector per row is (n, *rows), a stack
   (k, n, *rows) (vector j = [j]), a small matrix (p, q, *rows). A short contraction is a chain
   of fused multiply-adds over contiguous rows (:func:`contract`): more operations, each a
-  vectorised loop over all rows; on the CPU a batched product of S tiny matrices and a product
-  broadcast over a short last axis are bound by their few-element inner loops, so for thousands
-  of rows this layout wins.
+  vectorised loop over all rows, where a batched product of S tiny matrices is bound by its
+  few-element inner loops: for thousands of rows this layout wins.
 
 Per-row scalars are (*rows) in both. :func:`~torchmanifold.planning.layout.layout_for` picks the
 layout of a solver step from its number of rows.

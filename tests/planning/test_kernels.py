@@ -208,7 +208,7 @@ def test_newton_pull_is_the_newton_step_of_autograd(b, dim, d, per_kernel):
             return u0[i].T @ (projector(model, y[None])[0] @ (q[i] - y))
         zero = torch.zeros(d, dtype=torch.float64)
         jac = torch.autograd.functional.jacobian(f, zero)
-        a = torch.linalg.solve(jac, -f(zero))
+        a = torch.linalg.solve(jac, -f(zero)).detach()
         a0 = u0[i].T @ (q[i] - x[i])
         if float(a @ a) > 4.0 * float(a0 @ a0):       # the guarded case: the paper's step
             a = a0

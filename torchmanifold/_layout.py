@@ -190,8 +190,8 @@ class RowsFirst(Layout):
         return v[..., :, None] * c[..., None, :]
 
     def add_outer_(self, m, v, c, value: float = 1.0):
-        """m += value · :meth:`outer` (v, c), in place."""
-        return m.addcmul_(v[..., :, None], c[..., None, :], value=value)
+        """m += value · :meth:`outer` (v, c), in place (a product and a sum, unfused)."""
+        return m.sub_(self.outer(v, c).mul_(-value))
 
     def mask(self, h, m):
         """A stack's vectors times the vector m, component by component."""

@@ -264,7 +264,7 @@ KERNELS = {"length_step", "manifold_step", "segment_residuals", "residual_jacobi
            "solve_upper", "solve_upper_transposed", "_solve_upper", "_solve_upper_transposed",
            "newton_pull", "_segments", "segments", "waypoint_frames", "tangent_projection",
            "householder_rows", "tangent_rows", "_newton_pull_rows_last", "_face_basis",
-           "feature_slopes"}
+           "tangent_slopes"}
 
 
 def _definitions() -> dict:

@@ -41,10 +41,8 @@ class TangentField:
         self._centre_sq = row_dot(self.centres, self.centres)                     # (K,)
         self._two_var = 2.0 * self.sigma * self.sigma
         self._neg_two_var = -self._two_var          # −sq / t = sq / (−t), exactly
-        # Θ_k / σ_k², which maps the features' scaled slopes to dH (:meth:`feature_slopes`)
-        inv_var = 1.0 / (self.sigma * self.sigma)
-        self.slope_rows = self.theta_rows * (inv_var[:, None] if inv_var.dim() else inv_var)
-        self.slope_cols = self.theta_cols * inv_var
+        self._var = self.sigma * self.sigma
+        self.slope_cols = self.theta_cols * (1.0 / self._var)           # Θ_k / σ_k²
         # a piecewise model (manifold.pieces): the features are masked to each state's piece
         self.layout = model.layout
         if self.layout is not None:
@@ -85,42 +83,55 @@ class TangentField:
             f = f * piece_mask(x, self.layout, self.lower, self.upper)
         return f
 
-    def feature_slopes(self, f: torch.Tensor, x: torch.Tensor, w: torch.Tensor,
-                       layout: Layout = ROWS, out: Slot | None = None,
-                       dots: Slot | None = None) -> torch.Tensor:
-        """σ_k² ∂f_k/∂x·w = f_k (μ_k − x)·w: the features' slopes along directions w, scaled
-        by σ_k² (:meth:`tangent_of_features` with ``slopes=True`` maps them to dH[w]).
+    def tangent_slopes(self, f: torch.Tensor, x: torch.Tensor, w: torch.Tensor,
+                       layout: Layout = ROWS, slot=None) -> torch.Tensor:
+        """dH[w] = Σ_k Θ_k ∂f_k/∂x·w with ∂f_k/∂x·w = f_k (μ_k − x)·w / σ_k²: the turn of H_θ
+        along directions w.
+
+        The 1/σ² goes where it costs least: on the (S, K) features rows first, into Θ rows
+        last (where the (K, J, S) table of slopes is large).
 
         Args:
             f: features at x (a vector of K per row); x: states (a vector of D per row);
             w: directions, vectors of D over an inner rows axis j ((S, J, D) or (D, J, S)).
-            out, dots: slots for the result and for the products x·w (rows last).
+            slot: ``slot(name)`` for the rows-last tables (:func:`~torchmanifold._layout.slots`).
 
         Returns:
-            a vector of K per (S, J) ((S, J, K) or (K, J, S)).
+            a stack of d vectors of D per (S, J) ((S, J, D, d) or (d, D, J, S)).
         """
-        coef = layout.apply(self.centres, w, out=out)                    # μ_k·w
-        coef.sub_(layout.bcast(layout.dot(w, layout.inner(x, 1), dots)))
-        return coef.mul_(layout.inner(f, 1))
+        slot = slot or (lambda name: None)
+        coef = layout.apply(self.centres, w, out=slot("coef"))          # μ_k·w
+        # x·w_j for every j: w's components as the vectors of a stack, x their coefficients
+        coef.sub_(layout.bcast(layout.combine(w, x, slot("mids_w"))))
+        if layout is ROWS:
+            coef.mul_(layout.inner(f / self._var, 1))
+            return self.tangent_of_features(coef, layout)
+        coef.mul_(layout.inner(f, 1))
+        flat = coef.reshape(coef.shape[0], -1)
+        buf = _buffer(slot("dh"), coef, (self.slope_cols.shape[0], flat.shape[1]))
+        return torch.mm(self.slope_cols, flat, out=buf).reshape(self.d, self.dim,
+                                                                *coef.shape[1:])
 
     def tangent_of_features(self, f: torch.Tensor, layout: Layout = ROWS,
-                            out: Slot | None = None, slopes: bool = False) -> torch.Tensor:
+                            out: Slot | None = None) -> torch.Tensor:
         """H from features, a stack of d vectors of D per row: f (..., K) -> (..., D, d)
-        (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`); ``slopes``: dH[w] from
-        :meth:`feature_slopes` (Σ_k Θ_k/σ_k² · σ_k² ∂f_k/∂x·w)."""
+        (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`)."""
         if layout is ROWS:
-            flat = tangent_of_features(f.reshape(-1, f.shape[-1]),
-                                       self.slope_rows if slopes else self.theta_rows,
+            flat = tangent_of_features(f.reshape(-1, f.shape[-1]), self.theta_rows,
                                        self.dim, self.d)
             return flat.reshape(*f.shape[:-1], self.dim, self.d)
-        theta = self.slope_cols if slopes else self.theta_cols
         flat = f.reshape(f.shape[0], -1)
-        buf = out.get((theta.shape[0], flat.shape[1]), f) if out is not None else None
-        return torch.mm(theta, flat, out=buf).reshape(self.d, self.dim, *f.shape[1:])
+        buf = _buffer(out, f, (self.theta_cols.shape[0], flat.shape[1]))
+        return torch.mm(self.theta_cols, flat, out=buf).reshape(self.d, self.dim, *f.shape[1:])
 
     def tangent(self, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d) (or (D, S) -> (d, D, S) rows last)."""
         return self.tangent_of_features(self.features(x, layout), layout)
+
+
+def _buffer(slot: Slot | None, like: torch.Tensor, shape=None):
+    """The slot's buffer of ``shape`` (default like's), or None."""
+    return None if slot is None else slot.get(like.shape if shape is None else shape, like)
 
 
 def tangent_bases(model, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:

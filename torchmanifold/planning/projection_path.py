@@ -99,7 +99,7 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
     a0 = lo.coords(u, r)                                                 # Uᵀ r
     normal = r - lo.combine(u, a0)                                       # N r
     # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²; m: vector i of M per j
-    dh = field.tangent_of_features(field.feature_slopes(f, xl, lo.swap(u), lo), lo, slopes=True)
+    dh = field.tangent_slopes(f, xl, lo.swap(u), lo)
     m = solve_upper_transposed(r_tri, lo.coords(dh, lo.inner(normal, 1)), lo)
     eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
     a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)

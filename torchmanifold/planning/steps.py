@@ -187,9 +187,7 @@ def _jacobian_blocks(field: TangentField, seg: _Segments, moves: torch.Tensor, t
     c = w.shape[1] // 2
     sigma = torch.cat([w.new_full((c,), -1.0), w.new_ones(c)]).view(1, 2 * c, 1)
     # dH along each direction w (the midpoint moves by w)
-    coef = field.feature_slopes(seg.f, seg.mids, w, lo, slot("coef"), slot("mids_w"))
-    dh = field.tangent_of_features(coef, lo, slot("dh"), slopes=True)    # (D, d) per (S, 2c)
-    del coef
+    dh = field.tangent_slopes(seg.f, seg.mids, w, lo, slot)             # (D, d) per (S, 2c)
     if seg_mask is not None:
         dh = lo.mask(dh, lo.inner(lo.flat(lo.from_path(seg_mask.rows), 1), 1))
     y = lo.combine(dh, lo.inner(seg.eps, 1), slot("g"))                  # dH ε
@@ -246,7 +244,8 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
     # blocks [AᵀA, AᵀC; CᵀA, CᵀC] and [Aᵀr; Cᵀr] (A: before, C: after)
     slot = slots(scratch)
     gram = lo.unflat(lo.gram(blocks, blocks, slot("gram")), 2, (b, t - 1))
-    proj = lo.unflat(lo.coords(blocks, seg.resid, slot("proj")), 1, (b, t - 1))
+    # Aᵀr, Cᵀr: the blocks' components as a stack's vectors, r their coefficients
+    proj = lo.unflat(lo.combine(lo.swap(blocks), seg.resid, slot("proj")), 1, (b, t - 1))
     if n == t - 1:                       # a free end: no segment starts at the last waypoint
         gram, proj = lo.pad_t(gram), lo.pad_t(proj)
     first, after = slice(None, c), slice(c, None)

@@ -23,8 +23,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
             before is below 1e-8 of its norm becomes 0.
 
     Returns:
-        The orthonormal stack spanning the same space, same shape; with ``drop`` also the
-        (..., k) (rows: (k, ...)) mask, 1 for a vector kept, 0 for one dropped.
+        The orthonormal stack spanning the same space, same shape; with ``drop`` also the mask
+        of the vectors kept (1) and dropped (0), (..., k) rows first, (k, ...) rows last.
     """
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)

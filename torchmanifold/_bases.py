@@ -65,9 +65,10 @@ def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
     q = None
     for k in range(d):
         x = layout.sub(a, slice(k, None), k)                             # vector k from k on
-        sign = torch.where(layout.comp(x, 0) >= 0, 1.0, -1.0).to(h.dtype)
         v = x.clone()
-        layout.comp(v, 0).add_(sign * layout.dot(x, x).sqrt())          # x + sign(x₀)|x| e₁
+        x0 = layout.comp(v, 0)                                           # x + sign(x₀)|x| e₁
+        norm = layout.dot(x, x).sqrt_()
+        x0.add_(torch.where(x0 >= 0, norm, norm.neg()))
         v = layout.scale(v, torch.rsqrt(layout.dot(v, v).clamp_min(tiny)))
         if k + 1 < d:                            # reflect the remaining vectors
             rest = layout.sub(a, slice(k, None), slice(k + 1, None))
@@ -97,15 +98,15 @@ def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torc
     Returns:
         x, z's shape.
     """
-    r = _broadcast(r, z, layout)
+    rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
     x: list = [None] * d
     for i in reversed(range(d)):
         acc = zs[i]
         for k in range(i + 1, d):
-            acc = acc - layout.entry(r, i, k) * x[k]
-        x[i] = acc / layout.entry(r, i, i)
+            acc = acc - rs[i][k] * x[k]
+        x[i] = acc / rs[i][i]
     return layout.join(x)
 
 
@@ -113,15 +114,15 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
                            out: Slot | None = None) -> torch.Tensor:
     """Rᵀ y = z per row by forward substitution (arguments as :func:`solve_upper`; ``out``:
     a :class:`~torchmanifold._layout.Slot` for the result, rows-last only)."""
-    r = _broadcast(r, z, layout)
+    rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
     y: list = [None] * d
     for i in range(d):
         acc = zs[i]
         for k in range(i):
-            acc = acc - layout.entry(r, k, i) * y[k]
-        y[i] = acc / layout.entry(r, i, i)
+            acc = acc - rs[k][i] * y[k]
+        y[i] = acc / rs[i][i]
     if out is not None and layout is not ROWS:
         return torch.stack(y, out=out.get(z.shape, z))
     return layout.join(y)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 
 from ._ops import matvec, rmatvec, row_dot
+from ._scratch import Scratch, Slot, slots  # noqa: F401  (the layouts' buffers)
 
 #: contractions over at most this many terms run as a chain of fused multiply-adds
 CHAIN_TERMS = 4
@@ -49,44 +50,6 @@ def contract(a: torch.Tensor, b: torch.Tensor, dim: int, out=None) -> torch.Tens
     return out
 
 
-class Scratch:
-    """Buffers for the big per-row tables of a solver step, kept over the iterations of one
-    solve: allocating them afresh each iteration costs page faults (the C allocator hands
-    memory of this size back to the system when it is freed). A buffer serves any request up
-    to its size (the batch shrinks as queries converge)."""
-
-    def __init__(self):
-        self.buffers: dict = {}
-
-    def get(self, name: str, shape, like: torch.Tensor) -> torch.Tensor:
-        """A contiguous (shape) tensor of like's dtype and device (uninitialised)."""
-        numel = 1
-        for n in shape:
-            numel *= n
-        buf = self.buffers.get(name)
-        if buf is None or buf.numel() < numel or buf.dtype != like.dtype \
-                or buf.device != like.device:
-            buf = self.buffers[name] = like.new_empty(numel)
-        return buf[:numel].view(shape)
-
-
-class Slot:
-    """A named buffer of a :class:`Scratch` whose shape the operation decides."""
-
-    def __init__(self, scratch: Scratch, name: str):
-        self.scratch, self.name = scratch, name
-
-    def get(self, shape, like: torch.Tensor) -> torch.Tensor:
-        return self.scratch.get(self.name, tuple(shape), like)
-
-
-def slots(scratch: Scratch | None):
-    """``slot(name)``: a :class:`Slot` of ``scratch`` (None without scratch)."""
-    if scratch is None:
-        return lambda name: None
-    return lambda name: Slot(scratch, name)
-
-
 class Layout:
     """Where the small axes and the rows of the per-row algebra lie (see the module
     docstring). ``n`` is a vector's length, ``k`` a stack's count; ``out`` arguments take a
@@ -103,10 +66,12 @@ class RowsFirst(Layout):
 
     name = "rows"
 
+    #: indices of rows (B, T) without the first T, without the last T
+    LATER, EARLIER = (slice(None), slice(1, None)), (slice(None), slice(None, -1))
+
     # vectors ----------------------------------------------------------------
-    def dot(self, a, b, out=None):
-        """Per-row a·b: vectors -> scalars."""
-        return row_dot(a, b)
+    #: per-row a·b: vectors -> scalars (a, b)
+    dot = staticmethod(row_dot)
 
     def scale(self, v, s):
         """s v: a vector times a per-row scalar."""
@@ -151,13 +116,9 @@ class RowsFirst(Layout):
         """A copy of a stack with each vector contiguous."""
         return h.transpose(-1, -2).clone(memory_format=torch.contiguous_format).transpose(-1, -2)
 
-    def entry(self, m, i: int, j: int):
-        """Entry (i, j) of a small matrix, per row."""
-        return m[..., i, j]
-
-    def mat(self, m, i, j):
-        """The sub-matrix m[i, j] of a small matrix (slices, a view)."""
-        return m[..., i, j]
+    def entries(self, m):
+        """A small matrix's entries per row as nested lists, [i][j] (views)."""
+        return [row.unbind(-1) for row in m.unbind(-2)]
 
     def sub(self, h, comps, vecs):
         """Components ``comps`` of the vectors ``vecs`` of a stack (slices or an index, a
@@ -166,20 +127,29 @@ class RowsFirst(Layout):
 
     def coords(self, u, v, out=None):
         """Uᵀ v: a stack and a vector -> k coordinates (broadcasting over the rows)."""
-        if u.dim() == v.dim() + 1 and u.shape[-3] == 1 and v.shape[-2] != 1:
-            return v @ u.squeeze(-3)         # one stack for all inner rows: not copied
         return rmatvec(u, v)
 
     def combine(self, u, a, out=None):
         """U a = Σ_j a_j u_j: a stack and k coefficients -> a vector (broadcasting over the
         rows)."""
-        if u.dim() == a.dim() + 1 and u.shape[-3] == 1 and a.shape[-2] != 1:
-            return a @ u.squeeze(-3).transpose(-1, -2)
-        if u.dim() == a.dim() + 1 and a.shape[-2] == 1 and u.shape[-3] != 1:
-            j, n, k = u.shape[-3:]           # one coefficient vector for all inner rows
-            return (u.reshape(*u.shape[:-3], j * n, k) @ a.transpose(-1, -2)).reshape(
-                *u.shape[:-3], j, n)
         return matvec(u, a)
+
+    def coords_each(self, u, v, out=None):
+        """:meth:`coords` of one stack per row (u: the stacks of :meth:`inner` (·, 2)) and
+        vectors over an inner rows axis j: the stack is not copied per j."""
+        return v @ u.squeeze(-3)
+
+    def combine_each(self, u, a, out=None):
+        """:meth:`combine` of one stack per row (:meth:`inner` (·, 2)) with coefficients over
+        an inner rows axis j."""
+        return a @ u.squeeze(-3).transpose(-1, -2)
+
+    def combine_shared(self, u, a, out=None):
+        """:meth:`combine` of stacks over an inner rows axis j with one coefficient vector
+        per row (a: :meth:`inner` (·, 1))."""
+        j, n, k = u.shape[-3:]
+        return (u.reshape(*u.shape[:-3], j * n, k) @ a.transpose(-1, -2)).reshape(
+            *u.shape[:-3], j, n)
 
     def gram(self, a, b, out=None):
         """aᵀ b: two stacks -> the (ka, kb) matrix of their vectors' products."""
@@ -269,19 +239,19 @@ class RowsFirst(Layout):
         directions s, j laid out as (S, J) here and (J, S) in :data:`COLS`)."""
         return x.unsqueeze(x.dim() - small)
 
-    def along(self, p, sl):
-        """Paths (B, T, D) sliced along T."""
-        return p[:, sl]
+    def pick(self, x, sl, *small):
+        """x over rows (B, T) sliced along T and, in one indexing, its small axes."""
+        return x[(slice(None), sl) + small]
 
     # constants and matrices applied to every row ------------------------------
     def apply(self, m, v, bias=None, alpha: float = 1.0, out=None):
         """bias + alpha M v per row: (p, n) constant M, vectors of n -> vectors of p."""
-        flat = v.reshape(-1, v.shape[-1])
+        flat = v if v.dim() == 2 else v.reshape(-1, v.shape[-1])
         if bias is None:
             r = flat @ m.T if alpha == 1.0 else alpha * (flat @ m.T)
         else:
             r = torch.addmm(bias, flat, m.T, alpha=alpha)
-        return r.reshape(*v.shape[:-1], m.shape[0])
+        return r if v.dim() == 2 else r.reshape(*v.shape[:-1], m.shape[0])
 
     def const(self, c, rows: int = 1):
         """A constant (n,) vector (or a scalar) broadcast as a vector."""
@@ -301,8 +271,10 @@ class RowsLast(Layout):
 
     name = "cols"
 
-    def dot(self, a, b, out=None):
-        return contract(a, b, 0, out)
+    LATER, EARLIER = (Ellipsis, slice(1, None)), (Ellipsis, slice(None, -1))
+
+    def dot(self, a, b):
+        return contract(a, b, 0)
 
     def scale(self, v, s):
         return v * s
@@ -337,11 +309,8 @@ class RowsLast(Layout):
     def copy(self, h):
         return h.clone(memory_format=torch.contiguous_format)
 
-    def entry(self, m, i: int, j: int):
-        return m[i, j]
-
-    def mat(self, m, i, j):
-        return m[i, j]
+    def entries(self, m):
+        return [row.unbind(0) for row in m.unbind(0)]
 
     def sub(self, h, comps, vecs):
         return h[vecs, comps]
@@ -351,6 +320,15 @@ class RowsLast(Layout):
 
     def combine(self, u, a, out=None):
         return contract(u, a[:, None], 0, out)
+
+    def coords_each(self, u, v, out=None):
+        return self.coords(u, v, out)
+
+    def combine_each(self, u, a, out=None):
+        return self.combine(u, a, out)
+
+    def combine_shared(self, u, a, out=None):
+        return self.combine(u, a, out)
 
     def gram(self, a, b, out=None):
         return contract(a[:, None], b[None], 2, out)
@@ -419,8 +397,8 @@ class RowsLast(Layout):
     def inner(self, x, small: int):
         return x.unsqueeze(small)
 
-    def along(self, p, sl):
-        return p[..., sl]
+    def pick(self, x, sl, *small):
+        return x[small + (slice(None), sl)]
 
     def apply(self, m, v, bias=None, alpha: float = 1.0, out=None):
         flat = v.reshape(v.shape[0], -1)

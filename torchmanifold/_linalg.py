@@ -72,6 +72,8 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
     chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
     x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
     ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)     # (a product with 0 keeps NaN)
+    if branches_on_data(ok) and bool(ok.all()):                  # nothing to zero
+        return x
     return torch.where(ok[:, None, None], x, torch.zeros_like(x))
 
 

@@ -293,8 +293,13 @@ def test_the_layouts_hold_no_planning_maths():
     """The two layouts define the same primitive operations and nothing else, and the one
     dispatch between them is planning.layout.layout_for."""
     tree = ast.parse((PACKAGE / "_layout.py").read_text())
-    methods = {node.name: {f.name for f in node.body if isinstance(f, ast.FunctionDef)}
-               for node in tree.body if isinstance(node, ast.ClassDef)}
+    def members(cls):
+        names = {f.name for f in cls.body if isinstance(f, ast.FunctionDef)}
+        for f in cls.body:                       # aliases (dot = staticmethod(row_dot))
+            if isinstance(f, ast.Assign) and isinstance(f.value, ast.Call):
+                names |= {t.id for t in f.targets if isinstance(t, ast.Name)}
+        return names
+    methods = {node.name: members(node) for node in tree.body if isinstance(node, ast.ClassDef)}
     assert methods["RowsFirst"] == methods["RowsLast"]
     assert not methods["RowsFirst"] & KERNELS
     callers = [str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")

@@ -94,21 +94,22 @@ class TangentField:
         Args:
             f: features at x (a vector of K per row); x: states (a vector of D per row);
             w: directions, vectors of D over an inner rows axis j ((S, J, D) or (D, J, S)).
-            slot: ``slot(name)`` for the rows-last tables (:func:`~torchmanifold._layout.slots`).
+            slot: ``slot.get(name)``, the rows-last tables' buffers
+                (:func:`~torchmanifold._layout.slots`).
 
         Returns:
             a stack of d vectors of D per (S, J) ((S, J, D, d) or (d, D, J, S)).
         """
-        slot = slot or (lambda name: None)
-        coef = layout.apply(self.centres, w, out=slot("coef"))          # μ_k·w
+        slot = {} if slot is None else slot
+        coef = layout.apply(self.centres, w, out=slot.get("coef"))          # μ_k·w
         # x·w_j for every j: w's components as the vectors of a stack, x their coefficients
-        coef.sub_(layout.bcast(layout.combine(w, x, slot("mids_w"))))
+        coef.sub_(layout.bcast(layout.combine(w, x, slot.get("mids_w"))))
         if layout is ROWS:
             coef.mul_(layout.inner(f / self._var, 1))
             return self.tangent_of_features(coef, layout)
         coef.mul_(layout.inner(f, 1))
         flat = coef.reshape(coef.shape[0], -1)
-        buf = _buffer(slot("dh"), coef, (self.slope_cols.shape[0], flat.shape[1]))
+        buf = _buffer(slot.get("dh"), coef, (self.slope_cols.shape[0], flat.shape[1]))
         return torch.mm(self.slope_cols, flat, out=buf).reshape(self.d, self.dim,
                                                                 *coef.shape[1:])
 
@@ -117,6 +118,8 @@ class TangentField:
         """H from features, a stack of d vectors of D per row: f (..., K) -> (..., D, d)
         (:data:`ROWS`) or (K, ...) -> (d, D, ...) (:data:`COLS`)."""
         if layout is ROWS:
+            if f.dim() == 2:
+                return tangent_of_features(f, self.theta_rows, self.dim, self.d)
             flat = tangent_of_features(f.reshape(-1, f.shape[-1]), self.theta_rows,
                                        self.dim, self.d)
             return flat.reshape(*f.shape[:-1], self.dim, self.d)

@@ -53,9 +53,10 @@ def length_step(path: torch.Tensor, bases: torch.Tensor, layout: Layout = ROWS
     lo = layout
     u = bases
     p = lo.from_path(path)
-    delta = lo.along(p, slice(1, None)) - lo.along(p, slice(None, -1))  # Δ (B, T−1)
-    rhs = lo.coords(u, lo.along(delta, slice(1, None)) - lo.along(delta, slice(None, -1)))
-    upper = lo.gram(lo.along(u, slice(None, -1)), lo.along(u, slice(1, None))).neg_()
+    later, earlier = lo.LATER, lo.EARLIER                               # along T
+    delta = p[later] - p[earlier]                                        # Δ (B, T−1)
+    rhs = lo.coords(u, delta[later] - delta[earlier])
+    upper = lo.gram(u[earlier], u[later]).neg_()
     diag = lo.eye(lo.count(u), lo.rows_of(rhs, 1), rhs, 2.0)
     step = lo.solve_block_tridiagonal(diag, upper, rhs)
     return lo.to_path(lo.combine(u, step))
@@ -85,13 +86,14 @@ def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
               ) -> _Segments:
     """:class:`_Segments` of paths p in the layout's form ((B, T, D) or (D, B, T))."""
     lo, slot = layout, slots(scratch)
-    delta = lo.flat(lo.along(p, slice(1, None)) - lo.along(p, slice(None, -1)), 1)
-    mids = lo.flat(0.5 * (lo.along(p, slice(1, None)) + lo.along(p, slice(None, -1))), 1)
-    f = field.features(mids, lo, slot("features"))
-    h = field.tangent_of_features(f, lo, slot("h"))
+    p1, p0 = p[lo.LATER], p[lo.EARLIER]                                  # along T
+    delta = lo.flat(p1 - p0, 1)
+    mids = lo.flat(0.5 * (p1 + p0), 1)
+    f = field.features(mids, lo, slot.get("features"))
+    h = field.tangent_of_features(f, lo, slot.get("h"))
     if seg_mask is None:
         u = orthonormalise(h, lo)
-        r_tri = lo.gram(u, h, slot("r_tri"))                             # (d, d) upper
+        r_tri = lo.gram(u, h, slot.get("r_tri"))                             # (d, d) upper
     else:
         # a segment along a face: its tangent space runs in it. With several joints held
         # along a face, the masked H can have fewer than d independent columns: such a
@@ -100,8 +102,8 @@ def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
         h = lo.mask(h, lo.flat(lo.from_path(seg_mask.rows), 1))
         u, keep = orthonormalise(h, lo, drop=True)
         r_tri = lo.scale_rows(lo.gram(u, h), keep) + lo.diag(1.0 - keep)
-    coef = lo.coords(u, delta, slot("u_delta"))                          # UᵀΔ
-    resid = torch.sub(delta, lo.combine(u, coef, slot("resid")))
+    coef = lo.coords(u, delta, slot.get("u_delta"))                          # UᵀΔ
+    resid = torch.sub(delta, lo.combine(u, coef, slot.get("resid")))
     if seg_mask is not None:             # segments across a kink carry no residual
         resid = lo.scale(resid, seg_mask.weight.reshape(-1))
     return _Segments(delta, mids, f, u, r_tri, solve_upper(r_tri, coef, lo), resid)
@@ -184,23 +186,36 @@ def _jacobian_blocks(field: TangentField, seg: _Segments, moves: torch.Tensor, t
     y − U(Uᵀy + ½ R⁻ᵀ dHᵀ r) with y = σw − ½ dH ε."""
     lo, slot = layout, slots(scratch)
     w = lo.directions(moves, t)                                          # D per (S, 2c)
-    c = w.shape[1] // 2
-    sigma = torch.cat([w.new_full((c,), -1.0), w.new_ones(c)]).view(1, 2 * c, 1)
+    sigma = _signs(w.shape[1] // 2, w)
     # dH along each direction w (the midpoint moves by w)
     dh = field.tangent_slopes(seg.f, seg.mids, w, lo, slot)             # (D, d) per (S, 2c)
     if seg_mask is not None:
         dh = lo.mask(dh, lo.inner(lo.flat(lo.from_path(seg_mask.rows), 1), 1))
-    y = lo.combine(dh, lo.inner(seg.eps, 1), slot("g"))                  # dH ε
-    ht = lo.coords(dh, lo.inner(seg.resid, 1), slot("ht"))               # dHᵀ r
+    y = lo.combine_shared(dh, lo.inner(seg.eps, 1), slot.get("g"))           # dH ε
+    ht = lo.coords(dh, lo.inner(seg.resid, 1), slot.get("ht"))               # dHᵀ r
     del dh
-    half_turn = solve_upper_transposed(seg.r_tri, ht, lo, slot("half_turn")).mul_(0.5)
+    half_turn = solve_upper_transposed(seg.r_tri, ht, lo, slot.get("half_turn")).mul_(0.5)
     y = y.mul_(-0.5).addcmul_(sigma, w)                                  # σw − ½ dH ε
     u = lo.inner(seg.u, 2)
-    a = lo.coords(u, y, slot("a")).add_(half_turn)
-    blocks = y.sub_(lo.combine(u, a, slot("ua")))
+    a = lo.coords_each(u, y, slot.get("a")).add_(half_turn)
+    blocks = y.sub_(lo.combine_each(u, a, slot.get("ua")))
     if seg_mask is not None:
         blocks = lo.scale(blocks, lo.inner(seg_mask.weight.reshape(-1), 0))
     return blocks
+
+
+_SIGNS: dict = {}
+
+
+def _signs(c: int, like: torch.Tensor) -> torch.Tensor:
+    """σ: (1, 2c, 1) −1 for the c directions before, +1 for the c after (cached, read only)."""
+    key = (c, like.dtype, like.device)
+    out = _SIGNS.get(key)
+    if out is None:
+        with torch.inference_mode(False):
+            out = _SIGNS[key] = torch.cat([like.new_full((c,), -1.0),
+                                           like.new_ones(c)]).view(1, 2 * c, 1)
+    return out
 
 
 def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
@@ -243,19 +258,19 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
     # every product of the normal equations from two per segment: the Gram matrix of its
     # blocks [AᵀA, AᵀC; CᵀA, CᵀC] and [Aᵀr; Cᵀr] (A: before, C: after)
     slot = slots(scratch)
-    gram = lo.unflat(lo.gram(blocks, blocks, slot("gram")), 2, (b, t - 1))
+    gram = lo.unflat(lo.gram(blocks, blocks, slot.get("gram")), 2, (b, t - 1))
     # Aᵀr, Cᵀr: the blocks' components as a stack's vectors, r their coefficients
-    proj = lo.unflat(lo.combine(lo.swap(blocks), seg.resid, slot("proj")), 1, (b, t - 1))
+    proj = lo.unflat(lo.combine(lo.swap(blocks), seg.resid, slot.get("proj")), 1, (b, t - 1))
     if n == t - 1:                       # a free end: no segment starts at the last waypoint
         gram, proj = lo.pad_t(gram), lo.pad_t(proj)
     first, after = slice(None, c), slice(c, None)
     head, tail = slice(None, n), slice(1, n + 1)
-    diag = lo.mat(lo.along(gram, head), after, after) + lo.mat(lo.along(gram, tail), first, first)
+    diag = lo.pick(gram, head, after, after) + lo.pick(gram, tail, first, first)
     if mask is not None:                 # ||(I − M) V b||²: the held directions
         held = lo.mask(v, 1.0 - lo.from_path(mask))
         diag = diag + lo.gram(held, held)
-    upper = lo.mat(lo.along(gram, slice(1, n)), first, after)            # A_{j+1}ᵀC_{j+1}
-    rhs = -(lo.part(lo.along(proj, head), after) + lo.part(lo.along(proj, tail), first))
+    upper = lo.pick(gram, slice(1, n), first, after)                     # A_{j+1}ᵀC_{j+1}
+    rhs = -(lo.pick(proj, head, after) + lo.pick(proj, tail, first))
     step = lo.solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
     return lo.to_path(lo.combine(moves, step))
 

@@ -6,7 +6,7 @@ import torch
 import torchmanifold as tm
 from torchmanifold.experiments.similarity import nearest_demo_dtw
 from torchmanifold.planning.demonstration import DemonstrationPlanner
-from torchmanifold.planning.geodesic import straight_line
+from torchmanifold.planning.steps import straight_line
 from torchmanifold.planning.trajectory import path_length
 
 

@@ -6,7 +6,7 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold.manifold.evaluation import subspace_sine
-from torchmanifold.planning.geodesic import residual_jacobian, segment_residuals, straight_line
+from torchmanifold.planning.steps import residual_jacobian, segment_residuals, straight_line
 from torchmanifold.planning.frames import tangent_frames
 
 from .conftest import plane_model
@@ -222,7 +222,7 @@ def test_model_and_step_length_are_checked():
 
 
 def test_block_tridiagonal_solvers_agree_and_reject_indefinite_systems():
-    from torchmanifold.planning.geodesic import block_tridiagonal, solve_block_tridiagonal
+    from torchmanifold._linalg import block_tridiagonal, solve_block_tridiagonal
 
     g = torch.Generator().manual_seed(0)
     for k in (1, 2, 3, 4):

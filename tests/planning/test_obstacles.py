@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.geodesic import straight_line
+from torchmanifold.planning.steps import straight_line
 from torchmanifold.planning.ik import link_points, manifold_ik
 from torchmanifold.planning.obstacles import Box, ObstacleSettings, Sphere
 

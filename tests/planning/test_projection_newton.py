@@ -5,7 +5,7 @@ import torch
 import torchmanifold as tm
 from torchmanifold.manifold.limits import JointLimits
 from torchmanifold.planning.frames import TangentField, tangent_bases
-from torchmanifold.planning.projection import newton_pull
+from torchmanifold.planning.projection_path import newton_pull
 
 from .conftest import plane_model
 

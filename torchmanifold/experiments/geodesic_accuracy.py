@@ -164,7 +164,7 @@ def fit_model(skill, setup: SkillSetup, d: int, trial: int):
 def run_skill(setup: SkillSetup, num_points: int, single_queries: int = 3, log=print):
     """All trials and cases of one skill: (rows, per-query records, sample paths for figures)."""
     import torchmanifold as tm
-    from ..planning.geodesic import straight_line
+    from ..planning.steps import straight_line
 
     skill = tm.load_skill(setup.name)
     records = []          # one per (trial, case, method, d): arrays of per-query values

@@ -2,8 +2,8 @@
 from .demonstration import DemonstrationPlanner, Generation, GenerationSettings
 from .geodesic import GeodesicResult, GeodesicSettings
 from .obstacles import ConstrainedGeodesicResult, Obstacles, ObstacleSettings
-from .projection import (ProjectionResult, ProjectionSettings, centre_distance, manifold_distance,
-                         project, projection)
+from .projection import ProjectionResult, centre_distance, manifold_distance, project, projection
+from .projection_path import ProjectionSettings
 from .trajectory import Trajectory, path_length, resample_path, time_parameterise
 from .api import geodesic  # noqa: E402  (last: the name geodesic is the function, not the module)
 

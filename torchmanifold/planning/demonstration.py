@@ -58,7 +58,8 @@ from .._checks import check_states
 from .._ops import nearest, row_dot
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField
-from .geodesic import GeodesicSettings, manifold_error, optimise_path
+from .geodesic import GeodesicSettings, optimise_path
+from .steps import manifold_error
 from .projection import nearest_anchor, projection
 from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path

@@ -30,18 +30,15 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .._checks import check_finite, check_states
-from .._linalg import block_tridiagonal, solve_block_tridiagonal  # noqa: F401  (re-exported)
 from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from .batch import ActiveBatch, any_rows
 from .frames import TangentField, tangent_bases, tangent_frames
 from .layout import ROWS, Scratch, layout_for
-from .steps import (  # noqa: F401  (re-exported: the path pieces lived here)
-    FaceSegments, _bounded_rows, _clip, _moved, _pick, bounded_manifold_step, face_frames,
-    length_step, manifold_error, manifold_step, neighbours_along, path_at_limit,
-    residual_jacobian, segment_mask, segment_residuals, straight_line, support_distance,
-    waypoint_support)
+from .faces import _bounded_rows, face_frames, neighbours_along, path_at_limit
+from .steps import (_clip, _moved, bounded_manifold_step, length_step, manifold_error,
+                    manifold_step, straight_line, support_distance)
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")
@@ -414,7 +411,5 @@ def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None 
     return solve(model, query)
 
 
-__all__ = ["GeodesicQuery", "GeodesicResult", "GeodesicSettings", "algorithm1",
-           "block_tridiagonal", "free_geodesic", "length_step", "manifold_error",
-           "manifold_step", "optimise_path", "residual_jacobian", "segment_residuals", "solve",
-           "straight_line", "support_distance"]
+__all__ = ["GeodesicQuery", "GeodesicResult", "GeodesicSettings", "algorithm1", "free_geodesic",
+           "optimise_path", "solve"]

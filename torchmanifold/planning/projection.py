@@ -45,8 +45,7 @@ from ..manifold.graph import knn
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from .frames import TangentField
-from .projection_path import (  # noqa: F401  (re-exported: the iteration lived here)
-    DEFAULT_TOL, ProjectionSettings, newton_pull, project_paths)
+from .projection_path import DEFAULT_TOL, ProjectionSettings, project_paths
 from .steps import support_distance, waypoint_support
 
 
@@ -350,6 +349,5 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     return nearest(q, model.centres.to(q))[0]
 
 
-__all__ = ["ProjectionResult", "ProjectionSettings", "anchor_spacing", "centre_distance",
-           "hold_to_support", "manifold_distance", "nearest_anchor", "newton_pull", "project",
-           "project_paths", "projection"]
+__all__ = ["ProjectionResult", "anchor_spacing", "centre_distance", "hold_to_support",
+           "manifold_distance", "nearest_anchor", "project", "projection"]

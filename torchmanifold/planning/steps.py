@@ -28,9 +28,7 @@ from .._ops import nearest, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from .batch import any_rows
-from .faces import (  # noqa: F401  (re-exported: the joint-limit pieces lived here)
-    FREE_KINKS, FaceSegments, _bounded_rows, _pick, face_frames, neighbours_along,
-    path_at_limit, segment_mask)
+from .faces import _bounded_rows, _pick, segment_mask
 from .frames import TangentField, tangent_frames
 from .layout import layout_for
 
@@ -350,7 +348,6 @@ def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -
     return waypoint_support(model, path, ell).amax(-1)
 
 
-__all__ = ["FaceSegments", "bounded_manifold_step", "face_frames", "length_step",
-           "manifold_error", "manifold_step", "neighbours_along", "path_at_limit",
-           "residual_jacobian", "segment_mask", "segment_residuals", "straight_line",
-           "support_distance", "waypoint_support"]
+__all__ = ["bounded_manifold_step", "length_step", "manifold_error", "manifold_step",
+           "residual_jacobian", "segment_residuals", "straight_line", "support_distance",
+           "waypoint_support"]

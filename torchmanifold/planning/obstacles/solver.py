@@ -31,7 +31,8 @@ import torch
 
 from ..frames import TangentField
 from ..geodesic import GeodesicQuery, GeodesicResult, solve
-from ..steps import manifold_error, path_at_limit, support_distance
+from ..faces import path_at_limit
+from ..steps import manifold_error, support_distance
 from ..trajectory import path_length
 from .avoid import avoid
 from .clearance import is_clear, required_of, subset, term_list

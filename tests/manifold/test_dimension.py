@@ -116,14 +116,16 @@ def test_gaps_near_the_threshold_are_refined():
 @pytest.mark.integration
 def test_auto_dimension_of_the_nao_walking_phases():
     """The experiment's data (25 steps, 250 poses per phase, K = 20): the full cross-validation
-    chose 3 for both phases of both legs (nao_walk's cv_d); so does d="auto"."""
+    chose 3 for both phases of both legs (nao_walk's cv_d); so does d="auto", fitting the
+    dimensions up to one past the elbow (the shift phase's e(4) − e(5) refines it once more)."""
     from torchmanifold.experiments.nao_walk import LEGS
     from torchmanifold.skills.nao import NaoWalk
 
     _, swing, shift = NaoWalk(LEGS["left"]).steps(25, seed=0)
     for data in (swing, shift):
         model = tm.fit_manifold(data, d="auto", num_kernels=20, seed=0)
-        assert model.d == 3 and model.meta["dimension"]["dims"] == [1, 2, 3, 4]
+        dims = model.meta["dimension"]["dims"]
+        assert model.d == 3 and dims[:4] == [1, 2, 3, 4] and len(dims) <= 5
 
 
 @pytest.mark.integration

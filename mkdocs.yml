@@ -26,6 +26,7 @@ nav:
       - Manifold: reference/manifold.md
       - Planning: reference/planning.md
       - Control: reference/control.md
+      - Building blocks: reference/building-blocks.md
       - Experiments: reference/experiments.md
   - Reproductions: reproductions.md
   - Benchmarks: benchmarks.md

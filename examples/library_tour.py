@@ -1,7 +1,6 @@
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.obstacles import Sphere
 
 torch.manual_seed(0)
 
@@ -42,7 +41,7 @@ naive = tm.centre_distance(model, off)                       # (B,) the naive on
 # obstacles: state-space points, or a task-space shape mapped onto the manifold
 blocker = res.path[0, 10:11]                                 # (M, D) a point on the first path
 avoid = tm.geodesic(model, start[:1], goal[:1], num_points=20, obstacles=blocker)
-ball = Sphere(center=robot.position(res.path[0, 10:11])[0, :2], radius=0.05)
+ball = tm.Sphere(center=robot.position(res.path[0, 10:11])[0, :2], radius=0.05)
 around = tm.geodesic(model, start[:1], goal[:1], num_points=20,
                      obstacles=tm.Obstacles(shapes=[ball], task=skill, mode="points"))
 print("cleared", avoid.clear, around.clear, "min clearance", around.min_clearance)

@@ -4,10 +4,9 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
 
 import torchmanifold as tm
-from torchmanifold.manifold import FitSettings, prepare_fit, prepare_graph
-from torchmanifold.manifold.dimension import heldout_error
+from torchmanifold.manifold import FitSettings, heldout_error, prepare_fit, prepare_graph
 from torchmanifold.manifold.lightning import AutogradFitModule
-from torchmanifold.pipeline.heldout import split_edges
+from torchmanifold.pipeline import split_edges
 
 torch.set_num_threads(1)
 

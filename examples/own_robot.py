@@ -3,11 +3,10 @@ from pathlib import Path
 import torch
 
 import torchmanifold as tm
-from torchmanifold.skills.config import skill_from_config
 
 urdf = Path(__file__).with_name("planar4.urdf")            # your URDF: any path
 robot = tm.Robot.from_urdf(urdf, "base", "tip", name="planar4")
-skill = skill_from_config({"name": "reach4", "robot": "planar4",
+skill = tm.skill_from_config({"name": "reach4", "robot": "planar4",
                            "task": {"type": "position", "axes": ["x", "y"]},
                            "cost": {"type": "joint_quadratic", "weights": [1, 1, 1, 1],
                                     "centre": [0.3, 0.5, 0.5, 0.3]},

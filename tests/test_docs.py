@@ -57,10 +57,26 @@ def test_reference_renders_every_public_name_once():
 
 def test_reference_uses_top_level_names_or_the_experiments():
     """A module path would break when modules move; only the documented experiments subpackage
-    is rendered by its own path."""
+    and the building blocks' subpackages (their exported names) are rendered by their path."""
+    import importlib
+
     for name in rendered_names():
         if name.count(".") > 1 or name == "torchmanifold.experiments":
-            assert name.startswith("torchmanifold.experiments"), name
+            package, _, leaf = name.rpartition(".")
+            if name.startswith("torchmanifold.experiments"):
+                continue
+            assert package in PUBLIC_SUBPACKAGES, name
+            assert leaf in importlib.import_module(package).__all__, name
+
+
+def test_examples_import_only_names_the_reference_renders():
+    rendered = set(rendered_names())
+    for path in sorted((REPO / "examples").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module in PUBLIC_SUBPACKAGES \
+                    and node.module != "torchmanifold.experiments":
+                for alias in node.names:
+                    assert f"{node.module}.{alias.name}" in rendered, (path.name, alias.name)
 
 
 def test_reference_experiments_exist():
@@ -143,18 +159,11 @@ def test_readme_is_short():
 
 # Internal imports the examples still need: names with no public home yet (each should become
 # a top-level or documented subpackage name, and leave this list). A new one fails the test.
-INTERNAL_IMPORTS = {
-    ("library_tour.py", "torchmanifold.planning.obstacles", "Sphere"),
-    ("own_lightning_module.py", "torchmanifold.manifold", "FitSettings"),
-    ("own_lightning_module.py", "torchmanifold.manifold", "prepare_fit"),
-    ("own_lightning_module.py", "torchmanifold.manifold", "prepare_graph"),
-    ("own_lightning_module.py", "torchmanifold.manifold.dimension", "heldout_error"),
-    ("own_lightning_module.py", "torchmanifold.manifold.lightning", "AutogradFitModule"),
-    ("own_lightning_module.py", "torchmanifold.pipeline.heldout", "split_edges"),
-    ("own_robot.py", "torchmanifold.skills.config", "skill_from_config"),
-}
-# documented subpackages whose exported names examples may import
-PUBLIC_SUBPACKAGES = {"torchmanifold.experiments"}
+INTERNAL_IMPORTS: set = set()
+# documented subpackages (docs/reference/building-blocks.md) whose exported names examples may
+# import
+PUBLIC_SUBPACKAGES = {"torchmanifold.experiments", "torchmanifold.manifold",
+                      "torchmanifold.manifold.lightning", "torchmanifold.pipeline"}
 
 
 def test_examples_use_the_public_api():

@@ -11,8 +11,9 @@ Public API::
 """
 from .manifold import (CheckpointError, GraphNotConnectedError, TangentSpaceModel, fit_manifold,
                        neighbourhood_graph, select_dimension)
-from .planning import (ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult,
-                       GeodesicSettings, Obstacles, ProjectionResult, ProjectionSettings,
+from .planning import (Box, ConstrainedGeodesicResult, DemonstrationPlanner, GeodesicResult,
+                       GeodesicSettings, Obstacles, ObstacleSettings, ProjectionResult,
+                       ProjectionSettings, Sphere,
                        Trajectory, centre_distance, geodesic, manifold_distance, path_length, project,
                        projection, resample_path, time_parameterise)
 from .baselines import QuinticController, QuinticSettings, quintic
@@ -20,13 +21,13 @@ from .control import (ControllerSettings, ManifoldController, Perturbation, Roll
                       RolloutSettings, rollout)
 from .robots import Robot, available_robots, load_robot
 from .skills import (DemonstrationSkill, OracleSettings, Skill, SkillData, available_skills,
-                     load_skill)
+                     load_skill, skill_from_config)
 
 __version__ = "0.1.0"
 
 __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fit_manifold",
            "neighbourhood_graph", "select_dimension", "ConstrainedGeodesicResult",
-           "GeodesicResult", "GeodesicSettings", "Obstacles",
+           "GeodesicResult", "GeodesicSettings", "Obstacles", "ObstacleSettings", "Sphere", "Box",
            "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
            "manifold_distance", "path_length", "project", "projection", "resample_path",
@@ -34,4 +35,5 @@ __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fi
            "QuinticController", "QuinticSettings", "quintic", "ControllerSettings",
            "ManifoldController", "Perturbation", "RolloutResult", "RolloutSettings", "rollout",
            "Robot", "available_robots", "load_robot",
-           "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill"]
+           "OracleSettings", "Skill", "SkillData", "available_skills", "load_skill",
+           "skill_from_config"]

@@ -25,6 +25,7 @@ not Lightning's accelerator banners and tips.
 """
 from .._lazy import lazy_names
 
+from .heldout import split_edges
 from .logging import quiet_lightning
 
 quiet_lightning()
@@ -34,7 +35,7 @@ _LAZY = {"PipelineConfigError": ".schema", "resolve": ".config", "resolve_skill"
          "geodesic_figure": ".viz.geodesics"}
 
 __all__ = ["PipelineConfigError", "resolve", "resolve_skill", "run", "format_summary",
-           "tangent_figure", "geodesic_figure"]
+           "tangent_figure", "geodesic_figure", "split_edges"]
 
 
 __getattr__, __dir__ = lazy_names(__name__, _LAZY, globals(), __all__)

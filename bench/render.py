@@ -11,20 +11,27 @@ it runs in a docs-only environment):
   ``python bench/render.py --out docs/benchmarks_generated.md`` writes it
   (``--results DIR`` reads another folder);
 - a MkDocs hook (``hooks: [bench/render.py]`` in mkdocs.yml): on the page whose file is
-  ``benchmarks.md``, the line ``<!-- bench-results -->`` is replaced by the rendered results.
+  ``benchmarks.md``, the line ``<!-- bench-results -->`` is replaced by the rendered results;
+  on every page, an inline figure ``<!--bench:NAME:SECTION:KEY=VALUE:COLUMN-->`` (the column of
+  the first row of section SECTION of ``bench/results/NAME.json`` whose KEY reads VALUE; several
+  conditions joined by ``&``; ``*=*`` for the first row) is replaced by that value, formatted as
+  in the tables, so that a figure quoted in prose is regenerated with its result.
 
-Raises ValueError naming the file when a result is not valid JSON or lacks the result keys.
+Raises ValueError naming the file when a result is not valid JSON or lacks the result keys, and
+naming the reference when an inline figure names no existing value.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MARKER = "<!-- bench-results -->"
 PAGE = "benchmarks.md"
+FIGURE = re.compile(r"<!--bench:([\w.-]+):([^:>]+):([^:>]+):([^:>]+)-->")
 
 #: the keys every result's ``meta`` carries (written by bench/common.py's ``metadata``)
 META_KEYS = ("cpu_model", "cores", "torch_threads", "load_average_start", "load_average_end",
@@ -176,8 +183,37 @@ def render(results: Path = RESULTS, level: int = 2) -> str:
     return "\n".join([index(loaded), ""] + [render_result(r, level) for r in loaded])
 
 
+def figure(results: Path, name: str, section: str, where: str, column: str) -> str:
+    """One value of a result, formatted as in its table (see the module docstring)."""
+    ref = f"<!--bench:{name}:{section}:{where}:{column}-->"
+    conditions = [c.split("=", 1) for c in where.split("&")]
+    if any(len(c) != 2 for c in conditions):
+        raise ValueError(f"{ref}: expected KEY=VALUE conditions joined by '&'")
+    path = Path(results) / f"{name}.json"
+    if not path.is_file():
+        raise ValueError(f"{ref}: no result {path}")
+    result = json.loads(path.read_text())
+    for sec in result["sections"]:
+        if sec["name"] != section:
+            continue
+        for row in sec["rows"]:
+            if all(k == "*" or str(row.get(k)) == v for k, v in conditions):
+                if column not in row:
+                    raise ValueError(f"{ref}: the row has no column {column!r}")
+                return cell(row[column], is_ratio(column, sec))
+        raise ValueError(f"{ref}: no row of section {section!r} with {where}")
+    raise ValueError(f"{ref}: {path.name} has no section {section!r}")
+
+
+def figures(markdown: str, results: Path = RESULTS) -> str:
+    """``markdown`` with every inline figure replaced by its value."""
+    return FIGURE.sub(lambda m: figure(results, *m.groups()), markdown)
+
+
 def on_page_markdown(markdown, page, config, files):
-    """MkDocs hook: on ``benchmarks.md``, the marker line becomes the rendered results."""
+    """MkDocs hook: inline figures on every page; on ``benchmarks.md``, the marker line becomes
+    the rendered results."""
+    markdown = figures(markdown)
     src = getattr(page.file, "src_uri", None) or getattr(page.file, "src_path", "")
     if Path(src).as_posix() != PAGE or MARKER not in markdown:
         return markdown

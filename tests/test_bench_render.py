@@ -129,3 +129,17 @@ def test_every_bench_script_has_a_committed_result_with_its_machine():
                                  capture_output=True, text=True, check=True).stdout.split()
         for r in results:
             assert f"bench/results/{r['file']}" in tracked, f"{r['file']} is not committed"
+
+
+def test_inline_figures_are_read_from_the_results(tmp_path):
+    results = planted(tmp_path / "results")
+    text = ("batched <!--bench:planted:batching:B=1024:speedup--> faster; step "
+            "<!--bench:planted:ratios:*=*:step_us--> and <!--bench:planted:batching:B=1&ok=True:batched_s-->")
+    assert render.figures(text, results) == "batched 0.5× faster; step 3.14× and 0.5"
+    for bad in ("<!--bench:nothing:batching:B=1:speedup-->",
+                "<!--bench:planted:nosection:B=1:speedup-->",
+                "<!--bench:planted:batching:B=7:speedup-->",
+                "<!--bench:planted:batching:B=1:nocolumn-->",
+                "<!--bench:planted:batching:B:speedup-->"):
+        with pytest.raises(ValueError, match="bench:"):
+            render.figures(bad, results)

@@ -59,6 +59,7 @@ def test_quickstart(tmp_path):
     assert "--8<-- \"examples/quickstart.py\"" in (REPO / "docs" / "getting-started.md").read_text()
 
 
+@pytest.mark.integration
 def test_library_tour(tmp_path):
     out = run_example("library_tour.py", tmp_path)
     lines = {line.split(" ", 1)[0]: line for line in out.splitlines()}
@@ -68,6 +69,7 @@ def test_library_tour(tmp_path):
     assert (tmp_path / "model.pt").is_file()                 # written where it ran
 
 
+@pytest.mark.integration
 def test_own_robot(tmp_path):
     out = run_example("own_robot.py", tmp_path)
     assert "path (1, 20, 4) converged True" in out
@@ -75,6 +77,7 @@ def test_own_robot(tmp_path):
     assert any((tmp_path / "data").iterdir())                # a robot not shipped: cached here
 
 
+@pytest.mark.integration
 def test_own_lightning_module(tmp_path):
     """A user's own LightningModule holding a TangentSpaceModel, fitted by the library's
     AutogradFitModule under a standard Trainer with a logger and a checkpoint callback."""

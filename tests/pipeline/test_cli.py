@@ -83,6 +83,7 @@ def test_user_yaml_errors_name_the_file_or_key(tmp_path, monkeypatch, capsys):
     assert _no_work(tmp_path / "run")
 
 
+@pytest.mark.integration
 def test_scripts_exit_2_as_subprocesses(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MPLBACKEND": "Agg"}

@@ -59,9 +59,21 @@ class DimensionChoice:
 def heldout_error(model: TangentSpaceModel, states: torch.Tensor, edges: torch.Tensor) -> float:
     """Fraction of the held-out differences off the learnt tangent spaces.
 
+    Each pair's difference Δ = x_j − x_i is projected onto the model's tangent space at the
+    pair's midpoint; the result is Σ||Δ − PΔ||² / Σ||Δ||², in [0, 1] (0: every difference lies
+    in the tangent spaces). No gradient is recorded.
+
     Args:
-        model: a fitted model.
-        states: (N, D); edges: (E, 2) held-out pairs.
+        model: a fitted :class:`TangentSpaceModel` of D-dimensional states.
+        states: (N, D) float32 or float64 states (the model's dtype).
+        edges: (E, 2) int64 indices into ``states`` of the held-out pairs.
+
+    Returns:
+        The fraction, a Python float.
+
+    Raises:
+        ValueError: ``states`` not float32/float64 with D columns, or NaN/Inf in them (the
+            model's input check, naming ``x``).
     """
     xi, xj = states[edges[:, 0]], states[edges[:, 1]]
     delta = xj - xi
@@ -214,8 +226,8 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
-        states: (N, D) training states.
-        graph: their neighbourhood graph.
+        states: (N, D) float64 training states (not validated here).
+        graph: their neighbourhood graph (its edges are split into the folds).
         num_kernels: K for every model.
         lam, restarts, max_iter, tol: the ALS fit of every fold (:mod:`.solvers.als`).
         folds: number of folds over the edges.
@@ -234,7 +246,11 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
             every fit runs to convergence.
 
     Returns:
-        The choice and its table.
+        The :class:`DimensionChoice`: the chosen d (one of ``dims``) and, per dimension tried,
+        the held-out error e(d) averaged over the folds and the fitting error.
+
+    Raises:
+        ValueError: D < 2 (naming ``states``), ``folds`` < 2, or an unknown ``init``.
     """
     dim = states.shape[1]
     dims = list(dims) if dims is not None else list(range(1, dim))

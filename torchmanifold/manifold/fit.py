@@ -53,7 +53,12 @@ def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = N
         The :class:`FitProblem` (its ``settings`` with d resolved).
 
     Raises:
-        ValueError: bad settings, data, sizes, or a graph of other points.
+        ValueError: naming the field or argument: settings no solver can use
+            (:meth:`FitSettings.check`), ``d`` not in [1, D), ``num_kernels`` < 2 or above N,
+            ``data`` not a finite float32/float64 (N, D) matrix, ``space="task"`` without task
+            points, or a ``graph`` of other points.
+        GraphNotConnectedError: the neighbourhood graph built here stays in several
+            components.
     """
     settings.check()
     if graph is None:
@@ -164,7 +169,22 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         float64); ``model.meta["fit"]`` holds the history, ``model.meta["settings"]`` the
         settings and ``model.meta["dimension"]`` the cross-validation table when d was
         ``"auto"``; a piecewise model's ``meta["pieces"]`` lists its faces and each piece's
-        fit.
+        fit. Its limits are ``lower``/``upper`` (or the data's), and every training state lies
+        within them.
+
+    Raises:
+        ValueError: naming the argument: an unknown ``solver``, ``faces``, ``init``, ``space``
+            or ``optimizer``; ``restarts`` or ``max_iter`` not a positive integer, ``lam`` <= 0,
+            ``tol`` < 0; ``d`` not an integer in [1, D) nor ``"auto"``; ``num_kernels`` < 2 or
+            above N; ``data`` not a finite float32/float64 (N, D) matrix (or SkillData);
+            ``lower``/``upper`` malformed or training states outside them; a ``graph`` of
+            other points; both ``trainer`` and ``trainer_kwargs``.
+        GraphNotConnectedError: the neighbourhood graph stays in several components within
+            its growth limits.
+        RuntimeError: a ``trainer`` whose ``fit`` ran no epoch.
+
+    Warns:
+        JointLimitWarning: some training states lie at a joint limit.
     """
     get_solver(solver)                           # an unknown name fails before any work
     if faces not in ("auto", False):

@@ -37,7 +37,12 @@ def _mean_nearest(x: torch.Tensor, fallback: float) -> float:
 
 
 class CheckpointError(ValueError):
-    """A checkpoint file that cannot be read or is not a compatible TangentSpaceModel."""
+    """A checkpoint file that cannot be read or is not a compatible TangentSpaceModel.
+
+    Raised by :meth:`TangentSpaceModel.load` and :meth:`TangentSpaceModel.from_checkpoint`
+    (a missing or unreadable file, another format, an unsupported format version, missing or
+    inconsistent entries); a subclass of ``ValueError``.
+    """
 
 
 class TangentSpaceModel(nn.Module):
@@ -67,6 +72,16 @@ class TangentSpaceModel(nn.Module):
         nearest_distance: the training states' mean nearest-neighbour distance in state space
             (the default obstacle clearance of :func:`torchmanifold.geodesic`); None/NaN: computed
             from ``anchors`` when first needed (:attr:`mean_nearest_distance`).
+
+    The model takes the dtype and device of ``centres`` (float32 or float64; the other tensors
+    are converted to them). :meth:`forward` takes (B, D) float32 or float64 states and returns
+    (B, D, d) in the states' dtype; :meth:`projector` returns (B, D, D).
+
+    Raises:
+        ValueError: naming the argument: ``centres`` or ``anchors`` not a finite float32/float64
+            matrix (``anchors`` with D columns), ``d`` not an integer in [1, D), ``sigma`` not
+            positive of shape () or (K,), ``theta`` not (D, d, K), ``lower``/``upper`` given
+            alone, not (D,), NaN or lower >= upper, or pieces without limits.
     """
 
     def __init__(self, centres: torch.Tensor, sigma, d: int, anchors: torch.Tensor,

@@ -33,9 +33,8 @@ class FitSettings:
         restarts: random restarts, the best kept.
         max_iter: ALS iterations (or autograd epochs) at most.
         tol: ALS: converged when no restart's objective fell by more than tol (relative) over an
-            iteration. ALS ends in a slow linear tail; past 1e-3 the held-out tangent accuracy of
-            kuka_tray and arm3_min_norm models no longer changes (median sine to ±5e-5 over 6
-            seeds) while 1e-4 takes about 50 % more iterations. Autograd: a restart has settled
+            iteration (ALS ends in a slow linear tail, which a smaller tol follows for more
+            iterations). Autograd: a restart has settled
             when the relative decrease a Gauss–Newton step predicts is at most tol
             (:func:`solvers.autograd.stationarity`), about its relative excess over the minimum.
         solver: a name in the solver registry (``"als"``, ``"autograd"``, or one registered).
@@ -53,6 +52,11 @@ class FitSettings:
         precondition: autograd: the Θ-step in preconditioned coordinates (L-BFGS: the fixed-ε
             Hessian made the identity, :func:`solvers.autograd.kron_coordinates`; Adam: whitened
             features).
+
+    Construction does not validate; :meth:`check` (called by :func:`fit.prepare_fit`) raises
+    ``ValueError`` naming the field for an unknown ``init``, ``space`` or ``optimizer``,
+    ``restarts`` or ``max_iter`` not a positive integer, ``lam`` <= 0 or ``tol`` < 0; ``d`` and
+    ``num_kernels`` are checked against the data there too.
     """
 
     d: int | str
@@ -123,8 +127,8 @@ class FitProblem:
     Attributes:
         settings: the settings it was built for (``d`` resolved to an integer).
         states: (N, D) training states in float64 (the fit always runs in float64: in float32
-            the smoothness matrix, a difference of large sums, loses its positive
-            semi-definiteness and the gauge step diverges, kuka_tray at d = 4).
+            the smoothness matrix, a difference of large sums, can lose its positive
+            semi-definiteness and the gauge step then diverges).
         graph: the connected neighbourhood graph of the states.
         centres: (K, D) float64 RBF centres (k-means); sigma: () float64 bandwidth.
         objective: the objective's data (:class:`objective.TangentProblem`) on the graph's edges.
@@ -186,9 +190,18 @@ def prepare_graph(data, *, neighbours: int = 6, space: str = "auto", radius: flo
         space: ``"task"`` (neighbours by task point, the paper's choice), ``"state"``, or
             ``"auto"`` (task space when the data has task points).
         radius: use a radius graph from this radius instead of knn.
+        max_k: the largest k tried (knn mode) before giving up.
 
     Returns:
-        ((N, D) states, graph).
+        ((N, D) states, as given, graph): the graph is one connected component over the N
+        states; consecutive states of one trajectory (``data.traj``) are always linked.
+
+    Raises:
+        ValueError: ``data`` not a finite float32/float64 (N, D) matrix (or SkillData), an
+            unknown ``space``, ``space="task"`` without task points, or bad graph arguments
+            (naming them).
+        GraphNotConnectedError: the graph stays in several components within its growth
+            limits (``max_k`` neighbours, or the data's diameter as radius).
     """
     q, x, traj = states_of(data)
     if space not in SPACES:

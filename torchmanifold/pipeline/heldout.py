@@ -69,7 +69,14 @@ def split_edges(graph: NeighbourGraph, fraction: float, seed: int
         seed: seed of the choice.
 
     Returns:
-        (the graph of the E − E' training edges, (E', 2) held-out edges).
+        (the graph of the E − E' training edges, (E', 2) held-out edges), with E' =
+        round(fraction · E) and at least 1; the two edge sets partition the graph's edges, each
+        in the graph's order. The training graph keeps the full graph's other fields (its mean
+        edge length ℓ among them) and need not be connected. The same seed gives the same split.
+
+    Raises:
+        ValueError: ``fraction`` outside (0, 1), or so large that no training edge is left (the
+            message names the config key ``eval.heldout_fraction``).
     """
     if not 0 < fraction < 1:
         raise ValueError(f"eval.heldout_fraction: expected a number in (0, 1), got {fraction!r}")

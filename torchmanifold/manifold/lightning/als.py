@@ -35,6 +35,15 @@ class ManifoldFitModule(EdgeProblemModule):
         settings: the fit's settings; ``solver`` must be ``"als"``.
         gauge_step, precondition: accepted for :func:`fit_module`'s common options
             (ALS does not use them).
+
+    After ``trainer.fit``, :meth:`fitted_theta` gives the (R, D, d, K) Θ of every restart,
+    :meth:`best_theta` the (D, d, K) Θ kept and :meth:`history` the :class:`FitHistory`: the Θ
+    of the solver's own loop (:func:`torchmanifold.fit_manifold` without a trainer).
+
+    Raises:
+        ValueError: a ``problem`` that is a TangentProblem without ``theta0`` and ``settings``,
+            a ``settings.solver`` other than ``"als"``, or a ``theta0`` not (R, D, d, K) with
+            the problem's D, K and the settings' d.
     """
 
     def __init__(self, problem: FitProblem | TangentProblem, theta0: torch.Tensor | None = None,

@@ -52,6 +52,12 @@ class AutogradFitModule(EdgeProblemModule):
             be the problem's).
         gauge_step, precondition, optimizer: override the settings' (None: the
             settings').
+
+    Raises:
+        ValueError: a ``problem`` that is not a :class:`FitProblem`; settings no solver can use
+            (:meth:`FitSettings.check`, naming the field) or a ``solver`` other than
+            ``"autograd"``; ``models`` not of the problem's D, d, K or RBF centres; a ``theta0``
+            not (R, D, d, K).
     """
 
     def __init__(self, problem: FitProblem, theta0: torch.Tensor | None = None,

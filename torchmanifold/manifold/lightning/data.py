@@ -24,6 +24,9 @@ class EdgeDataModule(L.LightningDataModule):
         seed: seed of the shuffle.
         shuffle: shuffle each epoch.
         single_batch: serve one dummy batch per epoch (the ``"als"`` mode, which uses all edges).
+
+    Raises:
+        ValueError: ``num_edges`` or ``batch_size`` not a positive integer.
     """
 
     def __init__(self, num_edges: int, batch_size: int = 512, seed: int = 0, shuffle: bool = True,

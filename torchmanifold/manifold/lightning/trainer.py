@@ -26,9 +26,22 @@ def fit_module(problem: FitProblem, theta0: torch.Tensor | None = None,
     """The library's LightningModule for a fit: :class:`AutogradFitModule` for
     ``settings.solver == "autograd"``, else :class:`ManifoldFitModule` (ALS).
 
-    ``options`` (gauge_step, precondition, optimizer) are the autograd module's; the
-    ALS module ignores those it does not take. This is the default module of
-    :func:`fit_with_trainer` and of ``configs/model/default.yaml``.
+    This is the default module of :func:`fit_with_trainer` and of
+    ``configs/model/default.yaml``.
+
+    Args:
+        problem: the prepared :class:`FitProblem`.
+        theta0: (R, D, d, K) initial Θ (default: the problem's).
+        settings: the fit's settings (default: the problem's); its ``solver`` picks the module.
+        **options: ``gauge_step``, ``precondition``, ``optimizer``: the autograd module's
+            overrides; the ALS module ignores those it does not take.
+
+    Returns:
+        The module, ready for ``trainer.fit``.
+
+    Raises:
+        ValueError: as the chosen module's constructor (:class:`ManifoldFitModule`,
+            :class:`AutogradFitModule`).
     """
     solver = (problem.settings if settings is None else settings).solver
     if solver == "autograd":

@@ -31,7 +31,14 @@ def cumulative_length(path: torch.Tensor) -> torch.Tensor:
 
 
 def path_length(path: torch.Tensor) -> torch.Tensor:
-    """(B, T, D) -> (B,) polyline length."""
+    """Polyline length: the sum of the segments' Euclidean lengths.
+
+    Args:
+        path: (B, T, D) waypoints (not validated).
+
+    Returns:
+        (B,) lengths >= 0, in the path's dtype and on its device.
+    """
     return segment_lengths(path).sum(-1)
 
 
@@ -69,7 +76,12 @@ def resample_path(path: torch.Tensor, num_points: int) -> torch.Tensor:
         num_points: T' >= 2 waypoints wanted.
 
     Returns:
-        (B, T', D). A path of zero length becomes T' copies of its point.
+        (B, T', D) in the path's dtype, on its device; each resampled point lies on the input
+        polyline. A path of zero length becomes T' copies of its point.
+
+    Raises:
+        ValueError: ``path`` not a finite float32/float64 (B, S, D) tensor with S >= 2, or
+            ``num_points`` not an integer >= 2.
     """
     path = check_path("path", path)
     if not isinstance(num_points, int) or num_points < 2:

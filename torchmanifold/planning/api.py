@@ -51,15 +51,18 @@ def geodesic(model, start, goal, num_points: int | None = None, *,
         A :class:`GeodesicResult` (path (B, T, D), length, converged, iterations,
         manifold_error, support_distance, extrapolation, at_limit, per query); with obstacles a
         :class:`~torchmanifold.planning.obstacles.ConstrainedGeodesicResult` (also
-        unconstrained, clear, min_clearance, clearance, endpoint_inside, ...).
+        unconstrained, clear, min_clearance, clearance, endpoint_inside, ...). Its tensors are
+        in ``start``'s dtype, on its device. Every path starts at ``start`` and ends at
+        ``goal`` exactly, and with joint limits on the model every waypoint lies within them.
 
     Raises:
         ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
             num_points < 2, a setting out of range, a start or goal outside the model's joint
             limits, or obstacles that do not fit the model (naming the field).
         TypeError: an obstacle keyword of the old spelling (``obstacle_mode=``, ``task=``,
-            ``obstacle_settings=``, ``clearance=``, ``link_points=``, ``link_radius=``), or
-            ``obstacles`` that are neither Obstacles nor a tensor of points.
+            ``obstacle_settings=``, ``clearance=``, ``link_points=``, ``link_radius=``),
+            ``obstacles`` that are neither Obstacles nor a tensor of points, or an override
+            that is no field of the settings.
     """
     reject_old_keywords("geodesic", overrides)
     if obstacles is None:

@@ -61,6 +61,12 @@ class GeodesicSettings:
         max_init_steps: growth steps of Algorithm 1 at most (each end).
         support_radius: a query is flagged as extrapolation when a waypoint lies farther than
             support_radius × ℓ from every training state.
+
+    Raises:
+        ValueError: naming the field: ``num_points`` not an integer >= 2, an unknown ``init``,
+            ``max_iter``, ``retraction_steps`` or ``max_init_steps`` not a non-negative
+            integer, ``tol`` or ``step_length`` not positive (or None), ``support_radius`` not
+            positive.
     """
 
     num_points: int = 20

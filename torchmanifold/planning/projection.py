@@ -287,11 +287,17 @@ def projection(model: TangentSpaceModel, q, start=None, *,
     docstring); ``q`` itself may lie outside (a perturbed state), a given ``start`` may not.
 
     Returns:
-        :class:`ProjectionResult`.
+        A :class:`ProjectionResult` (q (B, D), distance (B,), converged, iterations, path
+        (B, T, D), ...), in ``q``'s dtype, on its device; ``path[:, 0]`` is the start and
+        ``path[:, -1]`` the projection. With the default start, projecting a projection returns
+        it, to the solver's tolerance (idempotent).
 
     Raises:
-        ValueError: wrong shapes or dimension, NaN/Inf, mismatched dtypes, bad settings, a
-            ``start`` outside the model's joint limits.
+        ValueError: naming the argument: ``model`` not a :class:`TangentSpaceModel`; ``q`` or
+            ``start`` not float32/float64 (B, D) with the model's D, NaN/Inf, or a ``start``
+            of another shape, dtype or device than ``q``; a ``start`` outside the model's
+            joint limits; a setting out of range (:class:`ProjectionSettings`).
+        TypeError: an override that is no field of :class:`ProjectionSettings`.
     """
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
@@ -329,20 +335,63 @@ def projection(model: TangentSpaceModel, q, start=None, *,
 
 
 def project(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:
-    """The closest on-manifold states: (B, D) -> (B, D). See :func:`projection` (which also
-    reports convergence) for the arguments."""
+    """The closest on-manifold states: ``projection(model, q, start, **kwargs).q``.
+
+    Use it where only the states are wanted (a controller's projection); :func:`projection`
+    also reports convergence, the path and the support, and documents the arguments.
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        q: (B, D) states (or (D,)); float32 or float64.
+        start: optional (B, D) on-manifold starts; default: the nearest training states.
+        **kwargs: ``settings=`` or :class:`ProjectionSettings` fields.
+
+    Returns:
+        (B, D) projections in ``q``'s dtype, on its device; within the model's joint limits.
+
+    Raises:
+        ValueError: as :func:`projection`.
+        TypeError: as :func:`projection`.
+    """
     return projection(model, q, start, **kwargs).q
 
 
 def manifold_distance(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:
-    """The paper's manifold metric: the distance from each state to its projection.
-    (B, D) -> (B,)."""
+    """The paper's manifold metric (Fig. 7(b)): the distance from each state to its projection,
+    ``projection(model, q, start, **kwargs).distance``.
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        q: (B, D) states (or (D,)); float32 or float64.
+        start: optional (B, D) on-manifold starts; default: the nearest training states.
+        **kwargs: ``settings=`` or :class:`ProjectionSettings` fields.
+
+    Returns:
+        (B,) distances ||q − project(q)|| >= 0 in ``q``'s dtype, on its device (state units:
+        rad for joint states).
+
+    Raises:
+        ValueError: as :func:`projection`.
+        TypeError: as :func:`projection`.
+    """
     return projection(model, q, start, **kwargs).distance
 
 
 def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     """The naive metric the paper compares against (Fig. 7(a)): the distance to the nearest
-    RBF centre. (B, D) -> (B,)."""
+    RBF centre.
+
+    Args:
+        model: a fitted :class:`TangentSpaceModel`.
+        q: (B, D) states (or (D,)); float32 or float64.
+
+    Returns:
+        (B,) distances >= 0 in ``q``'s dtype, on its device.
+
+    Raises:
+        ValueError: ``model`` not a :class:`TangentSpaceModel`, or ``q`` not finite
+            float32/float64 (B, D) with the model's D.
+    """
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
     q = check_states("q", q, model.dim)

@@ -42,9 +42,14 @@ class ProjectionSettings:
             projection within this many training-state spacings (:func:`anchor_spacing`) of a
             training state (see the module docstring); more ``num_points`` place the cut finer.
         newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
-            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence,
-            about half the iterations); False, the paper's step α P(q')(q − q') alone (linear
-            convergence). Both have the same fixed points.
+            of :func:`newton_pull` (the tangent space's turn included: quadratic convergence);
+            False, the paper's step α P(q')(q − q') alone (linear convergence). Both have the
+            same fixed points.
+
+    Raises:
+        ValueError: naming the field: ``num_points`` not an integer >= 2, ``step`` outside
+            (0, 1], ``max_iter`` not a non-negative integer, ``tol``, ``support_radius`` or
+            ``bound`` not positive (``tol`` and ``bound`` may be None), ``newton`` not a bool.
     """
 
     num_points: int = 6

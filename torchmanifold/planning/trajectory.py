@@ -44,6 +44,9 @@ class Trajectory:
         host_duration: the duration as a Python float when it is the same for every path (then
             :meth:`state_at` of a Python float time computes the timing law on the host, with no
             tensor operation); None otherwise.
+
+    Made by :func:`time_parameterise`. :meth:`at` raises ``ValueError`` for times that are not
+    a scalar, (B,) or (B, S); :meth:`sample` for ``num_samples`` < 2.
     """
 
     path: torch.Tensor
@@ -178,8 +181,13 @@ def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
         duration: seconds, a positive scalar or (B,).
 
     Returns:
-        A :class:`Trajectory`; ``traj.at(t)`` is the reference state and velocity at time t,
-        starting and ending at rest.
+        A :class:`Trajectory` in the path's dtype, on its device; ``traj.at(t)`` is the
+        reference state and velocity at time t: the first waypoint at t <= 0, the last at
+        t >= duration, zero velocity at both ends, and states on the path's polyline between.
+
+    Raises:
+        ValueError: ``path`` not a finite float32/float64 (B, T, D) tensor with T >= 2, or
+            ``duration`` not a positive finite scalar or (B,).
     """
     path = check_path("path", path)
     if isinstance(duration, (int, float)) and not isinstance(duration, bool):

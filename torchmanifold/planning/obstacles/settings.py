@@ -17,7 +17,7 @@ class ObstacleSettings:
             term fades to 0 at its range, so clearing needs the range beyond the clearance.
         step: γ, the step along the projected mean force, in (0, 1].
         max_iter: Algorithm 2 iterations at most.
-        smoothing: w >= 0, Algorithm 2's curvature-smoothing step (0: none).
+        smoothing: w in [0, 1], Algorithm 2's curvature-smoothing step (0: none).
         tol: a query stops when no waypoint moves by more than tol × its mean segment length.
         rest_length: L of the springs: None, each path's current mean segment length (the springs
             then keep the waypoints evenly spaced without pulling the path back through the
@@ -45,6 +45,14 @@ class ObstacleSettings:
             shortest path over the free training states (:mod:`.free_graph`), relaxed by
             Algorithm 2 and the smoothing; the better of the two is kept.
         graph_neighbours: k of that graph (and of the start's and goal's links into it).
+
+    Raises:
+        ValueError: naming the field: ``beta`` <= 1, ``step`` outside (0, 1], ``smoothing``
+            outside [0, 1], ``tol`` <= 0; ``max_iter``, ``retraction_steps``, ``seed`` or
+            ``smooth_iter`` not a non-negative integer, ``num_samples`` or ``graph_neighbours``
+            not a positive integer; ``resolution`` or ``rest_length`` not positive (or None);
+            ``margin`` or a ``smooth_*`` weight negative (``smooth_penalty`` must be positive
+            when ``smooth_iter`` > 0); ``free_graph`` not a bool.
     """
 
     beta: float = 2.0

@@ -102,8 +102,15 @@ class Sphere(_Shape):
     """A ball in task space (a disc for a 2-D task).
 
     Attributes:
-        center: (m,) for every query, or (B, m) one per query.
+        center: (m,) for every query, or (B, m) one per query (task units).
         radius: a number, or (B,) one per query; > 0.
+
+    The numbers may be tensors, arrays or lists; the solver reads them in its own dtype and
+    device.
+
+    Raises:
+        ValueError: naming ``center`` or ``radius``: not finite numbers, a ``center`` not (m,)
+            or (B, m), a ``radius`` not positive or not a number or (B,).
     """
 
     center: object
@@ -162,7 +169,12 @@ class Box(_Shape):
     """An axis-aligned box in task space (a rectangle for a 2-D task).
 
     Attributes:
-        center: (m,) or (B, m); half_extents: (m,) or (B, m), > 0.
+        center: (m,) for every query, or (B, m) one per query (task units).
+        half_extents: (m,) or (B, m), > 0: half the box's side along each task axis.
+
+    Raises:
+        ValueError: naming ``center`` or ``half_extents``: not finite numbers, a ``center`` not
+            (m,) or (B, m), ``half_extents`` not positive or of another m than ``center``.
     """
 
     center: object

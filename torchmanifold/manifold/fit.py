@@ -129,58 +129,45 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
         d: manifold dimension 1 <= d < D, or ``"auto"`` to choose it by cross-validation (§III-D).
         num_kernels: K RBF kernels, 2 <= K <= N.
         seed: seed of k-means and of the random restarts.
-        lam: λ of Eq. 2.
-        restarts: random restarts (the best is kept).
-        solver: a registered solver: ``"als"`` (closed-form alternation with Newton steps),
-            ``"autograd"`` (closed-form E-steps, an autograd Θ-step: ``optimizer``), or one
-            added by :func:`register_solver`.
+        lam, restarts: λ of Eq. 2; the number of random restarts (the best is kept).
+        solver: ``"als"`` (closed-form alternation), ``"autograd"`` (an autograd Θ-step:
+            ``optimizer``), or a solver added by :func:`register_solver`.
         neighbours: initial k of the neighbourhood graph (grown until connected).
         space: where neighbours are sought: ``"auto"``, ``"task"`` or ``"state"``.
         radius: use a radius graph instead of knn.
         max_iter: ALS iterations / autograd epochs at most.
         tol: the solver's convergence tolerance: ALS, the relative objective decrease of an
             iteration; autograd, the relative decrease a Gauss–Newton step still predicts.
-        init: ``"pca"``: the first restart starts from aligned local PCA frames, the others from
-            random Θ; ``"random"``: all from random Θ.
+        init: ``"pca"`` (the first restart from aligned local PCA frames) or ``"random"``.
         batch_size, lr: autograd minibatch size and Adam learning rate (``optimizer="adam"``).
         optimizer: autograd's Θ-step: ``"lbfgs"`` (full batch) or ``"adam"`` (minibatches).
         graph: a neighbourhood graph of the states to use instead of building one.
         trainer: a ``lightning.Trainer``: the solver's iterations then run under ``trainer.fit``
             (its loggers and callbacks see every epoch); the result is the same Θ.
-        trainer_kwargs: instead of ``trainer``, arguments of a quiet default Trainer (for
-            example ``{"devices": 2, "strategy": "ddp"}``).
+        trainer_kwargs: instead of ``trainer``, arguments of a quiet default Trainer.
         module: with a trainer, a factory ``module(problem, theta0, settings)`` of the
-            LightningModule (default :func:`lightning.fit_module`: ManifoldFitModule for ALS,
-            AutogradFitModule for autograd).
+            LightningModule (default :func:`lightning.fit_module`).
         meta: metadata stored in the model (robot, skill, ...).
         lower, upper: (D,) joint limits for the model (default: ``data.lower``/``data.upper``
-            when the data has them, else unbounded); a warning (:class:`JointLimitWarning`)
-            says when training states lie at a limit.
-        faces: ``"auto"`` (default): where training states saturate joint limits, every limit
-            pattern ("face") held by at least K + 1 of them gets a piece of the field of its own,
-            fitted on those states, and the rest of the field is fitted on the others
-            (:mod:`.pieces`: the set of optima has a kink at the limit that one smooth field
-            rounds off); no face with enough states, fewer than K + 1 states off the faces, or
-            no limits: one field, as ``False``.
-            ``False``: one smooth field over all states.
+            when the data has them, else unbounded).
+        faces: ``"auto"``: each joint-limit pattern ("face") that at least K + 1 training states
+            saturate gets a piece of the field of its own, fitted on those states, and the
+            rest one field (:mod:`.pieces`: one smooth field rounds off the kink at the limit);
+            ``False``, or no such face, or fewer than K + 1 states off the faces: one field.
 
     Returns:
-        The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit itself always runs in
-        float64); ``model.meta["fit"]`` holds the history, ``model.meta["settings"]`` the
-        settings and ``model.meta["dimension"]`` the cross-validation table when d was
-        ``"auto"``; a piecewise model's ``meta["pieces"]`` lists its faces and each piece's
-        fit. Its limits are ``lower``/``upper`` (or the data's), and every training state lies
-        within them.
+        The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit runs in float64),
+        with those limits; ``meta["fit"]`` holds the history, ``meta["settings"]`` the settings,
+        ``meta["dimension"]`` the cross-validation table when d was ``"auto"``, and a piecewise
+        model's ``meta["pieces"]`` its faces and each piece's fit.
 
     Raises:
         ValueError: naming the argument: an unknown ``solver``, ``faces``, ``init``, ``space``
-            or ``optimizer``; ``restarts`` or ``max_iter`` not a positive integer, ``lam`` <= 0,
-            ``tol`` < 0; ``d`` not an integer in [1, D) nor ``"auto"``; ``num_kernels`` < 2 or
-            above N; ``data`` not a finite float32/float64 (N, D) matrix (or SkillData);
-            ``lower``/``upper`` malformed or training states outside them; a ``graph`` of
-            other points; both ``trainer`` and ``trainer_kwargs``.
-        GraphNotConnectedError: the neighbourhood graph stays in several components within
-            its growth limits.
+            or ``optimizer``; ``restarts``/``max_iter`` not positive integers, ``lam`` <= 0,
+            ``tol`` < 0; ``d`` outside [1, D); ``num_kernels`` < 2 or > N; ``data`` not finite
+            float32/float64 (N, D); training states outside ``lower``/``upper``; a ``graph``
+            of other points; both ``trainer`` and ``trainer_kwargs``.
+        GraphNotConnectedError: the neighbourhood graph stays in several components.
         RuntimeError: a ``trainer`` whose ``fit`` ran no epoch.
 
     Warns:

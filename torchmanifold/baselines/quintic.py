@@ -92,10 +92,14 @@ def quintic(start, goal, duration, *, start_velocity=None, goal_velocity=None,
             boundary derivatives; zero when omitted (the naive planner of Table I).
 
     Returns:
-        :class:`QuinticTrajectory` with (B, 6, D) coefficients.
+        A :class:`QuinticTrajectory` with (B, 6, D) coefficients, in ``start``'s dtype, on its
+        device: at t = 0 and t = duration it takes the given states, velocities and
+        accelerations exactly (up to rounding).
 
     Raises:
-        ValueError: wrong shapes, NaN/Inf, or a non-positive duration.
+        ValueError: naming the argument: states not finite float32/float64 (B, D), a ``goal``
+            of another shape, dtype or device than ``start``, a boundary derivative not (B, D),
+            or a ``duration`` not positive and finite (scalar or (B,)).
     """
     q0 = check_states("start", start)
     qf = check_states("goal", goal, like=q0)
@@ -140,6 +144,10 @@ class QuinticSettings:
         min_duration: fraction of ``duration``: the shortest replanned motion (when little or no
             time is left).
         max_speed: optional limit on ||u|| (rad/s); None: none.
+
+    Raises:
+        ValueError: naming the field: ``duration``, ``replan_error`` or ``min_duration`` not
+            positive, ``gain`` negative, ``max_speed`` not positive (or None).
     """
 
     duration: float = 1.0
@@ -170,6 +178,14 @@ class QuinticController:
     Args:
         settings: :class:`QuinticSettings`; keyword overrides replace fields.
         dim: optional D the states must have.
+
+    ``reset`` raises ``ValueError`` for states that are not finite float32/float64 (B, D) (of
+    ``dim`` columns, when given) or a goal unlike the start; ``step`` raises ``RuntimeError``
+    before a ``reset`` and ``ValueError`` for another number of states, and returns (B, D)
+    joint velocities in the states' dtype.
+
+    Raises:
+        TypeError: an override that is no field of :class:`QuinticSettings`.
     """
 
     name = "naive"

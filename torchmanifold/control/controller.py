@@ -90,10 +90,21 @@ class ManifoldController(CommandLimits):
             a callable t -> Obstacles (moving obstacles).
 
     Raises:
+        ValueError: naming the argument: ``model`` not a :class:`TangentSpaceModel`, or learnt
+            for another skill or robot (names in ``model.meta``) or another D than the robot's
+            joints; a setting out of range (:class:`ControllerSettings`), or no
+            ``distance_scale`` for a model without a mean neighbour distance; malformed joint
+            limits; ``obstacles`` that do not fit the model.
         TypeError: an old obstacle keyword (``obstacle_options=``: the options are fields of
-            :class:`~torchmanifold.Obstacles` now).
+            :class:`~torchmanifold.Obstacles` now), or an override that is no field of the
+            settings.
 
-    Use ``reset(start, goal)`` to plan, then ``step(q, t, dt)`` once per control period.
+    Use ``reset(start, goal)`` to plan, then ``step(q, t, dt)`` once per control period:
+    ``reset`` raises ``ValueError`` for start and goal states that are not finite
+    float32/float64 (B, D) of one dtype and device, or lie outside the joint limits;
+    ``step`` raises ``RuntimeError`` before a ``reset`` and ``ValueError`` for states of
+    another shape, dtype or device than the goal's, and returns (B, D) joint velocities
+    (rad/s for joint states) in their dtype, on their device.
     Per trial it records ``replans`` (B,), and of the last perturbation ``event_time`` (B,),
     ``event_state`` (B, D), ``projection`` (B, D), ``projection_distance`` (B,),
     ``replanned_path`` (B, T, D) (NaN where none); ``initial_path`` (B, T, D) is the first plan;

@@ -54,6 +54,11 @@ class Perturbation:
         offsets: optional (B, D) offsets to use instead of random ones (size is then ignored).
         limit_margin: random offsets keep the planned state this far (rad) inside the limits.
         max_tries: random directions tried per trial before giving up.
+
+    Raises:
+        ValueError: naming the field: ``size`` not positive (without ``offsets``), ``time``
+            outside [0, 1), ``push`` outside [0, 1 − time), ``limit_margin`` < 0, ``offsets``
+            not a finite float32/float64 (B, D) tensor.
     """
 
     size: float = 0.5
@@ -88,6 +93,9 @@ class RolloutSettings:
         dt: integration step, seconds.
         settle: extra time after the controller's duration, as a fraction of it.
         goal_tol: a trial has reached its goal when ||q(end) − goal|| <= goal_tol (rad).
+
+    Raises:
+        ValueError: naming the field: ``dt`` or ``goal_tol`` not positive, ``settle`` < 0.
     """
 
     dt: float = 0.002
@@ -290,11 +298,19 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
             and the integration stops at them (flagged, ``clamped``).
 
     Returns:
-        :class:`RolloutResult`.
+        A :class:`RolloutResult` of S = ceil(duration × (1 + settle) / dt) + 1 recorded states
+        per trial, in ``start``'s dtype, on its device; ``states[:, 0]`` is ``start`` and every
+        executed state lies within the joint limits. The states integrate the commanded
+        velocities by explicit Euler steps of ``dt`` (stopped at the limits).
 
     Raises:
-        ValueError: bad shapes or values (naming the argument); ``perturbation`` when its
-            offsets have the wrong shape or would push a state past the joint limits.
+        ValueError: naming the argument: ``start``/``goal`` not finite float32/float64 (B, D) of
+            one dtype and device (and the controller's D), or outside the joint limits;
+            ``lower``/``upper`` not (D,) or not lower < upper; a ``perturbation`` that is no
+            :class:`Perturbation`, whose offsets are not (B, D), that would push a state past
+            the joint limits, or for which no random direction keeps the state inside them;
+            a setting out of range (:class:`RolloutSettings`).
+        TypeError: an override that is no field of :class:`RolloutSettings`.
     """
     from dataclasses import replace
     settings = replace(settings or RolloutSettings(), **overrides)

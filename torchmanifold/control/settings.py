@@ -31,6 +31,13 @@ class ControllerSettings:
         obstacle_inflation: >= 1: plans keep this multiple of the obstacle clearance.
         obstacle_check_every: the rest of the plan is checked against the obstacles every this
             many control steps.
+
+    Raises:
+        ValueError: naming the field: ``duration``, ``replan_error``, ``return_distance``,
+            ``return_tol`` or ``min_duration`` not positive; a gain or ``feedforward``
+            negative; ``num_points`` not an integer >= 2; ``distance_scale`` or ``max_speed``
+            not positive (or None); ``obstacle_inflation`` < 1; ``obstacle_check_every`` not a
+            positive integer; an unknown ``projection_start``.
     """
 
     duration: float = 1.0

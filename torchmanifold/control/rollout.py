@@ -293,23 +293,21 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
         start: (B, D) start states; goal: (B, D) goal states.
         perturbation: optional :class:`Perturbation`.
         settings: :class:`RolloutSettings`; keyword overrides replace fields.
-        lower, upper: optional (D,) joint limits; default: the controller's model's, else its
-            robot's, if any. States must start inside them, a perturbation may not leave them,
-            and the integration stops at them (flagged, ``clamped``).
+        lower, upper: optional (D,) joint limits (default: the controller's model's, else its
+            robot's); the integration stops at them (flagged, ``clamped``).
 
     Returns:
         A :class:`RolloutResult` of S = ceil(duration × (1 + settle) / dt) + 1 recorded states
-        per trial, in ``start``'s dtype, on its device; ``states[:, 0]`` is ``start`` and every
-        executed state lies within the joint limits. The states integrate the commanded
-        velocities by explicit Euler steps of ``dt`` (stopped at the limits).
+        per trial (explicit Euler steps of ``dt``), in ``start``'s dtype, on its device;
+        ``states[:, 0]`` is ``start`` and every state lies within the joint limits.
 
     Raises:
         ValueError: naming the argument: ``start``/``goal`` not finite float32/float64 (B, D) of
             one dtype and device (and the controller's D), or outside the joint limits;
             ``lower``/``upper`` not (D,) or not lower < upper; a ``perturbation`` that is no
             :class:`Perturbation`, whose offsets are not (B, D), that would push a state past
-            the joint limits, or for which no random direction keeps the state inside them;
-            a setting out of range (:class:`RolloutSettings`).
+            the joint limits, or for which no random direction keeps inside them; a setting
+            out of range (:class:`RolloutSettings`).
         TypeError: an override that is no field of :class:`RolloutSettings`.
     """
     from dataclasses import replace

@@ -80,7 +80,8 @@ _CONFIGS: dict[str, dict] = {
 
 
 def available_robots() -> list[str]:
-    """Names accepted by :func:`load_robot`."""
+    """Names accepted by :func:`load_robot` (``"arm3"``, ``"kuka"``, ``"nao"``), in a new
+    list; listing them needs no optional extra."""
     return list(_CONFIGS)
 
 
@@ -251,8 +252,9 @@ def load_robot(name: str) -> Robot:
         The shared, read-only :class:`Robot` for that name.
 
     Raises:
-        ValueError: unknown name.
-        ModuleNotFoundError: ``"nao"`` without qibullet installed.
+        ValueError: an unknown name (naming ``name``, listing the known ones).
+        MissingExtraError: ``"nao"`` without qibullet (the ``nao`` extra) installed; a
+            ``ModuleNotFoundError``.
     """
     if not isinstance(name, str) or name not in _CONFIGS:
         raise ValueError(f"name: unknown robot {name!r}; known robots: {available_robots()}")

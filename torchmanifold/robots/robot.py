@@ -64,8 +64,21 @@ class Robot:
             to 0 when 0 is outside their limits (mimicking joints follow their source's constant).
         name: a label; default the URDF's robot name.
 
-    Joint limits: ``lower``/``upper`` come from the URDF ``<limit>``; a revolute joint without
-    lower/upper attributes, and any continuous joint, gets [-pi, pi].
+    Joint limits: ``lower``/``upper`` come from the URDF ``<limit>`` (rad for revolute, m for
+    prismatic joints); a revolute joint without lower/upper attributes, and any continuous joint,
+    gets [-pi, pi].
+
+    The kinematics (:meth:`fk`, :meth:`position`, :meth:`jacobian`, :meth:`com`, ...) take (B, J)
+    float32 or float64 configurations (a (J,) one is rejected: pass ``q[None]``) and return
+    results in their dtype, on their device; they raise ``ValueError`` naming ``q`` for another
+    shape or dtype, or NaN/Inf, and naming ``frame`` for an unknown link.
+
+    Raises:
+        ValueError: naming the argument: ``urdf`` not URDF text, malformed, or without a joint;
+            ``root`` or ``tip`` not a connected link, or no movable joint between them;
+            ``joints`` not movable joints of the chain, duplicated or empty; ``ties`` of unknown,
+            active or untied sources; ``fixed`` values of unknown, active or tied joints, or
+            outside the joint's limits.
     """
 
     def __init__(self, urdf: str, root: str, tip: str, *, joints: Sequence[str] | None = None,

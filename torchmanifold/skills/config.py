@@ -248,8 +248,9 @@ def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLik
         run on a robot of the same name).
 
     Raises:
-        ValueError: naming the key: an unknown type or key, a skill of another robot, weights or
-            centre of the wrong length, an empty box, ...
+        ValueError: naming the key: an unknown type or key, a demonstration skill (no robot:
+            :func:`demonstration_from_config`), a skill of another robot, weights or centre of
+            the wrong length, an empty box, a target file that is not found, ...
     """
     spec = check_skill_config(spec)
     kind = spec["type"]

@@ -28,6 +28,10 @@ class DemonstrationSkill:
         demonstrations: (S, N, D) float64.
         dt: sampling period.
         name: skill name.
+
+    Raises:
+        ValueError: ``demonstrations`` not a finite float (S, N, D) array with S >= 1, N >= 2,
+            D >= 2 (integer tensors are rejected), or ``dt`` not positive.
     """
 
     def __init__(self, demonstrations, name: str = "demonstrations", dt: float = 0.01,

@@ -104,6 +104,14 @@ class Skill:
         spec: the plain config dict the skill was built from (:mod:`.config`), or None; kept
             as ``skill.spec`` for inspection (the cache key sees the cost, task and targets it
             describes by evaluating them).
+
+    :meth:`dataset` returns a :class:`SkillData` of float64 (N, J) states within the robot's
+    joint limits (D = J).
+
+    Raises:
+        ValueError: naming the argument: ``cost`` or ``sampler`` not callable, neither a
+            ``sampler`` nor a ``pool``, ``initial`` not a finite (S0, J) matrix, ``pool`` not a
+            finite matrix, ``chunk_size`` not a positive integer.
     """
 
     def __init__(self, robot, cost: Callable, sampler: Callable | None = None, *,

@@ -92,7 +92,7 @@ def quintic(start, goal, duration, *, start_velocity=None, goal_velocity=None,
             boundary derivatives; zero when omitted (the naive planner of Table I).
 
     Returns:
-        A :class:`QuinticTrajectory` with (B, 6, D) coefficients, in ``start``'s dtype, on its
+        QuinticTrajectory: (B, 6, D) coefficients, in ``start``'s dtype, on its
         device: at t = 0 and t = duration it takes the given states, velocities and
         accelerations exactly (up to rounding).
 

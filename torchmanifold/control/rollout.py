@@ -297,7 +297,7 @@ def rollout(controller, start, goal, *, perturbation: Perturbation | None = None
             robot's); the integration stops at them (flagged, ``clamped``).
 
     Returns:
-        A :class:`RolloutResult` of S = ceil(duration × (1 + settle) / dt) + 1 recorded states
+        RolloutResult: S = ceil(duration × (1 + settle) / dt) + 1 recorded states
         per trial (explicit Euler steps of ``dt``), in ``start``'s dtype, on its device;
         ``states[:, 0]`` is ``start`` and every state lies within the joint limits.
 

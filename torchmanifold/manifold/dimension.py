@@ -246,7 +246,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
             every fit runs to convergence.
 
     Returns:
-        The :class:`DimensionChoice`: the chosen d (one of ``dims``) and, per dimension tried,
+        DimensionChoice: the chosen d (one of ``dims``) and, per dimension tried,
         the held-out error e(d) averaged over the folds and the fitting error.
 
     Raises:

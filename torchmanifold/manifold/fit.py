@@ -50,7 +50,7 @@ def prepare_fit(data, settings: FitSettings, *, graph: NeighbourGraph | None = N
             returns (:meth:`FitProblem.model`).
 
     Returns:
-        The :class:`FitProblem` (its ``settings`` with d resolved).
+        FitProblem: the problem, its ``settings`` with d resolved.
 
     Raises:
         ValueError: naming the field or argument: settings no solver can use
@@ -156,7 +156,7 @@ def fit_manifold(data, d=2, num_kernels: int = 10, *, seed: int = 0, lam: float 
             ``False``, or no such face, or fewer than K + 1 states off the faces: one field.
 
     Returns:
-        The fitted :class:`TangentSpaceModel`, in the data's dtype (the fit runs in float64),
+        TangentSpaceModel: the fitted model, in the data's dtype (the fit runs in float64),
         with those limits; ``meta["fit"]`` holds the history, ``meta["settings"]`` the settings,
         ``meta["dimension"]`` the cross-validation table when d was ``"auto"``, and a piecewise
         model's ``meta["pieces"]`` its faces and each piece's fit.

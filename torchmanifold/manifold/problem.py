@@ -193,8 +193,8 @@ def prepare_graph(data, *, neighbours: int = 6, space: str = "auto", radius: flo
         max_k: the largest k tried (knn mode) before giving up.
 
     Returns:
-        ((N, D) states, as given, graph): the graph is one connected component over the N
-        states; consecutive states of one trajectory (``data.traj``) are always linked.
+        ((N, D) states as given, their graph); the graph is one connected component over the
+        N states; consecutive states of one trajectory (``data.traj``) are always linked.
 
     Raises:
         ValueError: ``data`` not a finite float32/float64 (N, D) matrix (or SkillData), an

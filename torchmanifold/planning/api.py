@@ -48,7 +48,7 @@ def geodesic(model, start, goal, num_points: int | None = None, *,
             Algorithm 1's (:func:`~torchmanifold.planning.geodesic.free_geodesic`).
 
     Returns:
-        A :class:`GeodesicResult` (path (B, T, D), length, converged, iterations,
+        GeodesicResult: (path (B, T, D), length, converged, iterations,
         manifold_error, support_distance, extrapolation, at_limit, per query); with obstacles a
         :class:`~torchmanifold.planning.obstacles.ConstrainedGeodesicResult` (also
         unconstrained, clear, min_clearance, clearance, endpoint_inside, ...). Its tensors are

@@ -287,8 +287,8 @@ def projection(model: TangentSpaceModel, q, start=None, *,
     docstring); ``q`` itself may lie outside (a perturbed state), a given ``start`` may not.
 
     Returns:
-        A :class:`ProjectionResult` (q (B, D), distance (B,), converged, iterations, path
-        (B, T, D), ...), in ``q``'s dtype, on its device; ``path[:, 0]`` is the start and
+        ProjectionResult: q (B, D), distance (B,), converged, iterations, path (B, T, D),
+        ..., in ``q``'s dtype, on its device; ``path[:, 0]`` is the start and
         ``path[:, -1]`` the projection. With the default start, projecting a projection returns
         it, to the solver's tolerance (idempotent).
 
@@ -367,8 +367,8 @@ def manifold_distance(model: TangentSpaceModel, q, start=None, **kwargs) -> torc
         **kwargs: ``settings=`` or :class:`ProjectionSettings` fields.
 
     Returns:
-        (B,) distances ||q − project(q)|| >= 0 in ``q``'s dtype, on its device (state units:
-        rad for joint states).
+        (B,) distances ||q − project(q)|| >= 0 in ``q``'s dtype, on its device (in state
+        units, rad for joint states).
 
     Raises:
         ValueError: as :func:`projection`.

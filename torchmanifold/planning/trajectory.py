@@ -181,7 +181,7 @@ def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
         duration: seconds, a positive scalar or (B,).
 
     Returns:
-        A :class:`Trajectory` in the path's dtype, on its device; ``traj.at(t)`` is the
+        Trajectory: the timed paths, in the path's dtype, on its device; ``traj.at(t)`` is the
         reference state and velocity at time t: the first waypoint at t <= 0, the last at
         t >= duration, zero velocity at both ends, and states on the path's polyline between.
 

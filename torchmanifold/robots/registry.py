@@ -249,7 +249,7 @@ def load_robot(name: str) -> Robot:
             (NAO legs, J=11).
 
     Returns:
-        The shared, read-only :class:`Robot` for that name.
+        Robot: the shared, read-only robot of that name.
 
     Raises:
         ValueError: an unknown name (naming ``name``, listing the known ones).

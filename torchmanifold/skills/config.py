@@ -244,8 +244,8 @@ def skill_from_config(spec: Mapping, robot, base_dirs: Sequence[str | os.PathLik
             first); the working directory is tried last.
 
     Returns:
-        The skill (``type: python``: whatever the factory builds, checked to
-        run on a robot of the same name).
+        Skill: the skill (a ``type: python`` config: whatever the factory builds, checked
+        to run on a robot of the same name).
 
     Raises:
         ValueError: naming the key: an unknown type or key, a demonstration skill (no robot:

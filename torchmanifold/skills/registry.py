@@ -71,7 +71,8 @@ def load_skill(name: str) -> Skill | DemonstrationSkill:
     the 30 LASA handwriting shapes) and ``pick_place``.
 
     Returns:
-        The skill; a robot skill runs on the shared :func:`load_robot` robot of its config.
+        Skill | DemonstrationSkill: the skill; a robot skill runs on the shared
+        :func:`load_robot` robot of its config.
 
     Raises:
         ValueError: for an unknown name (or LASA shape), listing the known ones.

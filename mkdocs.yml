@@ -72,6 +72,10 @@ plugins:
             docstring_options:
               warn_unknown_params: false
               warn_missing_types: false
+              # a Returns section is one prose item (its continuation lines are not indented,
+              # and ":class:`X`" is not a "name: description" pair)
+              returns_multiple_items: false
+              returns_named_value: false
             show_root_heading: true
             show_root_full_path: false
             show_source: false

@@ -34,11 +34,18 @@ def path_length(path: torch.Tensor) -> torch.Tensor:
     """Polyline length: the sum of the segments' Euclidean lengths.
 
     Args:
-        path: (B, T, D) waypoints (not validated).
+        path: (B, T, D) float32 or float64 waypoints, T >= 1 (a path of one waypoint has length 0;
+            NaN or Inf entries give a NaN or Inf length).
 
     Returns:
         (B,) lengths >= 0, in the path's dtype and on its device.
+
+    Raises:
+        ValueError: ``path`` not a float tensor of shape (B, T, D).
     """
+    if not isinstance(path, torch.Tensor) or path.dtype not in FLOAT_DTYPES or path.dim() != 3:
+        raise ValueError(f"path: expected a float32 or float64 tensor of shape (B, T, D), got "
+                         f"{type(path).__name__} {tuple(getattr(path, 'shape', ()))}")
     return segment_lengths(path).sum(-1)
 
 

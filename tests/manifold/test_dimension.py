@@ -135,3 +135,15 @@ def test_auto_dimension_of_nao_balance(kernels):
     40 (measured e(d) at K = 40: 0.19, 0.064, 0.0017, 2.7e-4, ...); so does d="auto"."""
     data = tm.load_skill("nao_balance").dataset(500, seed=0, progress=False)
     assert tm.fit_manifold(data, d="auto", num_kernels=kernels, seed=0).d == 3
+
+
+def test_select_dimension_checks_its_states_and_graph():
+    states = torch.randn(30, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    graph = tm.neighbourhood_graph(states)
+    with pytest.raises(ValueError, match="states: expected finite values"):
+        tm.select_dimension(states.clone().index_fill_(0, torch.tensor([3]), float("nan")),
+                            graph, num_kernels=4)
+    with pytest.raises(ValueError, match="states: expected a float32 or float64 tensor"):
+        tm.select_dimension(states.int(), graph, num_kernels=4)
+    with pytest.raises(ValueError, match="graph: expected a graph over the 29 states"):
+        tm.select_dimension(states[:29], graph, num_kernels=4)

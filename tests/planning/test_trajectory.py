@@ -70,3 +70,12 @@ def test_time_parameterisation_per_query_durations_and_bad_input():
         tm.resample_path(path, 1)
     with pytest.raises(ValueError, match="t: expected"):
         traj.at(torch.ones(3, dtype=torch.float64))
+
+
+def test_path_length_is_the_polyline_length_and_checks_its_input():
+    path = torch.tensor([[[0.0, 0.0], [3.0, 4.0], [3.0, 5.0]]], dtype=torch.float64)
+    assert tm.path_length(path).tolist() == [6.0]
+    assert tm.path_length(path[:, :1]).tolist() == [0.0]
+    for bad in (path[0], path.int(), [[[0.0, 0.0]]]):
+        with pytest.raises(ValueError, match="path: expected a float32 or float64 tensor"):
+            tm.path_length(bad)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .._checks import check_states
 from .graph import NeighbourGraph
 from .initial import align_frames, frames_theta, local_frames
 from .model import TangentSpaceModel
@@ -226,7 +227,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     """Cross-validate d over held-out neighbour differences and choose the elbow.
 
     Args:
-        states: (N, D) float64 training states (not validated here).
+        states: (N, D) float32 or float64 training states, finite.
         graph: their neighbourhood graph (its edges are split into the folds).
         num_kernels: K for every model.
         lam, restarts, max_iter, tol: the ALS fit of every fold (:mod:`.solvers.als`).
@@ -250,8 +251,13 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         the held-out error e(d) averaged over the folds and the fitting error.
 
     Raises:
-        ValueError: D < 2 (naming ``states``), ``folds`` < 2, or an unknown ``init``.
+        ValueError: ``states`` not a finite (N, D) float tensor, D < 2, ``graph`` not over
+            those N states, ``folds`` < 2, or an unknown ``init``.
     """
+    states = check_states("states", states)
+    if graph.num_points != states.shape[0]:
+        raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
+                         f"{graph.num_points} points")
     dim = states.shape[1]
     dims = list(dims) if dims is not None else list(range(1, dim))
     if dim < 2:

@@ -76,15 +76,16 @@ def split_edges(graph: NeighbourGraph, fraction: float, seed: int
 
     Raises:
         ValueError: ``fraction`` outside (0, 1), or so large that no training edge is left (the
-            message names the config key ``eval.heldout_fraction``).
+            message names the argument and its config key ``eval.heldout_fraction``).
     """
     if not 0 < fraction < 1:
-        raise ValueError(f"eval.heldout_fraction: expected a number in (0, 1), got {fraction!r}")
+        raise ValueError(f"fraction (eval.heldout_fraction): expected a number in (0, 1), got "
+                         f"{fraction!r}")
     e = graph.edges.shape[0]
     held = max(1, int(round(fraction * e)))
     if held >= e:
-        raise ValueError(f"eval.heldout_fraction: holding out {held} of {e} edges leaves none "
-                         f"to train on")
+        raise ValueError(f"fraction (eval.heldout_fraction): holding out {held} of {e} edges "
+                         f"leaves none to train on")
     perm = torch.randperm(e, generator=torch.Generator().manual_seed(seed))
     train = graph.edges[perm[held:].sort().values]
     return dataclasses.replace(graph, edges=train), graph.edges[perm[:held].sort().values]

@@ -31,7 +31,7 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 MARKER = "<!-- bench-results -->"
 PAGE = "benchmarks.md"
-FIGURE = re.compile(r"<!--bench:([\w.-]+):([^:>]+):([^:>]+):([^:>]+)-->")
+FIGURE = re.compile(r"<!--bench:([\w.-]+):([^:>]+):([^:>]+):([^>]+?)-->")   # COLUMN may hold ':'
 
 #: the keys every result's ``meta`` carries (written by bench/common.py's ``metadata``)
 META_KEYS = ("cpu_model", "cores", "torch_threads", "load_average_start", "load_average_end",

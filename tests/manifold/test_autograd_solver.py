@@ -391,6 +391,7 @@ def test_users_models_are_fitted_in_place():
 
 
 # ---------------------------------------------------------------------- DDP
+@pytest.mark.xdist_group("ddp")   # one DDP run at a time: each starts 2 processes
 @pytest.mark.integration
 def test_two_process_ddp_fits_the_plane(tmp_path):
     out = tmp_path / "ddp.json"
@@ -424,6 +425,7 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
                                atol=1e-6 * float(one.theta.detach().abs().max()))
 
 
+@pytest.mark.xdist_group("ddp")   # one DDP run at a time: each starts 2 processes
 @pytest.mark.integration
 def test_two_process_ddp_spawn_returns_the_trained_theta(tmp_path):
     # ddp_spawn trains in child processes; Θ and the history come back through the state dict

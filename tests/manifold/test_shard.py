@@ -150,6 +150,7 @@ def test_shard_bounds_cover_the_edges_and_reject_empty_shares():
         shard_problem(part, EdgeShard(reduce=lambda t: t))
 
 
+@pytest.mark.xdist_group("ddp")   # one DDP run at a time: each starts 2 processes
 @pytest.mark.integration
 def test_two_process_ddp_als_equals_one_process(tmp_path):
     out = tmp_path / "als.json"

@@ -61,6 +61,7 @@ def test_short_autograd_run_reports_not_converged(tmp_path, caplog):
     assert _scalars(tmp_path, "fit/stationarity")[-1] == pytest.approx(s["stationarity"], rel=1e-6)
 
 
+@pytest.mark.xdist_group("ddp")   # one DDP run at a time: each starts 2 processes
 @pytest.mark.integration
 def test_ddp_train_py_equals_one_process(tmp_path):
     """``python train.py model.solver=autograd trainer=ddp`` on 2 CPU processes fits what one

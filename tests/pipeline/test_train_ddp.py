@@ -17,6 +17,7 @@ from .conftest import SMALL_TRAIN
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.xdist_group("ddp")   # one DDP run at a time: each starts 2 processes
 @pytest.mark.integration
 def test_train_py_ddp_als_equals_one_process(arm3_checkpoint, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")

@@ -197,3 +197,12 @@ def test_newton_step_solves_the_schur_system():
         grad = resid.T @ g + theta[r].reshape(3, 6) @ reg
         dense = -torch.linalg.solve(schur, grad.reshape(-1))
         assert torch.allclose(step[r].reshape(-1), dense, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("field, value", [("batch_size", 0), ("batch_size", 1.5), ("lr", 0.0),
+                                          ("lr", "fast")])
+def test_fit_settings_check_the_minibatch_options(field, value):
+    from torchmanifold.manifold import FitSettings
+
+    with pytest.raises(ValueError, match=f"^{field}: expected"):
+        FitSettings(d=2, num_kernels=4, **{field: value}).check()

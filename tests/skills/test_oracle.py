@@ -133,3 +133,12 @@ def test_bad_targets(x, match):
 def test_unreachable_target_fails_cleanly():
     sol = tm.load_skill("arm3_min_norm").solve(torch.tensor([[2.0, 0.5]], dtype=torch.float64))
     assert sol.ok.tolist() == [False] and bool(torch.isnan(sol.q).all())
+
+
+@pytest.mark.parametrize("field, value", [("starts", -1), ("starts", 2.5), ("max_iter", 0),
+                                          ("line_search_steps", True), ("residual_tol", 0.0),
+                                          ("tie_tol", "small"), ("neighbour_starts", -2)])
+def test_oracle_settings_are_checked_when_built(field, value):
+    with pytest.raises(ValueError, match=f"^{field}: expected"):
+        tm.OracleSettings(**{field: value})
+    assert tm.OracleSettings(starts=0).starts == 0              # initial guesses only

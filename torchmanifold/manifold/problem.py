@@ -92,6 +92,11 @@ class FitSettings:
             raise ValueError(f"max_iter: expected a positive integer, got {self.max_iter!r}")
         if not self.tol >= 0:
             raise ValueError(f"tol: expected a number >= 0, got {self.tol!r}")
+        if isinstance(self.batch_size, bool) or not isinstance(self.batch_size, int) \
+                or self.batch_size < 1:
+            raise ValueError(f"batch_size: expected a positive integer, got {self.batch_size!r}")
+        if not (isinstance(self.lr, (int, float)) and self.lr > 0):
+            raise ValueError(f"lr: expected a positive number, got {self.lr!r}")
         if self.optimizer not in ("lbfgs", "adam"):
             raise ValueError(f"optimizer: expected 'lbfgs' or 'adam', got {self.optimizer!r}")
 

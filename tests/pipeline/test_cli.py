@@ -124,7 +124,7 @@ def test_trainer_schema_names_trainer_parameters():
 
 def test_derived_overrides_follow_the_settings():
     from torchmanifold.planning import GeodesicSettings
-    from torchmanifold.skills.oracle import OracleSettings
+    from torchmanifold.skills.oracle_settings import OracleSettings
     from torchmanifold.skills.schema import OracleConfig
 
     for block, settings, exclude in (

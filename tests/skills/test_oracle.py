@@ -4,7 +4,8 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.skills.oracle import OracleSettings, solution_tangent, solve_batch
+from torchmanifold.skills.oracle import solution_tangent, solve_batch
+from torchmanifold.skills.oracle_settings import OracleSettings
 
 L = 1.0 / 3.0
 

@@ -2,7 +2,8 @@
 from .cache import CacheError, CacheMismatchError
 from .config import skill_from_config
 from .demonstrations import DemonstrationSkill
-from .oracle import OracleSettings, OracleSolution, solve_batch
+from .oracle import OracleSolution, solve_batch
+from .oracle_settings import OracleSettings
 from .registry import available_skills, load_skill
 from .skill import Skill, SkillData
 

@@ -45,7 +45,7 @@ from ._values import mapping as _mapping
 from ._values import names as _names
 from ._values import number as _number
 from ._values import vector as _vector
-from .oracle import OracleSettings
+from .oracle_settings import OracleSettings
 from .schema import validate
 from .skill import Skill
 from .targets import TARGET_TYPES, build_targets

@@ -45,7 +45,8 @@ from ..robots.nao import in_frame, sole_polygon, stance_com, static_stability
 from .cache import StreamFiles, digest, fingerprint_map, probe_generator, probe_states
 from .generate import chunk_generator, run_stream
 from .nao_steps import POINTS_PER_PHASE, StepPlan, other_sole, plan_of, step_plans
-from .oracle import OracleSettings, OracleSolution
+from .oracle import OracleSolution
+from .oracle_settings import OracleSettings
 from .skill import Skill, SkillData
 
 __all__ = ["HOME", "NaoWalk", "NaoBalance", "nao_walk_left", "nao_walk_right", "nao_balance"]

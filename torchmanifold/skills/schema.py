@@ -24,7 +24,7 @@ from typing import Any, Dict, List, Mapping, Optional
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
-from .oracle import OracleSettings
+from .oracle_settings import OracleSettings
 
 __all__ = ["SkillConfig", "TaskConfig", "CostTermConfig", "CostConfig", "TargetsConfig",
            "OracleConfig", "ModelDefaults", "overrides_of", "validate", "prune", "schema_error",

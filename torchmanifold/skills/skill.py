@@ -19,7 +19,8 @@ from .._checks import check_matrix
 from .cache import (DATA_FORMAT, PROBES, CacheMismatchError, StreamFiles, default_data_dir,
                     digest, fingerprint_map, probe_generator, probe_states)
 from .generate import chunk_generator, run_stream
-from .oracle import OracleSettings, OracleSolution, solve_batch
+from .oracle import OracleSolution, solve_batch
+from .oracle_settings import OracleSettings
 
 __all__ = ["Skill", "SkillData", "CacheMismatchError", "default_data_dir", "limit_meta",
            "LIMIT_TOL", "CHUNK_SIZE"]

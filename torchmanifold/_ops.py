@@ -7,7 +7,11 @@ product reduced that way (``bench/bench_geodesic.py`` times the solvers that cal
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
+
+from ._device import branches_on_data
 
 
 _ONES: dict = {}
@@ -43,6 +47,22 @@ def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """mᵀ v: (..., p, q), (..., p) -> (..., q) (broadcasting)."""
     return (v[..., None, :] @ m)[..., 0, :]
+
+
+def argmin_reader(buffer: torch.Tensor) -> Callable[[], torch.Tensor]:
+    """A reader of a reused (B, N) buffer: a function that returns the index of each row's
+    least entry (the first of equals), (B,) int64 on the buffer's device, for the values the
+    buffer holds when it is called.
+
+    Where the host may read the buffer (the CPU, :func:`~._device.branches_on_data`), through
+    numpy's argmin on a view of its memory made once: torch's CPU argmin reduces one entry at a
+    time, numpy's in SIMD registers, which matters where the nearest of a few hundred training
+    states is searched once per step of a loop (:mod:`~.planning.walk`).
+    """
+    if branches_on_data(buffer) and buffer.dtype in (torch.float64, torch.float32):
+        view = buffer.detach().numpy()
+        return lambda: torch.from_numpy(view.argmin(1))
+    return lambda: buffer.argmin(1)
 
 
 def squared_distances(x: torch.Tensor, points: torch.Tensor) -> torch.Tensor:

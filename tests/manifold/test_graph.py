@@ -164,6 +164,10 @@ def test_follow_walks_each_tree_to_its_root():
             else torch.zeros(0, dtype=torch.long)]) for _ in range(5)])
         node = torch.randint(0, n, (5,), generator=g)
         assert torch.equal(follow(pred, node), one_by_one(pred, node))
+        tree = torch.randint(0, 5, (8,), generator=g)          # walks sharing the 5 trees
+        start = torch.randint(0, n, (8,), generator=g)
+        assert torch.equal(follow(pred, start, tree), one_by_one(pred[tree], start))
+    assert follow(pred, node[:0], tree[:0]).shape == (0, 1)
     chain = torch.arange(-1, 499)[None]
     path = follow(chain, torch.tensor([499]))
     assert torch.equal(path, torch.arange(499, -1, -1)[None])

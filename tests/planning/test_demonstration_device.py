@@ -11,10 +11,10 @@ import torch
 
 import torchmanifold as tm
 from torchmanifold._device import sync_free
-from torchmanifold._ops import nearest
+from torchmanifold._ops import argmin_reader, nearest
 from torchmanifold.manifold.graph import CHECK_EVERY
 from torchmanifold.planning.demonstration import DemonstrationPlanner
-from torchmanifold.planning.replay import replay_nodes
+from torchmanifold.planning.replay import MAX_TREES, replay_nodes
 from torchmanifold.planning.walk import MIN_CHUNK, WalkTables, walk
 
 DEVICE_ATOL = 1e-9     # tests/conftest.py DEVICE_ATOL[float64]
@@ -111,6 +111,35 @@ def test_replay_paths_are_scipys_dijkstra_paths(snake, cross_weight):
         assert path[0] == int(i[b]) and path[-1] == int(j[b])
         walked = sum(length[(v, u)] for u, v in zip(path, path[1:]))   # links point goal-wards
         assert walked == pytest.approx(dist[b, int(i[b])], rel=1e-12)
+
+
+def test_cached_goal_trees_give_the_paths_of_fresh_ones(snake):
+    """The planner's cache of shortest-path trees (one per goal node): a second call, goals
+    shared or new, and a cache emptied when full give the paths of an uncached search."""
+    skill, data, model = snake
+    planner = DemonstrationPlanner(model, data, method="graph")
+    links, n = planner._on("links", "cpu"), len(planner._anchors)
+    g = torch.Generator().manual_seed(1)
+    trees: dict = {}
+    for _ in range(3):
+        i, j = torch.randint(0, n, (9,), generator=g), torch.randint(0, n, (9,), generator=g)
+        j[:4] = 7                                                 # a goal every call shares
+        assert torch.equal(replay_nodes(links, n, i, j, trees), replay_nodes(links, n, i, j))
+    assert 7 in trees and len(trees) <= 3 * 6
+    full = {k: trees[7] for k in range(1000, 1000 + MAX_TREES)}   # room for no other tree
+    assert torch.equal(replay_nodes(links, n, i, j, full), replay_nodes(links, n, i, j))
+    assert len(full) == len(torch.unique(j))
+
+
+def test_argmin_reader_matches_torch_first_of_equals():
+    buffer = torch.tensor([[3.0, 1.0, 1.0, 2.0], [0.5, 0.5, 0.5, 0.5], [9.0, 8.0, 7.0, -1.0]],
+                          dtype=torch.float64)
+    read = argmin_reader(buffer)
+    assert torch.equal(read(), torch.tensor([1, 0, 3]))
+    buffer.copy_(torch.flip(buffer, [1]))                          # the values when called
+    assert torch.equal(read(), buffer.argmin(1))
+    with sync_free():
+        assert torch.equal(argmin_reader(buffer)(), buffer.argmin(1))
 
 
 def test_sync_free_walk_and_replay_equal_the_branching_ones(snake):

@@ -177,36 +177,46 @@ def shortest_paths(src: torch.Tensor, dst: torch.Tensor, weight: torch.Tensor,
     return dist, torch.where(source | (pred == n), -1, pred)
 
 
-def follow(pred: torch.Tensor, node: torch.Tensor) -> torch.Tensor:
-    """Walk predecessor links: (B, N) pred (−1: stop) from (B,) nodes -> (B, S) the nodes
-    visited, the first one included, padded by repeating the last.
+def follow(pred: torch.Tensor, node: torch.Tensor, tree: torch.Tensor | None = None
+           ) -> torch.Tensor:
+    """Walk predecessor links: (G, N) pred (−1: stop) from (B,) nodes, walk b in tree
+    ``tree[b]`` (default: in tree b, G = B) -> (B, S) the nodes visited, the first one
+    included, padded by repeating the last.
 
-    By pointer doubling (the 2^b-th predecessor of every node, b < log2 N, one gather each),
-    then every step of every walk at once from the binary digits of its index: one host read
-    (the longest walk), however long the walks.
+    By pointer doubling (the 2^b-th predecessor of every node of every tree, b < log2 N, one
+    gather each; several walks in one tree share its table), then every step of every walk at
+    once from the binary digits of its index: one host read (the longest walk), however long
+    the walks.
     """
-    b, n = pred.shape
-    jump = torch.where(pred < 0, torch.arange(n, device=pred.device), pred)    # stops: loops
+    g, n = pred.shape
+    b = node.shape[0]
+    if tree is None:
+        tree = torch.arange(g, device=pred.device)
+    base = tree * n                                                            # (B,)
+    local = torch.arange(n, device=pred.device)
+    offset = (torch.arange(g, device=pred.device) * n)[:, None]
+    # the trees as one table of G·N nodes; a stop loops onto itself
+    jump = (torch.where(pred < 0, local, pred) + offset).reshape(-1)
     jumps = [jump]                                   # jumps[i]: the 2^i-th predecessor
     while (1 << len(jumps)) < n:
-        jumps.append(jumps[-1].gather(1, jumps[-1]))
-    at, steps = node[:, None], torch.zeros_like(node)
-    root = jumps[-1].gather(1, jumps[-1]).gather(1, at)[:, 0] if n > 1 else node
+        jumps.append(jumps[-1].index_select(0, jumps[-1]))
+    at, steps = node + base, torch.zeros_like(node)
+    root = jumps[-1].index_select(0, jumps[-1].index_select(0, at)) if n > 1 else at
     for i in reversed(range(len(jumps))):      # the steps before each walk's last node
-        ahead = jumps[i].gather(1, at)
-        move = ahead[:, 0] != root
-        at = torch.where(move[:, None], ahead, at)
+        ahead = jumps[i].index_select(0, at)
+        move = ahead != root
+        at = torch.where(move, ahead, at)
         steps = steps + move.long() * (1 << i)
-    length = steps + (at[:, 0] != root).long()                                 # (B,)
-    s = int(length.max()) + 1                        # the one host read
+    length = steps + (at != root).long()                                       # (B,)
+    s = int(length.max()) + 1 if b else 1            # the one host read
     count = torch.minimum(torch.arange(s, device=pred.device)[None], length[:, None])  # (B, S)
-    out = node[:, None].expand(b, s).contiguous()
+    out = (node + base)[:, None].expand(b, s).contiguous()
     for i in range(len(jumps)):
-        bit = ((count >> i) & 1).bool()
         if (1 << i) >= s:
             break
-        out = torch.where(bit, jumps[i].gather(1, out), out)
-    return out
+        out = torch.where(((count >> i) & 1).bool(),
+                          jumps[i].index_select(0, out.reshape(-1)).view(b, s), out)
+    return out - base[:, None]
 
 
 def knn(points: torch.Tensor, k: int, chunk_bytes: int = 1 << 26,

@@ -258,7 +258,8 @@ class DemonstrationPlanner:
         with the exact ends."""
         anchors = self._anchors.to(start)
         idx = replay_nodes(self._on("links", start.device), len(anchors),
-                           nearest(start, anchors)[1], nearest(goal, anchors)[1])
+                           nearest(start, anchors)[1], nearest(goal, anchors)[1],
+                           trees=self._cache.setdefault(("trees", str(start.device)), {}))
         polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
         return resample_path(polyline, self.settings.num_points)
 

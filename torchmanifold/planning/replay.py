@@ -30,28 +30,54 @@ def replay_links(anchors: torch.Tensor, traj: torch.Tensor, *, neighbours: int,
     return torch.cat([a, b]), torch.cat([b, a]), torch.cat([length, length])
 
 
+#: goal nodes whose shortest-path trees a cache keeps (it is emptied when full)
+MAX_TREES = 256
+
+
 def replay_nodes(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes: int,
-                 i: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
+                 i: torch.Tensor, j: torch.Tensor, trees: dict | None = None) -> torch.Tensor:
     """Shortest paths from nodes i to nodes j through the links: the trees to the distinct
-    goal nodes at once (each distance its predecessor's plus the link, as in Dijkstra), then
-    every query down its tree.
+    goal nodes (each distance its predecessor's plus the link, as in Dijkstra), then every
+    query down its tree.
 
     Args:
         links: :func:`replay_links` (on i's device); num_nodes: N.
         i, j: (B,) start and goal nodes.
+        trees: a cache {goal node: (N,) predecessors} for these links, read and filled (a
+            planner's goal rarely changes between calls; None: solve every tree).
 
     Returns:
         (B, L) the nodes from i to j, padded by repeating j.
     """
-    src, dst, w = links
     with torch.inference_mode():            # no autograd bookkeeping in the rounds
         targets, rows = torch.unique(j, return_inverse=True)              # (G,), (B,)
-        g = targets.shape[0]
-        dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=i.device)
-        dist[torch.arange(g, device=i.device), targets] = 0.0
-        # the links point away from the goals, so a node's predecessor is its next step
-        nodes = follow(shortest_paths(src, dst, w, dist)[1][rows], i)
+        nodes = follow(goal_trees(links, num_nodes, targets, trees), i, rows)
     return nodes.clone()                    # an ordinary tensor again
 
 
-__all__ = ["replay_links", "replay_nodes"]
+def goal_trees(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes: int,
+               targets: torch.Tensor, trees: dict | None) -> torch.Tensor:
+    """(G, N) each node's predecessor (its next step, the links pointing away from the goals;
+    −1 at the goal) in the shortest-path trees to the (G,) distinct target nodes; those in the
+    ``trees`` cache reused, the others solved at once (Bellman–Ford) and stored."""
+    if trees is None:
+        return _solve_trees(links, num_nodes, targets)
+    keys = targets.tolist()
+    missing = [k for k in keys if k not in trees]
+    if missing:
+        if len(trees) + len(missing) > MAX_TREES:
+            trees.clear()
+        solved = _solve_trees(links, num_nodes, torch.tensor(missing, device=targets.device))
+        trees.update(zip(missing, solved))
+    return torch.stack([trees[k] for k in keys])
+
+
+def _solve_trees(links, num_nodes: int, targets: torch.Tensor) -> torch.Tensor:
+    src, dst, w = links
+    g = targets.shape[0]
+    dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=targets.device)
+    dist[torch.arange(g, device=targets.device), targets] = 0.0
+    return shortest_paths(src, dst, w, dist)[1]
+
+
+__all__ = ["MAX_TREES", "goal_trees", "replay_links", "replay_nodes"]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from .._device import branches_on_data
+from .._ops import argmin_reader, row_dot
 from .trajectory import resample_path
 
 HEAD_ON = 0.9        # cos of the angle beyond which another demonstration's tangent is head-on
@@ -89,7 +90,6 @@ class _Walk:
         self.k = tables.weights.shape[1]
         self.split = [e, e, self.k, 1]
         self.ones = torch.ones(e, 1, dtype=torch.float64, device=start.device)   # (E, 1)
-        self.h_len = torch.tensor(h_len, dtype=torch.float64, device=start.device)
         self.ell2, self.join2 = ell * ell, (join_radius * ell) ** 2
         self.step_len, self.join = h_len, join_radius * ell
         self.cap = cap
@@ -97,14 +97,18 @@ class _Walk:
         one = start.new_ones(b, 1, dtype=torch.float64)
         self.goal = torch.cat([goal.detach().double(), one], 1)[:, None]        # (B, 1, E)
         q = torch.cat([start.detach().double(), one], 1)                         # (B, E)
-        j = (q @ tables.search).min(1).indices
+        self.scores = q.new_empty(b, tables.search.shape[1])    # the nearest-anchor scores
+        self.nearest = argmin_reader(self.scores)
+        torch.mm(q, tables.search, out=self.scores)
+        j = self.nearest()
         self.points = [q]                         # q_0..q_k, (B, E) each
+        self.slots = torch.arange(1, MAX_CHUNK + 1, device=start.device)  # a chunk's steps
         self.buffers = [tables.rows.new_empty(b, tables.rows.shape[1]) for _ in range(2)]
         self.views = [buf.split(self.split, 1) for buf in self.buffers]   # [c, u, bias, demo]
         self.cur = 0                              # the buffer of the current anchors' rows
         torch.index_select(tables.rows, 0, j, out=self.buffers[0])
         self.orient = self.views[0][1]            # the direction that orients the next step
-        rem = ((self.goal[:, 0] - q) ** 2).sum(-1)
+        rem = row_dot(self.goal[:, 0] - q, self.goal[:, 0] - q)
         self.prev = rem
         self.active = rem > self.ell2
         self.end = torch.where(self.active, cap + 1, 0)
@@ -115,24 +119,26 @@ class _Walk:
         of the (B, E) rows with shared matrices, row sums as products with ones — batched
         products of tiny matrices cost more per call; the anchors' rows gathered into two
         buffers in turn, whose column views are made once)."""
-        t, h_len, ones, buffers, views = self.t, self.h_len, self.ones, self.buffers, self.views
-        points = self.points
+        t, h_len, ones, buffers, views = self.t, self.step_len, self.ones, self.buffers, self.views
+        points, scores, nearest = self.points, self.scores, self.nearest
         q, orient, cur = points[-1], self.orient, self.cur
         c, u, bias, demo = views[cur]
         for _ in range(n):
             h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
-            scale = torch.copysign(h_len, (h * orient) @ ones) / torch.linalg.vector_norm(
-                h, dim=1, keepdim=True)
-            p = torch.addcmul(q, h, scale)
-            j = (p @ t.search).min(1).indices        # nearest anchor (the first of equals)
+            # p = q + h_len h/||h||, its sign that of h·orient
+            norm = torch.copysign(torch.linalg.vector_norm(h, dim=1, keepdim=True),
+                                  (h * orient) @ ones)
+            p = torch.addcdiv(q, h, norm, value=h_len)
+            torch.mm(p, t.search, out=scores)
+            j = nearest()                             # nearest anchor (the first of equals)
             prev_demo, cur = demo, 1 - cur
             torch.index_select(t.rows, 0, j, out=buffers[cur])
             c, u, bias, demo = views[cur]
             q_next = torch.addcmul(c, u, (u * p) @ ones)                      # §IV-C from a
-            changed = demo != prev_demo
-            if self.branch_free or bool(changed.any()):
+            if self.branch_free or not torch.equal(demo, prev_demo):
                 # another demonstration's tangent pointing head-on back along the last step
                 # (one that crosses this one the other way): the next step keeps the heading
+                changed = demo != prev_demo
                 back = q_next - q
                 head_on = (u * back) @ ones < -HEAD_ON * torch.linalg.vector_norm(
                     back, dim=1, keepdim=True)
@@ -143,34 +149,37 @@ class _Walk:
             points.append(q)
         self.orient, self.cur = orient, cur
 
-    def check(self, base: int) -> tuple[bool, float]:
-        """The stop rules on the points after ``base``, the walks' ends recorded: (any walk
-        still going, the largest distance to go)."""
+    def check(self, base: int) -> float:
+        """The stop rules on the points after ``base``, the walks' ends recorded: the largest
+        squared distance to go of the walks still going (0: none is; one host read)."""
         pts = torch.stack(self.points[base + 1:], 1)                              # (B, c, E)
-        rem = ((self.goal - pts) ** 2).sum(-1)                                    # (B, c)
+        diff = pts - self.goal
+        rem = row_dot(diff, diff)                                                 # (B, c)
         before = torch.cat([self.prev[:, None], rem[:, :-1]], 1)
         stop = ((rem <= self.ell2) | ((rem > before) & (rem <= self.join2))) & self.active[:, None]
         c = rem.shape[1]
-        first = torch.where(stop, torch.arange(1, c + 1, device=rem.device), c + 1).amin(1)
-        going = self.active & (first > c)                                # no stop in the chunk
-        left = torch.where(going, rem[:, -1], 0.0).amax().sqrt()
-        flags = torch.stack([going.any().double(), left]).tolist()                # one read
-        self.end = torch.where(self.active & ~going, base + first, self.end)
-        self.active, self.prev = going, rem[:, -1]
-        return bool(flags[0]), flags[1]
+        first = torch.where(stop, self.slots[:c], c + 1).amin(1)
+        ended = first <= c                               # a stop in the chunk (while active)
+        self.end = torch.where(ended, base + first, self.end)
+        self.active, self.prev = self.active & ~ended, rem[:, -1]
+        return self.left2()
+
+    def left2(self) -> float:
+        """The largest squared distance to go of the walks still going (0: none is)."""
+        if self.b == 0:
+            return 0.0
+        return float(torch.where(self.active, self.prev, 0.0).amax())
 
     def run(self) -> tuple[torch.Tensor, torch.Tensor, int]:
-        k = 0
-        left = math.sqrt(float(torch.where(self.active, self.prev, 0.0).amax()))
-        going = bool(self.active.any())
-        while going and k < self.cap:
+        k, left2 = 0, self.left2()
+        while left2 > 0 and k < self.cap:
             # the loop ends when the last walk stops, within join_radius × ℓ of its goal and
             # about a step per h_len away: no check before (checks find the stops of all the
             # steps since the last one; they only set how often the host is read)
-            ahead = (left - self.join) / self.step_len
+            ahead = (math.sqrt(left2) - self.join) / self.step_len
             chunk = min(self.cap - k, max(MIN_CHUNK, min(MAX_CHUNK, int(ahead))))
             self.steps(chunk)
-            going, left = self.check(k)
+            left2 = self.check(k)
             k += chunk
         return torch.stack(self.points, 1)[..., :self.dim], self.end, k
 

@@ -8,6 +8,9 @@ See :mod:`torchmanifold._device` for the policy of branching on the data.
 """
 from __future__ import annotations
 
+import dataclasses
+from typing import Callable
+
 import torch
 
 from .._device import any_rows, branches_on_data, sync_free  # noqa: F401  (the solvers' policy)
@@ -51,4 +54,41 @@ class ActiveBatch:
         return tuple(None if t is None else t[keep] for t in tensors)
 
 
-__all__ = ["ActiveBatch", "any_rows", "branches_on_data", "sync_free"]
+#: queries a batched entry point solves at a time (:func:`in_chunks`): its working memory then
+#: stays bounded however large the batch, and a chunk this large keeps the batched kernels busy
+CHUNK_QUERIES = 4096
+
+
+def in_chunks(solve: Callable, b: int, *inputs):
+    """``solve(*inputs)`` for a batch of b queries, CHUNK_QUERIES rows at a time.
+
+    Args:
+        solve: the solver of a batch: its tensor inputs (rows first) -> a dataclass whose
+            tensor fields hold one row per query (other fields, e.g. its settings, are taken
+            from the first chunk).
+        b: B, the rows of every tensor input (None inputs pass through).
+
+    Returns:
+        The dataclass of the whole batch: each chunk's rows written into tensors allocated
+        once (no list of parts concatenated at the end).
+    """
+    if b <= CHUNK_QUERIES:
+        return solve(*inputs)
+    out = {}
+    first = None
+    for lo in range(0, b, CHUNK_QUERIES):
+        hi = min(b, lo + CHUNK_QUERIES)
+        part = solve(*(x if x is None else x[lo:hi] for x in inputs))
+        if first is None:
+            first = part
+            for f in dataclasses.fields(part):
+                v = getattr(part, f.name)
+                if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == hi - lo:
+                    out[f.name] = v.new_empty((b, *v.shape[1:]))
+        for name, whole in out.items():
+            whole[lo:hi] = getattr(part, name)
+    return dataclasses.replace(first, **out)
+
+
+__all__ = ["CHUNK_QUERIES", "ActiveBatch", "any_rows", "branches_on_data", "in_chunks",
+           "sync_free"]

@@ -33,7 +33,7 @@ from .._checks import check_finite, check_states
 from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .batch import ActiveBatch, any_rows
+from .batch import ActiveBatch, any_rows, in_chunks
 from .frames import TangentField, tangent_bases, tangent_frames
 from .layout import ROWS, Scratch, layout_for
 from .faces import _bounded_rows, face_frames, neighbours_along, path_at_limit
@@ -407,6 +407,9 @@ def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None 
     initial and the optimised path stays within them (:func:`optimise_path`), and
     ``at_limit`` flags the paths that touch one.
 
+    A large batch is solved :data:`~.batch.CHUNK_QUERIES` queries at a time
+    (:func:`~.batch.in_chunks`), so its working memory stays bounded.
+
     Raises:
         ValueError: a wrong shape or dimension, NaN/Inf, mismatched dtypes or devices,
             num_points < 2, a setting out of range, or a start or goal outside the model's
@@ -414,7 +417,8 @@ def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None 
     """
     query = GeodesicQuery.check(model, start, goal, num_points, settings=settings,
                                 initial=initial, **overrides)
-    return solve(model, query)
+    return in_chunks(lambda s, g, i: solve(model, replace(query, start=s, goal=g, initial=i)),
+                     query.start.shape[0], query.start, query.goal, query.initial)
 
 
 __all__ = ["GeodesicQuery", "GeodesicResult", "GeodesicSettings", "algorithm1", "free_geodesic",

@@ -44,6 +44,7 @@ from .._ops import nearest
 from ..manifold.graph import knn
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
+from .batch import in_chunks
 from .frames import TangentField
 from .projection_path import DEFAULT_TOL, ProjectionSettings, project_paths
 from .steps import support_distance, waypoint_support
@@ -286,6 +287,9 @@ def projection(model: TangentSpaceModel, q, start=None, *,
     With joint limits on the model the projection and its path lie within them (see the module
     docstring); ``q`` itself may lie outside (a perturbed state), a given ``start`` may not.
 
+    A large batch is projected :data:`~.batch.CHUNK_QUERIES` states at a time
+    (:func:`~.batch.in_chunks`), so its working memory stays bounded.
+
     Returns:
         ProjectionResult: q (B, D), distance (B,), converged, iterations, path (B, T, D),
         ..., in ``q``'s dtype, on its device; ``path[:, 0]`` is the start and
@@ -303,6 +307,17 @@ def projection(model: TangentSpaceModel, q, start=None, *,
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
     settings = replace(settings or ProjectionSettings(), **overrides)
     q = check_states("q", q, model.dim)
+    if start is not None:
+        start = check_states("start", start, model.dim, like=q, like_name="q")
+        limits = JointLimits.of(model, q)
+        if limits is not None:
+            limits.check("start", start)
+    return in_chunks(lambda qc, sc: _projection(model, qc, sc, settings), q.shape[0], q, start)
+
+
+def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor | None,
+                settings: ProjectionSettings) -> ProjectionResult:
+    """:func:`projection` of checked states (one chunk)."""
     limits = JointLimits.of(model, q)
     with torch.no_grad():
         field_ = TangentField(model, q.dtype, q.device)
@@ -314,9 +329,6 @@ def projection(model: TangentSpaceModel, q, start=None, *,
                 start, path, converged, iterations = _prefer_interior(
                     model, field_, q, start, path, converged, iterations, settings, limits)
         else:
-            start = check_states("start", start, model.dim, like=q, like_name="q")
-            if limits is not None:
-                limits.check("start", start)
             path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None
         if settings.bound is not None:

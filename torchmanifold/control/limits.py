@@ -27,7 +27,7 @@ class CommandLimits:
         and the top speed of the references (the segments' dq/dσ times dσ/dt <= 1.875 /
         duration), which bound how far a step's state and its next one can be from them."""
         self._plan_inside, self._plan_room = False, (0.0, math.inf)
-        if self.lower is not None and branches_on_data(traj.path):
+        if self.lower is not None and branches_on_data(traj.path) and traj.path.numel():
             lower, upper, _, _ = self._limits_for(traj.path)
             span = upper - lower
             margin = 4.0 * SOLVER_ATOL[traj.path.dtype] + 1e-4 * torch.where(

@@ -63,6 +63,8 @@ def goal_trees(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes
     if trees is None:
         return _solve_trees(links, num_nodes, targets)
     keys = targets.tolist()
+    if not keys:
+        return torch.empty(0, num_nodes, dtype=torch.long, device=targets.device)
     missing = [k for k in keys if k not in trees]
     if missing:
         if len(trees) + len(missing) > MAX_TREES:

@@ -19,8 +19,12 @@ replay) on bench_lfd's workloads — Table IV's 18 start changes of a LASA shape
 the largest difference between the two packages' motions, and writes
 bench/results/before_after_demonstrations.json.
 
+With ``--latency`` it times single calls instead, on a kuka_tray model (shipped data, n = 500,
+d = 3, K = 20): the median of 60 calls of ``tm.geodesic`` (T = 20) and of ``tm.project`` for one
+query, and one B = 1024 geodesic call per query; writes bench/results/before_after_latency.json.
+
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3] [--quick]
-       [--demonstrations [--repeat 20]]
+       [--demonstrations [--repeat 20]] [--latency]
 """
 from __future__ import annotations
 
@@ -187,6 +191,72 @@ def demonstrations(args, tm_new) -> None:
                          title="DemonstrationPlanner against another checkout"))
 
 
+LATENCY_CALLS = 60
+
+
+def latency_setup(tm) -> dict:
+    """The single-call workload: a kuka_tray model (shipped data, n = 500, d = 3, K = 20), 20
+    pairs of its training states, 20 perturbed states and a B = 1024 batch of pairs."""
+    skill = tm.load_skill("kuka_tray")
+    data = skill.dataset(500, seed=0, progress=False)
+    model = tm.fit_manifold(data, d=3, num_kernels=20, seed=0)
+    g = torch.Generator().manual_seed(0)
+    ij = torch.randint(0, len(data.q), (1024, 2), generator=g)
+    noise = 0.05 * torch.randn(20, data.q.shape[1], generator=g, dtype=torch.float64)
+    return {"tm": tm, "model": model, "start": data.q[ij[:, 0]], "goal": data.q[ij[:, 1]],
+            "perturbed": data.q[ij[:20, 0]] + noise}
+
+
+def latency_round(s) -> dict:
+    """Medians of LATENCY_CALLS single calls (after warm-up) and the per-query time of one
+    batched call."""
+    tm, model, start, goal, q = s["tm"], s["model"], s["start"], s["goal"], s["perturbed"]
+    calls = {"geodesic_ms": lambda k: tm.geodesic(model, start[k:k + 1], goal[k:k + 1],
+                                                  num_points=20),
+             "project_ms": lambda k: tm.project(model, q[k:k + 1])}
+    out = {}
+    for name, call in calls.items():
+        for k in range(3):
+            call(k)
+        per = []
+        for k in range(LATENCY_CALLS):
+            t0 = time.perf_counter()
+            call(k % 20)
+            per.append(time.perf_counter() - t0)
+        out[name] = 1e3 * statistics.median(per)
+    t0 = time.perf_counter()
+    tm.geodesic(model, start, goal, num_points=20)
+    out["batched_1024_us_per_query"] = 1e6 * (time.perf_counter() - t0) / len(start)
+    return out
+
+
+def latency(args, tm_new) -> None:
+    """The ``--latency`` mode (see the module docstring)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
+        both = {"baseline": latency_setup(tm_base), "this": latency_setup(tm_new)}
+        rounds = {"baseline": [], "this": []}
+        for r in range(args.rounds):
+            for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
+                rounds[name].append(latency_round(both[name]))
+    keys = list(rounds["this"][0])
+    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
+            for name in ("baseline", "this")]
+    rows.append({"code": "baseline / this", **{k: statistics.median(
+        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}})
+    cols = ["code", *keys]
+    print(table(rows, cols))
+    sections = [section("Single calls on kuka_tray (D = 7, d = 3, K = 20; T = 20): median ms of "
+                        f"{LATENCY_CALLS} calls; one B = 1024 geodesic call per query", rows[:2],
+                        cols),
+                section("baseline / this", rows[2:], cols, ratio_columns=keys,
+                        note="the median of the rounds' ratios (> 1: this checkout is faster)")]
+    print("saved", write("before_after_latency", sections, vars(args),
+                         extra={"rounds": rounds,
+                                "baseline_commit": git_state(args.baseline.resolve())[0]},
+                         title="Single-call latency against another checkout"))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", required=True, type=Path,
@@ -200,12 +270,16 @@ def main():
                         help="time DemonstrationPlanner.from_start instead")
     parser.add_argument("--repeat", type=int, default=20,
                         help="--demonstrations: calls per round (the best counts)")
+    parser.add_argument("--latency", action="store_true",
+                        help="time single calls on a kuka_tray model instead")
     args = parser.parse_args()
     if args.quick:
         args.rounds, args.singles, args.projection_states = 1, 16, 2000
     import torchmanifold as tm_new
     if args.demonstrations:
         return demonstrations(args, tm_new)
+    if args.latency:
+        return latency(args, tm_new)
     with tempfile.TemporaryDirectory() as tmp:
         tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
         both = {"baseline": setup(tm_base, args.projection_states),

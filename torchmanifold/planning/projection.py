@@ -203,28 +203,45 @@ def _from_anchors(model, field_, q, settings, limits):
                               limits=limits)
 
 
+def _from_data(model, field_, q, settings, limits):
+    """Projections from the data (the default start): from the nearest training states, made
+    anchor-consistent, and with a piecewise model preferring the interior piece where the
+    projection ended on a bound: (start, path, converged, iterations)."""
+    start, path, converged, iterations = _from_anchors(model, field_, q, settings, limits)
+    if limits is None:
+        return start, path, converged, iterations
+    return _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
+                            limits)
+
+
 def _settle(model, field_, start, path, converged, iterations, settings, limits,
             rounds: int = 3):
-    """Replace bounded projections that are not fixed points of projection by their own
-    projection, until they are.
+    """Replace projections that are not fixed points of projection by their own projection,
+    until they are.
 
     Near a kink of the set of optima the path from a training state is a local search whose
     route depends on the target: the projection p of q may be reached only on the route that
-    aims at q, and projecting p itself can then end elsewhere. Where the projection of p (from
-    p's anchor) converges to another point p', p' replaces p — it is a point the projection
-    maps onto itself — for up to ``rounds`` rounds. Only queries whose path touched a bound are
-    checked, so unbounded projections are unchanged.
+    aims at q, and projecting p itself can then end elsewhere; so can a projection whose own
+    nearest training state is still not its start after :func:`_consistent_anchor`'s rounds
+    (far from the data, where the leaves of the field part). Where the projection of p — the
+    whole default projection, :func:`_from_data`, the one projecting p again would run —
+    converges to another point p', p' replaces p (a point the projection maps onto itself),
+    for up to ``rounds`` rounds. Only those queries are checked: the converged ones whose path
+    touched a bound or whose anchor is not their projection's own, so the others are unchanged.
 
     Returns:
         (start, path, converged, iterations), updated.
     """
     for _ in range(rounds):
-        touched = limits.at(path).flatten(1).any(-1) & converged
-        if not bool(touched.any()):
+        check = (nearest_anchor(model, path[:, -1]) != start).any(-1)
+        if limits is not None:
+            check = check | limits.at(path).flatten(1).any(-1)
+        check = check & converged
+        if not bool(check.any()):
             break
-        idx = touched.nonzero().squeeze(-1)
+        idx = check.nonzero().squeeze(-1)
         end = path[idx, -1]
-        s2, p2, c2, it2 = _from_anchors(model, field_, end, settings, limits)
+        s2, p2, c2, it2 = _from_data(model, field_, end, settings, limits)
         tol = settings.tol if settings.tol is not None else DEFAULT_TOL[end.dtype]
         moved = (p2[:, -1] - end).abs().amax(-1) > tol
         take = moved & c2
@@ -322,12 +339,9 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
     with torch.no_grad():
         field_ = TangentField(model, q.dtype, q.device)
         if start is None:
-            start, path, converged, iterations = _from_anchors(model, field_, q, settings, limits)
-            if limits is not None:
-                start, path, converged, iterations = _settle(
-                    model, field_, start, path, converged, iterations, settings, limits)
-                start, path, converged, iterations = _prefer_interior(
-                    model, field_, q, start, path, converged, iterations, settings, limits)
+            start, path, converged, iterations = _from_data(model, field_, q, settings, limits)
+            start, path, converged, iterations = _settle(
+                model, field_, start, path, converged, iterations, settings, limits)
         else:
             path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None

@@ -80,11 +80,21 @@ def nearest(x: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.
     p_sq = row_dot(points, points)
     rows = max(1, NEAREST_CHUNK // max(1, points.shape[0]))
     if x.shape[0] <= rows:
-        best, idx = torch.addmm(p_sq, x, points.T, alpha=-2.0).min(-1)          # (B, N) table
+        best, idx = _row_min(torch.addmm(p_sq, x, points.T, alpha=-2.0))          # (B, N) table
     else:                                # tables of ~NEAREST_CHUNK entries: they stay in cache
-        parts = [torch.addmm(p_sq, xc, points.T, alpha=-2.0).min(-1) for xc in x.split(rows)]
+        parts = [_row_min(torch.addmm(p_sq, xc, points.T, alpha=-2.0)) for xc in x.split(rows)]
         best, idx = torch.cat([b for b, _ in parts]), torch.cat([i for _, i in parts])
     return (best + row_dot(x, x)).clamp_min(0.0).sqrt(), idx
+
+
+def _row_min(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each row's least entry and its index (the first of equals): (B, N) -> ((B,), (B,)); on
+    the CPU the index by numpy's vectorised argmin (:func:`argmin_reader`), the value gathered."""
+    if table.shape[1] == 0 or not (branches_on_data(table) and table.dtype in (torch.float64,
+                                                                              torch.float32)):
+        return table.min(-1)
+    idx = torch.from_numpy(table.detach().numpy().argmin(1))
+    return table.gather(1, idx[:, None])[:, 0], idx
 
 
 #: entries of the (rows, N) distance table :func:`nearest` builds at a time

@@ -142,6 +142,24 @@ def test_argmin_reader_matches_torch_first_of_equals():
         assert torch.equal(argmin_reader(buffer)(), buffer.argmin(1))
 
 
+def test_nearest_equals_brute_force_in_chunks_and_on_ties(monkeypatch):
+    """_ops.nearest (numpy's argmin on the CPU, torch's under the sync-free policy) against
+    torch.cdist: same distances, the first of equal points, one table or chunks of it."""
+    import torchmanifold._ops as ops
+    g = torch.Generator().manual_seed(3)
+    points = torch.randn(40, 3, generator=g, dtype=torch.float64)
+    points[7] = points[2]                                           # a tie: index 2 wins
+    x = torch.cat([points[2:3] + 1e-3, torch.randn(50, 3, generator=g, dtype=torch.float64)])
+    ref = torch.cdist(x, points)
+    for chunk in (1 << 16, 200):                                    # one table; chunks of 5 rows
+        monkeypatch.setattr(ops, "NEAREST_CHUNK", chunk)
+        for policy in (False, True):
+            with sync_free(policy):
+                dist, idx = nearest(x, points)
+            torch.testing.assert_close(dist, ref.min(1).values, atol=1e-12, rtol=0)
+            assert torch.equal(idx, ref.argmin(1)) and int(idx[0]) == 2
+
+
 def test_sync_free_walk_and_replay_equal_the_branching_ones(snake):
     """An accelerator's policy (no host read inside a chunk, the head-on branch for all rows)
     gives the CPU's motions."""

@@ -264,6 +264,15 @@ class StreamFiles:
         if self.parts.is_dir():
             shutil.rmtree(self.parts)
 
+    def lock(self):
+        """An inter-process lock of this stream (a ``filelock`` beside its file, in the cache
+        dir, created if missing): one run at a time extends a stream; the operating system
+        releases it when its holder dies, so a killed run's lock is never stale."""
+        from filelock import FileLock
+
+        self.dir.mkdir(parents=True, exist_ok=True)
+        return FileLock(str(self.path.with_suffix(".lock")))
+
     def clear(self) -> None:
         if self.path.is_file():
             self.path.unlink()

@@ -45,11 +45,39 @@ ENGINES = ("local", "ray")
 _WORK: Callable[[int], dict] | None = None
 
 
-def _init_worker(fn) -> None:
-    """A worker process: one thread (the cores are the workers), the chunk function inherited."""
+def _init_worker(fn, parent: int) -> None:
+    """A worker process: one thread (the cores are the workers), the chunk function inherited,
+    and its life tied to its parent's (:func:`_die_with_parent`)."""
     global _WORK
     _WORK = fn
     torch.set_num_threads(1)
+    _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this process when ``parent`` dies, however it dies (SIGKILL included): on Linux the
+    kernel's parent-death signal (``PR_SET_PDEATHSIG``), elsewhere a thread that watches the
+    parent id; a parent already gone ends it at once."""
+    import os
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)              # PR_SET_PDEATHSIG
+    else:
+        def watch():
+            import time
+
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+        threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+    if os.getppid() != parent:                              # died before the signal was set
+        os._exit(1)
 
 
 def _call_worker(c: int) -> tuple[int, dict]:
@@ -96,8 +124,11 @@ class _Pool:
         # fork (not spawn/forkserver): a worker starts with torch, the skill and
         # its chain already in memory; spawn re-imports torch and re-pickles the skill
         self.window = workers
+        import os
+
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),
-                                        initializer=_init_worker, initargs=(solve_chunk,))
+                                        initializer=_init_worker,
+                                        initargs=(solve_chunk, os.getpid()))
 
     def submit(self, c: int):
         return self.pool.submit(_call_worker, c)
@@ -191,6 +222,11 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     solved fraction so far says it still needs, so parallel workers rarely compute a chunk that
     one worker would not have. Whatever runs them, the rows are the same to the bit.
 
+    Runs on one cache at once: one at a time extends a stream (an inter-process lock beside its
+    file); another waits, then reads what the first solved and solves only what is still
+    missing. A killed run's lock is released by the operating system. Worker processes end with
+    the process that started them, however it ends.
+
     Args:
         solve_chunk: c -> the rows of chunk c (a dict of tensors with an ``ok`` column); it must
             depend on c (and fixed settings) only.
@@ -221,9 +257,52 @@ def run_stream(solve_chunk: Callable[[int], dict], *, files: StreamFiles | None,
     """
     if (need is None) == (num_chunks is None):
         raise ValueError("run_stream: give need (open stream) or num_chunks (closed stream)")
-    stream = _Stream(files, need, num_chunks, refresh)
-    if stream.enough():
-        return concat_rows(stream.parts), 0
+    if files is not None and not refresh:          # read without the lock: writes are atomic
+        stream = _Stream(files, need, num_chunks, False)
+        if stream.enough():
+            return concat_rows(stream.parts), 0
+    with _locked(files, progress, desc):
+        # another run may have extended the stream while this one waited for the lock
+        stream = _Stream(files, need, num_chunks, refresh)
+        if stream.enough():
+            return concat_rows(stream.parts), 0
+        return _extend(stream, solve_chunk, need, total, progress, desc, unit, what, workers,
+                       engine, ray_address)
+
+
+def _locked(files: StreamFiles | None, progress: bool, desc: str):
+    """The stream's lock (:meth:`~.cache.StreamFiles.lock`), held: at once if it is free, else
+    after saying that another run holds it (that run's chunks are then read, not solved
+    again); nothing to lock without files."""
+    import contextlib
+    import sys
+
+    from filelock import Timeout
+
+    if files is None:
+        return contextlib.nullcontext()
+    lock = files.lock()
+
+    @contextlib.contextmanager
+    def held():
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            if progress:
+                print(f"{desc}: another run is generating this stream; waiting for it "
+                      f"({lock.lock_file})", file=sys.stderr, flush=True)
+            lock.acquire()
+        try:
+            yield
+        finally:
+            lock.release()
+    return held()
+
+
+def _extend(stream: "_Stream", solve_chunk, need, total, progress, desc, unit, what, workers,
+            engine, ray_address) -> tuple[dict, int]:
+    """Run the stream's missing chunks (see :func:`run_stream`)."""
+    files = stream.files
     total = need if need is not None else total
     bar = _bar(progress, total, stream.solved if need is not None else stream.rows, desc, unit) \
         if total is not None else None

@@ -68,8 +68,8 @@ def test_two_costs_on_one_robot_never_share_data(tmp_path):
     assert torch.equal(c.q, b.q)
     with pytest.raises(CacheMismatchError, match="cost"):
         first.dataset(12, seed=0, cache_dir=tmp_path, progress=False)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["custom_random_seed0.pt",
-                                                          "custom_weighted_random_seed0.pt"]
+    stored = sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".lock")  # + each's lock
+    assert stored == ["custom_random_seed0.pt", "custom_weighted_random_seed0.pt"]
 
 
 def test_the_key_names_each_part_that_changes():

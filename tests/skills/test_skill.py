@@ -28,7 +28,7 @@ def _small_skill(version="1"):
 def test_random_dataset_is_cached_and_a_changed_definition_is_refused(tmp_path):
     skill = _small_skill()
     data = skill.dataset(12, seed=0, cache_dir=tmp_path, progress=False)
-    files = list(tmp_path.iterdir())
+    files = [f for f in tmp_path.iterdir() if f.suffix != ".lock"]     # and the stream's lock
     assert [f.name for f in files] == ["test_reach_random_seed0.pt"]
     assert len(data) == 12 and float((skill.task(data.q) - data.x).norm(dim=1).max()) <= 1e-6
     torch.testing.assert_close(data.cost, skill.cost(data.q))

@@ -108,3 +108,40 @@ def com_world_jacobian(t: KinematicTensors, a, o, cw, total_mass: float) -> torc
     rev = t.dof_rev[:, None, None]
     lin = torch.where(rev, torch.cross(a, S - msum * o, dim=-1), msum * a) / total_mass
     return torch.einsum("rbk,rj->bkj", lin, t.sel)
+
+
+def point_derivatives(t: KinematicTensors, a, o, p, mask):
+    """A world point's Jacobian and Hessian, from the dof axes a and origins o (R, B, 3), the
+    point p (B, 3) and the dofs that move it, mask (R,).
+
+    For dofs r, s that both move p, r moving s's frame (r = s included): ∂²p/∂θ_r∂θ_s =
+    a_r × (a_s × (p − o_s)) for two revolute dofs, a_r × a_s for a revolute r and prismatic s,
+    0 when r is prismatic (Jacobi's identity gives the symmetric form).
+
+    Returns:
+        (B, 3, J) ∂p/∂q and (B, 3, J, J) ∂²p/∂q² (ties included through ``sel``).
+    """
+    rev = t.dof_rev[:, None, None]
+    d = p.unsqueeze(0) - o                                                # (R, B, 3)
+    col = torch.where(rev, torch.cross(a, d, dim=-1), a) * mask[:, None, None]   # ∂p/∂θ_s
+    r_dim = a.shape[0]
+    # pair (r, s): a_r × col_s where r is revolute and moves s's frame (r an ancestor of s)
+    upstream = t.anc[:, t.dof_frames] * t.dof_rev[:, None] * mask[:, None] * mask[None, :]
+    a_rs = a[:, None].expand(r_dim, r_dim, *a.shape[1:])
+    c_rs = col[None].expand(r_dim, r_dim, *col.shape[1:])
+    h = torch.cross(a_rs, c_rs, dim=-1) * upstream[:, :, None, None]     # (R, R, B, 3)
+    h = h + h.transpose(0, 1) * (1.0 - torch.eye(r_dim, dtype=h.dtype, device=h.device)
+                                 )[:, :, None, None]
+    jac = torch.einsum("rbk,rj->bkj", col, t.sel)
+    hess = torch.einsum("rsbk,ri,sj->bkij", h, t.sel, t.sel)
+    return jac, hess
+
+
+def in_root(Tr, p, jac, hess):
+    """World point p (B, 3), Jacobian (B, 3, J), Hessian (B, 3, J, J) in a fixed root frame of
+    world pose Tr (B, 4, 4; None: the world)."""
+    if Tr is None:
+        return p, jac, hess
+    rt = Tr[:, :3, :3].transpose(-1, -2)
+    return ((rt @ (p - Tr[:, :3, 3])[..., None]).squeeze(-1), rt @ jac,
+            torch.einsum("bkl,blij->bkij", rt, hess))

@@ -363,6 +363,21 @@ class Robot:
         J_lin, J_ang = self._to_root(t, a, o, self._root_pose(t, Tk), p, Jw[:, :3], Jw[:, 3:])
         return torch.cat([J_lin, J_ang], dim=1)
 
+    def position_derivatives(self, q) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`position` (B, 3), its Jacobian (B, 3, J) and Hessian (B, 3, J, J) in closed
+        form, one forward pass, root-frame axes. q: (B, J).
+
+        Raises:
+            ValueError: the root moves with q (it hangs below an active joint).
+        """
+        if self._root_moves:
+            raise ValueError(f"robot {self._name!r}: the root {self._root!r} moves with q")
+        t, Tk = self._moving(self._check_q(q))
+        a, o = _kin.dof_geometry(t, Tk)
+        p = _kin.frames_world(t, Tk, self._tip_idx)[:, :3, 3]
+        jac, hess = _kin.point_derivatives(t, a, o, p, t.anc[:, t.anchor[self._tip_idx]])
+        return _kin.in_root(self._root_pose(t, Tk), p, jac, hess)
+
     def _com_world(self, q):
         if self._total_mass <= 0.0:
             raise ValueError(f"robot {self._name!r}: the URDF has no <inertial> masses, so no centre of mass")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .oracle_derivatives import _derivatives
+from .oracle_derivatives import derivatives
 from .oracle_settings import OracleSettings
 from .oracle_sqp import _multistart
 
@@ -151,9 +151,9 @@ def solution_tangent(q: torch.Tensor, target: torch.Tensor, cost, task) -> torch
     """
     with torch.no_grad():
         zero = torch.zeros_like(target)
-        _, _, g, a, _ = _derivatives(q, cost, task, target, zero)
+        _, _, g, a, _ = derivatives(q, cost, task, target, zero)
         lam = -torch.linalg.lstsq(a.transpose(1, 2), g[..., None]).solution.squeeze(-1)
-    _, _, _, a, w = _derivatives(q, cost, task, target, lam)
+    _, _, _, a, w = derivatives(q, cost, task, target, lam)
     b, dim = q.shape
     m = target.shape[1]
     kkt = torch.zeros(b, dim + m, dim + m, dtype=q.dtype, device=q.device)

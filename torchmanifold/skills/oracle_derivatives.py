@@ -1,8 +1,67 @@
 """The oracle's derivatives: cost, constraint, their gradients and the Lagrangian Hessian of a
-batch of states, and the ℓ1 merit function of the line search."""
+batch of states, and the ℓ1 merit function of the line search.
+
+Where the task map is a robot's tip position (:meth:`Robot.position` with a fixed root) its
+Jacobian and Hessian come in closed form from one forward pass
+(:meth:`Robot.position_derivatives`), and autograd differentiates the cost alone; any other task
+map is differentiated with the cost by autograd (:func:`_derivatives`).
+"""
 from __future__ import annotations
 
+import weakref
+
 import torch
+
+#: robots whose tip position has closed-form derivatives (a fixed root), found once per robot
+_CLOSED_FORM: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor,
+                step: float = 1e-7):
+    """J (P,), c = f(q) − x (P, m), ∇J (P, D), A = ∂c/∂q (P, m, D) and the Lagrangian Hessian
+    W = ∇²(J + λᵀc) (P, D, D) of P states q (P, D) with targets (P, m) and multipliers lam
+    (P, m): in closed form for a robot's tip position, else by :func:`_derivatives`."""
+    robot = _closed_form_robot(task)
+    if robot is None:
+        return _derivatives(q, cost, task, target, lam, step)
+    p, a, hess = robot.position_derivatives(q)
+    j, g, w = _cost_derivatives(q, cost, step)
+    w = w + torch.einsum("pk,pkij->pij", lam, hess)
+    return j, p - target, g, a, 0.5 * (w + w.transpose(1, 2))
+
+
+def _closed_form_robot(task):
+    """The robot whose :meth:`Robot.position` ``task`` is, if its derivatives come in closed
+    form (a fixed root), else None."""
+    from ..robots.robot import Robot
+
+    robot = getattr(task, "__self__", None)
+    if not isinstance(robot, Robot) or getattr(task, "__func__", None) is not Robot.position:
+        return None
+    known = _CLOSED_FORM.get(robot)
+    if known is None:
+        try:
+            robot.position_derivatives(torch.zeros(1, robot.dof, dtype=torch.float64))
+            known = True
+        except ValueError:               # the root moves with q
+            known = False
+        _CLOSED_FORM[robot] = known
+    return robot if known else None
+
+
+def _cost_derivatives(q: torch.Tensor, cost, step: float):
+    """J (P,), ∇J (P, D) and ∇²J (P, D, D) of the cost alone: exact autograd gradients at q and
+    at the D points q + h·e_i in one backward pass, the Hessian by their forward differences."""
+    p, dim = q.shape
+    shifts = torch.eye(dim, dtype=q.dtype, device=q.device) * step
+    stacked = torch.cat([q.detach(), (q.detach()[None] + shifts[:, None, :]).reshape(-1, dim)])
+    with torch.enable_grad():
+        stacked.requires_grad_(True)
+        j_all = cost(stacked)
+        (grads,) = torch.autograd.grad(j_all.sum(), stacked)
+    g = grads[:p]
+    hess = ((grads[p:].reshape(dim, p, dim) - g[None]) / step).permute(1, 2, 0)
+    return j_all[:p].detach(), g, hess
 
 
 def _derivatives(q: torch.Tensor, cost, task, target: torch.Tensor, lam: torch.Tensor,

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .oracle_derivatives import _derivatives, _merit
+from .oracle_derivatives import _merit, derivatives
 from .oracle_settings import OracleSettings
 
 
@@ -32,7 +32,7 @@ def _sqp_step(st: _SQPState, target, cost, task, lower, upper, alphas, settings:
         (new state, converged (P,) bool, broken (P,) bool).
     """
     q = st.q
-    j, c, g, a, w = _derivatives(q, cost, task, target, st.lam)
+    j, c, g, a, w = derivatives(q, cost, task, target, st.lam)
     broken, c, g, a, w = _abandon_broken(c, g, a, w)
     at_lower, at_upper = st.at_lower, st.at_upper
     fixed = at_lower | at_upper                                          # (P, D)

@@ -21,53 +21,12 @@ tie: its solution set splits into sheets there and the data is not one smooth ma
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 
 from .oracle_derivatives import derivatives
 from .oracle_settings import OracleSettings
-from .oracle_sqp import _multistart
-
-
-@dataclass
-class OracleSolution:
-    """Batched oracle result for B targets.
-
-    Attributes:
-        q: (B, D) the best solution (NaN where no start succeeded).
-        ok: (B,) bool, feasible (residual <= tol) and converged.
-        cost: (B,) J(q).
-        residual: (B,) ||f(q) − x||.
-        iterations: (B,) SQP iterations of the winning start.
-        tie: (B,) bool, the two best distinct local optima are nearly equal in cost.
-        cost_gap: (B,) cost of the second best distinct optimum minus the best (inf if none).
-        starts_ok: (B,) number of successful starts.
-    """
-
-    q: torch.Tensor
-    ok: torch.Tensor
-    cost: torch.Tensor
-    residual: torch.Tensor
-    iterations: torch.Tensor
-    tie: torch.Tensor
-    cost_gap: torch.Tensor
-    starts_ok: torch.Tensor
-
-    @staticmethod
-    def concat(parts: list["OracleSolution"]) -> "OracleSolution":
-        """The solutions of several batches as one, in order."""
-        return OracleSolution(**{f: torch.cat([getattr(p, f) for p in parts])
-                                 for f in OracleSolution.__dataclass_fields__})
-
-
-def spread_starts(b: int, s: int, lower, upper, generator=None) -> torch.Tensor:
-    """S starts per target spread over the joint box by a scrambled Sobol sequence, whose
-    consecutive blocks cover the box far more evenly than independent uniform draws: (B, S, D)."""
-    seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=generator))
-    engine = torch.quasirandom.SobolEngine(lower.shape[0], scramble=True, seed=seed)
-    u = engine.draw(b * s, dtype=lower.dtype).to(lower.device).reshape(b, s, -1)
-    return lower + u * (upper - lower)
+from .oracle_sqp import OracleSolution, _multistart, spread_starts
 
 
 def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: torch.Tensor,

@@ -39,6 +39,18 @@ def same(a: torch.Tensor, b: torch.Tensor) -> None:
     torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
 
 
+def same_optima(rows: dict, shipped: dict) -> None:
+    """Regenerated rows against shipped ones made by the full search before the adaptive one:
+    the same targets and flags, the same optima to solver tolerance (cost within
+    1e-6 · (1 + |J|), states within 1e-6); the audit's columns are new."""
+    for k in ("x", "ok", "tie"):
+        same(rows[k], shipped[k])
+    ok = rows["ok"]
+    cost, ref = rows["cost"][ok], shipped["cost"][ok]
+    assert bool(((cost - ref).abs() <= 1e-6 * (1 + ref.abs())).all())
+    torch.testing.assert_close(rows["q"], shipped["q"], rtol=0, atol=1e-6, equal_nan=True)
+
+
 def weighted(q):
     return (q * torch.tensor([4.0, 2.0, 1.0], dtype=q.dtype)).pow(2).sum(-1)
 
@@ -322,19 +334,20 @@ def test_shipped_data_is_read_without_the_oracle_or_a_copy(tmp_path, monkeypatch
 
 @needs_shipped
 def test_regenerated_chunks_equal_the_shipped_data():
-    """The oracle still makes the shipped data: a few chunks regenerated bit for bit."""
+    """The oracle still makes the shipped data: a few chunks regenerated, the same optima, and
+    the audit finds no cheaper state."""
     grid = tm.load_skill("arm3_min_norm")
     blob = torch.load(shipped_data_dir() / "arm3_min_norm_pool_seed0.pt", weights_only=True)
     size = grid.chunk_size
     for c in (0, blob["chunks"] - 1):
         rows = grid.chunk_rows("pool", 0, c)
-        for k, v in rows.items():
-            same(v, blob["rows"][k][c * size:(c + 1) * size])
+        same_optima(rows, {k: v[c * size:(c + 1) * size] for k, v in blob["rows"].items()})
+        assert int(rows["audited"].sum()) >= min(8, len(rows["ok"]))
+        assert not bool(rows["audit_cheaper"].any())
     weighted_skill = tm.load_skill("arm3_weighted")
     blob = torch.load(shipped_data_dir() / "arm3_weighted_random_seed0.pt", weights_only=True)
     rows = weighted_skill.chunk_rows("random", 0, 1)
-    for k, v in rows.items():
-        same(v, blob["rows"][k][size:2 * size])
+    same_optima(rows, {k: v[size:2 * size] for k, v in blob["rows"].items()})
 
 
 def test_tests_do_not_write_into_the_repository():
@@ -353,5 +366,4 @@ def test_first_chunk_of_every_shipped_stream_regenerates(stem):
     skill = _skill_of(stem)
     rows = skill.step_rows(0, 0) if "_steps_" in stem else skill.chunk_rows("random", 0, 0)
     size = len(rows["ok"])
-    for k, v in rows.items():
-        same(v, blob["rows"][k][:size])
+    same_optima(rows, {k: v[:size] for k, v in blob["rows"].items()})

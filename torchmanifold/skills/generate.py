@@ -34,10 +34,19 @@ def chunk_generator(seed: int, chunk: int) -> torch.Generator:
 
 
 def concat_rows(parts: list[dict]) -> dict:
-    """Chunks (dicts of (rows, ...) tensors) joined row-wise, in order."""
+    """Chunks (dicts of (rows, ...) tensors) joined row-wise, in order. A column that some
+    chunks lack (one added after they were made, e.g. the oracle's audit flags) is zero (False)
+    in their rows."""
     if not parts:
         raise ValueError("parts: expected at least one chunk")
-    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+    names = list(dict.fromkeys(k for p in parts for k in p))
+    like = {k: next(p[k] for p in parts if k in p) for k in names}
+
+    def column(p: dict, k: str) -> torch.Tensor:
+        if k in p:
+            return p[k]
+        return torch.zeros((len(p["ok"]), *like[k].shape[1:]), dtype=like[k].dtype)
+    return {k: torch.cat([column(p, k) for p in parts]) for k in names}
 
 
 ENGINES = ("local", "ray")

@@ -304,10 +304,12 @@ class NaoBalance(Skill):
                                 self.stance)
 
     def solve(self, x, generator=None, settings=None, warn_ties: bool = True,
-              discard: bool = True) -> OracleSolution:
-        """The oracle (:meth:`Skill.solve`); with ``discard`` (default) costly or unstable poses
-        count as failures too (``ok`` False), as in the datasets."""
-        sol = super().solve(x, generator=generator, settings=settings, warn_ties=warn_ties)
+              discard: bool = True, **search) -> OracleSolution:
+        """The oracle (:meth:`Skill.solve`, ``search`` its search and audit); with ``discard``
+        (default) costly or unstable poses count as failures too (``ok`` False), as in the
+        datasets."""
+        sol = super().solve(x, generator=generator, settings=settings, warn_ties=warn_ties,
+                            **search)
         if not discard:
             return sol
         q = torch.where(sol.ok[:, None], sol.q, torch.zeros_like(sol.q))

@@ -25,13 +25,15 @@ import math
 import torch
 
 from .oracle_derivatives import derivatives
+from .oracle_search import adaptive_search
 from .oracle_settings import OracleSettings
-from .oracle_sqp import OracleSolution, _multistart, spread_starts
+from .oracle_sqp import OracleSolution, _multistart, best_of, spread_starts
 
 
 def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: torch.Tensor,
                 settings: OracleSettings = OracleSettings(), initial: torch.Tensor | None = None,
-                generator: torch.Generator | None = None) -> OracleSolution:
+                generator: torch.Generator | None = None, search: str = "full",
+                audit: float = 0.0) -> OracleSolution:
     """Solve min J(q) s.t. f(q) = x, l <= q <= u for every target, from several starts.
 
     Two passes: first from the given initial guesses and starts spread over the joint box; then,
@@ -46,14 +48,31 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
         lower, upper: (D,) finite joint limits.
         settings: solver settings.
         initial: optional (S0, D) starts tried for every target in addition to the spread ones.
-        generator: seeds the spread of the starts.
+        generator: seeds the spread of the starts (and the audited targets).
+        search: ``"full"``: every start of every target, as above; ``"adaptive"``: the spread
+            starts in blocks, continuation rounds from the neighbours' current optima, and a
+            target stops once independent starts agree on its best optimum
+            (:mod:`.oracle_search`). The same draws from ``generator`` either way.
+        audit: with ``"adaptive"``, the share of the targets (at least 8, all of a smaller
+            batch; 0: none) re-solved by the full search, which flags in ``audit_cheaper``
+            those where it found a cheaper state (they keep it).
 
     Returns:
         The best solution per target and its flags.
+
+    Raises:
+        ValueError: ``search`` not ``"full"`` or ``"adaptive"``, ``audit`` not in [0, 1].
     """
+    if search not in ("full", "adaptive"):
+        raise ValueError(f"search: expected 'full' or 'adaptive', got {search!r}")
+    if isinstance(audit, bool) or not isinstance(audit, (int, float)) or not 0 <= audit <= 1:
+        raise ValueError(f"audit: expected a share in [0, 1], got {audit!r}")
     b = target.shape[0]
     dtype, device = target.dtype, target.device
     lower, upper = lower.to(dtype=dtype, device=device), upper.to(dtype=dtype, device=device)
+    if search == "adaptive":
+        return adaptive_search(target, cost, task, lower, upper, settings, initial, generator,
+                               float(audit))
     starts = spread_starts(b, settings.starts, lower, upper, generator)
     if initial is not None:
         init = initial.to(dtype=dtype, device=device)[None].expand(b, -1, -1)
@@ -74,28 +93,7 @@ def solve_batch(target: torch.Tensor, cost, task, lower: torch.Tensor, upper: to
         q2, j2, r2, g2, it2 = _multistart(target, warm, cost, task, lower, upper, settings)
         q, j, resid = torch.cat([q, q2], 1), torch.cat([j, j2], 1), torch.cat([resid, r2], 1)
         good, iters = torch.cat([good, g2], 1), torch.cat([iters, it2], 1)
-    j_masked = torch.where(good, j, torch.full_like(j, math.inf))
-    best = j_masked.argmin(1)
-    rows = torch.arange(b, device=device)
-    q_best = q[rows, best]
-    j_best = j_masked[rows, best]
-    # the second best *distinct* optimum: the cheapest good start far from the best one
-    far = (q - q_best[:, None, :]).norm(dim=-1) > settings.distinct_tol
-    j_other = torch.where(good & far, j, torch.full_like(j, math.inf)).amin(1)
-    gap = j_other - j_best
-    ok = good.any(1)
-    tie = ok & (gap <= settings.tie_tol * (1 + j_best.abs()))
-    nan = torch.full_like(q_best, math.nan)
-    return OracleSolution(
-        q=torch.where(ok[:, None], q_best, nan),
-        ok=ok,
-        cost=torch.where(ok, j_best, torch.full_like(j_best, math.nan)),
-        residual=resid[rows, best],
-        iterations=iters[rows, best],
-        tie=tie,
-        cost_gap=torch.where(ok, gap, torch.full_like(gap, math.inf)),
-        starts_ok=good.sum(1),
-    )
+    return best_of(q, j, resid, good, iters, settings)
 
 
 def solution_tangent(q: torch.Tensor, target: torch.Tensor, cost, task) -> torch.Tensor:

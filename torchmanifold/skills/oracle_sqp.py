@@ -238,6 +238,10 @@ class OracleSolution:
         tie: (B,) bool, the two best distinct local optima are nearly equal in cost.
         cost_gap: (B,) cost of the second best distinct optimum minus the best (inf if none).
         starts_ok: (B,) number of successful starts.
+        audited: (B,) bool, re-solved by the audit's full search (``audit`` of
+            :func:`~.oracle.solve_batch`).
+        audit_cheaper: (B,) bool, audited targets where the full search found a state cheaper by
+            more than 1e-6 · (1 + |J|) than the adaptive search (or the only feasible one).
     """
 
     q: torch.Tensor
@@ -248,6 +252,8 @@ class OracleSolution:
     tie: torch.Tensor
     cost_gap: torch.Tensor
     starts_ok: torch.Tensor
+    audited: torch.Tensor
+    audit_cheaper: torch.Tensor
 
     @staticmethod
     def concat(parts: list["OracleSolution"]) -> "OracleSolution":
@@ -263,3 +269,34 @@ def spread_starts(b: int, s: int, lower, upper, generator=None) -> torch.Tensor:
     engine = torch.quasirandom.SobolEngine(lower.shape[0], scramble=True, seed=seed)
     u = engine.draw(b * s, dtype=lower.dtype).to(lower.device).reshape(b, s, -1)
     return lower + u * (upper - lower)
+
+
+def best_of(q, j, resid, good, iters, settings: OracleSettings) -> OracleSolution:
+    """The best feasible, converged start per target of S starts: q (B, S, D), J, residual,
+    good, iterations (B, S); flags a tie where the cheapest good start far (``distinct_tol``)
+    from the best one is within ``tie_tol`` of its cost."""
+    b = q.shape[0]
+    j_masked = torch.where(good, j, torch.full_like(j, math.inf))
+    best = j_masked.argmin(1)
+    rows = torch.arange(b, device=q.device)
+    q_best = q[rows, best]
+    j_best = j_masked[rows, best]
+    # the second best *distinct* optimum: the cheapest good start far from the best one
+    far = (q - q_best[:, None, :]).norm(dim=-1) > settings.distinct_tol
+    j_other = torch.where(good & far, j, torch.full_like(j, math.inf)).amin(1)
+    gap = j_other - j_best
+    ok = good.any(1)
+    tie = ok & (gap <= settings.tie_tol * (1 + j_best.abs()))
+    nan = torch.full_like(q_best, math.nan)
+    no = torch.zeros(b, dtype=torch.bool, device=q.device)
+    return OracleSolution(
+        q=torch.where(ok[:, None], q_best, nan),
+        ok=ok,
+        cost=torch.where(ok, j_best, torch.full_like(j_best, math.nan)),
+        residual=resid[rows, best],
+        iterations=iters[rows, best],
+        tie=tie,
+        cost_gap=torch.where(ok, gap, torch.full_like(gap, math.inf)),
+        starts_ok=good.sum(1),
+        audited=no, audit_cheaper=no.clone(),
+    )

@@ -29,6 +29,8 @@ __all__ = ["Skill", "SkillData", "CacheMismatchError", "default_data_dir", "limi
 CHUNK_SIZE = 64
 #: a state is at a limit when within this distance of it (rad, or m for prismatic joints)
 LIMIT_TOL = 1e-6
+#: the share of each chunk's targets the audit re-solves with the full search (at least 8)
+AUDIT_SHARE = 0.05
 
 
 def limit_meta(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
@@ -50,6 +52,15 @@ def limit_meta(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
             "at_limit_joints": {nm: int(c) for nm, c in zip(names, counts) if c}}
 
 
+def _audit_meta(rows: dict, idx: torch.Tensor) -> dict:
+    """``{"audited", "audit_cheaper"}``: how many of the stream's rows idx the oracle's audit
+    re-solved, and for how many it found a cheaper state (0 and 0 for rows made before it)."""
+    if "audited" not in rows:
+        return {"audited": 0, "audit_cheaper": 0}
+    return {"audited": int(rows["audited"][idx].sum()),
+            "audit_cheaper": int(rows["audit_cheaper"][idx].sum())}
+
+
 @dataclass
 class SkillData:
     """Example solutions of a skill.
@@ -62,7 +73,10 @@ class SkillData:
         cost: (N,) the task cost of each state.
         skill: name of the skill.
         meta: plain settings used to make the data; for a robot skill also ``at_limit`` (states
-            within 1e-6 of a joint limit) and ``at_limit_joints`` (per joint name).
+            within 1e-6 of a joint limit), ``at_limit_joints`` (per joint name), ``audited``
+            (points the oracle's audit re-solved with the full multi-start search) and
+            ``audit_cheaper`` (of those, where it found a cheaper state: 0 unless the adaptive
+            search missed a global optimum).
         lower, upper: (D,) float64 joint limits of the robot the data came from, or None
             (demonstration data, raw tensors).
     """
@@ -172,7 +186,8 @@ class Skill:
 
     # ------------------------------------------------------------------ oracle
     def solve(self, x, generator: torch.Generator | None = None,
-              settings: OracleSettings | None = None, warn_ties: bool = True) -> OracleSolution:
+              settings: OracleSettings | None = None, warn_ties: bool = True,
+              search: str = "full", audit: float = 0.0) -> OracleSolution:
         """The oracle: the global minimiser of J subject to f(q) = x for each target.
 
         Args:
@@ -180,6 +195,8 @@ class Skill:
             generator: for the random starts.
             settings: oracle settings (default: the skill's).
             warn_ties: warn when some targets have two nearly equal optima.
+            search, audit: as :func:`~.oracle.solve_batch` (the datasets use ``"adaptive"``
+                with an audit of :data:`AUDIT_SHARE`).
 
         Returns:
             OracleSolution with q (B, D), ok (B,), cost, residual, tie flags.
@@ -188,7 +205,7 @@ class Skill:
         settings = settings or self.oracle
         lower, upper = self.robot.lower.double(), self.robot.upper.double()
         sol = solve_batch(x, self._cost, self._task, lower, upper, settings,
-                          initial=self.initial, generator=generator)
+                          initial=self.initial, generator=generator, search=search, audit=audit)
         if warn_ties and bool(sol.tie.any()):
             warnings.warn(f"{self.name}: {int(sol.tie.sum())} of {len(x)} targets have two distinct "
                           f"optima of nearly equal cost; the solution set splits into sheets there "
@@ -247,9 +264,12 @@ class Skill:
                            cache_dir)
 
     def _solve_rows(self, x: torch.Tensor, generator: torch.Generator) -> dict:
-        """One chunk's rows: targets (R, m), states (R, D), ok, cost, tie (R,)."""
-        sol = self.solve(x, generator=generator, warn_ties=False)
-        return {"x": x, "q": sol.q, "ok": sol.ok, "cost": sol.cost, "tie": sol.tie}
+        """One chunk's rows: targets (R, m), states (R, D), ok, cost, tie, audited,
+        audit_cheaper (R,): the adaptive search, audited (:data:`AUDIT_SHARE`)."""
+        sol = self.solve(x, generator=generator, warn_ties=False, search="adaptive",
+                         audit=AUDIT_SHARE)
+        return {"x": x, "q": sol.q, "ok": sol.ok, "cost": sol.cost, "tie": sol.tie,
+                "audited": sol.audited, "audit_cheaper": sol.audit_cheaper}
 
     def chunk_rows(self, kind: str, seed: int, c: int) -> dict:
         """Chunk c of the stream (kind ``"pool"`` or ``"random"``, seed), computed afresh: its
@@ -275,6 +295,15 @@ class Skill:
         data.lower, data.upper = lower, upper
         data.meta = {**data.meta, **limit_meta(data.q, lower, upper, self.robot.joint_names)}
         return data
+
+    def _warn_audit(self, meta: dict) -> None:
+        if meta["audit_cheaper"]:
+            warnings.warn(f"{self.name}: the audit re-solved {meta['audited']} of the data's "
+                          f"targets with the full multi-start search and found a cheaper state "
+                          f"for {meta['audit_cheaper']} of them: the adaptive search misses "
+                          f"global optima here. Give the oracle more starts (oracle.starts, "
+                          f"oracle.neighbour_starts) or initial guesses, and regenerate with "
+                          f"refresh=True", stacklevel=3)
 
     def _warn_ties(self, ties: int, count: int) -> None:
         if ties:
@@ -311,9 +340,11 @@ class Skill:
         data = SkillData(q=q, x=rows["x"][ok], traj=torch.arange(q.shape[0]),
                          cost=rows["cost"][ok], skill=self.name,
                          meta={"kind": "pool", "success_rate": float(ok.double().mean()),
-                               "ties": int(rows["tie"][ok].sum()), "chunks": num})
+                               "ties": int(rows["tie"][ok].sum()), "chunks": num,
+                               **_audit_meta(rows, ok.nonzero().squeeze(-1))})
         if made:
             self._warn_ties(data.meta["ties"], len(data))
+        self._warn_audit(data.meta)
         return self.with_limits(data)
 
     def dataset(self, n: int = 100, seed: int = 0, cache_dir=None, progress: bool = True,
@@ -373,9 +404,10 @@ class Skill:
                          cost=rows["cost"][idx], skill=self.name,
                          meta={"kind": "random", "n": n, "seed": seed,
                                "success_rate": n / tried, "ties": int(rows["tie"][idx].sum()),
-                               "chunk": chunk})
+                               "chunk": chunk, **_audit_meta(rows, idx)})
         if made:
             self._warn_ties(data.meta["ties"], n)
+        self._warn_audit(data.meta)
         return self.with_limits(data)
 
     def __repr__(self) -> str:

@@ -19,8 +19,12 @@ replay) on bench_lfd's workloads — Table IV's 18 start changes of a LASA shape
 the largest difference between the two packages' motions, and writes
 bench/results/before_after_demonstrations.json.
 
+With ``--oracle`` it times instead the oracle's datasets (bench/before_after_oracle.py: the
+7-DoF user case of examples/ and kuka_tray, the audit, the cost differences) and writes
+bench/results/before_after_oracle.json.
+
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3] [--quick]
-       [--demonstrations [--repeat 20]]
+       [--demonstrations [--repeat 20] | --oracle]
 """
 from __future__ import annotations
 
@@ -200,7 +204,12 @@ def main():
                         help="time DemonstrationPlanner.from_start instead")
     parser.add_argument("--repeat", type=int, default=20,
                         help="--demonstrations: calls per round (the best counts)")
+    parser.add_argument("--oracle", action="store_true",
+                        help="time the oracle's datasets instead (before_after_oracle.py)")
     args = parser.parse_args()
+    if args.oracle:
+        from before_after_oracle import oracle
+        return oracle(args, baseline_package)
     if args.quick:
         args.rounds, args.singles, args.projection_states = 1, 16, 2000
     import torchmanifold as tm_new

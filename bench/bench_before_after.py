@@ -23,8 +23,12 @@ With ``--latency`` it times single calls instead, on a kuka_tray model (shipped 
 d = 3, K = 20): the median of 60 calls of ``tm.geodesic`` (T = 20) and of ``tm.project`` for one
 query, and one B = 1024 geodesic call per query; writes bench/results/before_after_latency.json.
 
+With ``--oracle`` it times instead the oracle's datasets (bench/before_after_oracle.py: the
+7-DoF user case of examples/ and kuka_tray, the audit, the cost differences) and writes
+bench/results/before_after_oracle.json.
+
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3] [--quick]
-       [--demonstrations [--repeat 20]] [--latency]
+       [--demonstrations [--repeat 20] | --latency | --oracle]
 """
 from __future__ import annotations
 
@@ -272,7 +276,12 @@ def main():
                         help="--demonstrations: calls per round (the best counts)")
     parser.add_argument("--latency", action="store_true",
                         help="time single calls on a kuka_tray model instead")
+    parser.add_argument("--oracle", action="store_true",
+                        help="time the oracle's datasets instead (before_after_oracle.py)")
     args = parser.parse_args()
+    if args.oracle:
+        from before_after_oracle import oracle
+        return oracle(args, baseline_package)
     if args.quick:
         args.rounds, args.singles, args.projection_states = 1, 16, 2000
     import torchmanifold as tm_new

@@ -40,10 +40,6 @@ def oracle(args, baseline_package) -> None:
     sizes = {"arm7_reach7": 100 if args.quick else 300, "kuka_tray": 50 if args.quick else 100}
     with tempfile.TemporaryDirectory() as tmp:
         tm_base = baseline_package(args.baseline.resolve(), Path(tmp))
-        # the renamed copy would also rename the chunk seeds' text ("torchmanifold-chunk/..."):
-        # the baseline draws its targets and starts from the real chunk generators, as it does
-        importlib.import_module(tm_base.__name__ + ".skills.skill").chunk_generator = \
-            importlib.import_module("torchmanifold.skills.generate").chunk_generator
         skills = {code: {"arm7_reach7": arm7_reach(tm), "kuka_tray": tm.load_skill("kuka_tray")}
                   for code, tm in (("baseline", tm_base), ("this", tm_new))}
         times = {(w, c): [] for w in sizes for c in skills}

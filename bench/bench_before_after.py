@@ -55,7 +55,9 @@ def baseline_package(checkout: Path, into: Path):
     shutil.copytree(checkout / "torchmanifold", dst,
                     ignore=shutil.ignore_patterns("__pycache__"))
     for f in dst.rglob("*.py"):
-        f.write_text(re.sub(r"\btorchmanifold\b", "torchmanifold_base", f.read_text()))
+        # the package's name, not the text of the chunk seeds ("torchmanifold-chunk/..."):
+        # the baseline draws the same targets and starts
+        f.write_text(re.sub(r"\btorchmanifold\b(?!-)", "torchmanifold_base", f.read_text()))
     sys.path.insert(0, str(into))
     return importlib.import_module("torchmanifold_base")
 

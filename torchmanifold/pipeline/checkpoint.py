@@ -9,6 +9,7 @@ from omegaconf import DictConfig
 
 from ..manifold.model import CheckpointError, TangentSpaceModel
 from .config import _robot, explicit_choices, resolve_skill
+from .faults import unreadable_reason
 from .schema import PipelineConfigError
 
 log = logging.getLogger(__name__)
@@ -29,8 +30,11 @@ def _load_model(path: Path) -> TangentSpaceModel:
     try:
         return TangentSpaceModel.load(path)
     except CheckpointError as exc:
+        # a file torch cannot read: why in a few words, not torch's advice
+        unreadable = "cannot read checkpoint" in str(exc) and exc.__context__ is not None
+        what = unreadable_reason(exc.__context__) if unreadable else str(exc)
         raise PipelineConfigError(
-            f"checkpoint={path}: {exc}. Give a model.pt written by train.py (e.g. "
+            f"checkpoint={path}: {what}. Give a model.pt written by train.py (e.g. "
             f"outputs/train/<date>/<time>/checkpoints/model.pt), or checkpoint=null to train "
             f"one first") from None
 

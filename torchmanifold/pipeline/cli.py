@@ -1,20 +1,31 @@
-"""The command-line entry of ``train.py`` and ``plan.py``: ``hydra.main`` with config mistakes
-reported as one line and exit status 2.
+"""The command-line entry of ``train.py`` and ``plan.py``: ``hydra.main`` inside one error
+boundary.
 
-A config mistake is either Hydra's (the composition fails: a YAML syntax error in a config file,
-an unknown group option, an override of an unknown key or with a value of the wrong type for the
-structured configs of :mod:`.schema`) or the pipeline's (a :class:`PipelineConfigError` raised
-by the task before any work). Both print ``<prog>: <what>, naming the key or file`` to stderr and
-exit with status 2, like the CLI's other user errors; any other exception keeps Hydra's report
-(and exit status 1). ``HYDRA_FULL_ERROR=1`` shows Hydra's full traces as usual.
+- A user error exits with status 2 and a message of a few lines on stderr,
+  ``<prog>: <setting>=<value>: <what is wrong>; <the next step>``, naming the setting in the
+  CLI's spelling: Hydra's composition errors (a YAML syntax error in a config file, with its file
+  and line; an unknown group option; an override of an unknown key or with a value of the wrong
+  type for the structured configs of :mod:`.schema`), the pipeline's own
+  (:class:`PipelineConfigError`: a value out of range, an unusable path found by the checks
+  before any work) and those :func:`.faults.user_message` recognises during the work (a damaged
+  or mismatched cache file or checkpoint, a missing extra, an unwritable or full location).
+- Ctrl-C exits with status 130 and one line saying what was kept (the cached chunks of oracle
+  work) and the command that resumes.
+- Any other exception is a bug: it keeps Hydra's report with its traceback (exit status 1).
+
+``debug=true`` (or ``HYDRA_FULL_ERROR=1``) prints a user error's traceback before its message;
+``HYDRA_FULL_ERROR=1`` also shows Hydra's full traces of composition errors as usual.
 """
 from __future__ import annotations
 
 import functools
 import os
+import signal
 import sys
+import traceback
 from typing import Callable
 
+from .faults import debug_requested, interrupt_message, user_message
 from .schema import PipelineConfigError
 from .store import register
 
@@ -44,9 +55,52 @@ def config_error_message(exc: BaseException) -> str:
     return ": ".join(parts) if parts else "invalid configuration"
 
 
-def _fail(prog: str, message: str) -> None:
+#: exit status of a user error, and of Ctrl-C (128 + SIGINT)
+USER_ERROR, INTERRUPTED = 2, 130
+
+
+def _fail(prog: str, message: str, exc: BaseException | None = None) -> None:
+    """Print ``<prog>: <message>`` (after ``exc``'s traceback, if given) and exit with status 2."""
+    if exc is not None:
+        traceback.print_exception(exc, file=sys.stderr)
     print(f"{prog}: {message}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(USER_ERROR)
+
+
+def _interrupted(prog: str, cfg=None) -> None:
+    """Ctrl-C: one line saying what was kept and how to resume; exit status 130."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # a second Ctrl-C does not cut the line
+    print(interrupt_message(prog, cfg), file=sys.stderr)
+    sys.exit(INTERRUPTED)
+
+
+def _composition_error(prog: str, exc: Exception) -> None:
+    """Exit 2 for an error before the task ran (Hydra's composition, its run directory)."""
+    message = user_message(exc, None, prejob=True) or config_error_message(exc)
+    _fail(prog, message, exc if debug_requested() else None)
+
+
+class _SigintFlag:
+    """Records Ctrl-C while the task runs (Lightning turns it into ``SystemExit(1)`` during a
+    fit); the default handler's KeyboardInterrupt is raised as before."""
+
+    def __init__(self):
+        self.hit = False
+
+    def __enter__(self):
+        self.previous = signal.getsignal(signal.SIGINT)
+        if self.previous is signal.default_int_handler:
+            signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.hit = True
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        if self.previous is signal.default_int_handler:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
 
 
 def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
@@ -69,10 +123,23 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
         @functools.wraps(task)       # Hydra names the job (and its .log) after task's file
         def job(cfg):
             state["started"] = True
+            flag = _SigintFlag()
             try:
-                return task(cfg)
+                with flag:
+                    return task(cfg)
+            except KeyboardInterrupt:
+                _interrupted(prog, cfg)
+            except SystemExit as exc:
+                if flag.hit and exc.code not in (0, None, USER_ERROR, INTERRUPTED):
+                    _interrupted(prog, cfg)
+                raise
             except PipelineConfigError as exc:   # a config mistake: say what, no traceback
-                _fail(prog, str(exc))
+                _fail(prog, str(exc), exc if debug_requested(cfg) else None)
+            except Exception as exc:
+                message = user_message(exc, cfg)
+                if message is None:              # a bug: Hydra reports it with its traceback
+                    raise
+                _fail(prog, message, exc if debug_requested(cfg) else None)
 
         main = hydra.main(config_path=config_path, config_name=config_name,
                           version_base="1.3")(job)
@@ -82,10 +149,14 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
             def guarded():
                 try:
                     return func()
+                except KeyboardInterrupt:
+                    if state["started"]:
+                        raise
+                    _interrupted(prog)
                 except Exception as exc:
                     if state["started"] or os.environ.get("HYDRA_FULL_ERROR") == "1":
                         raise
-                    _fail(prog, config_error_message(exc))
+                    _composition_error(prog, exc)
             return report(guarded)
 
         @functools.wraps(task)
@@ -93,10 +164,12 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
             hydra_utils.run_and_report = run_and_report
             try:
                 return main()
+            except KeyboardInterrupt:    # before the task (composition) or after it
+                _interrupted(prog)
             except Exception as exc:     # composed outside run_and_report (Hydra's run mode)
                 if state["started"] or os.environ.get("HYDRA_FULL_ERROR") == "1":
                     raise
-                _fail(prog, config_error_message(exc))
+                _composition_error(prog, exc)
             finally:
                 hydra_utils.run_and_report = report
         return entry

@@ -309,10 +309,36 @@ def resolve_skill(cfg: DictConfig) -> Skill:
     return res.skill
 
 
-def check_model_sizes(num_points: int, dim: int, d: int, num_kernels: int, where: str) -> None:
-    """:func:`fit.check_sizes` with the config's names and the data's context in the message."""
+def check_model_sizes(num_points: int, dim: int, d: int, num_kernels: int, where: str,
+                      points_key: str = "data.n") -> None:
+    """:func:`fit.check_sizes` with the config's names and the data's context in the message.
+
+    Too few points for the kernels names both settings, the one given on the command line first
+    (``data.n=3`` is the user's mistake when they wrote it, ``model.num_kernels`` when they wrote
+    that).
+
+    Args:
+        num_points: N; dim: D; d: the manifold dimension; num_kernels: K.
+        where: the skill, for the message.
+        points_key: the setting that gives N (``data.n``, or ``skill.per_demo`` for
+            demonstrations).
+
+    Raises:
+        PipelineConfigError: naming the settings.
+    """
     try:
         check_sizes(num_points, dim, d, num_kernels)
     except ValueError as exc:
+        if num_kernels > num_points and str(exc).startswith("num_kernels: ") and \
+                num_kernels >= 2:
+            pair = [(points_key, num_points), ("model.num_kernels", num_kernels)]
+            if _given("model.num_kernels") and not _given(points_key):
+                pair.reverse()
+            first, second = (f"{k}={v}" for k, v in pair)
+            fewer = f" or model.num_kernels <= {num_points}" if num_points >= 2 else ""
+            raise PipelineConfigError(
+                f"{first} with {second}: {num_kernels} kernels need at least as many points, "
+                f"got {num_points} ({where}: D={dim}); give {points_key} >= {num_kernels}"
+                f"{fewer}") from None
         raise PipelineConfigError(f"model.{exc} ({where}: D={dim}, N={num_points} points)"
                                   ) from None

@@ -62,6 +62,7 @@ from .checkpoint import checkpoint_file, load_checked_model, skill_of_checkpoint
 from .config import resolve_skill
 from .queries import QuerySpec, build_queries, matrix, query_spec, random_queries
 from .plan_schema import PlanConfig
+from .preflight import check_run_dir
 from .schema import PipelineConfigError, TrainConfig, check
 from .viz.geodesics import geodesic_figure
 from .viz.obstacles import obstacle_figure
@@ -178,13 +179,15 @@ def run(cfg: DictConfig) -> dict:
         of a training run started here, only ``{"rank", "train"}``: rank 0 plans.
 
     Raises:
-        PipelineConfigError: a bad query, planner or time setting; a missing, unreadable or
-            mismatched checkpoint; a target the oracle cannot reach.
+        PipelineConfigError: a bad query, planner or time setting; a run directory that cannot
+            be written; a missing, unreadable or mismatched checkpoint; a target the oracle
+            cannot reach.
     """
     started = time.perf_counter()
     check(cfg)                               # every setting before a model is loaded or trained
     settings = geodesic_settings(cfg)
     out_dir = Path(cfg.paths.output_dir)
+    check_run_dir(cfg)                       # where the paths are written, before any work
     prepared = _prepare(cfg, out_dir)
     if "rank" in prepared:                   # a DDP worker of the training run: rank 0 plans
         return prepared

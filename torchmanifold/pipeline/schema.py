@@ -35,7 +35,8 @@ __all__ = ["PipelineConfigError", "RobotConfig", "ModelConfig", "FitModuleConfig
 
 class PipelineConfigError(ValueError):
     """A training or planning config that names an impossible combination (a skill of another
-    robot, a robot without skills, a bad robot/skill/model setting, a value out of range)."""
+    robot, a robot without skills, a bad robot/skill/model setting, a value out of range) or a
+    location that cannot be used (a cache, run or checkpoint path that cannot be written)."""
 
 
 def _positive_int(key: str, value) -> None:
@@ -354,10 +355,13 @@ class TrainConfig:
         robot, skill, model, trainer, logger, callbacks: the config groups (``skill`` null:
             the robot's default skill).
         data, eval, paths: :class:`DataConfig`, :class:`EvalConfig`, :class:`PathsConfig`.
+        debug: print a user error's traceback before its message (the CLI exits with status 2
+            either way).
     """
 
     task_name: str = "train"
     seed: int = 0
+    debug: bool = False
     robot: RobotConfig = field(default_factory=RobotConfig)
     skill: Optional[SkillConfig] = None
     model: ModelConfig = field(default_factory=ModelConfig)

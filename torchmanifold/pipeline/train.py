@@ -11,7 +11,8 @@
    cross-validation when ``model.d=auto``, Θ0, the registered solver's iterations under
    ``trainer.fit``), so the pipeline fits exactly the Θ that ``tm.fit_manifold`` fits;
 4. measure the model's held-out tangent error and save it atomically to ``paths.checkpoint``
-   with a figure of its tangent field beside it.
+   (if that fails, to a fallback in the run directory or the temporary directory, named by the
+   error) with a figure of its tangent field beside it.
    The checkpoint's meta holds the robot and skill configs (``robot_config`` with the resolved
    ``urdf_path`` and ``urdf_sha256``, ``skill_config``), so ``plan.py checkpoint=...`` rebuilds
    both.
@@ -34,6 +35,7 @@ from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
 from .config import PipelineConfigError, check_model_sizes, check_reachable, resolve
 from .heldout import make_heldout
+from .preflight import check_train_locations, save_model
 from .schema import check
 from .viz.tangents import tangent_figure
 
@@ -73,7 +75,8 @@ def run(cfg: DictConfig) -> dict:
 
     Raises:
         PipelineConfigError: a value out of range, an impossible robot/skill pair or model
-            setting (before any data is made).
+            setting, a cache, run or checkpoint location that cannot be written (before any
+            data is made); a checkpoint that could not be saved (the model saved to a fallback).
         ValueError: bad sizes (d >= D, more kernels than points, ...), from the library.
     """
     started = time.perf_counter()
@@ -110,7 +113,8 @@ def _robot_name(res) -> str | None:
 
 def prepare(cfg: DictConfig):
     """Check the config (ranges and choices: :func:`.schema.check`), build the robot and the skill,
-    check the model's sizes against the data and probe the targets' reach: everything that can
+    check the model's sizes against the data, the locations the run writes to
+    (:func:`.preflight.check_train_locations`) and probe the targets' reach: everything that can
     fail on a config mistake, before the oracle runs.
 
     Returns:
@@ -124,7 +128,10 @@ def prepare(cfg: DictConfig):
     num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
     # sizes first: a bad d or K should not wait for the oracle
     check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
-                      mcfg.num_kernels, f"skill {skill.name}")
+                      mcfg.num_kernels, f"skill {skill.name}",
+                      points_key="skill.per_demo" if demos else "data.n")
+    # where the run writes, before the oracle runs or a model is fitted
+    check_train_locations(cfg, skill, num_points, demos)
     if not demos and res.skill_config.get("type", "config") == "config":
         count = int(cfg.data.reach_check)
         if count > 0:
@@ -221,7 +228,7 @@ def _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, 
     """Rank 0: the checkpoint, the figure, the TensorBoard scalars/text and the console summary."""
     ckpt_path = Path(cfg.paths.checkpoint)
     summary["log_dir"] = next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None)
-    model.save(ckpt_path)
+    save_model(model, ckpt_path, cfg.paths.output_dir)    # a fallback if the path fails
     metrics = {"final_error": history.error, "heldout_error": summary["heldout_error"]}
     scalars = dict(metrics)
     tblog.log_convergence(loggers, history.converged, history.stationarity,

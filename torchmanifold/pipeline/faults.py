@@ -202,11 +202,12 @@ def unreadable_reason(err: BaseException | None) -> str:
     if err is None:
         return "it cannot be read"
     text = str(err)
-    if "eights only" in text or "weights_only" in text:
+    if "Unsupported global" in text:
         return "it holds objects other than tensors and plain containers"
     if "zip archive" in text or "central directory" in text or "EOF" in text:
         return "it is truncated or damaged"
-    if isinstance(err, KeyError) or "invalid load key" in text:
+    if (isinstance(err, KeyError) or "invalid load key" in text or "eights only" in text
+            or "weights_only" in text):
         return "it is not a torch file (damaged, or another format)"
     first = (text.strip().splitlines() or [""])[0]
     return f"it cannot be read ({type(err).__name__}: {first[:80]})"

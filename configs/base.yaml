@@ -13,6 +13,8 @@ defaults:
 
 # seed of k-means, of the random restarts and of the held-out edge split
 seed: 0
+# a user error (exit code 2) shows its traceback too
+debug: false
 
 data:
   n: 100                 # training points (oracle solutions); demonstration skills use skill.per_demo

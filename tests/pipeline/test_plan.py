@@ -207,7 +207,9 @@ def test_bad_checkpoints(arm3_checkpoint, tmp_path):
                   r"checkpoint=.*nope\.pt: no checkpoint file.*checkpoint=null")
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint")
-    _expect_error(out, _plan_cfg(out, garbage, "logger=none"), r"garbage\.pt.*cannot read")
+    _expect_error(out, _plan_cfg(out, garbage, "logger=none"),
+                  r"checkpoint=.*garbage\.pt: the file cannot be read: it is not a torch file "
+                  r"\(damaged, or another format\)")
     # a checkpoint from before the configs were stored in it: checked against the configured
     # skill as before (a model of another skill of the same robot)
     model = tm.TangentSpaceModel.load(arm3_checkpoint)

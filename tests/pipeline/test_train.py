@@ -114,7 +114,9 @@ def test_unknown_skill_names():
 
 def test_bad_model_settings_fail_before_the_oracle(tmp_path):
     for override, pattern in [("model.d=3", r"model.d: .*1 <= d < D = 3"),
-                              ("model.num_kernels=500", r"model.num_kernels: 500 kernels"),
+                              ("model.num_kernels=500",
+                               r"model.num_kernels=500 with data.n=100: 500 kernels need at least "
+                               r"as many points, got 100"),
                               ("model.solver=lbfgs", r"model.solver"),
                               ("model.d=two", r"model.d")]:
         cfg = _compose([override], output_dir=tmp_path)

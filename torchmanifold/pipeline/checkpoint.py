@@ -32,7 +32,8 @@ def _load_model(path: Path) -> TangentSpaceModel:
     except CheckpointError as exc:
         # a file torch cannot read: why in a few words, not torch's advice
         unreadable = "cannot read checkpoint" in str(exc) and exc.__context__ is not None
-        what = unreadable_reason(exc.__context__) if unreadable else str(exc)
+        what = (f"the file cannot be read: {unreadable_reason(exc.__context__)}" if unreadable
+                else str(exc))
         raise PipelineConfigError(
             f"checkpoint={path}: {what}. Give a model.pt written by train.py (e.g. "
             f"outputs/train/<date>/<time>/checkpoints/model.pt), or checkpoint=null to train "

@@ -272,8 +272,8 @@ def user_message(exc: BaseException, cfg=None, prejob: bool = False) -> str | No
             return cache_message(err, settings)
         if _isinstance(err, "torchmanifold.manifold.model", "CheckpointError"):
             where = settings.get("checkpoint") or settings.get("paths.checkpoint")
-            why = (unreadable_reason(err.__context__) if "cannot read" in str(err) else
-                   str(err))
+            why = (f"the file cannot be read: {unreadable_reason(err.__context__)}"
+                   if "cannot read" in str(err) else str(err))
             return (f"checkpoint={where}: {why}; retrain it with train.py, or give another "
                     f"checkpoint=FILE")
         if _isinstance(err, "torchmanifold._extras", "MissingExtraError"):

@@ -170,9 +170,8 @@ def save_model(model, path, output_dir) -> Path:
         ``path``, once written.
 
     Raises:
-        PipelineConfigError: ``path`` could not be written; the message names the fallback the
-            model was saved to (or says that no fallback could be written either).
-        OSError: none: every OSError of the save is reported as above.
+        PipelineConfigError: ``path`` could not be written (an OSError); the message names the
+            fallback the model was saved to (or says that no fallback could be written either).
     """
     path, output_dir = Path(path), Path(output_dir)
     try:

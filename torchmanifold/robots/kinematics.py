@@ -108,3 +108,89 @@ def com_world_jacobian(t: KinematicTensors, a, o, cw, total_mass: float) -> torc
     rev = t.dof_rev[:, None, None]
     lin = torch.where(rev, torch.cross(a, S - msum * o, dim=-1), msum * a) / total_mass
     return torch.einsum("rbk,rj->bkj", lin, t.sel)
+
+
+# ---------------------------------------------------------------------------- lean chain
+@dataclass
+class LeanChain:
+    """The reduced chain's local transforms as affine functions of the joint values.
+
+    A frame's local transform is ``static @ motion(axis, θ)``; with Rodrigues' formula
+    motion = I + sin θ K + (1 − cos θ) K² (revolute, K the axis' cross-product matrix) or
+    I + θ P (prismatic, P the axis in the translation column), so the local transform is
+    ``base + sin θ · rot_sin + (1 − cos θ) · rot_cos + θ · shift`` with the four (K, 4, 4)
+    products precomputed (zero terms for a fixed frame).
+    """
+    joint: torch.Tensor         # (K,) chain dof driving each reduced frame (0 for a fixed one)
+    parent: list                # (K,) parent frame of each frame (-1 for the root), parents first
+    base: torch.Tensor          # (K, 4, 4) static offsets
+    rot_sin: torch.Tensor       # (K, 4, 4) static @ K4 (revolute frames)
+    rot_cos: torch.Tensor       # (K, 4, 4) static @ K4² (revolute frames)
+    shift: torch.Tensor         # (K, 4, 4) static @ P4 (prismatic frames)
+
+
+def lean_chain(t: KinematicTensors) -> LeanChain:
+    """The :class:`LeanChain` of ``t`` (built once per tensors, kept on them)."""
+    lean = getattr(t, "_lean", None)
+    if lean is not None:
+        return lean
+    c = t.chain
+    static = c._static_offsets
+    kind = c.joint_type_indices
+    joint = c._joint_indices_clamped
+    axes = c.axes[joint] if c.axes.shape[0] else torch.zeros(len(kind), 3).to(static)
+    x, y, z = axes.unbind(-1)
+    o = torch.zeros_like(x)
+    k3 = torch.stack([o, -z, y, z, o, -x, -y, x, o], -1).reshape(-1, 3, 3)
+    k4 = torch.zeros_like(static)
+    k4[:, :3, :3] = k3
+    p4 = torch.zeros_like(static)
+    p4[:, :3, 3] = axes
+    rev = (kind == 1).to(static)[:, None, None]
+    pris = (kind == 2).to(static)[:, None, None]
+    lean = LeanChain(joint=joint, parent=[int(p) for p in c._direct_parent_idx],
+                     base=static, rot_sin=static @ k4 * rev, rot_cos=static @ (k4 @ k4) * rev,
+                     shift=static @ p4 * pris)
+    object.__setattr__(t, "_lean", lean)
+    return lean
+
+
+def lean_frames(t: KinematicTensors, q: torch.Tensor) -> torch.Tensor:
+    """Poses of the reduced frames, as :func:`moving_frames` (to rounding), without
+    pytorch-kinematics' dispatch: one batched evaluation of the local transforms
+    (:class:`LeanChain`) and one product per frame. Differentiable. q: (B, J) -> (K, B, 4, 4)."""
+    lean = lean_chain(t)
+    th = torch.addmm(t.const, q, t.sel.T)[:, lean.joint, None, None]    # (B, K, 1, 1)
+    local = (lean.base + th.sin() * lean.rot_sin + (1.0 - th.cos()) * lean.rot_cos
+             + th * lean.shift)                                          # (B, K, 4, 4)
+    world: list[torch.Tensor] = []
+    for f, p in enumerate(lean.parent):
+        world.append(local[:, f] if p < 0 else world[p] @ local[:, f])
+    return torch.stack(world)
+
+
+def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """A link frame's origin relative to the robot's root and its Jacobian, from one
+    :func:`lean_frames` pass (the states are not checked: a solver's own).
+
+    Args:
+        robot: a :class:`~torchmanifold.robots.Robot`; q: (B, J) float32/float64 states.
+        frame: link name; default the tip.
+
+    Returns:
+        ((B, 3) positions as ``robot.frame(q, frame)[:, :3, 3]``, (B, 3, J) their Jacobians as
+        ``robot.jacobian(q, frame)[:, :3]``).
+    """
+    f = robot._tip_idx if frame is None else robot._check_frame(frame, "frame")
+    t = robot._tensors(q.dtype, q.device)
+    tk = lean_frames(t, q)
+    a, o = dof_geometry(t, tk)
+    pose = frames_world(t, tk, f)
+    p = pose[:, :3, 3]
+    jw = world_jacobian(t, a, o, p, t.anc[:, t.anchor[f]])
+    tr = robot._root_pose(t, tk)
+    j_lin = robot._to_root(t, a, o, tr, p, jw[:, :3])[0]
+    if tr is not None:
+        p = robot._relative(pose, tr)[:, :3, 3]
+    return p, j_lin

@@ -1,102 +1,279 @@
-"""Manifold inverse kinematics: states on the learnt manifold whose task points
-reach given targets (how task-space obstacle samples become state-space obstacle points)."""
+"""Manifold inverse kinematics: states on the learnt manifold whose task points reach given
+targets (``tm.manifold_ik``; also how task-space obstacle samples become state-space obstacle
+points, :mod:`.obstacles`).
+
+Each target x starts from the training state a whose task point is nearest to it. The state q
+is kept on the learnt manifold through a by the midpoint rule: the chord q − a lies in the
+tangent space at its midpoint, q = a + U z with U an orthonormal basis of span H_θ((a + q)/2)
+and z ∈ R^d. Per iteration, with the task point f(q) and its Jacobian J at q,
+
+1. the chord is split into its tangential part U y (y = Uᵀ(q − a)) and its normal part n;
+2. a damped Gauss–Newton step on ||f − x||² over the tangential coordinates, from the
+   projected state a + U y (whose task point is f(q) − J n to first order):
+   z = y + (AᵀA + λI)⁻¹ Aᵀ (x − f(q) + J n), A = J U, the step capped at ℓ (the training
+   data's mean neighbour distance);
+3. q ← a + U z, as a box step within the model's joint limits
+   (:meth:`~torchmanifold.manifold.limits.JointLimits.move`).
+
+A target has converged when ||f(q) − x|| <= tol; converged targets leave the batch. A target
+beyond the joint limits (or the manifold's reach) is reached only as far as they allow: its
+residual stays above tol (``ok`` False), flagged ``at_limit`` where q lies on a bound.
+
+The task map's Jacobian is analytic where the map is a robot's tip position (a Skill whose task
+is ``robot.position``, :class:`~.task_maps.TaskMap`), else taken by autograd. The training
+states' task points are computed once per model and task map and kept (a weak cache on the
+model, refreshed when its anchors or parameters change).
+"""
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 
+from .._checks import as_float_tensor
 from ..manifold.limits import JointLimits
+from ..manifold.model import TangentSpaceModel
 from .batch import ActiveBatch
-from .frames import TangentField, tangent_bases, tangent_frames
-from .steps import length_step, manifold_step, straight_line
-from .task_maps import _task_points, link_points, task_jacobian  # noqa: F401  (re-exported)
+from .frames import TangentField
+from .task_maps import TaskMap, _task_points, link_points, task_jacobian  # noqa: F401  (re-exported)
+
+#: the default tol per dtype (task units)
+DEFAULT_TOL = {torch.float64: 1e-6, torch.float32: 1e-4}
 
 
-# ---------------------------------------------------------------------------- manifold IK
 @dataclass
 class ManifoldIKResult:
-    """q (S, D) on-manifold states; residual (S,) ||task(q) − x||; ok (S,) residual <= tol;
-    at_limit (S,) q lies on one of the model's joint limits (a target beyond them is reached
-    only as far as the limits allow)."""
+    """States on the learnt manifold for B targets.
+
+    Attributes:
+        q: (B, D) the states, within the model's joint limits.
+        ok: (B,) bool, residual <= tol: the target was reached.
+        residual: (B,) ||task(q) − x|| (task units).
+        iterations: (B,) int64, Gauss–Newton steps taken (0: the nearest training state
+            already reached the target).
+        at_limit: (B,) bool, q lies on one of the model's joint limits (a target beyond them is
+            reached only as far as the limits allow).
+    """
 
     q: torch.Tensor
-    residual: torch.Tensor
     ok: torch.Tensor
+    residual: torch.Tensor
+    iterations: torch.Tensor
     at_limit: torch.Tensor
 
 
-def manifold_ik(model, task: Callable, targets: torch.Tensor, *, max_iter: int = 40,
-                tol: float = 1e-6, num_points: int = 4, damping: float = 1e-6) -> ManifoldIKResult:
-    """States on the learnt manifold whose task points reach the targets (fast inverse kinematics).
+class _Prepared:
+    """What the solver needs of a model and task map at one dtype and device."""
 
-    From the training state whose task point is nearest each target, the end of a short
-    on-manifold path takes Gauss–Newton steps on ||task(q) − x||² restricted to tangent moves
-    (capped at ℓ), the path's interior is respread and a Gauss–Newton step on err_M pulls the path
-    (end included) back onto the manifold — the path trick of :mod:`.projection`. Every move is a
-    box step within the model's joint limits (:meth:`JointLimits.move`), so the states stay in them.
+    def __init__(self, model: TangentSpaceModel, task: TaskMap, dtype, device):
+        self.task = task
+        self.field = TangentField(model, dtype, device)
+        self.anchors = model.anchors.detach().to(dtype=dtype, device=device)
+        with torch.no_grad():
+            xa = task(self.anchors)
+        if not isinstance(xa, torch.Tensor) or xa.dim() != 2 or xa.shape[0] != len(self.anchors):
+            shape = tuple(xa.shape) if isinstance(xa, torch.Tensor) else type(xa).__name__
+            raise ValueError(f"task: expected a map (S, D) -> (S, m), it returned {shape} for "
+                             f"S = {len(self.anchors)} states")
+        self.anchor_points = xa.detach().to(dtype)
+        with torch.no_grad():      # the first iteration's values: at the anchors themselves
+            self.anchor_jacobians = task.value_and_jacobian(self.anchors)[1].to(dtype)
+            self.anchor_bases = _bases_t(self.field.tangent(self.anchors))      # (N, d, D)
+        self.limits = JointLimits.of(model, self.anchors)
+        ell = model.mean_edge_length
+        self.ell = ell if math.isfinite(ell) and ell > 0 else 1.0
+        self.eye = torch.eye(self.field.d, dtype=dtype, device=device)
+
+
+_CACHE: "weakref.WeakKeyDictionary[TangentSpaceModel, dict]" = weakref.WeakKeyDictionary()
+
+
+def _prepared(model: TangentSpaceModel, task: TaskMap, dtype, device) -> _Prepared:
+    """The model's :class:`_Prepared` for this task map, dtype and device (cached)."""
+    tensors = (model.anchors, model.theta, model.centres, model.sigma,
+               getattr(model, "lower", None), getattr(model, "upper", None))
+    state = tuple((t.data_ptr(), t._version) if t is not None else None for t in tensors)
+    key = (task.key, dtype, str(device), model.mean_edge_length)
+    per_model = _CACHE.setdefault(model, {})
+    hit = per_model.get(key)
+    if hit is not None and hit[0] == state:
+        return hit[1]
+    prep = _Prepared(model, task, dtype, device)
+    if len(per_model) >= 8:
+        per_model.pop(next(iter(per_model)))
+    per_model[key] = (state, prep)
+    return prep
+
+
+def _check(model, targets, tol, max_iter, num_points, path_tol, damping) -> tuple[torch.Tensor, float]:
+    """The boundary checks of :func:`manifold_ik`: (targets, tol)."""
+    if not isinstance(model, TangentSpaceModel):
+        raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
+    targets = as_float_tensor("targets", targets)
+    if targets.dim() != 2:
+        raise ValueError(f"targets: expected shape (B, m), got {tuple(targets.shape)}; for one "
+                         f"target pass x[None]")
+    if not bool(torch.isfinite(targets).all()):
+        raise ValueError("targets: expected finite values, found NaN/Inf entries")
+    if tol is None:
+        tol = DEFAULT_TOL[targets.dtype]
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0 < tol < math.inf):
+        raise ValueError(f"tol: expected a positive finite number, got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+        raise ValueError(f"max_iter: expected an integer >= 1, got {max_iter!r}")
+    if isinstance(num_points, bool) or not isinstance(num_points, int) or num_points < 2:
+        raise ValueError(f"num_points: expected an integer >= 2, got {num_points!r}")
+    if isinstance(path_tol, bool) or not isinstance(path_tol, (int, float)) \
+            or not (0 < path_tol <= math.inf):
+        raise ValueError(f"path_tol: expected a positive number (inf: no path check), got "
+                         f"{path_tol!r}")
+    if isinstance(damping, bool) or not isinstance(damping, (int, float)) \
+            or not (0 <= damping < math.inf):
+        raise ValueError(f"damping: expected a finite number >= 0, got {damping!r}")
+    return targets, float(tol)
+
+
+def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
+                tol: float | None = None, max_iter: int = 40, num_points: int = 4,
+                path_tol: float = 1e-5, damping: float = 1e-6) -> ManifoldIKResult:
+    """States on the learnt manifold whose task points reach the targets (inverse kinematics
+    restricted to the skill's manifold).
+
+    A damped Gauss–Newton iteration over the manifold's tangent coordinates from the training
+    state whose task point is nearest each target, held on the manifold by the midpoint rule
+    (see the module docstring). Batched: all targets iterate at once and leave the batch when
+    reached.
 
     Args:
-        model: a TangentSpaceModel or TangentField; task: (S, D) -> (S, m), differentiable.
-        targets: (S, m) task points.
-        tol: converged when the residual is below tol (task units).
+        model: a fitted :class:`~torchmanifold.TangentSpaceModel` (D, d).
+        task: the task map: a :class:`~torchmanifold.Skill` (its ``task``), ``skill.task``, or
+            a callable (S, D) -> (S, m) differentiable by autograd. A Skill whose task is its
+            robot's tip position gets an analytic Jacobian.
+        targets: (B, m) task points, float32 or float64 (the states come in this dtype, on its
+            device); B = 0 gives empty results.
+        tol: a target is reached when ||task(q) − x|| <= tol (task units); None: 1e-6 for
+            float64, 1e-4 for float32.
+        max_iter: Gauss–Newton steps at most (>= 1).
+        damping: λ of the step, relative to 1 + the mean diagonal of AᵀA (>= 0).
 
     Returns:
-        :class:`ManifoldIKResult`.
+        :class:`ManifoldIKResult`: q (B, D) within the model's joint limits, ok (B,) =
+        residual <= tol, residual (B,), iterations (B,), at_limit (B,).
+
+    Raises:
+        ValueError: naming the argument: ``model`` not a TangentSpaceModel; ``targets`` not
+            float32/float64 (B, m) with the task map's m (an array-like becomes float64), or
+            NaN/Inf; ``tol`` not a positive number; ``max_iter`` not an integer >= 1;
+            ``damping`` negative; ``task`` not returning (S, m) task points.
+        TypeError: ``task`` neither a Skill nor a callable.
     """
-    fld = TangentField.of(model, targets)
-    limits = JointLimits.of(fld.model, targets)
-    anchors = fld.model.anchors.to(targets)
-    xa = task(anchors)
-    near = torch.cdist(targets, xa).argmin(-1)
-    start = anchors[near]
-    ell = fld.model.mean_edge_length
-    ell = ell if math.isfinite(ell) and ell > 0 else 1.0
-    t = max(3, num_points)
-    path = straight_line(start, start, t)
-    res = torch.full(targets.shape[:1], math.inf, dtype=targets.dtype, device=targets.device)
-    d = fld.d
-    eye = torch.eye(d, dtype=targets.dtype, device=targets.device)
-    batch = ActiveBatch(len(targets), targets.device)
-    work, goal = path, targets
-    for _ in range(max_iter):
-        end = work[:, -1]
-        x, jac = task_jacobian(task, end)
-        r = goal - x
-        res[batch.idx] = r.norm(dim=-1)
-        done = res[batch.idx] <= tol
+    targets, tol = _check(model, targets, tol, max_iter, num_points, path_tol, damping)
+    prep = _prepared(model, TaskMap.of(task), targets.dtype, targets.device)
+    m = prep.anchor_points.shape[1]
+    if targets.shape[1] != m:
+        raise ValueError(f"targets: expected {m} columns, one per task coordinate (shape (B, "
+                         f"{m})), got shape {tuple(targets.shape)}")
+    with torch.no_grad():
+        return _solve(prep, targets, tol, max_iter, float(damping), num_points, path_tol)
+
+
+def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping: float,
+           num_points: int, path_tol: float) -> ManifoldIKResult:
+    """The iteration of :func:`manifold_ik` on checked targets x (B, m)."""
+    b, dim = x.shape[0], prep.anchors.shape[1]
+    out_q = x.new_empty(b, dim)
+    out_res = x.new_empty(b)
+    out_it = torch.zeros(b, dtype=torch.long, device=x.device)
+    near = torch.cdist(x, prep.anchor_points).argmin(-1) if b else out_it
+    path = prep.anchors[near][:, None].expand(b, num_points, dim)      # (B, T, D)
+    fq, jac = prep.anchor_points[near], prep.anchor_jacobians[near]
+    bases = prep.anchor_bases[near][:, None].expand(b, num_points - 1, -1, -1)
+    goal = x
+    moved = x.new_zeros(b)
+    batch = ActiveBatch(b, x.device)
+    for it in range(max_iter + 1):
+        if batch.empty:
+            break
+        if it:
+            fq, jac = prep.task.value_and_jacobian(path[:, -1])
+        r = goal - fq
+        res = r.norm(dim=-1)
+        done = (res <= tol) & (moved <= path_tol)
+        if it == max_iter:
+            done = torch.ones_like(done)
         if bool(done.any()):
-            path[batch.idx] = work
-            work, goal, r, jac, end = batch.leave(done, work, goal, r, jac, end)
+            rows = batch.idx[done]
+            out_q[rows], out_res[rows] = path[done, -1], res[done]
+            out_it[rows] = it
+            path, goal, r, jac = batch.leave(done, path, goal, r, jac)
+            bases = None
             if batch.empty:
                 break
-        u = tangent_bases(fld, end)                                      # (S, D, d)
-        a_mat = jac @ u                                                  # (S, m, d)
-        normal = a_mat.transpose(-1, -2) @ a_mat
-        normal = normal + damping * (1 + normal.diagonal(dim1=-2, dim2=-1).mean(-1))[:, None, None] * eye
-        a = torch.linalg.solve(normal, (a_mat.transpose(-1, -2) @ r[..., None]))[..., 0]
-        step = (u @ a[..., None])[..., 0]
-        size = step.norm(dim=-1, keepdim=True)
-        step = _within(limits, end, step * (ell / size.clamp_min(ell)))
-        work = torch.cat([work[:, :-1], (end + step)[:, None]], 1)
-        frames = tangent_frames(fld, work[:, 1:-1])
-        inner = _within(limits, work[:, 1:-1], length_step(work, frames[..., :d]))
-        work = torch.cat([work[:, :1], work[:, 1:-1] + inner, work[:, -1:]], 1)
-        fix = _within(limits, work[:, 1:], manifold_step(fld, work, tangent_frames(fld, work[:, 1:])))
-        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
-        path[batch.idx] = work
-    q = path[:, -1]
-    res = (task(q) - targets).norm(dim=-1)
-    at_limit = (limits.at(q).any(-1) if limits is not None
-                else torch.zeros_like(res, dtype=torch.bool))
-    return ManifoldIKResult(q=q, residual=res, ok=res <= max(tol, 1e3 * tol), at_limit=at_limit)
+        new = _step(prep, path, r, jac, damping, bases)
+        moved = (new - path).abs().flatten(1).amax(-1)
+        path, bases = new, None
+    limits = prep.limits
+    at_limit = (limits.at(out_q).any(-1) if limits is not None
+                else torch.zeros(b, dtype=torch.bool, device=x.device))
+    return ManifoldIKResult(q=out_q, ok=out_res <= tol, residual=out_res, iterations=out_it,
+                            at_limit=at_limit)
 
 
-def _within(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor) -> torch.Tensor:
-    """The move as a box step within the limits (unchanged without limits). q, move: (..., D)."""
-    return move if limits is None else limits.move(q, move)
+def _bases_t(h: torch.Tensor) -> torch.Tensor:
+    """Orthonormal bases of span h, transposed: (S, D, d) -> (S, d, D) rows Uᵀ = L⁻¹ hᵀ with
+    hᵀh = L Lᵀ (a Cholesky factor)."""
+    ht = h.transpose(-1, -2)
+    gram = ht @ h
+    gram = gram + (1e-14 * gram.diagonal(dim1=-2, dim2=-1).sum(-1))[:, None, None] \
+        * torch.eye(h.shape[-1], dtype=h.dtype, device=h.device)
+    low = torch.linalg.cholesky_ex(gram)[0]
+    return torch.linalg.solve_triangular(low, ht, upper=False)
 
 
-__all__ = ["ManifoldIKResult", "link_points", "manifold_ik", "task_jacobian"]
+def _spd_solve(a: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """a⁻¹ rhs for symmetric positive definite (S, k, k) a and (S, k, 1) rhs."""
+    low = torch.linalg.cholesky_ex(a)[0]
+    y = torch.linalg.solve_triangular(low, rhs, upper=False)
+    return torch.linalg.solve_triangular(low.transpose(-1, -2), y, upper=True)
+
+
+def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float,
+          bases: torch.Tensor | None = None) -> torch.Tensor:
+    """One Gauss–Newton step on the paths (S, T, D) from the starts, with residuals
+    r = x − f(end) (S, m) and Jacobians (S, m, D) at their ends -> the new (S, T, D) paths.
+
+    With the tangent bases U_k at the segments' midpoints held, the segments of the path are
+    the chord step δ projected onto them, w_{k+1} = w_k + U_k U_kᵀ δ (so each lies in the
+    tangent space at its midpoint once the bases are those of the new path); δ = (end − start)
+    / (T − 1) + U_lastᵀ c moves over the last segment's tangent space, and c is the damped
+    Gauss–Newton step of the task residual at the path's end, which is affine in c.
+    ``bases``: the (S, T-1, d, D) bases Uᵀ at the midpoints when known."""
+    s, t, dim = path.shape
+    ut = bases
+    if ut is None:
+        mids = 0.5 * (path[:, 1:] + path[:, :-1])                      # (S, T-1, D)
+        ut = _bases_t(prep.field.tangent(mids.reshape(-1, dim))).reshape(s, t - 1, -1, dim)
+    start, q = path[:, 0], path[:, -1]
+    chord = ((q - start) * (1.0 / (t - 1)))[:, None, :, None]           # (S, 1, D, 1)
+    moves = torch.cat([chord.expand(-1, t - 1, -1, -1), ut[:, -1:].transpose(-1, -2)
+                       .expand(-1, t - 1, -1, -1)], -1)                 # (S, T-1, D, 1+d)
+    seg = (ut.transpose(-1, -2) @ (ut @ moves)).cumsum(1)               # (S, T-1, D, 1+d)
+    base, sens = seg[..., 0], seg[..., 1:]
+    am = jac @ sens[:, -1]                                               # (S, m, d)
+    amt = am.transpose(-1, -2)
+    normal = amt @ am
+    scale = damping * (1.0 + normal.diagonal(dim1=-2, dim2=-1).mean(-1))
+    rhs = amt @ (r[..., None] - jac @ (base[:, -1] + start - q)[..., None])
+    c = _spd_solve(normal + scale[:, None, None] * prep.eye, rhs)      # (S, d, 1)
+    c = c * (prep.ell / c.norm(dim=(-2, -1), keepdim=True).clamp_min(prep.ell))
+    rest = start[:, None] + base + (sens @ c[:, None])[..., 0]          # (S, T-1, D)
+    if prep.limits is not None:
+        end = q + prep.limits.move(q, rest[:, -1] - q)
+        rest = torch.cat([rest[:, :-1], end[:, None]], 1)
+    return torch.cat([start[:, None], rest], 1)
+
+
+__all__ = ["DEFAULT_TOL", "ManifoldIKResult", "TaskMap", "link_points", "manifold_ik",
+           "task_jacobian"]

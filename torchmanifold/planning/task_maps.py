@@ -1,13 +1,18 @@
 """Task maps for the planners: a task map's points and its Jacobian.
 
 A task map takes states (S, D) to task points (S, m) (the task point) or (S, P, m) (robot
-points, fk mode); the planners evaluate it and, for manifold inverse kinematics, its Jacobian.
+points, fk mode); the planners evaluate it and, for manifold inverse kinematics, its Jacobian
+(:class:`TaskMap`): analytic for a map that is a robot's tip position (a shipped Skill's task),
+by autograd for any other differentiable callable.
 """
 from __future__ import annotations
 
 from typing import Callable, Sequence
 
 import torch
+
+from ..robots.kinematics import position_jacobian
+from ..robots.robot import Robot
 
 
 def _task_points(task: Callable, q: torch.Tensor) -> torch.Tensor:
@@ -33,6 +38,59 @@ def task_jacobian(task: Callable, q: torch.Tensor) -> tuple[torch.Tensor, torch.
     return x.detach(), torch.stack(rows, 1)
 
 
+class TaskMap:
+    """A task map (S, D) -> (S, m) with its Jacobian.
+
+    Build one with :meth:`of`. ``key`` identifies the map (two TaskMaps of the same skill or
+    callable have equal keys), for caches of its values.
+
+    Attributes:
+        fn: the map as given (a callable); key: a hashable identity of the map.
+        robot: the robot whose tip position the map is (analytic Jacobian), or None (autograd).
+    """
+
+    def __init__(self, fn: Callable, key, robot: Robot | None = None):
+        self.fn, self.key, self.robot = fn, key, robot
+
+    @classmethod
+    def of(cls, task, name: str = "task") -> "TaskMap":
+        """The map of ``task``: a Skill (its ``task``), a Skill's ``task`` method, a Robot's
+        ``position`` method, or any callable (S, D) -> (S, m) differentiable by autograd.
+
+        Raises:
+            TypeError: naming ``name``: neither a Skill nor a callable.
+        """
+        if isinstance(task, TaskMap):
+            return task
+        if not callable(task) and callable(getattr(task, "task", None)):
+            task = task.task                                            # a Skill
+        if not callable(task):
+            raise TypeError(f"{name}: expected a Skill or a callable (S, D) -> (S, m), got "
+                            f"{type(task).__name__}")
+        owner, func = getattr(task, "__self__", None), getattr(task, "__func__", None)
+        inner = task
+        if owner is not None and func is not None and getattr(func, "__name__", "") == "task" \
+                and callable(getattr(owner, "_task", None)):
+            inner = owner._task                                         # a Skill's task method
+        robot = getattr(inner, "__self__", None)
+        if isinstance(robot, Robot) and getattr(inner, "__func__", None) is Robot.position:
+            return cls(task, ("position", id(robot)), robot)
+        key = (id(owner), func) if owner is not None and func is not None else id(task)
+        return cls(task, key)
+
+    def __call__(self, q: torch.Tensor) -> torch.Tensor:
+        """Task points: (S, D) -> (S, m)."""
+        if self.robot is not None:
+            return position_jacobian(self.robot, q)[0]
+        return self.fn(q)
+
+    def value_and_jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """((S, m) task points, (S, m, D) Jacobians) at q (S, D), detached."""
+        if self.robot is not None:
+            return position_jacobian(self.robot, q)
+        return task_jacobian(self.fn, q)
+
+
 def link_points(robot, links: Sequence[str], dims: Sequence[int] | None = None) -> Callable:
     """A robot-points map for fk mode: the origins of named link frames.
 
@@ -53,4 +111,4 @@ def link_points(robot, links: Sequence[str], dims: Sequence[int] | None = None) 
     return points
 
 
-__all__ = ["link_points", "task_jacobian"]
+__all__ = ["TaskMap", "link_points", "task_jacobian"]

@@ -185,11 +185,16 @@ def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
     f = robot._tip_idx if frame is None else robot._check_frame(frame, "frame")
     t = robot._tensors(q.dtype, q.device)
     tk = lean_frames(t, q)
-    a, o = dof_geometry(t, tk)
     pose = frames_world(t, tk, f)
     p = pose[:, :3, 3]
-    jw = world_jacobian(t, a, o, p, t.anc[:, t.anchor[f]])
     tr = robot._root_pose(t, tk)
+    if tr is None and bool(t.dof_rev.all()):     # revolute joints, poses in the base frame
+        td = tk[t.dof_frames]                                            # (R, B, 4, 4)
+        a = (td[..., :3, :3] @ t.dof_axes[:, None, :, None])[..., 0]     # (R, B, 3)
+        lin = torch.cross(a, p - td[..., :3, 3], dim=-1) * t.anc[:, t.anchor[f], None, None]
+        return p, lin.permute(1, 2, 0) @ t.sel
+    a, o = dof_geometry(t, tk)
+    jw = world_jacobian(t, a, o, p, t.anc[:, t.anchor[f]])
     j_lin = robot._to_root(t, a, o, tr, p, jw[:, :3])[0]
     if tr is not None:
         p = robot._relative(pose, tr)[:, :3, 3]

@@ -64,8 +64,10 @@ def shape_points(model, task: Callable, shapes: list, batch: int, settings: Obst
         samples.append(x.expand(batch, -1, -1))
     x = torch.cat(samples, 1)                                            # (B, M, m)
     b, m_pts, m = x.shape
-    sol = manifold_ik(model, task, x.reshape(-1, m), tol=1e-4 * max(1.0, float(x.abs().max())))
-    return sol.q.reshape(b, m_pts, -1), sol.ok.reshape(b, m_pts), x
+    tol = 1e-4 * max(1.0, float(x.abs().max()))
+    sol = manifold_ik(model, task, x.reshape(-1, m), tol=tol)
+    mapped = sol.residual <= 1e3 * tol          # a sample near the manifold's reach counts
+    return sol.q.reshape(b, m_pts, -1), mapped.reshape(b, m_pts), x
 
 
 def _points_clearance(model, obstacles: Obstacles) -> float:

@@ -82,9 +82,26 @@ class _Prepared:
             self.anchor_jacobians = task.value_and_jacobian(self.anchors)[1].to(dtype)
             self.anchor_bases = _bases_t(self.field.tangent(self.anchors))      # (N, d, D)
         self.limits = JointLimits.of(model, self.anchors)
+        if self.limits is not None:          # a state strictly inside moves freely
+            self.inner_lower = self.limits.lower + self.limits.atol
+            self.inner_upper = self.limits.upper - self.limits.atol
         ell = model.mean_edge_length
         self.ell = ell if math.isfinite(ell) and ell > 0 else 1.0
-        self.eye = torch.eye(self.field.d, dtype=dtype, device=device)
+        self._gains: dict[float, torch.Tensor] = {}
+
+    def gain(self, damping: float) -> torch.Tensor:
+        """(N, D, m): the first step's map from a residual at an anchor to the move of the end,
+        U (AᵀA + λI)⁻¹ Aᵀ with A = J U (the anchor's Jacobian and tangent basis)."""
+        g = self._gains.get(damping)
+        if g is None:
+            u = self.anchor_bases.transpose(-1, -2)                          # (N, D, d)
+            am = self.anchor_jacobians @ u                                  # (N, m, d)
+            amt = am.transpose(-1, -2)
+            normal = amt @ am
+            diag = normal.diagonal(dim1=-2, dim2=-1)
+            diag.add_(damping * (1.0 + diag.mean(-1, keepdim=True)))
+            g = self._gains[damping] = u @ _spd_solve(normal, amt)
+        return g
 
 
 _CACHE: "weakref.WeakKeyDictionary[TangentSpaceModel, dict]" = weakref.WeakKeyDictionary()
@@ -137,7 +154,7 @@ def _check(model, targets, tol, max_iter, num_points, path_tol, damping) -> tupl
 
 def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
                 tol: float | None = None, max_iter: int = 40, num_points: int = 4,
-                path_tol: float = 1e-5, damping: float = 1e-6) -> ManifoldIKResult:
+                path_tol: float = 1e-4, damping: float = 1e-6) -> ManifoldIKResult:
     """States on the learnt manifold whose task points reach the targets (inverse kinematics
     restricted to the skill's manifold).
 
@@ -187,10 +204,9 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
     out_res = x.new_empty(b)
     out_it = torch.zeros(b, dtype=torch.long, device=x.device)
     near = torch.cdist(x, prep.anchor_points).argmin(-1) if b else out_it
-    path = prep.anchors[near][:, None].expand(b, num_points, dim)      # (B, T, D)
-    fq, jac = prep.anchor_points[near], prep.anchor_jacobians[near]
-    bases = prep.anchor_bases[near][:, None].expand(b, num_points - 1, -1, -1)
-    goal = x
+    a = prep.anchors[near]                                              # (B, D), a copy
+    path = a[:, None].expand(b, num_points, dim)                        # (B, T, D)
+    goal, r, jac = x, x - prep.anchor_points[near], None
     moved = x.new_zeros(b)
     batch = ActiveBatch(b, x.device)
     for it in range(max_iter + 1):
@@ -198,22 +214,24 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
             break
         if it:
             fq, jac = prep.task.value_and_jacobian(path[:, -1])
-        r = goal - fq
+            r = goal - fq
         res = r.norm(dim=-1)
         done = (res <= tol) & (moved <= path_tol)
-        if it == max_iter:
-            done = torch.ones_like(done)
-        if bool(done.any()):
+        finished = len(batch) if it == max_iter else int(done.sum())
+        if finished == len(batch):                                      # all that are left
+            out_q[batch.idx], out_res[batch.idx], out_it[batch.idx] = path[:, -1], res, it
+            break
+        if finished:
             rows = batch.idx[done]
-            out_q[rows], out_res[rows] = path[done, -1], res[done]
-            out_it[rows] = it
-            path, goal, r, jac = batch.leave(done, path, goal, r, jac)
-            bases = None
-            if batch.empty:
-                break
-        new = _step(prep, path, r, jac, damping, bases)
+            out_q[rows], out_res[rows], out_it[rows] = path[done, -1], res[done], it
+            path, goal, r, jac, a, near = batch.leave(done, path, goal, r, jac, a, near)
+        if it == 0:
+            new = _first_step(prep, a, (prep.gain(damping)[near] @ r[..., None])[..., 0],
+                              num_points)
+        else:
+            new = _step(prep, path, r, jac, damping)
         moved = (new - path).abs().flatten(1).amax(-1)
-        path, bases = new, None
+        path = new
     limits = prep.limits
     at_limit = (limits.at(out_q).any(-1) if limits is not None
                 else torch.zeros(b, dtype=torch.bool, device=x.device))
@@ -221,13 +239,24 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
                             at_limit=at_limit)
 
 
+def _first_step(prep: _Prepared, a: torch.Tensor, move: torch.Tensor, t: int) -> torch.Tensor:
+    """The first iteration from the anchors a (S, D), where the path is collapsed and every
+    segment's tangent space is the anchor's: the end moves by ``move`` (S, D) along it (capped
+    at (T − 1) ℓ, within the joint limits), the waypoints evenly along the move -> (S, T, D)."""
+    cap = (t - 1) * prep.ell
+    move = move * (cap / move.norm(dim=-1, keepdim=True).clamp_min(cap))
+    if prep.limits is not None:
+        move = prep.limits.move(a, move)
+    frac = torch.linspace(0.0, 1.0, t, dtype=a.dtype, device=a.device)[:, None]
+    return a[:, None] + frac * move[:, None]
+
+
 def _bases_t(h: torch.Tensor) -> torch.Tensor:
     """Orthonormal bases of span h, transposed: (S, D, d) -> (S, d, D) rows Uᵀ = L⁻¹ hᵀ with
     hᵀh = L Lᵀ (a Cholesky factor)."""
     ht = h.transpose(-1, -2)
     gram = ht @ h
-    gram = gram + (1e-14 * gram.diagonal(dim1=-2, dim2=-1).sum(-1))[:, None, None] \
-        * torch.eye(h.shape[-1], dtype=h.dtype, device=h.device)
+    gram.diagonal(dim1=-2, dim2=-1).mul_(1.0 + 1e-12)     # positive definite for rank d
     low = torch.linalg.cholesky_ex(gram)[0]
     return torch.linalg.solve_triangular(low, ht, upper=False)
 
@@ -239,8 +268,7 @@ def _spd_solve(a: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(low.transpose(-1, -2), y, upper=True)
 
 
-def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float,
-          bases: torch.Tensor | None = None) -> torch.Tensor:
+def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.Tensor:
     """One Gauss–Newton step on the paths (S, T, D) from the starts, with residuals
     r = x − f(end) (S, m) and Jacobians (S, m, D) at their ends -> the new (S, T, D) paths.
 
@@ -248,29 +276,30 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float,
     the chord step δ projected onto them, w_{k+1} = w_k + U_k U_kᵀ δ (so each lies in the
     tangent space at its midpoint once the bases are those of the new path); δ = (end − start)
     / (T − 1) + U_lastᵀ c moves over the last segment's tangent space, and c is the damped
-    Gauss–Newton step of the task residual at the path's end, which is affine in c.
-    ``bases``: the (S, T-1, d, D) bases Uᵀ at the midpoints when known."""
+    Gauss–Newton step of the task residual at the path's end, which is affine in c."""
     s, t, dim = path.shape
-    ut = bases
-    if ut is None:
-        mids = 0.5 * (path[:, 1:] + path[:, :-1])                      # (S, T-1, D)
-        ut = _bases_t(prep.field.tangent(mids.reshape(-1, dim))).reshape(s, t - 1, -1, dim)
+    mids = 0.5 * (path[:, 1:] + path[:, :-1])                          # (S, T-1, D)
+    ut = _bases_t(prep.field.tangent(mids.reshape(-1, dim))).reshape(s, t - 1, -1, dim)
     start, q = path[:, 0], path[:, -1]
-    chord = ((q - start) * (1.0 / (t - 1)))[:, None, :, None]           # (S, 1, D, 1)
-    moves = torch.cat([chord.expand(-1, t - 1, -1, -1), ut[:, -1:].transpose(-1, -2)
-                       .expand(-1, t - 1, -1, -1)], -1)                 # (S, T-1, D, 1+d)
-    seg = (ut.transpose(-1, -2) @ (ut @ moves)).cumsum(1)               # (S, T-1, D, 1+d)
-    base, sens = seg[..., 0], seg[..., 1:]
-    am = jac @ sens[:, -1]                                               # (S, m, d)
+    chord = (q - start) * (1.0 / (t - 1))                              # (S, D)
+    last = ut[:, -1].transpose(-1, -2)                                   # (S, D, d)
+    coef = torch.cat([(ut * chord[:, None, None]).sum(-1, keepdim=True),
+                      (ut.reshape(s, -1, dim) @ last).reshape(s, t - 1, -1, last.shape[-1])],
+                     -1)                                                 # (S, T-1, d, 1+d)
+    seg = (ut.transpose(-1, -2) @ coef).cumsum(1)                       # (S, T-1, D, 1+d)
+    am = jac @ seg[:, -1, :, 1:]                                         # (S, m, d)
     amt = am.transpose(-1, -2)
     normal = amt @ am
-    scale = damping * (1.0 + normal.diagonal(dim1=-2, dim2=-1).mean(-1))
-    rhs = amt @ (r[..., None] - jac @ (base[:, -1] + start - q)[..., None])
-    c = _spd_solve(normal + scale[:, None, None] * prep.eye, rhs)      # (S, d, 1)
-    c = c * (prep.ell / c.norm(dim=(-2, -1), keepdim=True).clamp_min(prep.ell))
-    rest = start[:, None] + base + (sens @ c[:, None])[..., 0]          # (S, T-1, D)
-    if prep.limits is not None:
-        end = q + prep.limits.move(q, rest[:, -1] - q)
+    diag = normal.diagonal(dim1=-2, dim2=-1)
+    diag.add_(damping * (1.0 + diag.mean(-1, keepdim=True)))
+    drift = (start - q)[..., None] + seg[:, -1, :, :1]                   # (S, D, 1)
+    c = _spd_solve(normal, amt @ (r[..., None] - jac @ drift))[..., 0]   # (S, d)
+    c = c * (prep.ell / c.norm(dim=-1, keepdim=True).clamp_min(prep.ell))
+    rest = start[:, None] + seg[..., 0] + (seg[..., 1:] * c[:, None, None]).sum(-1)
+    end = rest[:, -1]
+    if prep.limits is not None and not bool(((end > prep.inner_lower)
+                                             & (end < prep.inner_upper)).all()):
+        end = q + prep.limits.move(q, end - q)
         rest = torch.cat([rest[:, :-1], end[:, None]], 1)
     return torch.cat([start[:, None], rest], 1)
 

@@ -127,6 +127,7 @@ class LeanChain:
     rot_sin: torch.Tensor       # (K, 4, 4) static @ K4 (revolute frames)
     rot_cos: torch.Tensor       # (K, 4, 4) static @ K4² (revolute frames)
     shift: torch.Tensor         # (K, 4, 4) static @ P4 (prismatic frames)
+    revolute: bool              # every chain dof is revolute
 
 
 def lean_chain(t: KinematicTensors) -> LeanChain:
@@ -150,7 +151,7 @@ def lean_chain(t: KinematicTensors) -> LeanChain:
     pris = (kind == 2).to(static)[:, None, None]
     lean = LeanChain(joint=joint, parent=[int(p) for p in c._direct_parent_idx],
                      base=static, rot_sin=static @ k4 * rev, rot_cos=static @ (k4 @ k4) * rev,
-                     shift=static @ p4 * pris)
+                     shift=static @ p4 * pris, revolute=bool(t.dof_rev.all()))
     object.__setattr__(t, "_lean", lean)
     return lean
 
@@ -185,16 +186,18 @@ def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
     f = robot._tip_idx if frame is None else robot._check_frame(frame, "frame")
     t = robot._tensors(q.dtype, q.device)
     tk = lean_frames(t, q)
-    pose = frames_world(t, tk, f)
+    serial = robot._root_is_base and lean_chain(t).revolute
+    pose = tk[t.anchor[f]] @ t.const_T[f]
     p = pose[:, :3, 3]
-    tr = robot._root_pose(t, tk)
-    if tr is None and bool(t.dof_rev.all()):     # revolute joints, poses in the base frame
+    if serial:                                    # revolute joints, poses in the base frame
         td = tk[t.dof_frames]                                            # (R, B, 4, 4)
-        a = (td[..., :3, :3] @ t.dof_axes[:, None, :, None])[..., 0]     # (R, B, 3)
-        lin = torch.cross(a, p - td[..., :3, 3], dim=-1) * t.anc[:, t.anchor[f], None, None]
+        a = td[..., :3, :3] @ t.dof_axes[:, None, :, None]               # (R, B, 3, 1)
+        lin = torch.cross(a[..., 0], p - td[..., :3, 3], dim=-1) * t.anc[:, t.anchor[f], None,
+                                                                          None]
         return p, lin.permute(1, 2, 0) @ t.sel
     a, o = dof_geometry(t, tk)
     jw = world_jacobian(t, a, o, p, t.anc[:, t.anchor[f]])
+    tr = robot._root_pose(t, tk)
     j_lin = robot._to_root(t, a, o, tr, p, jw[:, :3])[0]
     if tr is not None:
         p = robot._relative(pose, tr)[:, :3, 3]

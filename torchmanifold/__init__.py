@@ -16,6 +16,7 @@ from .planning import (Box, ConstrainedGeodesicResult, DemonstrationPlanner, Geo
                        ProjectionSettings, Sphere,
                        Trajectory, centre_distance, geodesic, manifold_distance, path_length, project,
                        projection, resample_path, time_parameterise)
+from .planning.ik import ManifoldIKResult, manifold_ik
 from .baselines import QuinticController, QuinticSettings, quintic
 from .control import (ControllerSettings, ManifoldController, Perturbation, RolloutResult,
                       RolloutSettings, rollout)
@@ -30,8 +31,8 @@ __all__ = ["CheckpointError", "GraphNotConnectedError", "TangentSpaceModel", "fi
            "GeodesicResult", "GeodesicSettings", "Obstacles", "ObstacleSettings", "Sphere", "Box",
            "DemonstrationPlanner", "DemonstrationSkill",
            "ProjectionResult", "ProjectionSettings", "Trajectory", "centre_distance", "geodesic",
-           "manifold_distance", "path_length", "project", "projection", "resample_path",
-           "time_parameterise",
+           "ManifoldIKResult", "manifold_distance", "manifold_ik", "path_length", "project",
+           "projection", "resample_path", "time_parameterise",
            "QuinticController", "QuinticSettings", "quintic", "ControllerSettings",
            "ManifoldController", "Perturbation", "RolloutResult", "RolloutSettings", "rollout",
            "Robot", "available_robots", "load_robot",

@@ -55,6 +55,11 @@ class ManifoldIKResult:
             already reached the target).
         at_limit: (B,) bool, q lies on one of the model's joint limits (a target beyond them is
             reached only as far as the limits allow).
+        start: (B, D) the training state each on-manifold path started from (the one whose
+            task point is nearest the target). The learnt field is not exactly integrable, so
+            ``tm.manifold_distance(model, q, start=start)`` is the distance to the manifold
+            through that state; the default start of ``manifold_distance`` (q's nearest
+            training state) may lie on a slightly different one.
     """
 
     q: torch.Tensor
@@ -62,6 +67,7 @@ class ManifoldIKResult:
     residual: torch.Tensor
     iterations: torch.Tensor
     at_limit: torch.Tensor
+    start: torch.Tensor
 
 
 class _Prepared:
@@ -177,7 +183,7 @@ def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
 
     Returns:
         :class:`ManifoldIKResult`: q (B, D) within the model's joint limits, ok (B,) =
-        residual <= tol, residual (B,), iterations (B,), at_limit (B,).
+        residual <= tol, residual (B,), iterations (B,), at_limit (B,), start (B, D).
 
     Raises:
         ValueError: naming the argument: ``model`` not a TangentSpaceModel; ``targets`` not
@@ -204,7 +210,7 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
     out_res = x.new_empty(b)
     out_it = torch.zeros(b, dtype=torch.long, device=x.device)
     near = torch.cdist(x, prep.anchor_points).argmin(-1) if b else out_it
-    a = prep.anchors[near]                                              # (B, D), a copy
+    a = start = prep.anchors[near]                                      # (B, D), a copy
     path = a[:, None].expand(b, num_points, dim)                        # (B, T, D)
     goal, r, jac = x, x - prep.anchor_points[near], None
     moved = x.new_zeros(b)
@@ -236,7 +242,7 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
     at_limit = (limits.at(out_q).any(-1) if limits is not None
                 else torch.zeros(b, dtype=torch.bool, device=x.device))
     return ManifoldIKResult(q=out_q, ok=out_res <= tol, residual=out_res, iterations=out_it,
-                            at_limit=at_limit)
+                            at_limit=at_limit, start=start)
 
 
 def _first_step(prep: _Prepared, a: torch.Tensor, move: torch.Tensor, t: int) -> torch.Tensor:

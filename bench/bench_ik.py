@@ -8,7 +8,8 @@ one call on B = ``--batch`` targets (the best of 3 calls). Held-out targets (sam
 skill's target box with another seed than the training data's) are solved once by each package
 and by the skill's oracle (``skill.solve``); accuracy: the share of targets reached
 (residual <= tol), residual quantiles, the manifold distance of the states
-(``tm.manifold_distance`` of this checkout, for both), and the task cost of the states against
+(``tm.manifold_distance`` of this checkout, for both; also from the IK's start, the training
+state whose task point is nearest the target), and the task cost of the states against
 the oracle's optimum of the same target (ratio J(q) / J(q*) and excess J(q) − J(q*)), over the
 targets the oracle solved. Targets the oracle cannot reach (the manifold's reach) are counted
 in the share reached.
@@ -82,10 +83,16 @@ def accuracy(tm_new, model, s, held: torch.Tensor, oracle) -> dict:
     q = res.q
     resid = (s["skill"].task(q) - held).norm(dim=-1)
     dist = tm_new.manifold_distance(model, q)
+    # the manifold through the IK's own start (the training state whose task point is nearest
+    # the target, in both packages): the learnt field is not exactly integrable, so the
+    # default start (q's nearest training state) may lie on a neighbouring leaf
+    start = model.anchors[torch.cdist(held, s["skill"].task(model.anchors)).argmin(-1)]
+    dist_start = tm_new.manifold_distance(model, q, start=start)
     ok = oracle.ok
     cost, best = s["skill"].cost(q[ok]), oracle.cost[ok]
     out = {"targets": len(held), "reached": float((resid <= TOL).double().mean()),
            **quantiles(resid, "residual"), **quantiles(dist, "manifold_distance"),
+           **quantiles(dist_start, "distance_from_start"),
            "oracle_solved": int(ok.sum())}
     both = ok & (resid <= TOL)
     out.update(quantiles(cost / best, "cost_ratio"))
@@ -133,6 +140,8 @@ def main():
     acc_rows = [{"code": name, **acc[name]} for name in ("baseline", "this")]
     acc_cols = ["code", "targets", "reached", "residual_median", "residual_p95", "residual_max",
                 "manifold_distance_median", "manifold_distance_p95", "manifold_distance_max",
+                "distance_from_start_median", "distance_from_start_p95",
+                "distance_from_start_max",
                 "oracle_solved", "cost_ratio_median", "cost_ratio_p95", "cost_ratio_max",
                 "excess_cost_median", "excess_cost_p95", "excess_cost_max"]
     print(table(acc_rows, acc_cols))

@@ -84,6 +84,8 @@ class _Prepared:
             raise ValueError(f"task: expected a map (S, D) -> (S, m), it returned {shape} for "
                              f"S = {len(self.anchors)} states")
         self.anchor_points = xa.detach().to(dtype)
+        self.anchor_points_t = self.anchor_points.T.contiguous()                 # (m, N)
+        self.anchor_sq = self.anchor_points.pow(2).sum(-1)                       # (N,)
         with torch.no_grad():      # the first iteration's values: at the anchors themselves
             self.anchor_jacobians = task.value_and_jacobian(self.anchors)[1].to(dtype)
             self.anchor_bases = _bases_t(self.field.tangent(self.anchors))      # (N, d, D)
@@ -94,6 +96,15 @@ class _Prepared:
         ell = model.mean_edge_length
         self.ell = ell if math.isfinite(ell) and ell > 0 else 1.0
         self._gains: dict[float, torch.Tensor] = {}
+        self._fractions: dict[int, torch.Tensor] = {}
+
+    def fractions(self, t: int) -> torch.Tensor:
+        """(T, 1): the waypoints' positions 0 … 1 along a straight path of T."""
+        f = self._fractions.get(t)
+        if f is None:
+            f = self._fractions[t] = torch.linspace(0.0, 1.0, t, dtype=self.anchors.dtype,
+                                                    device=self.anchors.device)[:, None]
+        return f
 
     def gain(self, damping: float) -> torch.Tensor:
         """(N, D, m): the first step's map from a residual at an anchor to the move of the end,
@@ -209,7 +220,9 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
     out_q = x.new_empty(b, dim)
     out_res = x.new_empty(b)
     out_it = torch.zeros(b, dtype=torch.long, device=x.device)
-    near = torch.cdist(x, prep.anchor_points).argmin(-1) if b else out_it
+    # the nearest task point: argmin |x_a|² − 2 x·x_a (|x|² is the same for every anchor)
+    near = torch.addmm(prep.anchor_sq, x, prep.anchor_points_t, alpha=-2.0).argmin(-1) \
+        if b else out_it
     a = start = prep.anchors[near]                                      # (B, D), a copy
     path = a[:, None].expand(b, num_points, dim)                        # (B, T, D)
     goal, r, jac = x, x - prep.anchor_points[near], None
@@ -238,8 +251,8 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
             new = _step(prep, path, r, jac, damping)
         moved = (new - path).abs().flatten(1).amax(-1)
         path = new
-    limits = prep.limits
-    at_limit = (limits.at(out_q).any(-1) if limits is not None
+    at_limit = (((out_q <= prep.inner_lower) | (out_q >= prep.inner_upper)).any(-1)
+                if prep.limits is not None
                 else torch.zeros(b, dtype=torch.bool, device=x.device))
     return ManifoldIKResult(q=out_q, ok=out_res <= tol, residual=out_res, iterations=out_it,
                             at_limit=at_limit, start=start)
@@ -251,10 +264,15 @@ def _first_step(prep: _Prepared, a: torch.Tensor, move: torch.Tensor, t: int) ->
     at (T − 1) ℓ, within the joint limits), the waypoints evenly along the move -> (S, T, D)."""
     cap = (t - 1) * prep.ell
     move = move * (cap / move.norm(dim=-1, keepdim=True).clamp_min(cap))
-    if prep.limits is not None:
+    if prep.limits is not None and not _inside(prep, a + move):
         move = prep.limits.move(a, move)
-    frac = torch.linspace(0.0, 1.0, t, dtype=a.dtype, device=a.device)[:, None]
-    return a[:, None] + frac * move[:, None]
+    return a[:, None] + prep.fractions(t) * move[:, None]
+
+
+def _inside(prep: _Prepared, q: torch.Tensor) -> bool:
+    """Every state strictly inside the joint limits (farther than their atol from a bound),
+    where a box step is the move itself (one host read)."""
+    return bool(((q > prep.inner_lower) & (q < prep.inner_upper)).all())
 
 
 def _bases_t(h: torch.Tensor) -> torch.Tensor:
@@ -303,8 +321,7 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.
     c = c * (prep.ell / c.norm(dim=-1, keepdim=True).clamp_min(prep.ell))
     rest = start[:, None] + seg[..., 0] + (seg[..., 1:] * c[:, None, None]).sum(-1)
     end = rest[:, -1]
-    if prep.limits is not None and not bool(((end > prep.inner_lower)
-                                             & (end < prep.inner_upper)).all()):
+    if prep.limits is not None and not _inside(prep, end):
         end = q + prep.limits.move(q, end - q)
         rest = torch.cat([rest[:, :-1], end[:, None]], 1)
     return torch.cat([start[:, None], rest], 1)

@@ -166,7 +166,7 @@ def lean_frames(t: KinematicTensors, q: torch.Tensor) -> torch.Tensor:
              + th * lean.shift)                                          # (B, K, 4, 4)
     world: list[torch.Tensor] = []
     for f, p in enumerate(lean.parent):
-        world.append(local[:, f] if p < 0 else world[p] @ local[:, f])
+        world.append(local[:, f] if p < 0 else torch.bmm(world[p], local[:, f]))
     return torch.stack(world)
 
 

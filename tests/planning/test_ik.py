@@ -68,6 +68,17 @@ def test_ok_means_the_residual_is_within_tol(kuka):
     far = torch.tensor([[3.0, 0.0, 0.5]], dtype=torch.float64)        # beyond the arm's reach
     res = tm.manifold_ik(model, skill, far, max_iter=5)
     assert not bool(res.ok[0]) and float(res.residual[0]) > 1.0 and int(res.iterations[0]) == 5
+    assert torch.allclose(res.residual, (skill.task(res.q) - far).norm(dim=-1), atol=1e-12)
+
+
+def test_targets_not_reached_stay_on_the_manifold(kuka):
+    """Targets beyond the skill's reach: not reached, their states settled onto the manifold
+    through their start (to within 1 cm; far beyond the data the learnt field extrapolates)."""
+    skill, _, model = kuka
+    x = torch.tensor([[1.0, 0.0, 0.5], [0.6, -0.5, 1.1]], dtype=torch.float64)
+    res = tm.manifold_ik(model, skill, x, max_iter=15)
+    assert not bool(res.ok.any()) and bool((res.residual > 0.1).all())
+    assert float(tm.manifold_distance(model, res.q, start=res.start).max()) < 1e-2
 
 
 def test_batched_equals_one_by_one(kuka):

@@ -3,31 +3,36 @@ targets (``tm.manifold_ik``; also how task-space obstacle samples become state-s
 points, :mod:`.obstacles`).
 
 Each target x starts from the training state a whose task point is nearest to it. The state q
-is kept on the learnt manifold through a by the midpoint rule: the chord q − a lies in the
-tangent space at its midpoint, q = a + U z with U an orthonormal basis of span H_θ((a + q)/2)
-and z ∈ R^d. Per iteration, with the task point f(q) and its Jacobian J at q,
+is the end of a short path of T waypoints from a that is kept on the learnt manifold by the
+midpoint rule: each segment lies in the tangent space at its midpoint. Per iteration, with the
+task point f(q) and its Jacobian J at the end,
 
-1. the chord is split into its tangential part U y (y = Uᵀ(q − a)) and its normal part n;
-2. a damped Gauss–Newton step on ||f − x||² over the tangential coordinates, from the
-   projected state a + U y (whose task point is f(q) − J n to first order):
-   z = y + (AᵀA + λI)⁻¹ Aᵀ (x − f(q) + J n), A = J U, the step capped at ℓ (the training
-   data's mean neighbour distance);
-3. q ← a + U z, as a box step within the model's joint limits
+1. orthonormal bases U_k of the tangent spaces at the segments' midpoints (held for the step);
+2. the path aimed at a chord step δ is w_{k+1} = w_k + U_k U_kᵀ δ, affine in δ; with
+   δ = (q − a) / (T − 1) + U_last c its end moves over the tangent space, and c is the damped
+   Gauss–Newton step on ||f(end) − x||² of that affine end, (AᵀA + λI)⁻¹ Aᵀ (x − f(q) − J Δ),
+   A = J ∂end/∂c, Δ the end's move at c = 0, capped at ℓ (the training data's mean
+   neighbour distance);
+3. the end's move is a box step within the model's joint limits
    (:meth:`~torchmanifold.manifold.limits.JointLimits.move`).
 
-A target has converged when ||f(q) − x|| <= tol; converged targets leave the batch. A target
-beyond the joint limits (or the manifold's reach) is reached only as far as they allow: its
-residual stays above tol (``ok`` False), flagged ``at_limit`` where q lies on a bound.
+The first iteration, where the path is collapsed at a, uses the anchors' own Jacobians and
+bases (computed once per model and task map). A target has converged when ||f(q) − x|| <= tol
+and the path moved by at most ``path_tol`` in the last iteration (the midpoint bases are then
+those of the path itself); converged targets leave the batch. A target beyond the joint limits
+(or the manifold's reach) is reached only as far as they allow: its residual stays above tol
+(``ok`` False), flagged ``at_limit`` where q lies on a bound; after ``max_iter`` steps its path
+is settled onto the manifold (steps with the chord held, until it moves by at most
+``path_tol``), so that q lies on the manifold like a reached one.
 
 The task map's Jacobian is analytic where the map is a robot's tip position (a Skill whose task
-is ``robot.position``, :class:`~.task_maps.TaskMap`), else taken by autograd. The training
-states' task points are computed once per model and task map and kept (a weak cache on the
-model, refreshed when its anchors or parameters change).
+is ``robot.position``, :class:`~.task_maps.TaskMap`), else taken by autograd. What depends on
+the model and the task map only (the anchors' task points, Jacobians and bases) is computed
+once and kept on the model, made again when its tensors change.
 """
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 
 import torch
@@ -52,7 +57,7 @@ class ManifoldIKResult:
         ok: (B,) bool, residual <= tol: the target was reached.
         residual: (B,) ||task(q) − x|| (task units).
         iterations: (B,) int64, Gauss–Newton steps taken (0: the nearest training state
-            already reached the target).
+            already reached the target; max_iter: not converged).
         at_limit: (B,) bool, q lies on one of the model's joint limits (a target beyond them is
             reached only as far as the limits allow).
         start: (B, D) the training state each on-manifold path started from (the one whose
@@ -121,27 +126,40 @@ class _Prepared:
         return g
 
 
-_CACHE: "weakref.WeakKeyDictionary[TangentSpaceModel, dict]" = weakref.WeakKeyDictionary()
+class _Cache(dict):
+    """A model's prepared values, kept on the model: not copied with it (``copy.deepcopy``
+    gives an empty cache) and not pickled (it pickles as an empty one)."""
+
+    def __deepcopy__(self, memo) -> "_Cache":
+        return _Cache()
+
+    def __reduce__(self):
+        return (_Cache, ())
 
 
 def _prepared(model: TangentSpaceModel, task: TaskMap, dtype, device) -> _Prepared:
-    """The model's :class:`_Prepared` for this task map, dtype and device (cached)."""
+    """The model's :class:`_Prepared` for this task map, dtype and device, kept on the model
+    (at most 8) and made again when the model's tensors change."""
     tensors = (model.anchors, model.theta, model.centres, model.sigma,
                getattr(model, "lower", None), getattr(model, "upper", None))
     state = tuple((t.data_ptr(), t._version) if t is not None else None for t in tensors)
     key = (task.key, dtype, str(device), model.mean_edge_length)
-    per_model = _CACHE.setdefault(model, {})
-    hit = per_model.get(key)
+    cache = model.__dict__.get("_manifold_ik_cache")
+    if cache is None:
+        cache = _Cache()
+        object.__setattr__(model, "_manifold_ik_cache", cache)
+    hit = cache.get(key)
     if hit is not None and hit[0] == state:
         return hit[1]
     prep = _Prepared(model, task, dtype, device)
-    if len(per_model) >= 8:
-        per_model.pop(next(iter(per_model)))
-    per_model[key] = (state, prep)
+    if len(cache) >= 8:
+        cache.pop(next(iter(cache)))
+    cache[key] = (state, prep)
     return prep
 
 
-def _check(model, targets, tol, max_iter, num_points, path_tol, damping) -> tuple[torch.Tensor, float]:
+def _check(model, targets, tol, max_iter, num_points, path_tol, damping
+           ) -> tuple[torch.Tensor, float]:
     """The boundary checks of :func:`manifold_ik`: (targets, tol)."""
     if not isinstance(model, TangentSpaceModel):
         raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
@@ -176,9 +194,10 @@ def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
     restricted to the skill's manifold).
 
     A damped Gauss–Newton iteration over the manifold's tangent coordinates from the training
-    state whose task point is nearest each target, held on the manifold by the midpoint rule
-    (see the module docstring). Batched: all targets iterate at once and leave the batch when
-    reached.
+    state whose task point is nearest each target, along a short path held on the manifold by
+    the midpoint rule (see the module docstring). Batched: all targets iterate at once and leave
+    the batch when reached; the result of a target does not depend on the others in the batch
+    (to rounding).
 
     Args:
         model: a fitted :class:`~torchmanifold.TangentSpaceModel` (D, d).
@@ -190,6 +209,11 @@ def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
         tol: a target is reached when ||task(q) − x|| <= tol (task units); None: 1e-6 for
             float64, 1e-4 for float32.
         max_iter: Gauss–Newton steps at most (>= 1).
+        num_points: T, the waypoints of the on-manifold path from the start, both ends
+            included (>= 2; more: closer to the manifold through the start, slower).
+        path_tol: a target has converged only when, besides, no waypoint moved by more than
+            path_tol (state units) in the last step, so that the path's tangent bases are its
+            own (inf: the residual alone decides).
         damping: λ of the step, relative to 1 + the mean diagonal of AᵀA (>= 0).
 
     Returns:
@@ -200,7 +224,8 @@ def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
         ValueError: naming the argument: ``model`` not a TangentSpaceModel; ``targets`` not
             float32/float64 (B, m) with the task map's m (an array-like becomes float64), or
             NaN/Inf; ``tol`` not a positive number; ``max_iter`` not an integer >= 1;
-            ``damping`` negative; ``task`` not returning (S, m) task points.
+            ``num_points`` not an integer >= 2; ``path_tol`` not positive; ``damping``
+            negative; ``task`` not returning (S, m) task points.
         TypeError: ``task`` neither a Skill nor a callable.
     """
     targets, tol = _check(model, targets, tol, max_iter, num_points, path_tol, damping)
@@ -238,6 +263,8 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
         done = (res <= tol) & (moved <= path_tol)
         finished = len(batch) if it == max_iter else int(done.sum())
         if finished == len(batch):                                      # all that are left
+            if it == max_iter:                          # not converged: onto the manifold
+                path, res = _settle(prep, path, goal, res, moved, path_tol)
             out_q[batch.idx], out_res[batch.idx], out_it[batch.idx] = path[:, -1], res, it
             break
         if finished:
@@ -256,6 +283,24 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
                 else torch.zeros(b, dtype=torch.bool, device=x.device))
     return ManifoldIKResult(q=out_q, ok=out_res <= tol, residual=out_res, iterations=out_it,
                             at_limit=at_limit, start=start)
+
+
+def _settle(prep: _Prepared, path: torch.Tensor, goal: torch.Tensor, res: torch.Tensor,
+            moved: torch.Tensor, path_tol: float, sweeps: int = 10
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Paths (S, T, D) of targets that did not converge, whose last steps moved them (their
+    midpoint bases lag behind): steps without the Gauss–Newton move (the chord held) until no
+    waypoint moves by more than path_tol (``sweeps`` at most), and their residuals (S,) to the
+    goals (S, m) (``res`` where nothing moved)."""
+    if not bool((moved > path_tol).any()):
+        return path, res
+    for _ in range(sweeps):
+        new = _step(prep, path, None, None, 0.0)
+        moved = (new - path).abs().flatten(1).amax(-1)
+        path = new
+        if not bool((moved > path_tol).any()):
+            break
+    return path, (goal - prep.task(path[:, -1])).norm(dim=-1)
 
 
 def _first_step(prep: _Prepared, a: torch.Tensor, move: torch.Tensor, t: int) -> torch.Tensor:
@@ -294,7 +339,8 @@ def _spd_solve(a: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
 
 def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.Tensor:
     """One Gauss–Newton step on the paths (S, T, D) from the starts, with residuals
-    r = x − f(end) (S, m) and Jacobians (S, m, D) at their ends -> the new (S, T, D) paths.
+    r = x − f(end) (S, m) and Jacobians (S, m, D) at their ends -> the new (S, T, D) paths
+    (``jac`` None: the chord held, c = 0).
 
     With the tangent bases U_k at the segments' midpoints held, the segments of the path are
     the chord step δ projected onto them, w_{k+1} = w_k + U_k U_kᵀ δ (so each lies in the
@@ -306,9 +352,13 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.
     ut = _bases_t(prep.field.tangent(mids.reshape(-1, dim))).reshape(s, t - 1, -1, dim)
     start, q = path[:, 0], path[:, -1]
     chord = (q - start) * (1.0 / (t - 1))                              # (S, D)
+    coef = (ut * chord[:, None, None]).sum(-1, keepdim=True)            # (S, T-1, d, 1)
+    if jac is None:                                         # the chord held: no Gauss–Newton
+        rest = start[:, None] + (ut.transpose(-1, -2) @ coef)[..., 0].cumsum(1)
+        return _with_end(prep, path, rest)
     last = ut[:, -1].transpose(-1, -2)                                   # (S, D, d)
-    coef = torch.cat([(ut * chord[:, None, None]).sum(-1, keepdim=True),
-                      (ut.reshape(s, -1, dim) @ last).reshape(s, t - 1, -1, last.shape[-1])],
+    coef = torch.cat([coef, (ut.reshape(s, -1, dim) @ last).reshape(s, t - 1, -1,
+                                                                     last.shape[-1])],
                      -1)                                                 # (S, T-1, d, 1+d)
     seg = (ut.transpose(-1, -2) @ coef).cumsum(1)                       # (S, T-1, D, 1+d)
     am = jac @ seg[:, -1, :, 1:]                                         # (S, m, d)
@@ -320,7 +370,13 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.
     c = _spd_solve(normal, amt @ (r[..., None] - jac @ drift))[..., 0]   # (S, d)
     c = c * (prep.ell / c.norm(dim=-1, keepdim=True).clamp_min(prep.ell))
     rest = start[:, None] + seg[..., 0] + (seg[..., 1:] * c[:, None, None]).sum(-1)
-    end = rest[:, -1]
+    return _with_end(prep, path, rest)
+
+
+def _with_end(prep: _Prepared, path: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
+    """The new path: the start of ``path`` (S, T, D), then ``rest`` (S, T-1, D), its end's move
+    as a box step within the joint limits."""
+    start, q, end = path[:, 0], path[:, -1], rest[:, -1]
     if prep.limits is not None and not _inside(prep, end):
         end = q + prep.limits.move(q, end - q)
         rest = torch.cat([rest[:, :-1], end[:, None]], 1)

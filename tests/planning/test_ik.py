@@ -181,3 +181,15 @@ def test_bad_input_names_the_argument(kuka):
                      ({"damping": -1.0}, "damping")):
         with pytest.raises(ValueError, match=name):
             tm.manifold_ik(model, skill, x, **kw)
+
+
+def test_the_cache_is_neither_copied_nor_pickled(kuka, tmp_path):
+    import pickle
+    skill, _, model = kuka
+    tm.manifold_ik(model, skill, held_out(skill, 1))
+    assert model.__dict__["_manifold_ik_cache"]
+    assert not copy.deepcopy(model).__dict__["_manifold_ik_cache"]
+    again = pickle.loads(pickle.dumps(model))
+    assert not again.__dict__["_manifold_ik_cache"]
+    x = held_out(skill, 2, seed=19)
+    assert torch.equal(tm.manifold_ik(again, skill, x).q, tm.manifold_ik(model, skill, x).q)

@@ -139,6 +139,20 @@ def test_the_states_stay_within_the_joint_limits(kuka):
                                       | (res.q >= hi + 0.005 - 1e-12)).any(-1))
 
 
+def test_a_target_whose_optimum_lies_on_a_joint_limit(kuka):
+    """Its oracle optimum holds joint 6 at its lower limit: the IK reaches it along the face
+    (the bound coordinate held, the tangent moves projected onto the face), near the optimum."""
+    skill, _, model = kuka
+    x = torch.tensor([[0.4119862136556417, 0.23242372364906494, 0.5003996573006089]],
+                     dtype=torch.float64)
+    oracle = skill.solve(x, generator=torch.Generator().manual_seed(0), warn_ties=False)
+    assert float(oracle.q[0, 5]) == pytest.approx(float(model.lower[5]), abs=1e-9)
+    res = tm.manifold_ik(model, skill, x)
+    assert bool(res.ok[0]) and bool(res.at_limit[0]) and int(res.iterations[0]) < 10
+    assert float(res.q[0, 5]) == float(model.lower[5])
+    assert float(skill.cost(res.q)[0] / oracle.cost[0]) < 1.05
+
+
 def test_the_task_maps_forms_agree(kuka):
     """A Skill, its task method and a plain callable (autograd Jacobian) give the same states."""
     skill, _, model = kuka

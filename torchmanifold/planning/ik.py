@@ -13,8 +13,10 @@ task point f(q) and its Jacobian J at the end,
    Gauss–Newton step on ||f(end) − x||² of that affine end, (AᵀA + λI)⁻¹ Aᵀ (x − f(q) − J Δ),
    A = J ∂end/∂c, Δ the end's move at c = 0, capped at ℓ (the training data's mean
    neighbour distance);
-3. the end's move is a box step within the model's joint limits
-   (:meth:`~torchmanifold.manifold.limits.JointLimits.move`).
+3. where the step takes coordinates of the end to or past a joint limit, they are held on it
+   and the step is solved again over the rest (an active set: the tangent moves projected onto
+   the face, the convention of :mod:`~torchmanifold.manifold.limits`); the end's move is a box
+   step within the limits (:meth:`~torchmanifold.manifold.limits.JointLimits.move`).
 
 The first iteration, where the path is collapsed at a, uses the anchors' own Jacobians and
 bases (computed once per model and task map). A target has converged when ||f(q) − x|| <= tol
@@ -367,10 +369,35 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.
     diag = normal.diagonal(dim1=-2, dim2=-1)
     diag.add_(damping * (1.0 + diag.mean(-1, keepdim=True)))
     drift = (start - q)[..., None] + seg[:, -1, :, :1]                   # (S, D, 1)
-    c = _spd_solve(normal, amt @ (r[..., None] - jac @ drift))[..., 0]   # (S, d)
-    c = c * (prep.ell / c.norm(dim=-1, keepdim=True).clamp_min(prep.ell))
-    rest = start[:, None] + seg[..., 0] + (seg[..., 1:] * c[:, None, None]).sum(-1)
+    rhs = amt @ (r[..., None] - jac @ drift)
+    rest = _moved_path(prep, start, seg, _spd_solve(normal, rhs)[..., 0])
+    if prep.limits is not None and not _inside(prep, rest[:, -1]):
+        # the coordinates this step takes to or past a bound are held on it and the step is
+        # solved again over the rest (the tangent moves projected onto the face, as the
+        # box step does): an active-set Gauss–Newton step along the face
+        end = rest[:, -1]
+        upper = end >= prep.inner_upper
+        hold = upper | (end <= prep.inner_lower)                         # (S, D)
+        bound = torch.where(upper, prep.limits.upper, prep.limits.lower)
+        free = (~hold).to(end.dtype)[..., None]
+        am = jac @ (seg[:, -1, :, 1:] * free)                            # (S, m, d)
+        amt = am.transpose(-1, -2)
+        normal = amt @ am
+        diag = normal.diagonal(dim1=-2, dim2=-1)
+        diag.add_(damping * (1.0 + diag.mean(-1, keepdim=True)))
+        drift = torch.where(hold[..., None], (bound - q)[..., None], drift)
+        c = _spd_solve(normal, amt @ (r[..., None] - jac @ drift))[..., 0]
+        rest = _moved_path(prep, start, seg, c)
+        rest[:, -1] = torch.where(hold, bound, rest[:, -1])
     return _with_end(prep, path, rest)
+
+
+def _moved_path(prep: _Prepared, start: torch.Tensor, seg: torch.Tensor, c: torch.Tensor
+                ) -> torch.Tensor:
+    """The waypoints after the start (S, T-1, D) of the path swept with the step c (S, d),
+    capped at ℓ; ``seg`` (S, T-1, D, 1+d): the sweep at c = 0 and its sensitivity to c."""
+    c = c * (prep.ell / c.norm(dim=-1, keepdim=True).clamp_min(prep.ell))
+    return start[:, None] + seg[..., 0] + (seg[..., 1:] * c[:, None, None]).sum(-1)
 
 
 def _with_end(prep: _Prepared, path: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:

@@ -52,3 +52,15 @@ def test_which_task_maps_get_the_analytic_jacobian():
     assert torch.allclose(jb, task_jacobian(skill.task, q)[1])
     with pytest.raises(TypeError, match="task"):
         TaskMap.of(None)
+
+
+def test_a_skill_subclass_that_overrides_task_keeps_its_own_map():
+    import copy
+    skill = tm.load_skill("kuka_tray")
+    shifted = copy.copy(skill)
+    shifted.__class__ = type("Shifted", (tm.Skill,),
+                             {"task": lambda self, q: tm.Skill.task(self, q) + 1.0})
+    task = TaskMap.of(shifted)
+    assert task.robot is None
+    q = torch.zeros(2, 7, dtype=torch.float64)
+    assert torch.allclose(task(q), skill.task(q) + 1.0)

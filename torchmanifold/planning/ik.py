@@ -205,7 +205,9 @@ def manifold_ik(model: TangentSpaceModel, task, targets: torch.Tensor, *,
         model: a fitted :class:`~torchmanifold.TangentSpaceModel` (D, d).
         task: the task map: a :class:`~torchmanifold.Skill` (its ``task``), ``skill.task``, or
             a callable (S, D) -> (S, m) differentiable by autograd. A Skill whose task is its
-            robot's tip position gets an analytic Jacobian.
+            robot's tip position gets an analytic Jacobian. The anchors' task points and
+            Jacobians are kept per model and map: pass the same callable object from call to
+            call (a new lambda each call computes them again).
         targets: (B, m) task points, float32 or float64 (the states come in this dtype, on its
             device); B = 0 gives empty results.
         tol: a target is reached when ||task(q) − x|| <= tol (task units); None: 1e-6 for

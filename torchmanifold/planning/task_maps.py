@@ -69,9 +69,9 @@ class TaskMap:
                             f"{type(task).__name__}")
         owner, func = getattr(task, "__self__", None), getattr(task, "__func__", None)
         inner = task
-        if owner is not None and func is not None and getattr(func, "__name__", "") == "task" \
+        if owner is not None and getattr(func, "__qualname__", "") == "Skill.task" \
                 and callable(getattr(owner, "_task", None)):
-            inner = owner._task                                         # a Skill's task method
+            inner = owner._task                 # Skill.task itself (not a subclass's override)
         robot = getattr(inner, "__self__", None)
         if isinstance(robot, Robot) and getattr(inner, "__func__", None) is Robot.position:
             return cls(task, ("position", id(robot)), robot)

@@ -1,6 +1,6 @@
-"""The task maps of tm.manifold_ik: the lean kinematics (robots.kinematics.lean_frames,
-position_jacobian) against the robot's pytorch-kinematics FK and Jacobian, and which task maps
-get the analytic Jacobian."""
+"""The task maps of tm.manifold_ik: the robot's kinematics (robots.kinematics.moving_frames,
+position_jacobian) against pytorch-kinematics' own forward kinematics and the robot's Jacobian,
+and which task maps get the analytic Jacobian."""
 from pathlib import Path
 
 import pytest
@@ -29,8 +29,8 @@ def test_lean_kinematics_match_the_robots(robot):
     q = robot.lower + (robot.upper - robot.lower) * torch.rand(6, robot.dof, generator=g,
                                                                dtype=torch.float64)
     t = robot._tensors(q.dtype, q.device)
-    assert torch.allclose(kinematics.lean_frames(t, q), kinematics.moving_frames(t, q),
-                          atol=1e-13, rtol=0)
+    reference = t.chain.forward_kinematics_tensor(q @ t.sel.T + t.const, analytical_grad=False)
+    assert torch.allclose(kinematics.moving_frames(t, q), reference, atol=1e-13, rtol=0)
     for frame in (None, robot.link_names[len(robot.link_names) // 2]):
         p, jac = kinematics.position_jacobian(robot, q, frame)
         name = robot.tip if frame is None else frame

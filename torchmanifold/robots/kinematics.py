@@ -64,9 +64,20 @@ def kinematic_tensors(reduced: ReducedChain, masses: LumpedMasses, sel: np.ndarr
 
 
 def moving_frames(t: KinematicTensors, q: torch.Tensor) -> torch.Tensor:
-    """Poses of the reduced (moving) frames in the URDF-root frame: (K, B, 4, 4) for q (B, J)."""
-    th = q @ t.sel.T + t.const
-    return t.chain.forward_kinematics_tensor(th, analytical_grad=False)
+    """Poses of the reduced (moving) frames in the URDF-root frame: (K, B, 4, 4) for q (B, J).
+
+    The frames of pytorch-kinematics' parsed chain (its static offsets and joint axes), in one
+    batched evaluation of their local transforms (:class:`LeanChain`) and one product per frame,
+    without its per-call dispatch; equal to its ``forward_kinematics_tensor`` to rounding (the
+    tests compare them). Differentiable."""
+    lean = lean_chain(t)
+    th = torch.addmm(t.const, q, t.sel.T)[:, lean.joint, None, None]    # (B, K, 1, 1)
+    local = (lean.base + th.sin() * lean.rot_sin + (1.0 - th.cos()) * lean.rot_cos
+             + th * lean.shift)                                          # (B, K, 4, 4)
+    world: list[torch.Tensor] = []
+    for f, p in enumerate(lean.parent):
+        world.append(local[:, f] if p < 0 else torch.bmm(world[p], local[:, f]))
+    return torch.stack(world)
 
 
 def frames_world(t: KinematicTensors, Tk: torch.Tensor, f) -> torch.Tensor:
@@ -193,20 +204,6 @@ def lean_chain(t: KinematicTensors) -> LeanChain:
     return lean
 
 
-def lean_frames(t: KinematicTensors, q: torch.Tensor) -> torch.Tensor:
-    """Poses of the reduced frames, as :func:`moving_frames` (to rounding), without
-    pytorch-kinematics' dispatch: one batched evaluation of the local transforms
-    (:class:`LeanChain`) and one product per frame. Differentiable. q: (B, J) -> (K, B, 4, 4)."""
-    lean = lean_chain(t)
-    th = torch.addmm(t.const, q, t.sel.T)[:, lean.joint, None, None]    # (B, K, 1, 1)
-    local = (lean.base + th.sin() * lean.rot_sin + (1.0 - th.cos()) * lean.rot_cos
-             + th * lean.shift)                                          # (B, K, 4, 4)
-    world: list[torch.Tensor] = []
-    for f, p in enumerate(lean.parent):
-        world.append(local[:, f] if p < 0 else torch.bmm(world[p], local[:, f]))
-    return torch.stack(world)
-
-
 def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
                       ) -> tuple[torch.Tensor, torch.Tensor]:
     """A link frame's origin relative to the robot's root and its Jacobian, from one
@@ -222,7 +219,7 @@ def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
     """
     f = robot._tip_idx if frame is None else robot._check_frame(frame, "frame")
     t = robot._tensors(q.dtype, q.device)
-    tk = lean_frames(t, q)
+    tk = moving_frames(t, q)
     serial = robot._root_is_base and lean_chain(t).revolute
     pose = tk[t.anchor[f]] @ t.const_T[f]
     p = pose[:, :3, 3]

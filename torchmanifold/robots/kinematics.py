@@ -93,12 +93,18 @@ def dof_geometry(t: KinematicTensors, Tk: torch.Tensor):
     return a, Td[..., :3, 3]
 
 
+def point_columns(t: KinematicTensors, a, o, p, mask) -> torch.Tensor:
+    """(R, B, 3) ∂p/∂θ_r of a world point p (B, 3) per chain dof r (a_r × (p − o_r) revolute,
+    a_r prismatic), from the dof axes a and origins o (R, B, 3); 0 for the dofs not in mask (R,)
+    (those that do not move p)."""
+    rev = t.dof_rev[:, None, None]
+    return torch.where(rev, torch.cross(a, p.unsqueeze(0) - o, dim=-1), a) * mask[:, None, None]
+
+
 def world_jacobian(t: KinematicTensors, a, o, p, mask) -> torch.Tensor:
     """(B, 6, J) world-frame geometric Jacobian of point p (B, 3) moved by the dofs in mask (R,)."""
-    rev = t.dof_rev[:, None, None]
-    lin = torch.where(rev, torch.cross(a, p.unsqueeze(0) - o, dim=-1), a)
-    ang = torch.where(rev, a, torch.zeros_like(a))
-    cols = torch.cat([lin, ang], dim=-1) * mask[:, None, None]       # (R, B, 6)
+    ang = torch.where(t.dof_rev[:, None, None], a, torch.zeros_like(a)) * mask[:, None, None]
+    cols = torch.cat([point_columns(t, a, o, p, mask), ang], dim=-1)   # (R, B, 6)
     return torch.einsum("rbk,rj->bkj", cols, t.sel)
 
 
@@ -132,9 +138,7 @@ def point_derivatives(t: KinematicTensors, a, o, p, mask):
     Returns:
         (B, 3, J) ∂p/∂q and (B, 3, J, J) ∂²p/∂q² (ties included through ``sel``).
     """
-    rev = t.dof_rev[:, None, None]
-    d = p.unsqueeze(0) - o                                                # (R, B, 3)
-    col = torch.where(rev, torch.cross(a, d, dim=-1), a) * mask[:, None, None]   # ∂p/∂θ_s
+    col = point_columns(t, a, o, p, mask)                                # ∂p/∂θ_s
     r_dim = a.shape[0]
     # pair (r, s): a_r × col_s where r is revolute and moves s's frame (r an ancestor of s)
     upstream = t.anc[:, t.dof_frames] * t.dof_rev[:, None] * mask[:, None] * mask[None, :]
@@ -207,7 +211,7 @@ def lean_chain(t: KinematicTensors) -> LeanChain:
 def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
                       ) -> tuple[torch.Tensor, torch.Tensor]:
     """A link frame's origin relative to the robot's root and its Jacobian, from one
-    :func:`lean_frames` pass (the states are not checked: a solver's own).
+    :func:`moving_frames` pass (the states are not checked: a solver's own).
 
     Args:
         robot: a :class:`~torchmanifold.robots.Robot`; q: (B, J) float32/float64 states.
@@ -220,19 +224,12 @@ def position_jacobian(robot, q: torch.Tensor, frame: str | None = None
     f = robot._tip_idx if frame is None else robot._check_frame(frame, "frame")
     t = robot._tensors(q.dtype, q.device)
     tk = moving_frames(t, q)
-    serial = robot._root_is_base and lean_chain(t).revolute
     pose = tk[t.anchor[f]] @ t.const_T[f]
     p = pose[:, :3, 3]
-    if serial:                                    # revolute joints, poses in the base frame
-        td = tk[t.dof_frames]                                            # (R, B, 4, 4)
-        a = td[..., :3, :3] @ t.dof_axes[:, None, :, None]               # (R, B, 3, 1)
-        lin = torch.cross(a[..., 0], p - td[..., :3, 3], dim=-1) * t.anc[:, t.anchor[f], None,
-                                                                          None]
-        return p, lin.permute(1, 2, 0) @ t.sel
     a, o = dof_geometry(t, tk)
-    jw = world_jacobian(t, a, o, p, t.anc[:, t.anchor[f]])
+    lin = point_columns(t, a, o, p, t.anc[:, t.anchor[f]])               # (R, B, 3)
     tr = robot._root_pose(t, tk)
-    j_lin = robot._to_root(t, a, o, tr, p, jw[:, :3])[0]
+    j_lin = robot._to_root(t, a, o, tr, p, lin.permute(1, 2, 0) @ t.sel)[0]
     if tr is not None:
         p = robot._relative(pose, tr)[:, :3, 3]
     return p, j_lin

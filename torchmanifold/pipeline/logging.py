@@ -9,8 +9,9 @@
 - the run's config as hyperparameters (HPARAMS tab, with the final errors as its metrics);
 - the tangent-field figure and a summary as text.
 
-Every function takes Lightning loggers and writes to the TensorBoard ones only, so a run with
-``logger=none`` or another logger needs no special case.
+Every function takes Lightning loggers (or :class:`.tensorboard.TensorBoardWriter`, the
+TensorBoard logger of a step without a Trainer) and writes to the TensorBoard ones only, so a run
+with ``logger=none`` or another logger needs no special case.
 
 :func:`quiet_lightning` keeps Lightning's set-up chatter (accelerator banners, "💡 Tip" lines,
 DDP banners, "`Trainer.fit` stopped") off the console, so a run shows the library's own lines.
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import re
+import sys
 from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig, OmegaConf
@@ -65,10 +67,14 @@ def quiet_lightning() -> None:
 
 
 def tensorboard_loggers(loggers: list[Logger]) -> list[TensorBoardLogger]:
-    """The TensorBoard loggers among ``loggers``."""
-    from lightning.pytorch.loggers import TensorBoardLogger
+    """The TensorBoard loggers among ``loggers``: Lightning's and :mod:`.tensorboard`'s writers
+    (Lightning is not imported for this: a Lightning logger exists only once it is)."""
+    from .tensorboard import TensorBoardWriter
 
-    return [lg for lg in loggers if isinstance(lg, TensorBoardLogger)]
+    kinds = [TensorBoardWriter]
+    if "lightning.pytorch.loggers" in sys.modules:
+        kinds.append(sys.modules["lightning.pytorch.loggers"].TensorBoardLogger)
+    return [lg for lg in loggers if isinstance(lg, tuple(kinds))]
 
 
 def _writers(loggers):
@@ -140,10 +146,11 @@ def log_hyperparams(loggers, params: dict, metrics: dict[str, float] | None = No
             lg.log_hyperparams(params)
 
 
-def log_figure(loggers, tag: str, figure, step: int = 0) -> None:
-    """A matplotlib figure as an image."""
+def log_image(loggers, tag: str, pixels, step: int = 0) -> None:
+    """A drawn figure (:func:`.viz.common.render`'s (H, W, 4) uint8 RGBA pixels) as an RGB
+    image, the pixels ``add_figure`` would draw."""
     for w in _writers(loggers):
-        w.add_figure(tag, figure, global_step=step, close=False)
+        w.add_image(tag, pixels[..., :3], global_step=step, dataformats="HWC")
 
 
 def log_text(loggers, tag: str, text: str, step: int = 0) -> None:

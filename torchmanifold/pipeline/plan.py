@@ -48,10 +48,8 @@ import statistics
 import time
 from pathlib import Path
 
-import hydra
 import numpy as np
 import torch
-from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from .._files import atomic_file, json_safe
@@ -63,8 +61,8 @@ from .config import resolve_skill
 from .queries import QuerySpec, build_queries, matrix, query_spec, random_queries
 from .plan_schema import PlanConfig
 from .schema import PipelineConfigError, TrainConfig, check
-from .viz.geodesics import geodesic_figure
-from .viz.obstacles import obstacle_figure
+from .tensorboard import instantiate_loggers
+from .viz.common import png, render
 
 log = logging.getLogger(__name__)
 
@@ -221,6 +219,8 @@ def _prepare(cfg: DictConfig, out_dir: Path) -> dict:
     queries = build_queries(skill, spec)
     query_seconds = time.perf_counter() - t0
     if model is None:
+        from lightning.pytorch.utilities import rank_zero_only   # training runs under Lightning
+
         ckpt_path, train_summary = _train_first(cfg, out_dir)
         if rank_zero_only.rank != 0:
             return {"rank": rank_zero_only.rank, "train": train_summary}
@@ -315,6 +315,9 @@ def _summary(cfg: DictConfig, prepared: dict, result, settings, planning_seconds
 
 
 def _figure(prepared: dict, result, arrays: dict, summary: dict, settings):
+    from .viz.geodesics import geodesic_figure     # matplotlib only when a figure is drawn
+    from .viz.obstacles import obstacle_figure
+
     skill, model, spec = prepared["skill"], prepared["model"], prepared["spec"]
     shapes, obstacle_mode, _ = prepared["obstacles"]
     b = summary["queries"]
@@ -335,35 +338,28 @@ def _figure(prepared: dict, result, arrays: dict, summary: dict, settings):
 
 def _write_outputs(cfg, prepared, result, arrays, summary, settings, out_dir, started) -> None:
     """paths.npz, paths.png, summary.json (each atomically) and the TensorBoard logs."""
-    loggers = _instantiate_loggers(cfg.get("logger"))
+    loggers = instantiate_loggers(cfg.get("logger"))   # no Trainer here: no Lightning
     summary["log_dir"] = next((lg.log_dir for lg in tblog.tensorboard_loggers(loggers)), None)
     _write_atomic(out_dir / PATHS_NAME,
                   lambda fh: np.savez(fh, **{k: _numpy(v) for k, v in arrays.items()}))
-    fig = None
-    if cfg.figure:
-        fig = _figure(prepared, result, arrays, summary, settings)
-        _write_atomic(out_dir / FIGURE_NAME, lambda fh: fig.savefig(fh, format="png"))
+    pixels = None
+    if cfg.figure:       # drawn once: the PNG file and the TensorBoard image
+        pixels = render(_figure(prepared, result, arrays, summary, settings))
+        _write_atomic(out_dir / FIGURE_NAME, lambda fh: png(pixels, fh))
         summary["files"]["figure"] = str(out_dir / FIGURE_NAME)
     summary["seconds"] = time.perf_counter() - started
     metrics = {k: summary[k] for k in ("length_mean", "length_median", "converged_fraction",
                                        "extrapolated", "manifold_error_mean", "planning_seconds")}
     if loggers:
         tblog.log_eval(loggers, metrics)
-        if fig is not None:
-            tblog.log_figure(loggers, "geodesics", fig)
+        if pixels is not None:
+            tblog.log_image(loggers, "geodesics", pixels)
         tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
         tblog.log_hyperparams(loggers, tblog.config_params(cfg), metrics)
         tblog.finalize(loggers)
     _write_atomic(out_dir / SUMMARY_NAME,
                   lambda fh: fh.write(json.dumps(json_safe(summary), indent=2).encode()))
     log.info("\n%s", format_summary(summary))
-
-
-def _instantiate_loggers(node) -> list:
-    if not node:
-        return []
-    return [hydra.utils.instantiate(v) for v in node.values()
-            if isinstance(v, DictConfig) and "_target_" in v]
 
 
 def format_summary(summary: dict, markdown: bool = False) -> str:

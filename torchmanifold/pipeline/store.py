@@ -22,6 +22,9 @@ def register() -> None:
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
+    stored = cs.repo.get("schema", {})
+    if all(f"{name}.yaml" in stored for name in ("train", "plan", *GROUPS)):
+        return                       # stored already (on import): storing again is the same
     cs.store(group="schema", name="train", node=TrainConfig, package="_global_")
     cs.store(group="schema", name="plan", node=PlanConfig, package="_global_")
     for group, node in GROUPS.items():

@@ -35,6 +35,7 @@ from . import logging as tblog
 from .config import PipelineConfigError, check_model_sizes, check_reachable, resolve
 from .heldout import make_heldout
 from .schema import check
+from .viz.common import png, render
 from .viz.tangents import tangent_figure
 
 log = logging.getLogger(__name__)
@@ -239,9 +240,11 @@ def _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, 
                              title=f"{skill_name}: learnt tangent field (N={n}, D={dim}, "
                                    f"d={model.d}, K={summary['K']})")
         fig_path = ckpt_path.with_name(FIGURE_NAME)
-        _save_figure(fig, fig_path)
+        pixels = render(fig)          # drawn once: the PNG file and the TensorBoard image
+        with atomic_file(fig_path) as fh:
+            png(pixels, fh)
         summary["figure"] = str(fig_path)
-        tblog.log_figure(loggers, "tangent_field", fig)
+        tblog.log_image(loggers, "tangent_field", pixels)
     summary["seconds"] = time.perf_counter() - started
     tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
     tblog.log_hyperparams(loggers, params, metrics)
@@ -269,12 +272,6 @@ def convergence_text(history: FitHistory, tol: float, solver: str) -> str:
     return (f"NOT converged: stopped at max_iter = {history.iterations} epochs with {value} "
             f"> tol {tol:.1e} (the relative decrease a Gauss–Newton step still predicts; "
             f"raise model.max_iter)")
-
-
-def _save_figure(fig, path: Path) -> None:
-    """Write a PNG atomically (a temporary file renamed into place)."""
-    with atomic_file(path) as fh:
-        fig.savefig(fh, format="png")
 
 
 def _named_piece(piece: dict, names) -> dict:

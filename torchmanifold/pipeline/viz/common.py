@@ -1,4 +1,5 @@
-"""What the figures share: the plotted coordinates of states, axis labels, numpy views.
+"""What the figures share: the plotted coordinates of states, axis labels, numpy views, and
+drawing a figure once for its PNG file and its TensorBoard image (:func:`render`, :func:`png`).
 
 States of D <= 3 dims are drawn in joint space; for D > 3 in the first three principal
 components of a reference set (the training states).
@@ -64,3 +65,24 @@ def as_numpy(x: torch.Tensor):
 
 
 __all__ = ["label_axes", "principal_axes", "state_projection", "add_axes", "as_numpy"]
+
+
+def render(fig):
+    """The figure drawn once with Agg at its own dpi, as savefig draws a PNG.
+
+    Returns:
+        (H, W, 4) uint8 numpy RGBA pixels (for :func:`png` and for TensorBoard's ``add_image``).
+    """
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.array(canvas.buffer_rgba())
+
+
+def png(pixels, fh) -> None:
+    """Write (H, W, 4) uint8 RGBA pixels (:func:`render`) to the binary file ``fh`` as PNG."""
+    from PIL import Image
+
+    Image.fromarray(pixels, mode="RGBA").save(fh, format="png")

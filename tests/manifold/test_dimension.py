@@ -147,3 +147,26 @@ def test_select_dimension_checks_its_states_and_graph():
         tm.select_dimension(states.int(), graph, num_kernels=4)
     with pytest.raises(ValueError, match="graph: expected a graph over the 29 states"):
         tm.select_dimension(states[:29], graph, num_kernels=4)
+
+
+def test_the_table_says_what_was_computed():
+    """The quick choice's table: e(d) of the dimensions fitted, their ALS iterations, the folds
+    and the candidates left unfitted; as_dict/from_dict round-trip it, and a table stored
+    before those were recorded still reads."""
+    from torchmanifold.manifold.dimension import DimensionChoice
+
+    x, _ = sphere_cap(200)
+    x = torch.cat([x, 0.01 * x[:, :1] ** 2, 0.02 * x[:, 1:2] ** 2], 1)   # D = 5, a 2-D cap
+    model = tm.fit_manifold(x, d="auto", num_kernels=8)
+    choice = DimensionChoice.from_dict(model.meta["dimension"])
+    assert choice.d == model.d == 2
+    assert choice.dims == [1, 2, 3] and choice.candidates == [1, 2, 3, 4]
+    assert choice.folds == 3 and len(choice.iterations) == 3
+    assert all(2 <= i <= 30 for i in choice.iterations)   # AUTO: first_iter 2, max_iter 30
+    assert DimensionChoice.from_dict(choice.as_dict()) == choice
+    text = choice.table()
+    assert "<- chosen" in text.splitlines()[2] and "3-fold" in text
+    assert "d = 4 not fitted" in text
+    old = {k: v for k, v in choice.as_dict().items()
+           if k in ("d", "dims", "heldout_error", "train_error")}
+    assert "not fitted" not in DimensionChoice.from_dict(old).table()

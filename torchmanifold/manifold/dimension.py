@@ -28,32 +28,60 @@ class DimensionChoice:
 
     Attributes:
         d: the chosen dimension.
-        dims: the dimensions tried (1 … D−1).
+        dims: the dimensions fitted (1 … D−1, or up to the elbow's d + 1 with
+            ``stop_at_elbow``).
         errors: held-out error e(d) for each, averaged over folds.
         train_errors: the fitting error for each.
+        iterations: the ALS iterations each d's fold fits ran (the most among the folds), or
+            None (a table stored before they were recorded).
+        folds: the number of folds (None: not recorded).
+        candidates: the dimensions that could have been fitted (None: ``dims``).
     """
 
     d: int
     dims: list[int]
     errors: list[float]
     train_errors: list[float]
+    iterations: list[int] | None = None
+    folds: int | None = None
+    candidates: list[int] | None = None
 
     def as_dict(self) -> dict:
-        return {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
-                "train_error": list(self.train_errors)}
+        table = {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
+                 "train_error": list(self.train_errors)}
+        if self.iterations is not None:
+            table["iterations"] = list(self.iterations)
+        if self.folds is not None:
+            table["folds"] = int(self.folds)
+        if self.candidates is not None:
+            table["candidates"] = list(self.candidates)
+        return table
 
     @classmethod
     def from_dict(cls, table: dict) -> "DimensionChoice":
         """The choice back from :meth:`as_dict` (e.g. ``model.meta["dimension"]``)."""
+        iterations, candidates = table.get("iterations"), table.get("candidates")
         return cls(d=int(table["d"]), dims=list(table["dims"]),
-                   errors=list(table["heldout_error"]), train_errors=list(table["train_error"]))
+                   errors=list(table["heldout_error"]), train_errors=list(table["train_error"]),
+                   iterations=None if iterations is None else [int(i) for i in iterations],
+                   folds=table.get("folds"),
+                   candidates=None if candidates is None else list(candidates))
 
     def table(self) -> str:
-        """A plain-text table of the selection."""
-        rows = ["d  held-out error  train error"]
-        for d, e, t in zip(self.dims, self.errors, self.train_errors):
+        """A plain-text table of the selection, and what was computed for it: the folds, each
+        d's ALS iterations, and the candidate dimensions left unfitted."""
+        rows = ["d  held-out error  train error" + ("  iterations" if self.iterations else "")]
+        its = self.iterations or [None] * len(self.dims)
+        for d, e, t, i in zip(self.dims, self.errors, self.train_errors, its):
             mark = "  <- chosen" if d == self.d else ""
-            rows.append(f"{d:<2} {e:14.3e} {t:12.3e}{mark}")
+            rows.append(f"{d:<2} {e:14.3e} {t:12.3e}" + (f" {i:11d}" if i is not None else "")
+                        + mark)
+        if self.folds is not None:
+            rows.append(f"({self.folds}-fold cross-validation over the neighbour pairs)")
+        skipped = [d for d in (self.candidates or []) if d not in self.dims]
+        if skipped:
+            rows.append(f"(d = {', '.join(map(str, skipped))} not fitted: "
+                        f"e({self.dims[0]}…{self.dims[-1]}) settle the elbow)")
         return "\n".join(rows)
 
 
@@ -160,6 +188,11 @@ class _Candidate:
         """Every fold fit converged or at max_iter."""
         return all(it >= self.settings.max_iter or not bool(active.any())
                    for _, active, it in self.runs)
+
+    @property
+    def iterations(self) -> int:
+        """The ALS iterations run so far (the most among the fold fits)."""
+        return max(it for _, _, it in self.runs)
 
     def advance(self, iterations: int) -> None:
         s = self.settings
@@ -291,4 +324,6 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     tried = dims[:len(errors)]
     index = elbow(errors, elbow_tol) if len(tried) == len(dims) else \
         settled_elbow(errors, elbow_tol)
-    return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors)
+    return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors,
+                           iterations=[c.iterations for c in candidates], folds=folds,
+                           candidates=dims)

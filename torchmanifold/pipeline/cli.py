@@ -11,6 +11,7 @@ exit with status 2, like the CLI's other user errors; any other exception keeps 
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import sys
 from typing import Callable
@@ -92,7 +93,11 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
         def entry():
             hydra_utils.run_and_report = run_and_report
             try:
-                return main()
+                value = main()
+                # the process ends after this: its last garbage collection need not walk the
+                # objects of torch and the other imports (atexit handlers still run)
+                gc.freeze()
+                return value
             except Exception as exc:     # composed outside run_and_report (Hydra's run mode)
                 if state["started"] or os.environ.get("HYDRA_FULL_ERROR") == "1":
                     raise

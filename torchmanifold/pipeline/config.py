@@ -24,6 +24,7 @@ from ..manifold.fit import check_sizes
 from ..robots.registry import (available_robots, load_robot, resolve_urdf, robot_config,
                                robot_from_config)
 from ..skills import Skill
+from ..skills.cache import CacheError
 from ..skills.config import demonstration_from_config, reachable_fraction, skill_from_config
 from ..skills.schema import prune
 from .schema import PipelineConfigError
@@ -293,6 +294,23 @@ def check_reachable(skill: Skill, count: int, seed: int = 0) -> float:
         log.warning("skill %s: %.0f %% of %d probe targets are reachable; the oracle discards "
                     "the others while making the data", skill.name, 100 * frac, tried)
     return frac
+
+
+def data_cached(skill: Skill, n: int, seed: int, cache_dir) -> bool:
+    """Whether ``skill.dataset(n, seed, cache_dir=cache_dir)`` finds its n solved targets in
+    the cache, so that the oracle will not run (and a reach probe would learn nothing): a
+    skill without a target pool whose random stream is stored with enough solved rows. An
+    unreadable or mismatched file counts as not cached (the dataset then reports it)."""
+    if skill.pool is not None:
+        return False
+    files = skill._files("random", int(seed), skill.chunk_size, cache_dir)
+    if files is None:
+        return False
+    try:
+        blob = files.load()
+    except CacheError:
+        return False
+    return blob is not None and int(blob["rows"]["ok"].sum()) >= int(n)
 
 
 def resolve_skill(cfg: DictConfig) -> Skill:

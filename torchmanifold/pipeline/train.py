@@ -32,7 +32,8 @@ from ..manifold.dimension import DimensionChoice
 from ..manifold.fit import fit_manifold
 from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, check_reachable, resolve
+from .config import (PipelineConfigError, check_model_sizes, check_reachable, data_cached,
+                     resolve)
 from .heldout import make_heldout
 from .schema import check
 from .viz.common import png, render
@@ -128,7 +129,9 @@ def prepare(cfg: DictConfig):
                       mcfg.num_kernels, f"skill {skill.name}")
     if not demos and res.skill_config.get("type", "config") == "config":
         count = int(cfg.data.reach_check)
-        if count > 0:
+        # the probe guards the oracle's run: none when the data come from the cache
+        if count > 0 and (bool(cfg.data.refresh) or not data_cached(
+                skill, num_points, int(cfg.data.seed), cfg.data.cache_dir)):
             check_reachable(skill, count, int(cfg.data.seed))
     return res, mcfg
 

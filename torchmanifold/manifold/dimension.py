@@ -133,7 +133,8 @@ where a gap e(d) − e(d+1) comes out near the 1 % threshold are the fits on eit
 iterated further (to convergence at most); and dimensions beyond the elbow's d + 1 are not
 fitted. The full cross-validation (three random restarts to convergence, every d) chooses the
 same d on arm3_min_norm, arm3_weighted, kuka_tray, the NAO walking phases and nao_balance
-(tests/manifold/test_dimension.py); d="auto" costs 1.5–2.5 fits (bench/bench_fit.py).
+(tests/manifold/test_dimension.py); bench/bench_fit.py measures what d="auto" costs against one
+fit at the chosen d. The choice's table (:meth:`DimensionChoice.table`) says what was computed.
 """
 
 

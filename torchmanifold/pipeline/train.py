@@ -112,7 +112,8 @@ def _robot_name(res) -> str | None:
 
 def prepare(cfg: DictConfig):
     """Check the config (ranges and choices: :func:`.schema.check`), build the robot and the skill,
-    check the model's sizes against the data and probe the targets' reach: everything that can
+    check the model's sizes against the data and probe the targets' reach (when the oracle will
+    run: not for data the cache holds, :func:`.config.data_cached`): everything that can
     fail on a config mistake, before the oracle runs.
 
     Returns:

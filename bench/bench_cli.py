@@ -13,7 +13,8 @@ with no cached data (the oracle solves the 300 targets), train.py again with the
 from the runs' own summaries: ``data`` (the oracle's data and the graph), ``run`` (the pipeline's
 ``run`` from start to summary), and the rest of the wall time, ``start-up`` (interpreter,
 imports, Hydra's composition, teardown). One thread per process; other work on the machine
-slows every command alike within a round, so compare medians within one run of this script.
+slows every command alike within a round, so compare medians within one run of this script;
+the CPU time (user + system) of each process is given beside its wall time.
 
     python bench/bench_cli.py --baseline /tmp/base25            # 3 rounds
     python bench/bench_cli.py --baseline /tmp/base25 --repeat 5
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -46,17 +48,23 @@ def _user_dir(root: Path, examples: Path) -> Path:
     return root
 
 
-def _run(repo: Path, script: str, args: list[str], cwd: Path, data: Path) -> tuple[float, str]:
-    """(wall seconds, stdout + stderr) of ``python <repo>/<script> <args>`` in ``cwd``."""
+def _run(repo: Path, script: str, args: list[str], cwd: Path, data: Path
+         ) -> tuple[float, float, str]:
+    """(wall seconds, CPU seconds, stdout + stderr) of ``python <repo>/<script> <args>`` in
+    ``cwd``. The CPU time (user + system of the child) is the steadier measure when other
+    processes share the cores."""
     env = dict(os.environ, PYTHONPATH=str(repo), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg", TORCHMANIFOLD_DATA=str(data))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, str(repo / script), *args], cwd=cwd, env=env,
                           capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(f"{repo / script} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
-    return wall, proc.stdout + proc.stderr
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, proc.stdout + proc.stderr
 
 
 def _number(pattern: str, text: str) -> float:
@@ -67,10 +75,10 @@ def _number(pattern: str, text: str) -> float:
 
 
 def _train(repo: Path, cwd: Path, data: Path) -> dict:
-    wall, out = _run(repo, "train.py", [f"--config-dir={cwd / 'my_configs'}", *TRAIN_ARGS,
-                                        "data.progress=false"], cwd, data)
+    wall, cpu, out = _run(repo, "train.py", [f"--config-dir={cwd / 'my_configs'}", *TRAIN_ARGS,
+                                             "data.progress=false"], cwd, data)
     run = _number(r"\ntime\s+([\d.]+) s", out)
-    row = {"wall_s": wall, "run_s": run, "data_s": _number(r"\(data ([\d.]+) s", out),
+    row = {"wall_s": wall, "cpu_s": cpu, "run_s": run, "data_s": _number(r"\(data ([\d.]+) s", out),
            "fit_s": _number(r", fit ([\d.]+) s\)", out), "startup_s": wall - run,
            "d": int(_number(r"d=(\d+), K=", out))}
     row["checkpoint"] = re.search(r"\ncheckpoint\s+(\S+)", out).group(1)
@@ -78,9 +86,9 @@ def _train(repo: Path, cwd: Path, data: Path) -> dict:
 
 
 def _plan(repo: Path, cwd: Path, data: Path, checkpoint: str) -> dict:
-    wall, out = _run(repo, "plan.py", [f"checkpoint={checkpoint}"], cwd, data)
+    wall, cpu, out = _run(repo, "plan.py", [f"checkpoint={checkpoint}"], cwd, data)
     run = _number(r"total ([\d.]+) s", out)
-    return {"wall_s": wall, "run_s": run, "queries_s": _number(r"queries ([\d.]+) s", out),
+    return {"wall_s": wall, "cpu_s": cpu, "run_s": run, "queries_s": _number(r"queries ([\d.]+) s", out),
             "planning_s": _number(r"planning ([\d.]+) s", out), "startup_s": wall - run,
             "queries": int(_number(r"\nqueries\s+(\d+)", out))}
 
@@ -118,7 +126,8 @@ def main() -> None:
         for name in checkouts:
             got = runs[name][kind]
             row = {"command": what, "checkout": name, "wall_s": _median(got, "wall_s"),
-                   "startup_s": _median(got, "startup_s"), "run_s": _median(got, "run_s")}
+                   "cpu_s": _median(got, "cpu_s"), "startup_s": _median(got, "startup_s"),
+                   "run_s": _median(got, "run_s")}
             if kind == "plan":
                 row.update(queries_s=_median(got, "queries_s"),
                            planning_s=_median(got, "planning_s"))
@@ -127,16 +136,16 @@ def main() -> None:
                            non_oracle_s=_median(got, "wall_s") - _median(got, "data_s"),
                            d=got[0]["d"])
             rows.append(row)
-        base, this = rows[-2]["wall_s"], rows[-1]["wall_s"]
-        rows[-1]["wall_ratio"] = base / this
-    cols = ["command", "checkout", "wall_s", "startup_s", "run_s", "data_s", "fit_s",
-            "non_oracle_s", "queries_s", "planning_s", "d", "wall_ratio"]
+        for key in ("wall", "cpu"):
+            rows[-1][f"{key}_ratio"] = rows[-2][f"{key}_s"] / rows[-1][f"{key}_s"]
+    cols = ["command", "checkout", "wall_s", "cpu_s", "startup_s", "run_s", "data_s", "fit_s",
+            "non_oracle_s", "queries_s", "planning_s", "d", "wall_ratio", "cpu_ratio"]
     print(table(rows, cols))
     settings = {"baseline": str(checkouts["baseline"]), "repeat": args.repeat,
                 "train_args": TRAIN_ARGS, "plan_args": ["checkpoint=<the fresh run's>"]}
     note = ("medians of interleaved rounds; startup_s = wall_s - run_s (interpreter, imports, "
             "Hydra, teardown); data_s: the oracle's data and the graph; non_oracle_s = wall_s "
-            "- data_s; wall_ratio: baseline / this")
+            "- data_s; cpu_s: user + system time of the process; *_ratio: baseline / this")
     path = write("cli", [section("URDF to planner (arm7, reach7)", rows, cols, note=note)],
                  settings, extra={"runs": runs})
     print(f"wrote {path}")

@@ -79,8 +79,10 @@ def _train(repo: Path, cwd: Path, data: Path) -> dict:
                                              "data.progress=false"], cwd, data)
     run = _number(r"\ntime\s+([\d.]+) s", out)
     row = {"wall_s": wall, "cpu_s": cpu, "run_s": run, "data_s": _number(r"\(data ([\d.]+) s", out),
-           "fit_s": _number(r", fit ([\d.]+) s\)", out), "startup_s": wall - run,
+           "fit_s": _number(r", fit ([\d.]+) s", out), "startup_s": wall - run,
            "d": int(_number(r"d=(\d+), K=", out))}
+    choice = re.search(r"d choice ([\d.]+) s", out)       # printed since this work
+    row["dchoice_s"] = float(choice.group(1)) if choice else None
     row["checkpoint"] = re.search(r"\ncheckpoint\s+(\S+)", out).group(1)
     return row
 
@@ -88,7 +90,8 @@ def _train(repo: Path, cwd: Path, data: Path) -> dict:
 def _plan(repo: Path, cwd: Path, data: Path, checkpoint: str) -> dict:
     wall, cpu, out = _run(repo, "plan.py", [f"checkpoint={checkpoint}"], cwd, data)
     run = _number(r"total ([\d.]+) s", out)
-    return {"wall_s": wall, "cpu_s": cpu, "run_s": run, "queries_s": _number(r"queries ([\d.]+) s", out),
+    return {"wall_s": wall, "cpu_s": cpu, "run_s": run,
+            "queries_s": _number(r"queries ([\d.]+) s", out),
             "planning_s": _number(r"planning ([\d.]+) s", out), "startup_s": wall - run,
             "queries": int(_number(r"\nqueries\s+(\d+)", out))}
 
@@ -132,19 +135,22 @@ def main() -> None:
                 row.update(queries_s=_median(got, "queries_s"),
                            planning_s=_median(got, "planning_s"))
             else:
+                choices = [r["dchoice_s"] for r in got if r["dchoice_s"] is not None]
                 row.update(data_s=_median(got, "data_s"), fit_s=_median(got, "fit_s"),
+                           dchoice_s=statistics.median(choices) if choices else None,
                            non_oracle_s=_median(got, "wall_s") - _median(got, "data_s"),
                            d=got[0]["d"])
             rows.append(row)
         for key in ("wall", "cpu"):
             rows[-1][f"{key}_ratio"] = rows[-2][f"{key}_s"] / rows[-1][f"{key}_s"]
     cols = ["command", "checkout", "wall_s", "cpu_s", "startup_s", "run_s", "data_s", "fit_s",
-            "non_oracle_s", "queries_s", "planning_s", "d", "wall_ratio", "cpu_ratio"]
+            "dchoice_s", "non_oracle_s", "queries_s", "planning_s", "d", "wall_ratio", "cpu_ratio"]
     print(table(rows, cols))
     settings = {"baseline": str(checkouts["baseline"]), "repeat": args.repeat,
                 "train_args": TRAIN_ARGS, "plan_args": ["checkpoint=<the fresh run's>"]}
     note = ("medians of interleaved rounds; startup_s = wall_s - run_s (interpreter, imports, "
-            "Hydra, teardown); data_s: the oracle's data and the graph; non_oracle_s = wall_s "
+            "Hydra, teardown); data_s: the oracle's data and the graph; fit_s: the fit, the d "
+            "choice (dchoice_s, printed by this checkout only) included; non_oracle_s = wall_s "
             "- data_s; cpu_s: user + system time of the process; *_ratio: baseline / this")
     path = write("cli", [section("URDF to planner (arm7, reach7)", rows, cols, note=note)],
                  settings, extra={"runs": runs})

@@ -8,6 +8,7 @@ than 1 % of the held-out differences — is the choice.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -36,6 +37,7 @@ class DimensionChoice:
             None (a table stored before they were recorded).
         folds: the number of folds (None: not recorded).
         candidates: the dimensions that could have been fitted (None: ``dims``).
+        seconds: the wall time the choice took (None: not recorded).
     """
 
     d: int
@@ -45,6 +47,7 @@ class DimensionChoice:
     iterations: list[int] | None = None
     folds: int | None = None
     candidates: list[int] | None = None
+    seconds: float | None = None
 
     def as_dict(self) -> dict:
         table = {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
@@ -55,6 +58,8 @@ class DimensionChoice:
             table["folds"] = int(self.folds)
         if self.candidates is not None:
             table["candidates"] = list(self.candidates)
+        if self.seconds is not None:
+            table["seconds"] = float(self.seconds)
         return table
 
     @classmethod
@@ -65,7 +70,8 @@ class DimensionChoice:
                    errors=list(table["heldout_error"]), train_errors=list(table["train_error"]),
                    iterations=None if iterations is None else [int(i) for i in iterations],
                    folds=table.get("folds"),
-                   candidates=None if candidates is None else list(candidates))
+                   candidates=None if candidates is None else list(candidates),
+                   seconds=table.get("seconds"))
 
     def table(self) -> str:
         """A plain-text table of the selection, and what was computed for it: the folds, each
@@ -288,6 +294,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         ValueError: ``states`` not a finite (N, D) float tensor, D < 2, ``graph`` not over
             those N states, ``folds`` < 2, or an unknown ``init``.
     """
+    started = time.perf_counter()
     states = check_states("states", states)
     if graph.num_points != states.shape[0]:
         raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
@@ -327,4 +334,4 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         settled_elbow(errors, elbow_tol)
     return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors,
                            iterations=[c.iterations for c in candidates], folds=folds,
-                           candidates=dims)
+                           candidates=dims, seconds=time.perf_counter() - started)

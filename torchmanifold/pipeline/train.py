@@ -70,8 +70,9 @@ def run(cfg: DictConfig) -> dict:
         A summary dict: robot, skill, points (N), D, d, K, graph (mode, size, edges),
         train_edges, final_error, heldout_error, heldout (its kind and size), iterations,
         converged, stationarity (the solver's last stationarity measure, or None), tol,
-        convergence (the line the console shows), best_restart, objective, fit_seconds,
-        seconds, checkpoint, figure, log_dir, dimension (the d-selection table, or None).
+        convergence (the line the console shows), best_restart, objective, fit_seconds (the
+        whole fit, the d choice included), dimension_seconds (the d choice, or None), seconds,
+        checkpoint, figure, log_dir, dimension (the d-selection table, or None).
 
     Raises:
         PipelineConfigError: a value out of range, an impossible robot/skill pair or model
@@ -213,6 +214,7 @@ def _summary(res, mcfg, data, states, train_graph, heldout, model, history, cfg)
         "fit_seconds": history.seconds, "data_seconds": None,
         "checkpoint": str(cfg.paths.checkpoint), "figure": None, "log_dir": None,
         "dimension": model.meta.get("dimension"),
+        "dimension_seconds": (model.meta.get("dimension") or {}).get("seconds"),
         # states at a joint limit: where the set of optima has a boundary (None: no robot)
         "at_limit": data.meta.get("at_limit"),
         "at_limit_joints": dict(data.meta.get("at_limit_joints") or {}),
@@ -312,7 +314,9 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
                                      f"limit" + (f" ({joints}{note})" if joints else "")))
     rows += [
         ("time", f"{summary.get('seconds', float('nan')):.1f} s  (data "
-                 f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s)"),
+                 f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s"
+                 + (f", of which the d choice {summary['dimension_seconds']:.2f} s"
+                    if summary.get("dimension_seconds") is not None else "") + ")"),
         ("checkpoint", summary["checkpoint"]),
     ]
     if summary.get("figure"):

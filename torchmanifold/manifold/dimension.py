@@ -8,6 +8,7 @@ than 1 % of the held-out differences — is the choice.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -28,32 +29,65 @@ class DimensionChoice:
 
     Attributes:
         d: the chosen dimension.
-        dims: the dimensions tried (1 … D−1).
+        dims: the dimensions fitted (1 … D−1, or up to the elbow's d + 1 with
+            ``stop_at_elbow``).
         errors: held-out error e(d) for each, averaged over folds.
         train_errors: the fitting error for each.
+        iterations: the ALS iterations each d's fold fits ran (the most among the folds), or
+            None (a table stored before they were recorded).
+        folds: the number of folds (None: not recorded).
+        candidates: the dimensions that could have been fitted (None: ``dims``).
+        seconds: the wall time the choice took (None: not recorded).
     """
 
     d: int
     dims: list[int]
     errors: list[float]
     train_errors: list[float]
+    iterations: list[int] | None = None
+    folds: int | None = None
+    candidates: list[int] | None = None
+    seconds: float | None = None
 
     def as_dict(self) -> dict:
-        return {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
-                "train_error": list(self.train_errors)}
+        table = {"d": self.d, "dims": list(self.dims), "heldout_error": list(self.errors),
+                 "train_error": list(self.train_errors)}
+        if self.iterations is not None:
+            table["iterations"] = list(self.iterations)
+        if self.folds is not None:
+            table["folds"] = int(self.folds)
+        if self.candidates is not None:
+            table["candidates"] = list(self.candidates)
+        if self.seconds is not None:
+            table["seconds"] = float(self.seconds)
+        return table
 
     @classmethod
     def from_dict(cls, table: dict) -> "DimensionChoice":
         """The choice back from :meth:`as_dict` (e.g. ``model.meta["dimension"]``)."""
+        iterations, candidates = table.get("iterations"), table.get("candidates")
         return cls(d=int(table["d"]), dims=list(table["dims"]),
-                   errors=list(table["heldout_error"]), train_errors=list(table["train_error"]))
+                   errors=list(table["heldout_error"]), train_errors=list(table["train_error"]),
+                   iterations=None if iterations is None else [int(i) for i in iterations],
+                   folds=table.get("folds"),
+                   candidates=None if candidates is None else list(candidates),
+                   seconds=table.get("seconds"))
 
     def table(self) -> str:
-        """A plain-text table of the selection."""
-        rows = ["d  held-out error  train error"]
-        for d, e, t in zip(self.dims, self.errors, self.train_errors):
+        """A plain-text table of the selection, and what was computed for it: the folds, each
+        d's ALS iterations, and the candidate dimensions left unfitted."""
+        rows = ["d  held-out error  train error" + ("  iterations" if self.iterations else "")]
+        its = self.iterations or [None] * len(self.dims)
+        for d, e, t, i in zip(self.dims, self.errors, self.train_errors, its):
             mark = "  <- chosen" if d == self.d else ""
-            rows.append(f"{d:<2} {e:14.3e} {t:12.3e}{mark}")
+            rows.append(f"{d:<2} {e:14.3e} {t:12.3e}" + (f" {i:11d}" if i is not None else "")
+                        + mark)
+        if self.folds is not None:
+            rows.append(f"({self.folds}-fold cross-validation over the neighbour pairs)")
+        skipped = [d for d in (self.candidates or []) if d not in self.dims]
+        if skipped:
+            rows.append(f"(d = {', '.join(map(str, skipped))} not fitted: "
+                        f"e({self.dims[0]}…{self.dims[-1]}) settle the elbow)")
         return "\n".join(rows)
 
 
@@ -105,7 +139,8 @@ where a gap e(d) − e(d+1) comes out near the 1 % threshold are the fits on eit
 iterated further (to convergence at most); and dimensions beyond the elbow's d + 1 are not
 fitted. The full cross-validation (three random restarts to convergence, every d) chooses the
 same d on arm3_min_norm, arm3_weighted, kuka_tray, the NAO walking phases and nao_balance
-(tests/manifold/test_dimension.py); d="auto" costs 1.5–2.5 fits (bench/bench_fit.py).
+(tests/manifold/test_dimension.py); bench/bench_fit.py measures what d="auto" costs against one
+fit at the chosen d. The choice's table (:meth:`DimensionChoice.table`) says what was computed.
 """
 
 
@@ -160,6 +195,11 @@ class _Candidate:
         """Every fold fit converged or at max_iter."""
         return all(it >= self.settings.max_iter or not bool(active.any())
                    for _, active, it in self.runs)
+
+    @property
+    def iterations(self) -> int:
+        """The ALS iterations run so far (the most among the fold fits)."""
+        return max(it for _, _, it in self.runs)
 
     def advance(self, iterations: int) -> None:
         s = self.settings
@@ -254,6 +294,7 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         ValueError: ``states`` not a finite (N, D) float tensor, D < 2, ``graph`` not over
             those N states, ``folds`` < 2, or an unknown ``init``.
     """
+    started = time.perf_counter()
     states = check_states("states", states)
     if graph.num_points != states.shape[0]:
         raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
@@ -291,4 +332,6 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
     tried = dims[:len(errors)]
     index = elbow(errors, elbow_tol) if len(tried) == len(dims) else \
         settled_elbow(errors, elbow_tol)
-    return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors)
+    return DimensionChoice(d=tried[index], dims=tried, errors=errors, train_errors=train_errors,
+                           iterations=[c.iterations for c in candidates], folds=folds,
+                           candidates=dims, seconds=time.perf_counter() - started)

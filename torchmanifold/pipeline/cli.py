@@ -19,6 +19,7 @@ boundary.
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import signal
 import sys
@@ -163,7 +164,11 @@ def hydra_cli(config_path: str, config_name: str, prog: str) -> Callable:
         def entry():
             hydra_utils.run_and_report = run_and_report
             try:
-                return main()
+                value = main()
+                # the process ends after this: its last garbage collection need not walk the
+                # objects of torch and the other imports (atexit handlers still run)
+                gc.freeze()
+                return value
             except KeyboardInterrupt:    # before the task (composition) or after it
                 _interrupted(prog)
             except Exception as exc:     # composed outside run_and_report (Hydra's run mode)

@@ -33,10 +33,12 @@ from ..manifold.dimension import DimensionChoice
 from ..manifold.fit import fit_manifold
 from ..manifold.problem import FitHistory, prepare_graph
 from . import logging as tblog
-from .config import PipelineConfigError, check_model_sizes, check_reachable, resolve
+from .config import (PipelineConfigError, check_model_sizes, check_reachable, data_cached,
+                     resolve)
 from .heldout import make_heldout
 from .preflight import check_train_locations, save_model
 from .schema import check
+from .viz.common import png, render
 from .viz.tangents import tangent_figure
 
 log = logging.getLogger(__name__)
@@ -70,8 +72,9 @@ def run(cfg: DictConfig) -> dict:
         A summary dict: robot, skill, points (N), D, d, K, graph (mode, size, edges),
         train_edges, final_error, heldout_error, heldout (its kind and size), iterations,
         converged, stationarity (the solver's last stationarity measure, or None), tol,
-        convergence (the line the console shows), best_restart, objective, fit_seconds,
-        seconds, checkpoint, figure, log_dir, dimension (the d-selection table, or None).
+        convergence (the line the console shows), best_restart, objective, fit_seconds (the
+        whole fit, the d choice included), dimension_seconds (the d choice, or None), seconds,
+        checkpoint, figure, log_dir, dimension (the d-selection table, or None).
 
     Raises:
         PipelineConfigError: a value out of range, an impossible robot/skill pair or model
@@ -114,7 +117,8 @@ def _robot_name(res) -> str | None:
 def prepare(cfg: DictConfig):
     """Check the config (ranges and choices: :func:`.schema.check`), build the robot and the skill,
     check the model's sizes against the data, the locations the run writes to
-    (:func:`.preflight.check_train_locations`) and probe the targets' reach: everything that can
+    (:func:`.preflight.check_train_locations`) and probe the targets' reach (when the oracle
+    will run: not for data the cache holds, :func:`.config.data_cached`): everything that can
     fail on a config mistake, before the oracle runs.
 
     Returns:
@@ -134,7 +138,9 @@ def prepare(cfg: DictConfig):
     check_train_locations(cfg, skill, num_points, demos)
     if not demos and res.skill_config.get("type", "config") == "config":
         count = int(cfg.data.reach_check)
-        if count > 0:
+        # the probe guards the oracle's run: none when the data come from the cache
+        if count > 0 and (bool(cfg.data.refresh) or not data_cached(
+                skill, num_points, int(cfg.data.seed), cfg.data.cache_dir)):
             check_reachable(skill, count, int(cfg.data.seed))
     return res, mcfg
 
@@ -215,6 +221,7 @@ def _summary(res, mcfg, data, states, train_graph, heldout, model, history, cfg)
         "fit_seconds": history.seconds, "data_seconds": None,
         "checkpoint": str(cfg.paths.checkpoint), "figure": None, "log_dir": None,
         "dimension": model.meta.get("dimension"),
+        "dimension_seconds": (model.meta.get("dimension") or {}).get("seconds"),
         # states at a joint limit: where the set of optima has a boundary (None: no robot)
         "at_limit": data.meta.get("at_limit"),
         "at_limit_joints": dict(data.meta.get("at_limit_joints") or {}),
@@ -246,9 +253,11 @@ def _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, 
                              title=f"{skill_name}: learnt tangent field (N={n}, D={dim}, "
                                    f"d={model.d}, K={summary['K']})")
         fig_path = ckpt_path.with_name(FIGURE_NAME)
-        _save_figure(fig, fig_path)
+        pixels = render(fig)          # drawn once: the PNG file and the TensorBoard image
+        with atomic_file(fig_path) as fh:
+            png(pixels, fh)
         summary["figure"] = str(fig_path)
-        tblog.log_figure(loggers, "tangent_field", fig)
+        tblog.log_image(loggers, "tangent_field", pixels)
     summary["seconds"] = time.perf_counter() - started
     tblog.log_text(loggers, "summary", format_summary(summary, markdown=True))
     tblog.log_hyperparams(loggers, params, metrics)
@@ -276,12 +285,6 @@ def convergence_text(history: FitHistory, tol: float, solver: str) -> str:
     return (f"NOT converged: stopped at max_iter = {history.iterations} epochs with {value} "
             f"> tol {tol:.1e} (the relative decrease a Gauss–Newton step still predicts; "
             f"raise model.max_iter)")
-
-
-def _save_figure(fig, path: Path) -> None:
-    """Write a PNG atomically (a temporary file renamed into place)."""
-    with atomic_file(path) as fh:
-        fig.savefig(fh, format="png")
 
 
 def _named_piece(piece: dict, names) -> dict:
@@ -318,7 +321,9 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
                                      f"limit" + (f" ({joints}{note})" if joints else "")))
     rows += [
         ("time", f"{summary.get('seconds', float('nan')):.1f} s  (data "
-                 f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s)"),
+                 f"{summary['data_seconds']:.1f} s, fit {summary['fit_seconds']:.1f} s"
+                 + (f", of which the d choice {summary['dimension_seconds']:.2f} s"
+                    if summary.get("dimension_seconds") is not None else "") + ")"),
         ("checkpoint", summary["checkpoint"]),
     ]
     if summary.get("figure"):

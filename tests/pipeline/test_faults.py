@@ -3,7 +3,8 @@
 injected into a real subprocess — Ctrl-C and SIGKILL in the middle of data generation (a rerun
 resumes with data bit-identical to an uninterrupted run's), a read-only or file-instead-of-
 directory cache, run or checkpoint location, a file-size limit, a damaged cache file and
-checkpoint, a YAML syntax error, bad values. Each case asserts the exit status (2 for a user
+checkpoint, a YAML syntax error, bad values, a parent killed while its worker processes run,
+two runs on one cache at once. Each case asserts the exit status (2 for a user
 error, 130 for Ctrl-C), the message (a few lines, the setting in the CLI's spelling, the next
 step, no traceback) and what is on disk afterwards."""
 from __future__ import annotations
@@ -137,6 +138,68 @@ def test_sigkill_mid_generation_resumes_bit_identical(user, reference, tmp_path)
     proc = _run(args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     _same_data(cache / f"{STEM}.pt", reference)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()   # a zombie is dead
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs Linux's /proc")
+def test_a_killed_parent_leaves_no_worker_and_resumes(user, reference, tmp_path):
+    cache = tmp_path / "data"
+    args = _args("train", user, f"data.n={N}", f"data.cache_dir={cache}", "data.workers=2",
+                 f"hydra.run.dir={tmp_path / 'run'}")
+    proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    parts = cache / f"{STEM}.parts"
+    deadline = time.monotonic() + 120
+    while len(list(parts.glob("chunk_*.pt"))) < 1 and proc.poll() is None:
+        assert time.monotonic() < deadline, "no chunk was written"
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, workers                     # the pool's two workers
+    proc.kill()
+    proc.communicate(timeout=60)
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "a worker outlived its parent"
+    proc = _run(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    _same_data(cache / f"{STEM}.pt", reference)
+
+
+def test_two_runs_on_one_cache_at_once_share_the_data(user, reference, tmp_path):
+    cache = tmp_path / "data"
+    runs = []
+    for i in range(2):
+        args = _args("train", user, f"data.n={N}", f"data.cache_dir={cache}",
+                     f"hydra.run.dir={tmp_path / f'run{i}'}")
+        runs.append(subprocess.Popen(args, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True))     # the log too
+    errs = [p.communicate(timeout=300)[0] for p in runs]
+    assert [p.returncode for p in runs] == [0, 0], errs
+    # one run solved the stream; the other waited for it, then read its chunks
+    assert sum("another run is generating this stream" in e for e in errs) == 1, errs
+    _same_data(cache / f"{STEM}.pt", reference)
+    for i in range(2):
+        assert (tmp_path / f"run{i}" / "checkpoints" / "model.pt").is_file()
 
 
 # ------------------------------------------------------------------ unusable locations

@@ -123,22 +123,23 @@ def model_bytes(n: int, dim: int) -> int:
     return 8 * n * dim * 8 + 2 ** 20
 
 
-def check_train_locations(cfg, skill, num_points: int, demonstrations: bool) -> None:
-    """Check the cache dir (robot skills: the oracle writes there), the run dir and the
-    checkpoint's folder before any data are generated or fitted.
+def check_train_locations(cfg, skill, num_points: int, writes_cache: bool) -> None:
+    """Check the cache dir (where the oracle will write), the run dir and the checkpoint's
+    folder before any data are generated or fitted.
 
     Args:
         cfg: the composed train config.
         skill: the resolved skill (its D and m size the estimates).
         num_points: N, the points to be fitted.
-        demonstrations: a demonstration skill (no cache is written).
+        writes_cache: the oracle will run and write to the cache (not for a demonstration
+            skill, nor for data the cache already holds: a read-only cache of them is fine).
 
     Raises:
         PipelineConfigError: naming ``data.cache_dir``, ``hydra.run.dir`` or
             ``paths.checkpoint``.
     """
     dim = int(skill.dim)
-    if not demonstrations:
+    if writes_cache:
         task_dim = int(getattr(skill, "task_dim", dim) or dim)
         check_dir("data.cache_dir", cfg.data.cache_dir, data_bytes(num_points, dim, task_dim))
     check_run_dir(cfg)

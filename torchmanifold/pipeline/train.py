@@ -134,13 +134,14 @@ def prepare(cfg: DictConfig):
     check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,
                       mcfg.num_kernels, f"skill {skill.name}",
                       points_key="skill.per_demo" if demos else "data.n")
+    # the oracle runs unless the cache holds the data (a read-only cache of them is fine)
+    oracle_runs = not demos and (bool(cfg.data.refresh) or not data_cached(
+        skill, num_points, int(cfg.data.seed), cfg.data.cache_dir))
     # where the run writes, before the oracle runs or a model is fitted
-    check_train_locations(cfg, skill, num_points, demos)
-    if not demos and res.skill_config.get("type", "config") == "config":
+    check_train_locations(cfg, skill, num_points, writes_cache=oracle_runs)
+    if oracle_runs and res.skill_config.get("type", "config") == "config":
         count = int(cfg.data.reach_check)
-        # the probe guards the oracle's run: none when the data come from the cache
-        if count > 0 and (bool(cfg.data.refresh) or not data_cached(
-                skill, num_points, int(cfg.data.seed), cfg.data.cache_dir)):
+        if count > 0:                    # the probe guards the oracle's run
             check_reachable(skill, count, int(cfg.data.seed))
     return res, mcfg
 

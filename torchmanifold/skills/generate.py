@@ -14,6 +14,7 @@ step) and a boolean ``ok`` (rows,) column.
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 from typing import Callable
 
@@ -297,9 +298,11 @@ def _locked(files: StreamFiles | None, progress: bool, desc: str):
         try:
             lock.acquire(timeout=0)
         except Timeout:
+            message = (f"{desc}: another run is generating this stream; waiting for it "
+                       f"({lock.lock_file})")
+            logging.getLogger(__name__).info(message)
             if progress:
-                print(f"{desc}: another run is generating this stream; waiting for it "
-                      f"({lock.lock_file})", file=sys.stderr, flush=True)
+                print(message, file=sys.stderr, flush=True)
             lock.acquire()
         try:
             yield

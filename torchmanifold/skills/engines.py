@@ -192,8 +192,8 @@ for pid, start in seen.items():
 def _start_reaper() -> None:
     """Start a watcher of this process (:data:`_REAPER`, in a session of its own, so that a
     Ctrl-C to the terminal's group does not end it first) that kills the processes this one
-    started when it dies, however it dies: a local Ray's agents outlive a killed driver
-    otherwise. Linux only (elsewhere nothing is started)."""
+    started when it dies, however it dies: a local Ray's dashboard and runtime-environment
+    processes outlive a killed driver otherwise. Linux only (elsewhere nothing is started)."""
     import os
     import subprocess
     import sys

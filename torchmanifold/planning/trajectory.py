@@ -3,7 +3,8 @@
 A path is a (B, T, D) batch of waypoint sequences. :func:`resample_path` places T' waypoints
 evenly by arc length along the polyline; :func:`time_parameterise` gives it a duration with a
 minimum-jerk timing law s(t) (zero velocity and acceleration at both ends), so that a controller
-can ask for the reference state and velocity at any time.
+can ask for the reference state and velocity at any time; :func:`timed_path` gives every waypoint
+its own time instead (piecewise-linear in time, e.g. timed from demonstrations' speed).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import torch
 
 from .._device import branches_on_data
 
+from .._checks import check_finite
 from .._paths import (check_path, cumulative_length, path_length, resample_path,
                       segment_lengths)
 
@@ -31,11 +33,13 @@ def minimum_jerk(tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 class Trajectory:
     """A path with a duration: reference states and velocities at any time.
 
-    The reference at time t is the point at arc-length fraction σ(t/duration) of the polyline
+    With ``times`` None (:func:`time_parameterise`) the reference at time t is the point at arc-length fraction σ(t/duration) of the polyline
     (the minimum-jerk law), so per segment i it is a linear function of σ: q = a_i + σ b_i and
     q̇ = b_i dσ/dt. The coefficients (a_i, b_i) and the segments' ends in σ are computed once per
     trajectory (:meth:`_table`), so that evaluating the reference — every control period — is a
-    search for the segment and one multiply-add.
+    search for the segment and one multiply-add. With ``times`` (:func:`timed_path`) waypoint i
+    is reached at times[:, i] and the motion is linear in time on each segment: q = a_i + t b_i,
+    q̇ = b_i (zero before 0 and from the duration on).
 
     Attributes:
         path: (B, T, D) waypoints.
@@ -43,9 +47,11 @@ class Trajectory:
         cumulative: (B, T) arc length at each waypoint.
         host_duration: the duration as a Python float when it is the same for every path (then
             :meth:`state_at` of a Python float time computes the timing law on the host, with no
-            tensor operation); None otherwise.
+            tensor operation); None otherwise (and always with ``times``).
+        times: (B, T) the time of every waypoint (0 at the first, non-decreasing, the duration
+            at the last), or None for the minimum-jerk law.
 
-    Made by :func:`time_parameterise`. :meth:`at` raises ``ValueError`` for times that are not
+    Made by :func:`time_parameterise` or :func:`timed_path`. :meth:`at` raises ``ValueError`` for times that are not
     a scalar, (B,) or (B, S); :meth:`sample` for ``num_samples`` < 2.
     """
 
@@ -53,6 +59,7 @@ class Trajectory:
     duration: torch.Tensor
     cumulative: torch.Tensor
     host_duration: float | None = None
+    times: torch.Tensor | None = None
 
     @property
     def length(self) -> torch.Tensor:
@@ -65,7 +72,15 @@ class Trajectory:
         q = a_i + σ b_i on segment i, (5, 2) the timing law's monomial coefficients, (B, 1)
         1 / duration)."""
         table = self.__dict__.get("_at_table")
-        if table is None:
+        if table is None and self.times is not None:
+            path, times = self.path, self.times
+            span = (times[:, 1:] - times[:, :-1]).clamp_min(torch.finfo(path.dtype).tiny)
+            slope = (path[:, 1:] - path[:, :-1]) / span[..., None]                # dq/dt
+            offset = path[:, :-1] - times[:, :-1, None] * slope
+            table = (times[:, 1:-1].contiguous(), torch.cat([offset, slope], -1), None,
+                     (1.0 / self.duration)[:, None])
+            self.__dict__["_at_table"] = table
+        elif table is None:
             path, cum = self.path, self.cumulative
             tiny = torch.finfo(path.dtype).tiny
             length = cum[:, -1:].clamp_min(tiny)                                 # (B, 1)
@@ -126,6 +141,11 @@ class Trajectory:
             raise ValueError(f"t: expected a scalar, (B,) or (B, S) times with B = "
                              f"{self.path.shape[0]}, got shape {tuple(t.shape)}")
         _, _, law, inv_duration = self._table()
+        if self.times is not None:                      # piecewise linear in time
+            inside = ((t > 0) & (t < self.duration[:, None]))[..., None]
+            clamped = torch.minimum(t.clamp_min(0.0), self.duration[:, None]).contiguous()
+            ref, vel = self._evaluate(clamped, torch.ones_like(clamped))
+            return ref, torch.where(inside, vel, 0.0)
         tau = (t * inv_duration).clamp(0.0, 1.0)
         # (σ, dσ/dτ) for all times in one product (dσ/dτ = 0 at both ends)
         timing = tau[..., None].expand(*tau.shape, 5).cumprod(-1) @ law
@@ -173,6 +193,32 @@ class Trajectory:
         return times, states, velocities
 
 
+def timed_path(path: torch.Tensor, times: torch.Tensor) -> Trajectory:
+    """A path whose waypoints are reached at given times (linear in time between them).
+
+    Args:
+        path: (B, T, D) waypoints.
+        times: (B, T) seconds, 0 at the first waypoint, non-decreasing, a positive last time.
+
+    Returns:
+        Trajectory with ``times`` set (in the path's dtype, on its device): ``at(t)`` is the
+        waypoint state at its time, linear in between, held at the ends.
+
+    Raises:
+        ValueError: a bad ``path`` (as :func:`time_parameterise`) or ``times`` not finite of
+            shape (B, T), not starting at 0, decreasing, or ending at 0.
+    """
+    path = check_path("path", path)
+    times = torch.as_tensor(times, dtype=path.dtype, device=path.device)
+    if times.shape != path.shape[:2]:
+        raise ValueError(f"times: expected shape {tuple(path.shape[:2])}, got {tuple(times.shape)}")
+    check_finite("times", times)
+    if not (bool((times[:, 0] == 0).all()) and bool((times[:, 1:] >= times[:, :-1]).all())
+            and bool((times[:, -1] > 0).all())):
+        raise ValueError("times: expected non-decreasing seconds from 0 with a positive last time")
+    return Trajectory(path, times[:, -1].clone(), cumulative_length(path), None, times.clone())
+
+
 def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
     """Give each path a duration with a minimum-jerk timing law along its arc length.
 
@@ -208,4 +254,4 @@ def time_parameterise(path: torch.Tensor, duration) -> Trajectory:
 
 
 __all__ = ["Trajectory", "check_path", "cumulative_length", "minimum_jerk", "path_length",
-           "resample_path", "segment_lengths", "time_parameterise"]
+           "resample_path", "segment_lengths", "time_parameterise", "timed_path"]

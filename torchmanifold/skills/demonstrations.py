@@ -96,6 +96,27 @@ class DemonstrationSkill:
         # spaced in time crowd there, and the graph wants evenly spaced neighbours
         return resample_path(self.demonstrations, per_demo)
 
+    def speeds(self, per_demo: int | None = None) -> torch.Tensor:
+        """(S·N',) the demonstrated speed (data units per second, from central differences of
+        the recorded samples every ``dt``) at the points of :meth:`dataset` with the same
+        ``per_demo``, in their order — the time law of
+        :class:`~torchmanifold.planning.demonstration.DemonstrationPlanner` (``speed=``)."""
+        demos = self.demonstrations
+        s, n, _ = demos.shape
+        speed = torch.gradient(demos, spacing=self.dt, dim=1)[0].norm(dim=-1)       # (S, N)
+        if per_demo is None:
+            return speed.reshape(-1)
+        if not isinstance(per_demo, int) or per_demo < 2:
+            raise ValueError(f"per_demo: expected an integer >= 2, got {per_demo!r}")
+        seg = (demos[:, 1:] - demos[:, :-1]).norm(dim=-1)
+        cum = torch.cat([seg.new_zeros(s, 1), seg.cumsum(1)], 1)                     # (S, N)
+        at = cum[:, -1:] * torch.linspace(0.0, 1.0, per_demo, dtype=cum.dtype)       # (S, N')
+        idx = torch.searchsorted(cum.contiguous(), at.contiguous()).clamp(1, n - 1)
+        lo, hi = cum.gather(1, idx - 1), cum.gather(1, idx)
+        w = ((at - lo) / (hi - lo).clamp_min(torch.finfo(cum.dtype).tiny)).clamp(0.0, 1.0)
+        out = speed.gather(1, idx - 1) * (1 - w) + speed.gather(1, idx) * w
+        return out.reshape(-1)
+
     def dataset(self, n: int | None = None, seed: int = 0, *, per_demo: int | None = None,
                 **_ignored) -> SkillData:
         """The demonstrations as training data, one trajectory id per demonstration.

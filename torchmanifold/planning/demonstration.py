@@ -33,7 +33,13 @@ How the on-manifold part is generated (``GenerationSettings.method``):
   K = 5 on Snake, WShape, Sharpc, Saeghe (10 % of Snake's training states are off by > 55°);
   at K = 20 without the head-on rule where a demonstration loops back through the others
   (Saeghe, 8 of 36 Table IV motions; 34 with it). A walk that does not arrive within ``step_cap``
-  ends where it stopped and is reported as not converged.
+  is cut at its safe state — the first point, before it left the data's support (``support`` ×
+  ℓ from every training state), where it was closest to its target along the demonstrations —
+  and (``recover``, the default) continued from there along the shortest path through the
+  demonstrations to the target; its ``reason`` says why the walk failed ("left the support",
+  "oscillation", "max iterations"; :mod:`.arrival`). A start far from the data is projected no
+  farther than the support radius along its nearest training state's tangent, so that no motion
+  starts on a tangent line running off the data.
 - ``"graph"``: **demonstration replay**, not generation from the learnt model: the shortest
   path through the neighbourhood graph of the training data (temporal links along each
   demonstration plus nearest-neighbour links between them) from the training state nearest the
@@ -61,8 +67,9 @@ from .frames import TangentField
 from .geodesic import GeodesicSettings, optimise_path
 from .steps import manifold_error
 from .projection import nearest_anchor, projection
+from .arrival import ARRIVED, demonstration_times, reason_names, recover
 from .replay import replay_links, replay_nodes
-from .trajectory import path_length, resample_path
+from .trajectory import Trajectory, path_length, resample_path
 from .walk import HEAD_ON, WalkTables, joined  # noqa: F401  (HEAD_ON: see above)
 from .walk import walk as walk_along
 
@@ -102,7 +109,14 @@ class GenerationSettings:
         join_radius: ``"walk"``: a walk also stops where its distance to the target starts
             growing within this many ℓ of it (>= 1); it always stops within ℓ.
         step_cap: ``"walk"``: at most this many times the longest demonstration's length in
-            steps (>= 1); a walk still going then is not converged and ends where it got.
+            steps (>= 1); a walk still going then has failed (see ``recover``).
+        support: ``"walk"``: the support radius in ℓ (> 0): a walk farther than this from every
+            training state has left the data's support; a new start's projection moves at most
+            this far along its nearest training state's tangent.
+        recover: ``"walk"``: continue a failed walk from its safe state along the
+            demonstrations to the target (False: end there, not converged).
+        min_speed: the time law's least speed, as a fraction of the demonstrations' median
+            speed (> 0; the demonstrations rest at their ends).
     """
 
     num_points: int = 50
@@ -119,6 +133,9 @@ class GenerationSettings:
     step: float = 1.0
     join_radius: float = 2.0
     step_cap: float = 3.0
+    support: float = 3.0
+    recover: bool = True
+    min_speed: float = 0.05
 
     def __post_init__(self):
         if not isinstance(self.num_points, int) or self.num_points < 3:
@@ -147,6 +164,12 @@ class GenerationSettings:
             raise ValueError(f"join_radius: expected a number >= 1, got {self.join_radius!r}")
         if not self.step_cap >= 1:
             raise ValueError(f"step_cap: expected a number >= 1, got {self.step_cap!r}")
+        if not self.support > 0:
+            raise ValueError(f"support: expected a positive number, got {self.support!r}")
+        if not isinstance(self.recover, bool):
+            raise ValueError(f"recover: expected a bool, got {self.recover!r}")
+        if not self.min_speed > 0:
+            raise ValueError(f"min_speed: expected a positive number, got {self.min_speed!r}")
 
 
 @dataclass
@@ -154,17 +177,23 @@ class Generation:
     """Generated motions, per query.
 
     Attributes:
-        trajectory: (B, T + 1, D) the whole motion: for a new start [start, on-manifold path
-            from its projection to the goal]; for a new goal [on-manifold path from the start to
-            the goal's projection, goal]. A walk that did not converge ends where it stopped.
+        trajectory: (B, T + 1, D) the whole motion (untimed waypoints; the name is kept): for a
+            new start [start, on-manifold path from its projection to the goal]; for a new goal
+            [on-manifold path from the start to the goal's projection, goal]. A walk that failed
+            ends at its safe state unless it was recovered.
         geodesic: (B, T, D) the on-manifold part.
         projected: (B, D) the projected start (or goal).
         projection_distance: (B,) how far the projection moved it (the manifold distance).
-        converged: (B,) bool: the walk reached its target (or the geodesic optimisation
-            converged), and the projection converged.
+        converged: (B,) bool: the motion reached its target (by the walk, or by the recovery
+            of a failed walk; for ``"graph"`` the geodesic optimisation converged), and the
+            projection converged.
         iterations: (B,) steps of the walk (optimisation iterations for ``"graph"``).
         manifold_error: (B,) the share of the geodesic's segments off the tangent spaces.
         length: (B,) length of the whole motion.
+        timed: the whole motion as a :class:`~.trajectory.Trajectory` timed from the
+            demonstrations' speed (``times`` (B, T + 1)), or None when the planner was given no
+            ``speed``.
+        status: (B,) int64 codes of :attr:`reason` (0: the walk arrived).
     """
 
     trajectory: torch.Tensor
@@ -175,9 +204,19 @@ class Generation:
     iterations: torch.Tensor
     manifold_error: torch.Tensor
     length: torch.Tensor
+    timed: Trajectory | None = None
+    status: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.trajectory.shape[0]
+
+    @property
+    def reason(self) -> list[str]:
+        """Per query why the walk stopped: "arrived", or why it failed ("left the support",
+        "oscillation", "max iterations"; then ``converged`` says whether it was recovered)."""
+        if self.status is None:
+            return ["arrived"] * len(self)
+        return reason_names(self.status)
 
 
 class DemonstrationPlanner:
@@ -189,14 +228,17 @@ class DemonstrationPlanner:
         data: the training data the model was fitted on (``.q`` (N, D) equal to the model's
             anchors, ``.traj`` (N,) demonstration ids for the temporal links).
         settings: :class:`GenerationSettings`; keyword overrides replace fields.
+        speed: (N,) the demonstrated speed at the training states (e.g.
+            ``skill.speeds(per_demo)`` beside ``skill.dataset(per_demo=...)``): motions are
+            then timed (``Generation.timed``); None: untimed.
 
     Raises:
         ValueError: a model that is not a :class:`TangentSpaceModel`, data that are not its
-            training data, or bad settings.
+            training data, a ``speed`` that is not (N,) finite and >= 0, or bad settings.
     """
 
     def __init__(self, model: TangentSpaceModel, data, settings: GenerationSettings | None = None,
-                 **overrides):
+                 *, speed=None, **overrides):
         if not isinstance(model, TangentSpaceModel):
             raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
         self.settings = replace(settings or GenerationSettings(), **overrides)
@@ -214,6 +256,14 @@ class DemonstrationPlanner:
         self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
                               .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
         self._cache: dict = {}
+        self._speed = None
+        if speed is not None:
+            v = torch.as_tensor(speed, dtype=torch.float64)
+            if v.shape != (n,) or not bool(torch.isfinite(v).all()) or bool((v < 0).any()):
+                raise ValueError(f"speed: expected ({n},) finite speeds >= 0 at the training "
+                                 f"states, got shape {tuple(v.shape)}")
+            self._speed = v
+            self._floor = self.settings.min_speed * max(float(v.median()), 1e-12)
 
     def _oriented_tangents(self) -> torch.Tensor:
         """(N, D) the unit learnt tangent at every training state (d = 1: its first column),
@@ -276,13 +326,15 @@ class DemonstrationPlanner:
         A query stops when it comes within ℓ of its target, or when its distance to the target
         grows again inside ``join_radius`` × ℓ (it passed its closest point), and is joined to
         the target; one that has not stopped after ``step_cap`` × the longest demonstration's
-        length ends where it got, not converged. See :func:`~.walk.walk`.
+        length has failed: it is cut at its safe state and recovered along the demonstrations
+        (:func:`~.arrival.recover`). See :func:`~.walk.walk`.
 
         Args:
             start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
 
         Returns:
-            ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken).
+            ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken,
+            (B,) status codes of :data:`~.arrival.REASONS`).
 
         Raises:
             ValueError: a model with d != 1.
@@ -296,15 +348,27 @@ class DemonstrationPlanner:
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
         points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
                                     ell=ell, join_radius=st.join_radius, cap=cap)
-        return joined(points, end, k, cap, target, st.num_points)
+        path, converged, steps = joined(points, end, k, cap, target, st.num_points)
+        status = torch.full_like(steps, ARRIVED)
+        failed = (~converged).nonzero()[:, 0]
+        if len(failed):                                  # one host read, in the walk's dtype
+            cut_path, code, cut = recover(
+                points[failed], self._anchors.to(points), self._on("links", start.device),
+                target[failed].to(points), support=st.support * ell,
+                num_points=st.num_points, replay=st.recover)
+            path[failed], status[failed], steps[failed] = cut_path.to(path), code, cut
+            converged[failed] = st.recover
+        return path, converged, steps, status
 
     def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
         """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:
-        ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error)."""
+        ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error, (B,)
+        status codes)."""
         with torch.no_grad():
             field_ = TangentField(self.model, start.dtype, start.device)
+            status = torch.full((len(start),), ARRIVED, dtype=torch.long, device=start.device)
             if self.settings.method == "walk":
-                path, converged, iterations = self.walk(start, goal)
+                path, converged, iterations, status = self.walk(start, goal)
             elif self.settings.max_iter > 0:
                 st = self.settings
                 path, converged, iterations = optimise_path(
@@ -316,7 +380,7 @@ class DemonstrationPlanner:
                 converged = torch.ones(len(start), dtype=torch.bool, device=start.device)
                 iterations = torch.zeros(len(start), dtype=torch.long, device=start.device)
             error = manifold_error(field_, path)
-        return path, converged, iterations, error
+        return path, converged, iterations, error, status
 
     # ------------------------------------------------------------------ public
     def from_start(self, start, goal) -> Generation:
@@ -329,10 +393,9 @@ class DemonstrationPlanner:
         start = check_states("start", start, self.model.dim)
         goal = self._broadcast("goal", goal, start)
         projected, distance, proj_ok = self._project(start)
-        path, converged, iterations, error = self.geodesics(projected, goal)
-        trajectory = torch.cat([start[:, None], path], 1)
-        return Generation(trajectory, path, projected, distance, converged & proj_ok,
-                          iterations, error, path_length(trajectory))
+        parts = self.geodesics(projected, goal)
+        return self._generation(torch.cat([start[:, None], parts[0]], 1), projected, distance,
+                                proj_ok, *parts)
 
     def to_goal(self, start, goal) -> Generation:
         """Motions to new goals: the on-manifold path from the start to each goal's projection,
@@ -344,10 +407,19 @@ class DemonstrationPlanner:
         goal = check_states("goal", goal, self.model.dim)
         start = self._broadcast("start", start, goal)
         projected, distance, proj_ok = self._project(goal)
-        path, converged, iterations, error = self.geodesics(start, projected)
-        trajectory = torch.cat([path, goal[:, None]], 1)
+        parts = self.geodesics(start, projected)
+        return self._generation(torch.cat([parts[0], goal[:, None]], 1), projected, distance,
+                                proj_ok, *parts)
+
+    def _generation(self, trajectory, projected, distance, proj_ok, path, converged,
+                    iterations, error, status) -> Generation:
+        """The :class:`Generation` of whole motions, timed where the planner has speeds."""
+        timed = None
+        if self._speed is not None:
+            timed = demonstration_times(trajectory, self._anchors.to(trajectory),
+                                        self._speed.to(trajectory), self._floor)
         return Generation(trajectory, path, projected, distance, converged & proj_ok,
-                          iterations, error, path_length(trajectory))
+                          iterations, error, path_length(trajectory), timed, status)
 
     def _project(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """New starts (goals) onto the manifold: ((B, D) projections, (B,) distances, (B,)
@@ -369,7 +441,8 @@ class DemonstrationPlanner:
             anchors = self._anchors.to(q)
             j = nearest(q, anchors)[1]
             a, u = anchors[j], self._anchor_tangents.to(q)[j]
-            out = a + u * row_dot(q - a, u)[:, None]
+            reach = self.settings.support * self.model.mean_edge_length   # within the support
+            out = a + u * row_dot(q - a, u).clamp(-reach, reach)[:, None]
             return out, (q - out).norm(dim=-1), torch.ones(len(q), dtype=torch.bool,
                                                           device=q.device)
         proj = projection(self.model, q, nearest_anchor(self.model, q),

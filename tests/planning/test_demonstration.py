@@ -126,13 +126,27 @@ def test_new_goals_end_at_the_goal(snake):
     assert shape_error(skill, gen.trajectory).max() < 0.03
 
 
-def test_walk_that_cannot_arrive_is_not_converged(angle):
+def test_walk_that_cannot_arrive_stops_safely_and_says_why(angle):
     skill, data, model = angle
-    planner = DemonstrationPlanner(model, data, step_cap=1.0)
-    # the goal is the demonstrations' *start*: the oriented walk moves away from it
+    # the goal is the demonstrations' *start*: the oriented walk moves away from it and slides
+    # off the data along the tangent line at the demonstrations' end
+    planner = DemonstrationPlanner(model, data, step_cap=1.0, recover=False)
     gen = planner.to_goal(skill.goal, skill.starts[0][None])
     assert not bool(gen.converged.any())
+    assert gen.reason == ["left the support"] and gen.status.tolist() == [1]
     assert not torch.allclose(gen.geodesic[0, -1], gen.projected[0])
+    # its safe state: inside the support (3 ℓ of the training states)
+    support = 3.0 * model.mean_edge_length
+    assert float(torch.cdist(gen.geodesic[0], data.q).amin(1).max()) <= support
+    # recovered (the default): the same walk continues along the demonstrations and arrives
+    rec = DemonstrationPlanner(model, data, step_cap=1.0).to_goal(skill.goal,
+                                                                 skill.starts[0][None])
+    assert bool(rec.converged.all()) and rec.reason == ["left the support"]
+    assert torch.equal(rec.geodesic[0, -1], rec.projected[0])
+    assert float(torch.cdist(rec.geodesic[0], data.q).amin(1).max()) <= support
+    # a walk that arrives says so
+    ok = DemonstrationPlanner(model, data).from_start(skill.starts[:2], skill.goal)
+    assert ok.reason == ["arrived", "arrived"] and ok.status.tolist() == [0, 0]
 
 
 def test_graph_replay_and_its_optimisation(angle):

@@ -65,7 +65,7 @@ def recover(points: torch.Tensor, anchors: torch.Tensor, links, target: torch.Te
     dist, pred = to_go(links, n, t_node)                          # (b, N) each: one tree per walk
     progress = dist.gather(1, j)                                                  # (b, L)
     slot = torch.arange(length, device=points.device)[None]
-    outside = dmin > support
+    outside = dmin >= support * (1 - 1e-9)          # at the walk's clamp: it tried to leave
     first_out = torch.where(outside, slot, length).amin(1)                         # (b,)
     progress = torch.where(slot < first_out[:, None], progress, torch.inf)
     cut = progress.argmin(1)                               # the first point of least to-go

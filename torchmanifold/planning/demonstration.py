@@ -144,16 +144,22 @@ class DemonstrationPlanner:
         return u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
 
     def _on(self, what: str, device):
-        """The walk's tables (``"walk"``) or the replay graph's links (``"links"``) on a
-        device, built on first use and cached."""
+        """The walk's tables (``"walk"``), the replay graph's links (``"links"``) or the
+        recovery's (``"recovery"``: temporal links and links no longer than the support radius,
+        so that a recovered motion does not hop across the data) on a device, built on first
+        use and cached."""
         key = (what, str(device))
         if key not in self._cache:
             anchors = self._anchors.to(device)
             if what == "walk":
                 field_ = TangentField(self.model, torch.float64, device)
-                self._cache[key] = WalkTables.build(field_, anchors,
-                                                    self._anchor_tangents.to(device),
-                                                    self._demo_ids.to(device))
+                self._cache[key] = WalkTables.build(
+                    field_, anchors, self._anchor_tangents.to(device), self._demo_ids.to(device),
+                    self.settings.support * self.model.mean_edge_length)
+            elif what == "recovery":         # temporal links and links within the support
+                self._cache[key] = replay_links(
+                    anchors, self._traj, neighbours=1, cross_weight=1.0,
+                    radius=self.settings.support * self.model.mean_edge_length)
             else:
                 st = self.settings
                 self._cache[key] = replay_links(anchors, self._traj, neighbours=st.neighbours,
@@ -211,7 +217,7 @@ class DemonstrationPlanner:
         failed = (~converged).nonzero()[:, 0]
         if len(failed):                                  # one host read, in the walk's dtype
             cut_path, code, cut = recover(
-                points[failed], self._anchors.to(points), self._on("links", start.device),
+                points[failed], self._anchors.to(points), self._on("recovery", start.device),
                 target[failed].to(points), support=st.support * ell,
                 num_points=st.num_points, replay=st.recover)
             path[failed], status[failed], steps[failed] = cut_path.to(path), code, cut

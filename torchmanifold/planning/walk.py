@@ -37,10 +37,12 @@ class WalkTables:
             exponents of q are q·w_k + b_k up to a constant per query.
         theta: (K, E) the learnt field's rows, a zero last column: H(q) ∝ exp(...) @ theta.
         search: (E, N) [−2 aᵀ; ||a||²]: the nearest-anchor scores of [p, 1] (argmin).
-        rows: (N, R) per anchor [c (E) | u (E) | bias (K) | demonstration id], with u = [u,
-            0] the unit learnt tangent oriented along its demonstration, c = [a − u (u·a), 1]
-            (the projection from a of [p, 1] is c + u (u·p)), and bias the exponents' b_k −
-            max_k(a·w_k + b_k): exponents near a neither overflow nor underflow.
+        rows: (N, R) per anchor [c (E) | u (E) | bias (K) | demonstration id | lo | hi], with
+            u = [u, 0] the unit learnt tangent oriented along its demonstration, c = [a −
+            u (u·a), 1] (the projection from a of [p, 1] is c + u (u·p)), bias the exponents'
+            b_k − max_k(a·w_k + b_k): exponents near a neither overflow nor underflow, and
+            [lo, hi] = u·a ∓ the support radius: u·p is clamped to it, so that the projection
+            is never farther than the support radius from a.
     """
 
     weights: torch.Tensor
@@ -50,13 +52,13 @@ class WalkTables:
 
     @classmethod
     def build(cls, field_, anchors: torch.Tensor, tangents: torch.Tensor,
-              demos: torch.Tensor) -> "WalkTables":
+              demos: torch.Tensor, support: float = math.inf) -> "WalkTables":
         """Tables of a d = 1 field.
 
         Args:
             field_: the model's :class:`~.frames.TangentField` (float64, on the anchors'
                 device); anchors: (N, D) float64; tangents: (N, D) unit oriented tangents;
-            demos: (N,) int64 demonstration ids.
+            demos: (N,) int64 demonstration ids; support: the support radius (data units).
         """
         n, dt = anchors.shape[0], anchors.dtype
         centres = field_.centres
@@ -70,7 +72,8 @@ class WalkTables:
         u = torch.cat([tangents, zero_row], 1)                                  # (N, E)
         c = torch.cat([anchors - tangents * (anchors * tangents).sum(1, keepdim=True),
                        zero_row + 1.0], 1)
-        rows = torch.cat([c, u, bias, demos.to(dt)[:, None]], 1)
+        along = (anchors * tangents).sum(1, keepdim=True)                       # u·a
+        rows = torch.cat([c, u, bias, demos.to(dt)[:, None], along - support, along + support], 1)
         search = torch.cat([-2.0 * anchors.T, (anchors * anchors).sum(1)[None]], 0)
         return cls(torch.cat([feat_w, feat_w.new_zeros(1, feat_w.shape[1])], 0).contiguous(),
                    torch.cat([field_.theta_rows, field_.theta_rows.new_zeros(
@@ -82,17 +85,18 @@ class _Walk:
     """One batched walk: its state and its loop (see :func:`walk`)."""
 
     def __init__(self, tables: WalkTables, start: torch.Tensor, goal: torch.Tensor,
-                 h_len: float, ell: float, join_radius: float, cap: int):
+                 h_len: float, ell: float, join_radius: float, cap: int, pull: float = 1.0):
         self.t = tables
         b, dim = start.shape
         self.b, self.dim = b, dim
         self.e = e = dim + 1
         self.k = tables.weights.shape[1]
-        self.split = [e, e, self.k, 1]
+        self.split = [e, e, self.k, 1, 1, 1]
         self.ones = torch.ones(e, 1, dtype=torch.float64, device=start.device)   # (E, 1)
         self.ell2, self.join2 = ell * ell, (join_radius * ell) ** 2
         self.step_len, self.join = h_len, join_radius * ell
         self.cap = cap
+        self.pull = float(pull)
         self.branch_free = not branches_on_data(start)   # no host reads inside the chunks
         one = start.new_ones(b, 1, dtype=torch.float64)
         self.goal = torch.cat([goal.detach().double(), one], 1)[:, None]        # (B, 1, E)
@@ -104,7 +108,8 @@ class _Walk:
         self.points = [q]                         # q_0..q_k, (B, E) each
         self.slots = torch.arange(1, MAX_CHUNK + 1, device=start.device)  # a chunk's steps
         self.buffers = [tables.rows.new_empty(b, tables.rows.shape[1]) for _ in range(2)]
-        self.views = [buf.split(self.split, 1) for buf in self.buffers]   # [c, u, bias, demo]
+        self.views = [buf.split(self.split, 1) for buf in self.buffers]   # [c, u, bias, demo,
+        #                                                                    lo, hi]
         self.cur = 0                              # the buffer of the current anchors' rows
         torch.index_select(tables.rows, 0, j, out=self.buffers[0])
         self.orient = self.views[0][1]            # the direction that orients the next step
@@ -121,8 +126,8 @@ class _Walk:
         buffers in turn, whose column views are made once)."""
         t, h_len, ones, buffers, views = self.t, self.step_len, self.ones, self.buffers, self.views
         points, scores, nearest = self.points, self.scores, self.nearest
-        q, orient, cur = points[-1], self.orient, self.cur
-        c, u, bias, demo = views[cur]
+        q, orient, cur, pull = points[-1], self.orient, self.cur, self.pull
+        c, u, bias, demo, lo, hi = views[cur]
         for _ in range(n):
             h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
             # p = q + h_len h/||h||, its sign that of h·orient
@@ -133,8 +138,11 @@ class _Walk:
             j = nearest()                             # nearest anchor (the first of equals)
             prev_demo, cur = demo, 1 - cur
             torch.index_select(t.rows, 0, j, out=buffers[cur])
-            c, u, bias, demo = views[cur]
-            q_next = torch.addcmul(c, u, (u * p) @ ones)                      # §IV-C from a
+            c, u, bias, demo, lo, hi = views[cur]
+            # §IV-C from a, no farther from a than the support radius
+            q_next = torch.addcmul(c, u, torch.clamp((u * p) @ ones, lo, hi))
+            if pull != 1.0:                        # part of the way from p to its projection
+                q_next = torch.lerp(p, q_next, pull)
             if self.branch_free or not torch.equal(demo, prev_demo):
                 # another demonstration's tangent pointing head-on back along the last step
                 # (one that crosses this one the other way): the next step keeps the heading
@@ -185,13 +193,15 @@ class _Walk:
 
 
 def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: float,
-         ell: float, join_radius: float, cap: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+         ell: float, join_radius: float, cap: int, pull: float = 1.0
+         ) -> tuple[torch.Tensor, torch.Tensor, int]:
     """Walks from start to goal along the learnt field (d = 1), all at once, on start's device.
 
     Per step, for every walk: H(q) normalised to length ``h_len`` and oriented like the
     (oriented) tangent of q's anchor — or like the last step where that anchor is on another
     demonstration than the one before and points head-on back along it (cos < −``HEAD_ON``);
-    the point p reached, projected from its nearest anchor a: q ← a + u uᵀ(p − a). A walk
+    the point p reached, projected from its nearest anchor a: q ← a + u uᵀ(p − a), its offset
+    along u clamped to the support radius (``WalkTables.rows``). A walk
     stops at the first step within ℓ of its goal, or where its distance to the goal grows
     again within ``join_radius`` × ℓ; one still going after ``cap`` steps is not converged.
 
@@ -205,7 +215,7 @@ def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: 
         part of it), (B,) int64 end step (0: the start is within ℓ; cap + 1: not arrived), k).
     """
     with torch.inference_mode():            # no autograd bookkeeping in the hot loop
-        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
+        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap, pull).run()
     return points.clone(), end.clone(), k   # ordinary tensors again
 
 

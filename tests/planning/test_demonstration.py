@@ -183,3 +183,28 @@ def test_bad_input(angle):
         DemonstrationPlanner(model, data, method="replay")
     with pytest.raises(ValueError, match="step"):
         DemonstrationPlanner(model, data, step=1.5)
+
+
+def test_motions_are_timed_from_the_demonstrated_speed(angle):
+    skill, data, model = angle
+    speed = skill.speeds(100)
+    assert speed.shape == (len(data),) and bool((speed >= 0).all())
+    planner = DemonstrationPlanner(model, data, speed=speed)
+    gen = planner.from_start(square(skill, 0.02)[:3], skill.goal)
+    timed = gen.timed
+    assert torch.equal(timed.path, gen.trajectory)
+    # each segment takes its length over the speed at the training state nearest its middle
+    mid = 0.5 * (gen.trajectory[:, 1:] + gen.trajectory[:, :-1])
+    v = speed[torch.cdist(mid, data.q[None].expand(3, -1, -1)).argmin(-1)]
+    v = v.clamp_min(0.05 * float(speed.median()))
+    seg = (gen.trajectory[:, 1:] - gen.trajectory[:, :-1]).norm(dim=-1)
+    assert torch.allclose(timed.times[:, 1:] - timed.times[:, :-1], seg / v + 1e-9)
+    assert torch.allclose(timed.times[:, 0], torch.zeros(3, dtype=torch.float64))
+    # about as long as a demonstration (1000 samples every dt)
+    demo = skill.dt * (skill.demonstrations.shape[1] - 1)
+    assert bool(((timed.duration > 0.5 * demo) & (timed.duration < 2.0 * demo)).all())
+    assert DemonstrationPlanner(model, data).from_start(skill.starts[:1], skill.goal).timed is None
+    with pytest.raises(ValueError, match="speed"):
+        DemonstrationPlanner(model, data, speed=speed[:-1])
+    with pytest.raises(ValueError, match="support"):
+        DemonstrationPlanner(model, data, support=0.0)

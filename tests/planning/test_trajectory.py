@@ -4,7 +4,7 @@ import pytest
 import torch
 
 import torchmanifold as tm
-from torchmanifold.planning.trajectory import segment_lengths
+from torchmanifold.planning.trajectory import segment_lengths, timed_path
 
 
 def arc(num: int, uneven: bool = False) -> torch.Tensor:
@@ -79,3 +79,30 @@ def test_path_length_is_the_polyline_length_and_checks_its_input():
     for bad in (path[0], path.int(), [[[0.0, 0.0]]]):
         with pytest.raises(ValueError, match="path: expected a float32 or float64 tensor"):
             tm.path_length(bad)
+
+
+def test_timed_path_is_linear_in_time_between_its_sample_times():
+    path = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]]], dtype=torch.float64)
+    traj = timed_path(path, torch.tensor([[0.0, 1.0, 3.0]],
+                                                                dtype=torch.float64))
+    assert traj.duration.tolist() == [3.0] and traj.host_duration is None
+    t = torch.tensor([[-1.0, 0.5, 1.0, 2.0, 3.0, 4.0]], dtype=torch.float64)
+    ref, vel = traj.at(t)
+    assert torch.allclose(ref[0], torch.tensor([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0],
+                                                [1.0, 2.0], [1.0, 2.0]], dtype=torch.float64))
+    # 1 unit/s along x on [0, 1), 1 unit/s along y on [1, 3), at rest outside (0, 3)
+    assert torch.allclose(vel[0], torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0],
+                                                [0.0, 0.0], [0.0, 0.0]], dtype=torch.float64))
+    state, velocity = traj.state_at(2.0)
+    assert state.tolist() == [[1.0, 1.0]] and velocity.tolist() == [[0.0, 1.0]]
+    times, states, _ = traj.sample(4)
+    assert torch.allclose(times, torch.tensor([[0.0, 1.0, 2.0, 3.0]], dtype=torch.float64))
+    assert torch.allclose(states[0, 1], path[0, 1])
+
+
+@pytest.mark.parametrize("times", [[[0.5, 1.0, 2.0]], [[0.0, 2.0, 1.0]], [[0.0, 0.0, 0.0]],
+                                   [[0.0, 1.0]], [[0.0, float("nan"), 1.0]]])
+def test_timed_path_rejects_bad_times(times):
+    path = torch.zeros(1, 3, 2, dtype=torch.float64)
+    with pytest.raises(ValueError, match="times"):
+        timed_path(path, torch.tensor(times, dtype=torch.float64))

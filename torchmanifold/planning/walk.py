@@ -140,7 +140,7 @@ class _Walk:
             torch.index_select(t.rows, 0, j, out=buffers[cur])
             c, u, bias, demo, lo, hi = views[cur]
             # §IV-C from a, no farther from a than the support radius
-            q_next = torch.addcmul(c, u, torch.clamp((u * p) @ ones, lo, hi))
+            q_next = torch.addcmul(c, u, ((u * p) @ ones).clamp_(lo, hi))
             if pull != 1.0:                        # part of the way from p to its projection
                 q_next = torch.lerp(p, q_next, pull)
             if self.branch_free or not torch.equal(demo, prev_demo):

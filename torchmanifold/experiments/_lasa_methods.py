@@ -9,6 +9,9 @@ times and positions (the goal is the demonstrations' common end). Methods (:data
   (d = 1, K = 20, the temporal graph of :mod:`._lfd`), motions by
   :class:`~torchmanifold.planning.demonstration.DemonstrationPlanner` (its walk), timed from the
   demonstrations' speed at the training states (``speed=``).
+- ``manifold_blend``: the same model and planner with ``blend`` = :data:`BLEND`: the walks from
+  every training demonstration's state nearest the start, blended by the start's distance to
+  each (:mod:`~torchmanifold.planning.blend`).
 - ``gmr``: GMM/GMR on [x, ẋ] indexed by the state (K = 20, :class:`~..baselines.gmr.GMRBaseline`),
   Euler-integrated from the start.
 - ``gmr_time``: GMM/GMR on [t, x] indexed by time (K = 10): the regressed mean x̄(t), moved to
@@ -37,8 +40,9 @@ from ..planning.demonstration import DemonstrationPlanner
 from ..skills.demonstrations import DemonstrationSkill
 from ._lfd import PER_DEMO, TIME_LIMIT, time_subsample
 
-METHODS = ("manifold", "gmr", "gmr_time", "dmp", "promp")
+METHODS = ("manifold", "manifold_blend", "gmr", "gmr_time", "dmp", "promp")
 KERNELS = {"manifold": 20, "gmr": 20, "gmr_time": 10}
+BLEND = 2.0          # manifold_blend: the weights' width in ℓ (GenerationSettings.blend)
 DMP_WEIGHTS = 50
 PROMP_WEIGHTS = 20
 
@@ -85,12 +89,16 @@ class Fitted:
         self.fit_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ fits
-    def _fit_manifold(self, demos, sub, extent, n_iter):
+    def _fit_manifold(self, demos, sub, extent, n_iter, blend: float = 0.0):
         skill = DemonstrationSkill(demos, name="train", dt=self.dt)
         data = skill.dataset(per_demo=PER_DEMO)
         self.model = fit_manifold(data, d=1, num_kernels=KERNELS["manifold"], seed=self.seed,
                                   radius=1e-6 * extent)
-        self.planner = DemonstrationPlanner(self.model, data, speed=skill.speeds(PER_DEMO))
+        self.planner = DemonstrationPlanner(self.model, data, speed=skill.speeds(PER_DEMO),
+                                            blend=blend)
+
+    def _fit_manifold_blend(self, demos, sub, extent, n_iter):
+        self._fit_manifold(demos, sub, extent, n_iter, blend=BLEND)
 
     def _fit_gmr(self, demos, sub, extent, n_iter):
         self.gmr = GMRBaseline(sub, self.sub_dt, GMRSettings(
@@ -129,6 +137,8 @@ class Fitted:
         timed = gen.timed
         return timed.times.numpy(), timed.path.numpy(), list(gen.reason)
 
+    _run_manifold_blend = _run_manifold
+
     def _run_gmr(self, starts):
         pos = self.gmr.rollout(starts, self.goal).trajectory
         return np.broadcast_to(np.arange(pos.shape[1]) * self.sub_dt, pos.shape[:2]), pos, None
@@ -158,5 +168,5 @@ def fit_all(demos: np.ndarray, dt: float, extent: float, methods=METHODS, seed: 
     return {m: Fitted(m, demos, dt, extent, seed, quick) for m in methods}
 
 
-__all__ = ["DMP_WEIGHTS", "Fitted", "KERNELS", "METHODS", "PROMP_WEIGHTS", "Reproduction",
+__all__ = ["BLEND", "DMP_WEIGHTS", "Fitted", "KERNELS", "METHODS", "PROMP_WEIGHTS", "Reproduction",
            "fit_all"]

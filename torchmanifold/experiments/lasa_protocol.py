@@ -49,7 +49,7 @@ ARRIVE = 1.0            # mm
 BOUND = 0.1             # of the extent, beyond the start's own distance to the data
 RINGS, ANGLES = (0.5, 0.75, 1.0), 12
 PUSH, PUSH_AT = 0.1, (0.25, 0.5, 0.75)
-COLOURS = {"manifold": "tab:green", "gmr": "tab:orange", "gmr_time": "tab:purple",
+COLOURS = {"manifold": "tab:green", "manifold_blend": "tab:olive", "gmr": "tab:orange", "gmr_time": "tab:purple",
            "dmp": "tab:red", "promp": "tab:blue"}
 
 
@@ -117,7 +117,8 @@ def run_shape(shape: str, methods=METHODS, seed: int = 0, quick: bool = False):
 
 
 def summary(rows: list[dict], arrivals: dict, methods, seconds: float) -> dict:
-    """Per protocol and method: wins on DTW per point (the lowest of every method on a shape),
+    """Per protocol and method: wins on DTW per point (the lowest of every method on a shape;
+    for a manifold variant also ``wins_vs_baselines``: the lowest of it and the baselines),
     median DTW per point, Fréchet and velocity RMSE; per method the arrival rates (``all``)."""
     out = {"seconds": seconds, "shapes": len(arrivals), "protocols": {}, "arrival": {}}
     for protocol in PROTOCOLS:
@@ -132,6 +133,13 @@ def summary(rows: list[dict], arrivals: dict, methods, seconds: float) -> dict:
                for k in ("dtw_per_point", "frechet", "area", "velocity_rmse", "end_error")},
             "arrived": float(np.mean([r["arrived"] for r in sel if r["method"] == m]))}
             for m in methods}
+        baselines = [m for m in methods if not m.startswith("manifold")]
+        for m in methods:
+            if m.startswith("manifold") and baselines:   # shapes it beats every baseline on
+                out["protocols"][protocol][m]["wins_vs_baselines"] = sum(
+                    min((r for r in sel if r["shape"] == shape and r["method"] in (m, *baselines)),
+                        key=lambda r: r["dtw_per_point"])["method"] == m
+                    for shape in dict.fromkeys(r["shape"] for r in sel))
     for m in methods:
         entry = {}
         for kind in ("demo", "ood", "push"):
@@ -218,7 +226,7 @@ def main(quick: bool = False, shapes=None, seed: int = 0, out=None, figures: boo
     for protocol, per in result["protocols"].items():
         log(f"protocol {protocol}:")
         log(table([{"method": m, **v} for m, v in per.items()],
-                  ["method", "wins_dtw_per_point", "median_dtw_per_point", "median_frechet",
+                  ["method", "wins_dtw_per_point", "wins_vs_baselines", "median_dtw_per_point", "median_frechet",
                    "median_velocity_rmse", "arrived"]))
     for m, a in result["arrival"].items():
         log(f"arrival {m}: " + ", ".join(f"{k} {v['arrived']:.1%} (bounded {v['bounded']:.1%})"

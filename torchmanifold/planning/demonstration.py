@@ -68,6 +68,7 @@ from .geodesic import GeodesicSettings, optimise_path
 from .steps import manifold_error
 from .projection import nearest_anchor, projection
 from .arrival import ARRIVED, demonstration_times, recover
+from .blend import WEIGHT_FLOOR, blend_paths, nearest_per_demonstration
 from .generation import METHODS, Generation, GenerationSettings  # noqa: F401  (re-exported)
 from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path
@@ -256,10 +257,38 @@ class DemonstrationPlanner:
         """
         start = check_states("start", start, self.model.dim)
         goal = self._broadcast("goal", goal, start)
+        if self.settings.blend > 0 and self.settings.method == "walk":
+            return self._blended(start, goal)
         projected, distance, proj_ok = self._project(start)
         parts = self.geodesics(projected, goal)
         return self._generation(torch.cat([start[:, None], parts[0]], 1), projected, distance,
                                 proj_ok, *parts)
+
+    def _blended(self, start: torch.Tensor, goal: torch.Tensor) -> Generation:
+        """``from_start`` with ``blend`` > 0 (:mod:`.blend`): ``geodesic`` is the blended
+        motion, ``projected`` the weighted mean of the demonstrations' nearest training states,
+        ``converged`` that every walk arrived (or was recovered), ``status`` the largest code
+        of the walks of weight >= WEIGHT_FLOOR."""
+        b, dim = start.shape
+        count = int(self._demo_ids.max()) + 1
+        anchors = self._anchors.to(start)
+        dist, j = nearest_per_demonstration(start, anchors, self._demo_ids.to(start.device),
+                                            count)
+        origins = anchors[j].reshape(b * count, dim)
+        path, converged, iterations, _, status = self.geodesics(
+            origins, goal.repeat_interleave(count, 0))
+        paths = path.reshape(b, count, -1, dim)
+        motion, w = blend_paths(start, paths, dist,
+                                self.settings.blend * self.model.mean_edge_length)
+        projected = (w[..., None] * anchors[j]).sum(1)
+        with torch.no_grad():
+            error = manifold_error(TangentField(self.model, start.dtype, start.device), motion)
+        heavy = w >= WEIGHT_FLOOR
+        return self._generation(
+            torch.cat([start[:, None], motion], 1), projected, (start - projected).norm(dim=-1),
+            torch.ones(b, dtype=torch.bool, device=start.device), motion,
+            converged.reshape(b, count).all(1), iterations.reshape(b, count).amax(1), error,
+            torch.where(heavy, status.reshape(b, count), 0).amax(1))
 
     def to_goal(self, start, goal) -> Generation:
         """Motions to new goals: the on-manifold path from the start to each goal's projection,

@@ -49,6 +49,10 @@ class GenerationSettings:
             this far along its nearest training state's tangent.
         recover: ``"walk"``: continue a failed walk from its safe state along the
             demonstrations to the target (False: end there, not converged).
+        blend: ``"walk"`` :meth:`~.demonstration.DemonstrationPlanner.from_start` only: 0 (the
+            default) projects a new start from its nearest training state; > 0 blends walks
+            from every demonstration's nearest training state with Gaussian weights of this
+            width in ℓ (:mod:`.blend`).
         min_speed: the time law's least speed, as a fraction of the demonstrations' median
             speed (> 0; the demonstrations rest at their ends).
     """
@@ -69,6 +73,7 @@ class GenerationSettings:
     step_cap: float = 3.0
     support: float = 3.0
     recover: bool = True
+    blend: float = 0.0
     min_speed: float = 0.05
 
     def __post_init__(self):
@@ -102,6 +107,8 @@ class GenerationSettings:
             raise ValueError(f"support: expected a positive number, got {self.support!r}")
         if not isinstance(self.recover, bool):
             raise ValueError(f"recover: expected a bool, got {self.recover!r}")
+        if not self.blend >= 0:
+            raise ValueError(f"blend: expected a width >= 0 (0: no blend), got {self.blend!r}")
         if not self.min_speed > 0:
             raise ValueError(f"min_speed: expected a positive number, got {self.min_speed!r}")
 

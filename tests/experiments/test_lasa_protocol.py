@@ -48,13 +48,16 @@ def test_velocity_rmse_hand_case():
     assert full["end_error"] == 0.0 and full["dtw_per_point"] == pytest.approx(0.0, abs=1e-12)
 
 
+FAST = tuple(m for m in METHODS if m != "gmr")      # gmr's rollouts: test_state_gmr_rollout
+
+
 def test_study_on_two_shapes_writes_its_files(tmp_path, drawn):
-    result = lasa_protocol.main(quick=True, out=tmp_path, log=lambda *a: None)
+    result = lasa_protocol.main(quick=True, out=tmp_path, log=lambda *a: None, methods=FAST)
     with open(tmp_path / "lasa_protocol.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 2 * len(METHODS) * 2                       # shapes × methods × protocols
+    assert len(rows) == 2 * len(FAST) * 2                          # shapes × methods × protocols
     assert {(r["shape"], r["method"], r["protocol"]) for r in rows} == {
-        (s, m, p) for s in lasa_protocol.QUICK for m in METHODS for p in lasa_protocol.PROTOCOLS}
+        (s, m, p) for s in lasa_protocol.QUICK for m in FAST for p in lasa_protocol.PROTOCOLS}
     for r in rows:
         for k in (*lasa_protocol.METRICS, "fit_s", "generation_s"):
             assert math.isfinite(float(r[k])) and float(r[k]) >= 0
@@ -78,10 +81,26 @@ def test_study_on_two_shapes_writes_its_files(tmp_path, drawn):
         titled = [ax for ax in fig.axes if ax.get_title()]
         assert [ax.get_title() for ax in titled] == lasa_protocol.QUICK
         labels = [t.get_text() for t in fig.legends[0].get_texts()]
-        assert set(METHODS) <= set(labels)
+        assert set(FAST) <= set(labels)
         # every method draws a reproduction per test start
-        assert len(titled[0].get_lines()) == 7 + len(METHODS) * (
+        assert len(titled[0].get_lines()) == 7 + len(FAST) * (
             3 if protocol == "heldout" else 7)
+
+
+def test_state_gmr_and_every_method_reproduce_timed_motions():
+    import torchmanifold as tm
+
+    skill = tm.load_skill("lasa:Angle")
+    demos = skill.demonstrations.numpy()
+    for m in METHODS:
+        rep = Fitted(m, demos[:4], skill.dt, skill.extent, quick=True).reproduce(demos[4:, 0])
+        assert rep.positions.shape[0] == 3 and rep.times.shape == rep.positions.shape[:2]
+        assert np.allclose(rep.positions[:, 0], demos[4:, 0], atol=1e-2)  # from the starts (mm)
+        assert (np.diff(rep.times, axis=1) >= 0).all() and (rep.times[:, 0] == 0).all()
+        assert rep.seconds > 0
+        assert (rep.reason is not None) == m.startswith("manifold")
+    with pytest.raises(ValueError, match="method"):
+        Fitted("lwpr", demos[:4], skill.dt, skill.extent)
 
 
 def test_unknown_shape_is_rejected(tmp_path):

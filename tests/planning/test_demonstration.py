@@ -208,3 +208,26 @@ def test_motions_are_timed_from_the_demonstrated_speed(angle):
         DemonstrationPlanner(model, data, speed=speed[:-1])
     with pytest.raises(ValueError, match="support"):
         DemonstrationPlanner(model, data, support=0.0)
+
+
+def test_blended_motions_start_at_the_start_and_arrive(angle):
+    skill, data, model = angle
+    planner = DemonstrationPlanner(model, data, blend=2.0)
+    starts = square(skill, 0.02)[::2]                                           # 5 starts
+    gen = planner.from_start(starts, skill.goal)
+    assert torch.allclose(gen.geodesic[:, 0], starts) and torch.equal(gen.trajectory[:, 0], starts)
+    assert torch.allclose(gen.trajectory[:, -1], skill.goal.expand(5, 2))
+    assert bool(gen.converged.all()) and gen.reason == ["arrived"] * 5
+    assert shape_error(skill, gen.trajectory).max() < 0.03
+    # batched equals one by one
+    one = torch.cat([planner.from_start(s[None], skill.goal).trajectory for s in starts])
+    assert torch.allclose(one, gen.trajectory, atol=1e-9)
+    # a start on a demonstration: its weight is that demonstration's walk (the others are
+    # farther than many widths), so the motion is the plain planner's from that start
+    plain = DemonstrationPlanner(model, data).from_start(skill.starts[:1], skill.goal)
+    on = planner.from_start(skill.starts[:1], skill.goal)
+    far = torch.cdist(skill.starts[:1], skill.starts[1:]).min() / model.mean_edge_length
+    if far > 8:
+        assert torch.allclose(on.trajectory[:, 1:], plain.geodesic, atol=1e-6)
+    with pytest.raises(ValueError, match="blend"):
+        DemonstrationPlanner(model, data, blend=-1.0)

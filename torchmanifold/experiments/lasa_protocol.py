@@ -37,7 +37,8 @@ import numpy as np
 
 from ..skills.lasa import shapes as lasa_shapes
 from ..skills.registry import load_skill
-from ._common import results_dir, save_figure, setup_threads, table, write_json
+from . import _common
+from ._common import results_dir, setup_threads, table, write_json
 from ._lasa_methods import METHODS, fit_all
 from ._lasa_metrics import distance_to_data, reproduction_metrics
 
@@ -222,7 +223,7 @@ def main(quick: bool = False, shapes=None, seed: int = 0, out=None, figures: boo
     write_json(out / f"{NAME}.json", result)
     if figures:
         for protocol in PROTOCOLS:
-            save_figure(grid_figure(results, protocol, methods), out / f"{NAME}_{protocol}.png")
+            _common.save_figure(grid_figure(results, protocol, methods), out / f"{NAME}_{protocol}.png")
     for protocol, per in result["protocols"].items():
         log(f"protocol {protocol}:")
         log(table([{"method": m, **v} for m, v in per.items()],

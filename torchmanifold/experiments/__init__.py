@@ -12,4 +12,7 @@ list of rows of plain numbers and strings, with the settings used) and its figur
   idempotence, for arm3 and KUKA.
 - ``table1``: §V-C, §VI-A2, Table I, Figs. 13 and 15 — true costs of the manifold controller and
   the quintic planner, unperturbed and perturbed.
+- ``lasa_protocol``: §VIII on the LfD community's protocol — the 30 LASA shapes with held-out
+  demonstrations, DTW, Fréchet, area, velocity error and arrival from any start, against GMR,
+  DMP and ProMP.
 """

@@ -231,3 +231,21 @@ def test_blended_motions_start_at_the_start_and_arrive(angle):
         assert torch.allclose(on.trajectory[:, 1:], plain.geodesic, atol=1e-6)
     with pytest.raises(ValueError, match="blend"):
         DemonstrationPlanner(model, data, blend=-1.0)
+
+
+def test_demonstrated_speeds_at_the_resampled_points():
+    """x = t²/2 sampled every dt: central differences give the speed t exactly inside; at the
+    points evenly spaced by arc length s the speed is √(2 s), linear between samples."""
+    dt = 0.01
+    t = torch.arange(201, dtype=torch.float64) * dt
+    demo = torch.stack([0.5 * t * t, torch.zeros_like(t)], -1)
+    skill = tm.DemonstrationSkill(torch.stack([demo, 2.0 * demo]), dt=dt)
+    raw = skill.speeds()
+    assert torch.allclose(raw[1:200], t[1:200]) and torch.allclose(raw[201:], 2 * torch.cat(
+        [torch.tensor([0.5 * dt], dtype=torch.float64), t[1:200], t[-1:] - 0.5 * dt]))
+    speed = skill.speeds(11).reshape(2, 11)
+    s = torch.linspace(0.0, 0.5 * 2.0 ** 2, 11, dtype=torch.float64)
+    assert torch.allclose(speed[0, 1:-1], (2 * s[1:-1]).sqrt(), atol=dt)
+    assert torch.allclose(speed[1, 1:-1], 2 * (2 * s[1:-1]).sqrt(), atol=2 * dt)
+    with pytest.raises(ValueError, match="per_demo"):
+        skill.speeds(1)

@@ -322,9 +322,8 @@ class DemonstrationPlanner:
         state a, q' = a + u uᵀ(q − a) with u the unit learnt tangent at a (§IV-C, one iteration,
         α = 1), the offset uᵀ(q − a) clamped to ± the support radius (a start far from the data
         is not carried along a tangent line off it); the walk's own re-projections then keep
-        it on the manifold. This costs a few
-        operations where the iterated :func:`~.projection.projection` takes 3–10 iterations of
-        its path solver. On the
+        it on the manifold. This costs a few operations where the iterated
+        :func:`~.projection.projection` takes 3–10 iterations of its path solver. On the
         Table IV queries (≤ 2 % of the extent off a demonstration) the two differ by less than
         ℓ in 60 of the 62 sets of starts or goals, by 2.7 ℓ at most (Trapezoid's large goal
         changes), ℓ being about 1 % of a demonstration's length. ``"graph"``:

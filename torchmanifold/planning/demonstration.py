@@ -214,9 +214,9 @@ class DemonstrationPlanner:
         points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
                                     ell=ell, join_radius=st.join_radius, cap=cap)
         path, converged, steps = joined(points, end, k, cap, target, st.num_points)
-        status = torch.full_like(steps, ARRIVED)
-        failed = (~converged).nonzero()[:, 0]
-        if len(failed):                                  # one host read, in the walk's dtype
+        status = torch.zeros_like(steps)                 # ARRIVED
+        if not bool(converged.all()):                    # one host read, in the walk's dtype
+            failed = (~converged).nonzero()[:, 0]
             cut_path, code, cut = recover(
                 points[failed], self._anchors.to(points), self._on("recovery", start.device),
                 target[failed].to(points), support=st.support * ell,
@@ -231,7 +231,6 @@ class DemonstrationPlanner:
         status codes)."""
         with torch.no_grad():
             field_ = TangentField(self.model, start.dtype, start.device)
-            status = torch.full((len(start),), ARRIVED, dtype=torch.long, device=start.device)
             if self.settings.method == "walk":
                 path, converged, iterations, status = self.walk(start, goal)
             elif self.settings.max_iter > 0:
@@ -244,6 +243,9 @@ class DemonstrationPlanner:
                 path = self.graph_paths(start, goal)
                 converged = torch.ones(len(start), dtype=torch.bool, device=start.device)
                 iterations = torch.zeros(len(start), dtype=torch.long, device=start.device)
+            if self.settings.method != "walk":
+                status = torch.full((len(start),), ARRIVED, dtype=torch.long,
+                                    device=start.device)
             error = manifold_error(field_, path)
         return path, converged, iterations, error, status
 

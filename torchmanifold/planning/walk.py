@@ -223,17 +223,14 @@ def joined(points: torch.Tensor, end: torch.Tensor, k: int, cap: int, target: to
            num_points: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Walks (B, k + 1, D) cut at their end step, joined to their targets where they arrived
     (end <= cap) and resampled: ((B, T, D) in target's dtype, (B,) converged, (B,) steps)."""
-    points = points.to(target)
     converged = end <= cap
-    last = end.clamp_max(k)
-    steps = last.clone()
-    q = points.gather(1, last[:, None, None].expand(-1, 1, points.shape[-1]))     # (B, 1, D)
-    points = torch.cat([points, q], 1)
-    last = last + converged.long()
-    slot = torch.arange(points.shape[1], device=points.device)[None]             # (1, L)
-    points = torch.where(((slot == last[:, None]) & converged[:, None])[..., None],
-                         target[:, None], points)                    # the exact target
-    pick = torch.minimum(slot, last[:, None])                                  # (B, L)
+    steps = end.clamp_max(k)
+    # [q_0..q_k, target]: slot i is q_i up to the end step, then the exact target for a walk
+    # that arrived, or its last point repeated for one that did not
+    points = torch.cat([points.to(target), target[:, None]], 1)                 # (B, k + 2, D)
+    slot = torch.arange(k + 2, device=points.device)[None]                       # (1, L)
+    after = torch.where(converged, k + 1, steps)[:, None]
+    pick = torch.where(slot <= steps[:, None], slot, after)                      # (B, L)
     polyline = points.gather(1, pick[..., None].expand(-1, -1, points.shape[-1]))
     return resample_path(polyline, num_points), converged, steps
 

@@ -126,13 +126,27 @@ def test_new_goals_end_at_the_goal(snake):
     assert shape_error(skill, gen.trajectory).max() < 0.03
 
 
-def test_walk_that_cannot_arrive_is_not_converged(angle):
+def test_walk_that_cannot_arrive_stops_safely_and_says_why(angle):
     skill, data, model = angle
-    planner = DemonstrationPlanner(model, data, step_cap=1.0)
-    # the goal is the demonstrations' *start*: the oriented walk moves away from it
+    # the goal is the demonstrations' *start*: the oriented walk moves away from it and slides
+    # off the data along the tangent line at the demonstrations' end
+    planner = DemonstrationPlanner(model, data, step_cap=1.0, recover=False)
     gen = planner.to_goal(skill.goal, skill.starts[0][None])
     assert not bool(gen.converged.any())
+    assert gen.reason == ["left the support"] and gen.status.tolist() == [1]
     assert not torch.allclose(gen.geodesic[0, -1], gen.projected[0])
+    # its safe state: inside the support (3 ℓ of the training states)
+    support = 3.0 * model.mean_edge_length
+    assert float(torch.cdist(gen.geodesic[0], data.q).amin(1).max()) <= support
+    # recovered (the default): the same walk continues along the demonstrations and arrives
+    rec = DemonstrationPlanner(model, data, step_cap=1.0).to_goal(skill.goal,
+                                                                 skill.starts[0][None])
+    assert bool(rec.converged.all()) and rec.reason == ["left the support"]
+    assert torch.equal(rec.geodesic[0, -1], rec.projected[0])
+    assert float(torch.cdist(rec.geodesic[0], data.q).amin(1).max()) <= support
+    # a walk that arrives says so
+    ok = DemonstrationPlanner(model, data).from_start(skill.starts[:2], skill.goal)
+    assert ok.reason == ["arrived", "arrived"] and ok.status.tolist() == [0, 0]
 
 
 def test_graph_replay_and_its_optimisation(angle):
@@ -169,3 +183,69 @@ def test_bad_input(angle):
         DemonstrationPlanner(model, data, method="replay")
     with pytest.raises(ValueError, match="step"):
         DemonstrationPlanner(model, data, step=1.5)
+
+
+def test_motions_are_timed_from_the_demonstrated_speed(angle):
+    skill, data, model = angle
+    speed = skill.speeds(100)
+    assert speed.shape == (len(data),) and bool((speed >= 0).all())
+    planner = DemonstrationPlanner(model, data, speed=speed)
+    gen = planner.from_start(square(skill, 0.02)[:3], skill.goal)
+    timed = gen.timed
+    assert torch.equal(timed.path, gen.trajectory)
+    # each segment takes its length over the speed at the training state nearest its middle
+    mid = 0.5 * (gen.trajectory[:, 1:] + gen.trajectory[:, :-1])
+    v = speed[torch.cdist(mid, data.q[None].expand(3, -1, -1)).argmin(-1)]
+    v = v.clamp_min(0.05 * float(speed.median()))
+    seg = (gen.trajectory[:, 1:] - gen.trajectory[:, :-1]).norm(dim=-1)
+    assert torch.allclose(timed.times[:, 1:] - timed.times[:, :-1], seg / v + 1e-9)
+    assert torch.allclose(timed.times[:, 0], torch.zeros(3, dtype=torch.float64))
+    # about as long as a demonstration (1000 samples every dt)
+    demo = skill.dt * (skill.demonstrations.shape[1] - 1)
+    assert bool(((timed.duration > 0.5 * demo) & (timed.duration < 2.0 * demo)).all())
+    assert DemonstrationPlanner(model, data).from_start(skill.starts[:1], skill.goal).timed is None
+    with pytest.raises(ValueError, match="speed"):
+        DemonstrationPlanner(model, data, speed=speed[:-1])
+    with pytest.raises(ValueError, match="support"):
+        DemonstrationPlanner(model, data, support=0.0)
+
+
+def test_blended_motions_start_at_the_start_and_arrive(angle):
+    skill, data, model = angle
+    planner = DemonstrationPlanner(model, data, blend=2.0)
+    starts = square(skill, 0.02)[::2]                                           # 5 starts
+    gen = planner.from_start(starts, skill.goal)
+    assert torch.allclose(gen.geodesic[:, 0], starts) and torch.equal(gen.trajectory[:, 0], starts)
+    assert torch.allclose(gen.trajectory[:, -1], skill.goal.expand(5, 2))
+    assert bool(gen.converged.all()) and gen.reason == ["arrived"] * 5
+    assert shape_error(skill, gen.trajectory).max() < 0.03
+    # batched equals one by one
+    one = torch.cat([planner.from_start(s[None], skill.goal).trajectory for s in starts])
+    assert torch.allclose(one, gen.trajectory, atol=1e-9)
+    # a start on a demonstration: its weight is that demonstration's walk (the others are
+    # farther than many widths), so the motion is the plain planner's from that start
+    plain = DemonstrationPlanner(model, data).from_start(skill.starts[:1], skill.goal)
+    on = planner.from_start(skill.starts[:1], skill.goal)
+    far = torch.cdist(skill.starts[:1], skill.starts[1:]).min() / model.mean_edge_length
+    if far > 8:
+        assert torch.allclose(on.trajectory[:, 1:], plain.geodesic, atol=1e-6)
+    with pytest.raises(ValueError, match="blend"):
+        DemonstrationPlanner(model, data, blend=-1.0)
+
+
+def test_demonstrated_speeds_at_the_resampled_points():
+    """x = t²/2 sampled every dt: central differences give the speed t exactly inside; at the
+    points evenly spaced by arc length s the speed is √(2 s), linear between samples."""
+    dt = 0.01
+    t = torch.arange(201, dtype=torch.float64) * dt
+    demo = torch.stack([0.5 * t * t, torch.zeros_like(t)], -1)
+    skill = tm.DemonstrationSkill(torch.stack([demo, 2.0 * demo]), dt=dt)
+    raw = skill.speeds()
+    assert torch.allclose(raw[1:200], t[1:200]) and torch.allclose(raw[201:], 2 * torch.cat(
+        [torch.tensor([0.5 * dt], dtype=torch.float64), t[1:200], t[-1:] - 0.5 * dt]))
+    speed = skill.speeds(11).reshape(2, 11)
+    s = torch.linspace(0.0, 0.5 * 2.0 ** 2, 11, dtype=torch.float64)
+    assert torch.allclose(speed[0, 1:-1], (2 * s[1:-1]).sqrt(), atol=dt)
+    assert torch.allclose(speed[1, 1:-1], 2 * (2 * s[1:-1]).sqrt(), atol=2 * dt)
+    with pytest.raises(ValueError, match="per_demo"):
+        skill.speeds(1)

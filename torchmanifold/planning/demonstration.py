@@ -33,7 +33,13 @@ How the on-manifold part is generated (``GenerationSettings.method``):
   K = 5 on Snake, WShape, Sharpc, Saeghe (10 % of Snake's training states are off by > 55°);
   at K = 20 without the head-on rule where a demonstration loops back through the others
   (Saeghe, 8 of 36 Table IV motions; 34 with it). A walk that does not arrive within ``step_cap``
-  ends where it stopped and is reported as not converged.
+  is cut at its safe state — the first point, before it left the data's support (``support`` ×
+  ℓ from every training state), where it was closest to its target along the demonstrations —
+  and (``recover``, the default) continued from there along the shortest path through the
+  demonstrations to the target; its ``reason`` says why the walk failed ("left the support",
+  "oscillation", "max iterations"; :mod:`.arrival`). A start far from the data is projected no
+  farther than the support radius along its nearest training state's tangent, so that no motion
+  starts on a tangent line running off the data.
 - ``"graph"``: **demonstration replay**, not generation from the learnt model: the shortest
   path through the neighbourhood graph of the training data (temporal links along each
   demonstration plus nearest-neighbour links between them) from the training state nearest the
@@ -50,7 +56,7 @@ curves for the reason above.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import torch
 
@@ -61,123 +67,15 @@ from .frames import TangentField
 from .geodesic import GeodesicSettings, optimise_path
 from .steps import manifold_error
 from .projection import nearest_anchor, projection
+from .arrival import ARRIVED, demonstration_times, recover
+from .blend import WEIGHT_FLOOR, blend_paths, nearest_per_demonstration
+from .generation import METHODS, Generation, GenerationSettings  # noqa: F401  (re-exported)
 from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path
 from .walk import HEAD_ON, WalkTables, joined  # noqa: F401  (HEAD_ON: see above)
 from .walk import walk as walk_along
 
-METHODS = ("walk", "graph")
 ORIENT_WINDOW = 3    # samples each way that orient a training state's tangent
-
-
-@dataclass(frozen=True)
-class GenerationSettings:
-    """Settings of :class:`DemonstrationPlanner`.
-
-    Attributes:
-        num_points: T waypoints of the on-manifold part (>= 3).
-        method: ``"walk"`` (along the learnt tangent field; d = 1 only) or ``"graph"``
-            (demonstration replay through the neighbourhood graph); see the module docstring.
-        neighbours: k of the knn links between demonstrations in the planner's graph (grown
-            until connected); temporal links along each demonstration are always there.
-        radius: a radius graph grown from this radius instead of knn (None: knn) — e.g. the
-            graph the model was fitted on.
-        cross_weight: factor on the length of links between different demonstrations in the
-            shortest-path search (> 1 prefers following a demonstration to hopping across).
-        max_iter: ``"graph"`` only: iterations of the geodesic optimisation from the graph path
-            (0, the default: the graph path itself; see the module docstring).
-        trust: largest move of a waypoint per iteration, as a fraction of the path's mean
-            segment length (``optimise_path``'s ``trust``).
-        tol: converged when no waypoint moves by more than tol × the mean segment length.
-        length_steps: take the err_length steps (False: only the err_M steps, which move the
-            path onto the learnt tangent spaces without shortening it).
-        projection_iter: iterations of the projection of a new start (goal) at most. Most
-            converge in 2–5; the few that do not (they creep along a leaf of an inexact field,
-            e.g. 3 of 18 Snake starts) are on the manifold after every iteration, so the motion
-            starts from where they got — 10 keeps generation fast (a 30-iteration cap moves
-            those ends by < 1 % of the extent).
-        projection_tol: its tolerance, relative to the data's mean neighbour distance ℓ (an
-            absolute tolerance would be scale-dependent: LASA is in mm, pick_place in m).
-        step: ``"walk"``: step length as a fraction of ℓ, in (0, 1].
-        join_radius: ``"walk"``: a walk also stops where its distance to the target starts
-            growing within this many ℓ of it (>= 1); it always stops within ℓ.
-        step_cap: ``"walk"``: at most this many times the longest demonstration's length in
-            steps (>= 1); a walk still going then is not converged and ends where it got.
-    """
-
-    num_points: int = 50
-    method: str = "walk"
-    neighbours: int = 1
-    radius: float | None = None
-    cross_weight: float = 1.0
-    max_iter: int = 0
-    trust: float = 0.2
-    tol: float = 1e-4
-    length_steps: bool = True
-    projection_iter: int = 10
-    projection_tol: float = 1e-4
-    step: float = 1.0
-    join_radius: float = 2.0
-    step_cap: float = 3.0
-
-    def __post_init__(self):
-        if not isinstance(self.num_points, int) or self.num_points < 3:
-            raise ValueError(f"num_points: expected an integer >= 3, got {self.num_points!r}")
-        if self.method not in METHODS:
-            raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {self.method!r}")
-        if not isinstance(self.neighbours, int) or self.neighbours < 1:
-            raise ValueError(f"neighbours: expected a positive integer, got {self.neighbours!r}")
-        if not isinstance(self.max_iter, int) or self.max_iter < 0:
-            raise ValueError(f"max_iter: expected a non-negative integer, got {self.max_iter!r}")
-        if not self.trust > 0:
-            raise ValueError(f"trust: expected a positive number, got {self.trust!r}")
-        if not self.cross_weight >= 1:
-            raise ValueError(f"cross_weight: expected a factor >= 1, got {self.cross_weight!r}")
-        if not self.tol > 0:
-            raise ValueError(f"tol: expected a positive number, got {self.tol!r}")
-        if not isinstance(self.projection_iter, int) or self.projection_iter < 1:
-            raise ValueError(f"projection_iter: expected a positive integer, "
-                             f"got {self.projection_iter!r}")
-        if not self.projection_tol > 0:
-            raise ValueError(f"projection_tol: expected a positive number, "
-                             f"got {self.projection_tol!r}")
-        if not 0 < self.step <= 1:
-            raise ValueError(f"step: expected 0 < step <= 1, got {self.step!r}")
-        if not self.join_radius >= 1:
-            raise ValueError(f"join_radius: expected a number >= 1, got {self.join_radius!r}")
-        if not self.step_cap >= 1:
-            raise ValueError(f"step_cap: expected a number >= 1, got {self.step_cap!r}")
-
-
-@dataclass
-class Generation:
-    """Generated motions, per query.
-
-    Attributes:
-        trajectory: (B, T + 1, D) the whole motion: for a new start [start, on-manifold path
-            from its projection to the goal]; for a new goal [on-manifold path from the start to
-            the goal's projection, goal]. A walk that did not converge ends where it stopped.
-        geodesic: (B, T, D) the on-manifold part.
-        projected: (B, D) the projected start (or goal).
-        projection_distance: (B,) how far the projection moved it (the manifold distance).
-        converged: (B,) bool: the walk reached its target (or the geodesic optimisation
-            converged), and the projection converged.
-        iterations: (B,) steps of the walk (optimisation iterations for ``"graph"``).
-        manifold_error: (B,) the share of the geodesic's segments off the tangent spaces.
-        length: (B,) length of the whole motion.
-    """
-
-    trajectory: torch.Tensor
-    geodesic: torch.Tensor
-    projected: torch.Tensor
-    projection_distance: torch.Tensor
-    converged: torch.Tensor
-    iterations: torch.Tensor
-    manifold_error: torch.Tensor
-    length: torch.Tensor
-
-    def __len__(self) -> int:
-        return self.trajectory.shape[0]
 
 
 class DemonstrationPlanner:
@@ -189,14 +87,17 @@ class DemonstrationPlanner:
         data: the training data the model was fitted on (``.q`` (N, D) equal to the model's
             anchors, ``.traj`` (N,) demonstration ids for the temporal links).
         settings: :class:`GenerationSettings`; keyword overrides replace fields.
+        speed: (N,) the demonstrated speed at the training states (e.g.
+            ``skill.speeds(per_demo)`` beside ``skill.dataset(per_demo=...)``): motions are
+            then timed (``Generation.timed``); None: untimed.
 
     Raises:
         ValueError: a model that is not a :class:`TangentSpaceModel`, data that are not its
-            training data, or bad settings.
+            training data, a ``speed`` that is not (N,) finite and >= 0, or bad settings.
     """
 
     def __init__(self, model: TangentSpaceModel, data, settings: GenerationSettings | None = None,
-                 **overrides):
+                 *, speed=None, **overrides):
         if not isinstance(model, TangentSpaceModel):
             raise ValueError(f"model: expected a TangentSpaceModel, got {type(model).__name__}")
         self.settings = replace(settings or GenerationSettings(), **overrides)
@@ -214,6 +115,14 @@ class DemonstrationPlanner:
         self._longest = float(torch.zeros(int(ids.max()) + 1, dtype=q.dtype)
                               .index_add_(0, ids[1:], seg).max()) if n > 1 else 0.0
         self._cache: dict = {}
+        self._speed = None
+        if speed is not None:
+            v = torch.as_tensor(speed, dtype=torch.float64)
+            if v.shape != (n,) or not bool(torch.isfinite(v).all()) or bool((v < 0).any()):
+                raise ValueError(f"speed: expected ({n},) finite speeds >= 0 at the training "
+                                 f"states, got shape {tuple(v.shape)}")
+            self._speed = v
+            self._floor = self.settings.min_speed * max(float(v.median()), 1e-12)
 
     def _oriented_tangents(self) -> torch.Tensor:
         """(N, D) the unit learnt tangent at every training state (d = 1: its first column),
@@ -236,16 +145,22 @@ class DemonstrationPlanner:
         return u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
 
     def _on(self, what: str, device):
-        """The walk's tables (``"walk"``) or the replay graph's links (``"links"``) on a
-        device, built on first use and cached."""
+        """The walk's tables (``"walk"``), the replay graph's links (``"links"``) or the
+        recovery's (``"recovery"``: temporal links and links no longer than the support radius,
+        so that a recovered motion does not hop across the data) on a device, built on first
+        use and cached."""
         key = (what, str(device))
         if key not in self._cache:
             anchors = self._anchors.to(device)
             if what == "walk":
                 field_ = TangentField(self.model, torch.float64, device)
-                self._cache[key] = WalkTables.build(field_, anchors,
-                                                    self._anchor_tangents.to(device),
-                                                    self._demo_ids.to(device))
+                self._cache[key] = WalkTables.build(
+                    field_, anchors, self._anchor_tangents.to(device), self._demo_ids.to(device),
+                    self.settings.support * self.model.mean_edge_length)
+            elif what == "recovery":         # temporal links and links within the support
+                self._cache[key] = replay_links(
+                    anchors, self._traj, neighbours=1, cross_weight=1.0,
+                    radius=self.settings.support * self.model.mean_edge_length)
             else:
                 st = self.settings
                 self._cache[key] = replay_links(anchors, self._traj, neighbours=st.neighbours,
@@ -276,13 +191,15 @@ class DemonstrationPlanner:
         A query stops when it comes within ℓ of its target, or when its distance to the target
         grows again inside ``join_radius`` × ℓ (it passed its closest point), and is joined to
         the target; one that has not stopped after ``step_cap`` × the longest demonstration's
-        length ends where it got, not converged. See :func:`~.walk.walk`.
+        length has failed: it is cut at its safe state and recovered along the demonstrations
+        (:func:`~.arrival.recover`). See :func:`~.walk.walk`.
 
         Args:
             start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
 
         Returns:
-            ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken).
+            ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken,
+            (B,) status codes of :data:`~.arrival.REASONS`).
 
         Raises:
             ValueError: a model with d != 1.
@@ -296,15 +213,26 @@ class DemonstrationPlanner:
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
         points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
                                     ell=ell, join_radius=st.join_radius, cap=cap)
-        return joined(points, end, k, cap, target, st.num_points)
+        path, converged, steps = joined(points, end, k, cap, target, st.num_points)
+        status = torch.zeros_like(steps)                 # ARRIVED
+        if not bool(converged.all()):                    # one host read, in the walk's dtype
+            failed = (~converged).nonzero()[:, 0]
+            cut_path, code, cut = recover(
+                points[failed], self._anchors.to(points), self._on("recovery", start.device),
+                target[failed].to(points), support=st.support * ell,
+                num_points=st.num_points, replay=st.recover)
+            path[failed], status[failed], steps[failed] = cut_path.to(path), code, cut
+            converged[failed] = st.recover
+        return path, converged, steps, status
 
     def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
         """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:
-        ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error)."""
+        ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error, (B,)
+        status codes)."""
         with torch.no_grad():
             field_ = TangentField(self.model, start.dtype, start.device)
             if self.settings.method == "walk":
-                path, converged, iterations = self.walk(start, goal)
+                path, converged, iterations, status = self.walk(start, goal)
             elif self.settings.max_iter > 0:
                 st = self.settings
                 path, converged, iterations = optimise_path(
@@ -315,8 +243,11 @@ class DemonstrationPlanner:
                 path = self.graph_paths(start, goal)
                 converged = torch.ones(len(start), dtype=torch.bool, device=start.device)
                 iterations = torch.zeros(len(start), dtype=torch.long, device=start.device)
+            if self.settings.method != "walk":
+                status = torch.full((len(start),), ARRIVED, dtype=torch.long,
+                                    device=start.device)
             error = manifold_error(field_, path)
-        return path, converged, iterations, error
+        return path, converged, iterations, error, status
 
     # ------------------------------------------------------------------ public
     def from_start(self, start, goal) -> Generation:
@@ -328,11 +259,38 @@ class DemonstrationPlanner:
         """
         start = check_states("start", start, self.model.dim)
         goal = self._broadcast("goal", goal, start)
+        if self.settings.blend > 0 and self.settings.method == "walk":
+            return self._blended(start, goal)
         projected, distance, proj_ok = self._project(start)
-        path, converged, iterations, error = self.geodesics(projected, goal)
-        trajectory = torch.cat([start[:, None], path], 1)
-        return Generation(trajectory, path, projected, distance, converged & proj_ok,
-                          iterations, error, path_length(trajectory))
+        parts = self.geodesics(projected, goal)
+        return self._generation(torch.cat([start[:, None], parts[0]], 1), projected, distance,
+                                proj_ok, *parts)
+
+    def _blended(self, start: torch.Tensor, goal: torch.Tensor) -> Generation:
+        """``from_start`` with ``blend`` > 0 (:mod:`.blend`): ``geodesic`` is the blended
+        motion, ``projected`` the weighted mean of the demonstrations' nearest training states,
+        ``converged`` that every walk arrived (or was recovered), ``status`` the largest code
+        of the walks of weight >= WEIGHT_FLOOR."""
+        b, dim = start.shape
+        count = int(self._demo_ids.max()) + 1
+        anchors = self._anchors.to(start)
+        dist, j = nearest_per_demonstration(start, anchors, self._demo_ids.to(start.device),
+                                            count)
+        origins = anchors[j].reshape(b * count, dim)
+        path, converged, iterations, _, status = self.geodesics(
+            origins, goal.repeat_interleave(count, 0))
+        paths = path.reshape(b, count, -1, dim)
+        motion, w = blend_paths(start, paths, dist,
+                                self.settings.blend * self.model.mean_edge_length)
+        projected = (w[..., None] * anchors[j]).sum(1)
+        with torch.no_grad():
+            error = manifold_error(TangentField(self.model, start.dtype, start.device), motion)
+        heavy = w >= WEIGHT_FLOOR
+        return self._generation(
+            torch.cat([start[:, None], motion], 1), projected, (start - projected).norm(dim=-1),
+            torch.ones(b, dtype=torch.bool, device=start.device), motion,
+            converged.reshape(b, count).all(1), iterations.reshape(b, count).amax(1), error,
+            torch.where(heavy, status.reshape(b, count), 0).amax(1))
 
     def to_goal(self, start, goal) -> Generation:
         """Motions to new goals: the on-manifold path from the start to each goal's projection,
@@ -344,10 +302,19 @@ class DemonstrationPlanner:
         goal = check_states("goal", goal, self.model.dim)
         start = self._broadcast("start", start, goal)
         projected, distance, proj_ok = self._project(goal)
-        path, converged, iterations, error = self.geodesics(start, projected)
-        trajectory = torch.cat([path, goal[:, None]], 1)
+        parts = self.geodesics(start, projected)
+        return self._generation(torch.cat([parts[0], goal[:, None]], 1), projected, distance,
+                                proj_ok, *parts)
+
+    def _generation(self, trajectory, projected, distance, proj_ok, path, converged,
+                    iterations, error, status) -> Generation:
+        """The :class:`Generation` of whole motions, timed where the planner has speeds."""
+        timed = None
+        if self._speed is not None:
+            timed = demonstration_times(trajectory, self._anchors.to(trajectory),
+                                        self._speed.to(trajectory), self._floor)
         return Generation(trajectory, path, projected, distance, converged & proj_ok,
-                          iterations, error, path_length(trajectory))
+                          iterations, error, path_length(trajectory), timed, status)
 
     def _project(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """New starts (goals) onto the manifold: ((B, D) projections, (B,) distances, (B,)
@@ -355,9 +322,10 @@ class DemonstrationPlanner:
 
         ``"walk"``: the way the walk projects after every step — from the nearest training
         state a, q' = a + u uᵀ(q − a) with u the unit learnt tangent at a (§IV-C, one iteration,
-        α = 1); the walk's own re-projections then keep it on the manifold. This costs a few
-        operations where the iterated :func:`~.projection.projection` takes 3–10 iterations of
-        its path solver (each about as costly as the whole walk on a LASA batch). On the
+        α = 1), the offset uᵀ(q − a) clamped to ± the support radius (a start far from the data
+        is not carried along a tangent line off it); the walk's own re-projections then keep
+        it on the manifold. This costs a few operations where the iterated
+        :func:`~.projection.projection` takes 3–10 iterations of its path solver. On the
         Table IV queries (≤ 2 % of the extent off a demonstration) the two differ by less than
         ℓ in 60 of the 62 sets of starts or goals, by 2.7 ℓ at most (Trapezoid's large goal
         changes), ℓ being about 1 % of a demonstration's length. ``"graph"``:
@@ -369,7 +337,8 @@ class DemonstrationPlanner:
             anchors = self._anchors.to(q)
             j = nearest(q, anchors)[1]
             a, u = anchors[j], self._anchor_tangents.to(q)[j]
-            out = a + u * row_dot(q - a, u)[:, None]
+            reach = self.settings.support * self.model.mean_edge_length   # within the support
+            out = a + u * row_dot(q - a, u).clamp(-reach, reach)[:, None]
             return out, (q - out).norm(dim=-1), torch.ones(len(q), dtype=torch.bool,
                                                           device=q.device)
         proj = projection(self.model, q, nearest_anchor(self.model, q),

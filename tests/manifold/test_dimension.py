@@ -170,3 +170,23 @@ def test_the_table_says_what_was_computed():
     old = {k: v for k, v in choice.as_dict().items()
            if k in ("d", "dims", "heldout_error", "train_error")}
     assert "not fitted" not in DimensionChoice.from_dict(old).table()
+
+
+def test_nothing_to_choose_takes_the_only_candidate_without_cross_validation():
+    """D = 2 (a LASA shape): d = 1 is the only proper dimension, taken without a fit, and the
+    table says so; a direct fit and d="auto" then give the same model. Improper candidates are
+    refused."""
+    skill = tm.load_skill("lasa:Angle")
+    data = skill.dataset(per_demo=30)
+    from torchmanifold.manifold.problem import prepare_graph
+    states, graph = prepare_graph(data, radius=0.1 * skill.extent)
+    choice = tm.select_dimension(states, graph, num_kernels=8)
+    assert choice.d == 1 and choice.dims == [] and choice.candidates == [1]
+    assert "the only candidate dimension" in choice.table()
+    auto = tm.fit_manifold(data, d="auto", num_kernels=8, seed=0)
+    direct = tm.fit_manifold(data, d=1, num_kernels=8, seed=0)
+    assert auto.d == 1 and torch.equal(auto.theta, direct.theta)
+    with pytest.raises(ValueError, match="dims"):
+        tm.select_dimension(states, graph, num_kernels=8, dims=[0, 1])
+    with pytest.raises(ValueError, match="dims"):
+        tm.select_dimension(states, graph, num_kernels=8, dims=[2])

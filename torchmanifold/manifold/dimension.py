@@ -76,6 +76,9 @@ class DimensionChoice:
     def table(self) -> str:
         """A plain-text table of the selection, and what was computed for it: the folds, each
         d's ALS iterations, and the candidate dimensions left unfitted."""
+        if not self.dims:
+            return (f"d = {self.d}: the only candidate dimension (1 <= d < D), taken without "
+                    f"cross-validation")
         rows = ["d  held-out error  train error" + ("  iterations" if self.iterations else "")]
         its = self.iterations or [None] * len(self.dims)
         for d, e, t, i in zip(self.dims, self.errors, self.train_errors, its):
@@ -272,7 +275,9 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         num_kernels: K for every model.
         lam, restarts, max_iter, tol: the ALS fit of every fold (:mod:`.solvers.als`).
         folds: number of folds over the edges.
-        dims: dimensions to try, in increasing order (default 1 … D−1).
+        dims: dimensions to try, in increasing order (default 1 … D−1, the proper manifold
+            dimensions); with one candidate (D = 2: d = 1) it is taken without
+            cross-validation, and the choice's table says so.
         elbow_tol: the share of held-out difference energy one more dimension must explain.
         features: optional ((K, D) centres, σ) already computed for these states.
         init: ``"random"``: every restart from random Θ; ``"pca"``: the first from aligned
@@ -300,9 +305,17 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
         raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
                          f"{graph.num_points} points")
     dim = states.shape[1]
-    dims = list(dims) if dims is not None else list(range(1, dim))
     if dim < 2:
         raise ValueError("states: cannot choose a manifold dimension for D < 2")
+    dims = list(dims) if dims is not None else list(range(1, dim))
+    improper = [d for d in dims if not (isinstance(d, int) and 1 <= d < dim)]
+    if improper or not dims:
+        raise ValueError(f"dims: expected proper manifold dimensions 1 <= d < D = {dim}, got "
+                         f"{dims}")
+    if len(dims) == 1:                   # nothing to choose: no cross-validation
+        return DimensionChoice(d=dims[0], dims=[], errors=[], train_errors=[], iterations=[],
+                               folds=None, candidates=dims,
+                               seconds=time.perf_counter() - started)
     if folds < 2:
         raise ValueError(f"folds: expected at least 2, got {folds}")
     if init not in ("random", "pca"):

@@ -276,7 +276,8 @@ def test_file_size_limit(user, tmp_path):
     proc = _run(_args("train", user, "data.n=40", f"data.cache_dir={cache}",
                       f"hydra.run.dir={tmp_path / 'run'}"), tmp_path, preexec_fn=limit)
     _user_error(proc, f"data.cache_dir={cache}: ", "exceeds the file-size limit (ulimit -f)")
-    assert [p.name for p in cache.rglob("*") if p.is_file()] == []   # no half-written file
+    written = [p.name for p in cache.rglob("*") if p.is_file() and p.suffix != ".lock"]
+    assert written == []                        # no half-written file (the stream's lock only)
 
 
 # ------------------------------------------------------------------ damaged files

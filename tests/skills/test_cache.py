@@ -41,14 +41,21 @@ def same(a: torch.Tensor, b: torch.Tensor) -> None:
 
 def same_optima(rows: dict, shipped: dict) -> None:
     """Regenerated rows against shipped ones made by the full search before the adaptive one:
-    the same targets and flags, the same optima to solver tolerance (cost within
-    1e-6 · (1 + |J|), states within 1e-6); the audit's columns are new."""
-    for k in ("x", "ok", "tie"):
-        same(rows[k], shipped[k])
+    the same targets and flags (every other column, exactly), the same optima to solver
+    tolerance on the solved rows (``cost*`` columns within 1e-6 · (1 + |J|), ``q*`` states
+    within 1e-6); the audit's columns are new."""
     ok = rows["ok"]
-    cost, ref = rows["cost"][ok], shipped["cost"][ok]
-    assert bool(((cost - ref).abs() <= 1e-6 * (1 + ref.abs())).all())
-    torch.testing.assert_close(rows["q"], shipped["q"], rtol=0, atol=1e-6, equal_nan=True)
+    same(ok, shipped["ok"])
+    for k, ref in shipped.items():
+        got = rows[k]
+        if k.startswith(("cost", "q")):
+            keep = ok.view(-1, *([1] * (got.dim() - 1))).expand_as(got)
+            if k.startswith("cost"):
+                assert bool(((got - ref).abs() <= 1e-6 * (1 + ref.abs()))[keep].all()), k
+            else:
+                torch.testing.assert_close(got[keep], ref[keep], rtol=0, atol=1e-6)
+        elif k != "ok":
+            same(got, ref)
 
 
 def weighted(q):

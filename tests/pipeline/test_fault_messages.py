@@ -371,3 +371,34 @@ def test_interrupt_message_counts_the_kept_chunks(tmp_path, monkeypatch):
     cfg = OmegaConf.create({"data": {"cache_dir": str(tmp_path), "n": 300, "seed": 0},
                             "skill": None, "robot": {"name": "planar4", "skill": "reach4"}})
     assert faults.kept_data(cfg).startswith("3 of about 5 chunks")
+
+
+def test_other_entry_points_get_the_same_boundary(tmp_path, capsys):
+    """run_guarded (the experiments' __main__): an OSError on a path option names the option,
+    Ctrl-C exits 130, a bug keeps its exception."""
+    from torchmanifold.pipeline.faults import run_guarded
+
+    blocker = tmp_path / "results"
+    blocker.write_text("a file where the results directory belongs")
+
+    def writes():
+        (blocker / "table.csv").write_text("x")
+
+    with pytest.raises(SystemExit) as stop:
+        run_guarded("table9.py", writes, {"--out": str(blocker)})
+    assert stop.value.code == 2
+    line = capsys.readouterr().err.strip()
+    assert line.startswith(f"table9.py: --out={blocker}: ") and "--out DIR" in line
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    with pytest.raises(SystemExit) as stop:
+        run_guarded("table9.py", interrupted)
+    assert stop.value.code == 130 and capsys.readouterr().err.strip() == "table9.py: interrupted"
+
+    def bug():
+        raise ZeroDivisionError("a bug")
+
+    with pytest.raises(ZeroDivisionError):
+        run_guarded("table9.py", bug, {"--out": str(tmp_path)})

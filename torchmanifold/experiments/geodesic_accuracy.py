@@ -359,4 +359,9 @@ if __name__ == "__main__":
     parser.add_argument("--num-points", type=int, default=20, help="T waypoints (20)")
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, args.skills, args.num_points, args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.skills, args.num_points, args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

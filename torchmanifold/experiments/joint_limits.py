@@ -217,4 +217,9 @@ if __name__ == "__main__":
     parser.add_argument("--quick", action="store_true", help="150 training states, 40 states")
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, out=args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, out=args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

@@ -244,4 +244,9 @@ if __name__ == "__main__":
     parser.add_argument("--out", default=None, help="results directory (./results)")
     parser.add_argument("--no-figures", action="store_true")
     args = parser.parse_args()
-    main(args.quick, args.shapes, args.seed, args.out, not args.no_figures)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.shapes, args.seed, args.out, not args.no_figures)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

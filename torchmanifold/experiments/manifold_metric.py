@@ -399,4 +399,9 @@ if __name__ == "__main__":
                         help=f"a {QUICK.grid}³ grid and {QUICK.states} random states")
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

@@ -343,5 +343,10 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, args.legs, args.steps, args.train_steps, args.d, args.kernels, args.seed,
-         args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.legs, args.steps, args.train_steps, args.d, args.kernels, args.seed,
+             args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

@@ -362,4 +362,9 @@ if __name__ == "__main__":
     parser.add_argument("--skills", nargs="+", default=None, help=f"subset of {sorted(FULL)}")
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, args.skills, args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.skills, args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

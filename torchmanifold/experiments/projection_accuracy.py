@@ -92,4 +92,9 @@ if __name__ == "__main__":
     parser.add_argument("--noise", type=float, default=0.1, help="joint noise, rad (0.1)")
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, states=args.states, noise=args.noise, out=args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, states=args.states, noise=args.noise, out=args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

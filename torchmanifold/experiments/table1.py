@@ -359,4 +359,9 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")
     args = parser.parse_args()
-    main(args.quick, args.robots, args.trials, args.size, args.excess_samples, args.seed, args.out)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.robots, args.trials, args.size, args.excess_samples, args.seed, args.out)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

@@ -244,5 +244,10 @@ if __name__ == "__main__":
                         help="K of the manifold and gmr on every data set (default: 5 on "
                              "pick_place, 20 on LASA)")
     args = parser.parse_args()
-    main(args.quick, args.datasets, args.seed, args.out, not args.no_figures,
-         kernels=args.kernels)
+    from torchmanifold.pipeline.faults import run_guarded
+
+    def work():
+        main(args.quick, args.datasets, args.seed, args.out, not args.no_figures,
+             kernels=args.kernels)
+
+    run_guarded(parser.prog, work, {"--out": args.out})

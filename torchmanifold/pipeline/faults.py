@@ -19,7 +19,7 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["user_message", "path_settings", "os_error_message", "cache_message",
+__all__ = ["user_message", "path_settings", "os_error_message", "cache_message", "run_guarded",
            "unreadable_reason",
            "yaml_message", "resume_command", "interrupt_message", "debug_requested",
            "NEXT_STEP"]
@@ -189,7 +189,7 @@ def os_error_message(err: OSError, settings: dict[str, Path], prejob: bool = Fal
         if err.errno not in ENVIRONMENT_ERRNOS:
             return None
         return f"{what}; free some space or lift the limit, then run the same command again"
-    step = NEXT_STEP[setting]
+    step = NEXT_STEP.get(setting, f"give a writable directory with {setting} DIR")
     if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
         step = f"free some space (or lift the limit), or {step}"
     return f"{setting}={settings[setting]}: {what}; {step}"
@@ -344,3 +344,39 @@ def interrupt_message(prog: str, cfg=None) -> str:
     """One line for Ctrl-C: what was kept and the command that resumes."""
     kept = kept_data(cfg) if cfg is not None else "nothing was written"
     return f"{prog}: interrupted; {kept}; resume with: {resume_command()}"
+
+
+# ---------------------------------------------------------------------------- other entry points
+def run_guarded(prog: str, run, paths: dict | None = None) -> None:
+    """Run an entry point's work (an experiment's ``main``) behind the CLI's error boundary.
+
+    A user error exits with status 2 and one line ``prog: message`` (an OSError on one of
+    ``paths`` names that option, e.g. ``--out=/x: ... ; give a writable directory with --out
+    DIR``; a damaged cache file, a missing extra, a full disk as for ``train.py``), Ctrl-C exits
+    130 with one line, and a bug keeps its traceback (everything does with
+    ``HYDRA_FULL_ERROR=1``).
+
+    Args:
+        prog: the command's name in the messages.
+        run: the work, called without arguments.
+        paths: {option: value} of the command's path options (None values skipped).
+    """
+    settings = {k: Path(v) for k, v in (paths or {}).items() if v is not None}
+    try:
+        run()
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        sys.exit(130)
+    except Exception as exc:                         # noqa: BLE001 - re-raised unless a user's
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        message = None
+        for err in _chain(exc):
+            if isinstance(err, OSError):
+                message = os_error_message(err, settings)
+                break
+        message = message or user_message(exc)
+        if message is None:
+            raise
+        print(f"{prog}: {message}", file=sys.stderr)
+        sys.exit(2)

@@ -261,6 +261,27 @@ def _refine_elbow(candidates: list, errors: list[float], train_errors: list[floa
     return index
 
 
+def _checked(states, graph, dims, folds: int, init: str) -> tuple[torch.Tensor, list[int]]:
+    """:func:`select_dimension`'s arguments checked: (the states, the candidate dimensions)."""
+    states = check_states("states", states)
+    if graph.num_points != states.shape[0]:
+        raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
+                         f"{graph.num_points} points")
+    dim = states.shape[1]
+    if dim < 2:
+        raise ValueError("states: cannot choose a manifold dimension for D < 2")
+    dims = list(dims) if dims is not None else list(range(1, dim))
+    improper = [d for d in dims if not (isinstance(d, int) and 1 <= d < dim)]
+    if improper or not dims:
+        raise ValueError(f"dims: expected proper manifold dimensions 1 <= d < D = {dim}, got "
+                         f"{dims}")
+    if folds < 2:
+        raise ValueError(f"folds: expected at least 2, got {folds}")
+    if init not in ("random", "pca"):
+        raise ValueError(f"init: expected 'random' or 'pca', got {init!r}")
+    return states, dims
+
+
 def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels: int,
                      lam: float = 1e-3, seed: int = 0, restarts: int = 3, max_iter: int = 200,
                      tol: float = 1e-3, folds: int = 3, dims=None,
@@ -300,26 +321,11 @@ def select_dimension(states: torch.Tensor, graph: NeighbourGraph, *, num_kernels
             those N states, ``folds`` < 2, or an unknown ``init``.
     """
     started = time.perf_counter()
-    states = check_states("states", states)
-    if graph.num_points != states.shape[0]:
-        raise ValueError(f"graph: expected a graph over the {states.shape[0]} states, got "
-                         f"{graph.num_points} points")
-    dim = states.shape[1]
-    if dim < 2:
-        raise ValueError("states: cannot choose a manifold dimension for D < 2")
-    dims = list(dims) if dims is not None else list(range(1, dim))
-    improper = [d for d in dims if not (isinstance(d, int) and 1 <= d < dim)]
-    if improper or not dims:
-        raise ValueError(f"dims: expected proper manifold dimensions 1 <= d < D = {dim}, got "
-                         f"{dims}")
+    states, dims = _checked(states, graph, dims, folds, init)
     if len(dims) == 1:                   # nothing to choose: no cross-validation
         return DimensionChoice(d=dims[0], dims=[], errors=[], train_errors=[], iterations=[],
                                folds=None, candidates=dims,
                                seconds=time.perf_counter() - started)
-    if folds < 2:
-        raise ValueError(f"folds: expected at least 2, got {folds}")
-    if init not in ("random", "pca"):
-        raise ValueError(f"init: expected 'random' or 'pca', got {init!r}")
     edges = graph.edges
     perm = torch.randperm(len(edges), generator=torch.Generator().manual_seed(seed))
     parts = perm.chunk(folds)

@@ -7,9 +7,10 @@ this package, and importing it imports none of the extra's packages: they are im
 viewer or an animation is made, and a missing one raises
 :class:`~torchmanifold._extras.MissingExtraError` naming the extra.
 """
+from .animation import save_animation
 from .geometry import RobotGeometry, robot_geometry
 from .motion import Motion, plan_motion, rollout_motion, straight_line
 from .viewer import Viewer, free_port
 
-__all__ = ["Viewer", "RobotGeometry", "robot_geometry", "Motion", "plan_motion",
+__all__ = ["Viewer", "save_animation", "RobotGeometry", "robot_geometry", "Motion", "plan_motion",
            "rollout_motion", "straight_line", "free_port"]

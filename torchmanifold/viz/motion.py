@@ -45,6 +45,8 @@ class Motion:
             None; baseline_name: its label.
         times: (T,) seconds of the frames (a rollout's), or None (waypoints).
         push: rollout only: (start, end) frame indices of the push, or None.
+        push_states: rollout only: (B, 2, D) the state just before the push and the pushed
+            state (the rollout's ``pushed``), or None.
         labels: (B,) per-query text for the viewer's query list.
     """
 
@@ -54,6 +56,7 @@ class Motion:
     baseline_name: str = ""
     times: np.ndarray | None = None
     push: tuple[int, int] | None = None
+    push_states: np.ndarray | None = None
     labels: tuple[str, ...] = field(default=())
 
     @property
@@ -125,13 +128,17 @@ def rollout_motion(result, dof: int, name: str = "rollout") -> Motion:
                         f"{type(result).__name__}")
     states = _array("rollout_result.states", result.states, dof)
     times = np.asarray(torch.as_tensor(result.times).detach().cpu().double().numpy())
-    push = None
+    push = push_states = None
     if int(result.perturbed_index) >= 0:
-        end = int(result.released_index) if int(result.released_index) >= 0 else \
-            int(result.perturbed_index)
-        push = (int(result.perturbed_index), min(end, states.shape[1] - 1))
+        a = int(result.perturbed_index)
+        end = int(result.released_index) if int(result.released_index) >= a else a
+        push = (a, min(end, states.shape[1] - 1))
+        pushed = _array("rollout_result.pushed", result.pushed[:, None], dof)[:, 0] \
+            if result.pushed is not None and bool(torch.isfinite(torch.as_tensor(
+                result.pushed)).all()) else states[:, push[1]]
+        push_states = np.stack([states[:, max(a - 1, 0)], pushed], 1)
     labels = []
     for i in range(states.shape[0]):
         ok = "reached" if bool(result.reached[i]) else "not reached"
         labels.append(f"trial {i} ({ok}, error {float(result.final_error[i]):.3g})")
-    return Motion(name, states, None, "", times, push, tuple(labels))
+    return Motion(name, states, None, "", times, push, push_states, tuple(labels))

@@ -237,14 +237,14 @@ class Viewer:
             else:
                 a, e = motion.push
                 idx = np.arange(seg.shape[0])
-                col = np.where((idx < a)[:, None], BEFORE, np.where((idx < e)[:, None], PUSH, AFTER))
+                col = np.where((idx < a - 1)[:, None], BEFORE,
+                               np.where((idx < max(e, a))[:, None], PUSH, AFTER))
                 scene.add_line_segments(f"{root}/path", seg, np.repeat(col[:, None], 2, 1)
                                         .astype(np.uint8), thickness=w)
-                tip = cache["path_tip"][i]
-                scene.add_line_segments(f"{root}/push", polyline(tip[[a, e]]), PUSH,
-                                        thickness=3 * w)
+                ends = tip_positions(self.robot, motion.push_states[i])
+                scene.add_line_segments(f"{root}/push", polyline(ends), PUSH, thickness=3 * w)
                 scene.add_icosphere(f"{root}/push_end", radius=0.025 * self._extent,
-                                    color=PUSH, position=tip[e])
+                                    color=PUSH, position=ends[1])
             if "baseline_tip" in cache:
                 scene.add_line_segments(f"{root}/baseline", polyline(cache["baseline_tip"][i]),
                                         BASE_COLOR, thickness=w)

@@ -73,6 +73,15 @@ obstacle: {}             # overrides of tm ObstacleSettings: beta, step, max_ite
 
 figure: true             # paths.png (and in TensorBoard)
 
+# the browser 3-D viewer (pip install -e ".[viz]"): the robot moving along each geodesic, the
+# straight line in joint space as a ghost, tip traces, obstacles, the training data
+viewer:
+  serve: false           # true: serve the plan at a printed URL until Ctrl-C
+  port: null             # null: a free port
+  host: 127.0.0.1        # 0.0.0.0: reachable from other machines
+  record: null           # a file (.html plays in a browser without Python, or .viser): an
+                         # offline recording of every query, written without blocking
+
 hydra:
   searchpath:
     - pkg://torchmanifold.configs   # the shipped skill configs (skill/<name>.yaml)

@@ -14,7 +14,9 @@
 4. plan all queries with one batched :func:`tm.geodesic` call and give each path a minimum-jerk
    time parameterisation (:func:`tm.time_parameterise`);
 5. write ``paths.npz``, ``summary.json`` and ``paths.png`` into ``paths.output_dir`` (each
-   atomically), and log the figure and the numbers to TensorBoard.
+   atomically), and log the figure and the numbers to TensorBoard;
+6. ``viewer.record``: write a recording of the plan in the 3-D viewer; ``viewer.serve``: serve
+   it at a printed URL until Ctrl-C (both need the ``viz`` extra; off by default).
 
 ``paths.npz`` holds, for B queries of T waypoints in a D-dimensional state space and an
 m-dimensional task space (S time samples):
@@ -196,7 +198,11 @@ def run(cfg: DictConfig) -> dict:
     result, arrays, planning_seconds = _plan(cfg, skill, model, settings, queries,
                                              prepared["obstacles"])
     summary = _summary(cfg, prepared, result, settings, planning_seconds, out_dir)
+    viewer = _viewer(cfg, prepared, result, summary)
     _write_outputs(cfg, prepared, result, arrays, summary, settings, out_dir, started)
+    if viewer is not None:
+        print(f"viewer: serving the plan at {viewer.url} (Ctrl-C to stop)", flush=True)
+        viewer.serve_forever()
     return summary
 
 
@@ -317,6 +323,31 @@ def _summary(cfg: DictConfig, prepared: dict, result, settings, planning_seconds
     return summary
 
 
+def _viewer(cfg: DictConfig, prepared: dict, result, summary: dict):
+    """``viewer.record``: write the recording (its path into ``summary["files"]``);
+    ``viewer.serve``: the viewer to serve once the outputs are written (else None)."""
+    v = cfg.get("viewer")
+    if v is None or not (v.serve or v.record):
+        return None
+    from ..viz import Viewer     # the viz extra, only when asked for
+
+    skill, model = prepared["skill"], prepared["model"]
+    shapes, obstacle_mode, obstacle_settings = prepared["obstacles"]
+    viewer = Viewer(skill.robot, port=v.port, host=v.host)
+    viewer.show_data(model.anchors)
+    viewer.show_path(result, baseline="unconstrained" if shapes else "straight")
+    if shapes:
+        viewer.show_obstacles(Obstacles(shapes=shapes, mode=obstacle_mode, task=skill,
+                                        settings=obstacle_settings))
+    if v.record:
+        summary["files"]["recording"] = str(viewer.record(Path(v.record).expanduser().resolve()))
+        log.info("viewer: recording written to %s", summary["files"]["recording"])
+    if not v.serve:
+        viewer.close()
+        return None
+    return viewer
+
+
 def _figure(prepared: dict, result, arrays: dict, summary: dict, settings):
     from .viz.geodesics import geodesic_figure     # matplotlib only when a figure is drawn
     from .viz.obstacles import obstacle_figure
@@ -387,6 +418,8 @@ def format_summary(summary: dict, markdown: bool = False) -> str:
     ]
     if summary["files"].get("figure"):
         rows.append(("figure", summary["files"]["figure"]))
+    if summary["files"].get("recording"):
+        rows.append(("recording", summary["files"]["recording"]))
     if summary.get("log_dir"):
         rows.append(("tensorboard", summary["log_dir"]))
     return tblog.summary_text(rows, markdown)

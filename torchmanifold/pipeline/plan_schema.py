@@ -17,7 +17,7 @@ from ..skills.schema import overrides_of
 from .schema import TrainConfig, _choice, _positive_int
 
 __all__ = ["QueriesConfig", "ObstacleShapeConfig", "GeodesicOverrides", "ObstacleOverrides",
-           "PlanConfig", "MODES"]
+           "ViewerConfig", "PlanConfig", "MODES"]
 
 
 MODES = ("random", "targets", "states")
@@ -78,6 +78,33 @@ class ObstacleShapeConfig:
                              f"radius={self.radius!r}, half_extents={self.half_extents!r}")
 
 
+@dataclass
+class ViewerConfig:
+    """``viewer``: the browser 3-D viewer of the plan (the ``viz`` extra), off by default.
+
+    Attributes:
+        serve: serve the plan at a printed URL until Ctrl-C (after the outputs are written).
+        port: its TCP port; null: a free one.
+        host: the interface served on (``0.0.0.0`` for other machines).
+        record: write an offline recording of every query to this file (``.html``: a page
+            that plays without Python; ``.viser``: viser's recording file), without blocking;
+            a relative path is taken from the working directory.
+    """
+
+    serve: bool = False
+    port: Optional[int] = None
+    host: str = "127.0.0.1"
+    record: Optional[str] = None
+
+    def __post_init__(self):
+        if self.port is not None and not 1 <= self.port <= 65535:
+            raise ValueError(f"viewer.port: expected a TCP port 1..65535 or null (a free "
+                             f"one), got {self.port!r}")
+        if self.record is not None and not str(self.record).lower().endswith((".html", ".viser")):
+            raise ValueError(f"viewer.record: expected a file ending in .html or .viser, got "
+                             f"{self.record!r}")
+
+
 #: ``geodesic``: tm.GeodesicSettings fields but num_points (null: the library's default)
 GeodesicOverrides = overrides_of(GeodesicSettings, exclude=("num_points",),
                                  name="GeodesicOverrides")
@@ -103,6 +130,7 @@ class PlanConfig(TrainConfig):
             (signed distance of the tip through forward kinematics).
         obstacle: overrides of ObstacleSettings (:data:`ObstacleOverrides`).
         figure: write paths.png (and log it to TensorBoard).
+        viewer: :class:`ViewerConfig` (serve or record the plan in the 3-D viewer).
     """
 
     task_name: str = "plan"
@@ -116,6 +144,7 @@ class PlanConfig(TrainConfig):
     obstacle_mode: str = "points"
     obstacle: ObstacleOverrides = field(default_factory=ObstacleOverrides)
     figure: bool = True
+    viewer: ViewerConfig = field(default_factory=ViewerConfig)
 
     def __post_init__(self):
         if self.num_points < 2:

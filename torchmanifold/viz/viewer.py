@@ -17,6 +17,8 @@ with its own tip trace. Poses come from the library's forward kinematics
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import socket
 import threading
@@ -85,7 +87,8 @@ class Viewer:
         self.geometry: RobotGeometry = geometry if isinstance(geometry, RobotGeometry) else \
             robot_geometry(robot, urdf, geometry, mesh_dirs, radius)
         port = free_port(host) if port is None else _check_port(port)
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):     # viser's banner: .url says it
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self._host = "localhost" if host in ("", "0.0.0.0") else host
         self.motions: dict[str, Motion] = {}
         self._cache: dict[str, dict[str, np.ndarray]] = {}
@@ -205,7 +208,8 @@ class Viewer:
             np.tile(np.array([[120, 120, 120]], np.uint8), (keep.size, 1))
         self.server.scene.add_point_cloud("/data/tips", tip_positions(self.robot, q[keep])
                                           .astype(np.float32), colors,
-                                          point_size=0.012 * self._extent, point_shape="circle")
+                                          point_size=0.012 * self._extent, point_shape="circle",
+                                          precision="float32")
         return self
 
     def _add_motion(self, motion: Motion) -> "Viewer":
@@ -320,7 +324,8 @@ class Viewer:
         pts = obstacle_points(obs, self.robot, q)
         if pts is not None:
             scene.add_point_cloud("/obstacles/points", pts.astype(np.float32), (210, 50, 50),
-                                  point_size=0.02 * self._extent, point_shape="circle")
+                                  point_size=0.02 * self._extent, point_shape="circle",
+                                  precision="float32")
 
     def set_frame(self, frame: int, *, motion: str | None = None, query: int | None = None):
         """Show one frame (what the slider does): ``frame`` in 0..T-1 of ``motion`` (default
@@ -420,7 +425,8 @@ class Viewer:
         """Stop playing and serving."""
         self._stop.set()
         self._player.join(timeout=2.0)
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
 
     def __enter__(self) -> "Viewer":
         return self

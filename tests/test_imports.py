@@ -203,7 +203,7 @@ def test_extras_table_matches_pyproject():
 # the one-way flow of the architecture (README "Architecture"): a package may import only
 # packages of a lower rank; the small shared modules (torchmanifold/_*.py) import no package
 RANKS = {"_": 0, "robots": 1, "skills": 2, "manifold": 3, "planning": 4, "control": 5,
-         "baselines": 5, "pipeline": 6, "experiments": 7}
+         "baselines": 5, "viz": 5, "pipeline": 6, "experiments": 7}
 
 
 def _package_imports() -> dict[str, set[str]]:

@@ -20,6 +20,7 @@ nav:
   - Concepts: concepts.md
   - Your own robot: own-robot.md
   - Library tour: library-tour.md
+  - 3-D viewer: viewer.md
   - API reference:
       - reference/index.md
       - Robots and skills: reference/robots-skills.md
@@ -34,6 +35,7 @@ nav:
   - Architecture: architecture.md
 
 exclude_docs: |
+  animations.py
   figures.py
   griffe_same_name.py
   hooks.py

@@ -121,7 +121,7 @@ def test_every_nav_page_exists_and_every_page_is_in_the_nav():
 def test_reading_order_of_the_nav():
     titles = [next(iter(item)) for item in mkdocs_config()["nav"]]
     assert titles == ["Home", "Getting started", "Concepts", "Your own robot", "Library tour",
-                      "API reference", "Reproductions", "Benchmarks", "Design choices",
+                      "3-D viewer", "API reference", "Reproductions", "Benchmarks", "Design choices",
                       "Architecture"]
 
 
@@ -189,10 +189,10 @@ def test_examples_use_the_public_api():
 
 def test_pages_use_the_public_api():
     """Code on the pages imports only ``torchmanifold`` (the examples they include are checked
-    above)."""
+    above), its experiments and its optional viewer (``torchmanifold.viz``)."""
     for page in [REPO / "README.md", *DOCS.rglob("*.md")]:
         for line in page.read_text().splitlines():
-            assert not re.match(r"\s*(from|import) torchmanifold\.(?!experiments)", line), (
+            assert not re.match(r"\s*(from|import) torchmanifold\.(?!experiments|viz\b)", line), (
                 page.name, line)
 
 

@@ -63,7 +63,8 @@ def _robot_artists(ax, geometry: RobotGeometry, T: np.ndarray, color, alpha: flo
                                              alpha=alpha))
 
 
-def _draw_frame(ax, robot, geometry, motion, cache, query, t, shapes, points, lim, title):
+def _draw_frame(ax, robot, geometry, motion, cache, query, t, shapes, points, lim, title,
+                planar: bool = False):
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     ax.cla()
@@ -95,7 +96,11 @@ def _draw_frame(ax, robot, geometry, motion, cache, query, t, shapes, points, li
     ax.scatter(*tip[t], color="k", s=12)
     ax.set_xlim(*lim[0]), ax.set_ylim(*lim[1]), ax.set_zlim(*lim[2])
     ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]")
+    if planar:
+        ax.set_zticks([])
+    else:
+        ax.set_zlabel("z [m]")
     when = f"t = {motion.times[t]:.2f} s" if motion.times is not None else \
         f"waypoint {t + 1}/{motion.num_frames}"
     ax.set_title(f"{title}  ({when})", fontsize=9)
@@ -182,8 +187,8 @@ def _render(robot, geo, motion: Motion, query, obstacles, every, size, view, tit
     fig = Figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
+    planar = float(np.abs(np.concatenate(pts[:2])[:, 2]).max()) < 1e-9
     if view is None:
-        planar = float(np.abs(np.concatenate(pts[:2])[:, 2]).max()) < 1e-9
         view = (70.0, -90.0) if planar else (25.0, -60.0)
     ax.view_init(elev=view[0], azim=view[1])
     fig.subplots_adjust(0, 0, 1, 0.95)
@@ -192,7 +197,7 @@ def _render(robot, geo, motion: Motion, query, obstacles, every, size, view, tit
         steps.append(motion.num_frames - 1)
     frames = []
     for t in steps:
-        _draw_frame(ax, robot, geo, motion, cache, query, t, shapes, points, lim, title)
+        _draw_frame(ax, robot, geo, motion, cache, query, t, shapes, points, lim, title, planar)
         canvas.draw()
         frames.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
     return np.stack(frames)

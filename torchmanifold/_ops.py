@@ -87,11 +87,17 @@ def nearest(x: torch.Tensor, points: torch.Tensor) -> tuple[torch.Tensor, torch.
     return (best + row_dot(x, x)).clamp_min(0.0).sqrt(), idx
 
 
+#: entries from which a table's row minima are found by numpy's argmin (:func:`_row_min`):
+#: below, its extra calls cost more than torch's reduction saves
+NUMPY_ARGMIN_ENTRIES = 8192
+
+
 def _row_min(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Each row's least entry and its index (the first of equals): (B, N) -> ((B,), (B,)); on
-    the CPU the index by numpy's vectorised argmin (:func:`argmin_reader`), the value gathered."""
-    if table.shape[1] == 0 or not (branches_on_data(table) and table.dtype in (torch.float64,
-                                                                              torch.float32)):
+    the CPU, for tables of NUMPY_ARGMIN_ENTRIES entries or more, the index by numpy's
+    vectorised argmin (:func:`argmin_reader`), the value gathered."""
+    if table.numel() < NUMPY_ARGMIN_ENTRIES or not (
+            branches_on_data(table) and table.dtype in (torch.float64, torch.float32)):
         return table.min(-1)
     idx = torch.from_numpy(table.detach().numpy().argmin(1))
     return table.gather(1, idx[:, None])[:, 0], idx

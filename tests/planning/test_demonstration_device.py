@@ -151,6 +151,7 @@ def test_nearest_equals_brute_force_in_chunks_and_on_ties(monkeypatch):
     points[7] = points[2]                                           # a tie: index 2 wins
     x = torch.cat([points[2:3] + 1e-3, torch.randn(50, 3, generator=g, dtype=torch.float64)])
     ref = torch.cdist(x, points)
+    monkeypatch.setattr(ops, "NUMPY_ARGMIN_ENTRIES", 0)           # numpy's argmin at any size
     for chunk in (1 << 16, 200):                                    # one table; chunks of 5 rows
         monkeypatch.setattr(ops, "NEAREST_CHUNK", chunk)
         for policy in (False, True):

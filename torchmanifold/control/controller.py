@@ -296,8 +296,7 @@ class ManifoldController(CommandLimits):
         # which also catches a NaN/Inf state (its error is not <= the threshold; max keeps NaN)
         radius = s.replan_error * self.scale
         err = torch.linalg.vector_norm(e, dim=-1)                                # (B,)
-        rows = err.shape[0]
-        worst = float(err) if rows == 1 else float(err.amax()) if rows else 0.0  # max ||e||
+        worst = float(err) if err.shape[0] == 1 else float(err.amax()) if err.numel() else 0.0
         if not worst <= radius:
             check_states("q", q, self.dim)
             trig = ~(err <= radius) & ~self.returning

@@ -127,6 +127,17 @@ def one_round(s, singles: int) -> dict:
     return out
 
 
+def median_rows(rounds: dict) -> tuple[list[str], list[dict]]:
+    """(the timed keys, rows): each checkout's median over the rounds, then the median of the
+    rounds' baseline / this ratios (interleaved rounds: a change of load hits both)."""
+    keys = list(rounds["this"][0])
+    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
+            for name in ("baseline", "this")]
+    rows.append({"code": "baseline / this", **{k: statistics.median(
+        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}})
+    return keys, rows
+
+
 DEMONSTRATION_SETS = ("lasa:Angle", "lasa:Snake", "pick_place")
 
 
@@ -178,11 +189,7 @@ def demonstrations(args, tm_new) -> None:
                 rounds[name].append(times)
     diff = max(float((motions["baseline"][k] - motions["this"][k]).abs().max())
                for k in motions["this"])
-    keys = list(rounds["this"][0])
-    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
-            for name in ("baseline", "this")]
-    rows.append({"code": "baseline / this", **{k: statistics.median(
-        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}})
+    keys, rows = median_rows(rounds)
     cols = ["code", *keys]
     print(table([{c: r[c] for c in cols} for r in rows], cols))
     print(f"motions: largest difference between the two checkouts {diff:.2e}")
@@ -245,11 +252,7 @@ def latency(args, tm_new) -> None:
         for r in range(args.rounds):
             for name in (("baseline", "this") if r % 2 == 0 else ("this", "baseline")):
                 rounds[name].append(latency_round(both[name]))
-    keys = list(rounds["this"][0])
-    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
-            for name in ("baseline", "this")]
-    rows.append({"code": "baseline / this", **{k: statistics.median(
-        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}})
+    keys, rows = median_rows(rounds)
     cols = ["code", *keys]
     print(table(rows, cols))
     sections = [section("Single calls on kuka_tray (D = 7, d = 3, K = 20; T = 20): median ms of "
@@ -301,16 +304,7 @@ def main():
                 rounds[name].append(one_round(both[name], args.singles))
         diff = float((both["baseline"]["last_projection"]
                       - both["this"]["last_projection"]).abs().max())
-    keys = list(rounds["this"][0])
-    rows = []
-    for name in ("baseline", "this"):
-        rows.append({"code": name, **{k: statistics.median(x[k] for x in rounds[name])
-                                      for k in keys}})
-    ratio = {"code": "baseline / this"}
-    for k in keys:
-        ratio[k] = statistics.median(b[k] / t[k] for b, t in zip(rounds["baseline"],
-                                                                  rounds["this"]))
-    rows.append(ratio)
+    keys, rows = median_rows(rounds)
     print(table(rows, ["code", *keys]))
     print(f"projections: largest difference between the two checkouts {diff:.2e}")
     sections = [

@@ -33,7 +33,7 @@ import torch
 from common import git_state, section, table, write
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_before_after import baseline_package  # noqa: E402
+from bench_before_after import baseline_package, median_rows  # noqa: E402
 
 TOL = 1e-6
 
@@ -131,11 +131,8 @@ def main():
         oracle_s = time.perf_counter() - t0
         acc = {name: accuracy(tm_new, both["this"]["model"], both[name], held, oracle)
                for name in both}
-    keys = list(rounds["this"][0])
-    rows = [{"code": name, **{k: statistics.median(x[k] for x in rounds[name]) for k in keys}}
-            for name in ("baseline", "this")]
-    ratio = {"code": "baseline / this", **{k: statistics.median(
-        b[k] / t[k] for b, t in zip(rounds["baseline"], rounds["this"])) for k in keys}}
+    keys, rows = median_rows(rounds)
+    rows, ratio = rows[:2], rows[2]
     print(table(rows + [ratio], ["code", *keys]))
     acc_rows = [{"code": name, **acc[name]} for name in ("baseline", "this")]
     acc_cols = ["code", "targets", "reached", "residual_median", "residual_p95", "residual_max",

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import torch
 
-from ..manifold.graph import follow, shortest_paths
+from ..manifold.graph import follow
+from .replay import to_go
 from .trajectory import Trajectory, resample_path, timed_path
 
 ARRIVED, LEFT_SUPPORT, OSCILLATION, MAX_ITERATIONS = range(4)
@@ -31,15 +32,6 @@ STALL_SHARE = 0.25      # an oscillating walk made no progress over this share o
 def reason_names(status: torch.Tensor) -> list[str]:
     """(B,) status codes -> their :data:`REASONS`."""
     return [REASONS[int(s)] for s in status.tolist()]
-
-
-def to_go(links, num_nodes: int, targets: torch.Tensor) -> torch.Tensor:
-    """(G, N) the replay graph's shortest distances from every node to the (G,) target nodes."""
-    src, dst, w = links
-    g = targets.shape[0]
-    dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=targets.device)
-    dist[torch.arange(g, device=targets.device), targets] = 0.0
-    return shortest_paths(src, dst, w, dist)
 
 
 def recover(points: torch.Tensor, anchors: torch.Tensor, links, target: torch.Tensor, *,
@@ -100,4 +92,4 @@ def demonstration_times(path: torch.Tensor, anchors: torch.Tensor, speed: torch.
 
 
 __all__ = ["ARRIVED", "LEFT_SUPPORT", "MAX_ITERATIONS", "OSCILLATION", "REASONS",
-           "demonstration_times", "reason_names", "recover", "to_go"]
+           "demonstration_times", "reason_names", "recover"]

@@ -74,12 +74,19 @@ def goal_trees(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes
     return torch.stack([trees[k] for k in keys])
 
 
-def _solve_trees(links, num_nodes: int, targets: torch.Tensor) -> torch.Tensor:
+def to_go(links, num_nodes: int, targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """((G, N) every node's shortest distance to, (G, N) its next step towards) each of the
+    (G,) target nodes through the links (Bellman–Ford, :func:`~..manifold.graph.shortest_paths`;
+    −1: the target itself, or no path)."""
     src, dst, w = links
     g = targets.shape[0]
     dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=targets.device)
     dist[torch.arange(g, device=targets.device), targets] = 0.0
-    return shortest_paths(src, dst, w, dist)[1]
+    return shortest_paths(src, dst, w, dist)
 
 
-__all__ = ["MAX_TREES", "goal_trees", "replay_links", "replay_nodes"]
+def _solve_trees(links, num_nodes: int, targets: torch.Tensor) -> torch.Tensor:
+    return to_go(links, num_nodes, targets)[1]
+
+
+__all__ = ["MAX_TREES", "goal_trees", "replay_links", "replay_nodes", "to_go"]

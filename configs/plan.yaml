@@ -81,6 +81,8 @@ viewer:
   host: 127.0.0.1        # 0.0.0.0: reachable from other machines
   record: null           # a file (.html plays in a browser without Python, or .viser): an
                          # offline recording of every query, written without blocking
+  baseline: auto         # the ghost: auto (the plain geodesic with obstacles, else straight),
+                         # straight, initial, unconstrained, oracle (its optima at the waypoints), none
 
 hydra:
   searchpath:

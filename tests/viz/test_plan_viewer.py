@@ -41,6 +41,25 @@ def test_record_switch(checkpoint, tmp_path):
     assert b"__VISER_EMBED_DATA__" in data and len(data) > 100_000
 
 
+def test_record_switch_with_the_oracle_baseline(checkpoint, tmp_path, monkeypatch):
+    from torchmanifold.pipeline import plan as plan_module
+    from torchmanifold.viz import Viewer
+
+    shown = {}
+    original = Viewer.show_path
+
+    def spy(self, result, **kw):
+        shown.update(kw)
+        return original(self, result, **kw)
+    monkeypatch.setattr(Viewer, "show_path", spy)
+    rec = tmp_path / "plan.viser"
+    cfg = compose_config("plan", [f"checkpoint={checkpoint}", "queries.n=2", "num_points=6",
+                                  "logger=none", "figure=false", f"viewer.record={rec}",
+                                  "viewer.baseline=oracle"], output_dir=tmp_path / "out")
+    assert plan_module.run(cfg)["files"]["recording"] == str(rec) and rec.stat().st_size > 0
+    assert shown["baseline"] == "oracle" and shown["skill"] is not None
+
+
 def test_viewer_is_off_by_default(checkpoint, tmp_path):
     from torchmanifold.pipeline.plan import run
 
@@ -51,7 +70,8 @@ def test_viewer_is_off_by_default(checkpoint, tmp_path):
 
 
 @pytest.mark.parametrize("override, pattern", [("viewer.port=0", "viewer.port"),
-                                               ("viewer.record=plan.png", "viewer.record")])
+                                               ("viewer.record=plan.png", "viewer.record"),
+                                               ("viewer.baseline=ghost", "viewer.baseline")])
 def test_bad_viewer_settings(tmp_path, override, pattern):
     from torchmanifold.pipeline.plan import run
     from torchmanifold.pipeline.schema import PipelineConfigError

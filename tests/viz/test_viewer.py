@@ -73,6 +73,26 @@ def test_geodesic_result_with_initial_baseline(arm3, viewer_of):
         v.show_path(torch.zeros(2, 5, 4))
 
 
+def test_oracle_baseline_is_the_optimum_at_each_waypoint(arm3, viewer_of):
+    """baseline="oracle": the ghost is the oracle's optimum for each waypoint's task point
+    (on the training data's own states: those states themselves, to solver tolerance)."""
+    skill = tm.load_skill("arm3_min_norm")
+    data = skill.dataset(100, seed=0, progress=False)
+    paths = data.q[:12].reshape(2, 6, 3)
+    v = viewer_of(arm3).show_path(paths, baseline="oracle", skill=skill)
+    m = v.motions["geodesic"]
+    assert m.baseline.shape == (2, 6, 3) and m.baseline_name.startswith("the oracle's")
+    np.testing.assert_allclose(m.baseline, paths.numpy(), atol=1e-5)
+    off = paths.clone()
+    off[:, :, 1] += 0.05                                  # off the optima: the ghost is not
+    m = v.show_path(off, baseline="oracle", skill=skill, name="off").motions["off"]
+    tips = skill.task(torch.as_tensor(m.baseline.reshape(-1, 3)))
+    torch.testing.assert_close(tips, skill.task(off.reshape(-1, 3)), atol=1e-6, rtol=0)
+    assert float(np.abs(m.baseline - off.numpy()).max()) > 1e-3
+    with pytest.raises(ValueError, match="skill="):
+        v.show_path(paths, baseline="oracle")
+
+
 def test_sphere_and_box_obstacles_with_clearance(arm3, viewer_of):
     skill = tm.load_skill("arm3_min_norm")
     obs = tm.Obstacles(shapes=[tm.Sphere([0.3, 0.45], 0.08), tm.Box([0.6, 0.0], [0.05, 0.1])],

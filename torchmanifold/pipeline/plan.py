@@ -335,7 +335,9 @@ def _viewer(cfg: DictConfig, prepared: dict, result, summary: dict):
     shapes, obstacle_mode, obstacle_settings = prepared["obstacles"]
     viewer = Viewer(skill.robot, port=v.port, host=v.host)
     viewer.show_data(model.anchors)
-    viewer.show_path(result, baseline="unconstrained" if shapes else "straight")
+    baseline = {"auto": "unconstrained" if shapes else "straight", "none": None}.get(
+        v.baseline, v.baseline)
+    viewer.show_path(result, baseline=baseline, skill=skill)
     if shapes:
         viewer.show_obstacles(Obstacles(shapes=shapes, mode=obstacle_mode, task=skill,
                                         settings=obstacle_settings))

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-BASELINES = ("straight", "initial", "unconstrained", None)
+BASELINES = ("straight", "initial", "unconstrained", "oracle", None)
 
 
 def _array(name: str, x, dim: int | None = None) -> np.ndarray:
@@ -74,8 +74,18 @@ def straight_line(paths: np.ndarray) -> np.ndarray:
     return paths[:, :1] + s * (paths[:, -1:] - paths[:, :1])
 
 
-def plan_motion(result, dof: int, baseline: str | None = "straight", name: str = "geodesic"
-                ) -> Motion:
+def oracle_states(skill, paths: np.ndarray) -> np.ndarray:
+    """(B, T, D): the oracle's optimum for the task point of every waypoint of (B, T, D)
+    paths (``skill.solve``, seeded), the waypoint itself where the oracle finds none."""
+    flat = torch.as_tensor(paths.reshape(-1, paths.shape[-1]), dtype=torch.float64)
+    sol = skill.solve(skill.task(flat).detach(), generator=torch.Generator().manual_seed(0),
+                      warn_ties=False)
+    q = torch.where(sol.ok[:, None], sol.q, flat)
+    return q.numpy().reshape(paths.shape)
+
+
+def plan_motion(result, dof: int, baseline: str | None = "straight", name: str = "geodesic",
+                skill=None) -> Motion:
     """The motion of a plan.
 
     Args:
@@ -84,8 +94,11 @@ def plan_motion(result, dof: int, baseline: str | None = "straight", name: str =
         dof: the robot's joints (D).
         baseline: ``"straight"`` (the joint-space straight line between each path's ends),
             ``"initial"`` (the result's initial path, Algorithm 1), ``"unconstrained"`` (a
-            constrained result's plain geodesic) or None.
+            constrained result's plain geodesic), ``"oracle"`` (the oracle's optimum at each
+            waypoint's task point: how far the plan is from the skill's optimal states; needs
+            ``skill``) or None.
         name: the motion's label.
+        skill: the :class:`~torchmanifold.Skill` of the plan (for ``"oracle"``).
 
     Raises:
         ValueError: naming ``result`` (shape, D, non-finite) or ``baseline`` (unknown, or not
@@ -97,6 +110,11 @@ def plan_motion(result, dof: int, baseline: str | None = "straight", name: str =
     base = None
     if baseline == "straight":
         base = straight_line(paths)
+    elif baseline == "oracle":
+        if skill is None or not hasattr(skill, "solve"):
+            raise ValueError("baseline: 'oracle' needs skill=, the plan's tm.Skill (its oracle "
+                             f"solves each waypoint's task point), got {skill!r}")
+        base = oracle_states(skill, paths)
     elif baseline is not None:
         held = getattr(result, baseline, None)
         if held is None:
@@ -111,7 +129,8 @@ def plan_motion(result, dof: int, baseline: str | None = "straight", name: str =
         if conv is not None:
             text += "" if bool(conv[i]) else " (not converged)"
         labels.append(text)
-    return Motion(name, paths, base, {"straight": "straight line in joint space"}.get(
+    return Motion(name, paths, base, {"straight": "straight line in joint space",
+                                      "oracle": "the oracle's optima at the waypoints"}.get(
         baseline or "", baseline or ""), labels=tuple(labels))
 
 

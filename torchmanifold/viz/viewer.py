@@ -158,8 +158,8 @@ class Viewer:
         self._show_base.on_update(lambda _: self._draw())
 
     # -------------------------------------------------------------------------- content
-    def show_path(self, result, *, baseline: str | None = "straight", name: str = "geodesic"
-                  ) -> "Viewer":
+    def show_path(self, result, *, baseline: str | None = "straight", name: str = "geodesic",
+                  skill=None) -> "Viewer":
         """Animate the robot along planned paths.
 
         Args:
@@ -167,13 +167,15 @@ class Viewer:
                 / (T, D) joint paths.
             baseline: the ghost beside it: ``"straight"`` (joint-space straight line between
                 the path's ends), ``"initial"`` (the result's initial path), ``"unconstrained"``
-                (a constrained result's plain geodesic) or None.
+                (a constrained result's plain geodesic), ``"oracle"`` (the oracle's optimum at
+                each waypoint's task point; needs ``skill``) or None.
+            skill: the plan's :class:`~torchmanifold.Skill` (for ``"oracle"``).
             name: the motion's label (a second call with the same name replaces it).
 
         Returns:
             self. The slider then runs over the T waypoints.
         """
-        return self._add_motion(plan_motion(result, self.robot.dof, baseline, name))
+        return self._add_motion(plan_motion(result, self.robot.dof, baseline, name, skill))
 
     def show_rollout(self, rollout_result, *, name: str = "rollout") -> "Viewer":
         """Animate a controller rollout (:func:`torchmanifold.rollout`'s result) over its S

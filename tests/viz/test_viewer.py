@@ -152,6 +152,27 @@ def _rollout(robot, s: int = 21, a: int = 5, e: int = 8):
                            final_error=torch.tensor([0.001, 0.2]))
 
 
+def test_moving_obstacles_move_with_the_slider(arm3, viewer_of):
+    """A callable t -> Obstacles (a moving sphere, as a controller takes it) is drawn at each
+    frame's recorded time."""
+    skill = tm.load_skill("arm3_min_norm")
+
+    def at(t: float):
+        return tm.Obstacles(shapes=[tm.Sphere([0.2 + 0.1 * t, 0.45], 0.05)], task=skill,
+                            mode="fk", clearance=0.02)
+
+    v = viewer_of(arm3).show_rollout(_rollout(arm3), obstacles=at)        # times 0 … 2 s
+    centres = []
+    for frame in (0, 10, 20):
+        v.set_frame(frame)
+        sphere = [n for n in v.nodes if n.startswith("/obstacles/") and "clearance" not in n][0]
+        verts = np.asarray(v.server.scene.get_handle_by_name(sphere).vertices)
+        centres.append(verts[:, 0].mean())
+    np.testing.assert_allclose(np.diff(centres), [0.1, 0.1], atol=1e-3)   # 0.1 m per second
+    with pytest.raises(TypeError, match="obstacles"):
+        v.show_obstacles(lambda t: "not obstacles")
+
+
 def test_rollout_marks_the_push_and_the_recovery(arm3, viewer_of):
     from torchmanifold.viz.viewer import AFTER, BEFORE, PUSH
 

@@ -30,10 +30,11 @@ import numpy as np
 
 from ._deps import need
 from .geometry import RobotGeometry, link_poses, reference_q, robot_geometry
+from ..planning import Obstacles
 from .motion import Motion, plan_motion, rollout_motion
+from .recording import write_recording
 from .scene import (cost_colors, obstacle_points, obstacle_shapes, polyline, tip_positions)
 
-RECORD_SUFFIXES = (".html", ".viser")
 PLAN_COLOR, BASE_COLOR = (30, 110, 230), (240, 140, 30)
 BEFORE, PUSH, AFTER = (30, 110, 230), (220, 40, 40), (40, 170, 80)
 
@@ -177,22 +178,32 @@ class Viewer:
         """
         return self._add_motion(plan_motion(result, self.robot.dof, baseline, name, skill))
 
-    def show_rollout(self, rollout_result, *, name: str = "rollout") -> "Viewer":
+    def show_rollout(self, rollout_result, *, name: str = "rollout", obstacles=None
+                     ) -> "Viewer":
         """Animate a controller rollout (:func:`torchmanifold.rollout`'s result) over its S
         recorded states; its tip trace is blue before the push, red during it and green during
-        the recovery, and a red marker joins the tip's positions at the push's start and end."""
-        return self._add_motion(rollout_motion(rollout_result, self.robot.dof, name))
+        the recovery, and a red marker joins the tip's positions at the push's start and end.
+        ``obstacles``: as :meth:`show_obstacles` (e.g. the controller's ``obstacles_at``, so
+        that moving obstacles move with the slider)."""
+        self._add_motion(rollout_motion(rollout_result, self.robot.dof, name))
+        return self if obstacles is None else self.show_obstacles(obstacles)
 
     def show_obstacles(self, obstacles) -> "Viewer":
         """Draw a :class:`~torchmanifold.Obstacles`: task-space spheres and boxes (red) with
         their clearance (translucent), per-query shapes following the selected query, or
-        state-space points at the tip positions they put the robot in."""
-        from torchmanifold.planning import Obstacles
-
-        if not isinstance(obstacles, Obstacles):
-            raise TypeError(f"obstacles: expected a tm.Obstacles, got {type(obstacles).__name__}")
-        self._obstacles = obstacles
-        self._draw_obstacles()
+        state-space points at the tip positions they put the robot in. Moving obstacles: a
+        callable t -> Obstacles (as :class:`~torchmanifold.ManifoldController` takes them),
+        drawn at the time of the shown frame (a rollout's recorded time; a plan's waypoint
+        fraction 0 … 1), so that they move with the slider."""
+        if not isinstance(obstacles, Obstacles) and not callable(obstacles):
+            raise TypeError(f"obstacles: expected a tm.Obstacles or a callable t -> Obstacles, "
+                            f"got {type(obstacles).__name__}")
+        previous, self._obstacles = self._obstacles, obstacles
+        try:
+            self._draw_obstacles()
+        except Exception:
+            self._obstacles = previous           # the viewer keeps what it could draw
+            raise
         return self
 
     def show_data(self, data, *, max_points: int = 20000) -> "Viewer":
@@ -309,13 +320,26 @@ class Viewer:
             self._info.content = (f"**{m.name}**: {m.labels[q]}, frame {t + 1} of "
                                   f"{m.num_frames}{when}" + (f"; ghost: {m.baseline_name}"
                                                              if ghost else ""))
-            if self._obstacles is not None and getattr(self, "_obstacle_query", q) != q:
+            if self._obstacles is not None and getattr(self, "_obstacle_key", None) != \
+                    self._obstacle_time(m, q, t):
                 self._draw_obstacles()
 
+    def _obstacle_time(self, m, q: int, t: int) -> tuple:
+        """What the drawn obstacles depend on: the query, and for moving ones the frame's time
+        (a rollout's recorded time, else the waypoint's fraction of the path)."""
+        if isinstance(self._obstacles, Obstacles) or m is None:
+            return (q,)
+        return (q, float(m.times[t]) if m.times is not None else t / max(1, m.num_frames - 1))
+
     def _draw_obstacles(self):
-        _, q, _ = self._current()
-        self._obstacle_query = q
-        scene, obs = self.server.scene, self._obstacles
+        m, q, t = self._current()
+        self._obstacle_key = key = self._obstacle_time(m, q, t)
+        obs = self._obstacles if isinstance(self._obstacles, Obstacles) else \
+            self._obstacles(key[1] if len(key) > 1 else 0.0)
+        scene = self.server.scene
+        if not isinstance(obs, Obstacles):
+            raise TypeError(f"obstacles: the callable returned {type(obs).__name__}, expected a "
+                            f"tm.Obstacles")
         scene.remove_by_name("/obstacles")
         for s in obstacle_shapes(obs, self.robot, q, self._extent):
             scene.add_mesh_simple(f"/obstacles/{s.name}", s.vertices, s.faces, color=(210, 50, 50))
@@ -379,35 +403,7 @@ class Viewer:
         Raises:
             ValueError: naming ``path`` (suffix), ``motion``, ``queries`` or ``fps``.
         """
-        path = Path(path)
-        if path.suffix.lower() not in RECORD_SUFFIXES:
-            raise ValueError(f"path: expected a file ending in {' or '.join(RECORD_SUFFIXES)}, "
-                             f"got {str(path)!r}")
-        fps = self.fps if fps is None else fps
-        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 240:
-            raise ValueError(f"fps: expected a number in (0, 240], got {fps!r}")
-        with self._lock:
-            playing, self._playing.value = self._playing.value, False
-            self.set_frame(0, motion=motion)
-            m, q0, _ = self._current()
-            queries = range(m.num_queries) if queries is None else [int(i) for i in queries]
-            if not queries or not all(0 <= i < m.num_queries for i in queries):
-                raise ValueError(f"queries: expected indices in 0..{m.num_queries - 1}, got "
-                                 f"{list(queries)!r}")
-            serializer = self.server.get_scene_serializer()
-            for i in queries:
-                for t in range(m.num_frames):
-                    self.set_frame(t, query=i)
-                    serializer.insert_sleep(1.0 / fps)
-            data = serializer.as_html().encode() if path.suffix.lower() == ".html" else \
-                serializer.serialize()
-            self.set_frame(0, query=q0)
-            self._playing.value = playing
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-        return path
+        return write_recording(self, path, motion, queries, fps)
 
     def play(self, on: bool = True) -> None:
         """Start (or stop) playing the selected motion in the page."""

@@ -24,6 +24,15 @@ defaults:
 
 task_name: train
 
+# the browser 3-D viewer (pip install -e ".[viz]"): the training states' tip positions and the
+# robot moving along a few geodesics of the fitted model, after the checkpoint is written
+viewer:
+  serve: false           # true: serve it at a printed URL until Ctrl-C
+  port: null             # null: a free port
+  host: 127.0.0.1        # 0.0.0.0: reachable from other machines
+  record: null           # a file (.html plays in a browser without Python, or .viser)
+  baseline: auto         # the ghost: auto (= straight), straight, initial, oracle, none
+
 hydra:
   searchpath:
     - pkg://torchmanifold.configs   # the shipped skill configs (skill/<name>.yaml)

@@ -114,3 +114,34 @@ def test_serve_switch_until_ctrl_c(checkpoint, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_train_records_the_fitted_skills_data(tmp_path):
+    """train.py's viewer switch: the training states as a tip cloud, recorded after the
+    checkpoint is saved; a demonstration skill (no robot) is refused before any work."""
+    from torchmanifold.pipeline.schema import PipelineConfigError
+    from torchmanifold.pipeline.train import run
+
+    rec = tmp_path / "data.html"
+    summary = run(compose_config("train", SMALL_TRAIN + ["logger=none", f"viewer.record={rec}"],
+                                 output_dir=tmp_path / "out"))
+    assert summary["files"]["recording"] == str(rec) and rec.stat().st_size > 100_000
+    assert Path(summary["checkpoint"]).is_file()
+    with pytest.raises(PipelineConfigError, match="viewer.record: skill lasa"):
+        run(compose_config("train", ["skill=lasa", "skill.per_demo=20", "logger=none",
+                                     "callbacks=none", f"viewer.record={rec}"],
+                           output_dir=tmp_path / "lasa"))
+
+
+def test_a_viewer_switch_without_the_extra_fails_before_any_work(tmp_path, monkeypatch):
+    from torchmanifold._extras import MissingExtraError
+    from torchmanifold.pipeline.train import run
+
+    def missing(module, what="", hint=""):
+        raise MissingExtraError("viser", what, hint)
+    monkeypatch.setattr("torchmanifold.viz._deps.require", missing)
+    cfg = compose_config("train", SMALL_TRAIN + ["logger=none", "viewer.serve=true"],
+                         output_dir=tmp_path)
+    with pytest.raises(MissingExtraError, match="viz"):
+        run(cfg)
+    assert not Path(cfg.paths.checkpoint).exists()             # no data made, nothing fitted

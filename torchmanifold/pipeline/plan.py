@@ -63,6 +63,7 @@ from .config import resolve_skill
 from .queries import QuerySpec, build_queries, matrix, query_spec, random_queries
 from .plan_schema import PlanConfig
 from .preflight import check_run_dir
+from .viewer import check_viewer, open_viewer, publish, serve
 from .schema import PipelineConfigError, TrainConfig, check
 from .tensorboard import instantiate_loggers
 from .viz.common import png, render
@@ -188,6 +189,7 @@ def run(cfg: DictConfig) -> dict:
     settings = geodesic_settings(cfg)
     out_dir = Path(cfg.paths.output_dir)
     check_run_dir(cfg)                       # where the paths are written, before any work
+    check_viewer(cfg.get("viewer"), True, "the plan")    # the viz extra, before any work
     prepared = _prepare(cfg, out_dir)
     if "rank" in prepared:                   # a DDP worker of the training run: rank 0 plans
         return prepared
@@ -200,9 +202,7 @@ def run(cfg: DictConfig) -> dict:
     summary = _summary(cfg, prepared, result, settings, planning_seconds, out_dir)
     viewer = _viewer(cfg, prepared, result, summary)
     _write_outputs(cfg, prepared, result, arrays, summary, settings, out_dir, started)
-    if viewer is not None:
-        print(f"viewer: serving the plan at {viewer.url} (Ctrl-C to stop)", flush=True)
-        viewer.serve_forever()
+    serve(viewer, "the plan")
     return summary
 
 
@@ -327,13 +327,11 @@ def _viewer(cfg: DictConfig, prepared: dict, result, summary: dict):
     """``viewer.record``: write the recording (its path into ``summary["files"]``);
     ``viewer.serve``: the viewer to serve once the outputs are written (else None)."""
     v = cfg.get("viewer")
-    if v is None or not (v.serve or v.record):
-        return None
-    from ..viz import Viewer     # the viz extra, only when asked for
-
     skill, model = prepared["skill"], prepared["model"]
+    viewer = open_viewer(v, skill.robot, "the plan")
+    if viewer is None:
+        return None
     shapes, obstacle_mode, obstacle_settings = prepared["obstacles"]
-    viewer = Viewer(skill.robot, port=v.port, host=v.host)
     viewer.show_data(model.anchors)
     baseline = {"auto": "unconstrained" if shapes else "straight", "none": None}.get(
         v.baseline, v.baseline)
@@ -341,13 +339,7 @@ def _viewer(cfg: DictConfig, prepared: dict, result, summary: dict):
     if shapes:
         viewer.show_obstacles(Obstacles(shapes=shapes, mode=obstacle_mode, task=skill,
                                         settings=obstacle_settings))
-    if v.record:
-        summary["files"]["recording"] = str(viewer.record(Path(v.record).expanduser().resolve()))
-        log.info("viewer: recording written to %s", summary["files"]["recording"])
-    if not v.serve:
-        viewer.close()
-        return None
-    return viewer
+    return publish(viewer, v, summary, "the plan")
 
 
 def _figure(prepared: dict, result, arrays: dict, summary: dict, settings):

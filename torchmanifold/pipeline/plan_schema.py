@@ -15,6 +15,7 @@ from ..planning import GeodesicSettings
 from ..planning.obstacles import ObstacleSettings
 from ..skills.schema import overrides_of
 from .schema import TrainConfig, _choice, _positive_int
+from .viewer_schema import ViewerConfig
 
 __all__ = ["QueriesConfig", "ObstacleShapeConfig", "GeodesicOverrides", "ObstacleOverrides",
            "ViewerConfig", "PlanConfig", "MODES"]
@@ -78,45 +79,6 @@ class ObstacleShapeConfig:
                              f"radius={self.radius!r}, half_extents={self.half_extents!r}")
 
 
-#: the ghosts ``viewer.baseline`` may name
-VIEWER_BASELINES = ("auto", "straight", "initial", "unconstrained", "oracle", "none")
-
-
-@dataclass
-class ViewerConfig:
-    """``viewer``: the browser 3-D viewer of the plan (the ``viz`` extra), off by default.
-
-    Attributes:
-        serve: serve the plan at a printed URL until Ctrl-C (after the outputs are written).
-        port: its TCP port; null: a free one.
-        host: the interface served on (``0.0.0.0`` for other machines).
-        record: write an offline recording of every query to this file (``.html``: a page
-            that plays without Python; ``.viser``: viser's recording file), without blocking;
-            a relative path is taken from the working directory.
-        baseline: the ghost beside each geodesic: ``auto`` (the plain geodesic when there are
-            obstacles, else the straight line in joint space), ``straight``, ``initial``
-            (Algorithm 1's path), ``unconstrained``, ``oracle`` (the oracle's optimum at each
-            waypoint's task point) or ``none``.
-    """
-
-    serve: bool = False
-    port: Optional[int] = None
-    host: str = "127.0.0.1"
-    record: Optional[str] = None
-    baseline: str = "auto"
-
-    def __post_init__(self):
-        if self.port is not None and not 1 <= self.port <= 65535:
-            raise ValueError(f"viewer.port: expected a TCP port 1..65535 or null (a free "
-                             f"one), got {self.port!r}")
-        if self.baseline not in VIEWER_BASELINES:
-            raise ValueError(f"viewer.baseline: expected one of {VIEWER_BASELINES}, got "
-                             f"{self.baseline!r}")
-        if self.record is not None and not str(self.record).lower().endswith((".html", ".viser")):
-            raise ValueError(f"viewer.record: expected a file ending in .html or .viser, got "
-                             f"{self.record!r}")
-
-
 #: ``geodesic``: tm.GeodesicSettings fields but num_points (null: the library's default)
 GeodesicOverrides = overrides_of(GeodesicSettings, exclude=("num_points",),
                                  name="GeodesicOverrides")
@@ -142,7 +104,8 @@ class PlanConfig(TrainConfig):
             (signed distance of the tip through forward kinematics).
         obstacle: overrides of ObstacleSettings (:data:`ObstacleOverrides`).
         figure: write paths.png (and log it to TensorBoard).
-        viewer: :class:`ViewerConfig` (serve or record the plan in the 3-D viewer).
+        viewer: :class:`ViewerConfig` (serve or record the plan in the 3-D viewer; the
+            training config's block).
     """
 
     task_name: str = "plan"
@@ -156,7 +119,6 @@ class PlanConfig(TrainConfig):
     obstacle_mode: str = "points"
     obstacle: ObstacleOverrides = field(default_factory=ObstacleOverrides)
     figure: bool = True
-    viewer: ViewerConfig = field(default_factory=ViewerConfig)
 
     def __post_init__(self):
         if self.num_points < 2:

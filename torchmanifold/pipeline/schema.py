@@ -27,6 +27,7 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ..skills.schema import ModelDefaults, SkillConfig, schema_error
+from .viewer_schema import ViewerConfig
 
 __all__ = ["PipelineConfigError", "RobotConfig", "ModelConfig", "FitModuleConfig",
            "TrainerConfig", "TensorBoardLoggerConfig", "LoggerConfig", "ObjectiveProgressConfig",
@@ -357,6 +358,7 @@ class TrainConfig:
         data, eval, paths: :class:`DataConfig`, :class:`EvalConfig`, :class:`PathsConfig`.
         debug: print a user error's traceback before its message (the CLI exits with status 2
             either way).
+        viewer: :class:`ViewerConfig` (the fitted skill's data in the 3-D viewer).
     """
 
     task_name: str = "train"
@@ -371,6 +373,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
+    viewer: ViewerConfig = field(default_factory=ViewerConfig)
 
 
 # ---------------------------------------------------------------------------- checks

@@ -25,6 +25,7 @@ import warnings
 from pathlib import Path
 
 import hydra
+import torch
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
@@ -38,6 +39,7 @@ from .config import (PipelineConfigError, check_model_sizes, check_reachable, da
 from .heldout import make_heldout
 from .preflight import check_train_locations, save_model
 from .schema import check
+from .viewer import check_viewer, open_viewer, publish, serve
 from .viz.common import png, render
 from .viz.tangents import tangent_figure
 
@@ -103,11 +105,41 @@ def run(cfg: DictConfig) -> dict:
     model.meta["config"] = params
     summary = _summary(res, mcfg, data, states, train_graph, heldout, model, history, cfg)
     summary["data_seconds"] = data_seconds
+    viewer = None
     if trainer.is_global_zero:
         _write_outputs(cfg, res, summary, model, history, states, heldout, loggers, params,
                        started)
+        viewer = _viewer(cfg, res, data, model, summary)  # after the checkpoint is saved
     summary["seconds"] = time.perf_counter() - started
+    serve(viewer, "the training data")
     return summary
+
+
+#: geodesics between training states the viewer of train.py animates beside the data
+VIEWER_QUERIES = 4
+
+
+def _viewer(cfg: DictConfig, res, data, model, summary: dict):
+    """``viewer.record`` / ``viewer.serve``: the fitted skill's training states as a cloud of
+    tip positions (coloured by cost) in the 3-D viewer, and the robot moving along a few
+    geodesics of the fitted model between training states (seeded); the viewer to serve (else
+    None)."""
+    v = cfg.get("viewer")
+    robot = None if res.kind == "demonstrations" else res.skill.robot
+    viewer = open_viewer(v, robot, f"skill {res.skill.name} (demonstrations)")
+    if viewer is None:
+        return None
+    from ..planning import geodesic
+
+    g = torch.Generator().manual_seed(int(cfg.seed))
+    pick = torch.randint(0, data.q.shape[0], (2, VIEWER_QUERIES), generator=g)
+    q = data.q.to(model.centres)
+    baseline = {"auto": "straight", "none": None, "unconstrained": "straight"}.get(
+        v.baseline, v.baseline)
+    viewer.show_data(data)
+    viewer.show_path(geodesic(model, q[pick[0]], q[pick[1]]), baseline=baseline,
+                     skill=res.skill)
+    return publish(viewer, v, summary, "the training data")
 
 
 def _robot_name(res) -> str | None:
@@ -129,6 +161,7 @@ def prepare(cfg: DictConfig):
     res = resolve(cfg, check_reach=False)     # every key checked; the reach probe below
     skill = res.skill
     demos = res.kind == "demonstrations"
+    check_viewer(cfg.get("viewer"), not demos, f"skill {skill.name} (demonstrations)")
     num_points = (res.per_demo * skill.num_demonstrations if demos else int(cfg.data.n))
     # sizes first: a bad d or K should not wait for the oracle
     check_model_sizes(num_points, skill.dim, 1 if mcfg.d == "auto" else mcfg.d,

@@ -328,7 +328,10 @@ COLUMNS = ["skill", "obstacle", "queries", "skipped_endpoint", "skipped_points",
            "limit_violations", "rmse", "unconstrained_rmse", "time_s", "time_ratio"]
 
 
-def main(quick: bool = False, skills=None, out=None) -> list[dict]:
+def main(quick: bool = False, skills=None, out=None, viewer=None) -> list[dict]:
+    """The study; ``viewer``: a folder for a 3-D viewer recording per skill (``obstacles_<skill>
+    .html``: the robot along the constrained geodesics around each query's sphere, the plain
+    geodesic as the ghost; the ``viz`` extra)."""
     from ..pipeline.viz.obstacles import obstacle_figure
 
     setup_threads()
@@ -347,6 +350,8 @@ def main(quick: bool = False, skills=None, out=None) -> list[dict]:
             r["settings"]["quick"] = quick
         rows += skill_rows
         res, task, free_task = samples["points"]
+        if viewer is not None:
+            _record(name, res, sphere, viewer)
         figures[f"{NAME}_{name}.png"] = obstacle_figure(
             model, res, task, free_task, shapes=[sphere], max_paths=5,
             title=f"{name}: constrained geodesics around spheres (points mode, Algorithm 2)")
@@ -356,15 +361,31 @@ def main(quick: bool = False, skills=None, out=None) -> list[dict]:
     return rows
 
 
+def _record(name: str, res, sphere, folder) -> None:
+    """A viewer recording of one skill's constrained geodesics (points mode) around the spheres."""
+    from pathlib import Path
+
+    import torchmanifold as tm
+    from ..viz import Viewer
+
+    skill = tm.load_skill(name)
+    with Viewer(skill.robot) as v:
+        v.show_path(res, baseline="unconstrained")
+        v.show_obstacles(Obstacles(shapes=[sphere], mode="points", task=skill))
+        v.record(Path(folder) / f"{NAME}_{name}.html")
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_QUERIES} queries per skill")
     parser.add_argument("--skills", nargs="+", default=None, help=f"subset of {sorted(FULL)}")
     parser.add_argument("--out", default=None, help="results directory (./results)")
+    parser.add_argument("--viewer", default=None, metavar="DIR",
+                        help="write a 3-D viewer recording per skill there (the viz extra)")
     args = parser.parse_args()
     from torchmanifold.pipeline.faults import run_guarded
 
     def work():
-        main(args.quick, args.skills, args.out)
+        main(args.quick, args.skills, args.out, args.viewer)
 
-    run_guarded(parser.prog, work, {"--out": args.out})
+    run_guarded(parser.prog, work, {"--out": args.out, "--viewer": args.viewer})

@@ -1,5 +1,6 @@
-"""The obstacle study's viewer switch (``--viewer DIR``): a recording per skill of its
-constrained geodesics around the spheres (integration tier: the quick study on one skill)."""
+"""The experiments' viewer switch (``--viewer DIR``): the obstacle study's recording per skill of
+its constrained geodesics around the spheres, Table I's per robot of the pushed rollouts
+(integration tier: the quick runs on one skill or robot)."""
 import pytest
 
 pytest.importorskip("viser", reason="the viz extra is not installed (pip install -e \".[viz]\")")
@@ -13,4 +14,14 @@ def test_obstacle_study_records_each_skill(tmp_path):
                viewer=tmp_path / "viewer")
     page = tmp_path / "viewer" / "obstacles_arm3_weighted.html"
     data = page.read_bytes()
+    assert b"__VISER_EMBED_DATA__" in data and len(data) > 100_000
+
+
+@pytest.mark.integration
+def test_controller_experiment_records_the_pushed_rollouts(tmp_path):
+    from torchmanifold.experiments import table1
+
+    table1.main(quick=True, robots=["arm3"], out=tmp_path / "out", figures=False,
+                viewer=tmp_path / "viewer")
+    data = (tmp_path / "viewer" / "table1_arm3.html").read_bytes()
     assert b"__VISER_EMBED_DATA__" in data and len(data) > 100_000

@@ -219,6 +219,19 @@ def run_robot(setup: RobotSetup, trials: int, seed: int = 0, excess_samples: int
     return rows, skill, sample
 
 
+def _record(name: str, skill, sample, folder) -> None:
+    """A viewer recording of one robot's perturbed rollouts (the manifold controller, its
+    first d)."""
+    from pathlib import Path
+
+    from ..viz import Viewer
+
+    runs = [run for key, run in sample.items() if isinstance(key, tuple) and key[0] == "manifold"]
+    with Viewer(skill.robot) as v:
+        v.show_rollout(runs[0][0], name="manifold controller, pushed")
+        v.record(Path(folder) / f"{NAME}_{name}.html")
+
+
 # ---------------------------------------------------------------------------- figures
 def _pick_trial(sample) -> int:
     """The perturbed trial with the largest manifold-controller projection distance below the
@@ -319,7 +332,10 @@ def verdict(rows: list[dict]) -> list[str]:
 
 def main(quick: bool = False, robots=None, trials: int | None = None, size: float | None = None,
          excess_samples: int | None = None, seed: int = 0, out=None, figures: bool = True,
-         log=print, dt: float = DT) -> list[dict]:
+         log=print, dt: float = DT, viewer=None) -> list[dict]:
+    """Table I; ``viewer``: a folder for a 3-D viewer recording per robot
+    (``table1_<robot>.html``: the manifold controller's perturbed rollouts, the push marked
+    and the recovery visible; the ``viz`` extra)."""
     setup_threads()
     robots = list(robots or FULL)
     for name in robots:
@@ -343,6 +359,8 @@ def main(quick: bool = False, robots=None, trials: int | None = None, size: floa
         rows += robot_rows
         if figures:
             figs[f"{NAME}_{name}.png"] = trajectory_figure(setup, skill, sample)
+        if viewer is not None:
+            _record(name, skill, sample, viewer)
     report(NAME, rows, COLUMNS, out, figs, verdict(rows), log)
     return rows
 
@@ -358,10 +376,13 @@ if __name__ == "__main__":
                         help="times per trajectory the oracle scores for the excess cost (4; 0: off)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="results directory (./results)")
+    parser.add_argument("--viewer", default=None, metavar="DIR",
+                        help="write a 3-D viewer recording per robot there (the viz extra)")
     args = parser.parse_args()
     from torchmanifold.pipeline.faults import run_guarded
 
     def work():
-        main(args.quick, args.robots, args.trials, args.size, args.excess_samples, args.seed, args.out)
+        main(args.quick, args.robots, args.trials, args.size, args.excess_samples, args.seed, args.out,
+             viewer=args.viewer)
 
-    run_guarded(parser.prog, work, {"--out": args.out})
+    run_guarded(parser.prog, work, {"--out": args.out, "--viewer": args.viewer})

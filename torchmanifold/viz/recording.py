@@ -10,13 +10,31 @@ from typing import Sequence
 RECORD_SUFFIXES = (".html", ".viser")
 
 
-def write_recording(viewer, path: str | os.PathLike, motion: str | None,
-                    queries: Sequence[int] | None, fps: float | None) -> Path:
-    """:meth:`~.viewer.Viewer.record` of ``viewer`` (see there): the path written, atomically."""
+def check_path(path: str | os.PathLike) -> Path:
+    """A recording's file: ``.html`` or ``.viser`` (ValueError naming ``path`` otherwise)."""
     path = Path(path)
     if path.suffix.lower() not in RECORD_SUFFIXES:
         raise ValueError(f"path: expected a file ending in {' or '.join(RECORD_SUFFIXES)}, "
                          f"got {str(path)!r}")
+    return path
+
+
+def write_serialized(path: Path, serializer) -> Path:
+    """Write a viser scene serializer's recording to ``path`` (a page for ``.html``, viser's
+    file for ``.viser``), atomically (a temporary file renamed); returns the path."""
+    data = serializer.as_html().encode() if path.suffix.lower() == ".html" else \
+        serializer.serialize()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+    return path
+
+
+def write_recording(viewer, path: str | os.PathLike, motion: str | None,
+                    queries: Sequence[int] | None, fps: float | None) -> Path:
+    """:meth:`~.viewer.Viewer.record` of ``viewer`` (see there): the path written, atomically."""
+    path = check_path(path)
     fps = viewer.fps if fps is None else fps
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 240:
         raise ValueError(f"fps: expected a number in (0, 240], got {fps!r}")
@@ -33,15 +51,9 @@ def write_recording(viewer, path: str | os.PathLike, motion: str | None,
             for t in range(m.num_frames):
                 viewer.set_frame(t, query=i)
                 serializer.insert_sleep(1.0 / fps)
-        data = serializer.as_html().encode() if path.suffix.lower() == ".html" else \
-            serializer.serialize()
         viewer.set_frame(0, query=q0)
         viewer._playing.value = playing
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-    return path
+    return write_serialized(path, serializer)
 
 
-__all__ = ["RECORD_SUFFIXES", "write_recording"]
+__all__ = ["RECORD_SUFFIXES", "check_path", "write_recording", "write_serialized"]

@@ -46,7 +46,7 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-def _check_port(port) -> int:
+def check_port(port) -> int:
     if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
         raise ValueError(f"port: expected an integer 1..65535 or None (a free port), got {port!r}")
     return port
@@ -87,7 +87,7 @@ class Viewer:
         self.robot, self.fps = robot, float(fps)
         self.geometry: RobotGeometry = geometry if isinstance(geometry, RobotGeometry) else \
             robot_geometry(robot, urdf, geometry, mesh_dirs, radius)
-        port = free_port(host) if port is None else _check_port(port)
+        port = free_port(host) if port is None else check_port(port)
         with contextlib.redirect_stdout(io.StringIO()):     # viser's banner: .url says it
             self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self._host = "localhost" if host in ("", "0.0.0.0") else host

@@ -11,7 +11,8 @@ from .animation import save_animation
 from .geometry import RobotGeometry, robot_geometry
 from .motion import Motion, plan_motion, rollout_motion, straight_line
 from .plane import PlaneViewer
-from .viewer import Viewer, free_port
+from .served import free_port
+from .viewer import Viewer
 
 __all__ = ["Viewer", "PlaneViewer", "save_animation", "RobotGeometry", "robot_geometry", "Motion", "plan_motion",
            "rollout_motion", "straight_line", "free_port"]

@@ -6,8 +6,6 @@ Shapes: N training states, B reproductions of L points, 2 coordinates.
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import threading
 from pathlib import Path
@@ -18,7 +16,7 @@ import torch
 from ._deps import need
 from .recording import check_path, write_serialized
 from .scene import polyline
-from .viewer import check_port, free_port
+from .served import ServedScene
 
 DEMO_COLOR, FIELD_COLOR, MOTION_COLOR = (130, 130, 130), (60, 110, 200), (230, 120, 30)
 
@@ -31,7 +29,7 @@ def _plane(name: str, x) -> np.ndarray:
     return np.concatenate([a, np.zeros(a.shape[:-1] + (1,))], -1).astype(np.float32)
 
 
-class PlaneViewer:
+class PlaneViewer(ServedScene):
     """Demonstrations, the learnt field and reproductions of a 2-D skill, served in a browser.
 
     Args:
@@ -46,30 +44,14 @@ class PlaneViewer:
 
     def __init__(self, port: int | None = None, *, host: str = "127.0.0.1", fps: float = 20.0):
         viser = need("viser", "the plane viewer (torchmanifold.viz.PlaneViewer)")
-        port = free_port(host) if port is None else check_port(port)
-        with contextlib.redirect_stdout(io.StringIO()):
-            self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self._host = "localhost" if host in ("", "0.0.0.0") else host
+        self._serve(viser, host, port)
         self.fps, self.reproductions, self._extent = float(fps), None, 1.0
         self._lock = threading.RLock()
         self._slider = self.server.gui.add_slider("frame", min=0, max=1, step=1, initial_value=0)
         self._playing = self.server.gui.add_checkbox("play", False)
         self._slider.on_update(lambda _: self._draw())
         self._markers = None
-        self._stop = threading.Event()
-        threading.Thread(target=self._play_loop, daemon=True, name="plane-play").start()
-
-    @property
-    def url(self) -> str:
-        return f"http://{self._host}:{self.server.get_port()}"
-
-    @property
-    def nodes(self) -> list[str]:
-        return sorted(self.server.scene._handle_from_node_name)
-
-    @property
-    def frame_slider(self):
-        return self._slider
+        self._start_player("plane-play")
 
     def show_demonstrations(self, data) -> "PlaneViewer":
         """The training data's demonstrations (a :class:`~torchmanifold.SkillData` of planar
@@ -152,15 +134,6 @@ class PlaneViewer:
                 serializer.insert_sleep(1.0 / self.fps)
         return write_serialized(path, serializer)
 
-    def close(self) -> None:
-        self._stop.set()
-        self.server.stop()
-
-    def __enter__(self) -> "PlaneViewer":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 __all__ = ["PlaneViewer"]

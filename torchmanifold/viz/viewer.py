@@ -17,10 +17,7 @@ with its own tip trace. Poses come from the library's forward kinematics
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import os
-import socket
 import threading
 import time
 from pathlib import Path
@@ -28,31 +25,19 @@ from typing import Sequence
 
 import numpy as np
 
+from ..planning import Obstacles
 from ._deps import need
 from .geometry import RobotGeometry, link_poses, reference_q, robot_geometry
-from ..planning import Obstacles
 from .motion import Motion, plan_motion, rollout_motion
 from .recording import write_recording
+from .served import ServedScene
 from .scene import (cost_colors, obstacle_points, obstacle_shapes, polyline, tip_positions)
 
 PLAN_COLOR, BASE_COLOR = (30, 110, 230), (240, 140, 30)
 BEFORE, PUSH, AFTER = (30, 110, 230), (220, 40, 40), (40, 170, 80)
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port nobody listens on now (the OS's choice)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host if host not in ("", "0.0.0.0") else "127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def check_port(port) -> int:
-    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
-        raise ValueError(f"port: expected an integer 1..65535 or None (a free port), got {port!r}")
-    return port
-
-
-class Viewer:
+class Viewer(ServedScene):
     """A browser viewer of ``robot`` (see the module docstring).
 
     Args:
@@ -87,10 +72,7 @@ class Viewer:
         self.robot, self.fps = robot, float(fps)
         self.geometry: RobotGeometry = geometry if isinstance(geometry, RobotGeometry) else \
             robot_geometry(robot, urdf, geometry, mesh_dirs, radius)
-        port = free_port(host) if port is None else check_port(port)
-        with contextlib.redirect_stdout(io.StringIO()):     # viser's banner: .url says it
-            self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self._host = "localhost" if host in ("", "0.0.0.0") else host
+        self._serve(viser, host, port)
         self.motions: dict[str, Motion] = {}
         self._cache: dict[str, dict[str, np.ndarray]] = {}
         self._obstacles = None
@@ -108,25 +90,9 @@ class Viewer:
         self._tip = self.server.scene.add_icosphere(
             "/tip", radius=0.02 * self._extent, color=PLAN_COLOR, visible=False)
         self._gui()
-        self._stop = threading.Event()
-        self._player = threading.Thread(target=self._play_loop, daemon=True, name="viewer-play")
-        self._player.start()
+        self._start_player("viewer-play")
 
     # -------------------------------------------------------------------------- set-up
-    @property
-    def url(self) -> str:
-        return f"http://{self._host}:{self.server.get_port()}"
-
-    @property
-    def nodes(self) -> list[str]:
-        """The names of the scene's nodes (sorted)."""
-        return sorted(self.server.scene._handle_from_node_name)
-
-    @property
-    def frame_slider(self):
-        """The frame slider's GUI handle (``.min``, ``.max``, ``.value``)."""
-        return self._slider
-
     def _robot_extent(self) -> float:
         T = link_poses(self.robot, reference_q(self.robot), self.robot.link_names)[0]
         o = T[:, :3, 3]
@@ -419,18 +385,6 @@ class Viewer:
         finally:
             self.close()
 
-    def close(self) -> None:
-        """Stop playing and serving."""
-        self._stop.set()
-        self._player.join(timeout=2.0)
-        with contextlib.redirect_stdout(io.StringIO()):
-            self.server.stop()
-
-    def __enter__(self) -> "Viewer":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return (f"Viewer({self.robot.name!r}, {self.url}, {self.geometry.kind}, "

@@ -59,10 +59,16 @@ def argmin_reader(buffer: torch.Tensor) -> Callable[[], torch.Tensor]:
     time, numpy's in SIMD registers, which matters where the nearest of a few hundred training
     states is searched once per step of a loop (:mod:`~.planning.walk`).
     """
-    if branches_on_data(buffer) and buffer.dtype in (torch.float64, torch.float32):
+    if numpy_argmin(buffer):
         view = buffer.detach().numpy()
         return lambda: torch.from_numpy(view.argmin(1))
     return lambda: buffer.argmin(1)
+
+
+def numpy_argmin(x: torch.Tensor) -> bool:
+    """Whether row minima of x are found by numpy's argmin (:func:`argmin_reader`): a float
+    tensor the host may read (:func:`~._device.branches_on_data`)."""
+    return branches_on_data(x) and x.dtype in (torch.float64, torch.float32)
 
 
 def squared_distances(x: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -96,10 +102,9 @@ def _row_min(table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Each row's least entry and its index (the first of equals): (B, N) -> ((B,), (B,)); on
     the CPU, for tables of NUMPY_ARGMIN_ENTRIES entries or more, the index by numpy's
     vectorised argmin (:func:`argmin_reader`), the value gathered."""
-    if table.numel() < NUMPY_ARGMIN_ENTRIES or not (
-            branches_on_data(table) and table.dtype in (torch.float64, torch.float32)):
+    if table.numel() < NUMPY_ARGMIN_ENTRIES or not numpy_argmin(table):
         return table.min(-1)
-    idx = torch.from_numpy(table.detach().numpy().argmin(1))
+    idx = argmin_reader(table)()
     return table.gather(1, idx[:, None])[:, 0], idx
 
 

@@ -63,7 +63,7 @@ from .config import resolve_skill
 from .queries import QuerySpec, build_queries, matrix, query_spec, random_queries
 from .plan_schema import PlanConfig
 from .preflight import check_run_dir
-from .viewer import check_viewer, open_viewer, publish, serve
+from .viewer import baseline_of, check_viewer, open_viewer, publish, serve
 from .schema import PipelineConfigError, TrainConfig, check
 from .tensorboard import instantiate_loggers
 from .viz.common import png, render
@@ -328,14 +328,12 @@ def _viewer(cfg: DictConfig, prepared: dict, result, summary: dict):
     ``viewer.serve``: the viewer to serve once the outputs are written (else None)."""
     v = cfg.get("viewer")
     skill, model = prepared["skill"], prepared["model"]
-    viewer = open_viewer(v, skill.robot, "the plan")
+    viewer = open_viewer(v, skill.robot)
     if viewer is None:
         return None
     shapes, obstacle_mode, obstacle_settings = prepared["obstacles"]
     viewer.show_data(model.anchors)
-    baseline = {"auto": "unconstrained" if shapes else "straight", "none": None}.get(
-        v.baseline, v.baseline)
-    viewer.show_path(result, baseline=baseline, skill=skill)
+    viewer.show_path(result, baseline=baseline_of(v, bool(shapes)), skill=skill)
     if shapes:
         viewer.show_obstacles(Obstacles(shapes=shapes, mode=obstacle_mode, task=skill,
                                         settings=obstacle_settings))

@@ -39,7 +39,7 @@ from .config import (PipelineConfigError, check_model_sizes, check_reachable, da
 from .heldout import make_heldout
 from .preflight import check_train_locations, save_model
 from .schema import check
-from .viewer import check_viewer, open_viewer, publish, serve
+from .viewer import baseline_of, check_viewer, open_viewer, publish, serve
 from .viz.common import png, render
 from .viz.tangents import tangent_figure
 
@@ -126,7 +126,7 @@ def _viewer(cfg: DictConfig, res, data, model, summary: dict):
     None)."""
     v = cfg.get("viewer")
     robot = None if res.kind == "demonstrations" else res.skill.robot
-    viewer = open_viewer(v, robot, f"skill {res.skill.name} (demonstrations)")
+    viewer = open_viewer(v, robot)
     if viewer is None:
         return None
     from ..planning import geodesic
@@ -134,10 +134,8 @@ def _viewer(cfg: DictConfig, res, data, model, summary: dict):
     g = torch.Generator().manual_seed(int(cfg.seed))
     pick = torch.randint(0, data.q.shape[0], (2, VIEWER_QUERIES), generator=g)
     q = data.q.to(model.centres)
-    baseline = {"auto": "straight", "none": None, "unconstrained": "straight"}.get(
-        v.baseline, v.baseline)
     viewer.show_data(data)
-    viewer.show_path(geodesic(model, q[pick[0]], q[pick[1]]), baseline=baseline,
+    viewer.show_path(geodesic(model, q[pick[0]], q[pick[1]]), baseline=baseline_of(v, False),
                      skill=res.skill)
     return publish(viewer, v, summary, "the training data")
 

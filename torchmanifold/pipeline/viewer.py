@@ -35,15 +35,25 @@ def check_viewer(v, has_robot: bool, what: str) -> None:
     need("viser")
 
 
-def open_viewer(v, robot, what: str):
-    """A viewer of ``robot`` for the ``viewer`` block ``v`` (None: no switch on; checked by
-    :func:`check_viewer`)."""
+def open_viewer(v, robot):
+    """A viewer of ``robot`` for the ``viewer`` block ``v`` (None: no switch on); the run
+    checked the switch before any work (:func:`check_viewer`)."""
     if not requested(v):
         return None
-    check_viewer(v, robot is not None, what)
     from ..viz import Viewer     # the viz extra, only when asked for
 
     return Viewer(robot, port=v.port, host=v.host)
+
+
+def baseline_of(v, obstacles: bool) -> str | None:
+    """``viewer.baseline`` as :meth:`~torchmanifold.viz.Viewer.show_path` takes it: ``auto``
+    the plain geodesic around obstacles, else the straight line (as is ``unconstrained``
+    without obstacles, whose plan has no plain geodesic); ``none`` no ghost."""
+    if v.baseline == "none":
+        return None
+    if v.baseline == "auto" or (v.baseline == "unconstrained" and not obstacles):
+        return "unconstrained" if obstacles else "straight"
+    return v.baseline
 
 
 def publish(viewer, v, summary: dict, what: str):
@@ -66,4 +76,4 @@ def serve(viewer, what: str) -> None:
         viewer.serve_forever()
 
 
-__all__ = ["check_viewer", "open_viewer", "publish", "requested", "serve"]
+__all__ = ["baseline_of", "check_viewer", "open_viewer", "publish", "requested", "serve"]

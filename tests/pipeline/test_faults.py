@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.processes import alive, children
+
 from .conftest import REPO
 from .test_own_robot import FAST, SKILL_YAML, _cfg, _user_dir
 
@@ -140,26 +142,6 @@ def test_sigkill_mid_generation_resumes_bit_identical(user, reference, tmp_path)
     _same_data(cache / f"{STEM}.pt", reference)
 
 
-def _children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` (from /proc)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()   # a zombie is dead
-    except OSError:
-        return False
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs Linux's /proc")
 def test_a_killed_parent_leaves_no_worker_and_resumes(user, reference, tmp_path):
     cache = tmp_path / "data"
@@ -172,14 +154,14 @@ def test_a_killed_parent_leaves_no_worker_and_resumes(user, reference, tmp_path)
     while len(list(parts.glob("chunk_*.pt"))) < 1 and proc.poll() is None:
         assert time.monotonic() < deadline, "no chunk was written"
         time.sleep(0.05)
-    workers = _children(proc.pid)
+    workers = children(proc.pid)
     assert len(workers) >= 2, workers                     # the pool's two workers
     proc.kill()
     proc.communicate(timeout=60)
     deadline = time.monotonic() + 10
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(_alive(w) for w in workers), "a worker outlived its parent"
+    assert not any(alive(w) for w in workers), "a worker outlived its parent"
     proc = _run(args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     _same_data(cache / f"{STEM}.pt", reference)

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.processes import alive, descendants
 from torchmanifold.skills.cache import StreamFiles
 from torchmanifold.skills.generate import run_stream
 
@@ -101,42 +102,15 @@ def test_workers_die_with_a_killed_parent(tmp_path, fork):
     os.kill(parent.pid, signal.SIGKILL)
     parent.join()
     deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(w) for w in workers):
+    while time.time() < deadline and any(alive(w) for w in workers):
         time.sleep(0.1)
-    assert not any(_alive(w) for w in workers), json.dumps(sorted(workers))
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:                                   # a zombie is dead: its status says so
-        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return False
+    assert not any(alive(w) for w in workers), json.dumps(sorted(workers))
 
 
 def _run_ray(cache: str, log: str) -> None:
     run_stream(_solver(Path(log), 30.0),
                files=StreamFiles("toy_random_seed0", KEY, cache_dir=cache, shipped=False),
                need=24, workers=2, engine="ray")
-
-
-def _descendants(pid: int) -> set[int]:
-    kids: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        kids.setdefault(ppid, []).append(int(stat.parent.name))
-    out, todo = set(), [pid]
-    while todo:
-        for k in kids.get(todo.pop(), []):
-            out.add(k)
-            todo.append(k)
-    return out
 
 
 @pytest.mark.integration
@@ -146,7 +120,8 @@ def test_a_local_ray_ends_with_a_killed_parent(tmp_path):
     import subprocess
     import sys
     log = tmp_path / "log"
-    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+    code = (f"import sys; sys.path[:0] = [{str(Path(__file__).parent)!r}, "
+            f"{str(Path(__file__).parents[2])!r}]; "
             f"import test_stream_runs as t; t._run_ray({str(tmp_path / 'cache')!r}, {str(log)!r})")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -154,11 +129,11 @@ def test_a_local_ray_ends_with_a_killed_parent(tmp_path):
     while not (log.is_file() and len(log.read_text().splitlines()) >= 2) and time.time() < deadline:
         time.sleep(0.2)
     assert log.is_file(), "no Ray task started"
-    started = _descendants(parent.pid)                     # Ray's processes, its tasks
+    started = descendants(parent.pid)                     # Ray's processes, its tasks
     assert len(started) >= 4, started
     parent.kill()
     parent.wait()
     deadline = time.time() + 20
-    while time.time() < deadline and any(_alive(p) for p in started):
+    while time.time() < deadline and any(alive(p) for p in started):
         time.sleep(0.2)
-    assert not any(_alive(p) for p in started), sorted(p for p in started if _alive(p))
+    assert not any(alive(p) for p in started), sorted(p for p in started if alive(p))

@@ -61,7 +61,7 @@ def goal_trees(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes
     −1 at the goal) in the shortest-path trees to the (G,) distinct target nodes; those in the
     ``trees`` cache reused, the others solved at once (Bellman–Ford) and stored."""
     if trees is None:
-        return _solve_trees(links, num_nodes, targets)
+        return to_go(links, num_nodes, targets)[1]
     keys = targets.tolist()
     if not keys:
         return torch.empty(0, num_nodes, dtype=torch.long, device=targets.device)
@@ -69,7 +69,7 @@ def goal_trees(links: tuple[torch.Tensor, torch.Tensor, torch.Tensor], num_nodes
     if missing:
         if len(trees) + len(missing) > MAX_TREES:
             trees.clear()
-        solved = _solve_trees(links, num_nodes, torch.tensor(missing, device=targets.device))
+        solved = to_go(links, num_nodes, torch.tensor(missing, device=targets.device))[1]
         trees.update(zip(missing, solved))
     return torch.stack([trees[k] for k in keys])
 
@@ -83,10 +83,6 @@ def to_go(links, num_nodes: int, targets: torch.Tensor) -> tuple[torch.Tensor, t
     dist = torch.full((g, num_nodes), torch.inf, dtype=w.dtype, device=targets.device)
     dist[torch.arange(g, device=targets.device), targets] = 0.0
     return shortest_paths(src, dst, w, dist)
-
-
-def _solve_trees(links, num_nodes: int, targets: torch.Tensor) -> torch.Tensor:
-    return to_go(links, num_nodes, targets)[1]
 
 
 __all__ = ["MAX_TREES", "goal_trees", "replay_links", "replay_nodes", "to_go"]

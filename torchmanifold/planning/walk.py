@@ -85,7 +85,7 @@ class _Walk:
     """One batched walk: its state and its loop (see :func:`walk`)."""
 
     def __init__(self, tables: WalkTables, start: torch.Tensor, goal: torch.Tensor,
-                 h_len: float, ell: float, join_radius: float, cap: int, pull: float = 1.0):
+                 h_len: float, ell: float, join_radius: float, cap: int):
         self.t = tables
         b, dim = start.shape
         self.b, self.dim = b, dim
@@ -96,7 +96,6 @@ class _Walk:
         self.ell2, self.join2 = ell * ell, (join_radius * ell) ** 2
         self.step_len, self.join = h_len, join_radius * ell
         self.cap = cap
-        self.pull = float(pull)
         self.branch_free = not branches_on_data(start)   # no host reads inside the chunks
         one = start.new_ones(b, 1, dtype=torch.float64)
         self.goal = torch.cat([goal.detach().double(), one], 1)[:, None]        # (B, 1, E)
@@ -126,7 +125,7 @@ class _Walk:
         buffers in turn, whose column views are made once)."""
         t, h_len, ones, buffers, views = self.t, self.step_len, self.ones, self.buffers, self.views
         points, scores, nearest = self.points, self.scores, self.nearest
-        q, orient, cur, pull = points[-1], self.orient, self.cur, self.pull
+        q, orient, cur = points[-1], self.orient, self.cur
         c, u, bias, demo, lo, hi = views[cur]
         for _ in range(n):
             h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
@@ -141,8 +140,6 @@ class _Walk:
             c, u, bias, demo, lo, hi = views[cur]
             # §IV-C from a, no farther from a than the support radius
             q_next = torch.addcmul(c, u, ((u * p) @ ones).clamp_(lo, hi))
-            if pull != 1.0:                        # part of the way from p to its projection
-                q_next = torch.lerp(p, q_next, pull)
             if self.branch_free or not torch.equal(demo, prev_demo):
                 # another demonstration's tangent pointing head-on back along the last step
                 # (one that crosses this one the other way): the next step keeps the heading
@@ -193,7 +190,7 @@ class _Walk:
 
 
 def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: float,
-         ell: float, join_radius: float, cap: int, pull: float = 1.0
+         ell: float, join_radius: float, cap: int
          ) -> tuple[torch.Tensor, torch.Tensor, int]:
     """Walks from start to goal along the learnt field (d = 1), all at once, on start's device.
 
@@ -215,7 +212,7 @@ def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: 
         part of it), (B,) int64 end step (0: the start is within ℓ; cap + 1: not arrived), k).
     """
     with torch.inference_mode():            # no autograd bookkeeping in the hot loop
-        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap, pull).run()
+        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
     return points.clone(), end.clone(), k   # ordinary tensors again
 
 

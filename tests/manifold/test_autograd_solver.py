@@ -400,6 +400,8 @@ def test_two_process_ddp_fits_the_plane(tmp_path):
     proc = subprocess.run([sys.executable, str(script), str(out)], timeout=300, env=env,
                           cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # no process aborted at exit with its gloo group alive (ReleaseProcessGroup)
+    assert "terminate called" not in proc.stderr
     result = json.loads(out.read_text())
     assert result["median_sine"] < 1e-2 and result["max_sine"] < 5e-2
     assert result["epochs"] > 0 and result["theta_norm"] > 0
@@ -435,6 +437,8 @@ def test_two_process_ddp_spawn_returns_the_trained_theta(tmp_path):
     proc = subprocess.run([sys.executable, str(script), str(out), "ddp_spawn"], timeout=300,
                           env=env, cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # no process aborted at exit with its gloo group alive (ReleaseProcessGroup)
+    assert "terminate called" not in proc.stderr
     result = json.loads(out.read_text())
     assert result["median_sine"] < 1e-2 and result["epochs"] > 0
     assert len(result["final_objective"]) == 3

@@ -1,6 +1,7 @@
 """Running a fitting module under ``trainer.fit``: the module for a solver, a quiet default trainer."""
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import logging
@@ -8,6 +9,7 @@ import warnings
 
 import lightning as L
 import torch
+from lightning.pytorch.strategies.launchers.multiprocessing import _MultiProcessingLauncher
 
 from ..problem import FitHistory, FitProblem, FitSettings
 from .als import ManifoldFitModule
@@ -69,6 +71,30 @@ def quiet():
             lg.setLevel(lvl)
 
 
+def _destroy_process_group() -> None:
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        torch.distributed.destroy_process_group()
+
+
+class ReleaseProcessGroup(L.Callback):
+    """Destroys a gloo process group the fit created, before its process ends.
+
+    torch aborts a process (SIGABRT, "terminate called without an active exception") that exits
+    with a live gloo group; Lightning destroys only NCCL groups at exit. A ``ddp_spawn`` worker
+    ends right after the fit, so its group goes at teardown; a process that lives on (``ddp``,
+    torchrun) keeps its group until exit, as Lightning does for NCCL.
+    """
+
+    def teardown(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        dist = torch.distributed
+        if not (dist.is_available() and dist.is_initialized()) or dist.get_backend() != "gloo":
+            return
+        if isinstance(trainer.strategy.launcher, _MultiProcessingLauncher):
+            _destroy_process_group()
+        else:
+            atexit.unregister(_destroy_process_group)    # once, however many fits
+            atexit.register(_destroy_process_group)
+
 
 def default_trainer(max_epochs: int, **trainer_kwargs) -> L.Trainer:
     """A quiet ``lightning.Trainer`` for fitting (CPU, one device, no logger, checkpoints, bar or
@@ -118,6 +144,8 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
             raise ValueError("trainer_kwargs: give either a trainer or trainer_kwargs, not both")
         elif trainer.max_epochs is not None and trainer.max_epochs > 0:
             settings = dataclasses.replace(settings, max_iter=int(trainer.max_epochs))
+        if not any(isinstance(c, ReleaseProcessGroup) for c in trainer.callbacks):
+            trainer.callbacks.append(ReleaseProcessGroup())
         factory = fit_module if module is None else module
         fitted = factory(problem, problem.theta0, settings)
         data = EdgeDataModule.for_settings(problem.objective, fitted.settings)
@@ -133,4 +161,4 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-__all__ = ["MODES", "IGNORED_WARNINGS", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]
+__all__ = ["MODES", "ReleaseProcessGroup", "IGNORED_WARNINGS", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]

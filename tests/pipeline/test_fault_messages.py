@@ -381,14 +381,31 @@ def test_other_entry_points_get_the_same_boundary(tmp_path, capsys):
     blocker = tmp_path / "results"
     blocker.write_text("a file where the results directory belongs")
 
+    ran = []
+
     def writes():
+        ran.append(True)
         (blocker / "table.csv").write_text("x")
 
+    for out in (blocker, blocker / "deeper"):
+        with pytest.raises(SystemExit) as stop:
+            run_guarded("table9.py", writes, {"--out": str(out)})
+        assert stop.value.code == 2
+        line = capsys.readouterr().err.strip()
+        assert line == (f"table9.py: --out={out}: {blocker} is a file, not a directory; give a "
+                        f"writable directory with --out DIR")
+    assert not ran                  # refused before the work, not after it
+
+    # an OSError on a path option raised during the work is mapped as well
+    def writes_late():
+        blocker.unlink()
+        blocker.write_text("a file again")
+        (blocker / "table.csv").write_text("x")
+
+    blocker.unlink()
     with pytest.raises(SystemExit) as stop:
-        run_guarded("table9.py", writes, {"--out": str(blocker)})
-    assert stop.value.code == 2
-    line = capsys.readouterr().err.strip()
-    assert line.startswith(f"table9.py: --out={blocker}: ") and "--out DIR" in line
+        run_guarded("table9.py", writes_late, {"--out": str(blocker)})
+    assert stop.value.code == 2 and "--out DIR" in capsys.readouterr().err
 
     def interrupted():
         raise KeyboardInterrupt

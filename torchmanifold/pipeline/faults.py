@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 __all__ = ["user_message", "path_settings", "os_error_message", "cache_message", "run_guarded",
-           "unreadable_reason",
+           "unreadable_reason", "unwritable_directory",
            "yaml_message", "resume_command", "interrupt_message", "debug_requested",
            "NEXT_STEP"]
 
@@ -347,6 +347,25 @@ def interrupt_message(prog: str, cfg=None) -> str:
 
 
 # ---------------------------------------------------------------------------- other entry points
+def unwritable_directory(path: Path) -> OSError | None:
+    """The error that writing into the directory ``path`` would raise, found without writing
+    or creating anything: a part of it that is a file (ENOTDIR), or its nearest existing
+    directory on a read-only file system (EROFS) or not writable (EACCES); None when it can be
+    created and written."""
+    p = Path(os.path.abspath(path))
+    existing = Path(p.anchor)
+    for part in [*reversed(p.parents), p]:
+        if not part.exists():
+            break
+        if not part.is_dir():
+            return NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(path))
+        existing = part
+    if os.access(existing, os.W_OK | os.X_OK):
+        return None
+    code = errno.EROFS if os.statvfs(existing).f_flag & os.ST_RDONLY else errno.EACCES
+    return OSError(code, os.strerror(code), str(path))
+
+
 def run_guarded(prog: str, run, paths: dict | None = None) -> None:
     """Run an entry point's work (an experiment's ``main``) behind the CLI's error boundary.
 
@@ -359,9 +378,16 @@ def run_guarded(prog: str, run, paths: dict | None = None) -> None:
     Args:
         prog: the command's name in the messages.
         run: the work, called without arguments.
-        paths: {option: value} of the command's path options (None values skipped).
+        paths: {option: value} of the command's directory options (None values skipped);
+            each is checked before the work (:func:`unwritable_directory`), so a directory
+            that cannot be written is reported at once, not after the work.
     """
     settings = {k: Path(v) for k, v in (paths or {}).items() if v is not None}
+    for path in settings.values():                 # before the work, not after it
+        err = unwritable_directory(path)
+        if err is not None:
+            print(f"{prog}: {os_error_message(err, settings)}", file=sys.stderr)
+            sys.exit(2)
     try:
         run()
     except KeyboardInterrupt:

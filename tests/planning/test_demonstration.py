@@ -212,7 +212,7 @@ def test_motions_are_timed_from_the_demonstrated_speed(angle):
 
 def test_blended_motions_start_at_the_start_and_arrive(angle):
     skill, data, model = angle
-    planner = DemonstrationPlanner(model, data, blend=2.0)
+    planner = DemonstrationPlanner(model, data, blend=0.5)
     starts = square(skill, 0.02)[::2]                                           # 5 starts
     gen = planner.from_start(starts, skill.goal)
     assert torch.allclose(gen.geodesic[:, 0], starts) and torch.equal(gen.trajectory[:, 0], starts)
@@ -226,11 +226,58 @@ def test_blended_motions_start_at_the_start_and_arrive(angle):
     # farther than many widths), so the motion is the plain planner's from that start
     plain = DemonstrationPlanner(model, data).from_start(skill.starts[:1], skill.goal)
     on = planner.from_start(skill.starts[:1], skill.goal)
-    far = torch.cdist(skill.starts[:1], skill.starts[1:]).min() / model.mean_edge_length
-    if far > 8:
+    far = torch.cdist(skill.starts[:1], skill.starts[1:]).min() / (0.5 * planner.spread)
+    if far > 4:
         assert torch.allclose(on.trajectory[:, 1:], plain.geodesic, atol=1e-6)
     with pytest.raises(ValueError, match="blend"):
         DemonstrationPlanner(model, data, blend=-1.0)
+
+
+def _parallel(h, per=41):
+    """Two straight demonstrations from x = 10 to x = 0, at y = 0 and y = h, and the model
+    fitted on them."""
+    x = torch.linspace(10.0, 0.0, per, dtype=torch.float64)
+    demos = torch.stack([torch.stack([x, torch.full_like(x, y)], 1) for y in (0.0, h)])
+    skill = tm.DemonstrationSkill(demos, name="parallel")
+    data = skill.dataset(per_demo=per)
+    return data, tm.fit_manifold(data, d=1, num_kernels=5, seed=0, radius=1e-6)
+
+
+def test_blend_interpolates_two_parallel_demonstrations():
+    """A start midway between two parallel demonstrations: equal weights, and the walks kept to
+    their demonstration (y = 0 and y = h), so the blended motion is the midline y = h/2, while a
+    start on one demonstration follows that one."""
+    h = 0.1                       # closer than the samples: the learnt tangents are along x
+    data, model = _parallel(h)
+    planner = DemonstrationPlanner(model, data, blend=1.0)
+    # the spread: every state is h from the other demonstration's nearest state
+    assert planner.spread == pytest.approx(h)
+    goal = torch.tensor([0.0, 0.5 * h], dtype=torch.float64)
+    gen = planner.from_start(torch.tensor([[10.0, 0.5 * h]], dtype=torch.float64), goal)
+    assert torch.allclose(gen.trajectory[0, :, 1], torch.full((51,), 0.5 * h,
+                                                              dtype=torch.float64), atol=1e-9)
+    xs = gen.trajectory[0, :, 0]
+    assert bool((xs[1:] <= xs[:-1] + 1e-9).all()) and float(xs[-1]) == pytest.approx(0.0)
+    assert gen.projected[0].tolist() == pytest.approx([10.0, 0.5 * h])
+    # batched equals one by one, starts between and beside the demonstrations
+    starts = torch.tensor([[10.0, 0.02], [9.0, 0.07], [10.0, 0.3]], dtype=torch.float64)
+    both = planner.from_start(starts, goal).trajectory
+    one = torch.cat([planner.from_start(s[None], goal).trajectory for s in starts])
+    assert torch.allclose(both, one, atol=1e-9)
+
+
+def test_walk_kept_to_its_demonstration():
+    """Two parallel demonstrations closer than ℓ: a free walk projects from whichever training
+    state is nearest, a walk with ``own`` only from its demonstration's, so it stays on it."""
+    data, model = _parallel(0.1)
+    planner = DemonstrationPlanner(model, data)
+    assert 0.1 < model.mean_edge_length
+    start = torch.tensor([[10.0, 0.0], [10.0, 0.1]], dtype=torch.float64)
+    target = torch.tensor([[0.0, 0.0], [0.0, 0.1]], dtype=torch.float64)
+    path, converged, _, status = planner.walk(start, target, own=torch.tensor([0, 1]))
+    assert bool(converged.all()) and status.tolist() == [0, 0]
+    assert torch.allclose(path[0, :, 1], torch.zeros(50, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(path[1, :, 1], torch.full((50,), 0.1, dtype=torch.float64), atol=1e-9)
 
 
 def test_demonstrated_speeds_at_the_resampled_points():

@@ -9,9 +9,10 @@ times and positions (the goal is the demonstrations' common end). Methods (:data
   (d = 1, K = 20, the temporal graph of :mod:`._lfd`), motions by
   :class:`~torchmanifold.planning.demonstration.DemonstrationPlanner` (its walk), timed from the
   demonstrations' speed at the training states (``speed=``).
-- ``manifold_blend``: the same model and planner with ``blend`` = :data:`BLEND`: the walks from
-  every training demonstration's state nearest the start, blended by the start's distance to
-  each (:mod:`~torchmanifold.planning.blend`).
+- ``manifold_blend``: the same model and planner with ``blend`` = :data:`BLEND` (the unit: a
+  width of one demonstrations' spread, not tuned on the held-out demonstrations): per
+  training demonstration the walk from its state nearest the start along that demonstration,
+  blended by the start's distance to each (:mod:`~torchmanifold.planning.blend`).
 - ``gmr``: GMM/GMR on [x, ẋ] indexed by the state (K = 20, :class:`~..baselines.gmr.GMRBaseline`),
   Euler-integrated from the start.
 - ``gmr_time``: GMM/GMR on [t, x] indexed by time (K = 10): the regressed mean x̄(t), moved to
@@ -42,7 +43,7 @@ from ._lfd import PER_DEMO, TIME_LIMIT, time_subsample
 
 METHODS = ("manifold", "manifold_blend", "gmr", "gmr_time", "dmp", "promp")
 KERNELS = {"manifold": 20, "gmr": 20, "gmr_time": 10}
-BLEND = 2.0          # manifold_blend: the weights' width in ℓ (GenerationSettings.blend)
+BLEND = 1.0          # manifold_blend: the weights' width, in the demonstrations' spread
 DMP_WEIGHTS = 50
 PROMP_WEIGHTS = 20
 

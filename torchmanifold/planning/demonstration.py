@@ -68,7 +68,7 @@ from .geodesic import GeodesicSettings, optimise_path
 from .steps import manifold_error
 from .projection import nearest_anchor, projection
 from .arrival import ARRIVED, demonstration_times, recover
-from .blend import WEIGHT_FLOOR, blend_paths, nearest_per_demonstration
+from .blend import WEIGHT_FLOOR, blend_paths, demonstration_spread, nearest_per_demonstration
 from .generation import METHODS, Generation, GenerationSettings  # noqa: F401  (re-exported)
 from .replay import replay_links, replay_nodes
 from .trajectory import path_length, resample_path
@@ -124,6 +124,17 @@ class DemonstrationPlanner:
             self._speed = v
             self._floor = self.settings.min_speed * max(float(v.median()), 1e-12)
 
+    @property
+    def spread(self) -> float:
+        """The demonstrations' spread in data units (:func:`~.blend.demonstration_spread`;
+        computed on first use): the unit of ``GenerationSettings.blend``'s width; the mean edge
+        length ℓ where the data hold a single demonstration (the blend is then that one)."""
+        if "spread" not in self._cache:
+            count = int(self._demo_ids.max()) + 1
+            self._cache["spread"] = (demonstration_spread(self._anchors, self._demo_ids, count)
+                                     or self.model.mean_edge_length)
+        return self._cache["spread"]
+
     def _oriented_tangents(self) -> torch.Tensor:
         """(N, D) the unit learnt tangent at every training state (d = 1: its first column),
         oriented along its demonstration's motion: the state ``ORIENT_WINDOW`` samples later
@@ -178,8 +189,8 @@ class DemonstrationPlanner:
         polyline = torch.cat([start[:, None], anchors[idx], goal[:, None]], 1)
         return resample_path(polyline, self.settings.num_points)
 
-    def walk(self, start: torch.Tensor, target: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def walk(self, start: torch.Tensor, target: torch.Tensor, own: torch.Tensor | None = None
+             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Walk on the manifold from start to target along the learnt tangent field (d = 1).
 
         Per step, for every query still walking: the learnt tangent H(q) at the current point,
@@ -196,6 +207,9 @@ class DemonstrationPlanner:
 
         Args:
             start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
+            own: None, or (B,) int64 demonstration indices (0..S−1, in the order of the
+                sorted ``data.traj`` ids): walk b then projects only from that
+                demonstration's training states, so that it follows that demonstration.
 
         Returns:
             ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken,
@@ -212,7 +226,7 @@ class DemonstrationPlanner:
         h_len = st.step * ell
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
         points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
-                                    ell=ell, join_radius=st.join_radius, cap=cap)
+                                    ell=ell, join_radius=st.join_radius, cap=cap, own=own)
         path, converged, steps = joined(points, end, k, cap, target, st.num_points)
         status = torch.zeros_like(steps)                 # ARRIVED
         if not bool(converged.all()):                    # one host read, in the walk's dtype
@@ -225,14 +239,15 @@ class DemonstrationPlanner:
             converged[failed] = st.recover
         return path, converged, steps, status
 
-    def geodesics(self, start: torch.Tensor, goal: torch.Tensor):
+    def geodesics(self, start: torch.Tensor, goal: torch.Tensor,
+                  own: torch.Tensor | None = None):
         """On-manifold paths from start to goal (both on the manifold) by ``settings.method``:
         ((B, T, D) paths, (B,) converged, (B,) steps or iterations, (B,) manifold error, (B,)
-        status codes)."""
+        status codes); ``own``: see :meth:`walk` (``"walk"`` only)."""
         with torch.no_grad():
             field_ = TangentField(self.model, start.dtype, start.device)
             if self.settings.method == "walk":
-                path, converged, iterations, status = self.walk(start, goal)
+                path, converged, iterations, status = self.walk(start, goal, own)
             elif self.settings.max_iter > 0:
                 st = self.settings
                 path, converged, iterations = optimise_path(
@@ -277,11 +292,11 @@ class DemonstrationPlanner:
         dist, j = nearest_per_demonstration(start, anchors, self._demo_ids.to(start.device),
                                             count)
         origins = anchors[j].reshape(b * count, dim)
+        own = torch.arange(count, device=start.device).repeat(b)
         path, converged, iterations, _, status = self.geodesics(
-            origins, goal.repeat_interleave(count, 0))
+            origins, goal.repeat_interleave(count, 0), own)
         paths = path.reshape(b, count, -1, dim)
-        motion, w = blend_paths(start, paths, dist,
-                                self.settings.blend * self.model.mean_edge_length)
+        motion, w = blend_paths(start, paths, dist, self.settings.blend * self.spread)
         projected = (w[..., None] * anchors[j]).sum(1)
         with torch.no_grad():
             error = manifold_error(TangentField(self.model, start.dtype, start.device), motion)

@@ -50,9 +50,11 @@ class GenerationSettings:
         recover: ``"walk"``: continue a failed walk from its safe state along the
             demonstrations to the target (False: end there, not converged).
         blend: ``"walk"`` :meth:`~.demonstration.DemonstrationPlanner.from_start` only: 0 (the
-            default) projects a new start from its nearest training state; > 0 blends walks
-            from every demonstration's nearest training state with Gaussian weights of this
-            width in ℓ (:mod:`.blend`).
+            default) projects a new start from its nearest training state; > 0 blends the walks
+            along every demonstration from its training state nearest the start, with Gaussian
+            weights of this width in units of the demonstrations' spread
+            (``DemonstrationPlanner.spread``; 1.0: a start one spread from a demonstration
+            weighs it e⁻¹ of one on it; :mod:`.blend`).
         min_speed: the time law's least speed, as a fraction of the demonstrations' median
             speed (> 0; the demonstrations rest at their ends).
     """

@@ -85,7 +85,8 @@ class _Walk:
     """One batched walk: its state and its loop (see :func:`walk`)."""
 
     def __init__(self, tables: WalkTables, start: torch.Tensor, goal: torch.Tensor,
-                 h_len: float, ell: float, join_radius: float, cap: int):
+                 h_len: float, ell: float, join_radius: float, cap: int,
+                 own: torch.Tensor | None = None):
         self.t = tables
         b, dim = start.shape
         self.b, self.dim = b, dim
@@ -102,7 +103,10 @@ class _Walk:
         q = torch.cat([start.detach().double(), one], 1)                         # (B, E)
         self.scores = q.new_empty(b, tables.search.shape[1])    # the nearest-anchor scores
         self.nearest = argmin_reader(self.scores)
-        torch.mm(q, tables.search, out=self.scores)
+        # a walk restricted to one demonstration: +inf on every other demonstration's anchors
+        self.mask = None if own is None else torch.where(
+            tables.rows[:, -3][None] == own.to(tables.rows)[:, None], 0.0, torch.inf)
+        self._score(q)
         j = self.nearest()
         self.points = [q]                         # q_0..q_k, (B, E) each
         self.slots = torch.arange(1, MAX_CHUNK + 1, device=start.device)  # a chunk's steps
@@ -117,6 +121,12 @@ class _Walk:
         self.active = rem > self.ell2
         self.end = torch.where(self.active, cap + 1, 0)
 
+    def _score(self, p: torch.Tensor) -> None:
+        """The nearest-anchor scores of the (B, E) points p into ``self.scores``."""
+        torch.mm(p, self.t.search, out=self.scores)
+        if self.mask is not None:
+            self.scores.add_(self.mask)
+
     def steps(self, n: int) -> None:
         """n steps of every walk: along the oriented field, to its nearest anchor's line (the
         loop's hot path: locals only, no host read where the host may not branch; products
@@ -124,7 +134,7 @@ class _Walk:
         products of tiny matrices cost more per call; the anchors' rows gathered into two
         buffers in turn, whose column views are made once)."""
         t, h_len, ones, buffers, views = self.t, self.step_len, self.ones, self.buffers, self.views
-        points, scores, nearest = self.points, self.scores, self.nearest
+        points, nearest = self.points, self.nearest
         q, orient, cur = points[-1], self.orient, self.cur
         c, u, bias, demo, lo, hi = views[cur]
         for _ in range(n):
@@ -133,7 +143,7 @@ class _Walk:
             norm = torch.copysign(torch.linalg.vector_norm(h, dim=1, keepdim=True),
                                   (h * orient) @ ones)
             p = torch.addcdiv(q, h, norm, value=h_len)
-            torch.mm(p, t.search, out=scores)
+            self._score(p)
             j = nearest()                             # nearest anchor (the first of equals)
             prev_demo, cur = demo, 1 - cur
             torch.index_select(t.rows, 0, j, out=buffers[cur])
@@ -190,7 +200,7 @@ class _Walk:
 
 
 def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: float,
-         ell: float, join_radius: float, cap: int
+         ell: float, join_radius: float, cap: int, own: torch.Tensor | None = None
          ) -> tuple[torch.Tensor, torch.Tensor, int]:
     """Walks from start to goal along the learnt field (d = 1), all at once, on start's device.
 
@@ -201,18 +211,24 @@ def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: 
     along u clamped to the support radius (``WalkTables.rows``). A walk
     stops at the first step within ℓ of its goal, or where its distance to the goal grows
     again within ``join_radius`` × ℓ; one still going after ``cap`` steps is not converged.
+    With ``own``, walk b projects only from the anchors of demonstration ``own[b]``: it follows
+    that demonstration (on the learnt field) instead of hopping to whichever is nearest (where the
+    learnt tangent is far off that demonstration's direction, such a walk can stall: it then
+    fails and is recovered like any other).
 
     Args:
         tables: :class:`WalkTables` on start's device.
         start, goal: (B, D) on-manifold starts and goals.
         h_len: the step length; ell: ℓ; join_radius: in ℓ; cap: most steps.
+        own: None (every anchor), or (B,) int64 demonstration ids (those of
+            ``WalkTables.build``'s ``demos``), each with at least one anchor.
 
     Returns:
         ((B, k + 1, D) float64 points q_0..q_k (a walk's points after its end step are not
         part of it), (B,) int64 end step (0: the start is within ℓ; cap + 1: not arrived), k).
     """
     with torch.inference_mode():            # no autograd bookkeeping in the hot loop
-        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap).run()
+        points, end, k = _Walk(tables, start, goal, h_len, ell, join_radius, cap, own).run()
     return points.clone(), end.clone(), k   # ordinary tensors again
 
 

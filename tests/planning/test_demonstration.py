@@ -8,6 +8,7 @@ from torchmanifold.experiments.similarity import nearest_demo_dtw
 from torchmanifold.planning.demonstration import DemonstrationPlanner
 from torchmanifold.planning.steps import straight_line
 from torchmanifold.planning.trajectory import path_length
+from torchmanifold.planning.walk import HEAD_ON
 
 
 def _fit(name, kernels):
@@ -278,6 +279,36 @@ def test_walk_kept_to_its_demonstration():
     assert bool(converged.all()) and status.tolist() == [0, 0]
     assert torch.allclose(path[0, :, 1], torch.zeros(50, dtype=torch.float64), atol=1e-9)
     assert torch.allclose(path[1, :, 1], torch.full((50,), 0.1, dtype=torch.float64), atol=1e-9)
+
+
+def test_walk_kept_to_its_demonstration_follows_it_where_the_field_is_off():
+    """LASA Angle (K = 20, all 7 demonstrations): near the corner of demonstration 7 the learnt
+    tangent is about 80° off that demonstration's direction. A walk kept to it cannot hop to a
+    demonstration the field fits better; stepping along H(q) it stalled there at the support
+    limit ("oscillation"). It now steps and projects along the demonstration's own direction
+    where the two are more than arccos HEAD_ON apart, and arrives."""
+    skill, data, model = _fit("lasa:Angle", 20)
+    planner = DemonstrationPlanner(model, data)
+    ids = planner._demo_ids
+    seven = data.q[ids == 6]
+    u = planner._anchor_tangents[ids == 6]
+    m = planner._directions()[ids == 6]
+    cos = (u * m).sum(1)
+    assert float(cos.min()) < 0.2 and bool((cos < HEAD_ON).any())
+    own, off = planner._own_tangents()[ids == 6], cos < HEAD_ON
+    assert torch.equal(own[~off], u[~off]) and torch.equal(own[off], m[off])
+    start, goal = seven[:1], skill.goal[None]
+    path, converged, steps, status = planner.walk(start, goal, own=torch.tensor([6]))
+    assert status.tolist() == [0] and bool(converged.all())
+    assert torch.equal(path[0, 0], start[0]) and torch.equal(path[0, -1], goal[0])
+    # along demonstration 7 all the way: within a step of its polyline's states
+    assert float(torch.cdist(path[0], seven).amin(1).max()) < 1.5 * model.mean_edge_length
+    # every blended motion from the demonstrations' starts arrives, none with a failed walk
+    gen = DemonstrationPlanner(model, data, blend=1.0).from_start(skill.starts, skill.goal)
+    assert gen.reason == ["arrived"] * 7 and bool(gen.converged.all())
+    # the free walk (own=None) is the learnt field's, as before: it does not use those tables
+    free = planner.walk(start, goal)
+    assert free[3].tolist() == [0] and ("walk_own", "cpu") in planner._cache
 
 
 def test_demonstrated_speeds_at_the_resampled_points():

@@ -137,10 +137,20 @@ class DemonstrationPlanner:
 
     def _oriented_tangents(self) -> torch.Tensor:
         """(N, D) the unit learnt tangent at every training state (d = 1: its first column),
-        oriented along its demonstration's motion: the state ``ORIENT_WINDOW`` samples later
-        minus the one as many earlier, in data.traj order, within the demonstration (one
-        sample each way is fooled by the little hooks some recordings start with); d = 1
-        tangents have no sign of their own."""
+        oriented along its demonstration's motion (:meth:`_directions`); d = 1 tangents have
+        no sign of their own."""
+        q = self._anchors
+        with torch.no_grad():
+            u = TangentField(self.model, torch.float64, "cpu").tangent(q)[..., 0]
+        motion = self._directions()
+        u = u * torch.rsqrt(row_dot(u, u).clamp_min(torch.finfo(u.dtype).tiny))[:, None]
+        return u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
+
+    def _directions(self) -> torch.Tensor:
+        """(N, D) every training state's demonstration's direction of motion there, a unit
+        vector: the state ``ORIENT_WINDOW`` samples later minus the one as many earlier, in
+        data.traj order, within the demonstration (one sample each way is fooled by the little
+        hooks some recordings start with; 0 for a demonstration of one state)."""
         q, traj = self._anchors, self._traj
         n = len(q)
         i = torch.arange(n)
@@ -149,24 +159,33 @@ class DemonstrationPlanner:
             nxt, prv = (succ + 1).clamp(max=n - 1), (pred - 1).clamp(min=0)
             succ = torch.where(traj[nxt] == traj, nxt, succ)
             pred = torch.where(traj[prv] == traj, prv, pred)
-        with torch.no_grad():
-            u = TangentField(self.model, torch.float64, "cpu").tangent(q)[..., 0]
         motion = q[succ] - q[pred]
-        u = u * torch.rsqrt(row_dot(u, u).clamp_min(torch.finfo(u.dtype).tiny))[:, None]
-        return u * torch.where(row_dot(u, motion) < 0, -1.0, 1.0)[:, None]
+        return motion * torch.rsqrt(row_dot(motion, motion).clamp_min(
+            torch.finfo(motion.dtype).tiny))[:, None]
+
+    def _own_tangents(self) -> torch.Tensor:
+        """(N, D) the directions a walk kept to its demonstration projects along: the oriented
+        learnt tangent where it is within arccos ``HEAD_ON`` of its demonstration's direction of
+        motion, that direction where it is farther off (a demonstration of one state has
+        none: its learnt tangent)."""
+        u, m = self._anchor_tangents, self._directions()
+        off = (row_dot(u, m) < HEAD_ON) & (row_dot(m, m) > 0)
+        return torch.where(off[:, None], m, u)
 
     def _on(self, what: str, device):
-        """The walk's tables (``"walk"``), the replay graph's links (``"links"``) or the
+        """The walk's tables (``"walk"``; ``"walk_own"``: a walk kept to its demonstration's,
+        along :meth:`_own_tangents`), the replay graph's links (``"links"``) or the
         recovery's (``"recovery"``: temporal links and links no longer than the support radius,
         so that a recovered motion does not hop across the data) on a device, built on first
         use and cached."""
         key = (what, str(device))
         if key not in self._cache:
             anchors = self._anchors.to(device)
-            if what == "walk":
+            if what in ("walk", "walk_own"):
                 field_ = TangentField(self.model, torch.float64, device)
+                tangents = self._anchor_tangents if what == "walk" else self._own_tangents()
                 self._cache[key] = WalkTables.build(
-                    field_, anchors, self._anchor_tangents.to(device), self._demo_ids.to(device),
+                    field_, anchors, tangents.to(device), self._demo_ids.to(device),
                     self.settings.support * self.model.mean_edge_length)
             elif what == "recovery":         # temporal links and links within the support
                 self._cache[key] = replay_links(
@@ -209,7 +228,12 @@ class DemonstrationPlanner:
             start: (B, D) on-manifold starts; target: (B, D) on-manifold targets.
             own: None, or (B,) int64 demonstration indices (0..S−1, in the order of the
                 sorted ``data.traj`` ids): walk b then projects only from that
-                demonstration's training states, so that it follows that demonstration.
+                demonstration's training states, so that it follows that demonstration; kept
+                to it, it cannot hop where the learnt tangent is far off that demonstration,
+                so there (more than arccos ``HEAD_ON`` apart) it projects along and steps along
+                the demonstration's own direction of motion instead (``_own_tangents``; without
+                that, on LASA's ``all`` protocol, a third of the blended motions from the
+                demonstrations' starts had a walk that stalled at the support limit).
 
         Returns:
             ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken,
@@ -225,8 +249,9 @@ class DemonstrationPlanner:
         ell = self.model.mean_edge_length
         h_len = st.step * ell
         cap = max(1, math.ceil(st.step_cap * self._longest / h_len))
-        points, end, k = walk_along(self._on("walk", start.device), start, target, h_len=h_len,
-                                    ell=ell, join_radius=st.join_radius, cap=cap, own=own)
+        tables = self._on("walk" if own is None else "walk_own", start.device)
+        points, end, k = walk_along(tables, start, target, h_len=h_len, ell=ell,
+                                    join_radius=st.join_radius, cap=cap, own=own)
         path, converged, steps = joined(points, end, k, cap, target, st.num_points)
         status = torch.zeros_like(steps)                 # ARRIVED
         if not bool(converged.all()):                    # one host read, in the walk's dtype

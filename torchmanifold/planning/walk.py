@@ -57,7 +57,8 @@ class WalkTables:
 
         Args:
             field_: the model's :class:`~.frames.TangentField` (float64, on the anchors'
-                device); anchors: (N, D) float64; tangents: (N, D) unit oriented tangents;
+                device); anchors: (N, D) float64; tangents: (N, D) unit oriented tangents
+                (the projections' directions u);
             demos: (N,) int64 demonstration ids; support: the support radius (data units).
         """
         n, dt = anchors.shape[0], anchors.dtype
@@ -134,14 +135,16 @@ class _Walk:
         products of tiny matrices cost more per call; the anchors' rows gathered into two
         buffers in turn, whose column views are made once)."""
         t, h_len, ones, buffers, views = self.t, self.step_len, self.ones, self.buffers, self.views
-        points, nearest = self.points, self.nearest
+        points, nearest, follow = self.points, self.nearest, self.mask is not None
         q, orient, cur = points[-1], self.orient, self.cur
         c, u, bias, demo, lo, hi = views[cur]
         for _ in range(n):
             h = torch.addmm(bias, q, t.weights).exp_() @ t.theta                # ∝ H(q), (B, E)
+            size = torch.linalg.vector_norm(h, dim=1, keepdim=True)
+            if follow:       # kept to a demonstration: along u where H(q) is off it
+                h = torch.where(((h * u) @ ones).abs_() < HEAD_ON * size, u * size, h)
             # p = q + h_len h/||h||, its sign that of h·orient
-            norm = torch.copysign(torch.linalg.vector_norm(h, dim=1, keepdim=True),
-                                  (h * orient) @ ones)
+            norm = torch.copysign(size, (h * orient) @ ones)
             p = torch.addcdiv(q, h, norm, value=h_len)
             self._score(p)
             j = nearest()                             # nearest anchor (the first of equals)
@@ -212,9 +215,12 @@ def walk(tables: WalkTables, start: torch.Tensor, goal: torch.Tensor, *, h_len: 
     stops at the first step within ℓ of its goal, or where its distance to the goal grows
     again within ``join_radius`` × ℓ; one still going after ``cap`` steps is not converged.
     With ``own``, walk b projects only from the anchors of demonstration ``own[b]``: it follows
-    that demonstration (on the learnt field) instead of hopping to whichever is nearest (where the
-    learnt tangent is far off that demonstration's direction, such a walk can stall: it then
-    fails and is recovered like any other).
+    that demonstration instead of hopping to whichever is nearest; it steps along its anchor's
+    u instead of H(q) where the two are more than arccos ``HEAD_ON`` apart (|cos| <
+    ``HEAD_ON``): such a walk cannot hop to a demonstration H(q) fits better, and stepping
+    across its own one it stalls at the support limit. Built for ``own``, the tables' u is the
+    demonstration's own direction where the learnt tangent is that far off it
+    (:meth:`~.demonstration.DemonstrationPlanner.walk`).
 
     Args:
         tables: :class:`WalkTables` on start's device.

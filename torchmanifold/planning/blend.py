@@ -13,7 +13,7 @@ demonstrations of walks on the learnt manifold:
    T waypoints evenly by arc length. Walks free to re-project from any training state hop to
    whichever demonstration is nearest, so that the S walks were nearly one and the blend
    collapsed onto the nearest demonstration (on LASA's held-out starts: median Fréchet
-   distance 3.44 mm, against 3.0 mm for walks kept to their demonstration). Kept to its
+   distance 3.44 mm, against 2.9 mm for walks kept to their demonstration). Kept to its
    demonstration, a walk follows that demonstration's own direction where the learnt tangent
    is far off it (:meth:`~.demonstration.DemonstrationPlanner.walk`'s ``own``);
 3. their mean with weights w_s ∝ exp(−(r_s / (blend × σ))²) waypoint by waypoint (the same

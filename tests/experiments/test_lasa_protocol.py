@@ -109,17 +109,22 @@ def test_unknown_shape_is_rejected(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.parametrize("method", ["manifold", "manifold_blend"])
 @pytest.mark.parametrize("shape", __import__("torchmanifold").skills.lasa.shapes())
-def test_every_shape_arrives_from_every_start(shape):
+def test_every_shape_arrives_from_every_start(shape, method):
     """Demonstration starts, 36 out-of-distribution starts and 3 pushed states: every motion of
-    the manifold planner ends within 1 mm of the goal and stays bounded."""
+    the manifold planner ends within 1 mm of the goal and stays bounded; blended, every walk of
+    every motion arrives itself (no failure reason: the walks kept to their demonstration
+    follow it where the learnt tangent is off it)."""
     import torchmanifold as tm
 
     skill = tm.load_skill(f"lasa:{shape}")
     demos = skill.demonstrations.numpy()
-    fitted = Fitted("manifold", demos, skill.dt, skill.extent)
+    fitted = Fitted(method, demos, skill.dt, skill.extent)
     data = demos.reshape(-1, 2)
     for starts in (demos[:, 0], lasa_protocol.ood_starts(data, skill.extent),
                    lasa_protocol.pushed_starts(fitted, demos, skill.extent, 0)):
         out = lasa_protocol.arrival(fitted, starts, data, skill.extent)
         assert out["arrived"] == out["n"] and out["bounded"] == out["n"], out
+        if method == "manifold_blend":
+            assert out["reasons"] == {"arrived": out["n"]}, out

@@ -10,10 +10,9 @@ demonstrations of walks on the learnt manifold:
 1. on every demonstration s, the training state a_s nearest the start (at distance r_s);
 2. from each a_s the walk along the learnt field to the goal *along demonstration s* (its
    re-projections only from s's training states; one batch of B·S walks), each resampled to
-   T waypoints evenly by arc length. Walks free to re-project from any training state hop to
-   whichever demonstration is nearest, so that the S walks were nearly one and the blend
-   collapsed onto the nearest demonstration (on LASA's held-out starts: median Fréchet
-   distance 3.44 mm, against 2.9 mm for walks kept to their demonstration). Kept to its
+   T waypoints evenly by arc length. Walks free to re-project from any training state would
+   hop to whichever demonstration is nearest, so that the S walks were nearly one and the
+   blend collapsed onto the nearest demonstration. Kept to its
    demonstration, a walk follows that demonstration's own direction where the learnt tangent
    is far off it (:meth:`~.demonstration.DemonstrationPlanner.walk`'s ``own``);
 3. their mean with weights w_s ∝ exp(−(r_s / (blend × σ))²) waypoint by waypoint (the same

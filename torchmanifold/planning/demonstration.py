@@ -231,9 +231,9 @@ class DemonstrationPlanner:
                 demonstration's training states, so that it follows that demonstration; kept
                 to it, it cannot hop where the learnt tangent is far off that demonstration,
                 so there (more than arccos ``HEAD_ON`` apart) it projects along and steps along
-                the demonstration's own direction of motion instead (``_own_tangents``; without
-                that, on LASA's ``all`` protocol, a third of the blended motions from the
-                demonstrations' starts had a walk that stalled at the support limit).
+                the demonstration's own direction of motion instead (``_own_tangents``;
+                projected across its demonstration, it would slide to the support limit and
+                stall).
 
         Returns:
             ((B, T, D) paths resampled to T waypoints, (B,) converged, (B,) steps taken,

@@ -4,7 +4,10 @@ each written once for both memory layouts (:mod:`torchmanifold._layout`).
 LAPACK's QR and triangular solves run one small matrix at a time, which dominates a planner
 that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Householder reflections
 and substitutions written as batched vector operations are many times faster for the small d
-and D of robot skills.
+and D of robot skills. Where the per-row work is small, the other way round: rows first
+(:data:`~torchmanifold._layout.ROWS`), a few bases come from one LAPACK QR call
+(:data:`QR_ROWS`), and complete frames always do (LAPACK's Householder QR, the same reflections
+as :func:`householder_frame`'s rows-last loop, in one call).
 """
 from __future__ import annotations
 
@@ -13,8 +16,17 @@ import torch
 from ._layout import ROWS, Layout, Slot
 
 
+#: rows (rows first) below which :func:`orthonormalise` is one LAPACK QR call: its cost per
+#: row is higher than Gram–Schmidt's batched vector operations, but it is one call, not a few
+#: dozen
+QR_ROWS = 128
+
+
 def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
-    """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough").
+    """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
+    first with fewer than :data:`QR_ROWS` rows (and not ``drop``), LAPACK's QR, which spans the
+    same spaces (its vectors may differ from Gram–Schmidt's in sign: every solver here uses a
+    basis through products that do not depend on its vectors' signs).
 
     Args:
         h: a stack of k vectors per row: (..., D, k) columns (:data:`ROWS`) or (k, D, ...)
@@ -26,6 +38,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
         The orthonormal stack spanning the same space, same shape; with ``drop`` also the mask
         of the vectors kept (1) and dropped (0), (..., k) rows first, (k, ...) rows last.
     """
+    if layout is ROWS and not drop and h.numel() < QR_ROWS * h.shape[-1] * h.shape[-2]:
+        return torch.linalg.qr(h).Q
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)
     cols: list[torch.Tensor] = []
@@ -48,7 +62,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
 
 def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
     """The orthogonal factor Q of a complete QR of a stack of d vectors, by Householder
-    reflections as batched operations.
+    reflections: rows last as batched vector operations, rows first by LAPACK's Householder
+    QR (the same reflections, x + sign(x₀)|x| e₁, in one call).
 
     Args:
         h: (..., D, d) full-rank columns (:data:`ROWS`) or (d, D, ...) (:data:`COLS`).
@@ -57,6 +72,8 @@ def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         Q as a stack of D vectors, (..., D, D) or (D, D, ...): vectors 0 … d−1 span h's, the
         rest their normal.
     """
+    if layout is ROWS:
+        return torch.linalg.qr(h, mode="complete").Q
     rows = layout.rows_of(h, 2)
     h = layout.flat(h, 2)
     d = layout.count(h)

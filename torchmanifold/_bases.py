@@ -6,25 +6,32 @@ that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Househo
 and substitutions written as batched vector operations are many times faster for the small d
 and D of robot skills. Where the per-row work is small, the other way round: rows first
 (:data:`~torchmanifold._layout.ROWS`), a few bases come from one LAPACK QR call
-(:data:`QR_ROWS`), and complete frames always do (LAPACK's Householder QR, the same reflections
+(:data:`LAPACK_ROWS`), and complete frames always do (LAPACK's Householder QR, the same reflections
 as :func:`householder_frame`'s rows-last loop, in one call).
 """
 from __future__ import annotations
+
+import math
 
 import torch
 
 from ._layout import ROWS, Layout, Slot
 
 
-#: rows (rows first) below which :func:`orthonormalise` is one LAPACK QR call: its cost per
-#: row is higher than Gram–Schmidt's batched vector operations, but it is one call, not a few
-#: dozen
-QR_ROWS = 128
+#: rows (rows first) below which :func:`orthonormalise`, :func:`solve_upper` and
+#: :func:`solve_upper_transposed` are one LAPACK call each: its cost per row is higher than that
+#: of the batched vector operations, but it is one call, not a few dozen
+LAPACK_ROWS = 128
+
+
+def _lapack(layout: Layout, x: torch.Tensor, small: int) -> bool:
+    """Whether a rows-first tensor of ``small`` small axes has fewer than LAPACK_ROWS rows."""
+    return layout is ROWS and x.numel() < LAPACK_ROWS * math.prod(x.shape[x.dim() - small:])
 
 
 def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
     """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
-    first with fewer than :data:`QR_ROWS` rows (and not ``drop``), LAPACK's QR, which spans the
+    first with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR, which spans the
     same spaces (its vectors may differ from Gram–Schmidt's in sign: every solver here uses a
     basis through products that do not depend on its vectors' signs).
 
@@ -38,7 +45,7 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
         The orthonormal stack spanning the same space, same shape; with ``drop`` also the mask
         of the vectors kept (1) and dropped (0), (..., k) rows first, (k, ...) rows last.
     """
-    if layout is ROWS and not drop and h.numel() < QR_ROWS * h.shape[-1] * h.shape[-2]:
+    if not drop and _lapack(layout, h, 2):
         return torch.linalg.qr(h).Q
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)
@@ -106,7 +113,8 @@ def _broadcast(r: torch.Tensor, z: torch.Tensor, layout: Layout) -> torch.Tensor
 
 
 def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
-    """R x = z per row by back substitution.
+    """R x = z per row by back substitution (rows first with fewer than :data:`LAPACK_ROWS`
+    rows, LAPACK's triangular solve).
 
     Args:
         r: (d, d) upper triangular per row ((S, d, d) or (d, d, S)); z: (d,) per row, with
@@ -115,6 +123,8 @@ def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torc
     Returns:
         x, z's shape.
     """
+    if _lapack(layout, r, 2):
+        return _triangular(r, z, upper=True)
     rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
@@ -131,6 +141,8 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
                            out: Slot | None = None) -> torch.Tensor:
     """Rᵀ y = z per row by forward substitution (arguments as :func:`solve_upper`; ``out``:
     a :class:`~torchmanifold._layout.Slot` for the result, rows-last only)."""
+    if _lapack(layout, r, 2):
+        return _triangular(r.transpose(-1, -2), z, upper=False)
     rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
@@ -145,4 +157,12 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
     return layout.join(y)
 
 
-__all__ = ["householder_frame", "orthonormalise", "solve_upper", "solve_upper_transposed"]
+def _triangular(r: torch.Tensor, z: torch.Tensor, upper: bool) -> torch.Tensor:
+    """r x = z rows first by LAPACK: r (*rows, d, d) triangular, z (*rows, ..., d) -> x, z's
+    shape (z's inner rows axes as right-hand sides of one solve)."""
+    rhs = z.reshape(*r.shape[:-2], -1, r.shape[-1]).transpose(-1, -2)      # (*rows, d, M)
+    return torch.linalg.solve_triangular(r, rhs, upper=upper).transpose(-1, -2).reshape(z.shape)
+
+
+__all__ = ["LAPACK_ROWS", "householder_frame", "orthonormalise", "solve_upper",
+           "solve_upper_transposed"]

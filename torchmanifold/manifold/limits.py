@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -142,11 +142,20 @@ class JointLimits:
 
     Attributes:
         lower, upper: (D,) bounds; atol: what counts as at a bound (:data:`SOLVER_ATOL`).
+        inner_lower, inner_upper: (D,) lower + atol and upper − atol: a coordinate at or below
+            inner_lower is on the lower bound, at or above inner_upper on the upper one
+            (computed once, for the solvers' per-step tests).
     """
 
     lower: torch.Tensor
     upper: torch.Tensor
     atol: float
+    inner_lower: torch.Tensor = field(init=False, repr=False, compare=False)
+    inner_upper: torch.Tensor = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "inner_lower", self.lower + self.atol)
+        object.__setattr__(self, "inner_upper", self.upper - self.atol)
 
     @classmethod
     def of(cls, model, like: torch.Tensor) -> "JointLimits | None":
@@ -158,8 +167,8 @@ class JointLimits:
         return cls(lower.detach().to(like), upper.detach().to(like), SOLVER_ATOL[like.dtype])
 
     def side(self, q: torch.Tensor) -> torch.Tensor:
-        """(..., D) -> (..., D) int8, see :func:`limit_side`."""
-        return limit_side(q, self.lower, self.upper, self.atol)
+        """(..., D) -> (..., D) int8, see :func:`limit_side` (the same comparisons)."""
+        return (q >= self.inner_upper).to(torch.int8) - (q <= self.inner_lower).to(torch.int8)
 
     def at(self, q: torch.Tensor) -> torch.Tensor:
         """(..., D) -> (..., D) bool: on a bound."""
@@ -176,9 +185,9 @@ class JointLimits:
         if branches_on_data(q):
             # the usual case, every state and its target well inside the box: the box step
             # leaves the move as it is (a host read, free on the CPU only)
-            lo, hi = self.lower + self.atol, self.upper - self.atol
             target = q + move
-            if bool(((q > lo) & (q < hi) & (target > lo) & (target < hi)).all()):
+            if bool(((torch.minimum(q, target) > self.inner_lower)
+                     & (torch.maximum(q, target) < self.inner_upper)).all()):
                 return move
         new = self.step(q, move)[0]
         return torch.where((new == q + move).all(-1, keepdim=True), move, new - q)

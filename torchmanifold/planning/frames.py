@@ -51,13 +51,41 @@ class TangentField:
 
     @classmethod
     def of(cls, model, like: torch.Tensor) -> "TangentField":
-        """``model`` itself when it is already a field of like's dtype, else a new field."""
+        """``model`` itself when it is already a field of like's dtype, else the model's field
+        in that dtype and device (:meth:`cached`)."""
         if isinstance(model, TangentField) and model.theta.dtype == like.dtype \
                 and model.theta.device == like.device:
             return model
         if isinstance(model, TangentField):
             model = model.model
-        return cls(model, like.dtype, like.device)
+        return cls.cached(model, like.dtype, like.device)
+
+    @classmethod
+    def cached(cls, model: TangentSpaceModel, dtype: torch.dtype, device) -> "TangentField":
+        """The field of ``model`` in dtype and device, made once and kept on the model for as
+        long as its tensors (Θ, the centres, σ, the limits and the piece layout) are the same,
+        unchanged: an in-place update (a version counter) or a new tensor makes a new field.
+
+        A model that is no :class:`TangentSpaceModel` gets a new field every call."""
+        if not isinstance(model, TangentSpaceModel):
+            return cls(model, dtype, device)
+        device = torch.device(device)
+        sources = (model.theta, model.centres, model.sigma, model.lower, model.upper,
+                   model.kernel_piece, model.piece_sides)
+        cache = model.__dict__.get("_tangent_fields")
+        if cache is None:
+            cache = {}
+            object.__setattr__(model, "_tangent_fields", cache)
+        hit = cache.get((dtype, device))
+        if hit is not None and all(_same(t, kept) for t, kept in zip(sources, hit[0])):
+            return hit[1]
+        with torch.no_grad(), torch.inference_mode(False):      # normal tensors, kept
+            field = cls(model, dtype, device)
+            # views of the sources (and their version counters) keep their storage alive, so
+            # no later tensor can take its place unnoticed
+            kept = tuple(None if t is None else (t.detach(), t._version) for t in sources)
+        cache[(dtype, device)] = (kept, field)
+        return field
 
     def features(self, x: torch.Tensor, layout: Layout = ROWS, out: Slot | None = None
                  ) -> torch.Tensor:
@@ -130,6 +158,16 @@ class TangentField:
     def tangent(self, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d) (or (D, S) -> (d, D, S) rows last)."""
         return self.tangent_of_features(self.features(x, layout), layout)
+
+
+def _same(t: torch.Tensor | None, kept) -> bool:
+    """Whether t is the tensor ``kept`` = (a view of it, its version) was taken of, unchanged."""
+    if t is None or kept is None:
+        return t is None and kept is None
+    view, version = kept
+    return (t.data_ptr() == view.data_ptr() and t._version == version
+            and t.shape == view.shape and t.stride() == view.stride()
+            and t.dtype == view.dtype and t.device == view.device)
 
 
 def _buffer(slot: Slot | None, like: torch.Tensor, shape=None):

@@ -337,7 +337,7 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
     """:func:`projection` of checked states (one chunk)."""
     limits = JointLimits.of(model, q)
     with torch.no_grad():
-        field_ = TangentField(model, q.dtype, q.device)
+        field_ = TangentField.cached(model, q.dtype, q.device)
         if start is None:
             start, path, converged, iterations = _from_data(model, field_, q, settings, limits)
             start, path, converged, iterations = _settle(

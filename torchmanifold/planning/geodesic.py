@@ -250,13 +250,13 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             work, move = _moved(work, _clip(move, limit), limits)
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            if lo is not ROWS and not any_rows(None if limits is None
-                                               else _bounded_rows(limits, work)):
+            rows = None if limits is None else _bounded_rows(limits, work)
+            if lo is not ROWS and not any_rows(rows):
                 fix = _clip(manifold_step(field, work, frames, layout=lo, scratch=scratch), limit)
             else:
                 if lo is not ROWS:       # the length step reached a bound: the held step
                     frames, lo = lo.stack_to_rows(frames), ROWS
-                fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
+                fix = _clip(bounded_manifold_step(field, limits, work, frames, rows=rows), limit)
             work, fix = _moved(work, fix, limits)
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[batch.idx] += 1
@@ -355,7 +355,7 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
     start, goal, settings, limits = query.start, query.goal, query.settings, query.limits
     ell, t = query.ell, settings.num_points
     with torch.no_grad():
-        field = TangentField(model, start.dtype, start.device)
+        field = TangentField.cached(model, start.dtype, start.device)
         if query.initial is not None:
             initial = query.initial.clone()
         elif settings.init == "algorithm1":

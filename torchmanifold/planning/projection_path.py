@@ -167,12 +167,12 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool):
 def _retract(field, limits, work):
     """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits."""
     moving = work[:, 1:]
-    bounded = limits is not None and any_rows(_bounded_rows(limits, work))
-    lo = layout_for(field, moving.shape[0] * moving.shape[1], bounded)
+    rows = None if limits is None else _bounded_rows(limits, work)
+    lo = layout_for(field, moving.shape[0] * moving.shape[1], any_rows(rows))
     frames = tangent_frames(field, lo.from_path(moving), layout=lo)
     if lo is ROWS:
         # a kink segment is measured: it ties the end on a bound to the path's leaf
-        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False)
+        fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False, rows=rows)
     else:
         fix = manifold_step(field, work, frames, layout=lo)
     return fix if limits is None else limits.move(moving, fix)

@@ -274,7 +274,8 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
 
 
 def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path: torch.Tensor,
-                          frames: torch.Tensor, free_kinks: bool | None = None) -> torch.Tensor:
+                          frames: torch.Tensor, free_kinks: bool | None = None,
+                          rows: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`manifold_step` within the joint limits.
 
     The coordinates on a bound are held (the set of optima runs along the bound, where the
@@ -289,13 +290,15 @@ def bounded_manifold_step(field: TangentField, limits: JointLimits | None, path:
     Args:
         path: (B, T, D); frames: (B, n, D, D) unbounded frames at the moving waypoints (the
             n = T−2 interior ones, or n = T−1 with a free end); free_kinks: see
-            :func:`segment_mask`.
+            :func:`segment_mask`; rows: optional (B,) bool, some waypoint of the path lies on a
+            bound (``faces._bounded_rows(limits, path)``, when the caller has it).
 
     Returns:
         (B, n, D) moves; exactly :func:`manifold_step`'s for queries with nothing held.
     """
     n = frames.shape[1]
-    rows = None if limits is None else _bounded_rows(limits, path)
+    if rows is None and limits is not None:
+        rows = _bounded_rows(limits, path)
     if not any_rows(rows):
         return manifold_step(field, path, frames)
     fix = manifold_step(field, path, frames)

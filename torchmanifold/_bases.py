@@ -31,9 +31,8 @@ def _lapack(layout: Layout, x: torch.Tensor, small: int) -> bool:
 
 def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
     """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
-    first with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR, which spans the
-    same spaces (its vectors may differ from Gram–Schmidt's in sign: every solver here uses a
-    basis through products that do not depend on its vectors' signs).
+    first with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR with its
+    vectors' signs made Gram–Schmidt's (R's diagonal positive: the same basis).
 
     Args:
         h: a stack of k vectors per row: (..., D, k) columns (:data:`ROWS`) or (k, D, ...)
@@ -46,7 +45,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
         of the vectors kept (1) and dropped (0), (..., k) rows first, (k, ...) rows last.
     """
     if not drop and _lapack(layout, h, 2):
-        return torch.linalg.qr(h).Q
+        q, r = torch.linalg.qr(h)                # Gram–Schmidt's signs: R's diagonal > 0
+        return q * r.diagonal(dim1=-2, dim2=-1).sign().unsqueeze(-2)
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)
     cols: list[torch.Tensor] = []

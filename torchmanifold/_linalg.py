@@ -57,23 +57,29 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
         (B, n, k); zeros for a system that is not positive definite (or not finite).
     """
     b, n, k, _ = diag.shape
-    if ridge > 0:
-        scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(torch.finfo(diag.dtype).tiny)
-        eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
-        diag = diag + (ridge * scale)[:, None, None, None] * eye
+    tiny = torch.finfo(diag.dtype).tiny
     if method == "auto":
         method = "dense" if b < BLOCK_ELIMINATION_BATCH else "blocks"
     if method == "blocks":
+        if ridge > 0:
+            scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(tiny)
+            eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
+            diag = diag + (ridge * scale)[:, None, None, None] * eye
         x, ok = _block_thomas(diag, upper, rhs)
         ok = ok & torch.isfinite(x).flatten(1).all(-1)
         return torch.where(ok[:, None, None], x, torch.zeros_like(x))
     if method != "dense":
         raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
-    chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
-    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
-    ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)     # (a product with 0 keeps NaN)
-    if branches_on_data(ok) and bool(ok.all()):                  # nothing to zero
+    m = block_tridiagonal(diag, upper)
+    if ridge > 0:                        # the same ridge, on the assembled diagonal in place
+        on = m.diagonal(dim1=-2, dim2=-1)
+        on.add_(on.mean(-1, keepdim=True).clamp_min_(tiny).mul_(ridge))
+    chol, info = torch.linalg.cholesky_ex(m)
+    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).view(b, n, k)
+    # (a product with 0 keeps NaN); nothing to zero where every factorisation succeeded
+    if branches_on_data(x) and not bool(info.any()) and bool(torch.isfinite(x).all()):
         return x
+    ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)
     return torch.where(ok[:, None, None], x, torch.zeros_like(x))
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import torch
 
-from ._ops import matvec, rmatvec, row_dot
+from ._ops import matvec, rmatvec, row_dot, scaled_eye
 from ._scratch import Scratch, Slot, slots  # noqa: F401  (the layouts' buffers)
 
 #: contractions over at most this many terms run as a chain of fused multiply-adds
@@ -180,8 +180,9 @@ class RowsFirst(Layout):
         return m
 
     def eye(self, k: int, rows, like, value: float = 1.0):
-        """value × the k × k identity per row (read only: an expanded view here)."""
-        return (value * torch.eye(k, dtype=like.dtype, device=like.device)).expand(*rows, k, k)
+        """value × the k × k identity per row (read only: an expanded view of a cached one
+        here)."""
+        return scaled_eye(k, value, like.dtype, like.device).expand(*rows, k, k)
 
     def swap(self, x):
         """A stack as vectors over an inner rows axis j (vector j), and back: (…, n, k) <->

@@ -30,6 +30,21 @@ def ones(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     return v
 
 
+_EYES: dict = {}
+
+
+def scaled_eye(k: int, value: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A cached value × (k, k) identity (read only), like :func:`ones`."""
+    key = (k, value, dtype, device)
+    m = _EYES.get(key)
+    if m is None:
+        if len(_EYES) > 256:
+            _EYES.clear()
+        with torch.inference_mode(False):
+            m = _EYES[key] = value * torch.eye(k, dtype=dtype, device=device)
+    return m
+
+
 def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,) (broadcasting)."""
     prod = a * b

@@ -160,7 +160,9 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
 def _triangular(r: torch.Tensor, z: torch.Tensor, upper: bool) -> torch.Tensor:
     """r x = z rows first by LAPACK: r (*rows, d, d) triangular, z (*rows, ..., d) -> x, z's
     shape (z's inner rows axes as right-hand sides of one solve)."""
-    rhs = z.reshape(*r.shape[:-2], -1, r.shape[-1]).transpose(-1, -2)      # (*rows, d, M)
+    rows = r.shape[:-2]
+    m = math.prod(z.shape[len(rows):-1])                                   # right-hand sides
+    rhs = z.reshape(*rows, m, r.shape[-1]).transpose(-1, -2)               # (*rows, d, M)
     return torch.linalg.solve_triangular(r, rhs, upper=upper).transpose(-1, -2).reshape(z.shape)
 
 

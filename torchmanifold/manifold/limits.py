@@ -182,15 +182,20 @@ class JointLimits:
         """The move of :meth:`step` (q + move is the stepped state), ``move`` itself — bit for
         bit — for the states it leaves unchanged, so that unbounded queries take exactly the
         unbounded steps."""
+        return self.move_inside(q, move)[0]
+
+    def move_inside(self, q: torch.Tensor, move: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        """(:meth:`move`, whether every coordinate of q and of q + move is known to lie
+        strictly inside the box, off every bound): the usual case, answered from the data on
+        the CPU only (a host read, :func:`branches_on_data`; elsewhere False), where the box
+        step leaves the move as it is."""
         if branches_on_data(q):
-            # the usual case, every state and its target well inside the box: the box step
-            # leaves the move as it is (a host read, free on the CPU only)
             target = q + move
             if bool(((torch.minimum(q, target) > self.inner_lower)
                      & (torch.maximum(q, target) < self.inner_upper)).all()):
-                return move
+                return move, True
         new = self.step(q, move)[0]
-        return torch.where((new == q + move).all(-1, keepdim=True), move, new - q)
+        return torch.where((new == q + move).all(-1, keepdim=True), move, new - q), False
 
     def violation(self, q: torch.Tensor) -> torch.Tensor:
         """(..., D) -> (...,): :func:`limit_violation`."""

@@ -229,6 +229,10 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
     scratch = Scratch()                  # the rows-last err_M step's tables, reused
+    # clear: no waypoint can lie on a bound (the fixed ends lie off every bound and the last
+    # move kept the moved ones strictly inside, JointLimits.move_inside): no bounded rows test
+    ends_clear = limits is None or not any_rows(_bounded_rows(limits, path[:, [0, -1]]))
+    clear = limits is None
     for _ in range(settings.max_iter):
         limit = None
         if trust is not None:
@@ -236,7 +240,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
         # one frame per interior waypoint and iteration: its tangent part for the length step,
         # its normal part for the err_M step (whose Jacobian is taken at the moved path)
-        rows = None if limits is None else _bounded_rows(limits, work)
+        rows = None if clear else _bounded_rows(limits, work)
         lo = layout_for(field, work.shape[0] * (work.shape[1] - 2), bounded=any_rows(rows))
         if any_rows(rows):
             inner = work[:, 1:-1]
@@ -247,17 +251,20 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
         moved = work.new_zeros(work.shape[0])
         if length_steps:
             move = length_step(work, lo.sub(frames, slice(None), slice(None, field.d)), lo)
-            work, move = _moved(work, _clip(move, limit), limits)
+            work, move, inside = _moved(work, _clip(move, limit), limits)
+            clear = ends_clear and inside
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            rows = None if limits is None else _bounded_rows(limits, work)
-            if lo is not ROWS and not any_rows(rows):
-                fix = _clip(manifold_step(field, work, frames, layout=lo, scratch=scratch), limit)
+            rows = None if clear else _bounded_rows(limits, work)
+            if not any_rows(rows):
+                fix = manifold_step(field, work, frames, layout=lo,
+                                    scratch=None if lo is ROWS else scratch)
             else:
                 if lo is not ROWS:       # the length step reached a bound: the held step
                     frames, lo = lo.stack_to_rows(frames), ROWS
-                fix = _clip(bounded_manifold_step(field, limits, work, frames, rows=rows), limit)
-            work, fix = _moved(work, fix, limits)
+                fix = bounded_manifold_step(field, limits, work, frames, rows=rows)
+            work, fix, inside = _moved(work, _clip(fix, limit), limits)
+            clear = ends_clear and inside
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         iterations[batch.idx] += 1
         steps = work[:, 1:] - work[:, :-1]
@@ -363,16 +370,19 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
-        initial = torch.where(trivial[:, None, None], start[:, None], initial)
+        some_trivial = any_rows(trivial)         # (else the wheres below change nothing)
+        if some_trivial:
+            initial = torch.where(trivial[:, None, None], start[:, None], initial)
         if t > 2:
             path, converged, iterations = optimise_path(field, initial, settings, limits=limits)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
             iterations = torch.zeros(start.shape[0], dtype=torch.long, device=start.device)
-        path = torch.where(trivial[:, None, None], initial, path)
-        converged = converged | trivial
-        iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
+        if some_trivial:
+            path = torch.where(trivial[:, None, None], initial, path)
+            converged = converged | trivial
+            iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)
         support = support_distance(model, path, ell)
     return GeodesicResult(path=path, length=path_length(path), converged=converged,

@@ -66,8 +66,8 @@ class _Segments:
     (vectors and stacks in the layout's form).
 
     delta (D per row) segment Δ_s; mids (D) midpoints; f (K) features; u (d vectors)
-    orthonormal tangent basis and r_tri (d, d) with H = U R; eps (d) with H ε = PΔ; resid (D)
-    r_s = (I − P)Δ_s.
+    orthonormal tangent basis and r_tri (d, d) with H = U R; eps (d) with H ε = PΔ (None where
+    not wanted); resid (D) r_s = (I − P)Δ_s.
     """
 
     delta: torch.Tensor
@@ -75,14 +75,15 @@ class _Segments:
     f: torch.Tensor
     u: torch.Tensor
     r_tri: torch.Tensor
-    eps: torch.Tensor
+    eps: torch.Tensor | None
     resid: torch.Tensor
 
 
 def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
-              seg_mask: "FaceSegments | None" = None, scratch: Scratch | None = None
-              ) -> _Segments:
-    """:class:`_Segments` of paths p in the layout's form ((B, T, D) or (D, B, T))."""
+              seg_mask: "FaceSegments | None" = None, scratch: Scratch | None = None,
+              eps: bool = True) -> _Segments:
+    """:class:`_Segments` of paths p in the layout's form ((B, T, D) or (D, B, T)); without
+    ``eps`` (the residuals alone wanted) its ε is None."""
     lo, slot = layout, slots(scratch)
     p1, p0 = p[lo.LATER], p[lo.EARLIER]                                  # along T
     delta = lo.flat(p1 - p0, 1)
@@ -104,7 +105,8 @@ def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
     resid = torch.sub(delta, lo.combine(u, coef, slot.get("resid")))
     if seg_mask is not None:             # segments across a kink carry no residual
         resid = lo.scale(resid, seg_mask.weight.reshape(-1))
-    return _Segments(delta, mids, f, u, r_tri, solve_upper(r_tri, coef, lo), resid)
+    return _Segments(delta, mids, f, u, r_tri, solve_upper(r_tri, coef, lo) if eps else None,
+                     resid)
 
 
 def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = None
@@ -123,7 +125,7 @@ def segment_residuals(model, path: torch.Tensor, limits: JointLimits | None = No
     seg_mask = segment_mask(limits, path)
     b, t = path.shape[:2]
     lo = layout_for(field, b * (t - 1), bounded=seg_mask is not None)
-    resid = _segments(field, lo.from_path(path), lo, seg_mask).resid
+    resid = _segments(field, lo.from_path(path), lo, seg_mask, eps=False).resid
     return lo.to_path(lo.unflat(resid, 1, (b, t - 1)))
 
 
@@ -319,16 +321,16 @@ def straight_line(start: torch.Tensor, goal: torch.Tensor, num_points: int) -> t
 
 
 def _moved(path: torch.Tensor, move: torch.Tensor, limits: JointLimits | None
-           ) -> tuple[torch.Tensor, torch.Tensor]:
+           ) -> tuple[torch.Tensor, torch.Tensor, bool]:
     """Move the interior waypoints of (B, T, D) paths by (B, T−2, D), by box steps when there
-    are limits; returns (the moved paths, the moves made)."""
+    are limits; returns (the moved paths, the moves made, whether every moved waypoint is known
+    to lie strictly inside the limits before and after the move: :meth:`JointLimits.move_inside`;
+    True without limits)."""
     inner = path[:, 1:-1]
-    if limits is None:
-        new = inner + move
-    else:
-        move = limits.move(inner, move)
-        new = inner + move
-    return torch.cat([path[:, :1], new, path[:, -1:]], 1), move
+    inside = True
+    if limits is not None:
+        move, inside = limits.move_inside(inner, move)
+    return torch.cat([path[:, :1], inner + move, path[:, -1:]], 1), move, inside
 
 
 def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:

@@ -125,8 +125,15 @@ class _Bounds:
     stuck: torch.Tensor
 
 
+def _boxed(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor):
+    """(the box step's move, whether q and q + move lie strictly inside the limits:
+    :meth:`JointLimits.move_inside`; True without limits)."""
+    return (move, True) if limits is None else limits.move_inside(q, move)
+
+
 def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool):
-    """Step 1: the end's move towards the goal (B, D), within the limits."""
+    """Step 1: the end's move towards the goal (B, D), within the limits, and whether it
+    stayed strictly inside them (:func:`_boxed`)."""
     end = work[:, -1]
     if any_rows(bounds.rows):
         # a waypoint on a bound is released when its pull points back into the box — unless
@@ -146,11 +153,12 @@ def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: boo
     else:
         u_end = tangent_bases(field, end)
         pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
-    return pull if limits is None else limits.move(end, pull)
+    return _boxed(limits, end, pull)
 
 
 def _spread(field, limits, work, bounds: _Bounds, release: bool):
-    """Step 2: the interior waypoints' length step (B, T−2, D), within the limits."""
+    """Step 2: the interior waypoints' length step (B, T−2, D), within the limits, and
+    whether it stayed strictly inside them (:func:`_boxed`)."""
     inner = work[:, 1:-1]
     if any_rows(bounds.rows):
         lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
@@ -161,21 +169,23 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool):
     else:
         lo = layout_for(field, inner.shape[0] * inner.shape[1])
         move = length_step(work, tangent_bases(field, lo.from_path(inner), lo), lo)
-    return move if limits is None else limits.move(inner, move)
+    return _boxed(limits, inner, move)
 
 
-def _retract(field, limits, work):
-    """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits."""
+def _retract(field, limits, work, clear: bool = False):
+    """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits, and
+    whether it stayed strictly inside them (:func:`_boxed`); ``clear``: no waypoint of work
+    lies on a bound (known to the caller)."""
     moving = work[:, 1:]
-    rows = None if limits is None else _bounded_rows(limits, work)
+    rows = None if limits is None or clear else _bounded_rows(limits, work)
     lo = layout_for(field, moving.shape[0] * moving.shape[1], any_rows(rows))
     frames = tangent_frames(field, lo.from_path(moving), layout=lo)
-    if lo is ROWS:
+    if any_rows(rows):
         # a kink segment is measured: it ties the end on a bound to the path's leaf
         fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False, rows=rows)
     else:
         fix = manifold_step(field, work, frames, layout=lo)
-    return fix if limits is None else limits.move(moving, fix)
+    return _boxed(limits, moving, fix)
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -205,19 +215,24 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     batch = ActiveBatch(b, target.device)
     work, goal, tol_w = path, target, tol * scale
     stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
+    # clear: no waypoint can lie on a bound (the start lies off every bound and the last box
+    # steps kept the moved waypoints strictly inside): the bounded rows need no test
+    start_clear = limits is None or not any_rows(_bounded_rows(limits, start[:, None]))
+    clear = start_clear                                  # (every waypoint at the start)
     for _ in range(settings.max_iter):
-        bounds = _Bounds(None if limits is None else _bounded_rows(limits, work), None, None,
-                         stuck)
+        bounds = _Bounds(None if clear else _bounded_rows(limits, work), None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
-        pull = _pull_end(field, limits, work, goal, settings, bounds, release)
+        pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release)
         work = torch.cat([work[:, :-1], (work[:, -1] + pull)[:, None]], 1)
         moved = row_dot(pull, pull).sqrt()
         if t > 2:
-            move = _spread(field, limits, work, bounds, release)
+            move, spread_inside = _spread(field, limits, work, bounds, release)
+            inside = inside and spread_inside
             work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
-        fix = _retract(field, limits, work)
+        fix, inside = _retract(field, limits, work, start_clear and inside)
+        clear = start_clear and inside
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         if any_rows(bounds.rows):

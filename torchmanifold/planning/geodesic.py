@@ -233,13 +233,12 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     # move kept the moved ones strictly inside, JointLimits.move_inside): no bounded rows test
     ends_clear = limits is None or not any_rows(_bounded_rows(limits, path[:, [0, -1]]))
     clear = limits is None
-    for _ in range(settings.max_iter):
+    for it in range(settings.max_iter):
         limit = None
         if trust is not None:
             steps = work[:, 1:] - work[:, :-1]
             limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
-        # one frame per interior waypoint and iteration: its tangent part for the length step,
-        # its normal part for the err_M step (whose Jacobian is taken at the moved path)
+        # one frame per interior waypoint: tangent part for the length step, normal for err_M's
         rows = None if clear else _bounded_rows(limits, work)
         lo = layout_for(field, work.shape[0] * (work.shape[1] - 2), bounded=any_rows(rows))
         if any_rows(rows):
@@ -248,7 +247,7 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
         else:
             frames = tangent_frames(field, lo.from_path(work[:, 1:-1]), layout=lo)
-        moved = work.new_zeros(work.shape[0])
+        moved = 0.0
         if length_steps:
             move = length_step(work, lo.sub(frames, slice(None), slice(None, field.d)), lo)
             work, move, inside = _moved(work, _clip(move, limit), limits)
@@ -266,15 +265,16 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             work, fix, inside = _moved(work, _clip(fix, limit), limits)
             clear = ends_clear and inside
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        iterations[batch.idx] += 1
         steps = work[:, 1:] - work[:, :-1]
         done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
-        path[batch.idx] = work
-        if bool(done.any()):             # converged queries leave the batch
-            active[batch.idx] = ~done    # (the rows still iterating are all active)
+        if bool(done.any()):             # converged queries leave the batch, with their paths
+            rows = batch.idx[done]
+            path[rows], iterations[rows], active[rows] = work[done], it + 1, False
             (work,) = batch.leave(done, work)
             if batch.empty:
                 break
+    if settings.max_iter and not batch.empty:    # max_iter: the rest keep their last paths
+        path[batch.idx], iterations[batch.idx] = work, settings.max_iter
     return path, ~active, iterations
 
 

@@ -219,7 +219,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     # steps kept the moved waypoints strictly inside): the bounded rows need no test
     start_clear = limits is None or not any_rows(_bounded_rows(limits, start[:, None]))
     clear = start_clear                                  # (every waypoint at the start)
-    for _ in range(settings.max_iter):
+    for it in range(settings.max_iter):
         bounds = _Bounds(None if clear else _bounded_rows(limits, work), None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
@@ -238,14 +238,15 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
             stuck = (stuck | bounds.released) & back
-        iterations[batch.idx] += 1
-        path[batch.idx] = work
         done = moved <= tol_w
-        if bool(done.any()):             # converged queries leave the batch
-            converged[batch.idx] = done  # (the rows still iterating are all unconverged)
+        if bool(done.any()):             # converged queries leave the batch, with their paths
+            rows = batch.idx[done]
+            path[rows], iterations[rows], converged[rows] = work[done], it + 1, True
             work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
             if batch.empty:
                 break
+    if settings.max_iter and not batch.empty:    # max_iter: the rest keep their last paths
+        path[batch.idx], iterations[batch.idx] = work, settings.max_iter
     return path, converged, iterations
 
 

@@ -164,10 +164,8 @@ def _same(t: torch.Tensor | None, kept) -> bool:
     """Whether t is the tensor ``kept`` = (a view of it, its version) was taken of, unchanged."""
     if t is None or kept is None:
         return t is None and kept is None
-    view, version = kept
-    return (t.data_ptr() == view.data_ptr() and t._version == version
-            and t.shape == view.shape and t.stride() == view.stride()
-            and t.dtype == view.dtype and t.device == view.device)
+    view, version = kept             # (the view keeps its storage: no other tensor has it)
+    return t.data_ptr() == view.data_ptr() and t._version == version and t.shape == view.shape
 
 
 def _buffer(slot: Slot | None, like: torch.Tensor, shape=None):

@@ -164,6 +164,7 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
     prev = torch.full(start.shape[:1], math.inf, dtype=start.dtype, device=start.device)
     active = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
     field = TangentField.of(model, start)
+    clear = limits is None               # the ends known off every bound (after a box step)
     for _ in range(max_steps):
         diff = right - left
         dist = diff.norm(dim=-1)
@@ -174,7 +175,7 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
         ends = torch.stack([left, right], 1)
         towards = torch.stack([unit, -unit], 1)
-        if limits is not None and any_rows(_bounded_rows(limits, ends)):
+        if not clear and any_rows(_bounded_rows(limits, ends)):
             # an end on a bound grows along the face: the learnt field continues past the bound,
             # and the set of optima runs along it
             u = face_frames(field, limits, ends)[0][..., :field.d]
@@ -183,13 +184,10 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
             lo = layout_for(field, 2 * ends.shape[0])
             u = tangent_bases(field, lo.from_path(ends), lo)             # d vectors per (B, 2)
             steps = lo.to_path(lo.combine(u, lo.coords(u, lo.from_path(towards))))
-        size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
-        steps = steps * (size * active)[:, None, None]
-        if limits is None:
-            left, right = left + steps[:, 0], right + steps[:, 1]
-        else:
-            steps = limits.move(torch.stack([left, right], 1), steps)
-            left, right = left + steps[:, 0], right + steps[:, 1]
+        steps = steps * ((dist / 3.0).clamp_max(ell) * active)[:, None, None]   # min(ℓ, dist/3)
+        if limits is not None:
+            steps, clear = limits.move_inside(ends, steps)
+        left, right = (ends + steps).unbind(1)
         lefts.append(left)
         rights.append(right)
     polyline = torch.cat([torch.stack(lefts, 1), torch.stack(rights[::-1], 1)], 1)

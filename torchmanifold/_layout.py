@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import torch
 
-from ._ops import matvec, rmatvec, row_dot, scaled_eye
+from ._ops import matmul, matvec, rmatvec, row_dot, scaled_eye
 from ._scratch import Scratch, Slot, slots  # noqa: F401  (the layouts' buffers)
 
 #: contractions over at most this many terms run as a chain of fused multiply-adds
@@ -137,23 +137,23 @@ class RowsFirst(Layout):
     def coords_each(self, u, v, out=None):
         """:meth:`coords` of one stack per row (u: the stacks of :meth:`inner` (·, 2)) and
         vectors over an inner rows axis j: the stack is not copied per j."""
-        return v @ u.squeeze(-3)
+        return matmul(v, u.squeeze(-3))
 
     def combine_each(self, u, a, out=None):
         """:meth:`combine` of one stack per row (:meth:`inner` (·, 2)) with coefficients over
         an inner rows axis j."""
-        return a @ u.squeeze(-3).transpose(-1, -2)
+        return matmul(a, u.squeeze(-3).transpose(-1, -2))
 
     def combine_shared(self, u, a, out=None):
         """:meth:`combine` of stacks over an inner rows axis j with one coefficient vector
         per row (a: :meth:`inner` (·, 1))."""
         j, n, k = u.shape[-3:]
-        return (u.reshape(*u.shape[:-3], j * n, k) @ a.transpose(-1, -2)).reshape(
+        return matmul(u.reshape(*u.shape[:-3], j * n, k), a.transpose(-1, -2)).reshape(
             *u.shape[:-3], j, n)
 
     def gram(self, a, b, out=None):
         """aᵀ b: two stacks -> the (ka, kb) matrix of their vectors' products."""
-        return a.transpose(-1, -2) @ b
+        return matmul(a.transpose(-1, -2), b)
 
     def outer(self, v, c):
         """The stack of vectors c_j v."""

@@ -51,17 +51,26 @@ def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return prod @ ones(prod.shape[-1], prod.dtype, prod.device)
 
 
+def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a @ b; by ``torch.bmm`` where both are 3-D stacks of one size, the solvers' usual case,
+    for which matmul's own dispatch (broadcasting, folding) costs more than the products of
+    their tiny matrices."""
+    if a.dim() == 3 and b.dim() == 3 and a.shape[0] == b.shape[0]:
+        return torch.bmm(a, b)
+    return a @ b
+
+
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """m v for stacks of small matrices: (..., p, q), (..., q) -> (..., p) (broadcasting).
 
     A batched matmul: with torch 2.13 it beats the broadcast product reduced by
     :func:`row_dot` at every batch size the solvers use (bench/bench_geodesic.py)."""
-    return (m @ v[..., None])[..., 0]
+    return matmul(m, v.unsqueeze(-1)).squeeze(-1)
 
 
 def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """mᵀ v: (..., p, q), (..., p) -> (..., q) (broadcasting)."""
-    return (v[..., None, :] @ m)[..., 0, :]
+    return matmul(v.unsqueeze(-2), m).squeeze(-2)
 
 
 def argmin_reader(buffer: torch.Tensor) -> Callable[[], torch.Tensor]:

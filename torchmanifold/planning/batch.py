@@ -54,6 +54,14 @@ class ActiveBatch:
         return tuple(None if t is None else t[keep] for t in tensors)
 
 
+def released(*tensors):
+    """The tensors, those made under ``torch.inference_mode`` cloned into normal ones (None
+    passes through): a solver runs its iterations in inference mode, which spares every
+    operation autograd's bookkeeping, and hands back tensors its caller may use under autograd
+    and change in place."""
+    return tuple(t.clone() if t is not None and t.is_inference() else t for t in tensors)
+
+
 #: queries a batched entry point solves at a time (:func:`in_chunks`): its working memory then
 #: stays bounded however large the batch, and a chunk this large keeps the batched kernels busy
 CHUNK_QUERIES = 4096
@@ -91,4 +99,4 @@ def in_chunks(solve: Callable, b: int, *inputs):
 
 
 __all__ = ["CHUNK_QUERIES", "ActiveBatch", "any_rows", "branches_on_data", "in_chunks",
-           "sync_free"]
+           "released", "sync_free"]

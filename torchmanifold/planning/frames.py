@@ -66,12 +66,15 @@ class TangentField:
         long as its tensors (Θ, the centres, σ, the limits and the piece layout) are the same,
         unchanged: an in-place update (a version counter) or a new tensor makes a new field.
 
-        A model that is no :class:`TangentSpaceModel` gets a new field every call."""
+        A model that is no :class:`TangentSpaceModel`, or whose tensors were made in inference
+        mode (they have no version counters), gets a new field every call."""
         if not isinstance(model, TangentSpaceModel):
             return cls(model, dtype, device)
         device = torch.device(device)
         sources = (model.theta, model.centres, model.sigma, model.lower, model.upper,
                    model.kernel_piece, model.piece_sides)
+        if any(t is not None and t.is_inference() for t in sources):
+            return cls(model, dtype, device)
         cache = model.__dict__.get("_tangent_fields")
         if cache is None:
             cache = {}

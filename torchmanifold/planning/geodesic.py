@@ -33,7 +33,7 @@ from .._checks import check_finite, check_states
 from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .batch import ActiveBatch, any_rows, in_chunks
+from .batch import ActiveBatch, any_rows, in_chunks, released
 from .frames import TangentField, tangent_bases, tangent_frames
 from .layout import ROWS, Scratch, layout_for
 from .faces import _bounded_rows, face_frames, neighbours_along, path_at_limit
@@ -359,7 +359,7 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
     the optimisation of §IV-A4, for a checked :class:`GeodesicQuery`."""
     start, goal, settings, limits = query.start, query.goal, query.settings, query.limits
     ell, t = query.ell, settings.num_points
-    with torch.no_grad():
+    with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
         field = TangentField.cached(model, start.dtype, start.device)
         if query.initial is not None:
             initial = query.initial.clone()
@@ -383,10 +383,13 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
             iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)
         support = support_distance(model, path, ell)
-    return GeodesicResult(path=path, length=path_length(path), converged=converged,
+        length, at_limit = path_length(path), path_at_limit(limits, path)
+    path, length, converged, iterations, error, support, initial, at_limit = released(
+        path, length, converged, iterations, error, support, initial, at_limit)
+    return GeodesicResult(path=path, length=length, converged=converged,
                           iterations=iterations, manifold_error=error, support_distance=support,
                           extrapolation=support > settings.support_radius, initial=initial,
-                          settings=settings, at_limit=path_at_limit(limits, path))
+                          settings=settings, at_limit=at_limit)
 
 
 def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,

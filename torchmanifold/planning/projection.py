@@ -44,7 +44,7 @@ from .._ops import nearest
 from ..manifold.graph import knn
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .batch import in_chunks
+from .batch import in_chunks, released
 from .frames import TangentField
 from .projection_path import DEFAULT_TOL, ProjectionSettings, project_paths
 from .steps import support_distance, waypoint_support
@@ -336,7 +336,7 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
                 settings: ProjectionSettings) -> ProjectionResult:
     """:func:`projection` of checked states (one chunk)."""
     limits = JointLimits.of(model, q)
-    with torch.no_grad():
+    with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
         field_ = TangentField.cached(model, q.dtype, q.device)
         if start is None:
             start, path, converged, iterations = _from_data(model, field_, q, settings, limits)
@@ -351,13 +351,16 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
         ell = model.mean_edge_length
         support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0
                    else torch.full_like(out[:, 0], math.nan))
+        at_limit = (limits.at(out).any(-1) if limits is not None
+                    else torch.zeros_like(converged))
+    start, path, converged, iterations, support, bounded, at_limit = released(
+        start, path, converged, iterations, support, bounded, at_limit)
+    out = path[:, -1]
     return ProjectionResult(q=out, distance=(q - out).norm(dim=-1), converged=converged,
                             iterations=iterations, start=start, path=path,
                             support_distance=support,
                             extrapolation=support > settings.support_radius, settings=settings,
-                            bounded=bounded,
-                            at_limit=(limits.at(out).any(-1) if limits is not None
-                                      else torch.zeros_like(converged)))
+                            bounded=bounded, at_limit=at_limit)
 
 
 def project(model: TangentSpaceModel, q, start=None, **kwargs) -> torch.Tensor:

@@ -3,7 +3,7 @@ each written once for both memory layouts (:mod:`torchmanifold._layout`).
 
 LAPACK's QR and triangular solves run one small matrix at a time, which dominates a planner
 that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Householder reflections
-and substitutions written as batched vector operations are many times faster for the small d
+and substitutions written as batched vector operations are faster for the small d
 and D of robot skills. Where the per-row work is small, the other way round: rows first
 (:data:`~torchmanifold._layout.ROWS`), a few bases come from one LAPACK QR call
 (:data:`LAPACK_ROWS`), and complete frames always do (LAPACK's Householder QR, the same reflections

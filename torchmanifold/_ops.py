@@ -1,6 +1,6 @@
 """Small batched linear-algebra operations shared by the model and the solvers.
 
-On the CPU a reduction over a short last axis (2 … 11 entries here) runs several times slower as
+On the CPU a reduction over a short last axis (2 … 11 entries here) runs slower as
 ``sum`` or ``norm`` than as a product with a vector of ones (its cached ones, :func:`ones`);
 products of stacks of tiny matrices with vectors are batched matmuls rather than a broadcast
 product reduced that way (``bench/bench_geodesic.py`` times the solvers that call these).

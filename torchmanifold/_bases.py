@@ -5,9 +5,10 @@ LAPACK's QR and triangular solves run one small matrix at a time, which dominate
 that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Householder reflections
 and substitutions written as batched vector operations are faster for the small d
 and D of robot skills. Where the per-row work is small, the other way round: rows first
-(:data:`~torchmanifold._layout.ROWS`), a few bases come from one LAPACK QR call
-(:data:`LAPACK_ROWS`), and complete frames always do (LAPACK's Householder QR, the same reflections
-as :func:`householder_frame`'s rows-last loop, in one call).
+(:data:`~torchmanifold._layout.ROWS`) on the CPU, a few bases come from one LAPACK QR call
+(:data:`LAPACK_ROWS`), and complete frames always do (LAPACK's Householder QR, the same
+reflections as :func:`householder_frame`'s loop, in one call); on an accelerator the batched
+vector operations serve every size.
 """
 from __future__ import annotations
 
@@ -18,21 +19,23 @@ import torch
 from ._layout import ROWS, Layout, Slot
 
 
-#: rows (rows first) below which :func:`orthonormalise`, :func:`solve_upper` and
+#: rows (rows first, on the CPU) below which :func:`orthonormalise`, :func:`solve_upper` and
 #: :func:`solve_upper_transposed` are one LAPACK call each: its cost per row is higher than that
 #: of the batched vector operations, but it is one call, not a few dozen
 LAPACK_ROWS = 128
 
 
 def _lapack(layout: Layout, x: torch.Tensor, small: int) -> bool:
-    """Whether a rows-first tensor of ``small`` small axes has fewer than LAPACK_ROWS rows."""
-    return layout is ROWS and x.numel() < LAPACK_ROWS * math.prod(x.shape[x.dim() - small:])
+    """Whether a rows-first CPU tensor of ``small`` small axes has fewer than LAPACK_ROWS
+    rows."""
+    return (layout is ROWS and x.device.type == "cpu"
+            and x.numel() < LAPACK_ROWS * math.prod(x.shape[x.dim() - small:]))
 
 
 def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
     """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
-    first with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR with its
-    vectors' signs made Gram–Schmidt's (R's diagonal positive: the same basis).
+    first on the CPU with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR
+    with its vectors' signs made Gram–Schmidt's (R's diagonal positive: the same basis).
 
     Args:
         h: a stack of k vectors per row: (..., D, k) columns (:data:`ROWS`) or (k, D, ...)
@@ -69,7 +72,7 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
 
 def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
     """The orthogonal factor Q of a complete QR of a stack of d vectors, by Householder
-    reflections: rows last as batched vector operations, rows first by LAPACK's Householder
+    reflections: as batched vector operations, or rows first on the CPU by LAPACK's Householder
     QR (the same reflections, x + sign(x₀)|x| e₁, in one call).
 
     Args:
@@ -79,7 +82,7 @@ def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         Q as a stack of D vectors, (..., D, D) or (D, D, ...): vectors 0 … d−1 span h's, the
         rest their normal.
     """
-    if layout is ROWS:
+    if layout is ROWS and h.device.type == "cpu":
         return torch.linalg.qr(h, mode="complete").Q
     rows = layout.rows_of(h, 2)
     h = layout.flat(h, 2)
@@ -113,8 +116,8 @@ def _broadcast(r: torch.Tensor, z: torch.Tensor, layout: Layout) -> torch.Tensor
 
 
 def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
-    """R x = z per row by back substitution (rows first with fewer than :data:`LAPACK_ROWS`
-    rows, LAPACK's triangular solve).
+    """R x = z per row by back substitution (rows first on the CPU with fewer than
+    :data:`LAPACK_ROWS` rows, LAPACK's triangular solve).
 
     Args:
         r: (d, d) upper triangular per row ((S, d, d) or (d, d, S)); z: (d,) per row, with

@@ -3,18 +3,39 @@ each written once for both memory layouts (:mod:`torchmanifold._layout`).
 
 LAPACK's QR and triangular solves run one small matrix at a time, which dominates a planner
 that needs tens of thousands of (D × d) bases per step; Gram–Schmidt, Householder reflections
-and substitutions written as batched vector operations are many times faster for the small d
-and D of robot skills.
+and substitutions written as batched vector operations are faster for the small d
+and D of robot skills. Where the per-row work is small, the other way round: rows first
+(:data:`~torchmanifold._layout.ROWS`) on the CPU, a few bases come from one LAPACK QR call
+(:data:`LAPACK_ROWS`), and complete frames always do (LAPACK's Householder QR, the same
+reflections as :func:`householder_frame`'s loop, in one call); on an accelerator the batched
+vector operations serve every size.
 """
 from __future__ import annotations
+
+import math
 
 import torch
 
 from ._layout import ROWS, Layout, Slot
 
 
+#: rows (rows first, on the CPU) below which :func:`orthonormalise`, :func:`solve_upper` and
+#: :func:`solve_upper_transposed` are one LAPACK call each: its cost per row is higher than that
+#: of the batched vector operations, but it is one call, not a few dozen
+LAPACK_ROWS = 128
+
+
+def _lapack(layout: Layout, x: torch.Tensor, small: int) -> bool:
+    """Whether a rows-first CPU tensor of ``small`` small axes has fewer than LAPACK_ROWS
+    rows."""
+    return (layout is ROWS and x.device.type == "cpu"
+            and x.numel() < LAPACK_ROWS * math.prod(x.shape[x.dim() - small:]))
+
+
 def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
-    """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough").
+    """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
+    first on the CPU with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR
+    with its vectors' signs made Gram–Schmidt's (R's diagonal positive: the same basis).
 
     Args:
         h: a stack of k vectors per row: (..., D, k) columns (:data:`ROWS`) or (k, D, ...)
@@ -26,6 +47,9 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
         The orthonormal stack spanning the same space, same shape; with ``drop`` also the mask
         of the vectors kept (1) and dropped (0), (..., k) rows first, (k, ...) rows last.
     """
+    if not drop and _lapack(layout, h, 2):
+        q, r = torch.linalg.qr(h)                # Gram–Schmidt's signs: R's diagonal > 0
+        return q * r.diagonal(dim1=-2, dim2=-1).sign().unsqueeze(-2)
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)
     cols: list[torch.Tensor] = []
@@ -48,7 +72,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
 
 def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
     """The orthogonal factor Q of a complete QR of a stack of d vectors, by Householder
-    reflections as batched operations.
+    reflections: as batched vector operations, or rows first on the CPU by LAPACK's Householder
+    QR (the same reflections, x + sign(x₀)|x| e₁, in one call).
 
     Args:
         h: (..., D, d) full-rank columns (:data:`ROWS`) or (d, D, ...) (:data:`COLS`).
@@ -57,6 +82,8 @@ def householder_frame(h: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         Q as a stack of D vectors, (..., D, D) or (D, D, ...): vectors 0 … d−1 span h's, the
         rest their normal.
     """
+    if layout is ROWS and h.device.type == "cpu":
+        return torch.linalg.qr(h, mode="complete").Q
     rows = layout.rows_of(h, 2)
     h = layout.flat(h, 2)
     d = layout.count(h)
@@ -89,7 +116,8 @@ def _broadcast(r: torch.Tensor, z: torch.Tensor, layout: Layout) -> torch.Tensor
 
 
 def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
-    """R x = z per row by back substitution.
+    """R x = z per row by back substitution (rows first on the CPU with fewer than
+    :data:`LAPACK_ROWS` rows, LAPACK's triangular solve).
 
     Args:
         r: (d, d) upper triangular per row ((S, d, d) or (d, d, S)); z: (d,) per row, with
@@ -98,6 +126,8 @@ def solve_upper(r: torch.Tensor, z: torch.Tensor, layout: Layout = ROWS) -> torc
     Returns:
         x, z's shape.
     """
+    if _lapack(layout, r, 2):
+        return _triangular(r, z, upper=True)
     rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
@@ -114,6 +144,8 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
                            out: Slot | None = None) -> torch.Tensor:
     """Rᵀ y = z per row by forward substitution (arguments as :func:`solve_upper`; ``out``:
     a :class:`~torchmanifold._layout.Slot` for the result, rows-last only)."""
+    if _lapack(layout, r, 2):
+        return _triangular(r.transpose(-1, -2), z, upper=False)
     rs = layout.entries(_broadcast(r, z, layout))
     zs = layout.comps(z)
     d = len(zs)
@@ -128,4 +160,14 @@ def solve_upper_transposed(r: torch.Tensor, z: torch.Tensor, layout: Layout = RO
     return layout.join(y)
 
 
-__all__ = ["householder_frame", "orthonormalise", "solve_upper", "solve_upper_transposed"]
+def _triangular(r: torch.Tensor, z: torch.Tensor, upper: bool) -> torch.Tensor:
+    """r x = z rows first by LAPACK: r (*rows, d, d) triangular, z (*rows, ..., d) -> x, z's
+    shape (z's inner rows axes as right-hand sides of one solve)."""
+    rows = r.shape[:-2]
+    m = math.prod(z.shape[len(rows):-1])                                   # right-hand sides
+    rhs = z.reshape(*rows, m, r.shape[-1]).transpose(-1, -2)               # (*rows, d, M)
+    return torch.linalg.solve_triangular(r, rhs, upper=upper).transpose(-1, -2).reshape(z.shape)
+
+
+__all__ = ["LAPACK_ROWS", "householder_frame", "orthonormalise", "solve_upper",
+           "solve_upper_transposed"]

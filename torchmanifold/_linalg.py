@@ -7,6 +7,8 @@ system) instead.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -57,23 +59,33 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
         (B, n, k); zeros for a system that is not positive definite (or not finite).
     """
     b, n, k, _ = diag.shape
-    if ridge > 0:
-        scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(torch.finfo(diag.dtype).tiny)
-        eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
-        diag = diag + (ridge * scale)[:, None, None, None] * eye
+    tiny = torch.finfo(diag.dtype).tiny
     if method == "auto":
         method = "dense" if b < BLOCK_ELIMINATION_BATCH else "blocks"
     if method == "blocks":
+        if ridge > 0:
+            scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(tiny)
+            eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
+            diag = diag + (ridge * scale)[:, None, None, None] * eye
         x, ok = _block_thomas(diag, upper, rhs)
         ok = ok & torch.isfinite(x).flatten(1).all(-1)
         return torch.where(ok[:, None, None], x, torch.zeros_like(x))
     if method != "dense":
         raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
-    chol, info = torch.linalg.cholesky_ex(block_tridiagonal(diag, upper))
-    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).reshape(b, n, k)
-    ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)     # (a product with 0 keeps NaN)
-    if branches_on_data(ok) and bool(ok.all()):                  # nothing to zero
+    m = block_tridiagonal(diag, upper)
+    if ridge > 0:                        # the same ridge, on the assembled diagonal in place
+        on = m.diagonal(dim1=-2, dim2=-1)
+        on.add_(on.mean(-1, keepdim=True).clamp_min_(tiny).mul_(ridge))
+    chol, info = torch.linalg.cholesky_ex(m)
+    # L Lᵀ x = rhs by two triangular solves (fewer copies than cholesky_solve's)
+    y = torch.linalg.solve_triangular(chol, rhs.reshape(b, n * k, 1), upper=False)
+    x = torch.linalg.solve_triangular(chol.transpose(-1, -2), y, upper=True).view(b, n, k)
+    # (a product with 0 keeps NaN); nothing to zero where every factorisation succeeded and
+    # the sum of x is finite (then every entry is; an overflow of the sum only takes the
+    # exact test below)
+    if branches_on_data(x) and not any(info.tolist()) and math.isfinite(float(x.sum())):
         return x
+    ok = (info == 0) & torch.isfinite(x).flatten(1).all(-1)
     return torch.where(ok[:, None, None], x, torch.zeros_like(x))
 
 

@@ -1,6 +1,6 @@
 """Small batched linear-algebra operations shared by the model and the solvers.
 
-On the CPU a reduction over a short last axis (2 … 11 entries here) runs several times slower as
+On the CPU a reduction over a short last axis (2 … 11 entries here) runs slower as
 ``sum`` or ``norm`` than as a product with a vector of ones (its cached ones, :func:`ones`);
 products of stacks of tiny matrices with vectors are batched matmuls rather than a broadcast
 product reduced that way (``bench/bench_geodesic.py`` times the solvers that call these).
@@ -30,10 +30,34 @@ def ones(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     return v
 
 
+_EYES: dict = {}
+
+
+def scaled_eye(k: int, value: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A cached value × (k, k) identity (read only), like :func:`ones`."""
+    key = (k, value, dtype, device)
+    m = _EYES.get(key)
+    if m is None:
+        if len(_EYES) > 256:
+            _EYES.clear()
+        with torch.inference_mode(False):
+            m = _EYES[key] = value * torch.eye(k, dtype=dtype, device=device)
+    return m
+
+
 def row_dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Σ_last a·b as a matmul: (..., n), (..., n) -> (...,) (broadcasting)."""
     prod = a * b
     return prod @ ones(prod.shape[-1], prod.dtype, prod.device)
+
+
+def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a @ b; by ``torch.bmm`` where both are 3-D stacks of one size, the solvers' usual case,
+    for which matmul's own dispatch (broadcasting, folding) costs more than the products of
+    their tiny matrices."""
+    if a.dim() == 3 and b.dim() == 3 and a.shape[0] == b.shape[0]:
+        return torch.bmm(a, b)
+    return a @ b
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -41,12 +65,12 @@ def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
     A batched matmul: with torch 2.13 it beats the broadcast product reduced by
     :func:`row_dot` at every batch size the solvers use (bench/bench_geodesic.py)."""
-    return (m @ v[..., None])[..., 0]
+    return matmul(m, v.unsqueeze(-1)).squeeze(-1)
 
 
 def rmatvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """mᵀ v: (..., p, q), (..., p) -> (..., q) (broadcasting)."""
-    return (v[..., None, :] @ m)[..., 0, :]
+    return matmul(v.unsqueeze(-2), m).squeeze(-2)
 
 
 def argmin_reader(buffer: torch.Tensor) -> Callable[[], torch.Tensor]:

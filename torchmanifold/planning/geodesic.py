@@ -33,7 +33,7 @@ from .._checks import check_finite, check_states
 from .._ops import matvec, rmatvec, row_dot
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
-from .batch import ActiveBatch, any_rows, in_chunks
+from .batch import ActiveBatch, any_rows, in_chunks, released
 from .frames import TangentField, tangent_bases, tangent_frames
 from .layout import ROWS, Scratch, layout_for
 from .faces import _bounded_rows, face_frames, neighbours_along, path_at_limit
@@ -164,6 +164,7 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
     prev = torch.full(start.shape[:1], math.inf, dtype=start.dtype, device=start.device)
     active = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
     field = TangentField.of(model, start)
+    clear = limits is None               # the ends known off every bound (after a box step)
     for _ in range(max_steps):
         diff = right - left
         dist = diff.norm(dim=-1)
@@ -174,7 +175,7 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
         unit = diff / dist.clamp_min(torch.finfo(dist.dtype).tiny)[:, None]
         ends = torch.stack([left, right], 1)
         towards = torch.stack([unit, -unit], 1)
-        if limits is not None and any_rows(_bounded_rows(limits, ends)):
+        if not clear and any_rows(_bounded_rows(limits, ends)):
             # an end on a bound grows along the face: the learnt field continues past the bound,
             # and the set of optima runs along it
             u = face_frames(field, limits, ends)[0][..., :field.d]
@@ -183,13 +184,10 @@ def algorithm1(model, start: torch.Tensor, goal: torch.Tensor, ell: float,
             lo = layout_for(field, 2 * ends.shape[0])
             u = tangent_bases(field, lo.from_path(ends), lo)             # d vectors per (B, 2)
             steps = lo.to_path(lo.combine(u, lo.coords(u, lo.from_path(towards))))
-        size = torch.minimum(torch.full_like(dist, ell), dist / 3.0)
-        steps = steps * (size * active)[:, None, None]
-        if limits is None:
-            left, right = left + steps[:, 0], right + steps[:, 1]
-        else:
-            steps = limits.move(torch.stack([left, right], 1), steps)
-            left, right = left + steps[:, 0], right + steps[:, 1]
+        steps = steps * ((dist / 3.0).clamp_max(ell) * active)[:, None, None]   # min(ℓ, dist/3)
+        if limits is not None:
+            steps, clear = limits.move_inside(ends, steps)
+        left, right = (ends + steps).unbind(1)
         lefts.append(left)
         rights.append(right)
     polyline = torch.cat([torch.stack(lefts, 1), torch.stack(rights[::-1], 1)], 1)
@@ -229,14 +227,17 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
     batch = ActiveBatch(b, path.device)             # the queries still iterating
     work = path
     scratch = Scratch()                  # the rows-last err_M step's tables, reused
-    for _ in range(settings.max_iter):
+    # clear: no waypoint can lie on a bound (the fixed ends lie off every bound and the last
+    # move kept the moved ones strictly inside, JointLimits.move_inside): no bounded rows test
+    ends_clear = limits is None or not any_rows(_bounded_rows(limits, path[:, [0, -1]]))
+    clear = limits is None
+    for it in range(settings.max_iter):
         limit = None
         if trust is not None:
             steps = work[:, 1:] - work[:, :-1]
             limit = trust * row_dot(steps, steps).sqrt().mean(-1)                # (B',)
-        # one frame per interior waypoint and iteration: its tangent part for the length step,
-        # its normal part for the err_M step (whose Jacobian is taken at the moved path)
-        rows = None if limits is None else _bounded_rows(limits, work)
+        # one frame per interior waypoint: tangent part for the length step, normal for err_M's
+        rows = None if clear else _bounded_rows(limits, work)
         lo = layout_for(field, work.shape[0] * (work.shape[1] - 2), bounded=any_rows(rows))
         if any_rows(rows):
             inner = work[:, 1:-1]
@@ -244,30 +245,34 @@ def optimise_path(model, path: torch.Tensor, settings: GeodesicSettings, *,
             frames = face_frames(field, limits, inner, lap, neighbours_along(limits, work))[0]
         else:
             frames = tangent_frames(field, lo.from_path(work[:, 1:-1]), layout=lo)
-        moved = work.new_zeros(work.shape[0])
+        moved = 0.0
         if length_steps:
             move = length_step(work, lo.sub(frames, slice(None), slice(None, field.d)), lo)
-            work, move = _moved(work, _clip(move, limit), limits)
+            work, move, inside = _moved(work, _clip(move, limit), limits)
+            clear = ends_clear and inside
             moved = row_dot(move, move).amax(-1).sqrt()
         for _ in range(settings.retraction_steps):
-            if lo is not ROWS and not any_rows(None if limits is None
-                                               else _bounded_rows(limits, work)):
-                fix = _clip(manifold_step(field, work, frames, layout=lo, scratch=scratch), limit)
+            rows = None if clear else _bounded_rows(limits, work)
+            if not any_rows(rows):
+                fix = manifold_step(field, work, frames, layout=lo,
+                                    scratch=None if lo is ROWS else scratch)
             else:
                 if lo is not ROWS:       # the length step reached a bound: the held step
                     frames, lo = lo.stack_to_rows(frames), ROWS
-                fix = _clip(bounded_manifold_step(field, limits, work, frames), limit)
-            work, fix = _moved(work, fix, limits)
+                fix = bounded_manifold_step(field, limits, work, frames, rows=rows)
+            work, fix, inside = _moved(work, _clip(fix, limit), limits)
+            clear = ends_clear and inside
             moved = moved + row_dot(fix, fix).amax(-1).sqrt()
-        iterations[batch.idx] += 1
         steps = work[:, 1:] - work[:, :-1]
         done = moved <= tol * row_dot(steps, steps).sqrt().mean(-1)
-        path[batch.idx] = work
-        if bool(done.any()):             # converged queries leave the batch
-            active[batch.idx] = ~done    # (the rows still iterating are all active)
+        if bool(done.any()):             # converged queries leave the batch, with their paths
+            rows = batch.idx[done]
+            path[rows], iterations[rows], active[rows] = work[done], it + 1, False
             (work,) = batch.leave(done, work)
             if batch.empty:
                 break
+    if settings.max_iter and not batch.empty:    # max_iter: the rest keep their last paths
+        path[batch.idx], iterations[batch.idx] = work, settings.max_iter
     return path, ~active, iterations
 
 
@@ -354,8 +359,8 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
     the optimisation of §IV-A4, for a checked :class:`GeodesicQuery`."""
     start, goal, settings, limits = query.start, query.goal, query.settings, query.limits
     ell, t = query.ell, settings.num_points
-    with torch.no_grad():
-        field = TangentField(model, start.dtype, start.device)
+    with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
+        field = TangentField.cached(model, start.dtype, start.device)
         if query.initial is not None:
             initial = query.initial.clone()
         elif settings.init == "algorithm1":
@@ -363,22 +368,28 @@ def solve(model: TangentSpaceModel, query: GeodesicQuery) -> GeodesicResult:
         else:
             initial = straight_line(start, goal, t)
         trivial = (goal - start).norm(dim=-1) == 0
-        initial = torch.where(trivial[:, None, None], start[:, None], initial)
+        some_trivial = any_rows(trivial)         # (else the wheres below change nothing)
+        if some_trivial:
+            initial = torch.where(trivial[:, None, None], start[:, None], initial)
         if t > 2:
             path, converged, iterations = optimise_path(field, initial, settings, limits=limits)
         else:
             path = initial.clone()
             converged = torch.ones(start.shape[0], dtype=torch.bool, device=start.device)
             iterations = torch.zeros(start.shape[0], dtype=torch.long, device=start.device)
-        path = torch.where(trivial[:, None, None], initial, path)
-        converged = converged | trivial
-        iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
+        if some_trivial:
+            path = torch.where(trivial[:, None, None], initial, path)
+            converged = converged | trivial
+            iterations = torch.where(trivial, torch.zeros_like(iterations), iterations)
         error = manifold_error(field, path, limits)
         support = support_distance(model, path, ell)
-    return GeodesicResult(path=path, length=path_length(path), converged=converged,
+        length, at_limit = path_length(path), path_at_limit(limits, path)
+    path, length, converged, iterations, error, support, initial, at_limit = released(
+        path, length, converged, iterations, error, support, initial, at_limit)
+    return GeodesicResult(path=path, length=length, converged=converged,
                           iterations=iterations, manifold_error=error, support_distance=support,
                           extrapolation=support > settings.support_radius, initial=initial,
-                          settings=settings, at_limit=path_at_limit(limits, path))
+                          settings=settings, at_limit=at_limit)
 
 
 def free_geodesic(model: TangentSpaceModel, start, goal, num_points: int | None = None, *,

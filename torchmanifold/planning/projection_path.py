@@ -78,7 +78,19 @@ class ProjectionSettings:
             raise ValueError(f"newton: expected True or False, got {self.newton!r}")
 
 
-def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+def tangent_at(field: TangentField, x: torch.Tensor):
+    """The field at states x ((B, n, D) or (B, D)), once for every step that needs it there:
+    (layout, features, H, orthonormal U), each with x's rows (B, n) or (B,) in the layout's
+    form (:func:`.layout.layout_for` of their number)."""
+    rows = x.shape[:-1]
+    lo = layout_for(field, rows.numel())
+    f = field.features(lo.flat(lo.from_path(x), 1), lo)
+    h = field.tangent_of_features(f, lo)
+    u = orthonormalise(h, lo)
+    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), lo.unflat(u, 2, rows)
+
+
+def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) -> torch.Tensor:
     """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
 
     The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
@@ -91,15 +103,13 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
 
     Args:
         x: (B, D) on-manifold states; q: (B, D) targets.
+        at: optional :func:`tangent_at` (field, x) already evaluated.
 
     Returns:
         (B, D) moves U a.
     """
-    lo = layout_for(field, x.shape[0])
+    lo, f, h, u = tangent_at(field, x) if at is None else at
     xl, r = lo.from_path(x), lo.from_path(q - x)
-    f = field.features(xl, lo)
-    h = field.tangent_of_features(f, lo)
-    u = orthonormalise(h, lo)
     r_tri = lo.gram(u, h)                                                # H = U R
     a0 = lo.coords(u, r)                                                 # Uᵀ r
     normal = r - lo.combine(u, a0)                                       # N r
@@ -131,9 +141,17 @@ def _boxed(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor):
     return (move, True) if limits is None else limits.move_inside(q, move)
 
 
-def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool):
+def _at_end(at):
+    """:func:`tangent_at` of waypoints 1 … T−1 -> that of the end alone."""
+    lo, f, h, u = at
+    return lo, lo.pick(f, -1, slice(None)), *(lo.pick(x, -1, slice(None), slice(None))
+                                               for x in (h, u))
+
+
+def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool, at=None):
     """Step 1: the end's move towards the goal (B, D), within the limits, and whether it
-    stayed strictly inside them (:func:`_boxed`)."""
+    stayed strictly inside them (:func:`_boxed`); ``at``: :func:`tangent_at` waypoints
+    1 … T−1 of work, where no waypoint lies on a bound."""
     end = work[:, -1]
     if any_rows(bounds.rows):
         # a waypoint on a bound is released when its pull points back into the box — unless
@@ -149,16 +167,17 @@ def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: boo
             pull = torch.where(bounds.rows[:, None], pull,
                                settings.step * newton_pull(field, end, goal))
     elif settings.newton:
-        pull = settings.step * newton_pull(field, end, goal)
+        pull = settings.step * newton_pull(field, end, goal, _at_end(at))
     else:
-        u_end = tangent_bases(field, end)
-        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+        lo, _, _, u_end = _at_end(at)
+        pull = settings.step * lo.to_path(lo.combine(u_end, lo.coords(
+            u_end, lo.from_path(goal - end))))
     return _boxed(limits, end, pull)
 
 
-def _spread(field, limits, work, bounds: _Bounds, release: bool):
+def _spread(field, limits, work, bounds: _Bounds, release: bool, at=None):
     """Step 2: the interior waypoints' length step (B, T−2, D), within the limits, and
-    whether it stayed strictly inside them (:func:`_boxed`)."""
+    whether it stayed strictly inside them (:func:`_boxed`); ``at`` as :func:`_pull_end`'s."""
     inner = work[:, 1:-1]
     if any_rows(bounds.rows):
         lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
@@ -167,8 +186,8 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool):
         bounds.released[:, 1:-1] = (bounds.side0[:, 1:-1] != 0) & (inner_mask > 0)
         move = length_step(work, frames[..., :field.d])
     else:
-        lo = layout_for(field, inner.shape[0] * inner.shape[1])
-        move = length_step(work, tangent_bases(field, lo.from_path(inner), lo), lo)
+        lo, u = at[0], at[3]
+        move = length_step(work, lo.pick(u, slice(None, -1), slice(None), slice(None)), lo)
     return _boxed(limits, inner, move)
 
 
@@ -223,11 +242,13 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         bounds = _Bounds(None if clear else _bounded_rows(limits, work), None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
-        pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release)
+        # the field at waypoints 1 … T−1, shared by the pull and the spread
+        at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
+        pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release, at)
         work = torch.cat([work[:, :-1], (work[:, -1] + pull)[:, None]], 1)
         moved = row_dot(pull, pull).sqrt()
         if t > 2:
-            move, spread_inside = _spread(field, limits, work, bounds, release)
+            move, spread_inside = _spread(field, limits, work, bounds, release, at)
             inside = inside and spread_inside
             work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()

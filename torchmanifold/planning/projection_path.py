@@ -9,6 +9,7 @@ all within the joint limits where the model has them (the active set of :mod:`.f
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -34,7 +35,9 @@ class ProjectionSettings:
         num_points: T waypoints of the path from the start to the projection (>= 2).
         step: α of the paper's update, in (0, 1].
         max_iter: iterations at most.
-        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||);
+        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||), or
+            away from the joint limits when the contraction of the last two iterations'
+            moves bounds the moves still to come below that (:func:`_converged`);
             None: 1e-9 (float64), 1e-5 (float32).
         support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
             distance) from every training state.
@@ -207,6 +210,21 @@ def _retract(field, limits, work, clear: bool = False):
     return _boxed(limits, moving, fix)
 
 
+def _converged(moved, prev, tol_w, free, rows_before, rows_after):
+    """(B,) converged: no waypoint moved by more than tol_w, or — for a query with no waypoint
+    on a bound in this iteration and the one before — the moves left are certified below
+    tol_w by the contraction of the last two moves: at the rate θ = moved / prev < ½ the moves
+    still to come sum to at most moved θ / (1 − θ). Returns (converged, free: no waypoint of
+    the query on a bound at this iteration's start or end, for the next call)."""
+    now = torch.ones_like(free)
+    for rows in (rows_before, rows_after):
+        if rows is not None:
+            now = now & ~rows
+    rate = moved / prev                  # NaN at the first iteration: no estimate
+    certified = (rate < 0.5) & (moved * rate <= tol_w * (1.0 - rate)) & now & free
+    return (moved <= tol_w) | certified, now
+
+
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
                   settings: ProjectionSettings, limits: JointLimits | None = None,
                   release: bool = True):
@@ -237,9 +255,12 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     # clear: no waypoint can lie on a bound (the start lies off every bound and the last box
     # steps kept the moved waypoints strictly inside): the bounded rows need no test
     start_clear = limits is None or not any_rows(_bounded_rows(limits, start[:, None]))
-    clear = start_clear                                  # (every waypoint at the start)
+    # (every waypoint at the start); on: (B,) some waypoint on a bound, None for none
+    on = None if start_clear else _bounded_rows(limits, work)
+    prev = torch.full_like(scale, math.nan)       # the previous iteration's move, per query
+    free = torch.ones_like(converged)             # no waypoint on a bound then, per query
     for it in range(settings.max_iter):
-        bounds = _Bounds(None if clear else _bounded_rows(limits, work), None, None, stuck)
+        bounds = _Bounds(on, None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
         # the field at waypoints 1 … T−1, shared by the pull and the spread
@@ -253,17 +274,19 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
             work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
             moved = moved + row_dot(move, move).amax(-1).sqrt()
         fix, inside = _retract(field, limits, work, start_clear and inside)
-        clear = start_clear and inside
         work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
             stuck = (stuck | bounds.released) & back
-        done = moved <= tol_w
+        on = None if start_clear and inside else _bounded_rows(limits, work)
+        done, free = _converged(moved, prev, tol_w, free, bounds.rows, on)
+        prev = moved
         if bool(done.any()):             # converged queries leave the batch, with their paths
             rows = batch.idx[done]
             path[rows], iterations[rows], converged[rows] = work[done], it + 1, True
-            work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
+            work, goal, tol_w, stuck, on, prev, free = batch.leave(
+                done, work, goal, tol_w, stuck, on, prev, free)
             if batch.empty:
                 break
     if settings.max_iter and not batch.empty:    # max_iter: the rest keep their last paths

@@ -176,25 +176,26 @@ def _consistent_anchor(model, field_, q, start, path, converged, iterations, set
     anchor is its own nearest training state is kept (else the closest one).
 
     Returns:
-        (start, path, converged, iterations), updated.
+        (start, path, converged, iterations, consistent), updated; consistent: the nearest
+        training state of every projection is its start.
     """
     for _ in range(rounds):
         own = nearest_anchor(model, path[:, -1])
         moved = (own != start).any(-1)
         if not bool(moved.any()):
-            break
+            return start, path, converged, iterations, True
         idx = moved.nonzero().squeeze(-1)
         p2, c2, it2 = _project_bounded(field_, q[idx], own[idx], settings, limits)
         start, path = start.clone(), path.clone()
         converged, iterations = converged.clone(), iterations + 0
         start[idx], path[idx], converged[idx] = own[idx], p2, c2
         iterations[idx] = iterations[idx] + it2
-    return start, path, converged, iterations
+    return start, path, converged, iterations, False
 
 
 def _from_anchors(model, field_, q, settings, limits):
     """Projections from the nearest training states, made anchor-consistent:
-    (start, path, converged, iterations)."""
+    (start, path, converged, iterations, consistent) (:func:`_consistent_anchor`)."""
     start = nearest_anchor(model, q)
     if limits is not None:               # training states, within the limits up to rounding
         start = limits.check("model.anchors", start)
@@ -206,16 +207,19 @@ def _from_anchors(model, field_, q, settings, limits):
 def _from_data(model, field_, q, settings, limits):
     """Projections from the data (the default start): from the nearest training states, made
     anchor-consistent, and with a piecewise model preferring the interior piece where the
-    projection ended on a bound: (start, path, converged, iterations)."""
-    start, path, converged, iterations = _from_anchors(model, field_, q, settings, limits)
+    projection ended on a bound: (start, path, converged, iterations, consistent: the nearest
+    training state of every projection is its start)."""
+    start, path, converged, iterations, consistent = _from_anchors(model, field_, q, settings,
+                                                                   limits)
     if limits is None:
-        return start, path, converged, iterations
-    return _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
-                            limits)
+        return start, path, converged, iterations, consistent
+    out = _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
+                           limits)
+    return *out, consistent and out[0] is start
 
 
 def _settle(model, field_, start, path, converged, iterations, settings, limits,
-            rounds: int = 3):
+            rounds: int = 3, consistent: bool = False):
     """Replace projections that are not fixed points of projection by their own projection,
     until they are.
 
@@ -229,11 +233,15 @@ def _settle(model, field_, start, path, converged, iterations, settings, limits,
     for up to ``rounds`` rounds. Only those queries are checked: the converged ones whose path
     touched a bound or whose anchor is not their projection's own, so the others are unchanged.
 
+    ``consistent``: the nearest training state of every projection is known to be its start
+    (:func:`_from_data`), which spares the first round's search.
+
     Returns:
         (start, path, converged, iterations), updated.
     """
-    for _ in range(rounds):
-        check = (nearest_anchor(model, path[:, -1]) != start).any(-1)
+    for r in range(rounds):
+        check = (torch.zeros_like(converged) if consistent and r == 0
+                 else (nearest_anchor(model, path[:, -1]) != start).any(-1))
         if limits is not None:
             check = check | limits.at(path).flatten(1).any(-1)
         check = check & converged
@@ -241,7 +249,7 @@ def _settle(model, field_, start, path, converged, iterations, settings, limits,
             break
         idx = check.nonzero().squeeze(-1)
         end = path[idx, -1]
-        s2, p2, c2, it2 = _from_data(model, field_, end, settings, limits)
+        s2, p2, c2, it2, _ = _from_data(model, field_, end, settings, limits)
         tol = settings.tol if settings.tol is not None else DEFAULT_TOL[end.dtype]
         moved = (p2[:, -1] - end).abs().amax(-1) > tol
         take = moved & c2
@@ -339,9 +347,9 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
     with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
         field_ = TangentField.cached(model, q.dtype, q.device)
         if start is None:
-            start, path, converged, iterations = _from_data(model, field_, q, settings, limits)
+            *found, consistent = _from_data(model, field_, q, settings, limits)
             start, path, converged, iterations = _settle(
-                model, field_, start, path, converged, iterations, settings, limits)
+                model, field_, *found, settings, limits, consistent=consistent)
         else:
             path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None

@@ -250,7 +250,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     converged = torch.zeros(b, dtype=torch.bool, device=target.device)
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
     batch = ActiveBatch(b, target.device)
-    work, goal, tol_w = path, target, tol * scale
+    work, goal, tol_w = path.clone(), target, tol * scale        # work: moved in place
     stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
     # clear: no waypoint can lie on a bound (the start lies off every bound and the last box
     # steps kept the moved waypoints strictly inside): the bounded rows need no test
@@ -266,15 +266,15 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         # the field at waypoints 1 … T−1, shared by the pull and the spread
         at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
         pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release, at)
-        work = torch.cat([work[:, :-1], (work[:, -1] + pull)[:, None]], 1)
+        work[:, -1] += pull
         moved = row_dot(pull, pull).sqrt()
         if t > 2:
             move, spread_inside = _spread(field, limits, work, bounds, release, at)
             inside = inside and spread_inside
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
+            work[:, 1:-1] += move
             moved = moved + row_dot(move, move).amax(-1).sqrt()
         fix, inside = _retract(field, limits, work, start_clear and inside)
-        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
+        work[:, 1:] += fix
         moved = moved + row_dot(fix, fix).amax(-1).sqrt()
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)

@@ -77,9 +77,7 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
         on = m.diagonal(dim1=-2, dim2=-1)
         on.add_(on.mean(-1, keepdim=True).clamp_min_(tiny).mul_(ridge))
     chol, info = torch.linalg.cholesky_ex(m)
-    # L Lᵀ x = rhs by two triangular solves (fewer copies than cholesky_solve's)
-    y = torch.linalg.solve_triangular(chol, rhs.reshape(b, n * k, 1), upper=False)
-    x = torch.linalg.solve_triangular(chol.transpose(-1, -2), y, upper=True).view(b, n, k)
+    x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).view(b, n, k)      # L Lᵀ x = rhs
     # (a product with 0 keeps NaN); nothing to zero where every factorisation succeeded and
     # the sum of x is finite (then every entry is; an overflow of the sum only takes the
     # exact test below)

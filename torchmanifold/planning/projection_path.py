@@ -122,7 +122,7 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) 
     eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
     a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)
     aa = lo.dot(a, a)
-    ok = torch.isfinite(aa) & (aa <= 4.0 * lo.dot(a0, a0))
+    ok = aa <= 4.0 * lo.dot(a0, a0)          # False where aa is NaN or inf (a0 is finite)
     return lo.to_path(lo.combine(u, torch.where(lo.bcast(ok), a, a0)))
 
 
@@ -216,12 +216,15 @@ def _converged(moved, prev, tol_w, free, rows_before, rows_after):
     tol_w by the contraction of the last two moves: at the rate θ = moved / prev < ½ the moves
     still to come sum to at most moved θ / (1 − θ). Returns (converged, free: no waypoint of
     the query on a bound at this iteration's start or end, for the next call)."""
-    now = torch.ones_like(free)
+    now = None                           # None: every query
     for rows in (rows_before, rows_after):
         if rows is not None:
-            now = now & ~rows
+            now = ~rows if now is None else now & ~rows
     rate = moved / prev                  # NaN at the first iteration: no estimate
-    certified = (rate < 0.5) & (moved * rate <= tol_w * (1.0 - rate)) & now & free
+    certified = (rate < 0.5) & (moved * rate <= tol_w * (1.0 - rate))
+    for mask in (now, free):
+        if mask is not None:
+            certified = certified & mask
     return (moved <= tol_w) | certified, now
 
 
@@ -258,7 +261,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     # (every waypoint at the start); on: (B,) some waypoint on a bound, None for none
     on = None if start_clear else _bounded_rows(limits, work)
     prev = torch.full_like(scale, math.nan)       # the previous iteration's move, per query
-    free = torch.ones_like(converged)             # no waypoint on a bound then, per query
+    free = None               # (B,) no waypoint on a bound then, per query; None: every one
     for it in range(settings.max_iter):
         bounds = _Bounds(on, None, None, stuck)
         if any_rows(bounds.rows):
@@ -267,15 +270,15 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
         pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release, at)
         work[:, -1] += pull
-        moved = row_dot(pull, pull).sqrt()
+        moved = torch.linalg.vector_norm(pull, dim=-1)
         if t > 2:
             move, spread_inside = _spread(field, limits, work, bounds, release, at)
             inside = inside and spread_inside
             work[:, 1:-1] += move
-            moved = moved + row_dot(move, move).amax(-1).sqrt()
+            moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
         fix, inside = _retract(field, limits, work, start_clear and inside)
         work[:, 1:] += fix
-        moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        moved = moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1)
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
             stuck = (stuck | bounds.released) & back

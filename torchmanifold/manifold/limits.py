@@ -171,8 +171,8 @@ class JointLimits:
         return (q >= self.inner_upper).to(torch.int8) - (q <= self.inner_lower).to(torch.int8)
 
     def at(self, q: torch.Tensor) -> torch.Tensor:
-        """(..., D) -> (..., D) bool: on a bound."""
-        return self.side(q) != 0
+        """(..., D) -> (..., D) bool: on a bound (:meth:`side` != 0, in two comparisons)."""
+        return (q <= self.inner_lower) != (q >= self.inner_upper)
 
     def step(self, q: torch.Tensor, move: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """:func:`box_step` with these limits."""

@@ -285,7 +285,10 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         on = None if start_clear and inside else _bounded_rows(limits, work)
         done, free = _converged(moved, prev, tol_w, free, bounds.rows, on)
         prev = moved
-        if bool(done.any()):             # converged queries leave the batch, with their paths
+        finished = int(done.sum())
+        if finished == b:                # every query converged at once: the paths are work
+            return work, torch.ones_like(converged), torch.full_like(iterations, it + 1)
+        if finished:                     # converged queries leave the batch, with their paths
             rows = batch.idx[done]
             path[rows], iterations[rows], converged[rows] = work[done], it + 1, True
             work, goal, tol_w, stuck, on, prev, free = batch.leave(

@@ -210,6 +210,33 @@ def _retract(field, limits, work, clear: bool = False):
     return _boxed(limits, moving, fix)
 
 
+def _moves(field, limits, work, goal, settings, bounds: _Bounds, release: bool,
+           defer: bool = False, start_clear: bool = True):
+    """Steps 1–3 of one iteration, moving ``work`` (B, T, D) in place: ((B,) how far its
+    waypoints moved — the end's pull, the largest spread and the largest err_M move, added —
+    and whether every move stayed strictly inside the limits (:func:`_boxed`)).
+
+    ``defer``: no waypoint lies on a bound at the start: the pull and the spread are taken
+    without their box tests, and the err_M step's test, of the waypoints after both, stands
+    for all three (False: the caller runs the iteration again from the same work, tested).
+    ``start_clear``: the start lies off every bound."""
+    t = work.shape[1]
+    box = None if defer else limits
+    # the field at waypoints 1 … T−1, shared by the pull and the spread
+    at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
+    pull, inside = _pull_end(field, box, work, goal, settings, bounds, release, at)
+    work[:, -1] += pull
+    moved = torch.linalg.vector_norm(pull, dim=-1)
+    if t > 2:
+        move, spread_inside = _spread(field, box, work, bounds, release, at)
+        inside = inside and spread_inside
+        work[:, 1:-1] += move
+        moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
+    fix, inside = _retract(field, limits, work, start_clear and inside)
+    work[:, 1:] += fix
+    return moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1), inside
+
+
 def _converged(moved, prev, tol_w, free, rows_before, rows_after):
     """(B,) converged: no waypoint moved by more than tol_w, or — for a query with no waypoint
     on a bound in this iteration and the one before — the moves left are certified below
@@ -266,19 +293,18 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
         bounds = _Bounds(on, None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
-        # the field at waypoints 1 … T−1, shared by the pull and the spread
-        at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
-        pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release, at)
-        work[:, -1] += pull
-        moved = torch.linalg.vector_norm(pull, dim=-1)
-        if t > 2:
-            move, spread_inside = _spread(field, limits, work, bounds, release, at)
-            inside = inside and spread_inside
-            work[:, 1:-1] += move
-            moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
-        fix, inside = _retract(field, limits, work, start_clear and inside)
-        work[:, 1:] += fix
-        moved = moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1)
+        if on is None and limits is not None:
+            # every waypoint strictly inside: the box steps are known to have left the pull
+            # and the spread as they are when the err_M step's test (which sees the
+            # waypoints after both) passes; else the iteration runs again with each tested
+            before = work.clone()
+            moved, inside = _moves(field, limits, work, goal, settings, bounds, release, True)
+            if not inside:
+                work = before
+                moved, inside = _moves(field, limits, work, goal, settings, bounds, release)
+        else:
+            moved, inside = _moves(field, limits, work, goal, settings, bounds, release,
+                                   start_clear=start_clear)
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
             stuck = (stuck | bounds.released) & back

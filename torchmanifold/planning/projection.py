@@ -85,8 +85,14 @@ class ProjectionResult:
 
 def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
     """The nearest training state of each query. q: (B, D) -> (B, D)."""
+    return _nearest_anchor(model, q)[1]
+
+
+def _nearest_anchor(model: TangentSpaceModel, q: torch.Tensor):
+    """((B,) the distance of each query to its nearest training state, (B, D) that state)."""
     anchors = model.anchors.to(q)
-    return anchors[nearest(q, anchors)[1]]
+    dist, idx = nearest(q, anchors)
+    return dist, anchors[idx]
 
 
 def anchor_spacing(model: TangentSpaceModel) -> float:
@@ -176,26 +182,27 @@ def _consistent_anchor(model, field_, q, start, path, converged, iterations, set
     anchor is its own nearest training state is kept (else the closest one).
 
     Returns:
-        (start, path, converged, iterations, consistent), updated; consistent: the nearest
-        training state of every projection is its start.
+        (start, path, converged, iterations, own), updated; own: where the nearest training
+        state of every projection is its start, (B,) the projections' distances to it, else
+        None.
     """
     for _ in range(rounds):
-        own = nearest_anchor(model, path[:, -1])
+        dist, own = _nearest_anchor(model, path[:, -1])
         moved = (own != start).any(-1)
         if not bool(moved.any()):
-            return start, path, converged, iterations, True
+            return start, path, converged, iterations, dist
         idx = moved.nonzero().squeeze(-1)
         p2, c2, it2 = _project_bounded(field_, q[idx], own[idx], settings, limits)
         start, path = start.clone(), path.clone()
         converged, iterations = converged.clone(), iterations + 0
         start[idx], path[idx], converged[idx] = own[idx], p2, c2
         iterations[idx] = iterations[idx] + it2
-    return start, path, converged, iterations, False
+    return start, path, converged, iterations, None
 
 
 def _from_anchors(model, field_, q, settings, limits):
     """Projections from the nearest training states, made anchor-consistent:
-    (start, path, converged, iterations, consistent) (:func:`_consistent_anchor`)."""
+    (start, path, converged, iterations, own) (:func:`_consistent_anchor`)."""
     start = nearest_anchor(model, q)
     if limits is not None:               # training states, within the limits up to rounding
         start = limits.check("model.anchors", start)
@@ -207,15 +214,14 @@ def _from_anchors(model, field_, q, settings, limits):
 def _from_data(model, field_, q, settings, limits):
     """Projections from the data (the default start): from the nearest training states, made
     anchor-consistent, and with a piecewise model preferring the interior piece where the
-    projection ended on a bound: (start, path, converged, iterations, consistent: the nearest
-    training state of every projection is its start)."""
-    start, path, converged, iterations, consistent = _from_anchors(model, field_, q, settings,
-                                                                   limits)
+    projection ended on a bound: (start, path, converged, iterations, own: where the nearest
+    training state of every projection is its start, (B,) their distances, else None)."""
+    start, path, converged, iterations, own = _from_anchors(model, field_, q, settings, limits)
     if limits is None:
-        return start, path, converged, iterations, consistent
+        return start, path, converged, iterations, own
     out = _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
                            limits)
-    return *out, consistent and out[0] is start
+    return *out, own if out[0] is start else None
 
 
 def _settle(model, field_, start, path, converged, iterations, settings, limits,
@@ -346,19 +352,26 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
     limits = JointLimits.of(model, q)
     with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
         field_ = TangentField.cached(model, q.dtype, q.device)
+        own = None                   # (B,) the projections' distances to their own anchors
         if start is None:
-            *found, consistent = _from_data(model, field_, q, settings, limits)
+            *found, own = _from_data(model, field_, q, settings, limits)
             start, path, converged, iterations = _settle(
-                model, field_, *found, settings, limits, consistent=consistent)
+                model, field_, *found, settings, limits, consistent=own is not None)
+            if path is not found[1]:                 # _settle replaced some projections
+                own = None
         else:
             path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None
         if settings.bound is not None:
-            path, bounded = hold_to_support(model, path, settings.bound)
+            path, bounded, own = *hold_to_support(model, path, settings.bound), None
         out = path[:, -1]
         ell = model.mean_edge_length
-        support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0
-                   else torch.full_like(out[:, 0], math.nan))
+        if not (math.isfinite(ell) and ell > 0):
+            support = torch.full_like(out[:, 0], math.nan)
+        elif own is not None:        # the nearest-anchor search of _consistent_anchor
+            support = own / ell
+        else:
+            support = support_distance(model, out[:, None], ell)
         at_limit = (limits.at(out).any(-1) if limits is not None
                     else torch.zeros_like(converged))
     start, path, converged, iterations, support, bounded, at_limit = released(

@@ -32,7 +32,8 @@ def _lapack(layout: Layout, x: torch.Tensor, small: int) -> bool:
             and x.numel() < LAPACK_ROWS * math.prod(x.shape[x.dim() - small:]))
 
 
-def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
+def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False,
+                   signs: bool = True):
     """Gram–Schmidt on a stack of vectors, each orthogonalised twice ("twice is enough"); rows
     first on the CPU with fewer than :data:`LAPACK_ROWS` rows (and not ``drop``), LAPACK's QR
     with its vectors' signs made Gram–Schmidt's (R's diagonal positive: the same basis).
@@ -42,6 +43,8 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
             (:data:`COLS`), full rank unless ``drop``.
         drop: the vectors may be linearly dependent: a vector whose part orthogonal to the ones
             before is below 1e-8 of its norm becomes 0.
+        signs: False where any orthonormal basis of the span serves (a caller whose result does
+            not depend on the basis): LAPACK's QR keeps its own signs.
 
     Returns:
         The orthonormal stack spanning the same space, same shape; with ``drop`` also the mask
@@ -49,7 +52,7 @@ def orthonormalise(h: torch.Tensor, layout: Layout = ROWS, drop: bool = False):
     """
     if not drop and _lapack(layout, h, 2):
         q, r = torch.linalg.qr(h)                # Gram–Schmidt's signs: R's diagonal > 0
-        return q * r.diagonal(dim1=-2, dim2=-1).sign().unsqueeze(-2)
+        return q * r.diagonal(dim1=-2, dim2=-1).sign().unsqueeze(-2) if signs else q
     tiny = torch.finfo(h.dtype).tiny
     vecs = layout.unstack(h)
     cols: list[torch.Tensor] = []

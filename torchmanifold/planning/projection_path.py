@@ -89,7 +89,7 @@ def tangent_at(field: TangentField, x: torch.Tensor):
     lo = layout_for(field, rows.numel())
     f = field.features(lo.flat(lo.from_path(x), 1), lo)
     h = field.tangent_of_features(f, lo)
-    u = orthonormalise(h, lo)
+    u = orthonormalise(h, lo, signs=False)   # the pull and the spread: basis-invariant
     return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), lo.unflat(u, 2, rows)
 
 

@@ -91,7 +91,7 @@ def _segments(field: TangentField, p: torch.Tensor, layout: Layout = ROWS,
     f = field.features(mids, lo, slot.get("features"))
     h = field.tangent_of_features(f, lo, slot.get("h"))
     if seg_mask is None:
-        u = orthonormalise(h, lo)
+        u = orthonormalise(h, lo, signs=False)      # err_M and its Jacobian: basis-invariant
         r_tri = lo.gram(u, h, slot.get("r_tri"))                             # (d, d) upper
     else:
         # a segment along a face: its tangent space runs in it. With several joints held

@@ -225,15 +225,15 @@ def _moves(field, limits, work, goal, settings, bounds: _Bounds, release: bool,
     # the field at waypoints 1 … T−1, shared by the pull and the spread
     at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
     pull, inside = _pull_end(field, box, work, goal, settings, bounds, release, at)
-    work[:, -1] += pull
+    work[:, -1].add_(pull)
     moved = torch.linalg.vector_norm(pull, dim=-1)
     if t > 2:
         move, spread_inside = _spread(field, box, work, bounds, release, at)
         inside = inside and spread_inside
-        work[:, 1:-1] += move
+        work[:, 1:-1].add_(move)
         moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
     fix, inside = _retract(field, limits, work, start_clear and inside)
-    work[:, 1:] += fix
+    work[:, 1:].add_(fix)
     return moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1), inside
 
 

@@ -241,14 +241,14 @@ def _converged(moved, prev, tol_w, free, rows_before, rows_after):
     """(B,) converged: no waypoint moved by more than tol_w, or — for a query with no waypoint
     on a bound in this iteration and the one before — the moves left are certified below
     tol_w by the contraction of the last two moves: at the rate θ = moved / prev < ½ the moves
-    still to come sum to at most moved θ / (1 − θ). Returns (converged, free: no waypoint of
-    the query on a bound at this iteration's start or end, for the next call)."""
-    now = None                           # None: every query
+    still to come sum to at most moved θ / (1 − θ) <= 2 moved² / prev, which is tested (it
+    implies θ < ½ where moved > tol_w). Returns (converged, free: no waypoint of the query on
+    a bound at this iteration's start or end, for the next call; None: every query)."""
+    now = None
     for rows in (rows_before, rows_after):
         if rows is not None:
             now = ~rows if now is None else now & ~rows
-    rate = moved / prev                  # NaN at the first iteration: no estimate
-    certified = (rate < 0.5) & (moved * rate <= tol_w * (1.0 - rate))
+    certified = 2.0 * moved * moved <= tol_w * prev      # False at the first (prev NaN)
     for mask in (now, free):
         if mask is not None:
             certified = certified & mask

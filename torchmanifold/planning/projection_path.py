@@ -9,6 +9,7 @@ all within the joint limits where the model has them (the active set of :mod:`.f
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -34,7 +35,9 @@ class ProjectionSettings:
         num_points: T waypoints of the path from the start to the projection (>= 2).
         step: α of the paper's update, in (0, 1].
         max_iter: iterations at most.
-        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||);
+        tol: converged when no waypoint moves by more than tol × (1 + ||q − start||), or
+            away from the joint limits when the contraction of the last two iterations'
+            moves bounds the moves still to come below that (:func:`_converged`);
             None: 1e-9 (float64), 1e-5 (float32).
         support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
             distance) from every training state.
@@ -78,7 +81,19 @@ class ProjectionSettings:
             raise ValueError(f"newton: expected True or False, got {self.newton!r}")
 
 
-def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+def tangent_at(field: TangentField, x: torch.Tensor):
+    """The field at states x ((B, n, D) or (B, D)), once for every step that needs it there:
+    (layout, features, H, orthonormal U), each with x's rows (B, n) or (B,) in the layout's
+    form (:func:`.layout.layout_for` of their number)."""
+    rows = x.shape[:-1]
+    lo = layout_for(field, rows.numel())
+    f = field.features(lo.flat(lo.from_path(x), 1), lo)
+    h = field.tangent_of_features(f, lo)
+    u = orthonormalise(h, lo, signs=False)   # the pull and the spread: basis-invariant
+    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), lo.unflat(u, 2, rows)
+
+
+def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) -> torch.Tensor:
     """The tangential move of x towards the closest point to q: a Newton step on Uᵀ(q − x) = 0.
 
     The paper's step P(x)(q − x) ignores that the tangent space turns as x moves: on a manifold
@@ -91,15 +106,13 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
 
     Args:
         x: (B, D) on-manifold states; q: (B, D) targets.
+        at: optional :func:`tangent_at` (field, x) already evaluated.
 
     Returns:
         (B, D) moves U a.
     """
-    lo = layout_for(field, x.shape[0])
+    lo, f, h, u = tangent_at(field, x) if at is None else at
     xl, r = lo.from_path(x), lo.from_path(q - x)
-    f = field.features(xl, lo)
-    h = field.tangent_of_features(f, lo)
-    u = orthonormalise(h, lo)
     r_tri = lo.gram(u, h)                                                # H = U R
     a0 = lo.coords(u, r)                                                 # Uᵀ r
     normal = r - lo.combine(u, a0)                                       # N r
@@ -109,7 +122,7 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor) -> torch.
     eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
     a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)
     aa = lo.dot(a, a)
-    ok = torch.isfinite(aa) & (aa <= 4.0 * lo.dot(a0, a0))
+    ok = aa <= 4.0 * lo.dot(a0, a0)          # False where aa is NaN or inf (a0 is finite)
     return lo.to_path(lo.combine(u, torch.where(lo.bcast(ok), a, a0)))
 
 
@@ -131,9 +144,17 @@ def _boxed(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor):
     return (move, True) if limits is None else limits.move_inside(q, move)
 
 
-def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool):
+def _at_end(at):
+    """:func:`tangent_at` of waypoints 1 … T−1 -> that of the end alone."""
+    lo, f, h, u = at
+    return lo, lo.pick(f, -1, slice(None)), *(lo.pick(x, -1, slice(None), slice(None))
+                                               for x in (h, u))
+
+
+def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: bool, at=None):
     """Step 1: the end's move towards the goal (B, D), within the limits, and whether it
-    stayed strictly inside them (:func:`_boxed`)."""
+    stayed strictly inside them (:func:`_boxed`); ``at``: :func:`tangent_at` waypoints
+    1 … T−1 of work, where no waypoint lies on a bound."""
     end = work[:, -1]
     if any_rows(bounds.rows):
         # a waypoint on a bound is released when its pull points back into the box — unless
@@ -149,16 +170,17 @@ def _pull_end(field, limits, work, goal, settings, bounds: _Bounds, release: boo
             pull = torch.where(bounds.rows[:, None], pull,
                                settings.step * newton_pull(field, end, goal))
     elif settings.newton:
-        pull = settings.step * newton_pull(field, end, goal)
+        pull = settings.step * newton_pull(field, end, goal, _at_end(at))
     else:
-        u_end = tangent_bases(field, end)
-        pull = settings.step * matvec(u_end, rmatvec(u_end, goal - end))
+        lo, _, _, u_end = _at_end(at)
+        pull = settings.step * lo.to_path(lo.combine(u_end, lo.coords(
+            u_end, lo.from_path(goal - end))))
     return _boxed(limits, end, pull)
 
 
-def _spread(field, limits, work, bounds: _Bounds, release: bool):
+def _spread(field, limits, work, bounds: _Bounds, release: bool, at=None):
     """Step 2: the interior waypoints' length step (B, T−2, D), within the limits, and
-    whether it stayed strictly inside them (:func:`_boxed`)."""
+    whether it stayed strictly inside them (:func:`_boxed`); ``at`` as :func:`_pull_end`'s."""
     inner = work[:, 1:-1]
     if any_rows(bounds.rows):
         lap = work[:, 2:] - 2.0 * inner + work[:, :-2]
@@ -167,8 +189,8 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool):
         bounds.released[:, 1:-1] = (bounds.side0[:, 1:-1] != 0) & (inner_mask > 0)
         move = length_step(work, frames[..., :field.d])
     else:
-        lo = layout_for(field, inner.shape[0] * inner.shape[1])
-        move = length_step(work, tangent_bases(field, lo.from_path(inner), lo), lo)
+        lo, u = at[0], at[3]
+        move = length_step(work, lo.pick(u, slice(None, -1), slice(None), slice(None)), lo)
     return _boxed(limits, inner, move)
 
 
@@ -186,6 +208,51 @@ def _retract(field, limits, work, clear: bool = False):
     else:
         fix = manifold_step(field, work, frames, layout=lo)
     return _boxed(limits, moving, fix)
+
+
+def _moves(field, limits, work, goal, settings, bounds: _Bounds, release: bool,
+           defer: bool = False, start_clear: bool = True):
+    """Steps 1–3 of one iteration, moving ``work`` (B, T, D) in place: ((B,) how far its
+    waypoints moved — the end's pull, the largest spread and the largest err_M move, added —
+    and whether every move stayed strictly inside the limits (:func:`_boxed`)).
+
+    ``defer``: no waypoint lies on a bound at the start: the pull and the spread are taken
+    without their box tests, and the err_M step's test, of the waypoints after both, stands
+    for all three (False: the caller runs the iteration again from the same work, tested).
+    ``start_clear``: the start lies off every bound."""
+    t = work.shape[1]
+    box = None if defer else limits
+    # the field at waypoints 1 … T−1, shared by the pull and the spread
+    at = None if any_rows(bounds.rows) else tangent_at(field, work[:, 1:])
+    pull, inside = _pull_end(field, box, work, goal, settings, bounds, release, at)
+    work[:, -1].add_(pull)
+    moved = torch.linalg.vector_norm(pull, dim=-1)
+    if t > 2:
+        move, spread_inside = _spread(field, box, work, bounds, release, at)
+        inside = inside and spread_inside
+        work[:, 1:-1].add_(move)
+        moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
+    fix, inside = _retract(field, limits, work, start_clear and inside)
+    work[:, 1:].add_(fix)
+    return moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1), inside
+
+
+def _converged(moved, prev, tol_w, free, rows_before, rows_after):
+    """(B,) converged: no waypoint moved by more than tol_w, or — for a query with no waypoint
+    on a bound in this iteration and the one before — the moves left are certified below
+    tol_w by the contraction of the last two moves: at the rate θ = moved / prev < ½ the moves
+    still to come sum to at most moved θ / (1 − θ) <= 2 moved² / prev, which is tested (it
+    implies θ < ½ where moved > tol_w). Returns (converged, free: no waypoint of the query on
+    a bound at this iteration's start or end, for the next call; None: every query)."""
+    now = None
+    for rows in (rows_before, rows_after):
+        if rows is not None:
+            now = ~rows if now is None else now & ~rows
+    certified = 2.0 * moved * moved <= tol_w * prev      # False at the first (prev NaN)
+    for mask in (now, free):
+        if mask is not None:
+            certified = certified & mask
+    return (moved <= tol_w) | certified, now
 
 
 def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -213,36 +280,45 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     converged = torch.zeros(b, dtype=torch.bool, device=target.device)
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
     batch = ActiveBatch(b, target.device)
-    work, goal, tol_w = path, target, tol * scale
+    work, goal, tol_w = path.clone(), target, tol * scale        # work: moved in place
     stuck = torch.zeros_like(path, dtype=torch.bool)        # (B, T, D) bounds held for good
     # clear: no waypoint can lie on a bound (the start lies off every bound and the last box
     # steps kept the moved waypoints strictly inside): the bounded rows need no test
     start_clear = limits is None or not any_rows(_bounded_rows(limits, start[:, None]))
-    clear = start_clear                                  # (every waypoint at the start)
+    # (every waypoint at the start); on: (B,) some waypoint on a bound, None for none
+    on = None if start_clear else _bounded_rows(limits, work)
+    prev = torch.full_like(scale, math.nan)       # the previous iteration's move, per query
+    free = None               # (B,) no waypoint on a bound then, per query; None: every one
     for it in range(settings.max_iter):
-        bounds = _Bounds(None if clear else _bounded_rows(limits, work), None, None, stuck)
+        bounds = _Bounds(on, None, None, stuck)
         if any_rows(bounds.rows):
             bounds.side0, bounds.released = limits.side(work), torch.zeros_like(stuck)
-        pull, inside = _pull_end(field, limits, work, goal, settings, bounds, release)
-        work = torch.cat([work[:, :-1], (work[:, -1] + pull)[:, None]], 1)
-        moved = row_dot(pull, pull).sqrt()
-        if t > 2:
-            move, spread_inside = _spread(field, limits, work, bounds, release)
-            inside = inside and spread_inside
-            work = torch.cat([work[:, :1], work[:, 1:-1] + move, work[:, -1:]], 1)
-            moved = moved + row_dot(move, move).amax(-1).sqrt()
-        fix, inside = _retract(field, limits, work, start_clear and inside)
-        clear = start_clear and inside
-        work = torch.cat([work[:, :1], work[:, 1:] + fix], 1)
-        moved = moved + row_dot(fix, fix).amax(-1).sqrt()
+        if on is None and limits is not None:
+            # every waypoint strictly inside: the box steps are known to have left the pull
+            # and the spread as they are when the err_M step's test (which sees the
+            # waypoints after both) passes; else the iteration runs again with each tested
+            before = work.clone()
+            moved, inside = _moves(field, limits, work, goal, settings, bounds, release, True)
+            if not inside:
+                work = before
+                moved, inside = _moves(field, limits, work, goal, settings, bounds, release)
+        else:
+            moved, inside = _moves(field, limits, work, goal, settings, bounds, release,
+                                   start_clear=start_clear)
         if any_rows(bounds.rows):
             back = (limits.side(work) == bounds.side0) & (bounds.side0 != 0)
             stuck = (stuck | bounds.released) & back
-        done = moved <= tol_w
-        if bool(done.any()):             # converged queries leave the batch, with their paths
+        on = None if start_clear and inside else _bounded_rows(limits, work)
+        done, free = _converged(moved, prev, tol_w, free, bounds.rows, on)
+        prev = moved
+        finished = int(done.sum())
+        if finished == b:                # every query converged at once: the paths are work
+            return work, torch.ones_like(converged), torch.full_like(iterations, it + 1)
+        if finished:                     # converged queries leave the batch, with their paths
             rows = batch.idx[done]
             path[rows], iterations[rows], converged[rows] = work[done], it + 1, True
-            work, goal, tol_w, stuck = batch.leave(done, work, goal, tol_w, stuck)
+            work, goal, tol_w, stuck, on, prev, free = batch.leave(
+                done, work, goal, tol_w, stuck, on, prev, free)
             if batch.empty:
                 break
     if settings.max_iter and not batch.empty:    # max_iter: the rest keep their last paths

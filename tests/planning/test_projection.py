@@ -127,7 +127,7 @@ def test_kuka_projection_is_idempotent_and_matches_the_oracle(on_device):
 
 
 def test_anchor_spacing_is_the_median_nearest_neighbour_distance():
-    from torchmanifold.planning.projection import anchor_spacing
+    from torchmanifold.planning.support import anchor_spacing
 
     model, _ = plane_model()
     d = torch.cdist(model.anchors, model.anchors)
@@ -140,7 +140,7 @@ def test_anchor_spacing_is_the_median_nearest_neighbour_distance():
 
 
 def test_bound_holds_the_projection_to_the_data(sphere_model):
-    from torchmanifold.planning.projection import anchor_spacing
+    from torchmanifold.planning.support import anchor_spacing
 
     # the model knows the cap z > 0.2; the closest sphere point of the first query is at
     # z = −0.6, far beyond it, the second's inside it

@@ -45,7 +45,6 @@ from ._true_distance import GRID_SHAPE, pearson, spearman, true_distance, true_s
 
 NAME = "manifold_metric"
 SKILL = "arm3_min_norm"
-GRID_SHAPE = (21, 31)          # the skill's task grid (x-major), see configs/skill/arm3_min_norm.yaml
 METRICS = ("centre", "manifold")
 TASK_BOX = ((0.1, 0.1), (0.6, 0.7))   # the grid's task region: where the data samples the skill
 

@@ -38,7 +38,8 @@ from .frames import TangentField, tangent_bases, tangent_frames
 from .layout import ROWS, Scratch, layout_for
 from .faces import _bounded_rows, face_frames, neighbours_along, path_at_limit
 from .steps import (_clip, _moved, bounded_manifold_step, length_step, manifold_error,
-                    manifold_step, straight_line, support_distance)
+                    manifold_step, straight_line)
+from .support import support_distance
 from .trajectory import path_length, resample_path
 
 INITS = ("algorithm1", "straight")

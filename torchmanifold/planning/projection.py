@@ -41,13 +41,12 @@ import torch
 
 from .._checks import check_states
 from .._ops import nearest
-from ..manifold.graph import knn
 from ..manifold.limits import JointLimits
 from ..manifold.model import TangentSpaceModel
 from .batch import in_chunks, released
 from .frames import TangentField
 from .projection_path import DEFAULT_TOL, ProjectionSettings, project_paths
-from .steps import support_distance, waypoint_support
+from .support import hold_to_support, support_distance
 
 
 @dataclass
@@ -93,48 +92,6 @@ def _nearest_anchor(model: TangentSpaceModel, q: torch.Tensor):
     anchors = model.anchors.to(q)
     dist, idx = nearest(q, anchors)
     return dist, anchors[idx]
-
-
-def anchor_spacing(model: TangentSpaceModel) -> float:
-    """The training states' spacing: the median distance from each to its nearest other one.
-
-    A k-d tree query (O(N log N)) on the CPU, a search on the anchors' device elsewhere
-    (:func:`~torchmanifold.manifold.graph.knn`), cached on the model for its current anchors,
-    so that a bounded projection in a control loop does not search the anchors again every step.
-    """
-    anchors = model.anchors.detach()
-    if anchors.shape[0] < 2:
-        raise ValueError("model: the spacing of its training states needs at least two of them")
-    key = (anchors.data_ptr(), anchors._version, tuple(anchors.shape))
-    cached = getattr(model, "_anchor_spacing_cache", None)
-    if cached is None or cached[0] != key:
-        nearest_other = knn(anchors, 2)[:, 1].to(anchors.device)   # a k-d tree on the CPU
-        dist = (anchors.double() - anchors.double()[nearest_other]).norm(dim=-1)
-        cached = (key, float(dist.median()))                        # the lower middle one
-        object.__setattr__(model, "_anchor_spacing_cache", cached)
-    return cached[1]
-
-
-def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float
-                    ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Cut paths from on-manifold starts at their last waypoint within ``radius`` × the
-    training states' spacing of one of them, repeating it to the end.
-
-    Args:
-        path: (B, T, D) paths whose first waypoint is a training state (or near one).
-
-    Returns:
-        ((B, T, D) cut paths, (B,) bool: cut).
-    """
-    b, t, _ = path.shape
-    gap = waypoint_support(model, path, anchor_spacing(model))              # (B, T)
-    out = gap > radius
-    out[:, 0] = False                                                      # the start is kept
-    cut = out.any(1)
-    last = torch.where(cut, out.to(torch.int8).argmax(1) - 1, torch.full_like(cut, t - 1,
-                                                                        dtype=torch.long))
-    keep = torch.minimum(torch.arange(t, device=path.device)[None], last[:, None])   # (B, T)
-    return path.gather(1, keep[..., None].expand_as(path)), cut
 
 
 def _project_bounded(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -448,5 +405,5 @@ def centre_distance(model: TangentSpaceModel, q) -> torch.Tensor:
     return nearest(q, model.centres.to(q))[0]
 
 
-__all__ = ["ProjectionResult", "anchor_spacing", "centre_distance", "hold_to_support",
-           "manifold_distance", "nearest_anchor", "project", "projection"]
+__all__ = ["ProjectionResult", "centre_distance", "manifold_distance", "nearest_anchor", "project",
+           "projection"]

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import torch
 
 from .._bases import orthonormalise, solve_upper_transposed
-from .._ops import matvec, rmatvec, row_dot
+from .._ops import matvec, rmatvec
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
 from .faces import _bounded_rows, face_frames, neighbours_along
-from .frames import TangentField, tangent_bases, tangent_frames
-from .layout import ROWS, layout_for
+from .frames import TangentField, tangent_frames
+from .layout import layout_for
 from .steps import bounded_manifold_step, length_step, manifold_step, straight_line
 
 
@@ -42,7 +42,7 @@ class ProjectionSettings:
         support_radius: flag a projection farther than this many ℓ (the data's mean neighbour
             distance) from every training state.
         bound: None (the closest point of the learnt manifold, wherever it is), or hold the
-            projection within this many training-state spacings (:func:`anchor_spacing`) of a
+            projection within this many training-state spacings (:func:`~.support.anchor_spacing`) of a
             training state (see the module docstring); more ``num_points`` place the cut finer.
         newton: the end's move where no waypoint lies on a joint limit: True, the Newton step
             of :func:`newton_pull` (the tangent space's turn included: quadratic convergence);

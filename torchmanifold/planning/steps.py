@@ -9,7 +9,8 @@
   space) and a Gauss–Newton step over normal moves;
 - :func:`bounded_manifold_step`: the err_M step within the joint limits (the active set and
   how err_M measures segments on a face: :mod:`.faces`);
-- path measures: :func:`manifold_error`, :func:`support_distance`, :func:`straight_line`.
+- path measures: :func:`manifold_error`, :func:`straight_line` (the data's support:
+  :mod:`.support`).
 
 A path is always (B, T, D); the frames and bases a kernel takes are stacks in its layout:
 (B, n, D, k) rows first, (k, D, B, n) rows last. The geodesic (:mod:`.geodesic`), the
@@ -24,9 +25,8 @@ import torch
 
 from .._bases import orthonormalise, solve_upper, solve_upper_transposed
 from .._layout import ROWS, Layout, Scratch, slots
-from .._ops import nearest, row_dot
+from .._ops import row_dot
 from ..manifold.limits import JointLimits
-from ..manifold.model import TangentSpaceModel
 from .batch import any_rows
 from .faces import _bounded_rows, _pick, segment_mask
 from .frames import TangentField, tangent_frames
@@ -341,18 +341,5 @@ def _clip(move: torch.Tensor, limit: torch.Tensor | None) -> torch.Tensor:
     return move * (limit[:, None] / size).clamp(max=1.0)[..., None]
 
 
-def waypoint_support(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
-    """(B, T, D) -> (B, T) each waypoint's distance to its nearest anchor, in units of ℓ."""
-    b, t, dim = path.shape
-    dist, _ = nearest(path.reshape(b * t, dim), model.anchors.to(path))
-    return dist.reshape(b, t) / ell
-
-
-def support_distance(model: TangentSpaceModel, path: torch.Tensor, ell: float) -> torch.Tensor:
-    """(B, T, D) -> (B,) the largest distance of a waypoint to its nearest anchor, in units of ℓ."""
-    return waypoint_support(model, path, ell).amax(-1)
-
-
 __all__ = ["bounded_manifold_step", "length_step", "manifold_error", "manifold_step",
-           "residual_jacobian", "segment_residuals", "straight_line", "support_distance",
-           "waypoint_support"]
+           "residual_jacobian", "segment_residuals", "straight_line"]

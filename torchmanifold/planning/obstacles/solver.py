@@ -32,7 +32,8 @@ import torch
 from ..frames import TangentField
 from ..geodesic import GeodesicQuery, GeodesicResult, solve
 from ..faces import path_at_limit
-from ..steps import manifold_error, support_distance
+from ..steps import manifold_error
+from ..support import support_distance
 from ..trajectory import path_length
 from .avoid import avoid
 from .clearance import is_clear, required_of, subset, term_list

@@ -28,7 +28,8 @@ With ``--oracle`` it times instead the oracle's datasets (bench/before_after_ora
 bench/results/before_after_oracle.json.
 
 Usage: python bench/bench_before_after.py --baseline /path/to/other/checkout [--rounds 3] [--quick]
-       [--demonstrations [--repeat 20] | --latency | --oracle]
+       [--demonstrations [--repeat 20] | --latency | --oracle] [--baseline-commit REV]
+       [--record NAME]
 """
 from __future__ import annotations
 
@@ -198,13 +199,18 @@ def demonstrations(args, tm_new) -> None:
                 section("baseline / this", rows[2:], cols, ratio_columns=keys,
                         note="the median of the rounds' ratios (> 1: this checkout is faster); "
                              f"motions' largest difference {diff:.2e}")]
-    print("saved", write("before_after_demonstrations", sections, vars(args),
+    print("saved", write(args.record or "before_after_demonstrations", sections, vars(args),
                          extra={"rounds": rounds, "motion_max_difference": diff,
-                                "baseline_commit": git_state(args.baseline.resolve())[0]},
+                                "baseline_commit": baseline_commit(args)},
                          title="DemonstrationPlanner against another checkout"))
 
 
 LATENCY_CALLS = 60
+
+
+def baseline_commit(args) -> str | None:
+    """The baseline's commit: its git state, else ``--baseline-commit`` (an export)."""
+    return git_state(args.baseline.resolve())[0] or args.baseline_commit
 
 
 def latency_setup(tm) -> dict:
@@ -260,9 +266,9 @@ def latency(args, tm_new) -> None:
                         cols),
                 section("baseline / this", rows[2:], cols, ratio_columns=keys,
                         note="the median of the rounds' ratios (> 1: this checkout is faster)")]
-    print("saved", write("before_after_latency", sections, vars(args),
+    print("saved", write(args.record or "before_after_latency", sections, vars(args),
                          extra={"rounds": rounds,
-                                "baseline_commit": git_state(args.baseline.resolve())[0]},
+                                "baseline_commit": baseline_commit(args)},
                          title="Single-call latency against another checkout"))
 
 
@@ -270,6 +276,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", required=True, type=Path,
                         help="a checkout whose torchmanifold/ is the baseline")
+    parser.add_argument("--baseline-commit", default=None,
+                        help="the baseline's commit, recorded where --baseline is an export "
+                             "rather than a git checkout")
+    parser.add_argument("--record", default=None,
+                        help="the results file's name (default: before_after, "
+                             "before_after_demonstrations or before_after_latency), so that a "
+                             "comparison does not replace another one's record")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--singles", type=int, default=128)
     parser.add_argument("--projection-states", type=int, default=10_000)
@@ -314,9 +327,9 @@ def main():
                 note="baseline / this, the median of the rounds' ratios (of a time, > 1: this "
                      "checkout is faster); "
                      f"projections' largest difference {diff:.2e}")]
-    print("saved", write("before_after", sections, vars(args),
+    print("saved", write(args.record or "before_after", sections, vars(args),
                          extra={"rounds": rounds, "projection_max_difference": diff,
-                                "baseline_commit": git_state(args.baseline.resolve())[0]}))
+                                "baseline_commit": baseline_commit(args)}))
 
 
 if __name__ == "__main__":

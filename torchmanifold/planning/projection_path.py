@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .._bases import orthonormalise, solve_upper_transposed
+from .._bases import householder_frame, solve_upper_transposed
 from .._ops import matvec, rmatvec
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
@@ -83,14 +83,17 @@ class ProjectionSettings:
 
 def tangent_at(field: TangentField, x: torch.Tensor):
     """The field at states x ((B, n, D) or (B, D)), once for every step that needs it there:
-    (layout, features, H, orthonormal U), each with x's rows (B, n) or (B,) in the layout's
-    form (:func:`.layout.layout_for` of their number)."""
+    (layout, features, H, orthonormal U, frames), each with x's rows (B, n) or (B,) in the
+    layout's form (:func:`.layout.layout_for` of their number); the frames are
+    :func:`.frames.tangent_frames`' (their first d vectors are U, the rest span the normal
+    space), U a view of them."""
     rows = x.shape[:-1]
     lo = layout_for(field, rows.numel())
     f = field.features(lo.flat(lo.from_path(x), 1), lo)
     h = field.tangent_of_features(f, lo)
-    u = orthonormalise(h, lo, signs=False)   # the pull and the spread: basis-invariant
-    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), lo.unflat(u, 2, rows)
+    frames = lo.unflat(householder_frame(h, lo), 2, rows)
+    u = lo.sub(frames, slice(None), slice(None, field.d))   # the pull and the spread:
+    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), u, frames   # basis-invariant
 
 
 def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) -> torch.Tensor:
@@ -111,7 +114,7 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) 
     Returns:
         (B, D) moves U a.
     """
-    lo, f, h, u = tangent_at(field, x) if at is None else at
+    lo, f, h, u = (tangent_at(field, x) if at is None else at)[:4]
     xl, r = lo.from_path(x), lo.from_path(q - x)
     r_tri = lo.gram(u, h)                                                # H = U R
     a0 = lo.coords(u, r)                                                 # Uᵀ r
@@ -146,7 +149,7 @@ def _boxed(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor):
 
 def _at_end(at):
     """:func:`tangent_at` of waypoints 1 … T−1 -> that of the end alone."""
-    lo, f, h, u = at
+    lo, f, h, u = at[:4]
     return lo, lo.pick(f, -1, slice(None)), *(lo.pick(x, -1, slice(None), slice(None))
                                                for x in (h, u))
 
@@ -194,14 +197,18 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool, at=None):
     return _boxed(limits, inner, move)
 
 
-def _retract(field, limits, work, clear: bool = False):
+def _retract(field, limits, work, clear: bool = False, at=None):
     """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits, and
     whether it stayed strictly inside them (:func:`_boxed`); ``clear``: no waypoint of work
-    lies on a bound (known to the caller)."""
+    lies on a bound (known to the caller). ``at``: :func:`tangent_at` of the waypoints 1 … T−1
+    at the iteration's start, whose frames give the normal moves (the frames where the
+    waypoints were before the pull and the spread: at a fixed point the same); None: the
+    frames where they are now."""
     moving = work[:, 1:]
     rows = None if limits is None or clear else _bounded_rows(limits, work)
     lo = layout_for(field, moving.shape[0] * moving.shape[1], any_rows(rows))
-    frames = tangent_frames(field, lo.from_path(moving), layout=lo)
+    frames = (at[4] if at is not None and at[0] is lo
+              else tangent_frames(field, lo.from_path(moving), layout=lo))
     if any_rows(rows):
         # a kink segment is measured: it ties the end on a bound to the path's leaf
         fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False, rows=rows)
@@ -232,7 +239,7 @@ def _moves(field, limits, work, goal, settings, bounds: _Bounds, release: bool,
         inside = inside and spread_inside
         work[:, 1:-1].add_(move)
         moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
-    fix, inside = _retract(field, limits, work, start_clear and inside)
+    fix, inside = _retract(field, limits, work, start_clear and inside, at)
     work[:, 1:].add_(fix)
     return moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1), inside
 

@@ -219,10 +219,6 @@ class RowsFirst(Layout):
         w[:, :n, c:] = vt
         return w.reshape(-1, 2 * c, dim)
 
-    def pad_t(self, x):
-        """Rows (B, T) -> (B, T+1) with zeros at the end."""
-        return torch.cat([x, x.new_zeros(x.shape[0], 1, *x.shape[2:])], 1)
-
     # rows ---------------------------------------------------------------------
     def rows_of(self, x, small: int):
         """x's rows shape (``small`` small axes)."""
@@ -382,9 +378,6 @@ class RowsLast(Layout):
         w[:, 0, :, :, 1:] = vt[..., :t - 2]
         w[:, 1, :, :, :n] = vt
         return w.reshape(dim, 2 * c, -1)
-
-    def pad_t(self, x):
-        return torch.cat([x, x.new_zeros(*x.shape[:-1], 1)], -1)
 
     def rows_of(self, x, small: int):
         return x.shape[small:]

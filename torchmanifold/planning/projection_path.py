@@ -21,7 +21,7 @@ from .batch import ActiveBatch, any_rows
 from .faces import _bounded_rows, face_frames, neighbours_along
 from .frames import TangentField, tangent_frames
 from .layout import layout_for
-from .steps import bounded_manifold_step, length_step, manifold_step, straight_line
+from .steps import bounded_manifold_step, length_step, manifold_step
 
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
@@ -283,7 +283,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     b, t = target.shape[0], settings.num_points
     tol = settings.tol if settings.tol is not None else DEFAULT_TOL[target.dtype]
     scale = 1.0 + (target - start).norm(dim=-1)
-    path = straight_line(start, start, t)                # every waypoint at the start
+    path = start[:, None].repeat(1, t, 1)                # every waypoint at the start
     converged = torch.zeros(b, dtype=torch.bool, device=target.device)
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
     batch = ActiveBatch(b, target.device)

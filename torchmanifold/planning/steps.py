@@ -261,16 +261,18 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
     gram = lo.unflat(lo.gram(blocks, blocks, slot.get("gram")), 2, (b, t - 1))
     # Aᵀr, Cᵀr: the blocks' components as a stack's vectors, r their coefficients
     proj = lo.unflat(lo.combine(lo.swap(blocks), seg.resid, slot.get("proj")), 1, (b, t - 1))
-    if n == t - 1:                       # a free end: no segment starts at the last waypoint
-        gram, proj = lo.pad_t(gram), lo.pad_t(proj)
     first, after = slice(None, c), slice(c, None)
-    head, tail = slice(None, n), slice(1, n + 1)
-    diag = lo.pick(gram, head, after, after) + lo.pick(gram, tail, first, first)
+    # a free end (n = T−1): no segment starts at the last waypoint, which has no tail term
+    head, tail, own = slice(None, n), slice(1, n + 1), slice(None, t - 2)
+    whole = slice(None)
+    diag = lo.pick(gram, head, after, after)         # gram's own (C C) blocks, added in place
+    lo.pick(diag, own, whole, whole).add_(lo.pick(gram, tail, first, first))
     if mask is not None:                 # ||(I − M) V b||²: the held directions
         held = lo.mask(v, 1.0 - lo.from_path(mask))
         diag = diag + lo.gram(held, held)
     upper = lo.pick(gram, slice(1, n), first, after)                     # A_{j+1}ᵀC_{j+1}
-    rhs = -(lo.pick(proj, head, after) + lo.pick(proj, tail, first))
+    rhs = lo.pick(proj, head, after).neg()
+    lo.pick(rhs, own, whole).sub_(lo.pick(proj, tail, first))
     step = lo.solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
     return lo.to_path(lo.combine(moves, step))
 

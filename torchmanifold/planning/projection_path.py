@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .._bases import householder_frame, solve_upper_transposed
+from .._bases import householder_frame
 from .._ops import matvec, rmatvec
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
@@ -121,9 +121,9 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) 
     normal = r - lo.combine(u, a0)                                       # N r
     # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²; m: vector i of M per j
     dh = field.tangent_slopes(f, xl, lo.swap(u), lo)
-    m = solve_upper_transposed(r_tri, lo.coords(dh, lo.inner(normal, 1)), lo)
-    eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
-    a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)
+    turn = lo.matrix(lo.swap(lo.coords(dh, lo.inner(normal, 1))))      # column j: dH[u_j]ᵀ N r
+    # (I − M) a = Uᵀ r times Rᵀ: (Rᵀ − [dH[u_j]ᵀ N r]_j) a = Rᵀ Uᵀ r, one solve
+    a = lo.solve_small(lo.swap(r_tri) - turn, lo.coords(lo.matrix(r_tri), a0))
     aa = lo.dot(a, a)
     ok = aa <= 4.0 * lo.dot(a0, a0)          # False where aa is NaN or inf (a0 is finite)
     return lo.to_path(lo.combine(u, torch.where(lo.bcast(ok), a, a0)))

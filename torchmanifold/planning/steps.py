@@ -262,17 +262,19 @@ def manifold_step(model, path: torch.Tensor, frames: torch.Tensor,
     # Aᵀr, Cᵀr: the blocks' components as a stack's vectors, r their coefficients
     proj = lo.unflat(lo.combine(lo.swap(blocks), seg.resid, slot.get("proj")), 1, (b, t - 1))
     first, after = slice(None, c), slice(c, None)
-    # a free end (n = T−1): no segment starts at the last waypoint, which has no tail term
-    head, tail, own = slice(None, n), slice(1, n + 1), slice(None, t - 2)
-    whole = slice(None)
+    head, tail = slice(None, n), slice(1, n + 1)
+    # a free end (n = T−1): no segment starts at the last waypoint, which has no tail term;
+    # the tail terms are added to the first T−2 waypoints' (all of them with both ends fixed)
+    def tails(x, *small):
+        return x if n == t - 2 else lo.pick(x, slice(None, t - 2), *small)
     diag = lo.pick(gram, head, after, after)         # gram's own (C C) blocks, added in place
-    lo.pick(diag, own, whole, whole).add_(lo.pick(gram, tail, first, first))
+    tails(diag, slice(None), slice(None)).add_(lo.pick(gram, tail, first, first))
     if mask is not None:                 # ||(I − M) V b||²: the held directions
         held = lo.mask(v, 1.0 - lo.from_path(mask))
         diag = diag + lo.gram(held, held)
     upper = lo.pick(gram, slice(1, n), first, after)                     # A_{j+1}ᵀC_{j+1}
     rhs = lo.pick(proj, head, after).neg()
-    lo.pick(rhs, own, whole).sub_(lo.pick(proj, tail, first))
+    tails(rhs, slice(None)).sub_(lo.pick(proj, tail, first))
     step = lo.solve_block_tridiagonal(diag, upper, rhs, ridge=1e-9)
     return lo.to_path(lo.combine(moves, step))
 

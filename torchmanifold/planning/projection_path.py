@@ -14,14 +14,14 @@ from dataclasses import dataclass
 
 import torch
 
-from .._bases import orthonormalise, solve_upper_transposed
+from .._bases import householder_frame
 from .._ops import matvec, rmatvec
 from ..manifold.limits import JointLimits
 from .batch import ActiveBatch, any_rows
 from .faces import _bounded_rows, face_frames, neighbours_along
 from .frames import TangentField, tangent_frames
 from .layout import layout_for
-from .steps import bounded_manifold_step, length_step, manifold_step, straight_line
+from .steps import bounded_manifold_step, length_step, manifold_step
 
 
 DEFAULT_TOL = {torch.float64: 1e-9, torch.float32: 1e-5}
@@ -83,14 +83,17 @@ class ProjectionSettings:
 
 def tangent_at(field: TangentField, x: torch.Tensor):
     """The field at states x ((B, n, D) or (B, D)), once for every step that needs it there:
-    (layout, features, H, orthonormal U), each with x's rows (B, n) or (B,) in the layout's
-    form (:func:`.layout.layout_for` of their number)."""
+    (layout, features, H, orthonormal U, frames), each with x's rows (B, n) or (B,) in the
+    layout's form (:func:`.layout.layout_for` of their number); the frames are
+    :func:`.frames.tangent_frames`' (their first d vectors are U, the rest span the normal
+    space), U a view of them."""
     rows = x.shape[:-1]
     lo = layout_for(field, rows.numel())
     f = field.features(lo.flat(lo.from_path(x), 1), lo)
     h = field.tangent_of_features(f, lo)
-    u = orthonormalise(h, lo, signs=False)   # the pull and the spread: basis-invariant
-    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), lo.unflat(u, 2, rows)
+    frames = lo.unflat(householder_frame(h, lo), 2, rows)
+    u = lo.sub(frames, slice(None), slice(None, field.d))   # the pull and the spread:
+    return lo, lo.unflat(f, 1, rows), lo.unflat(h, 2, rows), u, frames   # basis-invariant
 
 
 def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) -> torch.Tensor:
@@ -111,16 +114,16 @@ def newton_pull(field: TangentField, x: torch.Tensor, q: torch.Tensor, at=None) 
     Returns:
         (B, D) moves U a.
     """
-    lo, f, h, u = tangent_at(field, x) if at is None else at
+    lo, f, h, u = (tangent_at(field, x) if at is None else at)[:4]
     xl, r = lo.from_path(x), lo.from_path(q - x)
     r_tri = lo.gram(u, h)                                                # H = U R
     a0 = lo.coords(u, r)                                                 # Uᵀ r
     normal = r - lo.combine(u, a0)                                       # N r
     # dH along each u_j: ∂f_k/∂x·u_j = f_k (μ_k − x)·u_j / σ²; m: vector i of M per j
     dh = field.tangent_slopes(f, xl, lo.swap(u), lo)
-    m = solve_upper_transposed(r_tri, lo.coords(dh, lo.inner(normal, 1)), lo)
-    eye = lo.eye(field.d, lo.rows_of(a0, 1), a0)
-    a = lo.solve_small(eye - lo.matrix(lo.swap(m)), a0)
+    turn = lo.matrix(lo.swap(lo.coords(dh, lo.inner(normal, 1))))      # column j: dH[u_j]ᵀ N r
+    # (I − M) a = Uᵀ r times Rᵀ: (Rᵀ − [dH[u_j]ᵀ N r]_j) a = Rᵀ Uᵀ r, one solve
+    a = lo.solve_small(lo.swap(r_tri) - turn, lo.coords(lo.matrix(r_tri), a0))
     aa = lo.dot(a, a)
     ok = aa <= 4.0 * lo.dot(a0, a0)          # False where aa is NaN or inf (a0 is finite)
     return lo.to_path(lo.combine(u, torch.where(lo.bcast(ok), a, a0)))
@@ -146,7 +149,7 @@ def _boxed(limits: JointLimits | None, q: torch.Tensor, move: torch.Tensor):
 
 def _at_end(at):
     """:func:`tangent_at` of waypoints 1 … T−1 -> that of the end alone."""
-    lo, f, h, u = at
+    lo, f, h, u = at[:4]
     return lo, lo.pick(f, -1, slice(None)), *(lo.pick(x, -1, slice(None), slice(None))
                                                for x in (h, u))
 
@@ -194,14 +197,18 @@ def _spread(field, limits, work, bounds: _Bounds, release: bool, at=None):
     return _boxed(limits, inner, move)
 
 
-def _retract(field, limits, work, clear: bool = False):
+def _retract(field, limits, work, clear: bool = False, at=None):
     """Step 3: the err_M step of the waypoints 1 … T−1 (B, T−1, D), within the limits, and
     whether it stayed strictly inside them (:func:`_boxed`); ``clear``: no waypoint of work
-    lies on a bound (known to the caller)."""
+    lies on a bound (known to the caller). ``at``: :func:`tangent_at` of the waypoints 1 … T−1
+    at the iteration's start, whose frames give the normal moves (the frames where the
+    waypoints were before the pull and the spread: at a fixed point the same); None: the
+    frames where they are now."""
     moving = work[:, 1:]
     rows = None if limits is None or clear else _bounded_rows(limits, work)
     lo = layout_for(field, moving.shape[0] * moving.shape[1], any_rows(rows))
-    frames = tangent_frames(field, lo.from_path(moving), layout=lo)
+    frames = (at[4] if at is not None and at[0] is lo
+              else tangent_frames(field, lo.from_path(moving), layout=lo))
     if any_rows(rows):
         # a kink segment is measured: it ties the end on a bound to the path's leaf
         fix = bounded_manifold_step(field, limits, work, frames, free_kinks=False, rows=rows)
@@ -232,7 +239,7 @@ def _moves(field, limits, work, goal, settings, bounds: _Bounds, release: bool,
         inside = inside and spread_inside
         work[:, 1:-1].add_(move)
         moved = moved + torch.linalg.vector_norm(move, dim=-1).amax(-1)
-    fix, inside = _retract(field, limits, work, start_clear and inside)
+    fix, inside = _retract(field, limits, work, start_clear and inside, at)
     work[:, 1:].add_(fix)
     return moved + torch.linalg.vector_norm(fix, dim=-1).amax(-1), inside
 
@@ -276,7 +283,7 @@ def project_paths(field: TangentField, target: torch.Tensor, start: torch.Tensor
     b, t = target.shape[0], settings.num_points
     tol = settings.tol if settings.tol is not None else DEFAULT_TOL[target.dtype]
     scale = 1.0 + (target - start).norm(dim=-1)
-    path = straight_line(start, start, t)                # every waypoint at the start
+    path = start[:, None].repeat(1, t, 1)                # every waypoint at the start
     converged = torch.zeros(b, dtype=torch.bool, device=target.device)
     iterations = torch.zeros(b, dtype=torch.long, device=target.device)
     batch = ActiveBatch(b, target.device)

@@ -84,14 +84,8 @@ class ProjectionResult:
 
 def nearest_anchor(model: TangentSpaceModel, q: torch.Tensor) -> torch.Tensor:
     """The nearest training state of each query. q: (B, D) -> (B, D)."""
-    return _nearest_anchor(model, q)[1]
-
-
-def _nearest_anchor(model: TangentSpaceModel, q: torch.Tensor):
-    """((B,) the distance of each query to its nearest training state, (B, D) that state)."""
     anchors = model.anchors.to(q)
-    dist, idx = nearest(q, anchors)
-    return dist, anchors[idx]
+    return anchors[nearest(q, anchors)[1]]
 
 
 def _project_bounded(field: TangentField, target: torch.Tensor, start: torch.Tensor,
@@ -139,27 +133,25 @@ def _consistent_anchor(model, field_, q, start, path, converged, iterations, set
     anchor is its own nearest training state is kept (else the closest one).
 
     Returns:
-        (start, path, converged, iterations, own), updated; own: where the nearest training
-        state of every projection is its start, (B,) the projections' distances to it, else
-        None.
+        (start, path, converged, iterations), updated.
     """
     for _ in range(rounds):
-        dist, own = _nearest_anchor(model, path[:, -1])
+        own = nearest_anchor(model, path[:, -1])
         moved = (own != start).any(-1)
         if not bool(moved.any()):
-            return start, path, converged, iterations, dist
+            break
         idx = moved.nonzero().squeeze(-1)
         p2, c2, it2 = _project_bounded(field_, q[idx], own[idx], settings, limits)
         start, path = start.clone(), path.clone()
         converged, iterations = converged.clone(), iterations + 0
         start[idx], path[idx], converged[idx] = own[idx], p2, c2
         iterations[idx] = iterations[idx] + it2
-    return start, path, converged, iterations, None
+    return start, path, converged, iterations
 
 
 def _from_anchors(model, field_, q, settings, limits):
     """Projections from the nearest training states, made anchor-consistent:
-    (start, path, converged, iterations, own) (:func:`_consistent_anchor`)."""
+    (start, path, converged, iterations)."""
     start = nearest_anchor(model, q)
     if limits is not None:               # training states, within the limits up to rounding
         start = limits.check("model.anchors", start)
@@ -171,18 +163,16 @@ def _from_anchors(model, field_, q, settings, limits):
 def _from_data(model, field_, q, settings, limits):
     """Projections from the data (the default start): from the nearest training states, made
     anchor-consistent, and with a piecewise model preferring the interior piece where the
-    projection ended on a bound: (start, path, converged, iterations, own: where the nearest
-    training state of every projection is its start, (B,) their distances, else None)."""
-    start, path, converged, iterations, own = _from_anchors(model, field_, q, settings, limits)
+    projection ended on a bound: (start, path, converged, iterations)."""
+    start, path, converged, iterations = _from_anchors(model, field_, q, settings, limits)
     if limits is None:
-        return start, path, converged, iterations, own
-    out = _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
-                           limits)
-    return *out, own if out[0] is start else None
+        return start, path, converged, iterations
+    return _prefer_interior(model, field_, q, start, path, converged, iterations, settings,
+                            limits)
 
 
 def _settle(model, field_, start, path, converged, iterations, settings, limits,
-            rounds: int = 3, consistent: bool = False):
+            rounds: int = 3):
     """Replace projections that are not fixed points of projection by their own projection,
     until they are.
 
@@ -196,15 +186,11 @@ def _settle(model, field_, start, path, converged, iterations, settings, limits,
     for up to ``rounds`` rounds. Only those queries are checked: the converged ones whose path
     touched a bound or whose anchor is not their projection's own, so the others are unchanged.
 
-    ``consistent``: the nearest training state of every projection is known to be its start
-    (:func:`_from_data`), which spares the first round's search.
-
     Returns:
         (start, path, converged, iterations), updated.
     """
-    for r in range(rounds):
-        check = (torch.zeros_like(converged) if consistent and r == 0
-                 else (nearest_anchor(model, path[:, -1]) != start).any(-1))
+    for _ in range(rounds):
+        check = (nearest_anchor(model, path[:, -1]) != start).any(-1)
         if limits is not None:
             check = check | limits.at(path).flatten(1).any(-1)
         check = check & converged
@@ -212,7 +198,7 @@ def _settle(model, field_, start, path, converged, iterations, settings, limits,
             break
         idx = check.nonzero().squeeze(-1)
         end = path[idx, -1]
-        s2, p2, c2, it2, _ = _from_data(model, field_, end, settings, limits)
+        s2, p2, c2, it2 = _from_data(model, field_, end, settings, limits)
         tol = settings.tol if settings.tol is not None else DEFAULT_TOL[end.dtype]
         moved = (p2[:, -1] - end).abs().amax(-1) > tol
         take = moved & c2
@@ -309,26 +295,19 @@ def _projection(model: TangentSpaceModel, q: torch.Tensor, start: torch.Tensor |
     limits = JointLimits.of(model, q)
     with torch.inference_mode():         # no autograd bookkeeping (see batch.released)
         field_ = TangentField.cached(model, q.dtype, q.device)
-        own = None                   # (B,) the projections' distances to their own anchors
         if start is None:
-            *found, own = _from_data(model, field_, q, settings, limits)
+            start, path, converged, iterations = _from_data(model, field_, q, settings, limits)
             start, path, converged, iterations = _settle(
-                model, field_, *found, settings, limits, consistent=own is not None)
-            if path is not found[1]:                 # _settle replaced some projections
-                own = None
+                model, field_, start, path, converged, iterations, settings, limits)
         else:
             path, converged, iterations = _project_bounded(field_, q, start, settings, limits)
         bounded = None
         if settings.bound is not None:
-            path, bounded, own = *hold_to_support(model, path, settings.bound), None
+            path, bounded = hold_to_support(model, path, settings.bound)
         out = path[:, -1]
         ell = model.mean_edge_length
-        if not (math.isfinite(ell) and ell > 0):
-            support = torch.full_like(out[:, 0], math.nan)
-        elif own is not None:        # the nearest-anchor search of _consistent_anchor
-            support = own / ell
-        else:
-            support = support_distance(model, out[:, None], ell)
+        support = (support_distance(model, out[:, None], ell) if math.isfinite(ell) and ell > 0
+                   else torch.full_like(out[:, 0], math.nan))
         at_limit = (limits.at(out).any(-1) if limits is not None
                     else torch.zeros_like(converged))
     start, path, converged, iterations, support, bounded, at_limit = released(

@@ -103,9 +103,8 @@ def neighbours_along(limits: JointLimits, path: torch.Tensor) -> torch.Tensor:
 def _bounded_rows(limits: JointLimits, *paths: torch.Tensor) -> torch.Tensor:
     """(B,) bool: some waypoint of the query lies on a bound in any of the (B, T, D) paths."""
     out = None
-    lo, hi = limits.inner_lower, limits.inner_upper
-    for p in paths:              # limits.at(p) (side != 0) in two comparisons
-        at = ((p <= lo) != (p >= hi)).flatten(1).any(-1)
+    for p in paths:
+        at = limits.at(p).flatten(1).any(-1)
         out = at if out is None else out | at
     return out
 

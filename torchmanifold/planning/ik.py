@@ -97,9 +97,6 @@ class _Prepared:
             self.anchor_jacobians = task.value_and_jacobian(self.anchors)[1].to(dtype)
             self.anchor_bases = _bases_t(self.field.tangent(self.anchors))      # (N, d, D)
         self.limits = JointLimits.of(model, self.anchors)
-        if self.limits is not None:          # a state strictly inside moves freely
-            self.inner_lower = self.limits.lower + self.limits.atol
-            self.inner_upper = self.limits.upper - self.limits.atol
         ell = model.mean_edge_length
         self.ell = ell if math.isfinite(ell) and ell > 0 else 1.0
         self._gains: dict[float, torch.Tensor] = {}
@@ -282,8 +279,7 @@ def _solve(prep: _Prepared, x: torch.Tensor, tol: float, max_iter: int, damping:
             new = _step(prep, path, r, jac, damping)
         moved = (new - path).abs().flatten(1).amax(-1)
         path = new
-    at_limit = (((out_q <= prep.inner_lower) | (out_q >= prep.inner_upper)).any(-1)
-                if prep.limits is not None
+    at_limit = (prep.limits.at(out_q).any(-1) if prep.limits is not None
                 else torch.zeros(b, dtype=torch.bool, device=x.device))
     return ManifoldIKResult(q=out_q, ok=out_res <= tol, residual=out_res, iterations=out_it,
                             at_limit=at_limit, start=start)
@@ -321,7 +317,7 @@ def _first_step(prep: _Prepared, a: torch.Tensor, move: torch.Tensor, t: int) ->
 def _inside(prep: _Prepared, q: torch.Tensor) -> bool:
     """Every state strictly inside the joint limits (farther than their atol from a bound),
     where a box step is the move itself (one host read)."""
-    return bool(((q > prep.inner_lower) & (q < prep.inner_upper)).all())
+    return bool(((q > prep.limits.inner_lower) & (q < prep.limits.inner_upper)).all())
 
 
 def _bases_t(h: torch.Tensor) -> torch.Tensor:
@@ -378,8 +374,8 @@ def _step(prep: _Prepared, path: torch.Tensor, r, jac, damping: float) -> torch.
         # solved again over the rest (the tangent moves projected onto the face, as the
         # box step does): an active-set Gauss–Newton step along the face
         end = rest[:, -1]
-        upper = end >= prep.inner_upper
-        hold = upper | (end <= prep.inner_lower)                         # (S, D)
+        upper = end >= prep.limits.inner_upper
+        hold = upper | (end <= prep.limits.inner_lower)                         # (S, D)
         bound = torch.where(upper, prep.limits.upper, prep.limits.lower)
         free = (~hold).to(end.dtype)[..., None]
         am = jac @ (seg[:, -1, :, 1:] * free)                            # (S, m, d)

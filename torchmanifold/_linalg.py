@@ -59,23 +59,23 @@ def solve_block_tridiagonal(diag: torch.Tensor, upper: torch.Tensor, rhs: torch.
         (B, n, k); zeros for a system that is not positive definite (or not finite).
     """
     b, n, k, _ = diag.shape
-    tiny = torch.finfo(diag.dtype).tiny
+    # the ridge: ridge × the mean of the diagonal, per system
+    shift = (ridge * diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(
+        torch.finfo(diag.dtype).tiny)) if ridge > 0 else None
     if method == "auto":
         method = "dense" if b < BLOCK_ELIMINATION_BATCH else "blocks"
     if method == "blocks":
-        if ridge > 0:
-            scale = diag.diagonal(dim1=-2, dim2=-1).mean((-1, -2)).clamp_min(tiny)
+        if shift is not None:
             eye = torch.eye(k, dtype=diag.dtype, device=diag.device)
-            diag = diag + (ridge * scale)[:, None, None, None] * eye
+            diag = diag + shift[:, None, None, None] * eye
         x, ok = _block_thomas(diag, upper, rhs)
         ok = ok & torch.isfinite(x).flatten(1).all(-1)
         return torch.where(ok[:, None, None], x, torch.zeros_like(x))
     if method != "dense":
         raise ValueError(f"method: expected 'auto', 'dense' or 'blocks', got {method!r}")
     m = block_tridiagonal(diag, upper)
-    if ridge > 0:                        # the same ridge, on the assembled diagonal in place
-        on = m.diagonal(dim1=-2, dim2=-1)
-        on.add_(on.mean(-1, keepdim=True).clamp_min_(tiny).mul_(ridge))
+    if shift is not None:                # on the assembled diagonal, in place
+        m.diagonal(dim1=-2, dim2=-1).add_(shift[:, None])
     chol, info = torch.linalg.cholesky_ex(m)
     x = torch.cholesky_solve(rhs.reshape(b, n * k, 1), chol).view(b, n, k)      # L Lᵀ x = rhs
     # (a product with 0 keeps NaN); nothing to zero where every factorisation succeeded and

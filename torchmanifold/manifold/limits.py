@@ -86,9 +86,12 @@ def limit_side(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
     Returns:
         (..., D) int8: +1 at (or beyond) the upper bound, −1 at the lower one, 0 inside.
     """
-    up = (q >= upper - atol).to(torch.int8)
-    lo = (q <= lower + atol).to(torch.int8)
-    return up - lo
+    return _side(q, lower + atol, upper - atol)
+
+
+def _side(q: torch.Tensor, inner_lower: torch.Tensor, inner_upper: torch.Tensor) -> torch.Tensor:
+    """:func:`limit_side` from the bounds moved inwards by atol."""
+    return (q >= inner_upper).to(torch.int8) - (q <= inner_lower).to(torch.int8)
 
 
 def at_limit(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
@@ -167,8 +170,8 @@ class JointLimits:
         return cls(lower.detach().to(like), upper.detach().to(like), SOLVER_ATOL[like.dtype])
 
     def side(self, q: torch.Tensor) -> torch.Tensor:
-        """(..., D) -> (..., D) int8, see :func:`limit_side` (the same comparisons)."""
-        return (q >= self.inner_upper).to(torch.int8) - (q <= self.inner_lower).to(torch.int8)
+        """(..., D) -> (..., D) int8, see :func:`limit_side`."""
+        return _side(q, self.inner_lower, self.inner_upper)
 
     def at(self, q: torch.Tensor) -> torch.Tensor:
         """(..., D) -> (..., D) bool: on a bound (:meth:`side` != 0, in two comparisons)."""

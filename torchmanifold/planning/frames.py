@@ -11,6 +11,7 @@ import torch
 from .._bases import householder_frame, orthonormalise
 from .._layout import ROWS, Layout, Slot
 from .._ops import row_dot
+from .._stamps import cacheable, stamp, unchanged
 from ..manifold.field import tangent_of_features, theta_rows
 from ..manifold.model import TangentSpaceModel
 from ..manifold.pieces import piece_mask
@@ -73,20 +74,18 @@ class TangentField:
         device = torch.device(device)
         sources = (model.theta, model.centres, model.sigma, model.lower, model.upper,
                    model.kernel_piece, model.piece_sides)
-        if any(t is not None and t.is_inference() for t in sources):
+        if not cacheable(*sources):
             return cls(model, dtype, device)
         cache = model.__dict__.get("_tangent_fields")
         if cache is None:
             cache = {}
             object.__setattr__(model, "_tangent_fields", cache)
         hit = cache.get((dtype, device))
-        if hit is not None and all(_same(t, kept) for t, kept in zip(sources, hit[0])):
+        if hit is not None and all(unchanged(t, kept) for t, kept in zip(sources, hit[0])):
             return hit[1]
         with torch.no_grad(), torch.inference_mode(False):      # normal tensors, kept
             field = cls(model, dtype, device)
-            # views of the sources (and their version counters) keep their storage alive, so
-            # no later tensor can take its place unnoticed
-            kept = tuple(None if t is None else (t.detach(), t._version) for t in sources)
+            kept = tuple(stamp(t) for t in sources)
         cache[(dtype, device)] = (kept, field)
         return field
 
@@ -161,14 +160,6 @@ class TangentField:
     def tangent(self, x: torch.Tensor, layout: Layout = ROWS) -> torch.Tensor:
         """H_θ(x). x: (S, D) -> (S, D, d) (or (D, S) -> (d, D, S) rows last)."""
         return self.tangent_of_features(self.features(x, layout), layout)
-
-
-def _same(t: torch.Tensor | None, kept) -> bool:
-    """Whether t is the tensor ``kept`` = (a view of it, its version) was taken of, unchanged."""
-    if t is None or kept is None:
-        return t is None and kept is None
-    view, version = kept             # (the view keeps its storage: no other tensor has it)
-    return t.data_ptr() == view.data_ptr() and t._version == version and t.shape == view.shape
 
 
 def _buffer(slot: Slot | None, like: torch.Tensor, shape=None):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 
 from .._ops import nearest
+from .._stamps import cacheable, stamp, unchanged
 from ..manifold.graph import knn
 from ..manifold.model import TangentSpaceModel
 
@@ -36,14 +37,15 @@ def anchor_spacing(model: TangentSpaceModel) -> float:
     anchors = model.anchors.detach()
     if anchors.shape[0] < 2:
         raise ValueError("model: the spacing of its training states needs at least two of them")
-    key = (anchors.data_ptr(), anchors._version, tuple(anchors.shape))
     cached = getattr(model, "_anchor_spacing_cache", None)
-    if cached is None or cached[0] != key:
-        nearest_other = knn(anchors, 2)[:, 1].to(anchors.device)   # a k-d tree on the CPU
-        dist = (anchors.double() - anchors.double()[nearest_other]).norm(dim=-1)
-        cached = (key, float(dist.median()))                        # the lower middle one
-        object.__setattr__(model, "_anchor_spacing_cache", cached)
-    return cached[1]
+    if cached is not None and cacheable(anchors) and unchanged(anchors, cached[0]):
+        return cached[1]
+    nearest_other = knn(anchors, 2)[:, 1].to(anchors.device)       # a k-d tree on the CPU
+    dist = (anchors.double() - anchors.double()[nearest_other]).norm(dim=-1)
+    spacing = float(dist.median())                                   # the lower middle one
+    if cacheable(anchors):
+        object.__setattr__(model, "_anchor_spacing_cache", (stamp(anchors), spacing))
+    return spacing
 
 
 def hold_to_support(model: TangentSpaceModel, path: torch.Tensor, radius: float

@@ -117,7 +117,8 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
         settings: its settings (``max_iter``: epochs at most, unless the trainer sets
             ``max_epochs``, which then wins).
         trainer: a ``lightning.Trainer`` (a pipeline's, with its loggers and callbacks); None:
-            :func:`default_trainer` with ``trainer_kwargs``.
+            :func:`default_trainer` with ``trainer_kwargs``. A :class:`ReleaseProcessGroup` is
+            added to its callbacks unless it has one.
         module: a factory ``module(problem, theta0, settings) -> LightningModule`` (e.g. a
             Hydra partial), called with the :class:`FitProblem`, its Θ0 and the settings; None:
             :func:`fit_module` (the solver's module).
@@ -161,4 +162,5 @@ def fit_with_trainer(problem: FitProblem, settings: FitSettings, trainer: L.Trai
     return fitted.fitted_theta().to(problem.theta0.device), history, fitted.settings
 
 
-__all__ = ["MODES", "ReleaseProcessGroup", "IGNORED_WARNINGS", "fit_module", "quiet", "default_trainer", "fit_with_trainer"]
+__all__ = ["MODES", "IGNORED_WARNINGS", "ReleaseProcessGroup", "default_trainer", "fit_module",
+           "fit_with_trainer", "quiet"]
